@@ -1,0 +1,196 @@
+"""The backend protocol and the backend registry.
+
+Every solver (the built-in numpy reference, FreeFEM, GetDP, ...) is driven
+through :class:`Backend`. Adapters live in the ``icrit.adapters`` package; each
+module registers its class with :func:`register_backend` when imported. The
+core never imports an adapter by name: :func:`get_backend` imports the adapter
+package (and any ``icrit.backends`` entry points) and looks the name up.
+
+The orchestrator's view of a backend, one substep at a time::
+
+    backend = get_backend("numpy")(problem, workdir)
+    dt = safety * backend.critical_dt()
+    backend.start(dt)
+    while ...:
+        backend.advance(1)                     # one explicit substep
+        s = backend.element_stress()           # (n_watch, n_components) centroid stress
+        ...                                    # criterion, releases
+        backend.set_tie(new_tie)               # couple sets changed
+        backend.set_alive(alive)               # elements killed
+
+Stress components are, in this order, ``xx, yy, xy`` and, in axisymmetric
+runs, ``tt`` (hoop): :data:`STRESS_COMPONENTS`.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import UnknownNameError
+
+#: Stress component names, in the column order of :meth:`Backend.element_stress`.
+STRESS_COMPONENTS = ("xx", "yy", "xy", "tt")
+
+
+@dataclass(frozen=True)
+class Energies:
+    """Energy bookkeeping at the current substep, in J (per unit thickness or per radian)."""
+
+    #: Kinetic energy ½ vᵀMv (velocity at the full step).
+    kinetic: float
+    #: Strain energy ½ uᵀKu.
+    strain: float
+    #: Work done by loads and prescribed motions since t = 0.
+    external: float
+    #: Energy removed from the mesh by releases and element kills since t = 0
+    #: (strain and kinetic energy of a killed element; mismatch energy of a release).
+    released: float = 0.0
+    #: Energy dissipated by artificial viscosity since t = 0.
+    dissipated: float = 0.0
+
+
+class Backend(abc.ABC):
+    """A solver of 2D linear elastodynamics, stepped from outside.
+
+    Parameters
+    ----------
+    problem : icrit.problem.Problem
+        What to solve.
+    workdir : pathlib.Path
+        A folder the backend may write into (generated scripts, logs).
+    options : dict, optional
+        Backend-specific options (documented by each adapter).
+    """
+
+    #: The registry name (set by :func:`register_backend`).
+    name: str = ""
+
+    def __init__(self, problem, workdir: Path, options: dict | None = None):
+        self.problem = problem
+        self.workdir = Path(workdir)
+        self.options = dict(options or {})
+
+    # --- set-up ----------------------------------------------------------
+    @abc.abstractmethod
+    def critical_dt(self) -> float:
+        """The stability limit of the explicit scheme on this mesh, in s (no safety factor)."""
+
+    @abc.abstractmethod
+    def start(self, dt: float) -> None:
+        """Apply initial conditions and get ready to step with substep ``dt``."""
+
+    # --- stepping --------------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def time(self) -> float:
+        """Current time in s."""
+
+    @abc.abstractmethod
+    def advance(self, n_substeps: int = 1) -> None:
+        """Advance ``n_substeps`` substeps."""
+
+    def watch(self, cells: np.ndarray | None, components: tuple = ("xx", "yy")) -> None:
+        """Restrict :meth:`element_stress` to ``cells`` (``None``: all) and ``components``.
+
+        A backend may use this to compute and transfer only what the criterion needs.
+        """
+        self._watch_cells = None if cells is None else np.asarray(cells, dtype=np.int64)
+        self._watch_components = tuple(components)
+
+    @abc.abstractmethod
+    def element_stress(self) -> np.ndarray:
+        """Centroid stress of the watched cells, shape (n_watched, n_watched_components)."""
+
+    @abc.abstractmethod
+    def energies(self) -> Energies:
+        """Energy bookkeeping at the current substep."""
+
+    @abc.abstractmethod
+    def nodal_field(self, name: str) -> np.ndarray:
+        """A nodal field, shape (n_nodes, 2): ``"displacement"``, ``"velocity"`` or
+        ``"acceleration"`` (per mesh node; tied nodes report their site's value)."""
+
+    def cell_field(self, name: str) -> np.ndarray:
+        """A cell field: ``"stress"`` (n_cells, 3 or 4 components)."""
+        raise UnknownNameError("cell field", name, ())
+
+    # --- constraints -----------------------------------------------------
+    @abc.abstractmethod
+    def set_tie(self, tie: np.ndarray) -> None:
+        """Replace the couple sets: node ``n`` moves with site ``tie[n]``.
+
+        A node that gets a new site starts from the state of its old site, so that
+        the displacement field is continuous at the instant of release.
+        """
+
+    @abc.abstractmethod
+    def set_alive(self, alive: np.ndarray) -> None:
+        """Element death: cells with ``alive[e] == False`` carry no stiffness or mass."""
+
+    # --- roll-back -------------------------------------------------------
+    @abc.abstractmethod
+    def checkpoint(self) -> Any:
+        """An opaque snapshot of the full state (for block stepping with roll-back)."""
+
+    @abc.abstractmethod
+    def restore(self, state: Any) -> None:
+        """Return to a state taken by :meth:`checkpoint`."""
+
+    def close(self) -> None:
+        """Release resources (processes, files). Safe to call twice."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+@dataclass(frozen=True)
+class BackendInfo:
+    name: str
+    cls: type
+    description: str
+
+
+_REGISTRY: dict[str, BackendInfo] = {}
+
+
+def register_backend(name: str, description: str = ""):
+    """Class decorator: register a :class:`Backend` subclass under ``name``."""
+
+    def decorate(cls):
+        cls.name = name
+        _REGISTRY[name] = BackendInfo(name, cls, description or (cls.__doc__ or "").strip().split("\n")[0])
+        return cls
+
+    return decorate
+
+
+def _load_adapters() -> None:
+    import importlib
+    import importlib.metadata
+
+    importlib.import_module("icrit.adapters")
+    for ep in importlib.metadata.entry_points(group="icrit.backends"):
+        ep.load()
+
+
+def available_backends() -> dict[str, BackendInfo]:
+    """All registered backends, by name."""
+    _load_adapters()
+    return dict(_REGISTRY)
+
+
+def get_backend(name: str) -> type:
+    """The backend class registered as ``name``; unknown names list the valid ones."""
+    backends = available_backends()
+    if name not in backends:
+        raise UnknownNameError("backend", name, backends)
+    return backends[name].cls

@@ -1,0 +1,62 @@
+"""Exceptions raised by icrit.
+
+Every error a user can provoke with bad input is an :class:`InputError` that
+names the offending field and the allowed range, so that a message can be acted
+on without reading the source.
+"""
+
+from __future__ import annotations
+
+
+class IcritError(Exception):
+    """Base class of every error icrit raises on purpose."""
+
+
+class InputError(IcritError, ValueError):
+    """Bad user input.
+
+    Parameters
+    ----------
+    field : str
+        Dotted name of the offending field, e.g. ``"material.nu"``.
+    value : object
+        The value that was given.
+    allowed : str
+        Human-readable description of what is allowed, e.g. ``"0 <= nu < 0.5"``.
+    """
+
+    def __init__(self, field: str, value: object, allowed: str):
+        self.field = field
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"{field} = {value!r} is not allowed: expected {allowed}")
+
+
+class UnknownNameError(IcritError, KeyError):
+    """A name (case, backend, key, material, ...) that is not known.
+
+    The message lists the valid names.
+    """
+
+    def __init__(self, kind: str, name: str, valid):
+        self.kind = kind
+        self.name = name
+        self.valid = sorted(valid)
+        super().__init__(f"unknown {kind} {name!r}; valid: {', '.join(self.valid) or '(none)'}")
+
+    def __str__(self) -> str:  # KeyError would add quotes around the message
+        return self.args[0]
+
+
+class StabilityError(IcritError):
+    """The explicit time integration became unstable or was asked to run above its limit."""
+
+
+class SolverError(IcritError):
+    """An external solver failed; the message names its log files."""
+
+    def __init__(self, message: str, logs=()):
+        self.logs = tuple(str(p) for p in logs)
+        if self.logs:
+            message = f"{message} (see {', '.join(self.logs)})"
+        super().__init__(message)
