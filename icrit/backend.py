@@ -77,8 +77,13 @@ class Backend(abc.ABC):
 
     # --- set-up ----------------------------------------------------------
     @abc.abstractmethod
-    def critical_dt(self) -> float:
-        """The stability limit of the explicit scheme on this mesh, in s (no safety factor)."""
+    def critical_dt(self, released: bool = False) -> float:
+        """The stability limit of the explicit scheme, in s (no safety factor).
+
+        With ``released=False``: the limit of the mesh with its current ties. With
+        ``released=True``: a limit that still holds after every tie has been released
+        (element-level bound), for runs in which couple sets can split.
+        """
 
     @abc.abstractmethod
     def start(self, dt: float) -> None:
@@ -126,6 +131,13 @@ class Backend(abc.ABC):
 
         A node that gets a new site starts from the state of its old site, so that
         the displacement field is continuous at the instant of release.
+        """
+
+    @abc.abstractmethod
+    def release_constraint(self, nodes: np.ndarray, component: int) -> None:
+        """Remove the kinematic constraint (e.g. a symmetry plane) on ``component`` of ``nodes``.
+
+        This is how a crack grows along a symmetry line in a half model.
         """
 
     @abc.abstractmethod
