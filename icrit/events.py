@@ -1,0 +1,40 @@
+"""The event ledger: every release, kill and crack advance of a run."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+
+@dataclass(frozen=True)
+class Event:
+    """One fracture event.
+
+    ``time`` is interpolated inside the substep at which the criterion crossed
+    its threshold; ``step`` is that substep's index (the release itself takes
+    effect at the end of that substep).
+    """
+
+    #: Time at which the criterion reached its threshold, in s (sub-substep interpolated).
+    time: float
+    #: Index of the substep at whose end the event was detected and applied.
+    step: int
+    #: Position (x, y) of the event (site position, cell centroid or new crack tip).
+    x: float
+    y: float
+    #: Release direction: "x", "y", "both" (couple sets), "tip" (crack advance), "kill" (erosion).
+    direction: str
+    #: What happened: "release", "kill", "tip-advance" or "detected" (criterion met, nothing released).
+    kind: str
+    #: The criterion value that was reached (windowed stress in Pa or K_I in Pa·√m).
+    value: float
+    #: The threshold it was compared with (σc or K_IC).
+    threshold: float
+    #: Site, cell or tip-node index the event refers to.
+    index: int
+    #: Which criterion form fired: "5" (element stress), "3" (K_I), "1" (stress over d ahead of a tip).
+    form: str = "5"
+    #: Energy removed by the release in J, if the backend measured it (NaN otherwise).
+    energy: float = float("nan")
+
+    def as_dict(self) -> dict:
+        return asdict(self)

@@ -1,0 +1,33 @@
+"""Pieces shared by the set-up builders: materials from case tables, time steps."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from ..case import get
+from ..materials import get_material
+
+#: The six constants a case may override, with their units (for messages and docs).
+MATERIAL_KEYS = {"rho": "kg/m^3", "E": "Pa", "nu": "-", "sigma_c": "Pa", "K_IC": "Pa*sqrt(m)", "tau": "s"}
+
+
+def material_from(data: dict, table: str = "material"):
+    """The material of a case table: a library ``name``, with any of the six constants
+    overridden where the table gives a non-zero value (0 = keep the library value)."""
+    base = get_material(get(data, f"{table}.name", str))
+    changes = {}
+    for key in MATERIAL_KEYS:
+        if key in data[table]:
+            value = get(data, f"{table}.{key}", float)
+            if value != 0.0:
+                changes[key] = value
+    if changes:
+        # Material.__post_init__ range-checks the new values and names the field.
+        base = replace(base, name=f"{base.name} (modified)", source=base.source + "; modified by the case", **changes)
+    return base
+
+
+def user_dt(data: dict):
+    """``time.dt`` of a case (``None`` when 0 = automatic)."""
+    dt = get(data, "time.dt", float, low=0.0)
+    return dt if dt > 0 else None

@@ -1,0 +1,124 @@
+"""Closed-form checks of criterion (5): a homogeneous stress ramp and a rectangular pulse.
+
+``homogeneous-tension`` (case ``strength-rate``)
+    A bar of cells of size d in uniaxial stress, driven by prescribed end
+    velocities together with the matching initial velocity field, so that the
+    motion is exactly homogeneous and free of waves: σxx(t) = rate·t in every
+    cell. The first fracture event gives the fracture time t* and the dynamic
+    strength rate·t*, compared with the closed form of the linear ramp.
+
+``pulse-strip`` (case ``pulse-threshold``)
+    A strip in uniaxial strain (symmetry planes on both long sides) whose end
+    is pulled by a rectangular traction pulse of amplitude A and duration T.
+    The run records the peak of the criterion over all cells; until the first
+    release the problem is linear, so the threshold amplitude is A·σc / peak,
+    compared with the closed form σc·max(1, τ/T).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..case import get
+from ..criterion import pulse_threshold, ramp_fracture_time
+from ..loads import Constant, InitialVelocity, PrescribedVelocity, Symmetry, Traction, Trapezoid
+from ..mesh import rectangle
+from ..orchestrator import Setup
+from ..problem import Problem
+from ..rules import ElementStressRule
+from . import register_model
+from .common import material_from, user_dt
+
+
+def _bar_mesh(data, material, cells_along):
+    ny = get(data, "mesh.ny", int, low=1)
+    cell = get(data, "mesh.cell", str, choices=("quad", "tri"))
+    h = material.d
+    return rectangle(cells_along * h, ny * h, cells_along, ny, cell_type=cell)
+
+
+@register_model("homogeneous-tension")
+def homogeneous_tension(case):
+    data = case.data
+    material = material_from(data)
+    analysis = get(data, "body.analysis", str, choices=("plane_stress", "plane_strain"))
+    rate = get(data, "load.rate", float, low=0.0, low_open=True)
+    nx = get(data, "mesh.nx", int, low=1)
+    mesh = _bar_mesh(data, material, nx)
+    length = mesh.points[:, 0].max()
+    # Effective uniaxial modulus: plane stress E; plane strain with free sides E/(1-nu^2).
+    if analysis == "plane_stress":
+        modulus, lateral = material.E, material.nu
+    else:
+        modulus, lateral = material.E / (1 - material.nu**2), material.nu / (1 - material.nu)
+    strain_rate = rate / modulus
+    x_mid = 0.5 * length
+    y_mid = 0.5 * mesh.points[:, 1].max()
+
+    def velocity(points):
+        # u = eps(t) (x - x_mid), v_y = -lateral eps(t) (y - y_mid): zero acceleration everywhere.
+        return np.column_stack([strain_rate * (points[:, 0] - x_mid), -lateral * strain_rate * (points[:, 1] - y_mid)])
+
+    loads = (
+        InitialVelocity(velocity),
+        PrescribedVelocity("left", 0, Constant(-strain_rate * x_mid)),
+        PrescribedVelocity("right", 0, Constant(strain_rate * (length - x_mid))),
+    )
+    problem = Problem(mesh, (material,), analysis, loads,
+                      description=f"bar of {nx} cells of size d under sigma_xx = {rate:g} Pa/s * t")
+    # Accuracy: resolve the shorter of the incubation time and the time to reach sigma_c.
+    resolution = get(data, "time.resolution", int, low=10)
+    load_time = min(material.tau, material.sigma_c / rate)
+    # The ramp's fracture time is at most sigma_c/rate + tau/2 (criterion average lags the ramp by <= tau/2).
+    t_end = 1.5 * (material.sigma_c / rate + material.tau)
+    rule = ElementStressRule(directions=("x",), action="none")
+
+    def post(summary):
+        t_star = summary.get("first_event_time")
+        exact = ramp_fracture_time(rate, material.sigma_c, material.tau)
+        out = {"closed_form_fracture_time": exact, "rate": rate}
+        if t_star is not None:
+            out.update(fracture_time=t_star, dynamic_strength=rate * t_star,
+                       closed_form_dynamic_strength=rate * exact,
+                       relative_error=abs(t_star - exact) / exact)
+        return out
+
+    return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
+                 dt_max=load_time / resolution, stop_after_events=1, post=post,
+                 snapshot_fields=tuple(get(data, "output.fields", list)))
+
+
+@register_model("pulse-strip")
+def pulse_strip(case):
+    data = case.data
+    material = material_from(data)
+    amplitude = get(data, "load.amplitude", float, low=0.0, low_open=True)
+    duration = get(data, "load.duration", float, low=0.0, low_open=True)
+    c = material.c_d("plane_strain")
+    h = material.d
+    # Long enough that the reflection from the far (free) end returns to the loaded end only
+    # after the loaded cells have seen the whole pulse and a full window after it.
+    travel = duration + 2.0 * material.tau
+    nx = get(data, "mesh.nx", int, low=0)
+    if nx == 0:
+        nx = int(np.ceil(0.5 * c * travel / h)) + 10
+    mesh = _bar_mesh(data, material, nx)
+    # Outward normal of the left end is -x: a pull is the traction tx = -A.
+    pull = Trapezoid(-amplitude, rise=0.0, plateau=duration, decay=0.0)
+    loads = (Traction("left", tx=pull), Symmetry("top", 1), Symmetry("bottom", 1))
+    problem = Problem(mesh, (material,), "plane_strain", loads,
+                      description=f"strip of {nx} cells in uniaxial strain, pulse {amplitude:g} Pa for {duration:g} s")
+    t_end = min(travel, 0.95 * 2 * nx * h / c)
+    resolution = get(data, "time.resolution", int, low=10)
+    rule = ElementStressRule(directions=("x",), action="none")
+
+    def post(summary):
+        peak = summary["peak_criterion"]
+        exact = pulse_threshold(duration, material.sigma_c, material.tau)
+        threshold = amplitude * material.sigma_c / peak
+        return {"threshold_amplitude": threshold, "closed_form_threshold": exact,
+                "relative_error": abs(threshold - exact) / exact, "fractured": peak >= material.sigma_c}
+
+    return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
+                 dt_max=min(material.tau, duration) / resolution, safety=get(data, "time.safety", float, low=0.1, high=1.0),
+                 post=post, snapshot_fields=tuple(get(data, "output.fields", list)))
