@@ -1,0 +1,932 @@
+"""The built-in reference backend: explicit central differences with a lumped mass, in process.
+
+Degrees of freedom live on *sites*: mesh node ``n`` moves with site
+``problem.tie[n]``. Elements gather displacements from, and scatter forces to,
+sites through the node→site map, so releasing a tie only gives some nodes a
+new site; nothing is reassembled. Before any release the solution equals that
+of the ordinary conforming mesh to round-off.
+
+Time stepping (central differences, lumped mass M, step Δt)::
+
+    v_{n+½} = v_{n-½} + Δt a_n,        u_{n+1} = u_n + Δt v_{n+½},
+    a_{n+1} = M⁻¹ (f_ext(t_{n+1}) − f_int(u_{n+1}))
+
+One substep is a single pass over the cells (a numba kernel): a site's
+velocity and displacement are updated when the first cell that uses it is
+reached, and its new acceleration is computed after the last cell that uses
+it has added its internal force. The pass also yields the centroid stresses of
+the watched cells and the energies, so the fracture criterion can read stresses
+every substep at no extra cost.
+
+Energies (per unit thickness in plane runs, per radian in axisymmetric runs):
+
+* kinetic ``½ v_{n-½}ᵀ M v_{n+½}`` — the form the leapfrog scheme conserves; it
+  equals ``½ v_nᵀ M v_n − Δt²/8 a_nᵀ M a_n``, i.e. the full-step value + O(Δt²);
+* strain ``½ u_nᵀ f_int(u_n)``;
+* external: trapezoidal work ``½ (F_n + F_{n+1})·(u_{n+1} − u_n)`` of the loads
+  and of the reactions at prescribed degrees of freedom (``F = M a + f_int``,
+  which is f_ext on loaded free dofs and f_ext + reaction on prescribed dofs).
+
+With these definitions ``kinetic + strain − external`` is constant to round-off
+(exactly, for the discrete system). External work starts at ``−Δt²/8 a₀ᵀMa₀``
+(free dofs), the offset of the leapfrog kinetic energy at t = 0 when a load acts
+at t = 0, so that an undeformed body at rest has ``kinetic + strain = external``
+from the first step (with an initial velocity: ``½ v₀ᵀMv₀ + external``).
+
+Topology changes (releases, element kills, freed constraints) are booked in
+``released`` as the drop of kinetic + strain at the instant of the change. For
+an element kill this is ``½ u_{n-1}ᵀ k_e u_n`` per killed cell plus
+``½ Δm v_{n-½}²`` per (free, unloaded) site that loses mass: the strain energy
+of the cells and the kinetic energy of the mass removed, in the
+leapfrog-consistent form. A pure release (a site split) books zero: u, v and
+the momentum of every node are carried over.
+
+Element matrices are deduplicated: cells with the same shape (node coordinates
+relative to node 0, on a grid of ~1e-12 of the cell size), the same material
+and, in axisymmetric runs, the same radius share one stiffness matrix and one
+stress operator, so a structured mesh needs a handful of them.
+:meth:`NumpyBackend.bytes_per_cell` reports the memory per cell.
+
+A release (:meth:`~NumpyBackend.set_tie`) or a kill costs a few vectorised
+passes over the nodes and one force evaluation, O(n) with no reassembly; batch
+the changes of one substep into one call.
+
+Options
+-------
+``allow_unstable`` : bool, default False
+    Let :meth:`NumpyBackend.start` accept a step above the stability limit.
+
+Examples
+--------
+>>> import tempfile
+>>> from icrit.mesh import rectangle
+>>> from icrit.materials import get_material
+>>> from icrit.problem import Problem
+>>> from icrit.loads import InitialVelocity
+>>> from icrit.adapters.numpy_backend import NumpyBackend, SAFETY
+>>> problem = Problem(rectangle(1.0, 0.5, 8, 4), (get_material("pmma-ballistic"),), "plane_strain",
+...                   (InitialVelocity((1.0, 0.0)),))
+>>> backend = NumpyBackend(problem, tempfile.mkdtemp())
+>>> backend.start(SAFETY * backend.critical_dt())
+>>> backend.advance(10)
+>>> backend.element_stress().shape            # all cells, components xx and yy
+(32, 2)
+>>> e = backend.energies()
+>>> bool(abs(e.kinetic + e.strain - 0.5 * 1180.0 * 0.5) < 1e-9)   # ½ m v², m = ρ × area
+True
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numba
+import scipy.linalg
+
+from icrit import fem
+from icrit.backend import STRESS_COMPONENTS, Backend, Energies, register_backend
+from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
+from icrit.loads import (InitialVelocity, Pressure, PrescribedDisplacement, PrescribedVelocity, Symmetry,
+                         Traction)
+
+#: Safety factor callers apply to :meth:`NumpyBackend.critical_dt` when the user gives no step
+#: (dt = SAFETY × critical_dt), so that the step stays clear of the limit itself.
+SAFETY = 0.9
+
+#: Options this backend understands, with their defaults.
+OPTIONS = {"allow_unstable": False}
+
+# Degree-of-freedom codes of the stepping kernel; codes >= 0 name a prescribed-motion group.
+_FREE = -1         # free, no load on it
+_FIXED = -2        # held at its displacement: symmetry plane, axis r = 0, or a site without mass
+_LOADED = -3       # free, with a nodal load (its work is booked)
+
+# Prescribed-motion kinds.
+_VELOCITY = 0
+_DISPLACEMENT = 1
+
+# Most substeps one kernel call takes (bounds the size of the load schedule).
+_MAX_BLOCK = 65536
+
+# Cells sharing a shape (node coordinates relative to node 0, on a grid of 2**-_KEY_BITS
+# of the cell size) and a material share one element matrix.
+_KEY_BITS = 40
+
+
+# ======================================================================== kernels
+def _make_substeps(nen):
+    """The stepping kernel for cells of ``nen`` nodes (a compile-time constant: unrolled loops)."""
+
+    @numba.njit(cache=True, error_model="numpy", fastmath={"contract"})
+    def _substeps(n_steps, update, dt, order, cell_sites, ke_id, table, first, last,
+                  watch_slot, watch_comp, stress_out,
+                  u, v, a, f, mass, inv_mass, code, fext,
+                  load_dof, load_term, load_coef, term_value, group_kind, v_target, u_target, acc):
+        """Advance ``n_steps`` substeps (``update``) or only evaluate forces at the current state.
+
+        Returns the index (0-based, within this call) of the first substep whose energy is
+        not finite, or -1.
+        """
+        nd = 2 * nen
+        n_watch_comp = watch_comp.shape[0]
+        u_loc = np.empty(nd)
+        f_loc = np.empty(nd)
+        strain_lanes = np.empty(nd)
+        for step in range(n_steps):
+            # Nodal loads at the time of the new state.
+            for i in range(load_dof.shape[0]):
+                fext[load_dof[i]] = 0.0
+            for i in range(load_dof.shape[0]):
+                fext[load_dof[i]] += load_coef[i] * term_value[step, load_term[i]]
+            kinetic = 0.0
+            work = 0.0
+            strain_lanes[:] = 0.0
+            for idx in range(order.shape[0]):
+                e = order[idx]
+                k = ke_id[e]
+                mask = first[e]
+                if mask != 0:
+                    # First use of these sites in this pass: move them to the new state.
+                    for node in range(nen):
+                        if (mask >> node) & 1:
+                            s = cell_sites[e, node]
+                            for c in range(2):
+                                d = 2 * s + c
+                                if update:
+                                    cd = code[d]
+                                    if cd == _FREE:
+                                        vn = v[d] + dt * a[d]
+                                        v[d] = vn
+                                        u[d] += dt * vn
+                                    elif cd == _LOADED:
+                                        vn = v[d] + dt * a[d]
+                                        work += (mass[s] * a[d] + f[d]) * (dt * vn)
+                                        v[d] = vn
+                                        u[d] += dt * vn
+                                    elif cd >= 0:
+                                        vn = v_target[step, cd]
+                                        work += (mass[s] * a[d] + f[d]) * (dt * vn)
+                                        v[d] = vn
+                                        if group_kind[cd] == _DISPLACEMENT:
+                                            u[d] = u_target[step, cd]
+                                        else:
+                                            u[d] += dt * vn
+                                f[d] = 0.0
+                for node in range(nen):
+                    s = cell_sites[e, node]
+                    u_loc[2 * node] = u[2 * s]
+                    u_loc[2 * node + 1] = u[2 * s + 1]
+                # f_e = K_e u_e as a sum of columns (vectorises over the rows).
+                for i in range(nd):
+                    f_loc[i] = 0.0
+                for j in range(nd):
+                    uj = u_loc[j]
+                    for i in range(nd):
+                        f_loc[i] += table[k, j, i] * uj
+                # Per-lane partial sums keep the energy sum off the critical path.
+                for i in range(nd):
+                    strain_lanes[i] += u_loc[i] * f_loc[i]
+                for node in range(nen):
+                    s = cell_sites[e, node]
+                    f[2 * s] += f_loc[2 * node]
+                    f[2 * s + 1] += f_loc[2 * node + 1]
+                slot = watch_slot[e]
+                if slot >= 0:
+                    for ci in range(n_watch_comp):
+                        column = nd + watch_comp[ci]
+                        value = 0.0
+                        for j in range(nd):
+                            value += table[k, j, column] * u_loc[j]
+                        stress_out[slot, ci] = value
+                mask = last[e]
+                if mask != 0:
+                    # Last use of these sites: their internal force is complete.
+                    for node in range(nen):
+                        if (mask >> node) & 1:
+                            s = cell_sites[e, node]
+                            for c in range(2):
+                                d = 2 * s + c
+                                cd = code[d]
+                                vh = v[d]
+                                if cd == _FREE:
+                                    ad = -f[d] * inv_mass[s]
+                                elif cd == _LOADED:
+                                    ad = (fext[d] - f[d]) * inv_mass[s]
+                                elif cd == _FIXED:
+                                    ad = 0.0
+                                else:
+                                    ad = (v_target[step + 1, cd] - vh) / dt
+                                a[d] = ad
+                                kinetic += mass[s] * vh * (vh + dt * ad)
+                                if update and (cd == _LOADED or cd >= 0):
+                                    work += (mass[s] * ad + f[d]) * (dt * vh)
+            strain = 0.0
+            for i in range(nd):
+                strain += strain_lanes[i]
+            acc[0] = 0.5 * kinetic
+            acc[1] = 0.5 * strain
+            acc[2] += 0.5 * work
+            if not (np.isfinite(kinetic) and np.isfinite(strain)):
+                return step
+        return -1
+
+    return _substeps
+
+
+#: Stepping kernels by nodes per cell (compiled on first use, cached on disk).
+_SUBSTEPS = {4: _make_substeps(4), 3: _make_substeps(3)}
+
+
+@numba.njit(cache=True)
+def _stiffness_matvec(x, y, order, cell_sites, ke_id, table):
+    """y = K x over the cells in ``order`` (site dofs, for the eigenvalue solver)."""
+    nd = table.shape[1]
+    nen = nd // 2
+    x_loc = np.empty(nd)
+    y[:] = 0.0
+    for idx in range(order.shape[0]):
+        e = order[idx]
+        k = ke_id[e]
+        for node in range(nen):
+            s = cell_sites[e, node]
+            x_loc[2 * node] = x[2 * s]
+            x_loc[2 * node + 1] = x[2 * s + 1]
+        for i in range(nd):
+            acc = 0.0
+            for j in range(nd):
+                acc += table[k, j, i] * x_loc[j]
+            s = cell_sites[e, i // 2]
+            y[2 * s + i % 2] += acc
+
+
+@numba.njit(cache=True)
+def _touch_masks(order, cell_sites, n_sites, first, last):
+    """Bit ``node`` of first[e] / last[e]: cell e is the first / last in ``order`` to use that site."""
+    nen = cell_sites.shape[1]
+    seen = np.zeros(n_sites, dtype=np.uint8)
+    first[:] = 0
+    last[:] = 0
+    for idx in range(order.shape[0]):
+        e = order[idx]
+        for node in range(nen):
+            s = cell_sites[e, node]
+            if seen[s] == 0:
+                seen[s] = 1
+                first[e] |= np.uint8(1 << node)
+    seen[:] = 0
+    for idx in range(order.shape[0] - 1, -1, -1):
+        e = order[idx]
+        for node in range(nen - 1, -1, -1):
+            s = cell_sites[e, node]
+            if seen[s] == 0:
+                seen[s] = 1
+                last[e] |= np.uint8(1 << node)
+
+
+# ======================================================================== helpers
+def _renumber(tie: np.ndarray, n_nodes: int) -> np.ndarray:
+    """Consecutive site numbers 0..n_sites-1 from representative indices, in representative order."""
+    tie = np.asarray(tie, dtype=np.int64)
+    if tie.shape != (n_nodes,):
+        raise InputError("tie", tie.shape, f"one site index per node, shape ({n_nodes},)")
+    if n_nodes and (tie.min() < 0 or tie.max() >= n_nodes):
+        raise InputError("tie", "index out of range", f"site indices in [0, {n_nodes})")
+    used = np.zeros(n_nodes, dtype=bool)
+    used[tie] = True
+    number = np.cumsum(used) - 1
+    return number[tie]
+
+
+def _shape_keys(xy: np.ndarray, material: np.ndarray, absolute_x: bool) -> np.ndarray:
+    """Integer keys (n_cells, m): equal keys mean the same element matrices."""
+    rel = xy - xy[:, :1, :]
+    size = np.abs(rel).reshape(len(xy), -1).max(axis=1)
+    exponent = np.floor(np.log2(size)).astype(np.int64)
+    quantum = np.ldexp(1.0, exponent - _KEY_BITS)
+    columns = [material.astype(np.int64)[:, None], exponent[:, None],
+               np.rint(rel.reshape(len(xy), -1) / quantum[:, None]).astype(np.int64)]
+    if absolute_x:
+        # Axisymmetric matrices depend on the radius itself, not only on the shape.
+        r0 = xy[:, 0, 0]
+        r_exponent = np.floor(np.log2(np.maximum(r0, size))).astype(np.int64)
+        columns += [r_exponent[:, None], np.rint(r0 / np.ldexp(1.0, r_exponent - _KEY_BITS)).astype(np.int64)[:, None]]
+    return np.concatenate(columns, axis=1)
+
+
+def _largest_eigenvalue(matvec, start: np.ndarray, tol: float = 1e-10, max_iter: int = 1000) -> float:
+    """Largest eigenvalue of a symmetric positive semi-definite operator (Lanczos, no restarts).
+
+    The three-term recurrence without reorthogonalisation: its largest Ritz value
+    converges to λ_max from below (lost orthogonality only repeats converged values).
+    Stops once the residual bound r = β_j |s_j| of that Ritz value is below ``tol`` × θ
+    and returns θ + r, an estimate that errs on the large side (a smaller time step).
+    """
+    q = start / np.linalg.norm(start)
+    q_prev = np.zeros_like(q)
+    alphas, betas = [], []
+    beta = 0.0
+    theta = 0.0
+    for j in range(1, max_iter + 1):
+        w = matvec(q)
+        w -= beta * q_prev
+        alpha = float(q @ w)
+        w -= alpha * q
+        beta = float(np.linalg.norm(w))
+        alphas.append(alpha)
+        betas.append(beta)
+        if j % 10 == 0 or beta == 0.0 or j == max_iter:
+            values, vectors = scipy.linalg.eigh_tridiagonal(np.array(alphas), np.array(betas[:-1]))
+            theta = float(values[-1])
+            bound = beta * abs(float(vectors[-1, -1]))
+            if bound <= tol * abs(theta) or beta == 0.0:
+                return theta + bound
+        q_prev, q = q, w / beta
+    return theta + bound
+
+
+def _unique_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First row index of each distinct row of an int64 array, and the row → distinct map.
+
+    Sorting one 64-bit hash per row is much faster than sorting whole rows; every row is
+    then checked against its representative, and a hash collision falls back to a row sort.
+    """
+    multipliers = np.random.default_rng(12345).integers(1, 2**62, size=keys.shape[1], dtype=np.int64) | 1
+    with np.errstate(over="ignore"):
+        hashes = (keys * multipliers).sum(axis=1)
+    _, representative, inverse = np.unique(hashes, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    if not np.array_equal(keys[representative][inverse], keys):
+        _, representative, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        inverse = inverse.reshape(-1)
+    return representative, inverse
+
+
+# ======================================================================== backend
+@register_backend("numpy", "built-in reference: explicit central differences, lumped mass, numba kernels")
+class NumpyBackend(Backend):
+    """Built-in reference backend: 2D linear elastodynamics, explicit central differences, lumped mass.
+
+    Parameters
+    ----------
+    problem : icrit.problem.Problem
+        Mesh, materials, analysis, loads and ties.
+    workdir : pathlib.Path
+        Not written to (everything stays in memory).
+    options : dict, optional
+        See :data:`OPTIONS`.
+    """
+
+    def __init__(self, problem, workdir, options=None):
+        super().__init__(problem, workdir, options)
+        for key in self.options:
+            if key not in OPTIONS:
+                raise UnknownNameError("numpy backend option", key, OPTIONS)
+        self._allow_unstable = bool(self.options.get("allow_unstable", OPTIONS["allow_unstable"]))
+        mesh = problem.mesh
+        self._mesh = mesh
+        self._analysis = problem.analysis
+        self._n_stress = fem.n_stress_components(problem.analysis)
+        self._nd = 2 * mesh.nodes_per_cell
+        self._build_element_tables()
+        self._build_loads()
+        self._alive = np.ones(mesh.n_cells, dtype=bool)
+        self._dt = None
+        self.step_index = 0
+        self._released = 0.0
+        self._acc = np.zeros(3)                  # kinetic, strain, external
+        self._version = 0
+        self._dt_cache = {}
+        self._site_of_node = _renumber(problem.tie, mesh.n_nodes)
+        n_dof = 2 * (int(self._site_of_node.max()) + 1 if mesh.n_nodes else 0)
+        self._u = np.zeros(n_dof)
+        self._v = np.zeros(n_dof)
+        self._a = np.zeros(n_dof)
+        self._f = np.zeros(n_dof)
+        self._first = np.zeros(mesh.n_cells, dtype=np.uint8)
+        self._last = np.zeros(mesh.n_cells, dtype=np.uint8)
+        self._rebuild()
+        self.watch(None, ("xx", "yy"))
+
+    # ================================================================ set-up
+    def _build_element_tables(self):
+        """Deduplicated element matrices: stiffness, centroid stress operator, lumped mass."""
+        problem, mesh = self.problem, self._mesh
+        xy = mesh.points[mesh.cells]
+        keys = _shape_keys(xy, problem.material_of_cell, self._analysis == "axisymmetric")
+        representative, inverse = _unique_rows(keys)
+        self._ke_id = np.ascontiguousarray(inverse, dtype=np.int32)
+        n_kinds = len(representative)
+        nen = mesh.nodes_per_cell
+        nd = 2 * nen
+        D_of_material = [fem.elasticity_matrix(m.E, m.nu, self._analysis) for m in problem.materials]
+        rho_of_material = np.array([m.rho for m in problem.materials])
+        # One table per kind: table[k, j, :nd] is column j of K_e (= row j: K_e is made exactly
+        # symmetric, which the exact discrete energy balance relies on) and table[k, j, nd + c]
+        # is S_e[c, j], S_e the centroid stress operator.
+        self._table = np.empty((n_kinds, nd, nd + self._n_stress))
+        self._cell_mass = np.empty((n_kinds, nen))
+        chunk = 16384
+        for lo in range(0, n_kinds, chunk):
+            rep = representative[lo:lo + chunk]
+            mat = problem.material_of_cell[rep]
+            D = np.stack([D_of_material[i] for i in mat]) if len(problem.materials) > 1 else D_of_material[0]
+            ke = fem.element_stiffness(xy[rep], D, mesh.cell_type, self._analysis, problem.thickness)
+            self._table[lo:lo + chunk, :, :nd] = 0.5 * (ke + ke.transpose(0, 2, 1))
+            self._table[lo:lo + chunk, :, nd:] = fem.centroid_stress_operator(
+                xy[rep], D, mesh.cell_type, self._analysis).transpose(0, 2, 1)
+            self._cell_mass[lo:lo + chunk] = fem.lumped_mass(xy[rep], rho_of_material[mat], mesh.cell_type,
+                                                             self._analysis, problem.thickness)
+        self._element_eig = None                 # ω_e² per kind, computed on demand
+
+    @property
+    def _stiffness_table(self) -> np.ndarray:
+        """Element stiffness matrices per kind, (n_kinds, nd, nd) (a view of the table)."""
+        return self._table[:, :, :self._nd]
+
+    def _build_loads(self):
+        """Node-level load patterns, constraints and prescribed-motion groups from problem.loads."""
+        mesh, analysis = self._mesh, self._analysis
+        n = mesh.n_nodes
+        thickness = self.problem.thickness
+        self._terms = []                          # time functions of the nodal load terms
+        entries = []                              # (node, comp, term, coef) arrays
+        self._groups = []                         # (kind, history) of prescribed-motion groups
+        self._node_group = np.full((n, 2), -1, dtype=np.int32)
+        self._node_symmetry = np.zeros((n, 2), dtype=bool)
+        self._node_axis = np.zeros((n, 2), dtype=bool)
+        self._initial_velocity = []
+
+        def add_edge_load(group, vectors):
+            edges = mesh.edges_of(group)
+            xa, xb = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
+            weight = fem.edge_load_weights(xa, xb, analysis, thickness)
+            normal = fem.edge_outward_normals(xa, xb)
+            for history, direction in vectors:
+                term = len(self._terms)
+                self._terms.append(history)
+                per_edge = direction(normal)      # (k, 2) traction per unit load value
+                for end in range(2):
+                    for comp in range(2):
+                        entries.append((edges[:, end], np.full(len(edges), comp), np.full(len(edges), term),
+                                        weight[:, end] * per_edge[:, comp]))
+
+        for load in self.problem.loads:
+            if isinstance(load, Pressure):
+                add_edge_load(load.group, [(load.history, lambda nrm: -nrm)])
+            elif isinstance(load, Traction):
+                vectors = []
+                if load.tx is not None:
+                    vectors.append((load.tx, lambda nrm: np.column_stack([np.ones(len(nrm)), np.zeros(len(nrm))])))
+                if load.ty is not None:
+                    vectors.append((load.ty, lambda nrm: np.column_stack([np.zeros(len(nrm)), np.ones(len(nrm))])))
+                add_edge_load(load.group, vectors)
+            elif isinstance(load, (PrescribedVelocity, PrescribedDisplacement)):
+                self._check_component(load.component, "load.component")
+                kind = _VELOCITY if isinstance(load, PrescribedVelocity) else _DISPLACEMENT
+                self._node_group[mesh.nodes_of(load.group), load.component] = len(self._groups)
+                self._groups.append((kind, load.history))
+            elif isinstance(load, Symmetry):
+                self._check_component(load.component, "load.component")
+                self._node_symmetry[mesh.nodes_of(load.group), load.component] = True
+            elif isinstance(load, InitialVelocity):
+                self._initial_velocity.append(load)
+            else:
+                raise InputError("problem.loads", type(load).__name__,
+                                 "Pressure, Traction, PrescribedVelocity, PrescribedDisplacement, "
+                                 "Symmetry or InitialVelocity")
+        if analysis == "axisymmetric" and n:
+            scale = max(1.0, float(np.abs(mesh.points).max()))
+            self._node_axis[:, 0] = mesh.points[:, 0] <= 1e-12 * scale
+        if entries:
+            node = np.concatenate([e[0] for e in entries])
+            comp = np.concatenate([e[1] for e in entries])
+            term = np.concatenate([e[2] for e in entries])
+            coef = np.concatenate([e[3] for e in entries])
+            # One entry per (term, node, component): sum the contributions of adjacent edges.
+            key = (term * n + node) * 2 + comp
+            unique, inverse = np.unique(key, return_inverse=True)
+            self._load_coef = np.bincount(inverse, weights=coef, minlength=len(unique))
+            self._load_term = (unique // (2 * n)).astype(np.int32)
+            self._load_node = (unique // 2) % n
+            self._load_comp = unique % 2
+        else:
+            self._load_coef = np.zeros(0)
+            self._load_term = np.zeros(0, dtype=np.int32)
+            self._load_node = np.zeros(0, dtype=np.int64)
+            self._load_comp = np.zeros(0, dtype=np.int64)
+        self._group_kind = np.array([g[0] for g in self._groups], dtype=np.int32)
+
+    @staticmethod
+    def _check_component(component, name):
+        if component not in (0, 1):
+            raise InputError(name, component, "0 (x or r) or 1 (y or z)")
+
+    def _rebuild(self, alive_changed: bool = True):
+        """Everything derived from the node→site map, the alive cells and the constraints."""
+        mesh = self._mesh
+        site = self._site_of_node
+        n_sites = len(self._u) // 2
+        self._cell_sites = np.ascontiguousarray(site[mesh.cells], dtype=np.int32)
+        if alive_changed:
+            cell_mass = self._cell_mass[self._ke_id] * self._alive[:, None]
+            self._node_mass = np.bincount(mesh.cells.ravel(), weights=cell_mass.ravel(), minlength=mesh.n_nodes)
+            self._order = np.ascontiguousarray(np.flatnonzero(self._alive), dtype=np.int32)
+        self._mass = np.bincount(site, weights=self._node_mass, minlength=n_sites)
+        self._inv_mass = np.divide(1.0, self._mass, out=np.zeros(n_sites), where=self._mass > 0)
+        _touch_masks(self._order, self._cell_sites, n_sites, self._first, self._last)
+        self._load_dof = 2 * site[self._load_node] + self._load_comp
+        self._rebuild_codes()
+        self._version += 1
+        self._dt_cache = {}
+
+    def _rebuild_codes(self):
+        site = self._site_of_node
+        n_dof = len(self._u)
+        code = np.full(n_dof, _FREE, dtype=np.int32)
+        code[self._load_dof] = _LOADED
+        fixed = self._node_symmetry | self._node_axis
+        for comp in range(2):
+            nodes = np.flatnonzero(fixed[:, comp])
+            code[2 * site[nodes] + comp] = _FIXED
+            nodes = np.flatnonzero(self._node_group[:, comp] >= 0)
+            code[2 * site[nodes] + comp] = self._node_group[nodes, comp]
+        frozen = np.flatnonzero(self._mass <= 0)
+        code[2 * frozen] = _FIXED
+        code[2 * frozen + 1] = _FIXED
+        self._code = code
+        # Held dofs neither move nor accelerate.
+        held = code == _FIXED
+        self._v[held] = 0.0
+        self._a[held] = 0.0
+        self._fext = np.zeros(n_dof)
+
+    # ================================================================ stability
+    def _element_eigenvalues(self) -> np.ndarray:
+        if self._element_eig is None:
+            self._element_eig = np.concatenate([
+                fem.element_max_eigenvalue(self._stiffness_table[lo:lo + 16384], self._cell_mass[lo:lo + 16384])
+                for lo in range(0, len(self._table), 16384)]) if len(self._table) else np.zeros(0)
+        return self._element_eig
+
+    def critical_dt(self, released: bool = False) -> float:
+        """Stability limit 2/ω_max of the explicit scheme, in s (no safety factor).
+
+        ``released=False``: ω_max² is the largest eigenvalue of M⁻¹K of the current tied
+        system without its held dofs (Lanczos on M^{-½} K M^{-½}, matrix-free, relative
+        accuracy 1e-10, rounded towards the safe side).
+        ``released=True``: the element bound max_e ω_e, which holds whatever ties are
+        released later (never larger than the tied limit).
+        """
+        key = (bool(released), self._version)
+        if key not in self._dt_cache:
+            self._dt_cache[key] = self._element_dt() if released else self._global_dt()
+        return self._dt_cache[key]
+
+    def _element_dt(self) -> float:
+        kinds = np.unique(self._ke_id[self._order])
+        if kinds.size == 0:
+            return math.inf
+        return 2.0 / math.sqrt(float(self._element_eigenvalues()[kinds].max()))
+
+    def _global_dt(self) -> float:
+        # Held dofs (fixed, prescribed, without mass) are left out: scale 0 puts them in the null space.
+        free = (self._code == _FREE) | (self._code == _LOADED)
+        if not free.any():
+            return math.inf
+        scale = np.where(free, np.sqrt(np.repeat(self._inv_mass, 2)), 0.0)
+        y = np.zeros(len(self._u))
+
+        def matvec(x):
+            _stiffness_matvec(scale * x, y, self._order, self._cell_sites, self._ke_id, self._table)
+            return scale * y
+
+        n_free = int(free.sum())
+        if n_free <= 64:
+            index = np.flatnonzero(free)
+            columns = []
+            for i in index:
+                e = np.zeros(len(self._u))
+                e[i] = 1.0
+                columns.append(matvec(e)[index])
+            A = np.column_stack(columns)
+            lam = float(np.linalg.eigvalsh(0.5 * (A + A.T))[-1])
+        else:
+            start = np.random.default_rng(0).standard_normal(len(self._u)) * free
+            lam = _largest_eigenvalue(matvec, start)
+        return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
+
+    # ================================================================ stepping
+    def start(self, dt: float) -> None:
+        """Apply the initial conditions; refuse ``dt`` above :meth:`critical_dt` unless ``allow_unstable``."""
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise InputError("time.dt", dt, "a substep > 0 s")
+        # The element bound never exceeds the tied limit: below it the (costlier) tied limit is not needed.
+        limit = self.critical_dt(released=True)
+        if dt > limit:
+            limit = self.critical_dt()
+        if dt > limit and not self._allow_unstable:
+            raise InputError("time.dt", dt, f"0 < dt <= {limit:.6g} s, the stability limit 2/omega_max of "
+                             "this mesh (backend option allow_unstable=True overrides)")
+        self._dt = dt
+        self.step_index = 0
+        self._released = 0.0
+        self._acc[:] = 0.0
+        self._u[:] = 0.0
+        self._a[:] = 0.0
+        self._f[:] = 0.0
+        # Initial velocity: the mass-weighted mean over the nodes of a site.
+        node_velocity = np.zeros((self._mesh.n_nodes, 2))
+        for load in self._initial_velocity:
+            nodes = np.arange(self._mesh.n_nodes) if load.group is None else self._mesh.nodes_of(load.group)
+            node_velocity[nodes] = load.evaluate(self._mesh.points)[nodes]
+        n_sites = len(self._u) // 2
+        velocity = np.zeros((n_sites, 2))
+        has_mass = self._mass > 0
+        for comp in range(2):
+            momentum = np.bincount(self._site_of_node, weights=self._node_mass * node_velocity[:, comp],
+                                   minlength=n_sites)
+            velocity[has_mass, comp] = momentum[has_mass] / self._mass[has_mass]
+        self._v[:] = velocity.ravel()
+        # Prescribed dofs start on their histories: u at t = 0 and the half-step velocity v_{-½}.
+        if self._groups:
+            u0 = self._group_displacements(np.array([0]))[0]
+            v_half = self._group_velocities(np.array([-1]))[0]
+            prescribed = np.flatnonzero(self._code >= 0)
+            groups = self._code[prescribed]
+            self._v[prescribed] = v_half[groups]
+            is_disp = self._group_kind[groups] == _DISPLACEMENT
+            self._u[prescribed[is_disp]] = u0[groups[is_disp]]
+        self._v[self._code == _FIXED] = 0.0
+        # v_{-½} = v_0 − ½Δt a_0 on free dofs; the second evaluation gives the kinetic energy with it.
+        self._evaluate()
+        free = self._code == _FREE
+        free |= self._code == _LOADED
+        self._v[free] -= 0.5 * dt * self._a[free]
+        self._evaluate()
+        # On free dofs the leapfrog kinetic energy at t = 0 is the full-step one minus
+        # Δt²/8 a₀ᵀMa₀ (a₀ ≠ 0 under a load acting at t = 0 or an initial strain). External work
+        # starts at that offset, so that kinetic + strain − external is the initial energy.
+        dof_mass = np.repeat(self._mass, 2)[free]
+        self._acc[2] = -dt * dt / 8.0 * (dof_mass @ self._a[free] ** 2)
+
+    def _times(self, steps: np.ndarray) -> np.ndarray:
+        return steps.astype(float) * self._dt
+
+    def _term_values(self, steps: np.ndarray) -> np.ndarray:
+        """Load-term values at the given step indices, shape (len(steps), n_terms)."""
+        t = self._times(steps)
+        out = np.empty((len(steps), len(self._terms)))
+        for i, history in enumerate(self._terms):
+            out[:, i] = np.broadcast_to(np.asarray(history(t), dtype=float), t.shape)
+        return out
+
+    def _group_velocities(self, half_steps: np.ndarray) -> np.ndarray:
+        """Target velocity of each group over [t_h, t_{h+1}], shape (len(half_steps), n_groups)."""
+        out = np.empty((len(half_steps), len(self._groups)))
+        t0 = self._times(half_steps)
+        for i, (kind, history) in enumerate(self._groups):
+            if kind == _VELOCITY:
+                out[:, i] = np.broadcast_to(np.asarray(history(t0 + 0.5 * self._dt), dtype=float), t0.shape)
+            else:
+                g0 = np.broadcast_to(np.asarray(history(t0), dtype=float), t0.shape)
+                g1 = np.broadcast_to(np.asarray(history(t0 + self._dt), dtype=float), t0.shape)
+                out[:, i] = (g1 - g0) / self._dt
+        return out
+
+    def _group_displacements(self, steps: np.ndarray) -> np.ndarray:
+        """Target displacement of each displacement group at the given steps (NaN for velocity groups)."""
+        out = np.full((len(steps), len(self._groups)), np.nan)
+        t = self._times(steps)
+        for i, (kind, history) in enumerate(self._groups):
+            if kind == _DISPLACEMENT:
+                out[:, i] = np.broadcast_to(np.asarray(history(t), dtype=float), t.shape)
+        return out
+
+    def _kernel(self, n_steps, update, term_value, v_target, u_target):
+        kernel = _SUBSTEPS[self._mesh.nodes_per_cell]
+        return kernel(n_steps, update, self._dt, self._order, self._cell_sites, self._ke_id, self._table,
+                      self._first, self._last, self._watch_slot, self._watch_comp, self._stress_out,
+                      self._u, self._v, self._a, self._f, self._mass, self._inv_mass, self._code, self._fext,
+                      self._load_dof, self._load_term, self._load_coef, term_value, self._group_kind,
+                      v_target, u_target, self._acc)
+
+    def _evaluate(self):
+        """Forces, accelerations, stresses and energies at the current state (no step)."""
+        m = self.step_index
+        v_target = self._group_velocities(np.array([m, m]))
+        self._kernel(1, False, self._term_values(np.array([m])), v_target, np.zeros((1, len(self._groups))))
+
+    def _require_started(self):
+        if self._dt is None:
+            raise SolverError("numpy backend: call start(dt) before stepping")
+
+    @property
+    def time(self) -> float:
+        """Current time in s: ``step_index × dt``."""
+        return 0.0 if self._dt is None else self.step_index * self._dt
+
+    def advance(self, n_substeps: int = 1) -> None:
+        """Advance ``n_substeps`` substeps.
+
+        Raises
+        ------
+        StabilityError
+            If the kinetic or strain energy stops being finite (checked every substep); the
+            message names the substep. The state is then unusable: restore a checkpoint.
+        """
+        self._require_started()
+        n_substeps = int(n_substeps)
+        if n_substeps < 0:
+            raise InputError("n_substeps", n_substeps, "an integer >= 0")
+        while n_substeps > 0:
+            n = min(n_substeps, _MAX_BLOCK)
+            m = self.step_index
+            steps = np.arange(m + 1, m + n + 1)
+            failed = self._kernel(n, True, self._term_values(steps),
+                                  self._group_velocities(np.arange(m, m + n + 1)),
+                                  self._group_displacements(steps))
+            if failed >= 0:
+                self.step_index = m + failed + 1
+                raise StabilityError(
+                    f"numpy backend: the energy became non-finite at substep {self.step_index} "
+                    f"(t = {self.time:.6g} s, dt = {self._dt:.6g} s, stability limit "
+                    f"{self.critical_dt():.6g} s); restore a checkpoint or use a smaller time.dt")
+            self.step_index = m + n
+            n_substeps -= n
+
+    # ================================================================ output
+    def watch(self, cells, components=("xx", "yy")) -> None:
+        """Restrict :meth:`element_stress` to ``cells`` (``None``: all) and ``components``."""
+        n_cells = self._mesh.n_cells
+        allowed = STRESS_COMPONENTS[:self._n_stress]
+        components = tuple(components)
+        for comp in components:
+            if comp not in allowed:
+                raise UnknownNameError(f"stress component ({self._analysis})", comp, allowed)
+        cells_arr = np.arange(n_cells) if cells is None else np.asarray(cells, dtype=np.int64).ravel()
+        if cells_arr.size and (cells_arr.min() < 0 or cells_arr.max() >= n_cells):
+            raise InputError("watch.cells", "index out of range", f"cell indices in [0, {n_cells})")
+        slot = np.full(n_cells, -1, dtype=np.int32)
+        slot[cells_arr] = np.arange(len(cells_arr), dtype=np.int32)
+        if np.count_nonzero(slot >= 0) != len(cells_arr):
+            raise InputError("watch.cells", "repeated cell", "distinct cell indices")
+        super().watch(cells, components)
+        self._watch_slot = slot
+        self._watch_cells_arr = cells_arr
+        self._watch_comp = np.array([allowed.index(c) for c in components], dtype=np.int32)
+        self._stress_out = np.zeros((len(cells_arr), len(components)))
+        if self._dt is not None:                 # before start() the state is zero
+            self._stress_out[:] = self._stress_of(cells_arr, self._watch_comp)
+        self._stress_view = self._stress_out.view()
+        self._stress_view.flags.writeable = False
+
+    def _stress_of(self, cells: np.ndarray, components: np.ndarray) -> np.ndarray:
+        """Centroid stresses of ``cells`` (killed cells: 0), shape (len(cells), len(components))."""
+        out = np.zeros((len(cells), len(components)))
+        u = self._u.reshape(-1, 2)
+        for lo in range(0, len(cells), 65536):
+            part = cells[lo:lo + 65536]
+            u_loc = u[self._cell_sites[part]].reshape(len(part), -1)
+            table = self._table[self._ke_id[part]][:, :, self._nd + components]
+            out[lo:lo + 65536] = np.einsum("ejc,ej->ec", table, u_loc) * self._alive[part, None]
+        return out
+
+    def element_stress(self) -> np.ndarray:
+        """Centroid stress of the watched cells, (n_watched, n_components), a read-only view
+        that the next substep overwrites (copy it to keep it)."""
+        return self._stress_view
+
+    def energies(self) -> Energies:
+        """Kinetic (leapfrog form), strain, external work, released energy; see the module notes."""
+        return Energies(kinetic=float(self._acc[0]), strain=float(self._acc[1]), external=float(self._acc[2]),
+                        released=float(self._released), dissipated=0.0)
+
+    def nodal_field(self, name: str) -> np.ndarray:
+        """``"displacement"``, ``"velocity"`` (full step, mean of the half steps) or ``"acceleration"``."""
+        if name == "displacement":
+            values = self._u
+        elif name == "velocity":
+            values = self._v + 0.5 * (self._dt or 0.0) * self._a
+        elif name == "acceleration":
+            values = self._a
+        else:
+            raise UnknownNameError("nodal field", name, ("displacement", "velocity", "acceleration"))
+        return values.reshape(-1, 2)[self._site_of_node]
+
+    def cell_field(self, name: str) -> np.ndarray:
+        """``"stress"``: centroid stress of every cell (n_cells, 3 or 4); killed cells 0."""
+        if name != "stress":
+            raise UnknownNameError("cell field", name, ("stress",))
+        return self._stress_of(np.arange(self._mesh.n_cells), np.arange(self._n_stress))
+
+    def bytes_per_cell(self) -> dict:
+        """Memory per cell: ``hot`` (arrays a substep reads or writes), ``tables`` (element matrices),
+        ``total`` (every array this backend holds, mesh excluded)."""
+        n = max(self._mesh.n_cells, 1)
+        hot = [self._order, self._cell_sites, self._ke_id, self._first, self._last, self._watch_slot,
+               self._stress_out, self._u, self._v, self._a, self._f, self._mass, self._inv_mass, self._code,
+               self._fext, self._table]
+        tables = [self._table, self._cell_mass]
+        total = {id(x): x.nbytes for x in vars(self).values() if isinstance(x, np.ndarray)}
+        return {"hot": sum(x.nbytes for x in hot) / n, "tables": sum(x.nbytes for x in tables) / n,
+                "total": sum(total.values()) / n}
+
+    # ================================================================ topology changes
+    def _energy(self) -> float:
+        return float(self._acc[0] + self._acc[1])
+
+    def _after_change(self, energy_before: float) -> None:
+        if self._dt is not None:
+            self._evaluate()
+            self._released += energy_before - self._energy()
+
+    def set_tie(self, tie: np.ndarray) -> None:
+        """Node ``n`` moves with site ``tie[n]``; a node that changes site takes its old site's u and v."""
+        new_site = _renumber(tie, self._mesh.n_nodes)
+        old_site = self._site_of_node
+        if np.array_equal(new_site, old_site):
+            return
+        energy_before = self._energy()
+        n_new = int(new_site.max()) + 1
+        origin = np.empty(n_new, dtype=np.int64)
+        origin[new_site] = old_site
+        u_old, v_old = self._u.reshape(-1, 2), self._v.reshape(-1, 2)
+        if np.array_equal(origin[new_site], old_site):
+            # Every new site comes from one old site (splits): copy, exactly.
+            u_new, v_new = u_old[origin], v_old[origin]
+        else:
+            # Some sites merge nodes of different old sites: mass-weighted means (momentum conserved).
+            weight = np.where(self._node_mass > 0, self._node_mass, 1e-300)
+            total = np.bincount(new_site, weights=weight, minlength=n_new)
+            u_new = np.empty((n_new, 2))
+            v_new = np.empty((n_new, 2))
+            for comp in range(2):
+                u_new[:, comp] = np.bincount(new_site, weights=weight * u_old[old_site, comp], minlength=n_new) / total
+                v_new[:, comp] = np.bincount(new_site, weights=weight * v_old[old_site, comp], minlength=n_new) / total
+        self._site_of_node = new_site
+        self._u = np.ascontiguousarray(u_new).ravel()
+        self._v = np.ascontiguousarray(v_new).ravel()
+        self._a = np.zeros_like(self._u)
+        self._f = np.zeros_like(self._u)
+        self._rebuild(alive_changed=False)
+        self._after_change(energy_before)
+
+    def release_constraint(self, nodes: np.ndarray, component: int) -> None:
+        """Free the symmetry-plane constraint on ``component`` of ``nodes`` (e.g. a crack on a symmetry line)."""
+        self._check_component(component, "component")
+        nodes = np.asarray(nodes, dtype=np.int64).ravel()
+        if nodes.size and (nodes.min() < 0 or nodes.max() >= self._mesh.n_nodes):
+            raise InputError("nodes", "index out of range", f"node indices in [0, {self._mesh.n_nodes})")
+        energy_before = self._energy()
+        self._node_symmetry[nodes, component] = False
+        self._rebuild_codes()
+        self._version += 1
+        self._dt_cache = {}
+        self._after_change(energy_before)
+
+    def set_alive(self, alive: np.ndarray) -> None:
+        """Cells with ``alive[e] == False`` carry no stiffness or mass; their energy goes to ``released``."""
+        alive = np.asarray(alive, dtype=bool)
+        if alive.shape != (self._mesh.n_cells,):
+            raise InputError("alive", alive.shape, f"one flag per cell, shape ({self._mesh.n_cells},)")
+        if np.array_equal(alive, self._alive):
+            return
+        energy_before = self._energy()
+        self._alive = alive.copy()
+        self._rebuild()
+        dead_watched = ~alive[self._watch_cells_arr]
+        self._stress_out[dead_watched] = 0.0
+        self._after_change(energy_before)
+
+    # ================================================================ roll-back
+    def checkpoint(self) -> dict:
+        """A copy of the full state: u, v, a, f, energies, step, ties, alive cells, constraints."""
+        return {"u": self._u.copy(), "v": self._v.copy(), "a": self._a.copy(), "f": self._f.copy(),
+                "acc": self._acc.copy(), "released": self._released, "step": self.step_index,
+                "site": self._site_of_node.copy(), "alive": self._alive.copy(),
+                "symmetry": self._node_symmetry.copy(), "watch": self._watch_slot.copy(),
+                "stress": self._stress_out.copy()}
+
+    def restore(self, state: dict) -> None:
+        """Return to a state taken by :meth:`checkpoint`."""
+        topology_changed = not (np.array_equal(state["site"], self._site_of_node)
+                                and np.array_equal(state["alive"], self._alive)
+                                and np.array_equal(state["symmetry"], self._node_symmetry))
+        self._site_of_node = state["site"].copy()
+        self._alive = state["alive"].copy()
+        self._node_symmetry = state["symmetry"].copy()
+        self._u = state["u"].copy()
+        self._v = state["v"].copy()
+        self._a = state["a"].copy()
+        self._f = state["f"].copy()
+        if topology_changed:
+            self._rebuild()
+        self._acc[:] = state["acc"]
+        self._released = state["released"]
+        self.step_index = state["step"]
+        if np.array_equal(state["watch"], self._watch_slot):
+            self._stress_out[:] = state["stress"]
+        else:
+            self._stress_out[:] = self._stress_of(self._watch_cells_arr, self._watch_comp)

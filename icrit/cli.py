@@ -1,0 +1,113 @@
+"""The ``icrit`` command line: one command per job.
+
+Examples
+--------
+::
+
+    icrit cases
+    icrit run strength-rate --out runs/sr --set load.rate=1e12
+    icrit show runs/sr
+    icrit bench --out bench.json
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from . import __version__
+from .errors import IcritError
+
+
+def _fail(exc: Exception) -> None:
+    raise click.ClickException(str(exc))
+
+
+@click.group()
+@click.version_option(__version__, prog_name="icrit")
+def main():
+    """icrit: dynamic brittle fracture with the incubation-time criterion."""
+
+
+@main.command("cases")
+def cases_command():
+    """List the built-in cases."""
+    from .case import list_cases
+
+    for name, description in list_cases().items():
+        click.echo(f"{name:22s} {description}")
+
+
+@main.command("backends")
+def backends_command():
+    """List the registered solver backends."""
+    from .backend import available_backends
+
+    for name, info in sorted(available_backends().items()):
+        click.echo(f"{name:10s} {info.description}")
+
+
+@main.command("run")
+@click.argument("case")
+@click.option("--backend", "backend", default="numpy", show_default=True, help="Solver backend (see icrit backends).")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Results folder (created; refused if it holds results unless --overwrite).")
+@click.option("--set", "overrides", multiple=True, metavar="TABLE.KEY=VALUE",
+              help="Override a key of the case file (type-checked); repeatable.")
+@click.option("--overwrite", is_flag=True, help="Replace the results of an earlier run in --out.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def run_command(case, backend, out, overrides, overwrite, quiet):
+    """Run CASE (a built-in case name or a .toml file) and write OUT/results.h5."""
+    from .backend import get_backend
+    from .case import load_case
+    from .orchestrator import run_case
+    from .results import summary as results_summary
+
+    try:
+        resolved = load_case(case, overrides)
+        get_backend(backend)  # unknown names fail before anything is built
+        run_case(resolved, out, backend=backend, progress=not quiet, overwrite=overwrite)
+    except KeyboardInterrupt:
+        click.echo(f"interrupted: partial results kept in {out / 'results.h5'} (complete = false)", err=True)
+        sys.exit(130)
+    except IcritError as exc:
+        _fail(exc)
+    click.echo(results_summary(out / "results.h5"))
+
+
+@main.command("show")
+@click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
+def show_command(folder):
+    """Print a short summary of the run in FOLDER."""
+    from .results import summary as results_summary
+
+    path = folder / "results.h5"
+    if not path.exists():
+        _fail(IcritError(f"{folder} holds no results.h5"))
+    try:
+        click.echo(results_summary(path))
+    except IcritError as exc:
+        _fail(exc)
+
+
+@main.command("bench")
+@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=Path("bench.json"),
+              show_default=True, help="JSON file the figures are written to.")
+@click.option("--sizes", default="1e4,1e5,1e6", show_default=True, help="Cell counts, comma-separated.")
+@click.option("--steps", default=0, help="Substeps per measurement (0: about 2 s of work each).")
+def bench_command(out, sizes, steps):
+    """Measure element-steps per second of the numpy backend (criterion on)."""
+    from .bench import run_backend_benchmark
+
+    try:
+        counts = [int(float(s)) for s in sizes.split(",") if s.strip()]
+    except ValueError:
+        _fail(IcritError(f"--sizes {sizes!r}: expected comma-separated cell counts, e.g. 1e4,1e5"))
+    report = run_backend_benchmark(counts, steps=steps, out=out, echo=click.echo)
+    click.echo(f"written {out} ({len(report['runs'])} measurements)")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

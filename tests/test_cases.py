@@ -1,0 +1,109 @@
+"""Verification of the closed-form cases through the whole pipeline (case file → orchestrator → results).
+
+The closed forms are derived here again, independently of icrit.criterion:
+
+* linear ramp σ = σ̇t, criterion (5): for t <= τ the window holds all of the history,
+  (1/τ)∫_0^t σ̇t' dt' = σ̇t²/(2τ) = σc → t* = sqrt(2σcτ/σ̇), valid when t* <= τ, i.e.
+  σ̇ >= 2σc/τ; for t >= τ, (1/τ)∫_{t-τ}^t σ̇t' dt' = σ̇(t - τ/2) = σc → t* = σc/σ̇ + τ/2.
+* rectangular pulse A on [0, T]: the window holds at most min(T, τ) of it, so the peak is
+  A·min(T, τ)/τ and the threshold amplitude is σc for T >= τ, σcτ/T for T < τ.
+* Freund, K = A√t with A = 2p sqrt(c_d(1-2ν)/π)/(1-ν): for t <= τ, (1/τ)∫_0^t A√t' dt' =
+  2At^{3/2}/(3τ) = K_IC → t* = (3K_ICτ/(2A))^{2/3}.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import h5py
+import numpy as np
+import pytest
+
+from icrit.case import load_case
+from icrit.materials import get_material
+from icrit.orchestrator import run_case
+
+
+def ramp_time(rate, sigma_c, tau):
+    t_short = math.sqrt(2 * sigma_c * tau / rate)
+    return t_short if t_short <= tau else sigma_c / rate + tau / 2
+
+
+def run(tmp_path, case, overrides=(), name="run"):
+    summary = run_case(load_case(case, overrides), tmp_path / name, progress=False)
+    with h5py.File(tmp_path / name / "results.h5", "r") as f:
+        stored = json.loads(f.attrs["summary"])
+        assert bool(f.attrs["complete"])
+    return summary, stored
+
+
+@pytest.mark.parametrize("material", ["homalite-100", "basalt"])
+def test_strength_rate_four_decades(tmp_path, material):
+    m = get_material(material)
+    critical_rate = 2 * m.sigma_c / m.tau            # where the two branches of t* meet
+    rates = critical_rate * np.logspace(-2, 2, 5)    # four decades, both branches
+    for i, rate in enumerate(rates):
+        summary, _ = run(tmp_path, "strength-rate", [f"material.name='{material}'", f"load.rate={float(rate)!r}"],
+                         name=f"r{i}")
+        exact = ramp_time(rate, m.sigma_c, m.tau)
+        # 1 %: the accuracy asked of the fracture time; the homogeneous state is exact and the
+        # window integrates the piecewise-linear history exactly, so far less is expected.
+        assert summary["fracture_time"] == pytest.approx(exact, rel=1e-2)
+        assert summary["dynamic_strength"] == pytest.approx(rate * exact, rel=1e-2)
+
+
+@pytest.mark.parametrize("duration_over_tau", [0.3, 2.5])
+def test_pulse_threshold_both_branches(tmp_path, duration_over_tau):
+    m = get_material("homalite-100")
+    T = duration_over_tau * m.tau
+    summary, _ = run(tmp_path, "pulse-threshold", [f"load.duration={T!r}"])
+    exact = m.sigma_c * max(1.0, m.tau / T)
+    # 1 %: the accuracy asked; the remaining error is the dispersion overshoot of the discrete
+    # pulse front at 0.9 x the stability limit (measured ≈ 0.4-0.5 %).
+    assert summary["threshold_amplitude"] == pytest.approx(exact, rel=1e-2)
+
+
+def freund_amplitude(p, m):
+    nu = m.nu
+    return 2 * p * math.sqrt(m.c_d("plane_strain") * (1 - 2 * nu) / math.pi) / (1 - nu)
+
+
+def test_freund_sif_history_and_fracture_time(tmp_path):
+    m = get_material("homalite-100")
+    p = 25.0e6
+    summary, _ = run(tmp_path, "freund", [f"load.pressure={p!r}"])
+    with h5py.File(tmp_path / "run" / "results.h5", "r") as f:
+        t = f["time"][:]
+        k = f["crack/sif"][:]
+    A = freund_amplitude(p, m)
+    h = m.d / 2
+    # Skip the first 5 element transit times h/c_d: the √t near-tip field spans only a few cells then.
+    window = t > 5 * h / m.c_d("plane_strain")
+    ratio = k[window] / (A * np.sqrt(t[window]))
+    # 3 %: the accuracy asked of K_I(t) over the window before reflections.
+    assert np.all(np.abs(ratio - 1) < 0.03)
+    t_star = (3 * m.K_IC * m.tau / (2 * A)) ** (2 / 3)
+    assert t_star <= m.tau                          # the branch used above
+    # 2 %: the accuracy asked of the time to fracture by criterion (3).
+    assert summary["fracture_time_K"] == pytest.approx(t_star, rel=2e-2)
+
+
+def test_freund_error_converges(tmp_path):
+    # Refine the mesh at fixed physical domain and J radius; the fracture-time error by (3)
+    # must fall at an observed order close to one (the J domain integral of bilinear fields).
+    m = get_material("homalite-100")
+    p = 70.0e6
+    A = freund_amplitude(p, m)
+    t_star = (3 * m.K_IC * m.tau / (2 * A)) ** (2 / 3)
+    errors, sizes = [], []
+    for n in (1, 2, 4):
+        summary, _ = run(tmp_path, "freund", [f"load.pressure={p!r}", "mesh.size=0.005", f"mesh.cells_per_d={n}"],
+                         name=f"n{n}")
+        errors.append(abs(summary["fracture_time_K"] - t_star) / t_star)
+        sizes.append(m.d / n)
+    order = np.polyfit(np.log(sizes), np.log(errors), 1)[0]
+    # Measured order ≈ 1.2; 0.7 leaves room for the noise of event timing within a substep.
+    assert order > 0.7
+    # The finest mesh must also meet the accuracy goal on its own (measured 4.5e-4).
+    assert errors[-1] < 2e-3

@@ -1,0 +1,195 @@
+"""Element formulations (icrit.fem): patch tests, rigid-body modes, masses, edge loads, eigenvalue bound.
+
+Every expected value is a closed form: linear displacement fields give uniform
+strains, whose stresses are D ε; rigid-body motions give no force; masses and
+edge weights are integrals of polynomials.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from icrit import fem
+from icrit.mesh import rectangle
+
+ANALYSES = ("plane_strain", "plane_stress", "axisymmetric")
+CELL_TYPES = ("quad", "tri")
+E, NU, RHO = 3.3e9, 0.35, 1180.0
+
+
+def distorted_patch(cell_type: str, x0: float = 1.0):
+    """A 3×3 patch on [x0, x0+2] × [0, 2] with every interior node moved off the grid."""
+    mesh = rectangle(2.0, 2.0, 3, 3, x0=x0, cell_type=cell_type)
+    points = mesh.points.copy()
+    interior = np.flatnonzero((points[:, 0] > x0 + 1e-9) & (points[:, 0] < x0 + 2 - 1e-9)
+                              & (points[:, 1] > 1e-9) & (points[:, 1] < 2 - 1e-9))
+    shifts = np.array([[0.11, -0.07], [-0.09, 0.13], [0.05, 0.08], [-0.12, -0.04]])
+    points[interior] += shifts[:len(interior)]
+    return points, mesh.cells, interior
+
+
+def assemble_forces(points, cells, ke, u_nodes):
+    f = np.zeros(2 * len(points))
+    dofs = np.stack([2 * cells, 2 * cells + 1], axis=2).reshape(len(cells), -1)
+    np.add.at(f, dofs, np.einsum("eij,ej->ei", ke, u_nodes.ravel()[dofs]))
+    return f.reshape(-1, 2)
+
+
+@pytest.mark.parametrize("cell_type", CELL_TYPES)
+@pytest.mark.parametrize("analysis", ANALYSES)
+def test_patch_linear_field_gives_exact_uniform_stress(cell_type, analysis):
+    points, cells, interior = distorted_patch(cell_type)
+    xy = points[cells]
+    D = fem.elasticity_matrix(E, NU, analysis)
+    x, y = points[:, 0], points[:, 1]
+    if analysis == "axisymmetric":
+        # u_r = a r, u_z = b z + d r + c: ε_rr = ε_θθ = a, ε_zz = b, γ_rz = d.
+        a, b, d, c = 2e-3, -1e-3, 5e-4, 0.3
+        u = np.column_stack([a * x, b * y + d * x + c])
+        strain = np.array([a, b, d, a])
+    else:
+        # u = u0 + G x with a general gradient G: ε = sym(G) (engineering shear).
+        G = np.array([[2e-3, 7e-4], [-4e-4, -1e-3]])
+        u = np.array([0.1, -0.2]) + points @ G.T
+        strain = np.array([G[0, 0], G[1, 1], G[0, 1] + G[1, 0]])
+    S = fem.centroid_stress_operator(xy, D, cell_type, analysis)
+    dofs = np.stack([2 * cells, 2 * cells + 1], axis=2).reshape(len(cells), -1)
+    stress = np.einsum("ekj,ej->ek", S, u.ravel()[dofs])
+    expected = D @ strain
+    # Round-off only: the centroid stress of a linear field is exact for Q4 and T3.
+    np.testing.assert_allclose(stress, np.broadcast_to(expected, stress.shape), rtol=0,
+                               atol=1e-12 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("cell_type", CELL_TYPES)
+@pytest.mark.parametrize("analysis", ANALYSES)
+def test_patch_uniform_stress_leaves_interior_nodes_in_equilibrium(cell_type, analysis):
+    points, cells, interior = distorted_patch(cell_type)
+    D = fem.elasticity_matrix(E, NU, analysis)
+    ke = fem.element_stiffness(points[cells], D, cell_type, analysis)
+    if analysis == "axisymmetric":
+        # Uniform σ_rr = σ_θθ, σ_zz, no shear: equilibrium holds pointwise (σ_rz = 0 needed).
+        u = np.column_stack([2e-3 * points[:, 0], -1e-3 * points[:, 1] + 0.2])
+    else:
+        u = np.array([0.1, -0.2]) + points @ np.array([[2e-3, 7e-4], [-4e-4, -1e-3]]).T
+    f = assemble_forces(points, cells, ke, u)
+    scale = np.abs(f).max()
+    assert scale > 0
+    # Exact quadrature of ∫Bᵀσ dV for these fields: interior forces vanish to round-off.
+    np.testing.assert_allclose(f[interior], 0.0, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("cell_type", CELL_TYPES)
+@pytest.mark.parametrize("analysis", ANALYSES)
+def test_stiffness_symmetric_with_exactly_the_rigid_body_null_space(cell_type, analysis):
+    points, cells, _ = distorted_patch(cell_type)
+    D = fem.elasticity_matrix(E, NU, analysis)
+    ke = fem.element_stiffness(points[cells], D, cell_type, analysis, thickness=0.01)
+    np.testing.assert_allclose(ke, ke.transpose(0, 2, 1), rtol=0, atol=1e-12 * np.abs(ke).max())
+    nen = cells.shape[1]
+    # Rigid modes: 2 translations + in-plane rotation in plane runs; only the z translation
+    # in axisymmetric runs (a radial translation strains the hoop direction).
+    n_rigid = 1 if analysis == "axisymmetric" else 3
+    for k in ke:
+        w = np.linalg.eigvalsh(k)
+        zero = np.abs(w) < 1e-10 * w.max()
+        assert zero.sum() == n_rigid
+        assert 2 * nen - n_rigid == np.count_nonzero(w > 1e-10 * w.max())
+
+
+@pytest.mark.parametrize("cell_type", CELL_TYPES)
+@pytest.mark.parametrize("analysis", ANALYSES)
+def test_lumped_mass_positive_and_totals_the_body_mass(cell_type, analysis):
+    points, cells, _ = distorted_patch(cell_type, x0=0.0)   # cells touching the axis r = 0
+    xy = points[cells]
+    m = fem.lumped_mass(xy, RHO, cell_type, analysis, thickness=0.02)
+    assert np.all(m > 0)
+    area = rectangle(2.0, 2.0, 1, 1).cell_areas()[0]
+    if analysis == "axisymmetric":
+        expected = RHO * 0.5 * 2.0**2 * 2.0           # ρ ∫ r dA over [0, 2]², per radian
+    else:
+        expected = RHO * area * 0.02
+    # Exact quadrature of polynomial integrands: round-off only.
+    assert m.sum() == pytest.approx(expected, rel=1e-13)
+
+
+def test_axisymmetric_t3_mass_closed_form():
+    xy = np.array([[[1.0, 0.5], [3.0, 0.0], [2.0, 2.0]]])
+    area = 0.5 * abs((3 - 1) * (2 - 0.5) - (2 - 1) * (0 - 0.5))
+    r = xy[0, :, 0]
+    expected = RHO * area * (r + r.sum()) / 12.0     # ρ ∫ N_i r dA = ρ A (r_i + Σ r) / 12
+    np.testing.assert_allclose(fem.lumped_mass(xy, RHO, "tri", "axisymmetric")[0], expected, rtol=1e-14)
+
+
+def test_elasticity_matrices_closed_forms():
+    lam = E * NU / ((1 + NU) * (1 - 2 * NU))
+    mu = E / (2 * (1 + NU))
+    Dps = fem.elasticity_matrix(E, NU, "plane_strain")
+    Dss = fem.elasticity_matrix(E, NU, "plane_stress")
+    Dax = fem.elasticity_matrix(E, NU, "axisymmetric")
+    np.testing.assert_allclose(Dps @ [1, 0, 0], [lam + 2 * mu, lam, 0], rtol=1e-14)
+    np.testing.assert_allclose(Dps @ [0, 0, 1], [0, 0, mu], rtol=1e-14)
+    # Plane stress: σ_yy = 0 under ε_yy = -ν ε_xx, and σ_xx = E ε_xx.
+    np.testing.assert_allclose(Dss @ [1, -NU, 0], [E, 0, 0], rtol=1e-14, atol=1e-14 * E)
+    # Axisymmetric: σ_ii = λ tr ε + 2μ ε_ii for rr, zz and the hoop θθ; σ_rz = μ γ_rz.
+    strain = np.array([1.0, 2.0, 0.5, 3.0])
+    trace = strain[0] + strain[1] + strain[3]
+    np.testing.assert_allclose(Dax @ strain, [lam * trace + 2 * mu * 1.0, lam * trace + 2 * mu * 2.0, mu * 0.5,
+                                              lam * trace + 2 * mu * 3.0], rtol=1e-14)
+    assert fem.n_stress_components("axisymmetric") == 4 and fem.n_stress_components("plane_stress") == 3
+
+
+@pytest.mark.parametrize("analysis", ANALYSES)
+def test_edge_load_weights_integrate_a_uniform_traction(analysis):
+    xa = np.array([[1.0, 0.0], [2.0, 1.0], [0.0, 3.0]])
+    xb = np.array([[2.0, 0.5], [2.0, 3.0], [0.5, 3.0]])
+    w = fem.edge_load_weights(xa, xb, analysis, thickness=0.1)
+    length = np.hypot(*(xb - xa).T)
+    if analysis == "axisymmetric":
+        # ∫ N_a r ds and ∫ N_b r ds with r linear along the edge.
+        expected = np.column_stack([length * (2 * xa[:, 0] + xb[:, 0]) / 6, length * (xa[:, 0] + 2 * xb[:, 0]) / 6])
+    else:
+        expected = np.column_stack([0.05 * length, 0.05 * length])
+    np.testing.assert_allclose(w, expected, rtol=1e-14)
+    n = fem.edge_outward_normals(xa, xb)
+    np.testing.assert_allclose(np.hypot(*n.T), 1.0, rtol=1e-14)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", n, xb - xa), 0.0, atol=1e-14)
+    # Body on the left of a → b: the outward normal points to the right, (t_y, -t_x).
+    np.testing.assert_allclose(n[0], np.array([0.5, -1.0]) / np.hypot(0.5, 1.0), rtol=1e-14)
+
+
+@pytest.mark.parametrize("cell_type", CELL_TYPES)
+@pytest.mark.parametrize("analysis", ANALYSES)
+def test_element_eigenvalue_matches_generalised_problem_and_bounds_the_assembly(cell_type, analysis):
+    points, cells, _ = distorted_patch(cell_type)
+    xy = points[cells]
+    D = fem.elasticity_matrix(E, NU, analysis)
+    ke = fem.element_stiffness(xy, D, cell_type, analysis)
+    me = fem.lumped_mass(xy, RHO, cell_type, analysis)
+    lam_e = fem.element_max_eigenvalue(ke, me)
+    for k, m, lam in zip(ke, me, lam_e):
+        # Same eigenvalue from the generalised problem K x = λ M x (LAPACK, independent path).
+        ref = scipy.linalg.eigh(k, np.diag(np.repeat(m, 2)), eigvals_only=True)[-1]
+        assert lam == pytest.approx(ref, rel=1e-10)
+    n = len(points)
+    K = np.zeros((2 * n, 2 * n))
+    M = np.zeros(2 * n)
+    dofs = np.stack([2 * cells, 2 * cells + 1], axis=2).reshape(len(cells), -1)
+    for e, d in enumerate(dofs):
+        K[np.ix_(d, d)] += ke[e]
+        M[d] += np.repeat(me[e], 2)
+    lam_global = np.linalg.eigvalsh(K / np.sqrt(np.outer(M, M)))[-1]
+    # Element eigenvalue theorem: the assembled value never exceeds the largest element value.
+    assert lam_global <= lam_e.max() * (1 + 1e-12)
+
+
+def test_one_dimensional_chain_limit_of_a_square_q4():
+    # A unit square Q4 with ν = 0 (plane stress) and ρ = E = 1: its highest mode is the
+    # bar mode of two lumped masses ¼ on a spring of stiffness ½ (per direction): ω² = 4 c²/h².
+    xy = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
+    D = fem.elasticity_matrix(1.0, 0.0, "plane_stress")
+    lam = fem.element_max_eigenvalue(fem.element_stiffness(xy, D, "quad", "plane_stress"),
+                                     fem.lumped_mass(xy, 1.0, "quad", "plane_stress"))
+    assert lam[0] == pytest.approx(4.0, rel=1e-12)
