@@ -886,6 +886,19 @@ class NumpyBackend(Backend):
         self._dt_cache = {}
         self._after_change(energy_before)
 
+    def constraint_force(self, nodes: np.ndarray, component: int) -> np.ndarray:
+        """Force the kinematic constraints exert on the body at the sites of ``nodes``, in N.
+
+        At a held degree of freedom the acceleration is zero, so the constraint supplies
+        ``R = f_int - f_ext`` (internal minus applied nodal force), the weak traction of the
+        missing half on that node's shape function. Free dofs give 0.
+        """
+        self._check_component(component, "component")
+        nodes = np.asarray(nodes, dtype=np.int64).ravel()
+        dofs = 2 * self._site_of_node[nodes] + component
+        held = self._code[dofs] == _FIXED
+        return np.where(held, self._f[dofs] - self._fext[dofs], 0.0)
+
     def set_alive(self, alive: np.ndarray) -> None:
         """Cells with ``alive[e] == False`` carry no stiffness or mass; their energy goes to ``released``."""
         alive = np.asarray(alive, dtype=bool)

@@ -140,6 +140,15 @@ class Backend(abc.ABC):
         This is how a crack grows along a symmetry line in a half model.
         """
 
+    def constraint_force(self, nodes: np.ndarray, component: int) -> np.ndarray:
+        """Force (N, per unit thickness or per radian) that the constraints on ``component``
+        exert on the body at ``nodes`` (0 where the dof is free).
+
+        On a symmetry line this is the weak traction of the mirrored half; criterion (1)
+        at a crack tip integrates it over d ahead of the tip.
+        """
+        raise NotImplementedError(f"backend {self.name!r} does not report constraint forces")
+
     @abc.abstractmethod
     def set_alive(self, alive: np.ndarray) -> None:
         """Element death: cells with ``alive[e] == False`` carry no stiffness or mass."""

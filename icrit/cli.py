@@ -25,6 +25,30 @@ def _fail(exc: Exception) -> None:
     raise click.ClickException(str(exc))
 
 
+def _describe(path: Path) -> str:
+    """The results summary plus the case's own figures (closed-form comparisons, ...)."""
+    import json
+
+    import h5py
+
+    from .results import summary as results_summary
+
+    text = results_summary(path)
+    with h5py.File(path, "r", locking=False) as f:
+        raw = f.attrs.get("summary")
+    if raw:
+        figures = json.loads(raw)
+        lines = []
+        for key in sorted(figures):
+            value = figures[key]
+            if key in ("status", "n_events", "n_substeps", "dt", "t_end") or value is None:
+                continue
+            lines.append(f"  {key:32s} {value:.6g}" if isinstance(value, float) else f"  {key:32s} {value}")
+        if lines:
+            text += "\nfigures:\n" + "\n".join(lines)
+    return text
+
+
 @click.group()
 @click.version_option(__version__, prog_name="icrit")
 def main():
@@ -63,7 +87,6 @@ def run_command(case, backend, out, overrides, overwrite, quiet):
     from .backend import get_backend
     from .case import load_case
     from .orchestrator import run_case
-    from .results import summary as results_summary
 
     try:
         resolved = load_case(case, overrides)
@@ -74,20 +97,18 @@ def run_command(case, backend, out, overrides, overwrite, quiet):
         sys.exit(130)
     except IcritError as exc:
         _fail(exc)
-    click.echo(results_summary(out / "results.h5"))
+    click.echo(_describe(out / "results.h5"))
 
 
 @main.command("show")
 @click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
 def show_command(folder):
     """Print a short summary of the run in FOLDER."""
-    from .results import summary as results_summary
-
     path = folder / "results.h5"
     if not path.exists():
         _fail(IcritError(f"{folder} holds no results.h5"))
     try:
-        click.echo(results_summary(path))
+        click.echo(_describe(path))
     except IcritError as exc:
         _fail(exc)
 

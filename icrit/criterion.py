@@ -300,8 +300,8 @@ class IncubationWindow:
     9 in exact mode) and no allocation;
     arrays returned by :attr:`value` and :attr:`previous_value` are read-only
     views valid until the next push or reset (copy them to keep them).
-    Non-finite samples are not checked for; they spoil W until they leave the
-    window.
+    Non-finite samples are not checked for; they spoil W until they have left
+    the window and the window sum has been re-summed.
 
     Examples
     --------
@@ -331,6 +331,8 @@ class IncubationWindow:
         if not (m <= 1e9):
             raise InputError("window.tau/dt", m, "at most 1e9 substeps per window")
         self._m = m
+        self._m_whole = math.floor(m)
+        self._m_frac = m - self._m_whole  # exact in floating point
         self._n = int(n)
         self._b = max(1, math.ceil(m / max_blocks))
         self._R = math.ceil(m / self._b)
@@ -441,8 +443,21 @@ class IncubationWindow:
         return TRAILING_EDGE_CONSTANT * float(qdot_max) * self._h ** 2 / self._tau
 
     # ------------------------------------------------------------ operations
-    def _edge_block_at(self, step: int) -> int:
-        return math.floor((step - self._m) / self._b)
+    def _edge_at(self, step: int):
+        """Block j holding the trailing edge t_step - τ, and the edge's position
+        σ in [0, 1) inside it.
+
+        m = p + f with p integer: step - m = (step - p) - f is split so that
+        only small integers meet f, which keeps σ exact to round-off however
+        large step grows (step - m in floating point would lose digits).
+        """
+        r, b, f = step - self._m_whole, self._b, self._m_frac
+        if f == 0.0:
+            edge = r // b
+            return edge, (r - edge * b) / b
+        # r - f lies in (r - 1, r), and floor((r - f)/b) = (r - 1) // b
+        edge = (r - 1) // b
+        return edge, ((r - edge * b) - f) / b
 
     def reset(self, q0=None) -> None:
         """Start a new history at t = 0 with sample ``q0`` (default zeros).
@@ -458,7 +473,7 @@ class IncubationWindow:
         self._w.fill(0.0)
         self._cur = 0
         self._step = 0
-        self._edge_block = self._edge_block_at(0)
+        self._edge_block = self._edge_at(0)[0]
         if q0 is None:
             self._acc.fill(0.0)
         else:
@@ -487,12 +502,13 @@ class IncubationWindow:
         open_block = (n - 1) // b
         complete = n % b == 0
         edge_old = self._edge_block
-        edge = self._edge_block_at(n)
+        edge, sigma = self._edge_at(n)
         # The edge moves by one substep, so it enters at most one new block.
         leave = edge > edge_old and edge_old >= 0
         resum = complete and (open_block + 1) % self._resum_period == 0
         has_edge = edge >= 0
-        sigma = (n - self._m) / b - edge if has_edge else 0.0
+        if not has_edge:
+            sigma = 0.0
         slot_edge, slot_edge_next = edge % slots, (edge + 1) % slots
         self._cur = 1 - self._cur
         w_out = self._w[self._cur]
@@ -597,7 +613,8 @@ class IncubationWindow:
             raise InputError("idx", idx, f"integer indices in [0, {self._n})")
         self._block_integral[:, idx] = 0.0
         self._block_start[:, idx] = 0.0
-        self._acc[idx] = 0.0
+        if self._acc.size:
+            self._acc[idx] = 0.0
         self._total[idx] = 0.0
         self._w[:, idx] = 0.0
 

@@ -195,20 +195,27 @@ def case_text_hash(text: str) -> str:
 def energy_balance_error(energy: Mapping) -> np.ndarray:
     """Relative energy balance error of each record.
 
-    ``|kinetic + strain + released + dissipated - external| / max(external, kinetic + strain)``;
-    NaN where the denominator is zero (nothing has happened yet).
+    The energy the body holds at t = 0 (an initial velocity field, say) counts on the
+    supply side: ``|E - E_0 - external| / max(external + E_0, kinetic + strain)`` with
+    ``E = kinetic + strain + released + dissipated``; NaN where the denominator is zero
+    (nothing has happened yet).
 
     >>> e = {"kinetic": np.array([0.0, 1.0]), "strain": np.array([0.0, 2.0]),
     ...      "external": np.array([0.0, 4.0]), "released": np.array([0.0, 0.5]),
     ...      "dissipated": np.array([0.0, 0.25])}
     >>> energy_balance_error(e)
     array([   nan, 0.0625])
+    >>> energy_balance_error({"kinetic": np.array([2.0, 1.0]), "strain": np.array([0.0, 1.0]),
+    ...                       "external": np.array([0.0, 0.0])})
+    array([0., 0.])
     """
     k, s, w = (np.asarray(energy[n], float) for n in ("kinetic", "strain", "external"))
     released = np.asarray(energy.get("released", 0.0), float)
     dissipated = np.asarray(energy.get("dissipated", 0.0), float)
-    mismatch = np.abs(k + s + released + dissipated - w)
-    scale = np.maximum(w, k + s)
+    total = k + s + released + dissipated
+    initial = float(total.flat[0]) if total.size else 0.0
+    mismatch = np.abs(total - initial - w)
+    scale = np.maximum(w + initial, k + s)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(scale > 0, mismatch / np.where(scale > 0, scale, 1.0), np.nan)
 

@@ -96,14 +96,25 @@ def test_freund_error_converges(tmp_path):
     p = 70.0e6
     A = freund_amplitude(p, m)
     t_star = (3 * m.K_IC * m.tau / (2 * A)) ** (2 / 3)
-    errors, sizes = [], []
+    errors, sizes, stress_times = [], [], []
     for n in (1, 2, 4):
         summary, _ = run(tmp_path, "freund", [f"load.pressure={p!r}", "mesh.size=0.005", f"mesh.cells_per_d={n}"],
                          name=f"n{n}")
         errors.append(abs(summary["fracture_time_K"] - t_star) / t_star)
         sizes.append(m.d / n)
+        stress_times.append(summary["fracture_time_stress"])
+        two_term = summary["two_term_fracture_time_stress"]
     order = np.polyfit(np.log(sizes), np.log(errors), 1)[0]
     # Measured order ≈ 1.2; 0.7 leaves room for the noise of event timing within a substep.
     assert order > 0.7
     # The finest mesh must also meet the accuracy goal on its own (measured 4.5e-4).
     assert errors[-1] < 2e-3
+    # Criterion (1) from the ligament's constraint forces: it approaches the two-term estimate
+    # (K field plus the regular term -p, derived in icrit.setups.freund) from below, with
+    # shrinking steps. Measured 1.758, 1.818, 1.861 µs against 1.94 µs.
+    steps = np.diff(stress_times)
+    assert np.all(steps > 0) and steps[1] < steps[0]
+    assert stress_times[-1] < two_term
+    # 5 %: the h = d/4 value is 4 % short of the two-term estimate, which itself neglects the
+    # O(sqrt(r)) terms of the near-tip field.
+    assert stress_times[-1] == pytest.approx(two_term, rel=5e-2)

@@ -13,7 +13,16 @@ physical radius around the tip (:class:`icrit.sif.JIntegral`) and compared with
 Freund's closed form K_I = 2p sqrt(c_d t (1-2ν)/π)/(1-ν) (plane strain; plane
 stress with ν → ν/(1+ν)). The criterion is evaluated at the tip in form (3)
 (window of K_I) and in form (1) (window of σyy averaged over d ahead of the
-tip); the time of each is compared with the closed form of (3) for K = A√t.
+tip); the time of (3) is compared with the closed form of (3) for K = A√t.
+
+Criterion (1) is equivalent to (3) only where the field is K-dominated over d. Here
+the face pressure adds the regular term -p to σyy along the ligament (the plane
+wave of the loaded faces), so (1) is met later: with the two-term field
+σyy ≈ K/sqrt(2πr) - p, (1/d)∫_0^d σyy dr = K·sqrt(2/(πd)) - p = K σc/K_IC - p, and
+(1) holds when (2/3)(A/K_IC)σc t^{3/2}/τ - p·t/τ = σc (for t <= τ). The summary gives
+this estimate as ``two_term_fracture_time_stress``; the discrete (1) approaches it
+from below under refinement (measured at p = 70 MPa, L = 5 mm: 1.76, 1.82, 1.86,
+1.88 µs at h = d, d/2, d/4, d/8 against the two-term 1.94 µs).
 """
 
 from __future__ import annotations
@@ -84,14 +93,25 @@ def freund(case):
         raise InputError("load.pressure", p, f"a pressure that fractures before the first reflection at "
                          f"{t_end:.3g} s (closed-form fracture time {closed:.3g} s): raise it or mesh.size")
 
+    def two_term_stress_time() -> float:
+        # Root of (2/3)(A/K_IC) sigma_c t^1.5 / tau - p t / tau - sigma_c on the branch t <= tau.
+        from scipy.optimize import brentq
+
+        def g(t):
+            return (2 / 3) * (A / material.K_IC) * material.sigma_c * t**1.5 / material.tau \
+                - p * t / material.tau - material.sigma_c
+
+        hi = material.tau
+        return brentq(g, 1e-3 * closed, hi) if g(hi) > 0 else float("nan")
+
     def sif_reference(backend):
         return float(freund_k(p, backend.time, material, analysis))
 
     def post(summary):
-        out = {"closed_form_fracture_time": closed, "freund_A": A, "t_reflection": t_reflection}
-        for key in ("fracture_time_K", "fracture_time_stress"):
-            if summary.get(key) is not None:
-                out[key.replace("fracture_time", "relative_error")] = abs(summary[key] - closed) / closed
+        out = {"closed_form_fracture_time": closed, "freund_A": A, "t_reflection": t_reflection,
+               "two_term_fracture_time_stress": two_term_stress_time()}
+        if summary.get("fracture_time_K") is not None:
+            out["relative_error_K"] = abs(summary["fracture_time_K"] - closed) / closed
         return out
 
     return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
