@@ -92,16 +92,52 @@ def measure(n_cells: int, cell_type: str = "quad", steps: int = 0, backend_name:
     }
 
 
-def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=None) -> dict:
-    """Measure Q4 and T3 at each cell count; write JSON to ``out``; return the report."""
+def measure_peer(script: Path, python: str, n_cells: int, cell_type: str, steps: int = 200) -> dict:
+    """Run a peer code's benchmark script (one JSON line on stdout) on the same kind of mesh.
+
+    The script is called as ``python script --nx N --ny N --steps S --elem E --json``
+    (the interface of the Akantu peer measurement); its JSON is returned as is.
+    """
+    import subprocess
+
+    per_quad = 1 if cell_type == "quad" else 2
+    side = max(1, int(round(math.sqrt(n_cells / per_quad))))
+    elem = "quadrangle_4" if cell_type == "quad" else "triangle_3"
+    done = subprocess.run([python, str(script), "--nx", str(side), "--ny", str(side), "--steps", str(steps),
+                           "--elem", elem, "--json"], capture_output=True, text=True, timeout=3600)
+    if done.returncode != 0:
+        from .errors import SolverError
+
+        raise SolverError(f"peer benchmark {script} failed (exit {done.returncode}): {done.stderr[-500:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=None,
+                          peer_script: Path | None = None, peer_python: str | None = None,
+                          peer_max_cells: int = 200_000) -> dict:
+    """Measure Q4 and T3 at each cell count; write JSON to ``out``; return the report.
+
+    With ``peer_script`` (and the interpreter ``peer_python`` that has the peer code installed),
+    the peer is measured in the same run on the same mesh sizes up to ``peer_max_cells``, and the
+    speed ratio is reported.
+    """
     runs = []
     for cell_type in ("quad", "tri"):
         for n in counts:
             result = measure(n, cell_type, steps)
+            if peer_script is not None and n <= peer_max_cells:
+                peer = measure_peer(Path(peer_script), peer_python or "python3", n, cell_type)
+                result["peer"] = {k: peer.get(k) for k in ("code", "akantu_version", "elements",
+                                                            "element_steps_per_s", "steps", "energy_drift_rel")}
+                result["speed_ratio_vs_peer"] = result["element_steps_per_s"] / peer["element_steps_per_s"]
             runs.append(result)
             if echo:
-                echo(f"{cell_type:4s} {result['n_cells']:>9d} cells: {result['element_steps_per_s']:.3e} "
-                     f"element-steps/s, {result['bytes_per_cell']:.0f} B/cell")
+                line = (f"{cell_type:4s} {result['n_cells']:>9d} cells: {result['element_steps_per_s']:.3e} "
+                        f"element-steps/s, {result['bytes_per_cell']:.0f} B/cell")
+                if "peer" in result:
+                    line += (f"; peer {result['peer']['element_steps_per_s']:.3e} "
+                             f"(ratio {result['speed_ratio_vs_peer']:.1f})")
+                echo(line)
     report = {
         "icrit_version": __version__, "benchmark": "numpy backend, plane strain, criterion (5) on xx and yy",
         "machine": {"platform": platform.platform(), "processor": platform.processor(),

@@ -118,7 +118,10 @@ def show_command(folder):
               show_default=True, help="JSON file the figures are written to.")
 @click.option("--sizes", default="1e4,1e5,1e6", show_default=True, help="Cell counts, comma-separated.")
 @click.option("--steps", default=0, help="Substeps per measurement (0: about 2 s of work each).")
-def bench_command(out, sizes, steps):
+@click.option("--peer-script", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="A peer code's benchmark script to measure on the same meshes (e.g. the Akantu one).")
+@click.option("--peer-python", default=None, help="Interpreter that has the peer code installed.")
+def bench_command(out, sizes, steps, peer_script, peer_python):
     """Measure element-steps per second of the numpy backend (criterion on)."""
     from .bench import run_backend_benchmark
 
@@ -126,7 +129,11 @@ def bench_command(out, sizes, steps):
         counts = [int(float(s)) for s in sizes.split(",") if s.strip()]
     except ValueError:
         _fail(IcritError(f"--sizes {sizes!r}: expected comma-separated cell counts, e.g. 1e4,1e5"))
-    report = run_backend_benchmark(counts, steps=steps, out=out, echo=click.echo)
+    try:
+        report = run_backend_benchmark(counts, steps=steps, out=out, echo=click.echo,
+                                       peer_script=peer_script, peer_python=peer_python)
+    except IcritError as exc:
+        _fail(exc)
     click.echo(f"written {out} ({len(report['runs'])} measurements)")
 
 

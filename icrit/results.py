@@ -1302,7 +1302,7 @@ def summary(path) -> str:
         final = {name: float(values[-1]) for name, values in r.energy.items()}
         lines.append("final energies: " + ", ".join(f"{name} {value:.6g} J" for name, value in final.items()))
         if all(name in final for name in ("kinetic", "strain", "external")):
-            error = float(energy_balance_error({k: np.array([v]) for k, v in final.items()})[0])
+            error = float(energy_balance_error(r.energy)[-1])
             lines.append("energy balance error: " + (f"{error:.3g}" if math.isfinite(error) else "n/a (no energy yet)"))
     length = r.series.get("crack/length")
     if length is not None and np.any(np.isfinite(length)):
