@@ -26,7 +26,6 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__
 from .backend import get_backend
 from .errors import InputError
 from .progress import Progress

@@ -8,7 +8,7 @@ import pkgutil
 
 import pytest
 
-import icrit
+import icrit  # noqa: F401  (walked below)
 
 
 def _modules():

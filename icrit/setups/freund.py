@@ -37,7 +37,7 @@ from ..loads import Pressure, Step, Symmetry
 from ..mesh import Mesh, rectangle
 from ..orchestrator import Setup
 from ..problem import Problem
-from ..rules import CrackLineRule
+from ..crack_line import CrackLineRule
 from ..sif import effective_poisson, freund_k
 from . import register_model
 from .common import material_from, user_dt
