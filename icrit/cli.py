@@ -113,7 +113,8 @@ def show_command(folder):
         _fail(exc)
 
 
-@main.command("bench")
+@main.group("bench", invoke_without_command=True)
+@click.pass_context
 @click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=Path("bench.json"),
               show_default=True, help="JSON file the figures are written to.")
 @click.option("--sizes", default="1e4,1e5,1e6", show_default=True, help="Cell counts, comma-separated.")
@@ -121,8 +122,13 @@ def show_command(folder):
 @click.option("--peer-script", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="A peer code's benchmark script to measure on the same meshes (e.g. the Akantu one).")
 @click.option("--peer-python", default=None, help="Interpreter that has the peer code installed.")
-def bench_command(out, sizes, steps, peer_script, peer_python):
-    """Measure element-steps per second of the numpy backend (criterion on)."""
+def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
+    """Measure element-steps per second of the numpy backend (criterion on).
+
+    Without a sub-command: the numpy backend benchmark. Sub-commands run other studies.
+    """
+    if ctx.invoked_subcommand is not None:
+        return
     from .bench import run_backend_benchmark
 
     try:
@@ -136,6 +142,30 @@ def bench_command(out, sizes, steps, peer_script, peer_python):
         _fail(exc)
     click.echo(f"written {out} ({len(report['runs'])} measurements)")
 
+
+#: Modules that contribute commands: each defines ``COMMANDS`` (click commands for the top level)
+#: and may define ``BENCH_COMMANDS`` (sub-commands of ``icrit bench``).
+COMMAND_MODULES = ("icrit.report", "icrit.studies", "icrit.stress_test", "icrit.bench_backends", "icrit.sweep",
+                   "icrit.render")
+
+
+def _add_commands() -> None:
+    import importlib
+
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:      # that module is not part of this installation
+                continue
+            raise
+        for command in getattr(module, "COMMANDS", ()):
+            main.add_command(command)
+        for command in getattr(module, "BENCH_COMMANDS", ()):
+            bench_command.add_command(command)
+
+
+_add_commands()
 
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -211,5 +211,23 @@ class InitialVelocity:
         return np.array(v)
 
 
+@dataclass(frozen=True)
+class InitialDisplacement:
+    """Initial nodal displacement (e.g. a static preload solved beforehand).
+
+    ``value`` is an array (n_nodes, 2) or a callable ``f(points) -> (n, 2)``; the body
+    starts from it at rest unless an :class:`InitialVelocity` is given too.
+    """
+
+    value: Union[np.ndarray, Callable]
+
+    def evaluate(self, points: np.ndarray) -> np.ndarray:
+        v = self.value(points) if callable(self.value) else self.value
+        v = np.asarray(v, dtype=float)
+        if v.shape != points.shape:
+            raise InputError("initial_displacement", v.shape, f"shape {points.shape}")
+        return np.array(v)
+
+
 #: Boundary conditions that fix a degree of freedom (kinematic constraints).
 KINEMATIC = (PrescribedVelocity, PrescribedDisplacement, Symmetry)
