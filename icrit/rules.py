@@ -74,21 +74,32 @@ def _material_groups(problem, cells: np.ndarray):
 class ElementStressRule(FractureRule):
     """Criterion (5): (1/τ)∫σ_ii dt ≥ σc in the elements, per direction i.
 
+    Every substep the watched cells' centroid stresses go into one incubation-time
+    window per material (a cell of size d: its one-point stress is the mean over d, so
+    the spatial integral of (1) drops out, paper section 8).
+
     Parameters
     ----------
     directions : sequence of {"x", "y", "t"}
         Which normal stresses are checked ("t": hoop stress σθθ, axisymmetric runs).
     action : {"none", "ties", "erode"}
-        What a fulfilled criterion does.
+        What a fulfilled criterion does: ``"none"`` records where and when it is met
+        (first time per cell and direction), ``"ties"`` releases couple sets by
+        direction, ``"erode"`` kills the cell.
     cells : array of int, optional
         The cells that can fracture (default: all).
     couples : icrit.couples.CoupleSets, optional
-        Required for ``action="ties"``.
+        Required for ``action="ties"``. A couple set's value is the mean of the windows
+        of the cells around it (the window is linear, so this is the window of the mean
+        stress; see :meth:`icrit.couples.CoupleSets.averaging_operator`).
     max_blocks : int
         History memory cap of the windows (see :class:`~icrit.criterion.IncubationWindow`).
+    track_peak : bool
+        Keep the largest window value reached (costs one pass over the values per substep).
     """
 
-    def __init__(self, directions=("x", "y"), action="none", cells=None, couples=None, max_blocks=32):
+    def __init__(self, directions=("x", "y"), action="none", cells=None, couples=None, max_blocks=32,
+                 track_peak=False):
         for d in directions:
             if d not in DIRECTION_COMPONENT:
                 raise InputError("criterion.directions", d, "'x', 'y' or 't'")
@@ -104,6 +115,7 @@ class ElementStressRule(FractureRule):
         self.cells_arg = cells
         self.couples = couples
         self.max_blocks = max_blocks
+        self.track_peak = track_peak
         self.changes_topology = action != "none"
         self.peak = -math.inf
 
@@ -111,67 +123,78 @@ class ElementStressRule(FractureRule):
     def attach(self, backend, problem, dt):
         n = problem.mesh.n_cells
         self.problem = problem
+        self.dt = dt
         self.cells = np.arange(n) if self.cells_arg is None else np.asarray(self.cells_arg, dtype=np.int64)
         components = tuple(DIRECTION_COMPONENT[d] for d in self.directions)
         if "tt" in components and problem.analysis != "axisymmetric":
             raise InputError("criterion.directions", "t", "hoop stress only in axisymmetric runs")
+        self.n_dirs = len(components)
         backend.watch(self.cells, components)
+        #: (material, positions into self.cells or None for all of them, window)
         self.groups = []
-        for material, pos in _material_groups(problem, self.cells):
-            window = IncubationWindow(len(pos) * len(components), material.tau, dt, max_blocks=self.max_blocks)
+        groups = _material_groups(problem, self.cells)
+        for material, pos in groups:
+            window = IncubationWindow(len(pos) * self.n_dirs, material.tau, dt, max_blocks=self.max_blocks)
             window.reset()
-            self.groups.append((material, pos, window))
+            self.groups.append((material, None if len(groups) == 1 else pos, window))
         self.alive = np.ones(n, dtype=bool)
-        self.fired = np.zeros((len(self.cells), len(components)), dtype=bool)
-        self.dt = dt
-        self._window_values = np.zeros((len(self.cells), len(components)))
-        self._window_previous = np.zeros_like(self._window_values)
-        self._threshold = np.empty(len(self.cells))
-        for material, pos, _ in self.groups:
-            self._threshold[pos] = material.sigma_c
+        self.fired = np.zeros((len(self.cells), self.n_dirs), dtype=bool)
+        self._min_threshold = min(m.sigma_c for m, _, _ in self.groups)
 
     # ------------------------------------------------------------------ stepping
-    def _push(self, backend):
+    def after_substep(self, backend, step):
         stress = backend.element_stress()
         for _, pos, window in self.groups:
-            window.push(np.ascontiguousarray(stress[pos]).ravel())
-            self._window_values[pos] = window.value.reshape(len(pos), -1)
-            self._window_previous[pos] = window.previous_value.reshape(len(pos), -1)
-
-    def after_substep(self, backend, step):
-        self._push(backend)
-        values = self._window_values
-        current_peak = float(values.max()) if values.size else -math.inf
-        self.peak = max(self.peak, current_peak)
-        if current_peak < self._threshold.min():
-            return []
+            # One material: the backend's (n, dirs) buffer is pushed as it is (no copy).
+            window.push(stress.reshape(-1) if pos is None else np.ascontiguousarray(stress[pos]).reshape(-1))
+        if self.track_peak:
+            self.peak = max(self.peak, max(float(w.value.max()) for _, _, w in self.groups))
         if self.action == "ties":
             return self._release_ties(backend, step)
         return self._cells_events(backend, step)
 
-    def _crossing_time(self, backend, previous, value, threshold):
-        theta = np.clip((threshold - previous) / np.where(value > previous, value - previous, 1.0), 0.0, 1.0)
-        return backend.time - (1.0 - theta) * self.dt
+    def _window_arrays(self):
+        """Window values and previous values as (n_watched, n_dirs) arrays (copies)."""
+        if len(self.groups) == 1:
+            w = self.groups[0][2]
+            return w.value.reshape(-1, self.n_dirs).copy(), w.previous_value.reshape(-1, self.n_dirs).copy()
+        values = np.empty((len(self.cells), self.n_dirs))
+        previous = np.empty_like(values)
+        for _, pos, w in self.groups:
+            values[pos] = w.value.reshape(-1, self.n_dirs)
+            previous[pos] = w.previous_value.reshape(-1, self.n_dirs)
+        return values, previous
 
     def _cells_events(self, backend, step):
-        hit = (self._window_values >= self._threshold[:, None]) & ~self.fired
+        rows, cols, thetas, values, thresholds = [], [], [], [], []
+        for material, pos, window in self.groups:
+            idx, theta = window.crossing(material.sigma_c)
+            if idx.size == 0:
+                continue
+            local, col = np.divmod(idx, self.n_dirs)
+            rows.append(local if pos is None else pos[local])
+            cols.append(col)
+            thetas.append(theta)
+            values.append(window.value[idx])
+            thresholds.append(np.full(idx.size, material.sigma_c))
+        if not rows:
+            return []
+        rows, cols, thetas = np.concatenate(rows), np.concatenate(cols), np.concatenate(thetas)
+        values, thresholds = np.concatenate(values), np.concatenate(thresholds)
+        keep = ~self.fired[rows, cols]
         if self.action == "erode":
-            hit &= self.alive[self.cells][:, None]
-        rows, cols = np.nonzero(hit)
+            keep &= self.alive[self.cells[rows]]
+        rows, cols, thetas, values, thresholds = rows[keep], cols[keep], thetas[keep], values[keep], thresholds[keep]
         if rows.size == 0:
             return []
         self.fired[rows, cols] = True
         centroids = self.problem.mesh.centroids()
         kind = "kill" if self.action == "erode" else "detected"
-        events = []
-        for r, c in zip(rows, cols):
-            cell = int(self.cells[r])
-            t = self._crossing_time(backend, self._window_previous[r, c], self._window_values[r, c],
-                                    self._threshold[r])
-            events.append(Event(time=float(t), step=step, x=float(centroids[cell, 0]),
-                                y=float(centroids[cell, 1]), direction=self.directions[c], kind=kind,
-                                value=float(self._window_values[r, c]), threshold=float(self._threshold[r]),
-                                index=cell, form="5"))
+        times = backend.time - (1.0 - thetas) * self.dt
+        events = [Event(time=float(t), step=step, x=float(centroids[c, 0]), y=float(centroids[c, 1]),
+                        direction=self.directions[col], kind=kind, value=float(v), threshold=float(th),
+                        index=int(c), form="5")
+                  for t, c, col, v, th in zip(times, self.cells[rows], cols, values, thresholds)]
         if self.action == "erode":
             killed = np.unique(self.cells[rows])
             self.alive[killed] = False
@@ -182,13 +205,18 @@ class ElementStressRule(FractureRule):
         return events
 
     def _release_ties(self, backend, step):
-        # Couple-set values are means of the cells' windows (the window is linear in its input).
-        full_value = np.zeros((self.problem.mesh.n_cells, len(self.directions)))
+        # A set's mean can reach σc only if one of its cells' windows has: cheap early exit.
+        if max(float(w.value.max()) for _, _, w in self.groups) < self._min_threshold:
+            return []
+        values, previous = self._window_arrays()
+        n = self.problem.mesh.n_cells
+        full_value = np.zeros((n, self.n_dirs))
         full_prev = np.zeros_like(full_value)
-        full_value[self.cells] = self._window_values
-        full_prev[self.cells] = self._window_previous
-        threshold_of_cell = np.full(self.problem.mesh.n_cells, np.inf)
-        threshold_of_cell[self.cells] = self._threshold
+        full_value[self.cells] = values
+        full_prev[self.cells] = previous
+        threshold_of_cell = np.full(n, np.inf)
+        for material, pos, _ in self.groups:
+            threshold_of_cell[self.cells if pos is None else self.cells[pos]] = material.sigma_c
         hits = {}
         for c, direction in enumerate(self.directions):
             op = self.couples.averaging_operator(direction)
@@ -196,11 +224,14 @@ class ElementStressRule(FractureRule):
                 continue
             sites = self.couples.candidates(direction)
             value = op @ full_value[:, c]
-            threshold = (op != 0).multiply(threshold_of_cell[None, :]).max(axis=1).toarray().ravel()
-            hit = np.flatnonzero(value >= threshold)
-            for i in hit:
-                prev = float(op[i] @ full_prev[:, c])
-                hits.setdefault(int(sites[i]), []).append((direction, float(value[i]), prev, float(threshold[i])))
+            # The strength of a set: the smallest σc among its cells (the weakest material opens).
+            strength = _row_min((op != 0).multiply(threshold_of_cell[None, :]).tocsr())
+            hit = np.flatnonzero(value >= strength)
+            if hit.size:
+                prev = op[hit] @ full_prev[:, c]
+                for i, p_i in zip(hit, prev):
+                    hits.setdefault(int(sites[i]), []).append((direction, float(value[i]), float(p_i),
+                                                               float(strength[i])))
         if not hits:
             return []
         events = []
@@ -209,9 +240,9 @@ class ElementStressRule(FractureRule):
             value = max(f[1] for f in found)
             prev = max(f[2] for f in found)
             threshold = found[0][3]
-            records = self.couples.release([site], direction)
-            for rec in records:
-                t = self._crossing_time(backend, prev, value, threshold)
+            theta = (threshold - prev) / (value - prev) if value > prev else 1.0
+            t = backend.time - (1.0 - min(max(theta, 0.0), 1.0)) * self.dt
+            for rec in self.couples.release([site], direction):
                 events.append(Event(time=float(t), step=step, x=float(rec.position[0]), y=float(rec.position[1]),
                                     direction=rec.direction, kind="release", value=value, threshold=threshold,
                                     index=int(rec.site), form="5"))
@@ -220,7 +251,7 @@ class ElementStressRule(FractureRule):
         return events
 
     def summary(self):
-        return {"peak_criterion": self.peak}
+        return {"peak_criterion": self.peak} if self.track_peak else {}
 
     def state(self):
         return {"windows": [w.state() for _, _, w in self.groups], "alive": self.alive.copy(),
@@ -236,3 +267,11 @@ class ElementStressRule(FractureRule):
         if self.couples is not None:
             self.couples.set_state(state["couples"])
 
+
+def _row_min(matrix) -> np.ndarray:
+    """Smallest stored entry of each row of a CSR matrix (inf for an empty row)."""
+    out = np.full(matrix.shape[0], np.inf)
+    nonempty = np.diff(matrix.indptr) > 0
+    if nonempty.any():
+        out[nonempty] = np.minimum.reduceat(matrix.data, matrix.indptr[:-1][nonempty])
+    return out

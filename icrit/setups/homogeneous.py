@@ -110,7 +110,7 @@ def pulse_strip(case):
                       description=f"strip of {nx} cells in uniaxial strain, pulse {amplitude:g} Pa for {duration:g} s")
     t_end = min(travel, 0.95 * 2 * nx * h / c)
     resolution = get(data, "time.resolution", int, low=10)
-    rule = ElementStressRule(directions=("x",), action="none")
+    rule = ElementStressRule(directions=("x",), action="none", track_peak=True)
 
     def post(summary):
         peak = summary["peak_criterion"]
