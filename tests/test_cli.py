@@ -115,3 +115,15 @@ def test_interrupt_leaves_readable_incomplete_results(tmp_path):
         assert not bool(f.attrs["complete"])
         assert f.attrs["status"] == "interrupted"
         assert len(f["time"]) > 0
+
+
+def test_every_subpackage_is_packaged():
+    # A sub-package missing from pyproject's package list works in a checkout but not when
+    # installed: compare the source tree with the list.
+    import tomllib
+
+    root = Path(__file__).resolve().parent.parent
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(("icrit",) + p.parent.relative_to(root / "icrit").parts) if p.parent != root / "icrit" else "icrit"
+             for p in (root / "icrit").rglob("__init__.py")}
+    assert found <= listed, f"not packaged: {sorted(found - listed)}"
