@@ -1,0 +1,82 @@
+"""Materials: derived quantities against closed forms, the library, and range checks."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from icrit.errors import InputError, UnknownNameError
+from icrit.materials import LIBRARY, Material, get_material
+
+
+def test_process_zone_size():
+    m = get_material("homalite-100")
+    assert m.d == pytest.approx(2 / math.pi * (0.48e6 / 48e6) ** 2, rel=1e-15)
+
+
+def test_wave_speeds_closed_forms():
+    m = get_material("basalt")
+    lam = m.E * m.nu / ((1 + m.nu) * (1 - 2 * m.nu))
+    mu = m.E / (2 * (1 + m.nu))
+    assert m.c_d("plane_strain") == pytest.approx(math.sqrt((lam + 2 * mu) / m.rho), rel=1e-14)
+    assert m.c_d("axisymmetric") == pytest.approx(m.c_d("plane_strain"), rel=1e-14)
+    assert m.c_d("plane_stress") == pytest.approx(math.sqrt(m.E / (m.rho * (1 - m.nu**2))), rel=1e-14)
+    assert m.c_s() == pytest.approx(math.sqrt(mu / m.rho), rel=1e-14)
+
+
+def test_rayleigh_speed_poisson_solid():
+    # For nu = 1/4 (k^2 = c_s^2/c_d^2 = 1/3) the Rayleigh equation reduces to
+    # (xi - 4)(3 xi^2 - 12 xi + 8) = 0 with xi = (c_R/c_s)^2; the physical root is 2 - 2/sqrt(3).
+    m = get_material("basalt")          # nu = 0.25
+    assert m.nu == 0.25
+    assert m.c_R("plane_strain") / m.c_s() == pytest.approx(math.sqrt(2 - 2 / math.sqrt(3)), rel=1e-10)
+
+
+@pytest.mark.parametrize("name", sorted(LIBRARY))
+@pytest.mark.parametrize("analysis", ["plane_strain", "plane_stress", "axisymmetric"])
+def test_rayleigh_root_satisfies_equation(name, analysis):
+    m = LIBRARY[name]
+    xi = (m.c_R(analysis) / m.c_s(analysis)) ** 2
+    k2 = (m.c_s(analysis) / m.c_d(analysis)) ** 2
+    residual = (2 - xi) ** 2 - 4 * math.sqrt(1 - xi * k2) * math.sqrt(1 - xi)
+    assert abs(residual) < 1e-9
+    assert 0.87 < m.c_R(analysis) / m.c_s(analysis) < 0.96      # the known range for 0 <= nu < 0.5
+
+
+def test_library_tables():
+    # The paper's Tables 1-4, as printed.
+    expected = {
+        "homalite-100": (1230, 3.9e9, 0.35, 48e6, 0.48e6, 9e-6),
+        "pmma-crack-speed": (1200, 3.5e9, 0.32, 60e6, 1.1e6, 1.5e-6),
+        "basalt": (2850, 60e9, 0.25, 10.5e6, 2.94e6, 80e-6),
+        "pmma-ballistic": (1180, 3.3e9, 0.35, 72e6, 1.7e6, 1e-6),
+    }
+    for name, values in expected.items():
+        m = get_material(name)
+        assert (m.rho, m.E, m.nu, m.sigma_c, m.K_IC, m.tau) == pytest.approx(values, rel=1e-12)
+        assert m.source
+
+
+@pytest.mark.parametrize("field, value, allowed", [
+    ("E", 0.0, "> 0"), ("E", -1.0, "> 0"), ("rho", 0.0, "> 0"), ("tau", 0.0, "> 0"),
+    ("sigma_c", -5.0, "> 0"), ("K_IC", float("nan"), "> 0"), ("nu", 0.5, "0 <= nu < 0.5"), ("nu", -0.1, "0 <= nu < 0.5"),
+])
+def test_out_of_range_values_name_field_and_range(field, value, allowed):
+    with pytest.raises(InputError) as info:
+        replace(get_material("homalite-100"), **{field: value})
+    assert info.value.field == f"material.{field}"
+    assert allowed in str(info.value)
+
+
+def test_unknown_material_lists_valid_names():
+    with pytest.raises(UnknownNameError) as info:
+        get_material("unobtainium")
+    assert "homalite-100" in str(info.value) and "basalt" in str(info.value)
+
+
+def test_material_is_frozen():
+    m = Material("x", 1.0, 1.0, 0.2, 1.0, 1.0, 1.0)
+    with pytest.raises(Exception):
+        m.E = 2.0
