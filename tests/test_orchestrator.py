@@ -1,0 +1,70 @@
+"""The orchestrator: snapshots of only the fields asked for, the event ledger, the case overrides."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from icrit.case import load_case
+from icrit.errors import InputError, UnknownNameError
+from icrit.orchestrator import run_case
+
+
+def test_snapshots_hold_only_the_requested_fields(tmp_path):
+    case = load_case("freund", ["output.snapshots=2", "output.fields=['displacement']", "mesh.size=0.004",
+                                "load.pressure=90e6"])
+    run_case(case, tmp_path / "run", progress=False)
+    with h5py.File(tmp_path / "run" / "results.h5", "r") as f:
+        names = sorted(k for k in f["fields"].keys() if k not in ("mesh", "time"))
+        assert names == ["displacement"]
+        n_nodes = f["fields/mesh/points"].shape[0]
+        assert f["fields/displacement"].shape == (2, n_nodes, 2)
+        times = f["fields/time"][:]
+        assert np.all(np.diff(times) > 0) and times[-1] <= f["time"][-1]
+        assert f.attrs["case_hash"] == case.hash
+        assert json.loads(f.attrs["parameters"])["load"]["pressure"] == 90e6
+    assert (tmp_path / "run" / "fields.xdmf").exists()
+
+
+def test_event_ledger_of_a_tip_detection(tmp_path):
+    summary = run_case(load_case("freund", ["mesh.size=0.004", "load.pressure=90e6"]), tmp_path / "r",
+                       progress=False)
+    with h5py.File(tmp_path / "r" / "results.h5", "r") as f:
+        kinds = [k.decode() if isinstance(k, bytes) else k for k in f["events/kind"][:]]
+        forms = [k.decode() if isinstance(k, bytes) else k for k in f["events/form"][:]]
+        times = f["events/time"][:]
+        values, thresholds = f["events/value"][:], f["events/threshold"][:]
+    assert kinds == ["detected"] * len(kinds) and "3" in forms
+    # An event is reported once its criterion holds, with the time interpolated inside the substep.
+    assert np.all(values >= thresholds)
+    assert times[forms.index("3")] == pytest.approx(summary["fracture_time_K"], rel=1e-12)
+
+
+def test_overrides_are_type_checked():
+    case = load_case("strength-rate", ["load.rate=5", "mesh.nx=3", "output.fields=['stress']", "body.analysis='plane_strain'"])
+    assert case.data["load"]["rate"] == 5.0 and isinstance(case.data["load"]["rate"], float)   # int accepted as float
+    assert case.data["mesh"]["nx"] == 3
+    with pytest.raises(InputError):
+        load_case("strength-rate", ["mesh.nx=2.5"])                   # float where an int is expected
+    with pytest.raises(UnknownNameError) as info:
+        load_case("strength-rate", ["mesh.nz=2"])
+    assert "mesh.nx" in str(info.value)
+    with pytest.raises(InputError):
+        load_case("strength-rate", ["load.rate"])                      # no value
+
+
+def test_case_hash_changes_with_parameters():
+    a = load_case("strength-rate")
+    b = load_case("strength-rate", ["load.rate=2e13"])
+    assert a.hash != b.hash and a.hash == load_case("strength-rate").hash
+
+
+def test_case_file_from_path(tmp_path):
+    text = load_case("strength-rate").text
+    path = tmp_path / "mine.toml"
+    path.write_text(text)
+    case = load_case(str(path), ["load.rate=1e12"])
+    assert case.name == "mine" and case.data["load"]["rate"] == 1e12
