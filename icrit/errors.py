@@ -31,6 +31,9 @@ class InputError(IcritError, ValueError):
         self.allowed = allowed
         super().__init__(f"{field} = {value!r} is not allowed: expected {allowed}")
 
+    def __reduce__(self):  # survive pickling (process pools, Dask)
+        return (type(self), (self.field, self.value, self.allowed))
+
 
 class UnknownNameError(IcritError, KeyError):
     """A name (case, backend, key, material, ...) that is not known.
@@ -43,6 +46,9 @@ class UnknownNameError(IcritError, KeyError):
         self.name = name
         self.valid = sorted(valid)
         super().__init__(f"unknown {kind} {name!r}; valid: {', '.join(self.valid) or '(none)'}")
+
+    def __reduce__(self):
+        return (type(self), (self.kind, self.name, self.valid))
 
     def __str__(self) -> str:  # KeyError would add quotes around the message
         return self.args[0]
@@ -57,6 +63,10 @@ class SolverError(IcritError):
 
     def __init__(self, message: str, logs=()):
         self.logs = tuple(str(p) for p in logs)
+        self.bare_message = message
         if self.logs:
             message = f"{message} (see {', '.join(self.logs)})"
         super().__init__(message)
+
+    def __reduce__(self):
+        return (type(self), (self.bare_message, self.logs))

@@ -80,3 +80,15 @@ def test_material_is_frozen():
     m = Material("x", 1.0, 1.0, 0.2, 1.0, 1.0, 1.0)
     with pytest.raises(Exception):
         m.E = 2.0
+
+
+def test_errors_survive_pickling():
+    # Sweeps send errors back from worker processes and Dask workers.
+    import pickle
+
+    from icrit.errors import SolverError
+
+    for error in (InputError("load.rate", -1.0, "a value > 0"), UnknownNameError("case", "x", ["a", "b"]),
+                  SolverError("solver died", ["run/stderr.txt"])):
+        again = pickle.loads(pickle.dumps(error))
+        assert type(again) is type(error) and str(again) == str(error)
