@@ -28,18 +28,43 @@ Energies (per unit thickness in plane runs, per radian in axisymmetric runs):
   which is f_ext on loaded free dofs and f_ext + reaction on prescribed dofs).
 
 With these definitions ``kinetic + strain − external`` is constant to round-off
-(exactly, for the discrete system). External work starts at ``−Δt²/8 a₀ᵀMa₀``
-(free dofs), the offset of the leapfrog kinetic energy at t = 0 when a load acts
-at t = 0, so that an undeformed body at rest has ``kinetic + strain = external``
-from the first step (with an initial velocity: ``½ v₀ᵀMv₀ + external``).
+(exactly, for the discrete system): it is the initial energy
+(:meth:`NumpyBackend.initial_energy`). External work starts at
+``−Δt²/8 Σ m a₀²`` over the loaded dofs, the offset of the leapfrog kinetic
+energy at t = 0 when a load acts at t = 0, so that an undeformed body at rest
+has ``kinetic + strain = external`` from the first step. An initial velocity
+v₀ and an initial displacement u₀ (:class:`~icrit.loads.InitialDisplacement`,
+e.g. a static preload from :func:`icrit.fem.static_solution`) make the initial
+energy ``½v₀ᵀMv₀ + ½u₀ᵀKu₀`` in its leapfrog form (minus ``Δt²/8 Σ m a₀²`` over
+the free unloaded dofs, zero for a body in equilibrium): the balance is
+``kinetic + strain + released + dissipated = external + initial``.
 
 Topology changes (releases, element kills, freed constraints) are booked in
-``released`` as the drop of kinetic + strain at the instant of the change. For
+``released`` as the drop of kinetic + strain at the instant of the change
+(:meth:`NumpyBackend.last_change_energy` gives that of the last change). For
 an element kill this is ``½ u_{n-1}ᵀ k_e u_n`` per killed cell plus
 ``½ Δm v_{n-½}²`` per (free, unloaded) site that loses mass: the strain energy
 of the cells and the kinetic energy of the mass removed, in the
 leapfrog-consistent form. A pure release (a site split) books zero: u, v and
-the momentum of every node are carried over.
+the momentum of every node are carried over, and the freed strain energy turns
+into kinetic energy of the separating parts.
+
+Stability check
+---------------
+:meth:`NumpyBackend.start` refuses a step above the limit (unless
+``allow_unstable``). Every substep the kernel also checks the strain energy S:
+below the limit each mode of the lumped-mass system keeps S_m <= H_m/(1 − r_m²)
+(H_m its leapfrog energy, r_m = ω_m Δt/2 <= 1), so in a stable run
+``S <= scale / (1 − r²)`` with ``scale = |initial| + |released| + |external| +
+|kinetic + strain|`` and r = Δt / (the limit Δt was checked against). The run
+stops with a :class:`~icrit.errors.StabilityError` once S exceeds
+:data:`GROWTH_MARGIN` times that bound (1e13 at most), or
+:data:`FORCED_GROWTH_CAP` × scale in a run forced above the limit. The leapfrog
+energy itself is conserved exactly even by an unstable run (its kinetic part
+turns negative as fast as S grows), so the check is on S. An unstable mode
+grows from round-off by |λ| = c + sqrt(c² − 1), c = 2r² − 1, per substep (1.9
+at 1.05 × the limit): it is stopped a few substeps after the energy leaves its
+bound, long before overflow, with the state still finite.
 
 Element matrices are deduplicated: cells with the same shape (node coordinates
 relative to node 0, on a grid of ~1e-12 of the cell size), the same material
@@ -54,7 +79,14 @@ the changes of one substep into one call.
 Options
 -------
 ``allow_unstable`` : bool, default False
-    Let :meth:`NumpyBackend.start` accept a step above the stability limit.
+    Let :meth:`NumpyBackend.start` accept a step above the stability limit
+    (the growth check then stops the run once it takes off).
+``precision`` : {"float64", "float32"}, default "float64"
+    Precision of the state (u, v, a, forces, element matrices). Energies,
+    stresses handed to the criterion and the stability limit stay float64. The
+    kernel is bound by gathers and scatters, not by arithmetic or bandwidth, so
+    float32 is not faster; its round-off accumulates in slow loadings (u += Δt v
+    with Δt v << u). Measured by ``icrit stress-test``; float64 is the default.
 
 Examples
 --------
@@ -87,15 +119,26 @@ import scipy.linalg
 from icrit import fem
 from icrit.backend import STRESS_COMPONENTS, Backend, Energies, register_backend
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
-from icrit.loads import (InitialVelocity, Pressure, PrescribedDisplacement, PrescribedVelocity, Symmetry,
-                         Traction)
+from icrit.loads import (InitialDisplacement, InitialVelocity, Pressure, PrescribedDisplacement,
+                         PrescribedVelocity, Symmetry, Traction)
 
 #: Safety factor callers apply to :meth:`NumpyBackend.critical_dt` when the user gives no step
 #: (dt = SAFETY × critical_dt), so that the step stays clear of the limit itself.
 SAFETY = 0.9
 
 #: Options this backend understands, with their defaults.
-OPTIONS = {"allow_unstable": False}
+OPTIONS = {"allow_unstable": False, "precision": "float64"}
+
+#: State precisions of the ``precision`` option and their numpy types.
+PRECISIONS = {"float64": np.float64, "float32": np.float32}
+
+#: Margin of the growth check over the bound S <= H / (1 - r²) that holds in a stable run
+#: (S strain energy, H the leapfrog energy, r = Δt / Δt_crit).
+GROWTH_MARGIN = 10.0
+
+#: Strain energy, in multiples of the energy scale, at which a run forced above the stability
+#: limit (``allow_unstable``) is stopped.
+FORCED_GROWTH_CAP = 100.0
 
 # Degree-of-freedom codes of the stepping kernel; codes >= 0 name a prescribed-motion group.
 _FREE = -1         # free, no load on it
@@ -122,16 +165,20 @@ def _make_substeps(nen):
     def _substeps(n_steps, update, dt, order, cell_sites, ke_id, table, first, last,
                   watch_slot, watch_comp, stress_out,
                   u, v, a, f, mass, inv_mass, code, fext,
-                  load_dof, load_term, load_coef, term_value, group_kind, v_target, u_target, acc):
+                  load_dof, load_term, load_coef, term_value, group_kind, v_target, u_target, acc,
+                  energy_ref, growth_cap):
         """Advance ``n_steps`` substeps (``update``) or only evaluate forces at the current state.
 
         Returns the index (0-based, within this call) of the first substep whose energy is
-        not finite, or -1.
+        not finite or whose strain energy exceeds ``growth_cap`` times the energy scale
+        ``energy_ref + |external| + |kinetic + strain|``, or -1.
         """
         nd = 2 * nen
         n_watch_comp = watch_comp.shape[0]
-        u_loc = np.empty(nd)
-        f_loc = np.empty(nd)
+        # Element-local work arrays in the precision of the state (float32 runs vectorise wider);
+        # the energy sums are float64 whatever the state.
+        u_loc = np.empty_like(u[:nd])
+        f_loc = np.empty_like(u[:nd])
         strain_lanes = np.empty(nd)
         for step in range(n_steps):
             # Nodal loads at the time of the new state.
@@ -224,10 +271,16 @@ def _make_substeps(nen):
             strain = 0.0
             for i in range(nd):
                 strain += strain_lanes[i]
-            acc[0] = 0.5 * kinetic
-            acc[1] = 0.5 * strain
+            kinetic *= 0.5
+            strain *= 0.5
+            acc[0] = kinetic
+            acc[1] = strain
             acc[2] += 0.5 * work
             if not (np.isfinite(kinetic) and np.isfinite(strain)):
+                return step
+            # Growth check: below the stability limit the strain energy is bounded by the
+            # shadow energy over (1 - r^2); an unstable mode breaks the bound long before overflow.
+            if strain > growth_cap * (energy_ref + abs(acc[2]) + abs(kinetic + strain)):
                 return step
         return -1
 
@@ -296,6 +349,18 @@ def _renumber(tie: np.ndarray, n_nodes: int) -> np.ndarray:
     used[tie] = True
     number = np.cumsum(used) - 1
     return number[tie]
+
+
+def _growth_cap(ratio: float) -> float:
+    """Strain-energy cap of the growth check for a step ``ratio`` = Δt / (the limit it was checked against).
+
+    Below the limit every mode of the lumped-mass system keeps S_m <= H_m / (1 - r_m²), H_m its
+    leapfrog energy, so S <= H / (1 - r²): the cap is that bound times :data:`GROWTH_MARGIN`
+    (1e13 at most, at the limit itself). Above the limit (forced runs) it is :data:`FORCED_GROWTH_CAP`.
+    """
+    if ratio > 1.0:
+        return FORCED_GROWTH_CAP
+    return GROWTH_MARGIN / max(1.0 - ratio * ratio, 1e-12)
 
 
 def _shape_keys(xy: np.ndarray, material: np.ndarray, absolute_x: bool) -> np.ndarray:
@@ -383,6 +448,10 @@ class NumpyBackend(Backend):
             if key not in OPTIONS:
                 raise UnknownNameError("numpy backend option", key, OPTIONS)
         self._allow_unstable = bool(self.options.get("allow_unstable", OPTIONS["allow_unstable"]))
+        precision = self.options.get("precision", OPTIONS["precision"])
+        if precision not in PRECISIONS:
+            raise InputError("numpy backend option precision", precision, "'float64' or 'float32'")
+        self._dtype = PRECISIONS[precision]
         mesh = problem.mesh
         self._mesh = mesh
         self._analysis = problem.analysis
@@ -395,14 +464,17 @@ class NumpyBackend(Backend):
         self.step_index = 0
         self._released = 0.0
         self._acc = np.zeros(3)                  # kinetic, strain, external
+        self._initial_energy = 0.0
+        self._last_change = 0.0
+        self._growth_cap = math.inf
         self._version = 0
         self._dt_cache = {}
         self._site_of_node = _renumber(problem.tie, mesh.n_nodes)
         n_dof = 2 * (int(self._site_of_node.max()) + 1 if mesh.n_nodes else 0)
-        self._u = np.zeros(n_dof)
-        self._v = np.zeros(n_dof)
-        self._a = np.zeros(n_dof)
-        self._f = np.zeros(n_dof)
+        self._u = np.zeros(n_dof, dtype=self._dtype)
+        self._v = np.zeros(n_dof, dtype=self._dtype)
+        self._a = np.zeros(n_dof, dtype=self._dtype)
+        self._f = np.zeros(n_dof, dtype=self._dtype)
         self._first = np.zeros(mesh.n_cells, dtype=np.uint8)
         self._last = np.zeros(mesh.n_cells, dtype=np.uint8)
         self._rebuild()
@@ -424,7 +496,7 @@ class NumpyBackend(Backend):
         # One table per kind: table[k, j, :nd] is column j of K_e (= row j: K_e is made exactly
         # symmetric, which the exact discrete energy balance relies on) and table[k, j, nd + c]
         # is S_e[c, j], S_e the centroid stress operator.
-        self._table = np.empty((n_kinds, nd, nd + self._n_stress))
+        self._table = np.empty((n_kinds, nd, nd + self._n_stress), dtype=self._dtype)
         self._cell_mass = np.empty((n_kinds, nen))
         chunk = 16384
         for lo in range(0, n_kinds, chunk):
@@ -445,43 +517,26 @@ class NumpyBackend(Backend):
         return self._table[:, :, :self._nd]
 
     def _build_loads(self):
-        """Node-level load patterns, constraints and prescribed-motion groups from problem.loads."""
+        """Node-level load patterns, constraints, prescribed-motion groups and initial conditions."""
         mesh, analysis = self._mesh, self._analysis
         n = mesh.n_nodes
-        thickness = self.problem.thickness
-        self._terms = []                          # time functions of the nodal load terms
-        entries = []                              # (node, comp, term, coef) arrays
+        pattern = fem.load_pattern(mesh, self.problem.loads, analysis, self.problem.thickness)
+        self._terms = list(pattern.histories)     # time functions of the nodal load terms
+        self._load_coef = pattern.coef
+        self._load_term = pattern.term
+        self._load_node = pattern.node
+        self._load_comp = pattern.comp
         self._groups = []                         # (kind, history) of prescribed-motion groups
         self._node_group = np.full((n, 2), -1, dtype=np.int32)
         self._node_symmetry = np.zeros((n, 2), dtype=bool)
         self._node_axis = np.zeros((n, 2), dtype=bool)
+        self._node_axis[:, 0] = fem.axis_nodes(mesh, analysis)
         self._initial_velocity = []
-
-        def add_edge_load(group, vectors):
-            edges = mesh.edges_of(group)
-            xa, xb = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
-            weight = fem.edge_load_weights(xa, xb, analysis, thickness)
-            normal = fem.edge_outward_normals(xa, xb)
-            for history, direction in vectors:
-                term = len(self._terms)
-                self._terms.append(history)
-                per_edge = direction(normal)      # (k, 2) traction per unit load value
-                for end in range(2):
-                    for comp in range(2):
-                        entries.append((edges[:, end], np.full(len(edges), comp), np.full(len(edges), term),
-                                        weight[:, end] * per_edge[:, comp]))
-
+        self._initial_displacement = None
         for load in self.problem.loads:
-            if isinstance(load, Pressure):
-                add_edge_load(load.group, [(load.history, lambda nrm: -nrm)])
-            elif isinstance(load, Traction):
-                vectors = []
-                if load.tx is not None:
-                    vectors.append((load.tx, lambda nrm: np.column_stack([np.ones(len(nrm)), np.zeros(len(nrm))])))
-                if load.ty is not None:
-                    vectors.append((load.ty, lambda nrm: np.column_stack([np.zeros(len(nrm)), np.ones(len(nrm))])))
-                add_edge_load(load.group, vectors)
-            elif isinstance(load, (PrescribedVelocity, PrescribedDisplacement)):
+            if isinstance(load, (Pressure, Traction)):
+                continue                          # in the load pattern
+            if isinstance(load, (PrescribedVelocity, PrescribedDisplacement)):
                 self._check_component(load.component, "load.component")
                 kind = _VELOCITY if isinstance(load, PrescribedVelocity) else _DISPLACEMENT
                 self._node_group[mesh.nodes_of(load.group), load.component] = len(self._groups)
@@ -491,30 +546,15 @@ class NumpyBackend(Backend):
                 self._node_symmetry[mesh.nodes_of(load.group), load.component] = True
             elif isinstance(load, InitialVelocity):
                 self._initial_velocity.append(load)
+            elif isinstance(load, InitialDisplacement):
+                if self._initial_displacement is not None:
+                    raise InputError("problem.loads", "two InitialDisplacement",
+                                     "at most one InitialDisplacement (add the fields into one)")
+                self._initial_displacement = load
             else:
                 raise InputError("problem.loads", type(load).__name__,
                                  "Pressure, Traction, PrescribedVelocity, PrescribedDisplacement, "
-                                 "Symmetry or InitialVelocity")
-        if analysis == "axisymmetric" and n:
-            scale = max(1.0, float(np.abs(mesh.points).max()))
-            self._node_axis[:, 0] = mesh.points[:, 0] <= 1e-12 * scale
-        if entries:
-            node = np.concatenate([e[0] for e in entries])
-            comp = np.concatenate([e[1] for e in entries])
-            term = np.concatenate([e[2] for e in entries])
-            coef = np.concatenate([e[3] for e in entries])
-            # One entry per (term, node, component): sum the contributions of adjacent edges.
-            key = (term * n + node) * 2 + comp
-            unique, inverse = np.unique(key, return_inverse=True)
-            self._load_coef = np.bincount(inverse, weights=coef, minlength=len(unique))
-            self._load_term = (unique // (2 * n)).astype(np.int32)
-            self._load_node = (unique // 2) % n
-            self._load_comp = unique % 2
-        else:
-            self._load_coef = np.zeros(0)
-            self._load_term = np.zeros(0, dtype=np.int32)
-            self._load_node = np.zeros(0, dtype=np.int64)
-            self._load_comp = np.zeros(0, dtype=np.int64)
+                                 "Symmetry, InitialVelocity or InitialDisplacement")
         self._group_kind = np.array([g[0] for g in self._groups], dtype=np.int32)
 
     @staticmethod
@@ -533,7 +573,7 @@ class NumpyBackend(Backend):
             self._node_mass = np.bincount(mesh.cells.ravel(), weights=cell_mass.ravel(), minlength=mesh.n_nodes)
             self._order = np.ascontiguousarray(np.flatnonzero(self._alive), dtype=np.int32)
         self._mass = np.bincount(site, weights=self._node_mass, minlength=n_sites)
-        self._inv_mass = np.divide(1.0, self._mass, out=np.zeros(n_sites), where=self._mass > 0)
+        self._inv_mass = np.divide(1.0, self._mass, out=np.zeros(n_sites), where=self._mass > 0).astype(self._dtype)
         _touch_masks(self._order, self._cell_sites, n_sites, self._first, self._last)
         self._load_dof = 2 * site[self._load_node] + self._load_comp
         self._rebuild_codes()
@@ -559,13 +599,14 @@ class NumpyBackend(Backend):
         held = code == _FIXED
         self._v[held] = 0.0
         self._a[held] = 0.0
-        self._fext = np.zeros(n_dof)
+        self._fext = np.zeros(n_dof, dtype=self._dtype)
 
     # ================================================================ stability
     def _element_eigenvalues(self) -> np.ndarray:
         if self._element_eig is None:
             self._element_eig = np.concatenate([
-                fem.element_max_eigenvalue(self._stiffness_table[lo:lo + 16384], self._cell_mass[lo:lo + 16384])
+                fem.element_max_eigenvalue(self._stiffness_table[lo:lo + 16384].astype(float),
+                                           self._cell_mass[lo:lo + 16384])
                 for lo in range(0, len(self._table), 16384)]) if len(self._table) else np.zeros(0)
         return self._element_eig
 
@@ -618,7 +659,14 @@ class NumpyBackend(Backend):
 
     # ================================================================ stepping
     def start(self, dt: float) -> None:
-        """Apply the initial conditions; refuse ``dt`` above :meth:`critical_dt` unless ``allow_unstable``."""
+        """Apply the initial conditions; refuse ``dt`` above :meth:`critical_dt` unless ``allow_unstable``.
+
+        Initial displacement (:class:`~icrit.loads.InitialDisplacement`) and velocity
+        (:class:`~icrit.loads.InitialVelocity`) are mass-weighted means over the nodes of a site;
+        dofs held by a symmetry plane or the axis start at 0 (a given value there must be 0 to
+        within 1e-9 of the field's largest value), prescribed displacements start on their
+        histories. :meth:`initial_energy` is the energy of that state.
+        """
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
             raise InputError("time.dt", dt, "a substep > 0 s")
@@ -629,26 +677,45 @@ class NumpyBackend(Backend):
         if dt > limit and not self._allow_unstable:
             raise InputError("time.dt", dt, f"0 < dt <= {limit:.6g} s, the stability limit 2/omega_max of "
                              "this mesh (backend option allow_unstable=True overrides)")
+        self._growth_cap = _growth_cap(dt / limit)
         self._dt = dt
         self.step_index = 0
         self._released = 0.0
+        self._last_change = 0.0
+        self._initial_energy = 0.0
         self._acc[:] = 0.0
-        self._u[:] = 0.0
         self._a[:] = 0.0
         self._f[:] = 0.0
+        n_sites = len(self._u) // 2
+        has_mass = self._mass > 0
+
+        def site_means(node_values):
+            out = np.zeros((n_sites, 2))
+            for comp in range(2):
+                total = np.bincount(self._site_of_node, weights=self._node_mass * node_values[:, comp],
+                                    minlength=n_sites)
+                out[has_mass, comp] = total[has_mass] / self._mass[has_mass]
+            return out.ravel()
+
+        node_displacement = np.zeros((self._mesh.n_nodes, 2))
+        if self._initial_displacement is not None:
+            node_displacement = self._initial_displacement.evaluate(self._mesh.points)
+            held = (self._node_symmetry | self._node_axis) & (np.abs(node_displacement) > 1e-9 * max(
+                float(np.abs(node_displacement).max()), 1e-300))
+            if held.any():
+                node, comp = np.argwhere(held)[0]
+                raise InputError("initial_displacement", f"u[{node}, {comp}] = {node_displacement[node, comp]:.3g} m "
+                                 "on a symmetry plane or the axis", "0 on the held components")
+        self._u[:] = site_means(node_displacement)
+        for comp in range(2):              # symmetry planes and the axis hold their component at 0
+            nodes = np.flatnonzero(self._node_symmetry[:, comp] | self._node_axis[:, comp])
+            self._u[2 * self._site_of_node[nodes] + comp] = 0.0
         # Initial velocity: the mass-weighted mean over the nodes of a site.
         node_velocity = np.zeros((self._mesh.n_nodes, 2))
         for load in self._initial_velocity:
             nodes = np.arange(self._mesh.n_nodes) if load.group is None else self._mesh.nodes_of(load.group)
             node_velocity[nodes] = load.evaluate(self._mesh.points)[nodes]
-        n_sites = len(self._u) // 2
-        velocity = np.zeros((n_sites, 2))
-        has_mass = self._mass > 0
-        for comp in range(2):
-            momentum = np.bincount(self._site_of_node, weights=self._node_mass * node_velocity[:, comp],
-                                   minlength=n_sites)
-            velocity[has_mass, comp] = momentum[has_mass] / self._mass[has_mass]
-        self._v[:] = velocity.ravel()
+        self._v[:] = site_means(node_velocity)
         # Prescribed dofs start on their histories: u at t = 0 and the half-step velocity v_{-½}.
         if self._groups:
             u0 = self._group_displacements(np.array([0]))[0]
@@ -666,10 +733,14 @@ class NumpyBackend(Backend):
         self._v[free] -= 0.5 * dt * self._a[free]
         self._evaluate()
         # On free dofs the leapfrog kinetic energy at t = 0 is the full-step one minus
-        # Δt²/8 a₀ᵀMa₀ (a₀ ≠ 0 under a load acting at t = 0 or an initial strain). External work
-        # starts at that offset, so that kinetic + strain − external is the initial energy.
-        dof_mass = np.repeat(self._mass, 2)[free]
-        self._acc[2] = -dt * dt / 8.0 * (dof_mass @ self._a[free] ** 2)
+        # Δt²/8 a₀ᵀMa₀. On loaded dofs that offset is due to the loads acting at t = 0: external
+        # work starts there, so that a body at rest and undeformed has kinetic + strain = external
+        # from the first substep. On unloaded dofs (a₀ from an initial strain) it stays in the
+        # initial energy, the leapfrog form of ½v₀ᵀMv₀ + ½u₀ᵀKu₀.
+        loaded = self._code == _LOADED
+        dof_mass = np.repeat(self._mass, 2)[loaded]
+        self._acc[2] = -dt * dt / 8.0 * (dof_mass @ (self._a[loaded].astype(float) ** 2))
+        self._initial_energy = float(self._acc[0] + self._acc[1] - self._acc[2])
 
     def _times(self, steps: np.ndarray) -> np.ndarray:
         return steps.astype(float) * self._dt
@@ -710,7 +781,8 @@ class NumpyBackend(Backend):
                       self._first, self._last, self._watch_slot, self._watch_comp, self._stress_out,
                       self._u, self._v, self._a, self._f, self._mass, self._inv_mass, self._code, self._fext,
                       self._load_dof, self._load_term, self._load_coef, term_value, self._group_kind,
-                      v_target, u_target, self._acc)
+                      v_target, u_target, self._acc, abs(self._initial_energy) + abs(self._released),
+                      self._growth_cap)
 
     def _evaluate(self):
         """Forces, accelerations, stresses and energies at the current state (no step)."""
@@ -733,8 +805,10 @@ class NumpyBackend(Backend):
         Raises
         ------
         StabilityError
-            If the kinetic or strain energy stops being finite (checked every substep); the
-            message names the substep. The state is then unusable: restore a checkpoint.
+            If the time integration is unstable, checked every substep: the strain energy
+            exceeds its stable bound (see the module notes, "Stability check") or stops being
+            finite. The message names the substep; the state (finite in the first case) is
+            that of that substep and no longer meaningful: restore a checkpoint.
         """
         self._require_started()
         n_substeps = int(n_substeps)
@@ -749,10 +823,18 @@ class NumpyBackend(Backend):
                                   self._group_displacements(steps))
             if failed >= 0:
                 self.step_index = m + failed + 1
+                kinetic, strain, external = (float(x) for x in self._acc)
+                if math.isfinite(kinetic) and math.isfinite(strain):
+                    scale = abs(self._initial_energy) + abs(self._released) + abs(external) + abs(kinetic + strain)
+                    what = (f"the strain energy {strain:.3g} J exceeds {self._growth_cap:.3g} x the energy "
+                            f"scale {scale:.3g} J (initial + released + external work + leapfrog energy)")
+                else:
+                    what = "the energy became non-finite"
                 raise StabilityError(
-                    f"numpy backend: the energy became non-finite at substep {self.step_index} "
-                    f"(t = {self.time:.6g} s, dt = {self._dt:.6g} s, stability limit "
-                    f"{self.critical_dt():.6g} s); restore a checkpoint or use a smaller time.dt")
+                    f"numpy backend: unstable time integration at substep {self.step_index} "
+                    f"(t = {self.time:.6g} s): {what}; dt = {self._dt:.6g} s, stability limit "
+                    f"{self.critical_dt():.6g} s with the current ties and cells; restore a checkpoint "
+                    "or use a smaller time.dt")
             self.step_index = m + n
             n_substeps -= n
 
@@ -803,6 +885,28 @@ class NumpyBackend(Backend):
         return Energies(kinetic=float(self._acc[0]), strain=float(self._acc[1]), external=float(self._acc[2]),
                         released=float(self._released), dissipated=0.0)
 
+    def initial_energy(self) -> float:
+        """Energy of the initial state, ``kinetic + strain − external`` at t = 0, in J.
+
+        The strain energy of an initial displacement u₀ (a preload) counts as initial energy,
+        like the kinetic energy of an initial velocity v₀: in the leapfrog form,
+        ½v₀ᵀMv₀ + ½u₀ᵀKu₀ − Δt²/8 Σ m a₀² over the free dofs without load (a₀ the initial
+        acceleration; zero for a body in equilibrium, e.g. a static preload under its loads).
+        The balance ``kinetic + strain + released + dissipated = external + initial`` then holds
+        at every substep, to round-off.
+        """
+        return float(self._initial_energy)
+
+    def last_change_energy(self) -> float:
+        """Energy booked in ``released`` by the last :meth:`set_tie`, :meth:`set_alive` or
+        :meth:`release_constraint` call, in J (0 for a call that changed nothing).
+
+        A kill books the strain and kinetic energy of the removed cells and mass; a split of
+        couple sets books 0 (u, v and every node's momentum are carried over, so the freed
+        strain energy stays in the mesh and turns into kinetic energy of the opening faces).
+        """
+        return float(self._last_change)
+
     def nodal_field(self, name: str) -> np.ndarray:
         """``"displacement"``, ``"velocity"`` (full step, mean of the half steps) or ``"acceleration"``."""
         if name == "displacement":
@@ -838,15 +942,18 @@ class NumpyBackend(Backend):
         return float(self._acc[0] + self._acc[1])
 
     def _after_change(self, energy_before: float) -> None:
+        self._last_change = 0.0
         if self._dt is not None:
             self._evaluate()
-            self._released += energy_before - self._energy()
+            self._last_change = energy_before - self._energy()
+            self._released += self._last_change
 
     def set_tie(self, tie: np.ndarray) -> None:
         """Node ``n`` moves with site ``tie[n]``; a node that changes site takes its old site's u and v."""
         new_site = _renumber(tie, self._mesh.n_nodes)
         old_site = self._site_of_node
         if np.array_equal(new_site, old_site):
+            self._last_change = 0.0
             return
         energy_before = self._energy()
         n_new = int(new_site.max()) + 1
@@ -866,8 +973,8 @@ class NumpyBackend(Backend):
                 u_new[:, comp] = np.bincount(new_site, weights=weight * u_old[old_site, comp], minlength=n_new) / total
                 v_new[:, comp] = np.bincount(new_site, weights=weight * v_old[old_site, comp], minlength=n_new) / total
         self._site_of_node = new_site
-        self._u = np.ascontiguousarray(u_new).ravel()
-        self._v = np.ascontiguousarray(v_new).ravel()
+        self._u = np.ascontiguousarray(u_new, dtype=self._dtype).ravel()
+        self._v = np.ascontiguousarray(v_new, dtype=self._dtype).ravel()
         self._a = np.zeros_like(self._u)
         self._f = np.zeros_like(self._u)
         self._rebuild(alive_changed=False)
@@ -905,6 +1012,7 @@ class NumpyBackend(Backend):
         if alive.shape != (self._mesh.n_cells,):
             raise InputError("alive", alive.shape, f"one flag per cell, shape ({self._mesh.n_cells},)")
         if np.array_equal(alive, self._alive):
+            self._last_change = 0.0
             return
         energy_before = self._energy()
         self._alive = alive.copy()
@@ -917,7 +1025,8 @@ class NumpyBackend(Backend):
     def checkpoint(self) -> dict:
         """A copy of the full state: u, v, a, f, energies, step, ties, alive cells, constraints."""
         return {"u": self._u.copy(), "v": self._v.copy(), "a": self._a.copy(), "f": self._f.copy(),
-                "acc": self._acc.copy(), "released": self._released, "step": self.step_index,
+                "acc": self._acc.copy(), "released": self._released, "last_change": self._last_change,
+                "step": self.step_index,
                 "site": self._site_of_node.copy(), "alive": self._alive.copy(),
                 "symmetry": self._node_symmetry.copy(), "watch": self._watch_slot.copy(),
                 "stress": self._stress_out.copy()}
@@ -938,6 +1047,7 @@ class NumpyBackend(Backend):
             self._rebuild()
         self._acc[:] = state["acc"]
         self._released = state["released"]
+        self._last_change = state["last_change"]
         self.step_index = state["step"]
         if np.array_equal(state["watch"], self._watch_slot):
             self._stress_out[:] = state["stress"]

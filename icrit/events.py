@@ -33,7 +33,8 @@ class Event:
     index: int
     #: Which criterion form fired: "5" (element stress), "3" (K_I), "1" (stress over d ahead of a tip).
     form: str = "5"
-    #: Energy removed by the release in J, if the backend measured it (NaN otherwise).
+    #: Energy the backend booked as released for this event in J (NaN: not measured). A
+    #: substep's batch of events shares the batch's energy equally.
     energy: float = float("nan")
 
     def as_dict(self) -> dict:

@@ -40,6 +40,8 @@ Examples
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .errors import InputError
@@ -328,3 +330,270 @@ def element_max_eigenvalue(ke: np.ndarray, mass: np.ndarray) -> np.ndarray:
     scale = 1.0 / np.sqrt(dof_mass)
     A = ke * scale[:, :, None] * scale[:, None, :]
     return np.linalg.eigvalsh(A)[:, -1]
+
+
+# ----------------------------------------------------------------- loads and the static problem
+@dataclass(frozen=True)
+class LoadPattern:
+    """Nodal loads of a problem as ``f[node, comp] = Σ coef · histories[term](t)``.
+
+    One entry per (term, node, component), contributions of adjacent edges summed.
+    Consistent edge weights (:func:`edge_load_weights`) turn pressures and tractions
+    into nodal forces (per unit thickness × ``thickness``, or per radian).
+    """
+
+    #: Time functions of the load terms, in the order of their indices.
+    histories: tuple
+    #: Loaded node of each entry (int64).
+    node: np.ndarray
+    #: Force component of each entry: 0 = x/r, 1 = y/z (int64).
+    comp: np.ndarray
+    #: Term (index into ``histories``) of each entry (int32).
+    term: np.ndarray
+    #: Force per unit value of the term's history, in N (per thickness or per radian).
+    coef: np.ndarray
+
+    def forces(self, t: float, n_nodes: int) -> np.ndarray:
+        """Nodal forces (n_nodes, 2) at time ``t``."""
+        values = np.array([float(np.asarray(h(np.array([float(t)]))).reshape(-1)[0]) for h in self.histories])
+        out = np.zeros(2 * n_nodes)
+        if self.node.size:
+            np.add.at(out, 2 * self.node + self.comp, self.coef * values[self.term])
+        return out.reshape(n_nodes, 2)
+
+
+def load_pattern(mesh, loads, analysis: str, thickness: float = 1.0) -> LoadPattern:
+    """The nodal load pattern of the :class:`~icrit.loads.Pressure` and
+    :class:`~icrit.loads.Traction` loads among ``loads`` (others are ignored).
+
+    A pressure ``p`` pushes against the outward normal n of its edges (traction -p n);
+    a traction (tx, ty) acts as given.
+
+    Examples
+    --------
+    >>> from icrit.mesh import rectangle
+    >>> from icrit.loads import Constant, Pressure
+    >>> pattern = load_pattern(rectangle(2.0, 1.0, 2, 1), (Pressure("right", Constant(3.0)),), "plane_strain")
+    >>> pattern.forces(0.0, 6)[[4, 5]].tolist()      # the two right nodes: -3 × (edge length 1)/2 in x
+    [[-1.5, 0.0], [-1.5, 0.0]]
+    """
+    from .loads import Pressure, Traction
+
+    n = mesh.n_nodes
+    histories = []
+    entries = []
+
+    def add_edge_load(group, vectors):
+        edges = mesh.edges_of(group)
+        xa, xb = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
+        weight = edge_load_weights(xa, xb, analysis, thickness)
+        normal = edge_outward_normals(xa, xb)
+        for history, direction in vectors:
+            term = len(histories)
+            histories.append(history)
+            per_edge = direction(normal)          # (k, 2) traction per unit load value
+            for end in range(2):
+                for comp in range(2):
+                    entries.append((edges[:, end], np.full(len(edges), comp), np.full(len(edges), term),
+                                    weight[:, end] * per_edge[:, comp]))
+
+    def unit(comp):
+        return lambda nrm: np.column_stack([np.full(len(nrm), float(comp == 0)), np.full(len(nrm), float(comp == 1))])
+
+    for load in loads:
+        if isinstance(load, Pressure):
+            add_edge_load(load.group, [(load.history, lambda nrm: -nrm)])
+        elif isinstance(load, Traction):
+            add_edge_load(load.group, [(h, unit(c)) for c, h in ((0, load.tx), (1, load.ty)) if h is not None])
+    if not entries:
+        return LoadPattern(tuple(histories), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
+                           np.zeros(0, dtype=np.int32), np.zeros(0))
+    node = np.concatenate([e[0] for e in entries])
+    comp = np.concatenate([e[1] for e in entries])
+    term = np.concatenate([e[2] for e in entries])
+    coef = np.concatenate([e[3] for e in entries])
+    key = (term * n + node) * 2 + comp
+    unique, inverse = np.unique(key, return_inverse=True)
+    return LoadPattern(tuple(histories), (unique // 2) % n, unique % 2, (unique // (2 * n)).astype(np.int32),
+                       np.bincount(inverse.ravel(), weights=coef, minlength=len(unique)))
+
+
+def axis_nodes(mesh, analysis: str) -> np.ndarray:
+    """Boolean mask of the nodes on the axis r = 0 (within 1e-12 of the model size) in
+    axisymmetric runs, where u_r is held; all False in plane runs."""
+    if analysis != "axisymmetric" or mesh.n_nodes == 0:
+        return np.zeros(mesh.n_nodes, dtype=bool)
+    scale = max(1.0, float(np.abs(mesh.points).max()))
+    return mesh.points[:, 0] <= 1e-12 * scale
+
+
+def compact_sites(tie: np.ndarray) -> np.ndarray:
+    """Consecutive site numbers 0..n_sites-1 from a node → representative map, in representative order.
+
+    Examples
+    --------
+    >>> compact_sites(np.array([0, 1, 0, 5, 1, 5])).tolist()
+    [0, 1, 0, 2, 1, 2]
+    """
+    tie = np.asarray(tie, dtype=np.int64)
+    if tie.size == 0:
+        return tie.copy()
+    used = np.zeros(int(tie.max()) + 1, dtype=bool)
+    used[tie] = True
+    return (np.cumsum(used) - 1)[tie]
+
+
+def assemble_stiffness(problem, site: np.ndarray | None = None):
+    """Global stiffness matrix over site degrees of freedom (scipy CSR, 2 n_sites square).
+
+    Each element matrix is made exactly symmetric. ``site`` is the compact node → site
+    map (default: :func:`compact_sites` of ``problem.tie``); dof ``2 s + c`` is component
+    ``c`` of site ``s``.
+    """
+    import scipy.sparse as sp
+
+    mesh = problem.mesh
+    site = compact_sites(problem.tie) if site is None else np.asarray(site, dtype=np.int64)
+    n_dof = 2 * (int(site.max()) + 1 if site.size else 0)
+    nen = mesh.nodes_per_cell
+    cell_dofs = (2 * site[mesh.cells][:, :, None] + np.arange(2)).reshape(mesh.n_cells, 2 * nen)
+    D_of = np.stack([elasticity_matrix(m.E, m.nu, problem.analysis) for m in problem.materials])
+    rows, cols, vals = [], [], []
+    for lo in range(0, mesh.n_cells, 16384):
+        part = slice(lo, lo + 16384)
+        ke = element_stiffness(mesh.points[mesh.cells[part]], D_of[problem.material_of_cell[part]],
+                               mesh.cell_type, problem.analysis, problem.thickness)
+        ke = 0.5 * (ke + ke.transpose(0, 2, 1))
+        d = cell_dofs[part]
+        rows.append(np.repeat(d, 2 * nen, axis=1).ravel())
+        cols.append(np.tile(d, (1, 2 * nen)).ravel())
+        vals.append(ke.ravel())
+    if not rows:
+        return sp.csr_matrix((n_dof, n_dof))
+    return sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(n_dof, n_dof)).tocsr()
+
+
+def _integral_to(history, t: float) -> float:
+    """∫_0^t history dt' (adaptive quadrature; exact for the piecewise-linear histories)."""
+    import scipy.integrate
+
+    if t <= 0:
+        return 0.0
+    value, _ = scipy.integrate.quad(lambda s: float(np.asarray(history(np.array([s]))).reshape(-1)[0]),
+                                    0.0, float(t), limit=200)
+    return float(value)
+
+
+def static_solution(problem, t: float = 0.0) -> np.ndarray:
+    """Static equilibrium K u = f(t) of a :class:`~icrit.problem.Problem`, per node.
+
+    The loads (pressures, tractions) are taken at time ``t``; kinematic constraints hold:
+    symmetry planes and the axis r = 0 at zero, a prescribed displacement at its value
+    at ``t``, a prescribed velocity at its displacement ``∫_0^t v dt'``. Ties
+    (``problem.tie``) make coincident nodes one site. Initial conditions are ignored.
+    The result, used as an :class:`~icrit.loads.InitialDisplacement` with the same
+    (constant) loads, is a body at rest in equilibrium: a static preload.
+
+    Parameters
+    ----------
+    problem : icrit.problem.Problem
+    t : float
+        Time at which loads and prescribed motions are evaluated, in s.
+
+    Returns
+    -------
+    numpy.ndarray
+        Nodal displacement (n_nodes, 2) in m; tied nodes carry their site's value.
+
+    Raises
+    ------
+    InputError
+        If the constraints leave a rigid-body motion of some connected part free
+        (the static problem then has no unique solution).
+
+    Examples
+    --------
+    >>> from icrit.mesh import rectangle
+    >>> from icrit.materials import Material
+    >>> from icrit.problem import Problem
+    >>> from icrit.loads import Constant, Symmetry, Traction
+    >>> m = Material("m", rho=1.0, E=1.0e9, nu=0.0, sigma_c=1.0e6, K_IC=1.0e6, tau=1.0e-6)
+    >>> bar = rectangle(2.0, 1.0, 4, 2)
+    >>> loads = (Traction("right", tx=Constant(1.0e6)), Symmetry("left", 0), Symmetry("bottom", 1))
+    >>> u = static_solution(Problem(bar, (m,), "plane_stress", loads))
+    >>> float(np.round(u[:, 0].max(), 12))       # σ L / E = 1e6 × 2 / 1e9
+    0.002
+    """
+    import scipy.sparse.linalg as spla
+
+    from .loads import PrescribedDisplacement, PrescribedVelocity, Symmetry
+
+    mesh = problem.mesh
+    site = compact_sites(problem.tie)
+    n_sites = int(site.max()) + 1 if site.size else 0
+    n_dof = 2 * n_sites
+    K = assemble_stiffness(problem, site)
+    f = np.zeros(n_dof)
+    node_force = load_pattern(mesh, problem.loads, problem.analysis, problem.thickness).forces(t, mesh.n_nodes)
+    np.add.at(f, (2 * site[:, None] + np.arange(2)).ravel(), node_force.ravel())
+    held = np.zeros(n_dof, dtype=bool)
+    value = np.zeros(n_dof)
+    axis = axis_nodes(mesh, problem.analysis)
+    held[2 * site[axis]] = True
+    for load in problem.loads:
+        if isinstance(load, (Symmetry, PrescribedDisplacement, PrescribedVelocity)):
+            if load.component not in (0, 1):
+                raise InputError("load.component", load.component, "0 (x or r) or 1 (y or z)")
+            dofs = 2 * site[mesh.nodes_of(load.group)] + load.component
+            held[dofs] = True
+            if isinstance(load, PrescribedDisplacement):
+                value[dofs] = float(np.asarray(load.history(np.array([float(t)]))).reshape(-1)[0])
+            elif isinstance(load, PrescribedVelocity):
+                value[dofs] = _integral_to(load.history, t)
+            else:
+                value[dofs] = 0.0
+    _check_rigid_modes(problem, site, held)
+    free = ~held
+    u = value.copy()
+    if free.any():
+        K_free = K[free][:, free].tocsc()
+        rhs = f[free] - K[free][:, held] @ value[held]
+        u[free] = spla.spsolve(K_free, rhs)
+    return u.reshape(-1, 2)[site]
+
+
+def _check_rigid_modes(problem, site: np.ndarray, held: np.ndarray) -> None:
+    """Refuse a static problem in which a connected part keeps a free rigid-body motion."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    mesh = problem.mesh
+    n_sites = len(held) // 2
+    cell_sites = site[mesh.cells]
+    # Sites of one cell are connected: a chain through each cell's nodes suffices.
+    a = cell_sites[:, :-1].ravel()
+    b = cell_sites[:, 1:].ravel()
+    graph = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(n_sites, n_sites))
+    _, label = connected_components(graph, directed=False)
+    used = np.zeros(n_sites, dtype=bool)
+    used[cell_sites.ravel()] = True
+    position = np.zeros((n_sites, 2))
+    position[site] = mesh.points
+    size = float(np.ptp(mesh.points, axis=0).max()) if mesh.n_nodes else 1.0
+    for part in np.unique(label[used]):
+        sites = np.flatnonzero((label == part) & used)
+        xy = (position[sites] - position[sites].mean(axis=0)) / max(size, 1e-300)
+        modes = [np.column_stack([np.zeros(len(sites)), np.ones(len(sites))])]          # z (or y) translation
+        if problem.analysis != "axisymmetric":
+            modes.append(np.column_stack([np.ones(len(sites)), np.zeros(len(sites))]))
+            modes.append(np.column_stack([-xy[:, 1], xy[:, 0]]))                       # rotation
+        dofs = (2 * sites[:, None] + np.arange(2)).ravel()
+        constrained = held[dofs]
+        R = np.column_stack([m.ravel()[constrained] for m in modes]) if constrained.any() else np.zeros((0, len(modes)))
+        rank = np.linalg.matrix_rank(R, tol=1e-9) if R.size else 0
+        if rank < len(modes):
+            raise InputError("problem.loads", f"a rigid-body motion of the part around node "
+                             f"{int(np.flatnonzero(np.isin(site, sites))[0])} is free",
+                             "kinematic constraints (Symmetry, PrescribedDisplacement, PrescribedVelocity) "
+                             "that hold every rigid-body motion of every connected part for a static solution")

@@ -198,10 +198,12 @@ class ElementStressRule(FractureRule):
         if self.action == "erode":
             killed = np.unique(self.cells[rows])
             self.alive[killed] = False
+            before = backend.energies().released
             if self.couples is not None:
                 self.couples.kill(killed)
                 backend.set_tie(self.couples.tie)
             backend.set_alive(self.alive)
+            events = _share_energy(events, backend.energies().released - before)
         return events
 
     def _release_ties(self, backend, step):
@@ -247,7 +249,9 @@ class ElementStressRule(FractureRule):
                                     direction=rec.direction, kind="release", value=value, threshold=threshold,
                                     index=int(rec.site), form="5"))
         if events:
+            before = backend.energies().released
             backend.set_tie(self.couples.tie)
+            events = _share_energy(events, backend.energies().released - before)
         return events
 
     def summary(self):
@@ -266,6 +270,19 @@ class ElementStressRule(FractureRule):
         self.peak = state["peak"]
         if self.couples is not None:
             self.couples.set_state(state["couples"])
+
+
+def _share_energy(events: list, energy: float) -> list:
+    """Attach the energy the backend booked for one substep's batch of changes to its events.
+
+    The backend measures the batch (strain and kinetic energy of killed cells; 0 for a split
+    of couple sets, whose freed strain energy stays in the mesh as motion of the new faces);
+    a batch of several events shares it equally: a per-event split is not measured.
+    """
+    from dataclasses import replace
+
+    share = float(energy) / len(events) if events else 0.0
+    return [replace(event, energy=share) for event in events]
 
 
 def _row_min(matrix) -> np.ndarray:

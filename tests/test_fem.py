@@ -193,3 +193,120 @@ def test_one_dimensional_chain_limit_of_a_square_q4():
     lam = fem.element_max_eigenvalue(fem.element_stiffness(xy, D, "quad", "plane_stress"),
                                      fem.lumped_mass(xy, 1.0, "quad", "plane_stress"))
     assert lam[0] == pytest.approx(4.0, rel=1e-12)
+
+
+# ------------------------------------------------------------------ static problem
+from icrit.errors import InputError  # noqa: E402
+from icrit.loads import (Constant, InitialVelocity, Pressure, PrescribedDisplacement,  # noqa: E402
+                         PrescribedVelocity, Ramp, Symmetry, Traction)
+from icrit.materials import Material  # noqa: E402
+from icrit.meshing import split_nodes  # noqa: E402
+from icrit.problem import Problem  # noqa: E402
+
+MATERIAL = Material("test", rho=RHO, E=E, nu=NU, sigma_c=1e8, K_IC=1e6, tau=1e-6)
+SIGMA = 2.0e6
+
+
+def test_static_bar_is_the_exact_uniform_stress_state():
+    # Uniaxial stress σ in plane stress: u_x = σx/E, u_y = -νσy/E, a linear field the elements
+    # represent exactly, so the discrete solution is exact up to round-off.
+    mesh = rectangle(3.0, 1.0, 6, 3, cell_type="tri")
+    loads = (Traction("right", tx=Constant(SIGMA)), Symmetry("left", 0), Symmetry("bottom", 1),
+             InitialVelocity((5.0, 0.0)))                 # initial conditions play no part
+    u = fem.static_solution(Problem(mesh, (MATERIAL,), "plane_stress", loads))
+    x, y = mesh.points.T
+    expected = np.column_stack([SIGMA * x / E, -NU * SIGMA * y / E])
+    np.testing.assert_allclose(u, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+
+
+def test_static_prescribed_motions_are_taken_at_time_t():
+    mesh = rectangle(2.0, 1.0, 4, 2)
+    t = 3.0
+    for drive, u_end in ((PrescribedDisplacement("right", 0, Ramp(1e-4)), 3e-4),
+                         (PrescribedVelocity("right", 0, Constant(2e-4)), 6e-4),     # ∫_0^t v = v t
+                         (PrescribedVelocity("right", 0, Ramp(1e-4)), 1e-4 * t**2 / 2)):
+        problem = Problem(mesh, (MATERIAL,), "plane_stress", (drive, Symmetry("left", 0), Symmetry("bottom", 1)))
+        u = fem.static_solution(problem, t)
+        # Uniform strain u_end / L along x with free lateral contraction: exact (linear field).
+        x, y = mesh.points.T
+        strain = u_end / 2.0
+        np.testing.assert_allclose(u[:, 0], strain * x, rtol=0, atol=1e-12 * u_end)
+        np.testing.assert_allclose(u[:, 1], -NU * strain * y, rtol=0, atol=1e-12 * u_end)
+
+
+def lame_error(n):
+    """Largest nodal error of u_r for a thick cylinder under internal pressure (plane strain along z)."""
+    a, b, p = 1.0, 2.0, 1e6
+    mesh = rectangle(b - a, 0.25, n, 2, x0=a)
+    loads = (Pressure("left", Constant(p)), Symmetry("bottom", 1), Symmetry("top", 1))
+    u = fem.static_solution(Problem(mesh, (MATERIAL,), "axisymmetric", loads))
+    r = mesh.points[:, 0]
+    # Lamé: u_r = (1+ν) a² p / (E (b² − a²)) ((1 − 2ν) r + b²/r), u_z = 0.
+    exact = (1 + NU) * a * a * p / (E * (b * b - a * a)) * ((1 - 2 * NU) * r + b * b / r)
+    assert np.abs(u[:, 1]).max() <= 1e-12 * np.abs(exact).max()
+    return np.abs(u[:, 0] - exact).max() / np.abs(exact).max()
+
+
+def test_static_axisymmetric_cylinder_converges_to_lame_at_second_order():
+    errors = [lame_error(n) for n in (4, 8, 16)]
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    # Bilinear elements: nodal displacement errors fall as h²; 1.8 leaves room for the
+    # pre-asymptotic first refinement.
+    assert np.all(orders > 1.8), orders
+    assert errors[-1] < 1e-3
+
+
+def test_static_solution_of_a_tied_split_mesh_equals_the_conforming_one():
+    mesh = rectangle(2.0, 1.0, 4, 3)
+    split, tie = split_nodes(mesh)
+    loads = (Pressure("top", Constant(SIGMA)), Traction("right", ty=Constant(0.3 * SIGMA)),
+             Symmetry("bottom", 1), Symmetry("left", 0))
+    u_conf = fem.static_solution(Problem(mesh, (MATERIAL,), "plane_strain", loads))
+    u_tied = fem.static_solution(Problem(split, (MATERIAL,), "plane_strain", loads, tie=tie))
+    # Copies of node n are appended with tie[copy] = n: the same system, assembled in another order.
+    np.testing.assert_allclose(u_tied, u_conf[tie], rtol=0, atol=1e-12 * np.abs(u_conf).max())
+
+
+def test_static_solution_refuses_free_rigid_motions():
+    mesh = rectangle(2.0, 1.0, 4, 2)
+    load = Pressure("top", Constant(SIGMA))
+    for loads in ((load,),                                        # nothing held
+                  (load, Symmetry("bottom", 1)),                  # x translation free
+                  (load, Symmetry("left", 0), Symmetry("right", 0))):   # y translation free
+        with pytest.raises(InputError) as info:
+            fem.static_solution(Problem(mesh, (MATERIAL,), "plane_strain", loads))
+        assert info.value.field == "problem.loads"
+    # Held at one side only, a part cut off by fully released ties floats freely.
+    split, tie = split_nodes(mesh)
+    loads = (load, Symmetry("bottom", 1), Symmetry("left", 0))
+    with pytest.raises(InputError):
+        fem.static_solution(Problem(split, (MATERIAL,), "plane_strain", loads, tie=np.arange(split.n_nodes)))
+    # Axisymmetric: only the z translation is rigid; one held z suffices.
+    column = rectangle(1.0, 1.0, 2, 2, x0=0.5)
+    fem.static_solution(Problem(column, (MATERIAL,), "axisymmetric", (Pressure("left", Constant(SIGMA)),
+                                                                      Symmetry("bottom", 1))))
+
+
+def test_assembled_stiffness_is_symmetric_and_annihilates_rigid_motions():
+    points, cells, _ = distorted_patch("quad")
+    from icrit.mesh import Mesh
+
+    problem = Problem(Mesh(points, cells, "quad"), (MATERIAL,), "plane_strain")
+    K = fem.assemble_stiffness(problem).toarray()
+    assert np.array_equal(K, K.T)                      # element matrices made exactly symmetric
+    n = len(points)
+    rotation = np.column_stack([-points[:, 1], points[:, 0]]).ravel()
+    for mode in (np.tile([1.0, 0.0], n), np.tile([0.0, 1.0], n), rotation):
+        # Rigid motions: zero force up to the round-off of the element sums.
+        assert np.abs(K @ mode).max() <= 1e-12 * np.abs(K).max() * np.abs(mode).max()
+
+
+def test_load_pattern_totals_the_applied_force():
+    mesh = rectangle(2.0, 1.0, 4, 2, x0=1.0)
+    pattern = fem.load_pattern(mesh, (Pressure("top", Constant(SIGMA)), Traction("right", tx=Constant(3.0))),
+                               "axisymmetric")
+    f = pattern.forces(0.0, mesh.n_nodes)
+    # Per radian: the top (z = 1, r in [1, 3]) carries -p ∫ r dr = -p (3² - 1²)/2 in z; the right
+    # edge (r = 3, height 1) carries 3 · r · 1 = 9 in r.
+    assert f[:, 1].sum() == pytest.approx(-SIGMA * 4.0, rel=1e-14)
+    assert f[:, 0].sum() == pytest.approx(9.0, rel=1e-14)

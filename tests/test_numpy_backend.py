@@ -525,3 +525,176 @@ def test_bytes_per_cell_are_reported(tmp_path):
     # One shared element table for a structured mesh; per-cell arrays and site state dominate.
     assert 50 < report["hot"] < 400 and report["tables"] < 10
     assert report["total"] >= report["hot"]
+
+
+# ------------------------------------------------------------------ initial displacement (static preload)
+from icrit.loads import InitialDisplacement  # noqa: E402
+
+
+def preload_loads(analysis):
+    loads = (Traction("right", tx=Constant(P), ty=Constant(0.3 * P)), Pressure("top", Constant(2 * P)),
+             Symmetry("bottom", 1))
+    # Plane runs also need x held; axisymmetric runs have the axis r = 0 (left edge) held.
+    return loads + ((Symmetry("left", 0),) if analysis != "axisymmetric" else ())
+
+
+@pytest.mark.parametrize("cell_type", ["quad", "tri"])
+@pytest.mark.parametrize("analysis", ["plane_strain", "axisymmetric"])
+def test_static_preload_with_its_loads_stays_at_rest(tmp_path, cell_type, analysis):
+    mesh = graded_mesh(cell_type)
+    loads = preload_loads(analysis)
+    u0 = fem.static_solution(Problem(mesh, (MATERIAL,), analysis, loads))
+    backend = make(mesh, loads + (InitialDisplacement(u0),), analysis=analysis, tmp_path=tmp_path)
+    backend.start(SAFETY * backend.critical_dt())
+    e0 = backend.energies()
+    # Clapeyron: the strain energy of the equilibrium state is half the work of the loads on it.
+    force = fem.load_pattern(mesh, loads, analysis).forces(0.0, mesh.n_nodes)
+    assert backend.initial_energy() == pytest.approx(0.5 * np.sum(force * u0), rel=1e-10)
+    assert e0.strain == pytest.approx(backend.initial_energy(), rel=1e-12)
+    backend.advance(3000)
+    u = backend.nodal_field("displacement")
+    e = backend.energies()
+    # Equilibrium to round-off (the backend's element matrices are the static solve's, shared
+    # by cells of one shape up to 2^-40 of the cell size): measured ~1e-13 of u0.
+    assert np.abs(u - u0).max() <= 1e-10 * np.abs(u0).max()
+    assert abs(e.kinetic) <= 1e-18 * e.strain
+    assert abs(e.external) <= 1e-12 * e.strain
+    assert e.kinetic + e.strain - e.external == pytest.approx(backend.initial_energy(), rel=1e-12)
+
+
+def test_initial_displacement_alone_vibrates_with_its_strain_energy(tmp_path):
+    mesh = graded_mesh()
+    loads = preload_loads("plane_strain")
+    u0 = fem.static_solution(Problem(mesh, (MATERIAL,), "plane_strain", loads))
+    holds = (Symmetry("left", 0), Symmetry("bottom", 1))
+    backend = make(mesh, holds + (InitialDisplacement(u0), InitialVelocity(smooth_velocity)), tmp_path=tmp_path)
+    dt = SAFETY * backend.critical_dt()
+    backend.start(dt)
+    e0 = backend.initial_energy()
+    m = node_masses(mesh)
+    v0 = smooth_velocity(mesh.points)
+    held = np.zeros_like(v0, dtype=bool)
+    held[mesh.nodes_of("left"), 0] = True
+    held[mesh.nodes_of("bottom"), 1] = True
+    kinetic0 = 0.5 * np.sum(m[:, None] * np.where(held, 0.0, v0) ** 2)
+    strain0 = 0.5 * np.sum(fem.load_pattern(mesh, loads, "plane_strain").forces(0.0, mesh.n_nodes) * u0)
+    a0 = backend.nodal_field("acceleration")
+    # Initial energy: the leapfrog form of ½v₀ᵀMv₀ + ½u₀ᵀKu₀ (the strain energy of the released
+    # preload counts), i.e. minus Δt²/8 Σ m a₀² (a₀ = −M⁻¹Ku₀ ≠ 0: no load holds the preload now).
+    assert e0 == pytest.approx(kinetic0 + strain0 - dt**2 / 8 * np.sum(m[:, None] * a0**2), rel=1e-10)
+    assert backend.energies().external == 0.0        # no load, no work
+    backend.advance(2000)
+    e = backend.energies()
+    assert e.kinetic > 0.1 * e0                      # the unloaded body springs back
+    # Exact discrete conservation (no load): round-off only.
+    assert e.kinetic + e.strain == pytest.approx(e0, rel=1e-12)
+    assert e.external == 0.0
+
+
+def test_initial_displacement_must_respect_held_components(tmp_path):
+    mesh = rectangle(4 * H, 2 * H, 4, 2)
+    field = np.zeros((mesh.n_nodes, 2))
+    field[:, 1] = 1e-6                                 # lifts the bottom symmetry plane too
+    backend = make(mesh, [Symmetry("bottom", 1), InitialDisplacement(field)], tmp_path=tmp_path)
+    with pytest.raises(InputError) as info:
+        backend.start(SAFETY * backend.critical_dt())
+    assert info.value.field == "initial_displacement"
+    with pytest.raises(InputError):
+        make(mesh, [InitialDisplacement(field), InitialDisplacement(field)], tmp_path=tmp_path)
+    with pytest.raises(InputError):
+        make(mesh, [InitialDisplacement(np.zeros((3, 2)))], tmp_path=tmp_path).start(1e-9)
+
+
+# ------------------------------------------------------------------ energy of the last change
+def test_last_change_energy_is_what_the_change_booked(tmp_path):
+    mesh = graded_mesh()
+    split, tie, _ = split_mesh(mesh)
+    backend = make(split, [InitialVelocity(smooth_velocity)], tie=tie, tmp_path=tmp_path)
+    backend.start(SAFETY * backend.critical_dt(released=True))
+    backend.advance(30)
+    new_tie = tie.copy()
+    new_tie[split.cells[4]] = split.cells[4]
+    backend.set_tie(new_tie)
+    # A split carries u, v and every node's momentum: nothing is removed.
+    assert abs(backend.last_change_energy()) <= 1e-14 * backend.initial_energy()
+    before = backend.energies().released
+    alive = np.ones(split.n_cells, dtype=bool)
+    alive[[2, 9]] = False
+    backend.set_alive(alive)
+    booked = backend.last_change_energy()
+    assert booked > 0
+    assert booked == backend.energies().released - before
+    backend.set_alive(alive)                           # no change
+    assert backend.last_change_energy() == 0.0
+
+
+# ------------------------------------------------------------------ growth check
+def noise_velocity(mesh, seed=3):
+    v = np.random.default_rng(seed).standard_normal((mesh.n_nodes, 2))
+    m = node_masses(mesh)
+    return v - (m @ v) / m.sum()
+
+
+def test_growth_check_stops_a_forced_run_within_a_few_substeps(tmp_path):
+    mesh = rectangle(6 * H, 6 * H, 6, 6)
+    v = noise_velocity(mesh)
+    loads = [InitialVelocity(lambda p: v)]
+    backend = make(mesh, loads, tmp_path=tmp_path, allow_unstable=True)
+    limit = backend.critical_dt()
+    backend.start(1.05 * limit)
+    with pytest.raises(StabilityError, match="unstable time integration at substep") as info:
+        backend.advance(10000)
+    caught = backend.step_index
+    # The unstable mode grows by ~1.9 per substep at 1.05 x the limit (|λ| = c + sqrt(c² − 1),
+    # c = 2 (1.05)² − 1); from white noise the strain energy passes 100 x the energy scale in a
+    # few substeps, far before overflow (~1000 substeps).
+    assert caught <= 30
+    assert "exceeds" in str(info.value)
+    e = backend.energies()
+    assert np.isfinite(e.kinetic) and np.isfinite(e.strain)
+    assert np.all(np.isfinite(backend.nodal_field("displacement")))
+
+
+def test_growth_check_never_fires_at_the_limit(tmp_path):
+    mesh = rectangle(6 * H, 6 * H, 6, 6, cell_type="tri")
+    v = noise_velocity(mesh, seed=5)
+    backend = make(mesh, [InitialVelocity(lambda p: v)], tmp_path=tmp_path)
+    backend.start(backend.critical_dt())
+    e0 = backend.initial_energy()
+    backend.advance(20000)
+    e = backend.energies()
+    # At the limit itself the top mode is marginal: large but bounded strain energy, and the
+    # leapfrog energy conserved up to the round-off of that large mode (~S ε).
+    assert e.kinetic + e.strain == pytest.approx(e0, rel=1e-6)
+
+
+# ------------------------------------------------------------------ float32 state
+def test_float32_state_follows_float64(tmp_path):
+    mesh = graded_mesh()
+    split, tie, _ = split_mesh(mesh)
+    loads = [Pressure("left", Trapezoid(P, 3 * H / C_D, 5 * H / C_D, 3 * H / C_D)), Symmetry("bottom", 1),
+             InitialVelocity(smooth_velocity)]
+    runs = {}
+    for precision in ("float64", "float32"):
+        backend = make(split, loads, tie=tie, tmp_path=tmp_path, precision=precision)
+        backend.start(1e-7 * H / 1e-3 * 0.5)
+        backend.advance(100)
+        new_tie = tie.copy()
+        new_tie[split.cells[7]] = split.cells[7]
+        backend.set_tie(new_tie)
+        state = backend.checkpoint()
+        backend.advance(100)
+        first = backend.nodal_field("displacement").copy()
+        backend.restore(state)
+        backend.advance(100)
+        assert np.array_equal(backend.nodal_field("displacement"), first)   # roll-back is exact
+        runs[precision] = (first, backend.energies(), backend.element_stress().copy())
+    u64, e64, s64 = runs["float64"]
+    u32, e32, s32 = runs["float32"]
+    assert u32.dtype == np.float32 and s32.dtype == np.float64
+    # Single precision (ε = 1.2e-7) over 200 substeps: relative differences of ~1e-6.
+    np.testing.assert_allclose(u32, u64, rtol=0, atol=1e-4 * np.abs(u64).max())
+    np.testing.assert_allclose(s32, s64, rtol=0, atol=1e-4 * np.abs(s64).max())
+    assert e32.external == pytest.approx(e64.external, rel=1e-4)
+    with pytest.raises(InputError):
+        make(mesh, loads, tmp_path=tmp_path, precision="float16")

@@ -68,3 +68,33 @@ def test_case_file_from_path(tmp_path):
     path.write_text(text)
     case = load_case(str(path), ["load.rate=1e12"])
     assert case.name == "mine" and case.data["load"]["rate"] == 1e12
+
+
+def test_event_energies_add_up_to_the_released_energy(tmp_path):
+    # Element death under a homogeneous ramp: every kill books the energy of the removed cells;
+    # the ledger's energies must add up to the backend's released energy.
+    from icrit.loads import Constant, InitialVelocity, PrescribedVelocity
+    from icrit.materials import get_material
+    from icrit.mesh import rectangle
+    from icrit.orchestrator import Orchestrator, Setup
+    from icrit.problem import Problem
+    from icrit.results import read_results
+    from icrit.rules import ElementStressRule
+
+    m = get_material("homalite-100")
+    mesh = rectangle(6 * m.d, 2 * m.d, 6, 2)
+    rate = 1e13 / m.E                                  # strain rate giving sigma_xx = 1e13 Pa/s * t
+    length = 6 * m.d
+    loads = (InitialVelocity(lambda p: np.column_stack([rate * p[:, 0], -m.nu * rate * p[:, 1]])),
+             PrescribedVelocity("left", 0, Constant(0.0)), PrescribedVelocity("right", 0, Constant(rate * length)))
+    problem = Problem(mesh, (m,), "plane_stress", loads)
+    setup = Setup(problem=problem, rules=[ElementStressRule(("x",), action="erode")], t_end=2e-5,
+                  dt_max=m.tau / 200)
+    Orchestrator(setup, "numpy", tmp_path / "e", progress=False).run()
+    r = read_results(tmp_path / "e")
+    kills = r.events["kind"] == "kill"
+    assert kills.sum() > 0
+    released = r.energy["released"][-1]
+    assert released > 0
+    # Round-off only: the shares are the backend's own booked energies.
+    assert r.events["energy"][kills].sum() == pytest.approx(released, rel=1e-12)
