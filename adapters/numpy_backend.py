@@ -625,10 +625,39 @@ class NumpyBackend(Backend):
         return self._dt_cache[key]
 
     def _element_dt(self) -> float:
-        kinds = np.unique(self._ke_id[self._order])
-        if kinds.size == 0:
+        """2 / max_e ω_e over the live cells, each cell's held dofs left out.
+
+        xᵀKx = Σ_e x_eᵀK_e x_e <= Σ_e ω_e² x_eᵀM_e x_e for any x that vanishes on the held dofs,
+        so max_e ω_e bounds the assembled system whatever ties are released, as long as the
+        cells keep their held dofs (symmetry planes, the axis, prescribed motion). Leaving the
+        held dofs out matters: a strip held at u_y on every node has the exact limit h/c.
+        """
+        cells = self._order
+        if cells.size == 0:
             return math.inf
-        return 2.0 / math.sqrt(float(self._element_eigenvalues()[kinds].max()))
+        nen = self._mesh.nodes_per_cell
+        dofs = 2 * self._cell_sites[cells][:, :, None] + np.arange(2)[None, None, :]
+        codes = self._code[dofs.reshape(len(cells), -1)]
+        free = (codes == _FREE) | (codes == _LOADED)
+        bits = (free.astype(np.int64) << np.arange(2 * nen, dtype=np.int64)).sum(axis=1)
+        all_free = (1 << (2 * nen)) - 1
+        worst = 0.0
+        kinds = self._ke_id[cells].astype(np.int64)
+        unconstrained = bits == all_free
+        if unconstrained.any():
+            worst = float(self._element_eigenvalues()[np.unique(kinds[unconstrained])].max())
+        if not unconstrained.all():
+            keys, first = np.unique(kinds[~unconstrained] * (all_free + 1) + bits[~unconstrained], return_index=True)
+            kind_of = kinds[~unconstrained][first]
+            mask = np.array([[(b >> i) & 1 for i in range(2 * nen)] for b in bits[~unconstrained][first]], dtype=bool)
+            ke = self._stiffness_table[kind_of].astype(float)
+            mass = np.repeat(self._cell_mass[kind_of], 2, axis=1)
+            scale = np.where(mask, 1.0 / np.sqrt(mass), 0.0)
+            a = scale[:, :, None] * ke * scale[:, None, :]
+            worst = max(worst, float(np.linalg.eigvalsh(0.5 * (a + a.transpose(0, 2, 1)))[:, -1].max()))
+        # Rounded to the safe side, like the Lanczos estimate of the tied limit (eigvalsh is
+        # accurate to round-off; 1e-10 covers it with room).
+        return 2.0 / math.sqrt(worst) * (1.0 - 1e-10) if worst > 0 else math.inf
 
     def _global_dt(self) -> float:
         # Held dofs (fixed, prescribed, without mass) are left out: scale 0 puts them in the null space.

@@ -5,6 +5,13 @@ stresses back, update its incubation-time windows and release couple sets (or
 kill elements, or advance a crack), hands the new constraints to the backend,
 and records time series, events and snapshots in ``results.h5``.
 
+A backend whose calls are expensive may advance in blocks of substeps
+(``block_substeps > 1``, per-substep results in ``last_frames``): the rules then
+replay each block substep by substep, and a topology change or the end of the
+run inside a block rolls the backend back to the block's start and re-advances it
+to that substep (:mod:`icrit.blockstep`), so that the events and their substeps are
+those of substep-by-substep control.
+
 Examples
 --------
 >>> import tempfile, pathlib
@@ -20,13 +27,14 @@ from __future__ import annotations
 
 import math
 import time as wallclock
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from .backend import get_backend
+from .blockstep import FrameMiss, FrameView
 from .errors import InputError
 from .progress import Progress
 from .results import ResultsWriter
@@ -62,6 +70,8 @@ class Setup:
     backend_options: dict = field(default_factory=dict)
     #: Figures computed from the finished run: ``f(summary) -> dict`` (added to the summary).
     post: Callable | None = None
+    #: Substeps per backend call (``0``: the backend's ``block_substeps``, 1 for most backends).
+    block_substeps: int = 0
 
 
 def choose_dt(setup: Setup, backend) -> float:
@@ -97,6 +107,9 @@ class Orchestrator:
         self.out.mkdir(parents=True, exist_ok=True)
         backend_cls = get_backend(self.backend_name)
         backend = backend_cls(problem, self.out / "backend", setup.backend_options)
+        # What generated solver scripts name in their header (plain attributes, read if a backend cares).
+        backend.case_name = self.case_name
+        backend.case_hash = self.case_hash
         with backend:
             dt = choose_dt(setup, backend)
             n_steps = max(1, int(math.ceil(setup.t_end / dt - 1e-9)))
@@ -108,45 +121,18 @@ class Orchestrator:
                                    backend=self.backend_name, parameters=self.parameters,
                                    materials=problem.materials, analysis=problem.analysis, overwrite=overwrite)
             started = wallclock.perf_counter()
-            n_events = 0
-            first_event = None
             with writer:
                 writer.set_attr("dt", dt)
                 writer.set_attr("n_substeps_planned", n_steps)
                 writer.write_mesh(problem.mesh)
-                snapshot_times = sorted(setup.snapshot_times)
-                next_snapshot = 0
-                self._record(writer, backend, 0)
-                if snapshot_times and snapshot_times[0] <= 0.0:
-                    self._snapshot(writer, backend)
-                    next_snapshot = 1
-                bar = Progress(n_steps, enabled=self.progress, label=self.case_name or "run")
-                step = 0
-                stop = False
-                try:
-                    while step < n_steps and not stop:
-                        backend.advance(1)
-                        step += 1
-                        for rule in setup.rules:
-                            events = rule.after_substep(backend, step)
-                            for event in events:
-                                writer.add_event(event)
-                                if first_event is None or event.time < first_event.time:
-                                    first_event = event
-                            n_events += len(events)
-                        if setup.stop_after_events is not None and n_events >= setup.stop_after_events:
-                            stop = True
-                        if step % record_every == 0 or stop or step == n_steps:
-                            self._record(writer, backend, step)
-                        while next_snapshot < len(snapshot_times) and backend.time >= snapshot_times[next_snapshot] - 1e-12 * dt:
-                            self._snapshot(writer, backend)
-                            next_snapshot += 1
-                        bar.update(step)
-                finally:
-                    bar.close()
+                loop = _Loop(self, backend, writer, dt, n_steps, record_every)
+                loop.run(self._block_size(backend))
+                step, n_events, first_event, stop = loop.step, loop.n_events, loop.first_event, loop.stop
                 wall = wallclock.perf_counter() - started
                 summary = {"status": "complete", "n_substeps": step, "dt": dt, "t_end": backend.time,
                            "wall_time_s": wall, "n_events": n_events, "stopped_on_events": stop}
+                if loop.blocks:
+                    summary.update(n_blocks=loop.blocks, n_rollbacks=loop.rollbacks)
                 if first_event is not None:
                     summary.update(first_event_time=first_event.time, first_event_x=first_event.x,
                                    first_event_y=first_event.y, first_event_kind=first_event.kind)
@@ -159,18 +145,27 @@ class Orchestrator:
                 writer.set_attr("summary", _json(summary))
         return summary
 
-    def _record(self, writer, backend, step):
+    def _block_size(self, backend) -> int:
+        requested = int(self.setup.block_substeps or getattr(backend, "block_substeps", 1) or 1)
+        if requested < 1:
+            raise InputError("block_substeps", requested, "an integer >= 1")
+        return requested
+
+    def _record_values(self, backend, step) -> dict:
         energies = backend.energies()
         series = {}
         for rule in self.setup.rules:
             series.update(rule.series())
         for name, probe in self.setup.probes.items():
             series[f"probes/{name}"] = float(probe(backend))
-        writer.append(time=backend.time, step=step,
-                      energy={"kinetic": energies.kinetic, "strain": energies.strain,
-                              "external": energies.external, "released": energies.released,
-                              "dissipated": energies.dissipated},
-                      series=series)
+        return dict(time=backend.time, step=step,
+                    energy={"kinetic": energies.kinetic, "strain": energies.strain,
+                            "external": energies.external, "released": energies.released,
+                            "dissipated": energies.dissipated},
+                    series=series)
+
+    def _record(self, writer, backend, step):
+        writer.append(**self._record_values(backend, step))
 
     def _snapshot(self, writer, backend):
         fields = {}
@@ -189,6 +184,150 @@ class Orchestrator:
             else:
                 fields[name] = backend.cell_field(name)
         writer.snapshot(backend.time, fields)
+
+
+class _Loop:
+    """The stepping loop of one run: substep by substep, or in blocks with roll-back."""
+
+    def __init__(self, orchestrator, backend, writer, dt, n_steps, record_every):
+        self.o = orchestrator
+        self.setup = orchestrator.setup
+        self.backend = backend
+        self.writer = writer
+        self.dt = dt
+        self.n_steps = n_steps
+        self.record_every = record_every
+        self.step = 0
+        self.n_events = 0
+        self.first_event = None
+        self.stop = False
+        self.blocks = 0
+        self.rollbacks = 0
+        self.snapshot_times = sorted(self.setup.snapshot_times)
+        self.next_snapshot = 0
+
+    # ------------------------------------------------------------------ shared
+    def _add_events(self, events) -> None:
+        for event in events:
+            self.writer.add_event(event)
+            if self.first_event is None or event.time < self.first_event.time:
+                self.first_event = event
+        self.n_events += len(events)
+
+    def _stop_reached(self, n_events) -> bool:
+        limit = self.setup.stop_after_events
+        return limit is not None and n_events >= limit
+
+    def _is_record_step(self, step, stop) -> bool:
+        return step % self.record_every == 0 or stop or step == self.n_steps
+
+    def _snapshots(self) -> None:
+        backend = self.backend
+        while self.next_snapshot < len(self.snapshot_times) and \
+                backend.time >= self.snapshot_times[self.next_snapshot] - 1e-12 * self.dt:
+            self.o._snapshot(self.writer, backend)
+            self.next_snapshot += 1
+
+    def _steps_to_snapshot(self) -> int:
+        """Substeps until the next snapshot is due (a block ends there)."""
+        if self.next_snapshot >= len(self.snapshot_times):
+            return self.n_steps
+        due = math.ceil((self.snapshot_times[self.next_snapshot] - 1e-12 * self.dt) / self.dt - 1e-9)
+        return max(1, due - self.step)
+
+    def run(self, block: int) -> None:
+        self.o._record(self.writer, self.backend, 0)
+        if self.snapshot_times and self.snapshot_times[0] <= 0.0:
+            self.o._snapshot(self.writer, self.backend)
+            self.next_snapshot = 1
+        bar = Progress(self.n_steps, enabled=self.o.progress, label=self.o.case_name or "run")
+        try:
+            while self.step < self.n_steps and not self.stop:
+                if block > 1 and getattr(self.backend, "last_frames", False) is not False:
+                    if not self._block(min(block, self.n_steps - self.step, self._steps_to_snapshot())):
+                        block = 1          # the rules need more than the frames hold
+                else:
+                    self._substep()
+                bar.update(self.step)
+        finally:
+            bar.close()
+
+    # ------------------------------------------------------------------ one substep
+    def _substep(self) -> None:
+        backend, rules = self.backend, self.setup.rules
+        backend.advance(1)
+        self.step += 1
+        for rule in rules:
+            self._add_events(rule.after_substep(backend, self.step))
+        if self._stop_reached(self.n_events):
+            self.stop = True
+        if self._is_record_step(self.step, self.stop):
+            self.o._record(self.writer, backend, self.step)
+        self._snapshots()
+
+    # ------------------------------------------------------------------ one block
+    def _block(self, n: int) -> bool:
+        """Advance a block of ``n`` substeps; False if the rules read what the frames do not hold."""
+        backend, rules = self.backend, self.setup.rules
+        checkpoint = backend.checkpoint()
+        rule_states = [rule.state() for rule in rules]
+        backend.advance(n)
+        frames = backend.last_frames
+        view = FrameView(backend, frames)
+        events, records = [], []
+        n_events = self.n_events
+        cut = None                      # (frame, index of the next rule to run) where the block ends early
+        try:
+            for k in range(frames.n):
+                view.select(k)
+                step = self.step + k + 1
+                for i, rule in enumerate(rules):
+                    found = rule.after_substep(view, step)
+                    events.extend(found)
+                    n_events += len(found)
+                    if view.changes:
+                        cut = (k, i + 1)
+                        break
+                if cut is None and self._stop_reached(n_events):
+                    cut = (k, len(rules))
+                if cut is not None:
+                    break
+                if self._is_record_step(step, False):
+                    records.append(self.o._record_values(view, step))
+        except FrameMiss:
+            backend.restore(checkpoint)
+            for rule, state in zip(rules, rule_states):
+                rule.set_state(state)
+            return False
+        self.blocks += 1
+        if cut is None:
+            self._add_events(events)
+            for record in records:
+                self.writer.append(**record)
+            self.step += frames.n
+            self._snapshots()
+            return True
+        k, next_rule = cut
+        if k < frames.n - 1:
+            # Roll back and rerun up to the substep of the event.
+            self.rollbacks += 1
+            backend.restore(checkpoint)
+            backend.advance(k + 1)
+        view.apply_changes(backend)
+        self.step += k + 1
+        for rule in rules[next_rule:]:
+            found = rule.after_substep(backend, self.step)
+            events.extend(found)
+            n_events += len(found)
+        self._add_events(events)
+        for record in records:
+            self.writer.append(**record)
+        if self._stop_reached(self.n_events):
+            self.stop = True
+        if self._is_record_step(self.step, self.stop):
+            self.o._record(self.writer, backend, self.step)
+        self._snapshots()
+        return True
 
 
 def _json(data) -> str:

@@ -217,9 +217,12 @@ def test_contact_stress_is_the_mean_of_the_adjacent_cells():
     setup = build_setup(load_case("spall", ["load.speed=30.0"]))
     contact = setup.rules[0]
     problem = setup.problem
+    from icrit.orchestrator import choose_dt
+
     backend = get_backend("numpy")(problem, tempfile.mkdtemp(), setup.backend_options)
-    backend.start(setup.dt)
-    contact.attach(backend, problem, setup.dt)
+    dt = choose_dt(setup, backend)
+    backend.start(dt)
+    contact.attach(backend, problem, dt)
     backend.advance(5)
     stress = backend.cell_field("stress")[:, 0]
     x = problem.mesh.centroids()[:, 0]

@@ -446,21 +446,16 @@ def flyer_plate(case):
             out["interface_open_time_relative_error"] = abs(t_open - T) / T
         return out
 
-    # The substep: a fraction of the stability limit of the constrained, fully released strip
-    # (see element_step_limit), which the backend's own released bound (all dofs free) may
-    # undercut; then the backend is told that the larger step is intended.
+    # The substep: a fraction of the stability limit of the fully released strip with its held
+    # dofs (the backend's released bound; see element_step_limit for the closed form h/c).
     dt = user_dt(data)
-    limit = element_step_limit(problem)
-    if dt is None:
-        dt = get(data, "time.safety", float, low=0.1, high=1.0) * limit
-        resolution = get(data, "time.resolution", int, low=0)
-        if resolution:
-            dt = min(dt, tau / resolution)
-    elif dt > limit:
-        raise InputError("time.dt", dt, f"a substep <= {limit:.6g} s, the stability limit of this strip")
-    options = {"allow_unstable": True} if dt > element_step_limit(problem, constrained=False) else {}
+    dt_max = None
+    resolution = get(data, "time.resolution", int, low=0)
+    if resolution:
+        dt_max = tau / resolution
     snapshots = get(data, "output.snapshots", int, low=0)
-    return Setup(problem=problem, rules=[contact, fracture], t_end=t_end, dt=dt, backend_options=options,
+    return Setup(problem=problem, rules=[contact, fracture], t_end=t_end, dt=dt, dt_max=dt_max,
+                 safety=get(data, "time.safety", float, low=0.1, high=1.0),
                  record_every=get(data, "output.record_every", int, low=0),
                  probes={"flyer_velocity": flyer_velocity, "momentum": momentum}, post=post,
                  # One more at t = 0: the reference ties and positions for renders.

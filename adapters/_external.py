@@ -1,0 +1,562 @@
+"""What the external-solver adapters share: run folders, solver processes, pipes with timeouts.
+
+Every failure of an external solver becomes a :class:`~icrit.errors.SolverError` within a
+bounded time and names the log files:
+
+* a missing binary is reported when the backend is built;
+* a process that dies is noticed within :data:`POLL_INTERVAL` while an answer is awaited;
+* a process that hangs is killed after ``timeout`` seconds (backend option, default
+  :data:`DEFAULT_TIMEOUT`);
+* an answer that is not what the protocol expects (a wrong line, a file of the wrong size,
+  non-finite numbers) is refused.
+
+Solver processes run in their own process group, are asked by the kernel to die with the
+Python process that started them (``PR_SET_PDEATHSIG`` on Linux), and are killed (the whole
+group) by :meth:`SolverProcess.kill`, at interpreter exit, and by the adapters' ``close``.
+
+A run folder keeps, for every solver launch, the generated script, the exact command and
+environment (``command.txt``), standard output and standard error (``*.stdout.log``,
+``*.stderr.log``), and ``RERUN.txt``: the command that reruns the kept script by hand.
+
+Examples
+--------
+>>> import tempfile, pathlib
+>>> folder = RunFolder(pathlib.Path(tempfile.mkdtemp()), "demo")
+>>> path = folder.write_script("hello.sh", "echo hello")
+>>> process = SolverProcess(["sh", str(path)], folder, "hello")
+>>> process.wait(timeout=10.0)
+0
+>>> process.stdout_path.read_text()
+'hello\\n'
+>>> write_vector(folder.path / "v.bin", [1.0, 2.5]).tolist()
+[1.0, 2.5]
+>>> read_vector(folder.path / "v.bin", 2).tolist()
+[1.0, 2.5]
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import os
+import select
+import shlex
+import shutil
+import signal
+import subprocess
+import time
+import weakref
+from pathlib import Path
+
+import numpy as np
+
+from icrit.errors import InputError, SolverError
+
+#: Seconds an adapter waits for one answer of a solver before it kills it (backend option ``timeout``).
+DEFAULT_TIMEOUT = 60.0
+#: Seconds between two checks that a solver process is still alive while an answer is awaited.
+POLL_INTERVAL = 0.1
+
+_LIVE: weakref.WeakSet[SolverProcess] = weakref.WeakSet()
+
+
+def _kill_all_at_exit() -> None:
+    for process in list(_LIVE):
+        process.kill()
+
+
+atexit.register(_kill_all_at_exit)
+
+
+def find_executable(name: str, override: str | None = None, *, option: str = "executable") -> str:
+    """Absolute path of a solver binary (``override`` if given, else ``name`` on PATH).
+
+    Raises
+    ------
+    SolverError
+        If the binary cannot be found; the message says how to install or point to it.
+    """
+    candidate = override or name
+    found = shutil.which(candidate)
+    if found is None:
+        raise SolverError(f"the solver binary {candidate!r} was not found on PATH; install it "
+                          f"(Debian: apt-get install freefem++ libfreefem++ getdp) or pass the backend "
+                          f"option {option}=/path/to/{name}")
+    return found
+
+
+def check_timeout(value) -> float:
+    """The ``timeout`` backend option as a float > 0."""
+    try:
+        timeout = float(value)
+    except (TypeError, ValueError):
+        timeout = float("nan")
+    if not (timeout > 0 and np.isfinite(timeout)):
+        raise InputError("backend option timeout", value, "a number of seconds > 0")
+    return timeout
+
+
+class RunFolder:
+    """The folder a backend keeps its scripts, data files and logs in.
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The backend's workdir (created).
+    solver : str
+        Sub-folder name (``"freefem"``, ``"getdp"``).
+    """
+
+    def __init__(self, root: Path, solver: str):
+        self.path = Path(root) / solver
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.launches = 0
+
+    def file(self, name: str) -> Path:
+        return self.path / name
+
+    def write_script(self, name: str, text: str) -> Path:
+        path = self.path / name
+        path.write_text(text)
+        return path
+
+    def record_command(self, label: str, argv: list, env_changes: dict, rerun_note: str = "") -> None:
+        """Append the exact command of a launch to ``command.txt`` and rewrite ``RERUN.txt``."""
+        env_text = " ".join(f"{k}={shlex.quote(v)}" for k, v in sorted(env_changes.items()))
+        line = f"cd {shlex.quote(str(self.path))} && {env_text + ' ' if env_text else ''}" \
+               f"{' '.join(shlex.quote(str(a)) for a in argv)}"
+        with open(self.path / "command.txt", "a") as f:
+            f.write(f"# {label}\n{line}\n")
+        rerun = ["# Rerun the last kept solver script by hand (from any directory):", line]
+        if rerun_note:
+            rerun += ["", rerun_note]
+        (self.path / "RERUN.txt").write_text("\n".join(rerun) + "\n")
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child
+    os.setsid()
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)        # PR_SET_PDEATHSIG: die when the parent dies
+    except OSError:
+        pass
+
+
+class SolverProcess:
+    """One solver process with its logs, in its own process group.
+
+    Parameters
+    ----------
+    argv : list of str
+        The command.
+    folder : RunFolder
+        Where it runs (its working directory) and logs.
+    label : str
+        Log-file stem: ``<label>.stdout.log`` and ``<label>.stderr.log``.
+    env : dict, optional
+        Environment variables added to the current environment (recorded in ``command.txt``).
+    rerun_note : str
+        Extra text for ``RERUN.txt``.
+    """
+
+    def __init__(self, argv, folder: RunFolder, label: str, env: dict | None = None, rerun_note: str = ""):
+        self.argv = [str(a) for a in argv]
+        self.folder = folder
+        self.label = label
+        self.stdout_path = folder.file(f"{label}.stdout.log")
+        self.stderr_path = folder.file(f"{label}.stderr.log")
+        env_changes = dict(env or {})
+        folder.record_command(label, self.argv, env_changes, rerun_note)
+        full_env = dict(os.environ, **env_changes)
+        with open(self.stdout_path, "wb") as out, open(self.stderr_path, "wb") as err:
+            try:
+                self.popen = subprocess.Popen(self.argv, cwd=folder.path, env=full_env, stdin=subprocess.DEVNULL,
+                                              stdout=out, stderr=err, preexec_fn=_die_with_parent)
+            except OSError as exc:
+                raise SolverError(f"could not start {self.argv[0]}: {exc}", self.logs) from None
+        _LIVE.add(self)
+
+    @property
+    def logs(self) -> tuple:
+        return (self.stdout_path, self.stderr_path)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def returncode(self):
+        return self.popen.poll()
+
+    def tail(self, n_lines: int = 6) -> str:
+        """The last lines of standard error, else of standard output (for error messages)."""
+        for path in (self.stderr_path, self.stdout_path):
+            try:
+                lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+            except OSError:
+                continue
+            if lines:
+                return " | ".join(lines[-n_lines:])
+        return ""
+
+    def failure(self, what: str) -> SolverError:
+        """A SolverError about this process (its exit status and the end of its logs)."""
+        code = self.returncode()
+        status = "still running" if code is None else f"exit status {code}"
+        tail = self.tail()
+        return SolverError(f"{self.argv[0]} ({self.label}): {what} [{status}]" + (f": {tail}" if tail else ""),
+                           self.logs)
+
+    def wait(self, timeout: float) -> int:
+        """Wait for the process to end; kill it and raise SolverError after ``timeout`` s."""
+        try:
+            code = self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            raise self.failure(f"no result within {timeout:g} s (killed)") from None
+        _LIVE.discard(self)
+        return code
+
+    def kill(self) -> None:
+        """Kill the process group (SIGTERM, then SIGKILL after 1 s). Safe to call twice."""
+        if self.popen.poll() is None:
+            for sig, grace in ((signal.SIGTERM, 1.0), (signal.SIGKILL, 5.0)):
+                try:
+                    os.killpg(self.popen.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    self.popen.wait(timeout=grace)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        else:
+            try:                              # children the solver left behind in its group
+                os.killpg(self.popen.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        _LIVE.discard(self)
+
+
+class PipeChannel:
+    """A line protocol with a solver over two named pipes: commands out, acknowledgements in.
+
+    The acknowledgement pipe is opened without blocking and kept open for writing by this
+    side too, so that a solver closing its end is never mistaken for an answer; every read
+    waits with ``select`` in slices of :data:`POLL_INTERVAL` and checks the process between
+    slices, so a crash is seen at once and a hang ends in a timeout.
+
+    Parameters
+    ----------
+    folder : RunFolder
+        Where the pipes are created (``cmd.fifo``, ``ack.fifo``).
+    """
+
+    def __init__(self, folder: RunFolder):
+        self.cmd_path = folder.file("cmd.fifo")
+        self.ack_path = folder.file("ack.fifo")
+        for path in (self.cmd_path, self.ack_path):
+            if path.exists():
+                path.unlink()
+            os.mkfifo(path)
+        self._ack = os.open(self.ack_path, os.O_RDONLY | os.O_NONBLOCK)
+        self._ack_keepalive = os.open(self.ack_path, os.O_WRONLY | os.O_NONBLOCK)
+        self._cmd = None
+        self._buffer = b""
+
+    def connect(self, process: SolverProcess, timeout: float) -> None:
+        """Open the command pipe once the solver has opened its reading end."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                fd = os.open(self.cmd_path, os.O_WRONLY | os.O_NONBLOCK)
+                break
+            except OSError:                   # ENXIO: no reader yet
+                if not process.alive():
+                    raise process.failure("ended before it opened its command pipe") from None
+                if time.monotonic() > deadline:
+                    process.kill()
+                    raise process.failure(f"did not open its command pipe within {timeout:g} s (killed)") from None
+                time.sleep(0.005)
+        os.set_blocking(fd, True)
+        self._cmd = fd
+
+    def send(self, process: SolverProcess, line: str) -> None:
+        if self._cmd is None:
+            raise SolverError("solver pipe is not connected", process.logs)
+        try:
+            os.write(self._cmd, (line.rstrip("\n") + "\n").encode())
+        except BrokenPipeError:
+            raise process.failure(f"closed its command pipe (while sending {line.split()[0]!r})") from None
+
+    def receive(self, process: SolverProcess, timeout: float, expect: str = "ok") -> list:
+        """The next acknowledgement line, split into words; its first word must be ``expect``."""
+        deadline = time.monotonic() + timeout
+        while b"\n" not in self._buffer:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                process.kill()
+                raise process.failure(f"no answer within {timeout:g} s (killed)")
+            ready, _, _ = select.select([self._ack], [], [], min(POLL_INTERVAL, remaining))
+            if ready:
+                chunk = os.read(self._ack, 1 << 16)
+                self._buffer += chunk
+                continue
+            if not process.alive():
+                raise process.failure("ended while an answer was awaited")
+        line, self._buffer = self._buffer.split(b"\n", 1)
+        words = line.decode(errors="replace").split()
+        if not words or words[0] != expect:
+            process.kill()
+            raise process.failure(f"answered {line[:200]!r} where {expect!r} was expected (killed)")
+        return words
+
+    def close(self) -> None:
+        for name in ("_cmd", "_ack", "_ack_keepalive"):
+            fd = getattr(self, name)
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+                setattr(self, name, None)
+
+
+# ------------------------------------------------------------------ binary vectors
+_OPEN_FILES: dict = {}
+
+
+def write_vector(path: Path, values) -> np.ndarray:
+    """Write float64 ``values`` as FreeFEM's ``BinaryIO`` stores a ``real[int]``: int64 n, float64[n].
+
+    Files written again and again (one per round) are kept open and rewritten in place, which
+    is several times cheaper than opening them anew every round.
+    """
+    array = np.ascontiguousarray(np.asarray(values, dtype=np.float64).ravel())
+    key = str(path)
+    fd = _OPEN_FILES.get(key)
+    if fd is None:
+        fd = os.open(key, os.O_WRONLY | os.O_CREAT, 0o644)
+        _OPEN_FILES[key] = fd
+    data = np.int64(array.size).tobytes() + array.tobytes()
+    os.pwrite(fd, data, 0)
+    os.ftruncate(fd, len(data))
+    return array
+
+
+def forget_files(folder: Path) -> None:
+    """Close the kept-open files under ``folder`` (at the end of a run)."""
+    prefix = str(folder)
+    for key in [k for k in _OPEN_FILES if k.startswith(prefix)]:
+        try:
+            os.close(_OPEN_FILES.pop(key))
+        except OSError:
+            pass
+
+
+def read_vector(path: Path, expected: int | None = None, *, logs=(), what: str = "") -> np.ndarray:
+    """Read a vector written by :func:`write_vector` or FreeFEM's ``SaveVec``; refuse garbage.
+
+    Raises
+    ------
+    SolverError
+        If the file is missing or short, its length field disagrees with its size or with
+        ``expected``, or it holds non-finite numbers.
+    """
+    label = what or Path(path).name
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise SolverError(f"solver output {label} could not be read: {exc}", logs) from None
+    if len(raw) < 8:
+        raise SolverError(f"solver output {label} is truncated ({len(raw)} bytes)", logs)
+    n = int(np.frombuffer(raw[:8], dtype=np.int64)[0])
+    if n < 0 or len(raw) != 8 + 8 * n or (expected is not None and n != expected):
+        raise SolverError(f"solver output {label} is malformed: length field {n}, {len(raw)} bytes"
+                          + (f", expected {expected} values" if expected is not None else ""), logs)
+    values = np.frombuffer(raw, dtype=np.float64, offset=8).copy()
+    if not np.all(np.isfinite(values)):
+        bad = int(np.flatnonzero(~np.isfinite(values))[0])
+        raise SolverError(f"solver output {label} holds a non-finite value at entry {bad}", logs)
+    return values
+
+
+# ------------------------------------------------------------------ the problem, seen from a solver
+#: Prescribed-motion kinds of :class:`LoadModel` groups.
+VELOCITY, DISPLACEMENT = 0, 1
+
+
+class LoadModel:
+    """Loads and constraints of a :class:`~icrit.problem.Problem` at the level of mesh-node dofs.
+
+    Node dof ``2 n + c`` is component ``c`` of node ``n``. Edge loads become consistent nodal
+    forces (:func:`icrit.fem.edge_load_weights`), one pattern per time function, exactly as the
+    numpy reference backend builds them, so that every backend is driven by the same forces.
+
+    Attributes
+    ----------
+    terms : list of TimeFunction
+        Time function of each load pattern.
+    patterns : numpy.ndarray, shape (2 n_nodes, n_terms)
+        Nodal force per unit value of each term.
+    groups : list of (kind, history)
+        Prescribed-motion groups (``VELOCITY`` or ``DISPLACEMENT``).
+    node_group : numpy.ndarray, shape (n_nodes, 2)
+        Group index of each node dof (-1: none).
+    symmetry : numpy.ndarray of bool, shape (n_nodes, 2)
+        Node dofs held by a symmetry plane (or the axis r = 0 in axisymmetric runs).
+    initial_velocity : numpy.ndarray, shape (n_nodes, 2)
+    """
+
+    def __init__(self, problem):
+        from icrit import fem
+        from icrit.loads import (
+            InitialVelocity,
+            PrescribedDisplacement,
+            PrescribedVelocity,
+            Pressure,
+            Symmetry,
+            Traction,
+        )
+
+        mesh, analysis = problem.mesh, problem.analysis
+        n = mesh.n_nodes
+        self.terms = []
+        columns = []
+        self.groups = []
+        self.node_group = np.full((n, 2), -1, dtype=np.int64)
+        self.symmetry = np.zeros((n, 2), dtype=bool)
+        self.initial_velocity = np.zeros((n, 2))
+        loaded_nodes = []
+
+        def edge_load(group, history, direction):
+            edges = mesh.edges_of(group)
+            xa, xb = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
+            weight = fem.edge_load_weights(xa, xb, analysis, problem.thickness)
+            traction = direction(fem.edge_outward_normals(xa, xb))
+            column = np.zeros(2 * n)
+            for end in range(2):
+                for comp in range(2):
+                    np.add.at(column, 2 * edges[:, end] + comp, weight[:, end] * traction[:, comp])
+            self.terms.append(history)
+            columns.append(column)
+            # Both components of every node of a loaded edge count as loaded (their work is booked).
+            loaded_nodes.append(edges.ravel())
+
+        def check_component(component):
+            if component not in (0, 1):
+                raise InputError("load.component", component, "0 (x or r) or 1 (y or z)")
+
+        for load in problem.loads:
+            if isinstance(load, Pressure):
+                edge_load(load.group, load.history, lambda nrm: -nrm)
+            elif isinstance(load, Traction):
+                if load.tx is not None:
+                    edge_load(load.group, load.tx, lambda nrm: np.column_stack([np.ones(len(nrm)), np.zeros(len(nrm))]))
+                if load.ty is not None:
+                    edge_load(load.group, load.ty, lambda nrm: np.column_stack([np.zeros(len(nrm)), np.ones(len(nrm))]))
+            elif isinstance(load, (PrescribedVelocity, PrescribedDisplacement)):
+                check_component(load.component)
+                kind = VELOCITY if isinstance(load, PrescribedVelocity) else DISPLACEMENT
+                self.node_group[mesh.nodes_of(load.group), load.component] = len(self.groups)
+                self.groups.append((kind, load.history))
+            elif isinstance(load, Symmetry):
+                check_component(load.component)
+                self.symmetry[mesh.nodes_of(load.group), load.component] = True
+            elif isinstance(load, InitialVelocity):
+                nodes = np.arange(n) if load.group is None else mesh.nodes_of(load.group)
+                self.initial_velocity[nodes] = load.evaluate(mesh.points)[nodes]
+            else:
+                raise InputError("problem.loads", type(load).__name__,
+                                 "Pressure, Traction, PrescribedVelocity, PrescribedDisplacement, Symmetry "
+                                 "or InitialVelocity")
+        if analysis == "axisymmetric" and n:
+            scale = max(1.0, float(np.abs(mesh.points).max()))
+            self.symmetry[:, 0] |= mesh.points[:, 0] <= 1e-12 * scale
+        self.patterns = np.column_stack(columns) if columns else np.zeros((2 * n, 0))
+        self.group_kind = np.array([g[0] for g in self.groups], dtype=np.int64)
+        self.loaded = np.zeros(2 * n, dtype=bool)
+        if loaded_nodes:
+            nodes = np.unique(np.concatenate(loaded_nodes))
+            self.loaded[2 * nodes] = True
+            self.loaded[2 * nodes + 1] = True
+
+    @property
+    def n_terms(self) -> int:
+        return len(self.terms)
+
+    @property
+    def n_groups(self) -> int:
+        return len(self.groups)
+
+    def term_values(self, times: np.ndarray) -> np.ndarray:
+        """Values of the load terms at ``times``, shape (len(times), n_terms)."""
+        times = np.asarray(times, dtype=float)
+        out = np.empty((len(times), self.n_terms))
+        for i, history in enumerate(self.terms):
+            out[:, i] = np.broadcast_to(np.asarray(history(times), dtype=float), times.shape)
+        return out
+
+    def group_velocities(self, half_steps: np.ndarray, dt: float) -> np.ndarray:
+        """Target velocity of each group over [t_h, t_{h+1}], shape (len(half_steps), n_groups).
+
+        A velocity group takes its history at the midpoint; a displacement group the
+        difference quotient of its history over the step.
+        """
+        t0 = np.asarray(half_steps, dtype=float) * dt
+        out = np.empty((len(t0), self.n_groups))
+        for i, (kind, history) in enumerate(self.groups):
+            if kind == VELOCITY:
+                out[:, i] = np.broadcast_to(np.asarray(history(t0 + 0.5 * dt), dtype=float), t0.shape)
+            else:
+                g0 = np.broadcast_to(np.asarray(history(t0), dtype=float), t0.shape)
+                g1 = np.broadcast_to(np.asarray(history(t0 + dt), dtype=float), t0.shape)
+                out[:, i] = (g1 - g0) / dt
+        return out
+
+    def group_displacements(self, steps: np.ndarray, dt: float) -> np.ndarray:
+        """Target displacement of each group at ``steps`` (0 for velocity groups)."""
+        t = np.asarray(steps, dtype=float) * dt
+        out = np.zeros((len(t), self.n_groups))
+        for i, (kind, history) in enumerate(self.groups):
+            if kind == DISPLACEMENT:
+                out[:, i] = np.broadcast_to(np.asarray(history(t), dtype=float), t.shape)
+        return out
+
+
+def triangulate_cells(mesh):
+    """Linear triangles of a mesh: triangles as they are, each quad cut along its diagonal 0-2.
+
+    Returns
+    -------
+    triangles : numpy.ndarray, shape (n_tri, 3)
+        Mesh-node indices, counter-clockwise.
+    owner : numpy.ndarray, shape (n_tri,)
+        The cell each triangle belongs to.
+    """
+    cells = mesh.cells
+    if mesh.cell_type == "tri":
+        return cells.copy(), np.arange(mesh.n_cells)
+    triangles = np.empty((2 * mesh.n_cells, 3), dtype=np.int64)
+    triangles[0::2] = cells[:, [0, 1, 2]]
+    triangles[1::2] = cells[:, [0, 2, 3]]
+    return triangles, np.repeat(np.arange(mesh.n_cells), 2)
+
+
+def merge_coincident(points: np.ndarray) -> tuple:
+    """One vertex per position: ``(vertices, vertex_of_node)`` (coincident nodes share a vertex)."""
+    scale = max(float(np.abs(points).max()) if points.size else 1.0, 1e-300)
+    keys = np.rint(points / (1e-9 * scale)).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)                    # vertices in order of first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return points[first[order]], rank[inverse.ravel()]
+
+
+def site_dofs(tie: np.ndarray) -> np.ndarray:
+    """Site dof of every node dof: ``2 tie[n] + c`` at ``2 n + c``."""
+    tie = np.asarray(tie, dtype=np.int64)
+    return np.column_stack([2 * tie, 2 * tie + 1]).ravel()

@@ -1,0 +1,917 @@
+"""FreeFEM backend: one persistent FreeFem++ process per run, stepped through named pipes.
+
+The generated script (``templates/freefem/stepper.edp.j2``) assembles the stiffness and the
+lumped mass of linear triangles in the discontinuous, vertex-placed P1 space of
+``Element_P1dc1`` and steps explicit central differences on *sites*: ``T = N Z`` maps the
+site dofs to the Vd dofs, ``N`` (fixed) the Vd dofs to the mesh-node dofs, ``Z`` the 0/1
+tie matrix of the couple sets. A release changes a few entries of ``Z`` (one batched update
+per substep); element death sets a P0 mask in the forms and reassembles. Plane strain,
+plane stress and axisymmetric runs; a quad mesh is solved on its triangles (each quad cut
+along its diagonal 0-2), and the stress of a quad is the area mean of its two triangles.
+
+One *round* is a command line on ``cmd.fifo`` and an acknowledgement on ``ack.fifo``; bulk
+data (the load schedule in, the watched stresses and energies out) go through binary
+files in the run folder (``int64 n`` then ``float64[n]``, FreeFEM's ``BinaryIO`` layout).
+Only the watched cells and components are transferred every round; nodal fields and
+constraint forces are fetched when asked for (one dump per state).
+
+The scheme, loads and energy bookkeeping are those of the numpy reference backend
+(:mod:`icrit.adapters.numpy_backend`), so that on a triangle mesh both give the same
+numbers to round-off; the loads are applied as the same consistent nodal forces.
+
+Files in ``<workdir>/freefem/``: ``stepper.edp`` (the script, with a header naming the
+icrit version, case and case hash), ``mesh.msh``, the data files, ``command.txt`` (the exact
+command), ``freefem.stdout.log`` / ``freefem.stderr.log``, ``RERUN.txt`` (how to run the
+kept script by hand).
+
+Options
+-------
+``executable`` : str, default "FreeFem++"
+    The FreeFem++ binary (a name on PATH or a path).
+``timeout`` : float, default 60
+    Seconds to wait for any one answer (start-up included) before the process is killed
+    and :class:`~icrit.errors.SolverError` raised.
+``allow_unstable`` : bool, default False
+    Accept a step above the stability limit.
+``block_substeps`` : int, default 1
+    Substeps per round when the orchestrator steps in blocks (:mod:`icrit.blockstep`); one
+    round costs ~1 ms of coupling, so blocks only pay on small meshes.
+
+Examples
+--------
+>>> import tempfile, shutil
+>>> from icrit.mesh import rectangle
+>>> from icrit.materials import get_material
+>>> from icrit.problem import Problem
+>>> from icrit.loads import InitialVelocity
+>>> from icrit.adapters.freefem import FreeFemBackend
+>>> problem = Problem(rectangle(1.0, 0.5, 4, 2, cell_type="tri"), (get_material("pmma-ballistic"),),
+...                   "plane_strain", (InitialVelocity((1.0, 0.0)),))
+>>> if shutil.which("FreeFem++"):
+...     with FreeFemBackend(problem, tempfile.mkdtemp()) as backend:
+...         backend.start(0.9 * backend.critical_dt())
+...         backend.advance(10)
+...         e = backend.energies()
+...         ok = abs(e.kinetic + e.strain - 0.5 * 1180.0 * 0.5) < 1e-9
+... else:
+...     ok = True
+>>> ok
+True
+"""
+
+from __future__ import annotations
+
+import math
+import time as wallclock
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from icrit import fem
+from icrit.backend import STRESS_COMPONENTS, Backend, Energies, register_backend
+from icrit.blockstep import Frames
+from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
+from icrit.templating import ScriptHeader, render
+
+from ._external import (
+    DEFAULT_TIMEOUT,
+    DISPLACEMENT,
+    LoadModel,
+    PipeChannel,
+    RunFolder,
+    SolverProcess,
+    check_timeout,
+    find_executable,
+    forget_files,
+    merge_coincident,
+    read_vector,
+    site_dofs,
+    triangulate_cells,
+    write_vector,
+)
+
+#: Options this backend understands, with their defaults.
+OPTIONS = {"executable": "FreeFem++", "timeout": DEFAULT_TIMEOUT, "allow_unstable": False, "block_substeps": 1}
+
+#: Environment of every FreeFem++ process: Debian's /etc/freefem++.pref names a plugin folder
+#: that does not exist, so the plugins are found through FF_LOADPATH.
+FREEFEM_ENV = {"FF_LOADPATH": "/usr/lib/freefem++"}
+
+# Dof codes (as the numpy backend): >= 0 a prescribed-motion group.
+_FREE, _FIXED, _LOADED = -1, -2, -3
+
+
+@dataclass(frozen=True)
+class FreeFemFiles:
+    """File names the script reads and writes (relative to the run folder)."""
+
+    #: Mesh in FreeFEM's ``.msh`` format.
+    mesh: str = "mesh.msh"
+    #: Per-triangle λ, μ, ρ, alive.
+    cells: str = "cells.bin"
+    #: Written by the script: x, y and component of every Vd dof.
+    layout: str = "layout.bin"
+    #: Mesh-node dof of every Vd dof.
+    node_of_dof: str = "node_of_dof.bin"
+    #: Masks of the site dofs (free, work, prescribed, keep).
+    masks: str = "masks.bin"
+    #: Site-level load patterns, one after the other.
+    loads: str = "loads.bin"
+    #: Site-level indicator of each prescribed-motion group.
+    groups: str = "groups.bin"
+    #: Load values and target motions of the substeps of a round.
+    schedule: str = "schedule.bin"
+    #: Written by the script: watched stresses of every substep of a round.
+    stress: str = "stress.bin"
+    #: Written by the script: kinetic, strain, work of every substep of a round.
+    energy: str = "energy.bin"
+    #: Written by the script: u, v, a, f, f_ext, m.
+    dump: str = "dump.bin"
+    #: u, v, a, f to load.
+    state: str = "state.bin"
+    #: Changed ties: (node dof, old site dof, new site dof).
+    ties: str = "ties.bin"
+    #: Alive flag per triangle.
+    alive: str = "alive.bin"
+    #: Watch operator triplets (row, triangle, weight).
+    watch: str = "watch.bin"
+    #: Written by the script: centroid stress of every triangle.
+    allstress: str = "allstress.bin"
+    #: Command pipe.
+    commands: str = "cmd.fifo"
+    #: Acknowledgement pipe.
+    acks: str = "ack.fifo"
+
+
+@dataclass(frozen=True)
+class FreeFemModel:
+    """The sizes and the idealisation the script is generated for."""
+
+    #: "plane_strain", "plane_stress" or "axisymmetric".
+    analysis: str
+    #: True in axisymmetric runs (weight r, hoop stress).
+    axisymmetric: bool
+    #: Out-of-plane thickness of plane runs in m.
+    thickness: float
+    #: 2 × number of mesh nodes (node dofs = site dofs).
+    n_node_dofs: int
+    #: Number of triangles.
+    n_triangles: int
+    #: Number of load patterns.
+    n_terms: int
+    #: Number of prescribed-motion groups.
+    n_groups: int
+    #: Stress components (3, or 4 with the hoop stress).
+    n_stress: int
+
+
+@dataclass(frozen=True)
+class TimeStep:
+    """The substep of the run."""
+
+    #: Substep in s.
+    dt: float
+
+
+def largest_eigenvalue(A, start: np.ndarray, tol: float = 1e-10, max_iter: int = 2000) -> float:
+    """Largest eigenvalue of a symmetric positive semi-definite sparse matrix, rounded up.
+
+    Plain Lanczos (three-term recurrence, no restarts): the largest Ritz value θ converges
+    from below; iterations stop once the residual bound r = β_j |s_j| is below ``tol`` θ, and
+    θ + r is returned, which errs on the large side (a smaller, safe time step).
+
+    >>> import scipy.sparse as sp
+    >>> A = sp.diags([np.arange(1.0, 201.0)], [0]).tocsr()
+    >>> bool(abs(largest_eigenvalue(A, np.ones(200)) - 200.0) < 1e-6)
+    True
+    """
+    from scipy.linalg import eigh_tridiagonal
+
+    # einsum, not BLAS: threaded BLAS on small vectors is slow on a loaded machine.
+    q = start / math.sqrt(float(np.einsum("i,i->", start, start)))
+    q_prev = np.zeros_like(q)
+    alphas, betas = [], []
+    beta, theta, bound = 0.0, 0.0, math.inf
+    for j in range(1, max_iter + 1):
+        w = A @ q - beta * q_prev
+        alpha = float(np.einsum("i,i->", q, w))
+        w -= alpha * q
+        beta = math.sqrt(float(np.einsum("i,i->", w, w)))
+        alphas.append(alpha)
+        betas.append(beta)
+        if j % 25 == 0 or beta == 0.0 or j == max_iter:
+            values, vectors = eigh_tridiagonal(np.array(alphas), np.array(betas[:-1]), select="i",
+                                               select_range=(j - 1, j - 1))
+            theta = float(values[-1])
+            bound = beta * abs(float(vectors[-1, -1]))
+            if bound <= tol * abs(theta) or beta == 0.0:
+                break
+        q_prev, q = q, w / beta
+    return theta + bound
+
+
+@register_backend("freefem", "FreeFEM (FreeFem++): explicit central differences in a persistent process, "
+                             "driven through named pipes")
+class FreeFemBackend(Backend):
+    """FreeFEM backend: explicit central differences on linear triangles, split nodes by Element_P1dc1.
+
+    Parameters
+    ----------
+    problem : icrit.problem.Problem
+    workdir : pathlib.Path
+        The run folder is ``workdir/freefem``.
+    options : dict, optional
+        See :data:`OPTIONS`.
+    """
+
+    def __init__(self, problem, workdir, options=None):
+        super().__init__(problem, workdir, options)
+        for key in self.options:
+            if key not in OPTIONS:
+                raise UnknownNameError("freefem backend option", key, OPTIONS)
+        opts = {**OPTIONS, **self.options}
+        self.timeout = check_timeout(opts["timeout"])
+        self.allow_unstable = bool(opts["allow_unstable"])
+        self.block_substeps = int(opts["block_substeps"])
+        if self.block_substeps < 1:
+            raise InputError("backend option block_substeps", opts["block_substeps"], "an integer >= 1")
+        self.executable = find_executable("FreeFem++", opts["executable"] if "executable" in self.options else None)
+        mesh = problem.mesh
+        self._mesh = mesh
+        self._analysis = problem.analysis
+        self._n_stress = fem.n_stress_components(problem.analysis)
+        self._n = mesh.n_nodes
+        self._ns = 2 * mesh.n_nodes
+        self._loads = LoadModel(problem)
+        self._triangles, self._owner = triangulate_cells(mesh)
+        xy = mesh.points[self._triangles]
+        self._tri_area = 0.5 * np.abs((xy[:, 1, 0] - xy[:, 0, 0]) * (xy[:, 2, 1] - xy[:, 0, 1])
+                                      - (xy[:, 2, 0] - xy[:, 0, 0]) * (xy[:, 1, 1] - xy[:, 0, 1]))
+        cell_area = np.bincount(self._owner, weights=self._tri_area, minlength=mesh.n_cells)
+        self._tri_weight = self._tri_area / cell_area[self._owner]
+        self._tri_mass = self._triangle_masses()
+        self._tie = np.asarray(problem.tie, dtype=np.int64).copy()
+        self._check_tie(self._tie)
+        self._alive = np.ones(mesh.n_cells, dtype=bool)
+        self._symmetry = self._loads.symmetry.copy()
+        self._dt = None
+        self.step_index = 0
+        self._process = None
+        self._channel = None
+        self._folder = None
+        self._energy = (0.0, 0.0, 0.0)
+        self._work_offset = 0.0
+        self._released = 0.0
+        self._dump_cache = None
+        self._dt_cache = {}
+        self.last_frames = None
+        self.case_name = ""
+        self.case_hash = ""
+        self.watch(None, ("xx", "yy"))
+        self._stress_live = False
+
+    # ================================================================ model on the Python side
+    def _triangle_masses(self) -> np.ndarray:
+        """Lumped nodal masses of every triangle (n_tri, 3): ρ ∫ N_i dV, as the script's row sums."""
+        rho = np.array([m.rho for m in self.problem.materials])[self.problem.material_of_cell[self._owner]]
+        xy = self._mesh.points[self._triangles]
+        return fem.lumped_mass(xy, rho, "tri", self._analysis, self.problem.thickness)
+
+    def _node_masses(self) -> np.ndarray:
+        alive_tri = self._alive[self._owner]
+        return np.bincount(self._triangles.ravel(), weights=(self._tri_mass * alive_tri[:, None]).ravel(),
+                           minlength=self._n)
+
+    def _check_tie(self, tie):
+        if tie.shape != (self._n,):
+            raise InputError("tie", tie.shape, f"one site index per node, shape ({self._n},)")
+        if self._n and (tie.min() < 0 or tie.max() >= self._n):
+            raise InputError("tie", "index out of range", f"site indices in [0, {self._n})")
+
+    def _codes(self, node_mass: np.ndarray) -> np.ndarray:
+        """Dof code of every site dof (numpy backend semantics; unused sites are held)."""
+        loads = self._loads
+        sdof = site_dofs(self._tie)
+        code = np.full(self._ns, _FREE, dtype=np.int64)
+        code[sdof[loads.loaded]] = _LOADED
+        fixed = self._symmetry.ravel()
+        code[sdof[fixed]] = _FIXED
+        group = loads.node_group.ravel()
+        has = group >= 0
+        code[sdof[has]] = group[has]
+        site_mass = np.bincount(self._tie, weights=node_mass, minlength=self._n)
+        frozen = site_mass <= 0                  # also every id that is no site at all
+        code[0::2][frozen] = _FIXED
+        code[1::2][frozen] = _FIXED
+        return code
+
+    def _masks(self, code: np.ndarray) -> np.ndarray:
+        free = (code == _FREE) | (code == _LOADED)
+        work = (code == _LOADED) | (code >= 0)
+        presc = code >= 0
+        keep = np.ones(self._ns)
+        for g, (kind, _) in enumerate(self._loads.groups):
+            if kind == DISPLACEMENT:
+                keep[code == g] = 0.0
+        return np.concatenate([free, work, presc, keep]).astype(float)
+
+    def _site_patterns(self) -> np.ndarray:
+        sdof = site_dofs(self._tie)
+        out = np.zeros((self._loads.n_terms, self._ns))
+        for j in range(self._loads.n_terms):
+            out[j] = np.bincount(sdof, weights=self._loads.patterns[:, j], minlength=self._ns)
+        return out
+
+    def _group_indicators(self, code: np.ndarray) -> np.ndarray:
+        return np.array([(code == g).astype(float) for g in range(self._loads.n_groups)]).reshape(
+            self._loads.n_groups, self._ns)
+
+    # ================================================================ stability
+    def critical_dt(self, released: bool = False) -> float:
+        """Stability limit 2/ω_max of central differences on the triangles, in s.
+
+        ``released=False``: ω_max² is the largest eigenvalue of M⁻¹K of the tied sites without
+        their held dofs (scipy Lanczos, relative tolerance 1e-10, rounded to the safe side).
+        ``released=True``: the element bound max_e ω_e, valid whatever ties are released later.
+        """
+        key = (bool(released), self._tie.tobytes(), self._alive.tobytes(), self._symmetry.tobytes())
+        if key not in self._dt_cache:
+            self._dt_cache[key] = self._element_dt() if released else self._global_dt()
+        return self._dt_cache[key]
+
+    def _element_matrices(self):
+        mats = self.problem.materials
+        D = np.stack([fem.elasticity_matrix(m.E, m.nu, self._analysis) for m in mats])
+        D_tri = D[self.problem.material_of_cell[self._owner]]
+        xy = self._mesh.points[self._triangles]
+        return fem.element_stiffness(xy, D_tri, "tri", self._analysis, self.problem.thickness)
+
+    def _element_dt(self) -> float:
+        alive = self._alive[self._owner]
+        if not alive.any():
+            return math.inf
+        eig = fem.element_max_eigenvalue(self._element_matrices()[alive], self._tri_mass[alive])
+        return 2.0 / math.sqrt(float(eig.max()))
+
+    def _global_dt(self) -> float:
+        node_mass = self._node_masses()
+        code = self._codes(node_mass)
+        free = (code == _FREE) | (code == _LOADED)
+        if not free.any():
+            return math.inf
+        ke = self._element_matrices() * self._alive[self._owner][:, None, None]
+        sdof = site_dofs(self._tie).reshape(-1, 2)
+        cell_dofs = sdof[self._triangles].reshape(len(self._triangles), 6)
+        rows = np.repeat(cell_dofs, 6, axis=1).ravel()
+        cols = np.tile(cell_dofs, (1, 6)).ravel()
+        K = sp.csr_matrix((ke.ravel(), (rows, cols)), shape=(self._ns, self._ns))
+        site_mass = np.repeat(np.bincount(self._tie, weights=node_mass, minlength=self._n), 2)
+        index = np.flatnonzero(free)
+        scale = sp.diags(1.0 / np.sqrt(site_mass[index]))
+        A = (scale @ K[index][:, index] @ scale).tocsr()
+        A = 0.5 * (A + A.T)
+        if len(index) <= 64:
+            lam = float(np.linalg.eigvalsh(A.toarray())[-1])
+        else:
+            lam = largest_eigenvalue(A, np.random.default_rng(0).standard_normal(len(index)))
+        return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
+
+    # ================================================================ process
+    def _send(self, line: str) -> list:
+        self._channel.send(self._process, line)
+        words = self._channel.receive(self._process, self.timeout)
+        try:
+            self._energy = tuple(float(w) for w in words[1:4])
+        except ValueError:
+            self._process.kill()
+            raise SolverError(f"FreeFEM answered {' '.join(words)!r}, not three energies", self._process.logs) \
+                from None
+        if len(words) != 4:
+            self._process.kill()
+            raise SolverError(f"FreeFEM answered {' '.join(words)!r}, not 'ok' and three energies",
+                              self._process.logs)
+        self._dump_cache = None
+        return words
+
+    def _file(self, name: str):
+        return self._folder.file(name)
+
+    def _write_mesh(self, files: FreeFemFiles):
+        vertices, vertex_of_node = merge_coincident(self._mesh.points)
+        tri_v = vertex_of_node[self._triangles]
+        # Boundary edges of the merged mesh: edges used by exactly one triangle.
+        edges = np.concatenate([tri_v[:, [0, 1]], tri_v[:, [1, 2]], tri_v[:, [2, 0]]])
+        key = np.sort(edges, axis=1)
+        _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        boundary = edges[counts[inverse.ravel()] == 1]
+        lines = [f"{len(vertices)} {len(tri_v)} {len(boundary)}"]
+        lines += [f"{x!r} {y!r} 0" for x, y in vertices.tolist()]
+        lines += [f"{a + 1} {b + 1} {c + 1} 0" for a, b, c in tri_v.tolist()]
+        lines += [f"{a + 1} {b + 1} 1" for a, b in boundary.tolist()]
+        self._file(files.mesh).write_text("\n".join(lines) + "\n")
+
+    def _cell_constants(self) -> np.ndarray:
+        lam, mu, rho = [], [], []
+        for m in self.problem.materials:
+            if self._analysis == "plane_stress":
+                lam.append(m.E * m.nu / (1 - m.nu**2))   # λ of the plane-stress elasticity matrix
+            else:
+                lam.append(m.lame_lambda)
+            mu.append(m.shear_modulus)
+            rho.append(m.rho)
+        index = self.problem.material_of_cell[self._owner]
+        alive = self._alive[self._owner].astype(float)
+        return np.concatenate([np.array(lam)[index], np.array(mu)[index], np.array(rho)[index], alive])
+
+    def _launch(self):
+        files = FreeFemFiles()
+        self._folder = RunFolder(self.workdir, "freefem")
+        self._write_mesh(files)
+        write_vector(self._file(files.cells), self._cell_constants())
+        # Vd dof 6t + 3c + i is component c at local vertex i of triangle t (checked below).
+        ntri = len(self._triangles)
+        t, c, i = np.divmod(np.arange(6 * ntri), 6)[0], (np.arange(6 * ntri) % 6) // 3, np.arange(6 * ntri) % 3
+        self._dof_node = self._triangles[t, i]
+        self._dof_comp = c
+        write_vector(self._file(files.node_of_dof), 2 * self._dof_node + c)
+        model = FreeFemModel(analysis=self._analysis, axisymmetric=self._analysis == "axisymmetric",
+                             thickness=float(self.problem.thickness), n_node_dofs=self._ns, n_triangles=ntri,
+                             n_terms=self._loads.n_terms, n_groups=self._loads.n_groups, n_stress=self._n_stress)
+        argv = [self.executable, "-nw", "-ns", "-v", "0", "stepper.edp"]
+        header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="FreeFEM", comment="//",
+                              rerun=f"cd {self._folder.path} && FF_LOADPATH=/usr/lib/freefem++ "
+                                    f"FreeFem++ -nw -ns -v 0 stepper.edp (then commands into cmd.fifo)")
+        text = render("freefem/stepper.edp.j2", {"files": files, "model": model, "step": TimeStep(self._dt)}, header)
+        self._folder.write_script("stepper.edp", text)
+        self._channel = PipeChannel(self._folder)
+        note = ("The script waits for commands on cmd.fifo and answers on ack.fifo, e.g. in a second shell:\n"
+                "  cat ack.fifo &  printf 'step 10\\ndump\\nquit\\n' > cmd.fifo\n"
+                "It reads the data files kept beside it (the state of the last round).")
+        self._process = SolverProcess(argv, self._folder, "freefem", env=FREEFEM_ENV, rerun_note=note)
+        self._channel.connect(self._process, self.timeout)
+        self._files = files
+        self._check_layout(files)
+
+    def _check_layout(self, files):
+        nvd = 6 * len(self._triangles)
+        deadline = wallclock.monotonic() + self.timeout
+        path = self._file(files.layout)
+        # The layout file is written before the script opens its pipes: it is complete by now.
+        while not path.exists() and wallclock.monotonic() < deadline:
+            wallclock.sleep(0.01)
+        layout = read_vector(path, 3 * nvd, logs=self._process.logs, what="Vd layout")
+        expected_xy = self._mesh.points[self._dof_node]
+        scale = max(float(np.abs(self._mesh.points).max()), 1e-300)
+        ok = (np.allclose(layout[:nvd], expected_xy[:, 0], rtol=0, atol=1e-9 * scale)
+              and np.allclose(layout[nvd:2 * nvd], expected_xy[:, 1], rtol=0, atol=1e-9 * scale)
+              and np.array_equal(layout[2 * nvd:], self._dof_comp.astype(float)))
+        if not ok:
+            self.close()
+            raise SolverError("FreeFEM numbers the Element_P1dc1 dofs differently than expected "
+                              "(6 t + 3 c + i); this FreeFEM version is not supported", self._folder.path / "layout.bin")
+
+    def _send_masks(self):
+        node_mass = self._node_masses()
+        self._code = self._codes(node_mass)
+        files = self._files
+        write_vector(self._file(files.masks), self._masks(self._code))
+        if self._loads.n_terms:
+            write_vector(self._file(files.loads), self._site_patterns())
+        if self._loads.n_groups:
+            write_vector(self._file(files.groups), self._group_indicators(self._code))
+        self._send("masks")
+
+    def _send_watch(self):
+        slots = self._watch_slot_of_cell[self._owner]
+        use = slots >= 0
+        triplets = np.column_stack([slots[use], np.flatnonzero(use), self._tri_weight[use]])
+        if len(triplets):
+            write_vector(self._file(self._files.watch), triplets)
+        comps = " ".join(str(c) for c in self._watch_comp)
+        self._send(f"watch {len(self._watch_cells_arr)} {len(triplets)} {len(self._watch_comp)} {comps}")
+
+    def _schedule_eval(self):
+        m = self.step_index
+        tv = self._loads.term_values(np.array([m * self._dt]))[0]
+        vt = self._loads.group_velocities(np.array([m]), self._dt)[0]
+        write_vector(self._file(self._files.schedule),
+                     np.concatenate([tv if len(tv) else [0.0], vt if len(vt) else [0.0]]))
+
+    def _evaluate(self):
+        self._schedule_eval()
+        self._send("eval")
+
+    def _send_state(self, u, v, a, f, energy):
+        write_vector(self._file(self._files.state), np.concatenate([u, v, a, f]))
+        kinetic, strain, work = energy
+        self._send(f"state {kinetic!r} {strain!r} {work!r}")
+
+    _DUMP_KEYS = ("u", "v", "a", "f", "fext", "m")
+
+    def _dump(self, keys=("u", "v", "a", "f", "fext", "m")) -> dict:
+        """Site-dof vectors of the current state, fetched once per state (only those asked for)."""
+        if self._dump_cache is None:
+            self._dump_cache = {}
+        missing = [k for k in keys if k not in self._dump_cache]
+        if missing:
+            energy = self._energy
+            index = " ".join(str(self._DUMP_KEYS.index(k)) for k in missing)
+            self._channel.send(self._process, f"dump {len(missing)} {index}")
+            self._channel.receive(self._process, self.timeout)
+            self._energy = energy
+            ns = self._ns
+            d = read_vector(self._file(self._files.dump), len(missing) * ns, logs=self._process.logs,
+                            what="state dump")
+            for i, k in enumerate(missing):
+                self._dump_cache[k] = d[i * ns:(i + 1) * ns]
+        return self._dump_cache
+
+    # ================================================================ stepping
+    def start(self, dt: float) -> None:
+        """Launch FreeFem++, send the model and apply the initial conditions."""
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise InputError("time.dt", dt, "a substep > 0 s")
+        limit = self.critical_dt(released=True)
+        if dt > limit:
+            limit = self.critical_dt()
+        if dt > limit and not self.allow_unstable:
+            raise InputError("time.dt", dt, f"0 < dt <= {limit:.6g} s, the stability limit of this mesh "
+                             "(backend option allow_unstable=True overrides)")
+        self.close()
+        self._dt = dt
+        self.step_index = 0
+        self._released = 0.0
+        self._launch()
+        if not np.array_equal(self._tie, np.arange(self._n)):
+            self._send_ties(np.arange(self._n), self._tie)
+        if not self._alive.all():
+            self._send_alive()
+        self._send_masks()
+        self._send_watch()
+        # Initial state, as the numpy backend: u = 0 (displacement groups on their histories),
+        # v the mass-weighted mean of the nodes' initial velocities over each site, prescribed
+        # dofs on v_{-1/2}; then v_{-1/2} = v_0 - dt/2 a_0 on free dofs.
+        code = self._code
+        node_mass = self._node_masses()
+        sdof = site_dofs(self._tie)
+        weights = np.repeat(node_mass, 2)
+        momentum = np.bincount(sdof, weights=weights * self._loads.initial_velocity.ravel(), minlength=self._ns)
+        mass = np.bincount(sdof, weights=weights, minlength=self._ns)
+        v = np.divide(momentum, mass, out=np.zeros(self._ns), where=mass > 0)
+        u = np.zeros(self._ns)
+        if self._loads.n_groups:
+            presc = np.flatnonzero(code >= 0)
+            v_half = self._loads.group_velocities(np.array([-1]), dt)[0]
+            u0 = self._loads.group_displacements(np.array([0]), dt)[0]
+            v[presc] = v_half[code[presc]]
+            disp = presc[self._loads.group_kind[code[presc]] == DISPLACEMENT]
+            u[disp] = u0[code[disp]]
+        v[code == _FIXED] = 0.0
+        zeros = np.zeros(self._ns)
+        self._send_state(u, v, zeros, zeros, (0.0, 0.0, 0.0))
+        self._evaluate()
+        state = self._dump(("a", "f"))
+        free = (code == _FREE) | (code == _LOADED)
+        v[free] -= 0.5 * dt * state["a"][free]
+        self._send_state(u, v, state["a"], state["f"], self._energy)
+        self._evaluate()
+        state = self._dump(("a", "m"))
+        self._work_offset = -dt * dt / 8.0 * float(state["m"][free] @ state["a"][free] ** 2)
+        self._stress = np.zeros((len(self._watch_cells_arr), len(self._watch_comp)))
+        self._stress_step = -1
+
+    def _require_started(self):
+        if self._process is None:
+            raise SolverError("freefem backend: call start(dt) before stepping")
+
+    @property
+    def time(self) -> float:
+        """Current time in s: ``step_index × dt``."""
+        return 0.0 if self._dt is None else self.step_index * self._dt
+
+    def advance(self, n_substeps: int = 1) -> None:
+        """Advance ``n_substeps`` substeps in one round; the stresses and energies of every
+        substep of the round are kept in :attr:`last_frames`.
+
+        Raises
+        ------
+        StabilityError
+            If the energy stops being finite.
+        SolverError
+            If FreeFEM dies, hangs or answers garbage.
+        """
+        self._require_started()
+        n = int(n_substeps)
+        if n < 0:
+            raise InputError("n_substeps", n_substeps, "an integer >= 0")
+        if n == 0:
+            return
+        m, dt, loads = self.step_index, self._dt, self._loads
+        steps = np.arange(m + 1, m + n + 1)
+        tv = loads.term_values(steps * dt) if loads.n_terms else np.zeros((n, 1))
+        vt = loads.group_velocities(np.arange(m, m + n + 1), dt) if loads.n_groups else np.zeros((n + 1, 1))
+        ut = loads.group_displacements(steps, dt) if loads.n_groups else np.zeros((n, 1))
+        write_vector(self._file(self._files.schedule), np.concatenate([tv.ravel(), vt.ravel(), ut.ravel()]))
+        nw, nc = len(self._watch_cells_arr), len(self._watch_comp)
+        want = self._stress_live and nw * nc > 0
+        self._send(f"step {n} {int(want)}")
+        energy = self._read_energy(n)
+        if want:
+            stress = read_vector(self._file(self._files.stress), n * nw * nc, logs=self._process.logs,
+                                 what="watched stresses")
+            stress = stress.reshape(n, nc, nw).transpose(0, 2, 1)
+            self._stress = np.ascontiguousarray(stress[-1])
+            self._stress_step = m + n
+        else:
+            stress = None
+        self.step_index = m + n
+        energy[:, 2] += self._work_offset
+        self.last_frames = Frames(steps=steps, times=steps * self._dt, stress=stress, energy=energy,
+                                  released=self._released)
+
+    def _read_energy(self, n):
+        path = self._file(self._files.energy)
+        try:
+            raw = np.fromfile(path, dtype=np.float64, offset=8)
+        except OSError as exc:
+            raise SolverError(f"FreeFEM energies could not be read: {exc}", self._process.logs) from None
+        if raw.size != 3 * n:
+            raise SolverError(f"FreeFEM energies: {raw.size} values where {3 * n} were expected", self._process.logs)
+        energy = raw.reshape(n, 3)
+        if not np.all(np.isfinite(energy[:, :2])):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(energy[:, :2]), axis=1))[0])
+            self.step_index += bad + 1
+            raise StabilityError(
+                f"freefem backend: the energy became non-finite at substep {self.step_index} "
+                f"(t = {self.time:.6g} s, dt = {self._dt:.6g} s); restore a checkpoint or use a smaller time.dt")
+        return energy.copy()
+
+    # ================================================================ output
+    def watch(self, cells, components=("xx", "yy")) -> None:
+        """Restrict :meth:`element_stress` to ``cells`` (``None``: all) and ``components``;
+        only these are transferred every round."""
+        n_cells = self._mesh.n_cells
+        allowed = STRESS_COMPONENTS[:self._n_stress]
+        components = tuple(components)
+        for comp in components:
+            if comp not in allowed:
+                raise UnknownNameError(f"stress component ({self._analysis})", comp, allowed)
+        cells_arr = np.arange(n_cells) if cells is None else np.asarray(cells, dtype=np.int64).ravel()
+        if cells_arr.size and (cells_arr.min() < 0 or cells_arr.max() >= n_cells):
+            raise InputError("watch.cells", "index out of range", f"cell indices in [0, {n_cells})")
+        slot = np.full(n_cells, -1, dtype=np.int64)
+        slot[cells_arr] = np.arange(len(cells_arr))
+        if np.count_nonzero(slot >= 0) != len(cells_arr):
+            raise InputError("watch.cells", "repeated cell", "distinct cell indices")
+        super().watch(cells, components)
+        self._watch_slot_of_cell = slot
+        self._watch_cells_arr = cells_arr
+        self._watch_comp = [allowed.index(c) for c in components]
+        self._stress = np.zeros((len(cells_arr), len(components)))
+        self._stress_step = 0
+        # An explicit watch (a rule's) means: transfer these stresses every round.
+        self._stress_live = cells is not None or getattr(self, "_stress_live", False)
+        if self._process is not None:
+            self._send_watch()
+            self._stress_step = -1            # fetched when read
+
+    def _all_triangle_stress(self) -> np.ndarray:
+        energy = self._energy
+        self._send("allstress")
+        self._energy = energy
+        values = read_vector(self._file(self._files.allstress), self._n_stress * len(self._triangles),
+                             logs=self._process.logs, what="cell stresses")
+        return values.reshape(self._n_stress, -1).T
+
+    def _stress_now(self) -> np.ndarray:
+        if not len(self._watch_cells_arr):
+            return np.zeros((0, len(self._watch_comp)))
+        cell = self.cell_field("stress")
+        return cell[self._watch_cells_arr][:, self._watch_comp]
+
+    def element_stress(self) -> np.ndarray:
+        """Centroid stress of the watched cells after the last substep, (n_watched, n_components).
+
+        Stresses are transferred every round once a rule has called :meth:`watch`; before that they
+        are fetched when asked for (and from then on every round)."""
+        if self._process is not None and self._stress_step != self.step_index:
+            self._stress_live = True
+            self._send("wstress")
+            nw, nc = len(self._watch_cells_arr), len(self._watch_comp)
+            values = read_vector(self._file(self._files.stress), max(nw * nc, 1), logs=self._process.logs,
+                                 what="watched stresses")
+            self._stress = np.ascontiguousarray(values[:nw * nc].reshape(nc, nw).T)
+            self._stress_step = self.step_index
+        view = self._stress.view()
+        view.flags.writeable = False
+        return view
+
+    def energies(self) -> Energies:
+        """Kinetic (leapfrog form), strain, external work and released energy, as the numpy backend."""
+        kinetic, strain, work = self._energy
+        return Energies(kinetic=kinetic, strain=strain, external=work + self._work_offset,
+                        released=self._released, dissipated=0.0)
+
+    def nodal_field(self, name: str) -> np.ndarray:
+        """``"displacement"``, ``"velocity"`` (full step) or ``"acceleration"`` per mesh node."""
+        if name not in ("displacement", "velocity", "acceleration"):
+            raise UnknownNameError("nodal field", name, ("displacement", "velocity", "acceleration"))
+        if self._process is None:
+            return np.zeros((self._n, 2))
+        d = self._dump(("u", "v", "a"))
+        if name == "displacement":
+            values = d["u"]
+        elif name == "velocity":
+            values = d["v"] + 0.5 * self._dt * d["a"]
+        else:
+            values = d["a"]
+        return values[site_dofs(self._tie)].reshape(-1, 2)
+
+    def cell_field(self, name: str) -> np.ndarray:
+        """``"stress"``: centroid stress of every cell (area mean of its triangles); killed cells 0."""
+        if name != "stress":
+            raise UnknownNameError("cell field", name, ("stress",))
+        if self._process is None:
+            return np.zeros((self._mesh.n_cells, self._n_stress))
+        tri = self._all_triangle_stress()
+        out = np.zeros((self._mesh.n_cells, self._n_stress))
+        for c in range(self._n_stress):
+            out[:, c] = np.bincount(self._owner, weights=tri[:, c] * self._tri_weight, minlength=self._mesh.n_cells)
+        return out * self._alive[:, None]
+
+    def constraint_force(self, nodes, component: int) -> np.ndarray:
+        """Force the kinematic constraints exert on the body at ``nodes`` (f_int - f_ext at held dofs)."""
+        if component not in (0, 1):
+            raise InputError("component", component, "0 (x or r) or 1 (y or z)")
+        nodes = np.asarray(nodes, dtype=np.int64).ravel()
+        dofs = 2 * self._tie[nodes] + component
+        if self._process is None:
+            return np.zeros(len(nodes))
+        d = self._dump(("f", "fext"))
+        held = self._code[dofs] == _FIXED
+        return np.where(held, d["f"][dofs] - d["fext"][dofs], 0.0)
+
+    # ================================================================ topology changes
+    def _change(self, apply) -> None:
+        """Apply a topology change and book the drop of kinetic + strain energy as released."""
+        if self._process is None:
+            apply()
+            return
+        before = self._energy[0] + self._energy[1]
+        apply()
+        self._stress_step = -1                # the stresses of the changed state are fetched when read
+        self._evaluate()
+        self._released += before - (self._energy[0] + self._energy[1])
+
+    def _send_ties(self, old_tie, new_tie):
+        old_dof, new_dof = site_dofs(old_tie), site_dofs(new_tie)
+        changed = np.flatnonzero(old_dof != new_dof)
+        write_vector(self._file(self._files.ties), np.column_stack([changed, old_dof[changed], new_dof[changed]]))
+        self._send(f"ties {len(changed)}")
+
+    def _send_alive(self):
+        write_vector(self._file(self._files.alive), self._alive[self._owner].astype(float))
+        self._send("alive")
+
+    def set_tie(self, tie) -> None:
+        """Node ``n`` moves with site ``tie[n]``; a node that changes site takes its old site's u and v
+        (the mass-weighted mean where sites merge); one batched update of the tie matrix."""
+        tie = np.asarray(tie, dtype=np.int64).copy()
+        self._check_tie(tie)
+        if np.array_equal(tie, self._tie):
+            return
+        old = self._tie
+        self._dt_cache = {}
+        if self._process is None:
+            self._tie = tie
+            return
+
+        def apply():
+            d = self._dump(("u", "v"))
+            u_old, v_old = d["u"].reshape(-1, 2), d["v"].reshape(-1, 2)
+            # Every new site comes from one old site (splits): copy exactly; else momentum-weighted means.
+            origin = np.full(self._n, -1, dtype=np.int64)
+            origin[tie] = old
+            u_new, v_new = np.zeros((self._n, 2)), np.zeros((self._n, 2))
+            if np.array_equal(origin[tie], old):
+                u_new[tie], v_new[tie] = u_old[old], v_old[old]
+            else:
+                weight = np.where(self._node_masses() > 0, self._node_masses(), 1e-300)
+                total = np.bincount(tie, weights=weight, minlength=self._n)
+                has = total > 0
+                for c in range(2):
+                    for new, src in ((u_new, u_old), (v_new, v_old)):
+                        s = np.bincount(tie, weights=weight * src[old, c], minlength=self._n)
+                        new[has, c] = s[has] / total[has]
+            self._send_ties(old, tie)
+            self._tie = tie
+            self._send_masks()
+            u, v = u_new.ravel(), v_new.ravel()
+            v[self._code == _FIXED] = 0.0
+            zeros = np.zeros(self._ns)
+            self._send_state(u, v, zeros, zeros, self._energy)
+
+        self._change(apply)
+
+    def release_constraint(self, nodes, component: int) -> None:
+        """Free the symmetry constraint on ``component`` of ``nodes``."""
+        if component not in (0, 1):
+            raise InputError("component", component, "0 (x or r) or 1 (y or z)")
+        nodes = np.asarray(nodes, dtype=np.int64).ravel()
+        if nodes.size and (nodes.min() < 0 or nodes.max() >= self._n):
+            raise InputError("nodes", "index out of range", f"node indices in [0, {self._n})")
+
+        def apply():
+            self._symmetry[nodes, component] = False
+            self._dt_cache = {}
+            if self._process is not None:
+                self._send_masks()
+
+        self._change(apply)
+
+    def set_alive(self, alive) -> None:
+        """Cells with ``alive[e] == False`` carry no stiffness or mass (P0 mask, one reassembly)."""
+        alive = np.asarray(alive, dtype=bool)
+        if alive.shape != (self._mesh.n_cells,):
+            raise InputError("alive", alive.shape, f"one flag per cell, shape ({self._mesh.n_cells},)")
+        if np.array_equal(alive, self._alive):
+            return
+
+        def apply():
+            self._alive = alive.copy()
+            self._dt_cache = {}
+            if self._process is not None:
+                self._send_alive()
+                self._send_masks()
+                d = self._dump(("u", "v", "a", "f"))
+                held = self._code == _FIXED
+                if held.any():
+                    v, a = d["v"].copy(), d["a"].copy()
+                    v[held] = 0.0
+                    a[held] = 0.0
+                    self._send_state(d["u"], v, a, d["f"], self._energy)
+                dead = ~alive[self._watch_cells_arr]
+                self._stress[dead] = 0.0
+
+        self._change(apply)
+
+    # ================================================================ roll-back
+    def checkpoint(self) -> dict:
+        """A copy of the full state (taken from FreeFEM): u, v, a, f, energies, step, ties, alive cells."""
+        self._require_started()
+        d = self._dump(("u", "v", "a", "f"))
+        return {"u": d["u"].copy(), "v": d["v"].copy(), "a": d["a"].copy(), "f": d["f"].copy(),
+                "energy": self._energy, "released": self._released, "step": self.step_index,
+                "tie": self._tie.copy(), "alive": self._alive.copy(), "symmetry": self._symmetry.copy(),
+                "stress": self._stress.copy(), "stress_step": self._stress_step, "watch": (self._watch_cells_arr.copy(), tuple(self._watch_comp))}
+
+    def restore(self, state: dict) -> None:
+        """Return to a state taken by :meth:`checkpoint` (topology included)."""
+        self._require_started()
+        if not np.array_equal(state["tie"], self._tie):
+            self._send_ties(self._tie, state["tie"])
+            self._tie = state["tie"].copy()
+        if not np.array_equal(state["alive"], self._alive):
+            self._alive = state["alive"].copy()
+            self._send_alive()
+        self._symmetry = state["symmetry"].copy()
+        self._dt_cache = {}
+        self._send_masks()
+        self.step_index = state["step"]
+        self._send_state(state["u"], state["v"], state["a"], state["f"], state["energy"])
+        self._schedule_eval()
+        self._send("eval")
+        self._energy = state["energy"]
+        self._released = state["released"]
+        cells, comps = state["watch"]
+        if np.array_equal(cells, self._watch_cells_arr) and comps == tuple(self._watch_comp):
+            self._stress = state["stress"].copy()
+            self._stress_step = state["stress_step"]
+        else:
+            self._stress_step = -1
+
+    def close(self) -> None:
+        """Ask FreeFem++ to quit, kill it if it does not within 2 s, close the pipes. Safe to call twice."""
+        process, channel = self._process, self._channel
+        self._process = None
+        self._channel = None
+        if process is not None:
+            try:
+                if process.alive() and channel is not None:
+                    channel.send(process, "quit")
+                    process.popen.wait(timeout=2.0)
+            except Exception:         # noqa: BLE001 - closing must not fail; the kill below is final
+                pass
+            process.kill()
+        if channel is not None:
+            channel.close()
+        if self._folder is not None:
+            forget_files(self._folder.path)
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:             # noqa: BLE001 - interpreter shutdown
+            pass

@@ -1,0 +1,691 @@
+"""GetDP backend: implicit Newmark in a generated .pro, stepped from outside in blocks by restarts.
+
+Every launch of ``getdp`` restarts ``TimeLoopNewmark`` (average acceleration, β = 1/4,
+γ = 1/2, consistent mass) from the two last solutions, which the adapter writes into the
+``.res`` file itself in GetDP's dof numbering (read from the ``.pre`` file). The state of
+the run therefore lives in Python: displacements at the last two substeps, the ties, the
+live cells and the constraints. A launch costs 0.3–4 s, so the backend advances in blocks
+of ``block_substeps`` substeps (:mod:`icrit.blockstep`): it returns the watched stresses
+(``Format ElementTable`` every substep), the displacements of every substep (from the
+``.res``) and derived velocities, accelerations and energies; when the criterion fires
+inside a block the orchestrator restores the block's checkpoint and reruns up to the
+event, so the event is resolved to one substep.
+
+Ties and element death are the mesh itself (element connectivity by site; killed cells in
+a region of their own that no equation uses), so a release or a kill rewrites the mesh and
+renumbers the state (``ValueFromIndex`` on a ``ListFromFile`` mask was tried for the live
+cells: GetDP 3.2 evaluated it with entity index 0 inside the formulation and warned
+"Unknown entity index 0", giving a singular system); loads are the consistent edge integrals of the tractions, with
+the time functions tabulated at the substeps of the block.
+
+Differences from the explicit backends (numpy, FreeFEM): implicit Newmark with a
+consistent mass is unconditionally stable and non-dissipative, but its waves travel
+slower than the explicit lumped-mass ones at the same step (period elongation instead of
+the explicit scheme's slight lead), so fronts arrive later by O((c Δt / h)²) and peaks
+are smoothed; see ``tests/test_cross_backend.py`` for the measured effect.
+
+Velocity and acceleration at substep n are the differences v = (u_n - u_{n-1})/Δt and
+a = (u_n - 2u_{n-1} + u_{n-2})/Δt²; the kinetic energy is ½ vᵀMv with that v and the
+strain energy ½ uᵀKu (M, K assembled by :mod:`icrit.fem` with the same quadrature as the
+.pro); the external work is not booked (NaN).
+
+Options
+-------
+``executable`` : str, default "getdp"
+``timeout`` : float, default 60
+    Seconds one launch may take before it is killed and SolverError raised.
+``block_substeps`` : int, default 50
+    Substeps per launch.
+
+Limitations: one material per problem, plane strain and plane stress only, no constraint
+forces (criterion (1) then uses cell stresses).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from icrit import fem
+from icrit.backend import STRESS_COMPONENTS, Backend, Energies, register_backend
+from icrit.blockstep import Frames
+from icrit.errors import InputError, SolverError, UnknownNameError
+from icrit.templating import ScriptHeader, render
+
+from ._external import (
+    DEFAULT_TIMEOUT,
+    DISPLACEMENT,
+    LoadModel,
+    RunFolder,
+    SolverProcess,
+    check_timeout,
+    find_executable,
+)
+
+#: Options this backend understands, with their defaults.
+OPTIONS = {"executable": "getdp", "timeout": DEFAULT_TIMEOUT, "block_substeps": 50}
+
+#: Newmark parameters (average acceleration: second order, unconditionally stable, no damping).
+BETA, GAMMA = 0.25, 0.5
+
+_COMPONENT_NAMES = {"xx": "sxx", "yy": "syy", "xy": "sxy"}
+
+
+@dataclass(frozen=True)
+class GetDPFiles:
+    """Files the .pro reads (relative to the run folder)."""
+
+    #: Tabulated time functions of the block.
+    tables: str = "tables.pro"
+
+
+@dataclass(frozen=True)
+class GetDPRegions:
+    """Physical region numbers of the mesh file."""
+
+    watched: int = 1
+    others: int = 2
+    dead: int = 5
+    fix_x: int = 3
+    fix_y: int = 4
+
+
+@dataclass(frozen=True)
+class LoadTerm:
+    """One loaded boundary region: a traction direction times a tabulated time function."""
+
+    index: int
+    region: int
+    fx: float
+    fy: float
+
+
+@dataclass(frozen=True)
+class PrescribedGroup:
+    """Nodes whose component ``component`` follows a tabulated displacement history."""
+
+    index: int
+    region: int
+    component: int
+
+
+@dataclass(frozen=True)
+class GetDPLoads:
+    terms: tuple
+    groups: tuple
+
+
+@dataclass(frozen=True)
+class GetDPMaterial:
+    lam: float
+    mu: float
+    rho: float
+    thickness: float
+
+
+@dataclass(frozen=True)
+class NewmarkScheme:
+    beta: float
+    gamma: float
+
+
+@dataclass(frozen=True)
+class TimeStep:
+    dt: float
+
+
+@dataclass(frozen=True)
+class WatchSpec:
+    #: GetDP post-processing quantities printed every substep.
+    components: tuple
+
+
+@register_backend("getdp", "GetDP: implicit Newmark in a generated .pro, stepped in blocks by restarts")
+class GetDPBackend(Backend):
+    """GetDP backend (see the module notes)."""
+
+    def __init__(self, problem, workdir, options=None):
+        super().__init__(problem, workdir, options)
+        for key in self.options:
+            if key not in OPTIONS:
+                raise UnknownNameError("getdp backend option", key, OPTIONS)
+        opts = {**OPTIONS, **self.options}
+        self.timeout = check_timeout(opts["timeout"])
+        self.block_substeps = int(opts["block_substeps"])
+        if self.block_substeps < 1:
+            raise InputError("backend option block_substeps", opts["block_substeps"], "an integer >= 1")
+        self.executable = find_executable("getdp", opts["executable"] if "executable" in self.options else None)
+        if problem.analysis not in ("plane_strain", "plane_stress"):
+            raise InputError("body.analysis", problem.analysis, "plane_strain or plane_stress with the getdp backend")
+        if len(problem.materials) != 1:
+            raise InputError("problem.materials", len(problem.materials), "one material with the getdp backend")
+        self._mesh = problem.mesh
+        self._n = problem.mesh.n_nodes
+        self._loads = LoadModel(problem)
+        self._tie = np.asarray(problem.tie, dtype=np.int64).copy()
+        self._alive = np.ones(problem.mesh.n_cells, dtype=bool)
+        self._symmetry = self._loads.symmetry.copy()
+        self._dt = None
+        self.step_index = 0
+        self._folder = RunFolder(self.workdir, "getdp")
+        self._launches = 0
+        self.case_name = ""
+        self.case_hash = ""
+        self.last_frames = None
+        self.launch_seconds = []
+        self._edge_regions = self._split_load_edges()
+        self._build_matrices()
+        self.watch(None, ("xx", "yy"))
+
+    # ================================================================ model
+    def _material(self) -> GetDPMaterial:
+        m = self.problem.materials[0]
+        lam = m.E * m.nu / (1 - m.nu**2) if self.problem.analysis == "plane_stress" else m.lame_lambda
+        return GetDPMaterial(lam=lam, mu=m.shear_modulus, rho=m.rho, thickness=float(self.problem.thickness))
+
+    def _split_load_edges(self):
+        """Loaded edges grouped by (term, traction direction): one boundary region each."""
+        from icrit.loads import Pressure, Traction
+
+        mesh = self._mesh
+        regions = []            # (term index, edges, fx, fy)
+        term = 0
+        for load in self.problem.loads:
+            if isinstance(load, Pressure):
+                edges = mesh.edges_of(load.group)
+                normal = fem.edge_outward_normals(mesh.points[edges[:, 0]], mesh.points[edges[:, 1]])
+                keys = np.round(normal, 12)
+                for key in np.unique(keys, axis=0):
+                    same = np.all(keys == key, axis=1)
+                    regions.append((term, edges[same], -float(key[0]), -float(key[1])))
+                term += 1
+            elif isinstance(load, Traction):
+                edges = mesh.edges_of(load.group)
+                if load.tx is not None:
+                    regions.append((term, edges, 1.0, 0.0))
+                    term += 1
+                if load.ty is not None:
+                    regions.append((term, edges, 0.0, 1.0))
+                    term += 1
+        return regions
+
+    def _build_matrices(self):
+        """Consistent mass and stiffness on the mesh nodes (for energies), as the .pro integrates them."""
+        mesh, m = self._mesh, self.problem.materials[0]
+        xy = mesh.points[mesh.cells]
+        D = fem.elasticity_matrix(m.E, m.nu, self.problem.analysis)
+        self._ke = fem.element_stiffness(xy, D, mesh.cell_type, self.problem.analysis, self.problem.thickness)
+        points, weights = fem.quadrature(mesh.cell_type, self.problem.analysis)
+        if mesh.cell_type == "tri":      # the .pro integrates triangles with 3 Gauss points
+            points, weights = np.array([[1 / 6, 1 / 6], [2 / 3, 1 / 6], [1 / 6, 2 / 3]]), np.full(3, 1 / 6)
+        N, dN = fem.shape_functions(mesh.cell_type, points)
+        J = np.einsum("qia,eib->eqab", dN, xy)
+        det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
+        self._me = m.rho * self.problem.thickness * np.einsum("eq,q,qi,qj->eij", det, weights, N, N)
+
+    def _assemble(self):
+        mesh = self._mesh
+        nen = mesh.nodes_per_cell
+        alive = self._alive.astype(float)
+        dofs = np.stack([2 * mesh.cells, 2 * mesh.cells + 1], axis=2).reshape(mesh.n_cells, 2 * nen)
+        rows = np.repeat(dofs, 2 * nen, axis=1).ravel()
+        cols = np.tile(dofs, (1, 2 * nen)).ravel()
+        K = sp.csr_matrix(((self._ke * alive[:, None, None]).ravel(), (rows, cols)), shape=(2 * self._n,) * 2)
+        me = np.zeros((mesh.n_cells, 2 * nen, 2 * nen))
+        me[:, 0::2, 0::2] = self._me
+        me[:, 1::2, 1::2] = self._me
+        M = sp.csr_matrix(((me * alive[:, None, None]).ravel(), (rows, cols)), shape=(2 * self._n,) * 2)
+        self._K, self._M = K, M
+
+    # ================================================================ stability
+    def critical_dt(self, released: bool = False) -> float:
+        """The explicit limit of the same mesh (element bound, lumped mass), in s.
+
+        Implicit Newmark is unconditionally stable; this value only sets the substep the
+        orchestrator chooses, so that all backends sample the criterion alike.
+        """
+        mesh, m = self._mesh, self.problem.materials[0]
+        xy = mesh.points[mesh.cells]
+        mass = fem.lumped_mass(xy, m.rho, mesh.cell_type, self.problem.analysis, self.problem.thickness)
+        alive = self._alive
+        if not alive.any():
+            return math.inf
+        eig = fem.element_max_eigenvalue(self._ke[alive], mass[alive])
+        limit = 2.0 / math.sqrt(float(eig.max()))
+        if released:
+            return limit
+        # Tied meshes allow a somewhat larger explicit step; the element bound errs safe and is
+        # what the explicit backends use when they must stay stable after releases.
+        return limit * self._tied_factor()
+
+    def _tied_factor(self) -> float:
+        from icrit.backend import get_backend
+
+        # The tied-mesh explicit limit over the element bound, from the reference backend's Lanczos.
+        reference = get_backend("numpy")(self.problem, self.workdir)
+        try:
+            return reference.critical_dt() / reference.critical_dt(released=True)
+        finally:
+            reference.close()
+
+    # ================================================================ files
+    def _site_nodes(self):
+        """Mesh of sites: GetDP node tag = site + 1; the nodes used by live cells or constraints."""
+        return np.unique(self._tie)
+
+    def _write_mesh(self):
+        mesh = self._mesh
+        site = self._tie
+        sites = self._site_nodes()
+        lines = ["$MeshFormat", "2.2 0 8", "$EndMeshFormat", "$Nodes", str(len(sites))]
+        pts = mesh.points[sites]
+        lines += [f"{s + 1} {x!r} {y!r} 0" for s, (x, y) in zip(sites.tolist(), pts.tolist())]
+        lines.append("$EndNodes")
+        elements = []
+        gmsh_type = 3 if mesh.cell_type == "quad" else 2
+        watched = np.zeros(mesh.n_cells, dtype=bool)
+        watched[self._watch_cells_arr] = True
+        conn = site[mesh.cells] + 1
+        for e in range(mesh.n_cells):
+            region = (1 if watched[e] else 2) if self._alive[e] else 5
+            elements.append(f"{e + 1} {gmsh_type} 2 {region} {region} " + " ".join(map(str, conn[e])))
+        tag = mesh.n_cells
+        for r, (_, edges, _, _) in enumerate(self._edge_regions):
+            region = 10 + r
+            for a, b in (site[edges] + 1).tolist():
+                tag += 1
+                elements.append(f"{tag} 1 2 {region} {region} {a} {b}")
+        node_sets = self._constraint_nodes()
+        for region, nodes in node_sets:
+            for s in nodes.tolist():
+                tag += 1
+                elements.append(f"{tag} 15 2 {region} {region} {s + 1}")
+        lines += ["$Elements", str(len(elements))] + elements + ["$EndElements"]
+        self._folder.file("mesh.msh").write_text("\n".join(lines) + "\n")
+
+    def _orphans(self) -> np.ndarray:
+        """Sites no live cell touches: held fixed (no stiffness, no mass)."""
+        live_nodes = np.unique(self._mesh.cells[self._alive])
+        used = np.zeros(self._n, dtype=bool)
+        used[self._tie[live_nodes]] = True
+        sites = self._site_nodes()
+        return sites[~used[sites]]
+
+    def _constraint_nodes(self):
+        """(region, site ids) of the fixed-x, fixed-y and prescribed-motion point regions."""
+        site = self._tie
+        orphans = self._orphans()
+        out = []
+        for comp, region in ((0, 3), (1, 4)):
+            fixed = np.unique(np.concatenate([site[np.flatnonzero(self._symmetry[:, comp])], orphans]))
+            out.append((region, fixed))
+        for g in range(self._loads.n_groups):
+            nodes = np.nonzero(self._loads.node_group == g)[0]
+            out.append((100 + g, np.unique(site[nodes])))
+        return out
+
+    def _group_component(self, g) -> int:
+        comps = np.unique(np.nonzero(self._loads.node_group == g)[1])
+        if len(comps) != 1:
+            raise InputError("prescribed motion", g, "one component per prescribed-motion group (getdp backend)")
+        return int(comps[0])
+
+    def _write_tables(self, first_step: int, last_step: int):
+        """Time functions tabulated at the substeps first_step - 1 .. last_step + 1."""
+        dt = self._dt
+        steps = np.arange(first_step - 1, last_step + 2)
+        times = steps * dt
+        lines = [f"block_times() = {{{', '.join(map(repr, times.tolist()))}}};"]
+        tv = self._loads.term_values(times)
+        term_of_region = [r[0] for r in self._edge_regions]
+        for r, term in enumerate(term_of_region):
+            lines.append(f"term{r}_values() = {{{', '.join(map(repr, tv[:, term].tolist()))}}};")
+            lines.append(f"Term{r}[] = InterpolationLinear[$Time]{{ListAlt[block_times(), term{r}_values()]}};")
+        for g in range(self._loads.n_groups):
+            motion = self._group_motion(steps, g)
+            lines.append(f"motion{g}_values() = {{{', '.join(map(repr, motion.tolist()))}}};")
+            lines.append(f"Motion{g}[] = InterpolationLinear[$Time]{{ListAlt[block_times(), motion{g}_values()]}};")
+        self._folder.file("tables.pro").write_text("Function {\n" + "\n".join(lines) + "\n}\n")
+
+    def _group_motion(self, steps, g) -> np.ndarray:
+        """Displacement of group g at ``steps``: its history, or the sum of the half-step velocities."""
+        kind, history = self._loads.groups[g]
+        dt = self._dt
+        if kind == DISPLACEMENT:
+            return np.broadcast_to(np.asarray(history(steps * dt), dtype=float), steps.shape).copy()
+        top = int(steps.max())
+        v = self._loads.group_velocities(np.arange(0, max(top, 0) + 1), dt)[:, g]
+        cumulative = np.concatenate([[0.0], np.cumsum(v * dt)])
+        out = np.empty(len(steps))
+        for i, s in enumerate(steps.tolist()):
+            out[i] = cumulative[s] if s >= 0 else -dt * float(self._loads.group_velocities(np.array([-1]), dt)[0, g])
+        return out
+
+    def _write_alive(self):
+        tags = np.arange(1, self._mesh.n_cells + 1)
+        text = " ".join(f"{t} {int(a)}" for t, a in zip(tags.tolist(), self._alive.tolist()))
+        self._folder.file("alive.txt").write_text(text + "\n")
+
+    def _script(self):
+        regions = GetDPRegions()
+        terms = tuple(LoadTerm(index=r, region=10 + r, fx=fx, fy=fy)
+                      for r, (_, _, fx, fy) in enumerate(self._edge_regions))
+        groups = tuple(PrescribedGroup(index=g, region=100 + g, component=self._group_component(g))
+                       for g in range(self._loads.n_groups))
+        context = {"regions": regions, "loads": GetDPLoads(terms=terms, groups=groups),
+                   "material": self._material(), "step": TimeStep(self._dt), "files": GetDPFiles(),
+                   "scheme": NewmarkScheme(BETA, GAMMA),
+                   "watch": WatchSpec(tuple(_COMPONENT_NAMES[c] for c in self._watch_components))}
+        header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="GetDP", comment="//",
+                              rerun=f"cd {self._folder.path} && getdp newmark.pro -msh mesh.msh -restart "
+                                    f"-setnumber tmax T -v 2")
+        self._folder.write_script("newmark.pro", render("getdp/newmark.pro.j2", context, header))
+
+    def _run(self, args, label):
+        argv = [self.executable, "newmark.pro", "-msh", "mesh.msh", *args, "-v", "2"]
+        import time as wallclock
+
+        started = wallclock.perf_counter()
+        process = SolverProcess(argv, self._folder, label,
+                                rerun_note="Run from the run folder; newmark.res holds the two solutions the "
+                                           "last launch restarted from, plus what it computed.")
+        code = process.wait(self.timeout)
+        self.launch_seconds.append(wallclock.perf_counter() - started)
+        self._launches += 1
+        if code != 0:
+            raise process.failure("failed")
+        text = process.stderr_path.read_text(errors="replace") + process.stdout_path.read_text(errors="replace")
+        if "Error" in text:
+            raise process.failure("reported an error")
+        return process
+
+    def _prepare(self):
+        """Mesh, script and dof numbering for the current topology (a -pre run)."""
+        self._write_mesh()
+        self._write_tables(0, 1)
+        self._script()
+        process = self._run(["-pre", "Dynamics"], "getdp-pre")
+        self._read_dofs(process)
+        self._topology_ready = True
+
+    def _read_dofs(self, process):
+        """Unknown number of every (component, site) from the .pre file."""
+        text = self._folder.file("newmark.pre").read_text()
+        block = [ln for ln in text.split("$DofData")[1].split("$EndDofData")[0].split("\n")[1:] if ln.strip()]
+        start = None
+        for i, line in enumerate(block):     # "n_dofs n_unknowns", followed by exactly n_dofs lines
+            parts = line.split()
+            if len(parts) == 2 and parts[0].isdigit() and int(parts[0]) == len(block) - i - 1:
+                start = i
+                break
+        if start is None:
+            raise SolverError("GetDP's .pre file is not in the expected layout", process.logs)
+        n_dofs, n_unknowns = (int(x) for x in block[start].split())
+        index = np.full((self._n, 2), -1, dtype=np.int64)
+        spaces = []
+        for line in block[start + 1:start + 1 + n_dofs]:
+            fields = line.split()
+            basis, entity, kind = int(fields[0]), int(fields[1]), int(fields[3])
+            if basis not in spaces:
+                spaces.append(basis)
+            if kind == 1:
+                index[entity - 1, spaces.index(basis)] = int(fields[4]) - 1
+        if len(spaces) != 2 or index.max() + 1 != n_unknowns:
+            raise SolverError("GetDP's .pre file is not in the expected layout", process.logs)
+        self._unknown = index
+        self._n_unknowns = n_unknowns
+
+    def _write_res(self, solutions):
+        """A .res file holding ``solutions`` [(time, step, node-dof vector)] in GetDP's numbering."""
+        lines = ["$ResFormat /* written by icrit */", "1.1 0", "$EndResFormat"]
+        known = self._unknown >= 0
+        for t, step, u in solutions:
+            values = np.zeros(self._n_unknowns)
+            node_u = u.reshape(-1, 2)[self._site_nodes()]
+            idx = self._unknown[self._site_nodes()]
+            values[idx[known[self._site_nodes()]]] = node_u[known[self._site_nodes()]]
+            lines += ["$Solution  /* DofData #0 */", f"0 {t!r} 0 {step}"]
+            lines += [repr(x) for x in values.tolist()]
+            lines.append("$EndSolution")
+        self._folder.file("newmark.res").write_text("\n".join(lines) + "\n")
+
+    def _read_res(self, process, expected):
+        text = self._folder.file("newmark.res").read_text()
+        blocks = text.split("$Solution")[1:]
+        out = []
+        for blk in blocks:
+            body = blk.split("$EndSolution")[0].split("\n")[1:]
+            head = body[0].split()
+            values = np.array([float(x) for x in body[1:] if x.strip()])
+            if values.size != self._n_unknowns or not np.all(np.isfinite(values)):
+                raise SolverError("GetDP wrote a malformed or non-finite solution", process.logs)
+            out.append((float(head[1]), values))
+        if len(out) != expected:
+            raise SolverError(f"GetDP wrote {len(out)} solutions where {expected} were expected", process.logs)
+        return out
+
+    def _node_vector(self, values, step) -> np.ndarray:
+        """Node-dof vector from unknowns, with the constrained values (0 or the prescribed motion)."""
+        u = np.zeros((self._n, 2))
+        site_u = np.zeros((self._n, 2))
+        known = self._unknown >= 0
+        site_u[known] = values[self._unknown[known]]
+        for g in range(self._loads.n_groups):
+            comp = self._group_component(g)
+            nodes = np.flatnonzero(self._loads.node_group[:, comp] == g)
+            site_u[self._tie[nodes], comp] = self._group_motion(np.array([step]), g)[0]
+        u[:] = site_u[self._tie]
+        return u.ravel()
+
+    # ================================================================ stepping
+    def start(self, dt: float) -> None:
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise InputError("time.dt", dt, "a substep > 0 s")
+        self._dt = dt
+        self.step_index = 0
+        self._assemble()
+        # u_{-1} and u_0 of the three-level Newmark recurrence: u_0 = 0 (displacement groups on
+        # their histories), u_{-1} = u_0 - dt v_0.
+        v0 = np.zeros((self._n, 2))
+        site = self._tie
+        mass = np.asarray(self._M.sum(axis=1)).ravel().reshape(-1, 2)[:, 0]
+        for c in range(2):
+            momentum = np.bincount(site, weights=mass * self._loads.initial_velocity[:, c], minlength=self._n)
+            total = np.bincount(site, weights=mass, minlength=self._n)
+            v0[:, c] = np.divide(momentum, total, out=np.zeros(self._n), where=total > 0)[site]
+        v0[self._symmetry] = 0.0
+        self._topology_ready = False
+        self._history = [None, None, None]          # u_{n-2}, u_{n-1}, u_n (node dofs)
+        u0 = self._prescribed_only(0)
+        um1 = self._prescribed_only(-1)
+        free = self._free_mask()
+        um1 = np.where(free, u0 - dt * v0.ravel(), um1)
+        self._history = [um1, um1, u0]
+        self._stress = np.zeros((len(self._watch_cells_arr), len(self._watch_components)))
+        self._update_energy()
+
+    def _prescribed_only(self, step) -> np.ndarray:
+        u = np.zeros((self._n, 2))
+        for g in range(self._loads.n_groups):
+            comp = self._group_component(g)
+            nodes = np.flatnonzero(self._loads.node_group[:, comp] == g)
+            u[nodes, comp] = self._group_motion(np.array([step]), g)[0]
+        return u.ravel()
+
+    def _free_mask(self) -> np.ndarray:
+        held = self._symmetry.copy()
+        held |= self._loads.node_group >= 0
+        return ~held.ravel()
+
+    def _update_energy(self):
+        um1, u = self._history[1], self._history[2]
+        v = (u - um1) / self._dt
+        self._energy = (0.5 * float(v @ (self._M @ v)), 0.5 * float(u @ (self._K @ u)), math.nan)
+
+    @property
+    def time(self) -> float:
+        return 0.0 if self._dt is None else self.step_index * self._dt
+
+    def advance(self, n_substeps: int = 1) -> None:
+        """Advance ``n_substeps`` substeps in one launch; per-substep results in :attr:`last_frames`."""
+        if self._dt is None:
+            raise SolverError("getdp backend: call start(dt) before stepping")
+        n = int(n_substeps)
+        if n < 0:
+            raise InputError("n_substeps", n_substeps, "an integer >= 0")
+        if n == 0:
+            return
+        if not self._topology_ready:
+            self._prepare()
+        m, dt = self.step_index, self._dt
+        for comp in self._watch_components:
+            path = self._folder.file(f"{_COMPONENT_NAMES[comp]}.txt")
+            if path.exists():
+                path.unlink()
+        self._write_tables(m, m + n)
+        self._write_res([((m - 1) * dt, m - 1, self._history[1]), (m * dt, m, self._history[2])])
+        process = self._run(["-restart", "-setnumber", "tmax", repr((m + n - 1e-6) * dt)], "getdp")
+        solutions = self._read_res(process, n + 2)[2:]
+        stress = self._read_stress(process, n)
+        sequence = list(self._history)             # u_{m-2}, u_{m-1}, u_m, then the block
+        energy = []
+        for k, (_, values) in enumerate(solutions):
+            u = self._node_vector(values, m + k + 1)
+            v = (u - sequence[-1]) / dt
+            sequence.append(u)
+            energy.append((0.5 * float(v @ (self._M @ v)), 0.5 * float(u @ (self._K @ u)), math.nan))
+        seq = np.array(sequence)
+        u_all = seq[3:]
+        velocity = (seq[3:] - seq[2:-1]) / dt
+        acceleration = (seq[3:] - 2 * seq[2:-1] + seq[1:-2]) / dt**2
+        self._history = [seq[-3], seq[-2], seq[-1]]
+        self.step_index = m + n
+        steps = np.arange(m + 1, m + n + 1)
+        self.last_frames = Frames(steps=steps, times=steps * dt, stress=stress, energy=np.array(energy),
+                                  released=0.0,
+                                  nodal={"displacement": u_all.reshape(n, -1, 2),
+                                         "velocity": velocity.reshape(n, -1, 2),
+                                         "acceleration": acceleration.reshape(n, -1, 2)})
+        self._stress = np.ascontiguousarray(stress[-1])
+        self._energy = energy[-1]
+
+    def _read_stress(self, process, n) -> np.ndarray:
+        nw = len(self._watch_cells_arr)
+        out = np.zeros((n, nw, len(self._watch_components)))
+        position = np.full(self._mesh.n_cells + 1, -1, dtype=np.int64)
+        position[self._watch_cells_arr + 1] = np.arange(nw)
+        for j, comp in enumerate(self._watch_components):
+            path = self._folder.file(f"{_COMPONENT_NAMES[comp]}.txt")
+            try:
+                text = path.read_text()
+            except OSError:
+                raise SolverError(f"GetDP wrote no {path.name}", process.logs) from None
+            numbers = text.split()
+            k, i = 0, 0
+            try:
+                while i < len(numbers) and k < n:
+                    count = int(numbers[i])
+                    pairs = np.array(numbers[i + 1:i + 1 + 2 * count], dtype=float).reshape(count, 2)
+                    out[k, position[pairs[:, 0].astype(np.int64)], j] = pairs[:, 1]
+                    i += 1 + 2 * count
+                    k += 1
+            except (ValueError, IndexError):
+                raise SolverError(f"GetDP wrote a malformed {path.name}", process.logs) from None
+            if k != n:
+                raise SolverError(f"GetDP wrote {k} stress tables to {path.name} where {n} were expected",
+                                  process.logs)
+        out *= self._alive[self._watch_cells_arr][None, :, None]
+        return out
+
+    # ================================================================ output
+    def watch(self, cells, components=("xx", "yy")) -> None:
+        n_cells = self._mesh.n_cells
+        allowed = STRESS_COMPONENTS[:3]
+        components = tuple(components)
+        for comp in components:
+            if comp not in allowed:
+                raise UnknownNameError("stress component (getdp)", comp, allowed)
+        cells_arr = np.arange(n_cells) if cells is None else np.unique(np.asarray(cells, dtype=np.int64).ravel())
+        if cells is not None and len(cells_arr) != len(np.asarray(cells).ravel()):
+            raise InputError("watch.cells", "repeated cell", "distinct cell indices")
+        order = np.arange(n_cells) if cells is None else np.asarray(cells, dtype=np.int64).ravel()
+        super().watch(cells, components)
+        self._watch_cells_arr = order
+        self._watch_components = components
+        self._stress = np.zeros((len(order), len(components)))
+        self._topology_ready = False
+
+    def element_stress(self) -> np.ndarray:
+        return self._stress
+
+    def energies(self) -> Energies:
+        kinetic, strain, external = self._energy
+        return Energies(kinetic=kinetic, strain=strain, external=external, released=0.0)
+
+    def nodal_field(self, name: str) -> np.ndarray:
+        if name not in ("displacement", "velocity", "acceleration"):
+            raise UnknownNameError("nodal field", name, ("displacement", "velocity", "acceleration"))
+        u2, u1, u0 = self._history[2], self._history[1], self._history[0]
+        dt = self._dt or 1.0
+        if name == "displacement":
+            values = u2
+        elif name == "velocity":
+            values = (u2 - u1) / dt
+        else:
+            values = (u2 - 2 * u1 + u0) / dt**2
+        return values.reshape(-1, 2)
+
+    def constraint_force(self, nodes, component):
+        raise NotImplementedError("the getdp backend does not report constraint forces")
+
+    # ================================================================ topology
+    def set_tie(self, tie) -> None:
+        tie = np.asarray(tie, dtype=np.int64).copy()
+        if tie.shape != (self._n,):
+            raise InputError("tie", tie.shape, f"one site index per node, shape ({self._n},)")
+        if np.array_equal(tie, self._tie):
+            return
+        # Node displacements carry over (a new site takes the state of its nodes' old site).
+        self._tie = tie
+        self._topology_ready = False
+
+    def release_constraint(self, nodes, component: int) -> None:
+        nodes = np.asarray(nodes, dtype=np.int64).ravel()
+        self._symmetry[nodes, component] = False
+        self._topology_ready = False
+
+    def set_alive(self, alive) -> None:
+        alive = np.asarray(alive, dtype=bool)
+        if alive.shape != (self._mesh.n_cells,):
+            raise InputError("alive", alive.shape, f"one flag per cell, shape ({self._mesh.n_cells},)")
+        if np.array_equal(alive, self._alive):
+            return
+        self._alive = alive.copy()
+        self._assemble()
+        self._topology_ready = False
+
+    # ================================================================ roll-back
+    def checkpoint(self) -> dict:
+        return {"history": [None if h is None else h.copy() for h in self._history], "step": self.step_index,
+                "tie": self._tie.copy(), "alive": self._alive.copy(), "symmetry": self._symmetry.copy(),
+                "stress": self._stress.copy(), "energy": self._energy}
+
+    def restore(self, state: dict) -> None:
+        if not (np.array_equal(state["tie"], self._tie) and np.array_equal(state["alive"], self._alive)
+                and np.array_equal(state["symmetry"], self._symmetry)):
+            self._tie = state["tie"].copy()
+            self._alive = state["alive"].copy()
+            self._symmetry = state["symmetry"].copy()
+            self._assemble()
+            self._topology_ready = False
+        self._history = [h.copy() for h in state["history"]]
+        self.step_index = state["step"]
+        self._stress = state["stress"].copy()
+        self._energy = state["energy"]
+
+    def close(self) -> None:
+        """Nothing runs between launches; kept for the protocol."""

@@ -1,0 +1,118 @@
+"""Cross-backend agreement on the key figures of the closed-form cases.
+
+FreeFEM runs the same explicit central-difference scheme as the numpy backend; on a quad
+mesh it solves the two-triangle split (T3 instead of Q4: a different discretisation of the
+same problem), on a triangle mesh exactly the same discrete system. GetDP runs implicit
+Newmark (average acceleration) with a consistent mass: unconditionally stable and without
+numerical damping, but with period elongation where the explicit lumped-mass scheme at
+0.9 of its limit slightly leads; fronts arrive O((cΔt/h)²) later and are less sharp (no
+overshoot). Each tolerance below says what it covers.
+"""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+from conftest import require_solver
+
+from icrit.case import load_case
+from icrit.materials import get_material
+from icrit.orchestrator import Orchestrator
+from icrit.setups import build_setup
+
+BACKENDS = ("freefem", "getdp")
+
+
+def run(tmp_path, case, overrides, backend, options=None):
+    setup = build_setup(load_case(case, overrides))
+    if options:
+        setup.backend_options = dict(options)
+    out = tmp_path / f"{case}-{backend}"
+    summary = Orchestrator(setup, backend, out, case_name=case, progress=False).run()
+    with h5py.File(out / "results.h5", "r") as f:
+        series = {k: f[k][:] for k in ("time", "crack/sif") if k in f}
+    return summary, series
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """numpy results of the three cases (shared by the backends)."""
+    tmp = tmp_path_factory.mktemp("numpy")
+    return {"strength-rate": run(tmp, "strength-rate", [], "numpy"),
+            "pulse-threshold": run(tmp, "pulse-threshold", [], "numpy"),
+            "freund": run(tmp, "freund", FREUND, "numpy"),
+            "spall": run(tmp, "spall", [], "numpy")}
+
+
+# A smaller Freund model (3k cells, h = d) keeps the GetDP launches short; the pressure is
+# raised so that (3) is met before the first reflection.
+FREUND = ["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1"]
+OPTIONS = {"freefem": None, "getdp": {"block_substeps": 200}}
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_strength_rate(tmp_path, reference, backend):
+    require_solver(backend)
+    summary, _ = run(tmp_path, "strength-rate", [], backend, OPTIONS[backend])
+    expected = reference["strength-rate"][0]
+    # The motion is homogeneous and wave-free: every scheme integrates it exactly, so only the
+    # event interpolation inside a substep differs (GetDP: its u_{-1} start; measured 3e-5).
+    assert summary["fracture_time"] == pytest.approx(expected["fracture_time"], rel=2e-2)
+    assert summary["dynamic_strength"] == pytest.approx(expected["dynamic_strength"], rel=2e-2)
+    assert summary["relative_error"] < 1e-2
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_pulse_threshold(tmp_path, reference, backend):
+    require_solver(backend)
+    summary, _ = run(tmp_path, "pulse-threshold", [], backend, OPTIONS[backend])
+    expected = reference["pulse-threshold"][0]
+    # 2 %: FreeFEM (T3 split of the strip) measured 0.05 %; GetDP measured 0.6 %: implicit
+    # Newmark with a consistent mass does not overshoot the rectangular front as the explicit
+    # lumped-mass scheme does (+0.45 % in the numpy result), so its peak window is lower.
+    assert summary["threshold_amplitude"] == pytest.approx(expected["threshold_amplitude"], rel=2e-2)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_freund_fracture_time_and_sif(tmp_path, reference, backend):
+    require_solver(backend)
+    summary, series = run(tmp_path, "freund", FREUND, backend, OPTIONS[backend])
+    expected, ref_series = reference["freund"]
+    # Time to fracture by (3): measured 0.007 % (FreeFEM, T3 split) and 0.4 % (GetDP, whose
+    # velocity and acceleration are differences of the displacements of successive substeps).
+    assert summary["fracture_time_K"] == pytest.approx(expected["fracture_time_K"], rel=2e-2)
+    if backend == "freefem":
+        m = get_material("homalite-100")
+        t, k = ref_series["time"], ref_series["crack/sif"]
+        late = t > 5 * m.d / m.c_d("plane_strain")          # the near-tip field spans a few cells first
+        k_ff = np.interp(t[late], series["time"], series["crack/sif"])
+        # K_I(t) after five transit times: T3 and Q4 fields at h = d differ by < 2 % (measured 1.7 %).
+        assert np.max(np.abs(k_ff / k[late] - 1)) < 2e-2
+
+
+def test_freund_on_triangles_freefem_equals_numpy(tmp_path):
+    require_solver("freefem")
+    overrides = FREUND + ['mesh.cell="tri"']
+    ref, ref_series = run(tmp_path / "np", "freund", overrides, "numpy")
+    ff, ff_series = run(tmp_path / "ff", "freund", overrides, "freefem")
+    # The same discrete system: K_I(t) and both fracture times agree to round-off.
+    np.testing.assert_allclose(ff_series["crack/sif"], ref_series["crack/sif"], rtol=1e-7,
+                               atol=1e-7 * np.abs(ref_series["crack/sif"]).max())
+    assert ff["fracture_time_K"] == pytest.approx(ref["fracture_time_K"], rel=1e-9)
+    assert ff["fracture_time_stress"] == pytest.approx(ref["fracture_time_stress"], rel=1e-9)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_spall(tmp_path, reference, backend):
+    require_solver(backend)
+    summary, _ = run(tmp_path, "spall", [], backend, OPTIONS[backend])
+    expected = reference["spall"][0]
+    d = get_material("pmma-ballistic").d
+    # The spall plane is where the reflected tension first exceeds the criterion: a cell
+    # boundary, the same one in every scheme (measured: identical).
+    assert abs(summary["spall_plane"] - expected["spall_plane"]) < 0.5 * d
+    # 2 %: FreeFEM solves the strip on triangles, GetDP with implicit Newmark and consistent
+    # mass: the reflected front arrives a fraction of a cell transit later (measured 1.0 % and
+    # 0.7 % later than numpy).
+    assert summary["spall_time"] == pytest.approx(expected["spall_time"], rel=2e-2)

@@ -1,0 +1,276 @@
+"""The FreeFEM backend: same discrete scheme as the numpy reference, pipes, run folder, failures.
+
+On a triangle mesh the FreeFEM backend and the numpy backend solve the same discrete system
+(linear triangles, row-sum lumped mass, central differences, the same nodal loads), so their
+states agree to round-off, before and after tie releases, element kills, freed constraints
+and roll-backs. Every failure of the solver process must end in a SolverError within a bounded
+time, naming the log files, with no FreeFem++ process left behind.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+from conftest import require_solver
+
+from icrit.backend import get_backend
+from icrit.couples import CoupleSets
+from icrit.errors import SolverError
+from icrit.loads import (
+    InitialVelocity,
+    PrescribedVelocity,
+    Pressure,
+    Step,
+    Symmetry,
+    Traction,
+    Trapezoid,
+)
+from icrit.materials import Material
+from icrit.mesh import rectangle
+from icrit.meshing import split_nodes
+from icrit.problem import Problem
+
+MATERIAL = Material("test-pmma", rho=1180.0, E=3.3e9, nu=0.35, sigma_c=72e6, K_IC=1.7e6, tau=1e-6)
+H = 1e-3
+P = 1e6
+
+
+@pytest.fixture(autouse=True)
+def _solver():
+    require_solver("freefem")
+
+
+def pair(problem, tmp_path, **options):
+    numpy_backend = get_backend("numpy")(problem, tmp_path / "np")
+    freefem_backend = get_backend("freefem")(problem, tmp_path / "ff", options)
+    return numpy_backend, freefem_backend
+
+
+def assert_same_state(a, b, rel=1e-9):
+    """Nodal fields and energies equal up to round-off (relative to the largest value)."""
+    for name in ("displacement", "velocity", "acceleration"):
+        x, y = a.nodal_field(name), b.nodal_field(name)
+        scale = max(float(np.abs(x).max()), 1e-300)
+        np.testing.assert_allclose(y, x, rtol=0, atol=rel * scale, err_msg=name)
+    ea, eb = a.energies(), b.energies()
+    scale = max(abs(ea.kinetic) + abs(ea.strain), abs(ea.external), 1e-300)
+    for field in ("kinetic", "strain", "external", "released"):
+        assert getattr(eb, field) == pytest.approx(getattr(ea, field), rel=0, abs=rel * scale), field
+
+
+def smooth_velocity(points):
+    x, y = points[:, 0] / H, points[:, 1] / H
+    return np.column_stack([np.sin(0.7 * x + 0.3 * y), np.cos(0.4 * x - 0.9 * y)])
+
+
+@pytest.mark.parametrize("analysis", ["plane_strain", "plane_stress"])
+def test_same_scheme_as_numpy_with_loads_and_constraints(tmp_path, analysis):
+    mesh = rectangle(8 * H, 4 * H, 8, 4, cell_type="tri")
+    loads = (InitialVelocity(smooth_velocity), Pressure("right", Step(P)), Symmetry("bottom", 1),
+             PrescribedVelocity("left", 0, Trapezoid(0.5, rise=2e-7, plateau=5e-7, decay=2e-7)),
+             Traction("top", tx=Step(0.3 * P)))
+    a, b = pair(Problem(mesh, (MATERIAL,), analysis, loads), tmp_path)
+    with a, b:
+        # The same stability limit (Lanczos on the same matrices, 1e-10 relative).
+        assert b.critical_dt() == pytest.approx(a.critical_dt(), rel=1e-8)
+        assert b.critical_dt(released=True) == pytest.approx(a.critical_dt(released=True), rel=1e-12)
+        dt = 0.9 * a.critical_dt()
+        for backend in (a, b):
+            backend.start(dt)
+            backend.watch(np.arange(0, mesh.n_cells, 3), ("xx", "yy", "xy"))
+        assert_same_state(a, b)
+        for _ in range(3):
+            a.advance(40)
+            b.advance(40)
+            # Round-off grows slowly over 120 steps; 1e-9 of the largest value is far above it.
+            assert_same_state(a, b)
+            s = a.element_stress()
+            np.testing.assert_allclose(b.element_stress(), s, rtol=0, atol=1e-9 * np.abs(s).max())
+        nodes = mesh.nodes_of("bottom")
+        f = a.constraint_force(nodes, 1)
+        np.testing.assert_allclose(b.constraint_force(nodes, 1), f, rtol=0, atol=1e-9 * np.abs(f).max())
+        np.testing.assert_allclose(b.cell_field("stress"), a.cell_field("stress"), rtol=0,
+                                   atol=1e-9 * np.abs(a.cell_field("stress")).max())
+
+
+def test_ties_kills_constraints_and_rollback_match_numpy(tmp_path):
+    base = rectangle(6 * H, 3 * H, 6, 3, cell_type="tri")
+    mesh, tie = split_nodes(base)
+    loads = (InitialVelocity(smooth_velocity), Symmetry("bottom", 1), Pressure("left", Step(P)))
+    a, b = pair(Problem(mesh, (MATERIAL,), "plane_strain", loads, tie=tie), tmp_path)
+    sets = CoupleSets(mesh, tie)
+    with a, b:
+        dt = 0.9 * a.critical_dt(released=True)
+        assert b.critical_dt(released=True) == pytest.approx(a.critical_dt(released=True), rel=1e-12)
+        for backend in (a, b):
+            backend.start(dt)
+            backend.advance(30)
+        assert_same_state(a, b)
+        saved_a, saved_b = a.checkpoint(), b.checkpoint()
+        # A batch of releases in one update, then a kill, then a freed constraint.
+        sites = sets.sites()[::5]
+        sets.release(sites, "both")
+        for backend in (a, b):
+            backend.set_tie(sets.tie)
+            backend.advance(20)
+        assert_same_state(a, b)
+        alive = np.ones(mesh.n_cells, dtype=bool)
+        alive[[3, 4, 17]] = False
+        sets.kill(~alive)
+        for backend in (a, b):
+            backend.set_tie(sets.tie)
+            backend.set_alive(alive)
+            backend.advance(20)
+        assert_same_state(a, b)
+        assert b.energies().released == pytest.approx(a.energies().released, rel=1e-9)
+        bottom = mesh.nodes_of("bottom")
+        for backend in (a, b):
+            backend.release_constraint(bottom[:4], 1)
+            backend.advance(20)
+        assert_same_state(a, b)
+        # Roll back across all these topology changes and step again: same as the first time.
+        for backend, saved in ((a, saved_a), (b, saved_b)):
+            backend.restore(saved)
+            assert backend.time == pytest.approx(30 * dt)
+        assert_same_state(a, b)
+        for backend in (a, b):
+            backend.advance(15)
+        assert_same_state(a, b)
+
+
+def test_axisymmetric_column_in_uniaxial_strain(tmp_path):
+    # u_r = 0 everywhere (held on both sides of a one-cell-wide column): the hoop strain vanishes and the axial
+    # wave is exactly one-dimensional, so the choice of quadrature rule for the 1/r terms (7
+    # points here, 3 in the numpy backend) does not enter; both must agree to round-off.
+    mesh = rectangle(H, 12 * H, 1, 12, x0=H, cell_type="tri")     # every node on the axis side or the wall
+    loads = (Symmetry("left", 0), Symmetry("right", 0), Pressure("top", Step(P)), Symmetry("bottom", 1))
+    a, b = pair(Problem(mesh, (MATERIAL,), "axisymmetric", loads), tmp_path)
+    with a, b:
+        dt = 0.9 * a.critical_dt()
+        for backend in (a, b):
+            backend.start(dt)
+            backend.watch(None, ("yy", "tt"))
+            backend.advance(60)
+        assert_same_state(a, b)
+        s = a.element_stress()
+        np.testing.assert_allclose(b.element_stress(), s, rtol=0, atol=1e-9 * np.abs(s).max())
+
+
+def test_quads_are_solved_on_their_triangles(tmp_path):
+    # A quad mesh runs on its two-triangle split: the same as the numpy backend on the
+    # triangle mesh with the same nodes, cell stresses being the mean of the two triangles.
+    quads = rectangle(6 * H, 3 * H, 6, 3)
+    tris = rectangle(6 * H, 3 * H, 6, 3, cell_type="tri")
+    loads = (InitialVelocity(smooth_velocity), Symmetry("bottom", 1))
+    ff = get_backend("freefem")(Problem(quads, (MATERIAL,), "plane_strain", loads), tmp_path / "ff")
+    ref = get_backend("numpy")(Problem(tris, (MATERIAL,), "plane_strain", loads), tmp_path / "np")
+    with ff, ref:
+        dt = 0.9 * ref.critical_dt()
+        for backend in (ff, ref):
+            backend.start(dt)
+            backend.advance(50)
+        assert_same_state(ref, ff)
+        tri_stress = ref.cell_field("stress")
+        np.testing.assert_allclose(ff.cell_field("stress"), 0.5 * (tri_stress[0::2] + tri_stress[1::2]),
+                                   rtol=0, atol=1e-9 * np.abs(tri_stress).max())
+
+
+def test_run_folder_keeps_script_command_and_logs(tmp_path):
+    from icrit.case import load_case
+    from icrit.orchestrator import run_case
+
+    case = load_case("strength-rate", ['mesh.cell="tri"'])
+    summary = run_case(case, tmp_path / "run", backend="freefem", progress=False)
+    assert summary["relative_error"] < 1e-2
+    folder = tmp_path / "run" / "backend" / "freefem"
+    script = (folder / "stepper.edp").read_text().splitlines()
+    assert script[0].startswith("// Generated by icrit ")
+    assert script[1] == "// case: strength-rate" and script[2] == f"// case hash: {case.hash}"
+    command = (folder / "command.txt").read_text()
+    assert "FF_LOADPATH=/usr/lib/freefem++" in command and "stepper.edp" in command
+    assert (folder / "freefem.stdout.log").exists() and (folder / "freefem.stderr.log").exists()
+    assert "stepper.edp" in (folder / "RERUN.txt").read_text()
+
+
+# ------------------------------------------------------------------ failures
+def small_problem():
+    return Problem(rectangle(4 * H, 2 * H, 4, 2, cell_type="tri"), (MATERIAL,), "plane_strain",
+                   (InitialVelocity((1.0, 0.0)),))
+
+
+def freefem_processes(folder) -> list:
+    """PIDs of live processes whose working directory is ``folder``."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                if os.readlink(f"/proc/{entry}/cwd") == str(folder):
+                    found.append(int(entry))
+            except OSError:
+                continue
+    return found
+
+
+def test_missing_binary_is_a_solver_error(tmp_path):
+    with pytest.raises(SolverError, match="not found"):
+        get_backend("freefem")(small_problem(), tmp_path, {"executable": "no-such-FreeFem++"})
+
+
+def test_killed_solver_is_reported_at_once_and_leaves_nothing(tmp_path):
+    backend = get_backend("freefem")(small_problem(), tmp_path)
+    backend.start(0.5 * backend.critical_dt())
+    backend.advance(5)
+    pid = backend._process.pid
+    os.kill(pid, signal.SIGKILL)
+    started = time.monotonic()
+    with pytest.raises(SolverError) as info:
+        backend.advance(1)
+    # Death is noticed by polling the process between select slices (0.1 s), not by a timeout.
+    assert time.monotonic() - started < 5.0
+    assert "freefem.stdout.log" in str(info.value) and "freefem.stderr.log" in str(info.value)
+    backend.close()
+    assert not freefem_processes(tmp_path / "freefem")
+
+
+def test_script_error_is_a_solver_error_naming_the_logs(tmp_path, monkeypatch):
+    import icrit.adapters.freefem as module
+
+    monkeypatch.setattr(module, "render", lambda *args, **kwargs: "real x = ;\n")
+    backend = module.FreeFemBackend(small_problem(), tmp_path)
+    with pytest.raises(SolverError) as info:
+        backend.start(1e-9)
+    assert "Compile error" in str(info.value) and "freefem.stdout.log" in str(info.value)
+    backend.close()
+    assert not freefem_processes(tmp_path / "freefem")
+
+
+def test_hanging_solver_is_killed_after_the_timeout(tmp_path, monkeypatch):
+    import icrit.adapters.freefem as module
+
+    monkeypatch.setattr(module, "render", lambda *args, **kwargs: "while (1) { real x = 1.; }\n")
+    backend = module.FreeFemBackend(small_problem(), tmp_path, {"timeout": 1.5})
+    started = time.monotonic()
+    with pytest.raises(SolverError, match="within 1.5 s"):
+        backend.start(1e-9)
+    assert time.monotonic() - started < 10.0
+    backend.close()
+    assert not freefem_processes(tmp_path / "freefem")
+
+
+def test_garbage_answer_is_a_solver_error(tmp_path, monkeypatch):
+    import icrit.adapters.freefem as module
+
+    garbage = ('load "BinaryIO"\nreal[int] lay(3); lay = 0.; SaveVec(lay, "layout.bin");\n'
+               'ifstream cmd("cmd.fifo"); ofstream ack("ack.fifo");\n'
+               'string w; cmd >> w; ack << "fine thanks" << endl; ack.flush; cmd >> w;\n')
+    monkeypatch.setattr(module, "render", lambda *args, **kwargs: garbage)
+    monkeypatch.setattr(module.FreeFemBackend, "_check_layout", lambda self, files: None)
+    backend = module.FreeFemBackend(small_problem(), tmp_path, {"timeout": 5.0})
+    with pytest.raises(SolverError, match="fine thanks"):
+        backend.start(1e-9)
+    backend.close()
+    assert not freefem_processes(tmp_path / "freefem")
