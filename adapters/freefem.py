@@ -227,10 +227,7 @@ class FreeFemBackend(Backend):
 
     def __init__(self, problem, workdir, options=None):
         super().__init__(problem, workdir, options)
-        for key in self.options:
-            if key not in OPTIONS:
-                raise UnknownNameError("freefem backend option", key, OPTIONS)
-        opts = {**OPTIONS, **self.options}
+        opts = self.checked_options(OPTIONS)
         self.timeout = check_timeout(opts["timeout"])
         self.allow_unstable = bool(opts["allow_unstable"])
         self.block_substeps = int(opts["block_substeps"])

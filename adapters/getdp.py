@@ -149,10 +149,7 @@ class GetDPBackend(Backend):
 
     def __init__(self, problem, workdir, options=None):
         super().__init__(problem, workdir, options)
-        for key in self.options:
-            if key not in OPTIONS:
-                raise UnknownNameError("getdp backend option", key, OPTIONS)
-        opts = {**OPTIONS, **self.options}
+        opts = self.checked_options(OPTIONS)
         self.timeout = check_timeout(opts["timeout"])
         self.block_substeps = int(opts["block_substeps"])
         if self.block_substeps < 1:

@@ -444,11 +444,9 @@ class NumpyBackend(Backend):
 
     def __init__(self, problem, workdir, options=None):
         super().__init__(problem, workdir, options)
-        for key in self.options:
-            if key not in OPTIONS:
-                raise UnknownNameError("numpy backend option", key, OPTIONS)
-        self._allow_unstable = bool(self.options.get("allow_unstable", OPTIONS["allow_unstable"]))
-        precision = self.options.get("precision", OPTIONS["precision"])
+        opts = self.checked_options(OPTIONS)
+        self._allow_unstable = bool(opts["allow_unstable"])
+        precision = opts["precision"]
         if precision not in PRECISIONS:
             raise InputError("numpy backend option precision", precision, "'float64' or 'float32'")
         self._dtype = PRECISIONS[precision]

@@ -75,6 +75,13 @@ class Backend(abc.ABC):
         self.workdir = Path(workdir)
         self.options = dict(options or {})
 
+    def checked_options(self, defaults: dict) -> dict:
+        """``defaults`` updated with :attr:`options`; an unknown option lists the valid ones."""
+        for key in self.options:
+            if key not in defaults:
+                raise UnknownNameError(f"{self.name or type(self).__name__} backend option", key, defaults)
+        return {**defaults, **self.options}
+
     # --- set-up ----------------------------------------------------------
     @abc.abstractmethod
     def critical_dt(self, released: bool = False) -> float:
