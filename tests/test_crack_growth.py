@@ -1,0 +1,443 @@
+"""Crack growth along a line: K_I of a moving crack, the two growth cases, bad input.
+
+The closed forms are derived here again:
+
+* Freund: a semi-infinite crack whose faces get a step pressure p has
+  K_I = A sqrt(t), A = 2p sqrt(c_d (1-2ν)/π)/(1-ν) (plane stress: ν → ν/(1+ν)); if the
+  tip then runs at constant speed v with the faces it opens loaded too (the
+  equivalent of a plane tensile wave), K_I(t) = k(v) A sqrt(t) (Freund's universal
+  function).
+* k(v) from the Wiener-Hopf factorisation of the Rayleigh function
+  R(ζ) = (b² − 2ζ²)² + 4ζ² sqrt(a² − ζ²) sqrt(b² − ζ²) (slownesses a = 1/c_d, b = 1/c_s):
+  R = 2(b² − a²)(c² − ζ²) S(ζ) with c = 1/c_R and S → 1 at infinity; S = S₊S₋ by a
+  Cauchy integral of the phase Θ of R over the cut a < η < b,
+  S₊(ζ) = exp{−(1/π)∫Θ/(η + ζ)dη}, S₋(ζ) = S₊(−ζ). The factor regular for Re ζ < a holds
+  the zero ζ = c, so k(v) = (1 − v/c_R)/sqrt(1 − v/c_d) · S₋(1/v). The factorisation is
+  checked below at ζ = 0 (S₊(0)² = S(0) = b⁴/(2(b² − a²)c²)) and at ζ = 2b.
+* Criterion (1) ahead of a tip running steadily under a dynamic K: a point the tip
+  approaches from distance s sees σ̄(s) = K sqrt(2/π)(sqrt(s + d) − sqrt(s))/d; when the
+  tip reaches it its window is (1/(vτ))∫_0^{vτ} σ̄ ds, which equals σc at the speed v(K).
+"""
+
+from __future__ import annotations
+
+import math
+
+import h5py
+import numpy as np
+import pytest
+
+from icrit.case import load_case
+from icrit.crack_line import (advance_speeds, crack_history, moving_average, quasi_steady_speed,
+                              universal_function_k)
+from icrit.errors import InputError
+from icrit.materials import get_material
+from icrit.orchestrator import Orchestrator, run_case
+from icrit.setups import build_setup
+from icrit.setups.crack_growth import moving_crack_setup
+
+HOMALITE = get_material("homalite-100")
+PMMA = get_material("pmma-crack-speed")
+STRESS = "plane_stress"
+
+
+# ------------------------------------------------------------------ k(v), derived here
+def _gauss(f, lo, hi, n=200):
+    """∫_lo^hi f by Gauss-Legendre after η = lo + (hi - lo)(1 - cos θ)/2 (end-point square roots)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    theta = 0.5 * math.pi * (x + 1)
+    eta = lo + 0.5 * (hi - lo) * (1 - np.cos(theta))
+    jac = 0.5 * (hi - lo) * np.sin(theta) * 0.5 * math.pi
+    return float(np.sum(w * f(eta) * jac))
+
+
+def _slownesses(material):
+    return 1 / material.c_d(STRESS), 1 / material.c_s(STRESS)
+
+
+def _phase(eta, a, b):
+    # Phase of R on the upper side of the cut, from complex arithmetic (sqrt(a² − η²) = i sqrt(η² − a²)).
+    alpha = 1j * np.sqrt(eta**2 - a**2)
+    beta = np.sqrt(b**2 - eta**2)
+    return np.angle((b**2 - 2 * eta**2) ** 2 + 4 * eta**2 * alpha * beta)
+
+
+def _log_s_plus(zeta, a, b):
+    kink = b / math.sqrt(2)        # Θ = π/2 there: split the integral
+    f = lambda eta: _phase(eta, a, b) / (eta + zeta)          # noqa: E731
+    return -(_gauss(f, a, kink) + _gauss(f, kink, b)) / math.pi
+
+
+def _rayleigh_real(zeta, a, b):
+    """R(ζ) for real ζ > b, where both square roots are imaginary and R is real."""
+    return (b**2 - 2 * zeta**2) ** 2 - 4 * zeta**2 * math.sqrt(zeta**2 - a**2) * math.sqrt(zeta**2 - b**2)
+
+
+def k_of_v(v, material):
+    a, b = _slownesses(material)
+    from scipy.optimize import brentq
+
+    c = brentq(lambda z: _rayleigh_real(z, a, b), b * (1 + 1e-9), 2 * b)     # Rayleigh slowness
+    c_R = 1 / c
+    return (1 - v / c_R) / math.sqrt(1 - v / material.c_d(STRESS)) * math.exp(_log_s_plus(-1 / v, a, b))
+
+
+def test_wiener_hopf_factorisation_and_k():
+    m = HOMALITE
+    a, b = _slownesses(m)
+    c = 1 / m.c_R(STRESS)
+    # At ζ = 0: S₊(0) = S₋(0) and S(0) = R(0)/(2(b² − a²)c²) = b⁴/(2(b² − a²)c²).
+    s0 = b**4 / (2 * (b**2 - a**2) * c**2)
+    # 1e-6: Gauss-Legendre with 2 x 200 points on the smooth (substituted) integrand.
+    assert math.exp(2 * _log_s_plus(0.0, a, b)) == pytest.approx(s0, rel=1e-6)
+    # At ζ = 2b (off the cuts, R real): S₊(2b) S₋(2b) = R(2b) / (2(b² − a²)(c² − 4b²)).
+    z = 2 * b
+    product = math.exp(_log_s_plus(z, a, b) + _log_s_plus(-z, a, b))
+    assert product == pytest.approx(_rayleigh_real(z, a, b) / (2 * (b**2 - a**2) * (c**2 - z**2)), rel=1e-6)
+    # The library's k(v) is the same function (1e-6: two quadratures of the same integral).
+    for fraction in (0.1, 0.3, 0.6, 0.9):
+        v = fraction * m.c_R(STRESS)
+        assert universal_function_k(v, m, STRESS) == pytest.approx(k_of_v(v, m), rel=1e-6)
+    assert universal_function_k(0.0, m, STRESS) == 1.0
+    assert universal_function_k(m.c_R(STRESS), m, STRESS) == pytest.approx(0.0, abs=1e-12)
+
+
+def _moving_run(tmp_path, fraction):
+    m = HOMALITE
+    v = fraction * m.c_R(STRESS)
+    setup = moving_crack_setup(m, analysis=STRESS, pressure=10e6, speed=v, cells=300, size=0.01)
+    summary = Orchestrator(setup, "numpy", tmp_path / f"v{fraction}", progress=False).run()
+    with h5py.File(tmp_path / f"v{fraction}" / "results.h5", "r") as f:
+        t, k, x = f["time"][:], f["crack/sif"][:], f["crack/tip_x"][:]
+    return summary, t, k, x
+
+
+def test_release_frees_the_old_tip_and_holds_the_new_one(tmp_path):
+    from icrit.backend import get_backend
+
+    m = HOMALITE
+    setup = moving_crack_setup(m, analysis=STRESS, pressure=10e6, speed=0.5 * m.c_R(STRESS), cells=80,
+                               size=0.004, start_fraction=0.0)
+    backend = get_backend("numpy")(setup.problem, tmp_path, {})
+    dt = 0.9 * backend.critical_dt(released=True)
+    backend.start(dt)
+    rule = setup.rules[0]
+    rule.attach(backend, setup.problem, dt)
+    step = 0
+    while rule.advances < 3:
+        backend.advance(1)
+        step += 1
+        rule.after_substep(backend, step)
+    for _ in range(20):                     # let the released faces open
+        backend.advance(1)
+    u = backend.nodal_field("displacement")
+    line = rule.line_nodes
+    at_tip = line[np.isclose(rule.line_x, rule.x_tip, rtol=0, atol=1e-12)]
+    behind = line[(rule.line_x >= rule.x_tip0 - 1e-12) & (rule.line_x < rule.x_tip - 1e-12)]
+    # The node at the tip is still held; every node behind it, the initial tip's included, is free
+    # and opened by the face pressure.
+    assert np.all(u[at_tip, 1] == 0.0)
+    assert len(behind) == 3 and np.all(u[behind, 1] > 0.0)
+
+
+@pytest.mark.parametrize("fraction", [0.3, 0.6])
+def test_moving_crack_sif_against_freund_and_k(tmp_path, fraction):
+    m = HOMALITE
+    summary, t, k, x = _moving_run(tmp_path, fraction)
+    nu = m.nu / (1 + m.nu)
+    amplitude = 2 * 10e6 * math.sqrt(m.c_d(STRESS) * (1 - 2 * nu) / math.pi) / (1 - nu)
+    ratio = k / (amplitude * np.sqrt(np.maximum(t, 1e-300)))
+    t_start, t_end = summary["t_start"], t[-1]
+    # Stationary phase (after 20 cell transits, when the √t field spans the J domain's inner
+    # part; before the start): Freund's K_I within 1 % (the J domain integral at 30 cells of radius).
+    h = 0.01 / 300
+    still = (t > 20 * h / m.c_d(STRESS)) & (t < t_start)
+    assert np.all(np.abs(ratio[still] - 1) < 0.01)
+    # Running phase: each node release makes K_I swing by tens of per cent within the release
+    # interval; over the last 40 % of the run (> 10 releases, after the start transient) its mean
+    # is k(v) within 3 % (measured within 1 % at 0.3 and 0.6 c_R).
+    late = t > t_end - 0.4 * (t_end - t_start)
+    expected = k_of_v(fraction * m.c_R(STRESS), m)
+    assert float(np.mean(ratio[late])) == pytest.approx(expected, rel=0.03)
+    # The common approximation (1 − v/c_R)/sqrt(1 − v/c_d) would be off by more than that.
+    v = fraction * m.c_R(STRESS)
+    approximation = (1 - fraction) / math.sqrt(1 - v / m.c_d(STRESS))
+    assert abs(approximation - expected) / expected > 0.05
+    # The tip ran at the prescribed speed: one node spacing per h/v.
+    moved = x[-1] - x[0]
+    assert moved == pytest.approx(v * (t_end - t_start), abs=h)
+
+
+# ------------------------------------------------------------------ quasi-steady speed of criterion (1)
+def test_quasi_steady_speed_of_criterion_1():
+    m = HOMALITE
+    d, tau = m.d, m.tau
+    from scipy.optimize import brentq
+
+    def exact_speed(K):
+        # Root of (1/(vτ)) ∫_0^{vτ} σ̄(s) ds = σc, σ̄(s) = K sqrt(2/π)(sqrt(s + d) − sqrt(s))/d, integrated exactly.
+        def excess(v):
+            S = v * tau
+            return K * math.sqrt(2 / math.pi) / d * (2 / 3) * ((S + d) ** 1.5 - d**1.5 - S**1.5) / S - m.sigma_c
+
+        return brentq(excess, 1e-6, 1e8)
+
+    # The steady K-field estimate tends to the asymptote (d/τ)(K/K_IC)² as vτ/d grows: the
+    # relative gap is O(sqrt(d/(vτ))) (measured 13 % at K = 10 K_IC, 1.3 % at 100 K_IC).
+    gaps = [1 - exact_speed(f * m.K_IC) / quasi_steady_speed(f * m.K_IC, m) for f in (10, 30, 100)]
+    assert gaps[0] > gaps[1] > gaps[2] > 0
+    assert gaps[2] < 0.02
+    # Near K_IC the estimate says the speed collapses below d/τ: slow cracks need K ≈ K_IC.
+    assert exact_speed(1.01 * m.K_IC) < 0.1 * d / tau
+
+
+# ------------------------------------------------------------------ ledger helpers
+def test_crack_history_and_speeds():
+    times = [1.0, 2.0, 3.0, 4.0, 20.0, 22.0, 24.0]
+    x = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
+    history = crack_history(times, x, arrest_gap=5.0, window=2)
+    assert history.initiation_time == 1.0
+    assert history.arrest_times == [4.0] and history.reinitiation_times == [20.0]
+    assert [r.mean_speed for r in history.runs] == [1.0, 0.5]
+    assert np.allclose(advance_speeds(times[:4], x[:4], 2)[1:], 1.0)
+    with pytest.raises(InputError):
+        crack_history(times, x, arrest_gap=0.0)
+
+
+def test_moving_average_of_a_line_is_the_line():
+    t = np.linspace(0.0, 10.0, 101)
+    values = 3.0 * t + 1.0
+    mean = moving_average(t, values, 2.0)
+    inner = (t >= 1.0) & (t <= 9.0)
+    # A centred average of a linear function is the function itself (to round-off).
+    assert np.allclose(mean[inner], values[inner], rtol=1e-12)
+
+
+# ------------------------------------------------------------------ Ravi-Chandar & Knauss (coarse)
+#: Coarse but meaningful: h = d, a coarser far field; the crack-length history is within
+#: 2 % of the h = d/2 default (see icrit bench convergence).
+RCK_COARSE = ["mesh.cells_per_d=1", "mesh.coarse_size=0.01", "mesh.growth=1.3", "mesh.fine_length=0.01"]
+
+
+@pytest.fixture(scope="module")
+def rck(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rck") / "run"
+    case = load_case("ravi-chandar-knauss", RCK_COARSE)
+    summary = run_case(case, out, progress=False)
+    with h5py.File(out / "results.h5", "r") as f:
+        kinds = f["events/kind"].asstr()[:]
+        adv = kinds == "tip-advance"
+        data = {"t": f["time"][:], "k": f["crack/sif"][:], "length": f["crack/length"][:],
+                "t_adv": f["events/time"][:][adv], "x_adv": f["events/x"][:][adv]}
+    return case.data["load"], summary, data
+
+
+def test_rck_initiation_run_arrest_reinitiation(rck):
+    load, summary, data = rck
+    end_1 = load["pulse1_start"] + load["pulse1_rise"] + load["pulse1_plateau"] + load["pulse1_decay"]
+    start_2 = load["pulse2_start"]
+    end_2 = start_2 + load["pulse2_rise"] + load["pulse2_plateau"] + load["pulse2_decay"]
+    # Initiation while the first pulse acts (measured 27 µs, on the plateau).
+    assert load["pulse1_start"] < summary["initiation_time"] < end_1
+    # Exactly one arrest and one reinitiation: two runs.
+    assert len(summary["arrest_times"]) == 1 and len(summary["reinitiation_times"]) == 1
+    arrest, again = summary["arrest_times"][0], summary["reinitiation_times"][0]
+    # The arrest follows the end of the first pulse's plateau (the crack runs on the stored
+    # energy a little longer) and comes before the second pulse; the reinitiation is driven
+    # by the second pulse.
+    assert end_1 - load["pulse1_decay"] < arrest < start_2
+    assert start_2 < again < end_2
+    # The pause is real: no advance for longer than the arrest gap, the length constant then.
+    pause = (data["t"] > arrest + 1e-9) & (data["t"] < again - 1e-9)
+    assert np.ptp(data["length"][pause]) == 0.0
+    # Each run grows the crack by many d (measured 67 and 56 advances).
+    assert all(n >= 20 for n in summary["run_advances"])
+
+
+def test_rck_near_constant_speed_and_the_speed_sif_relation(rck):
+    _, summary, _ = rck
+    m = HOMALITE
+    for i in range(2):
+        duration = summary["steady_end"][i] - summary["steady_start"][i]
+        # A stretch of at least 3 τ (and > 10 advances) at near-constant speed: by its definition
+        # within 10 % of the run's peak speed; measured spread (max − min)/mean = 10 %.
+        assert duration > 3 * m.tau
+        assert summary["steady_speed_variation"][i] < 0.12
+        # The speed on that stretch is the quasi-steady speed of criterion (1) at the τ-averaged
+        # K_I: v = (d/τ)(K̄/K_IC)² within 15 % (the asymptotic form; measured within 2 %).
+        assert summary["steady_mean_speed"][i] == pytest.approx(summary["steady_speed_from_sif"][i], rel=0.15)
+        # ... so K̄ on the stretch moves with the speed, as sqrt(v): it does not change markedly
+        # at near-constant speed in this model (measured max/min 1.10 and 1.08).
+        assert summary["steady_sif_max"][i] / summary["steady_sif_min"][i] < 1.3
+
+
+def test_rck_speed_below_rayleigh_at_every_advance(rck):
+    _, summary, data = rck
+    c_R = HOMALITE.c_R(STRESS)
+    # The raw speed of every single step (d over the time since the previous advance).
+    raw = advance_speeds(data["t_adv"], data["x_adv"], window=1)
+    assert np.nanmax(raw) < c_R
+    assert summary["max_advance_speed"] < c_R
+    # Every advance is exactly d.
+    assert np.allclose(np.diff(data["x_adv"]), HOMALITE.d, rtol=1e-9)
+
+
+# ------------------------------------------------------------------ PMMA crack speed (coarse)
+@pytest.fixture(scope="module")
+def pmma(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pmma") / "run"
+    case = load_case("pmma-crack-speed", ["mesh.cells_per_d=1"])
+    summary = run_case(case, out, progress=False)
+    with h5py.File(out / "results.h5", "r") as f:
+        kinds = f["events/kind"].asstr()[:]
+        adv = kinds == "tip-advance"
+        data = {"t": f["time"][:], "k": f["crack/sif"][:], "kinetic": f["energy/kinetic"][:],
+                "strain": f["energy/strain"][:], "t_adv": f["events/time"][:][adv], "x_adv": f["events/x"][:][adv]}
+    return case.data, summary, data
+
+
+def test_pmma_preload_is_static_and_wave_free(pmma):
+    _, summary, data = pmma
+    before = data["t"] < summary["initiation_time"]
+    assert before.sum() > 10
+    # A suddenly applied load would put about as much energy into motion as into strain;
+    # the static preload plus the slow ramp keeps the kinetic energy below 1e-3 of the strain
+    # energy up to initiation (measured 6.5e-4, the quasi-static motion of the ramp).
+    assert np.max(data["kinetic"][before] / data["strain"][before]) < 1e-3
+    # The run starts in equilibrium at the preload: K_I(0) is the static value at
+    # preload_fraction x the critical load (1e-9: the same field, two evaluations).
+    assert data["k"][0] == pytest.approx(0.99 * summary["static_sif_at_critical_load"][0], rel=1e-9)
+
+
+def test_pmma_geometry_and_speed_growing_with_extension(pmma):
+    _, summary, data = pmma
+    m = PMMA
+    # The geometry makes the static K_I grow as the crack extends.
+    assert np.all(np.diff(summary["static_sif_at_critical_load"]) > 0)
+    # Criterion (1) on the h = d mesh holds statically at K_I within 10 % of K_IC (the discrete
+    # average over d; measured 9 % low at h = d, 4 % at h = d/2).
+    assert summary["static_sif_at_critical_load"][0] == pytest.approx(m.K_IC, rel=0.10)
+    speeds = advance_speeds(data["t_adv"], data["x_adv"], window=5)
+    extension = data["x_adv"] - data["x_adv"][0]
+    thirds = np.array_split(np.arange(len(speeds))[1:], 3)
+    first, last = (float(np.nanmean(speeds[idx])) for idx in (thirds[0], thirds[-1]))
+    # Speed vs extension rises (measured 93 → 186 m/s from the first to the last third).
+    assert last > 1.5 * first
+    assert extension[-1] > 100 * m.d
+    # K_I vs speed: the τ-averaged K_I is larger at the fast third than at the slow one
+    # (measured 0.93 and 1.16 MPa m^0.5).
+    k_mean = moving_average(data["t"], data["k"], m.tau)
+    k_at = np.interp(data["t_adv"], data["t"], k_mean)
+    order = np.argsort(speeds[1:]) + 1
+    slow, fast = order[: len(order) // 3], order[-(len(order) // 3):]
+    assert np.mean(k_at[fast]) > np.mean(k_at[slow])
+    # Below the Rayleigh speed at every step.
+    assert np.nanmax(advance_speeds(data["t_adv"], data["x_adv"], window=1)) < m.c_R(STRESS)
+
+
+# ------------------------------------------------------------------ bad input, refused before anything runs
+def _refused(case_name, overrides, field):
+    with pytest.raises(InputError) as info:
+        build_setup(load_case(case_name, overrides))
+    assert field in str(info.value)
+    return str(info.value)
+
+
+def test_crack_longer_than_body_is_refused():
+    _refused("ravi-chandar-knauss", ["body.crack_length=0.6"], "body.crack_length")
+    _refused("pmma-crack-speed", ["body.crack_length=0.2"], "body.crack_length")
+
+
+def test_pulse_times_must_increase():
+    message = _refused("ravi-chandar-knauss", ["load.shape='table'", "load.table_times=[0.0, 2e-5, 1e-5]",
+                                               "load.table_values=[0.0, 1e6, 0.0]"], "load.table_times")
+    assert "increasing" in message
+    # A second pulse that starts before the first has ended.
+    _refused("ravi-chandar-knauss", ["load.pulse2_start=1e-4"], "load.pulse2_start")
+    _refused("ravi-chandar-knauss", ["load.pulse1_rise=-1e-6"], "load.pulse1_rise")
+
+
+def test_crack_line_off_element_edges_is_refused(tmp_path):
+    from icrit.mesh import rectangle
+    from icrit.meshing import write_mesh
+
+    # Line nodes every 0.7 d: no node at the tip + d.
+    d = HOMALITE.d
+    spacing = 0.7 * d
+    n = 120
+    path = tmp_path / "off.msh"
+    write_mesh(rectangle(n * spacing, 20 * spacing, n, 20), path)
+    tip = 60 * spacing
+    message = _refused("ravi-chandar-knauss", [f"mesh.file='{path}'", f"body.crack_length={tip!r}",
+                                               "mesh.fine_length=0.002", "criterion.j_radius=0.0003"], "mesh")
+    assert "line node" in message
+    # A mesh whose line y = 0 is not a boundary of element edges (a full model around it).
+    path2 = tmp_path / "full.msh"
+    write_mesh(rectangle(0.01, 0.01, 20, 20, y0=-0.005), path2)
+    _refused("ravi-chandar-knauss", [f"mesh.file='{path2}'", "body.crack_length=0.005"], "mesh")
+
+
+def test_cli_refuses_before_running(tmp_path):
+    from click.testing import CliRunner
+
+    from icrit.cli import main
+
+    result = CliRunner().invoke(main, ["run", "ravi-chandar-knauss", "--out", str(tmp_path / "r"), "--quiet",
+                                       "--set", "body.crack_length=0.7"])
+    assert result.exit_code != 0 and "body.crack_length" in result.output
+    assert not (tmp_path / "r" / "results.h5").exists()
+
+
+def test_a_user_mesh_file_runs_like_the_generated_mesh(tmp_path):
+    from icrit.meshing import write_mesh
+    from icrit.setups.crack_growth import crack_line_mesh
+
+    m = HOMALITE
+    h = m.d
+    short = ["mesh.cells_per_d=1", "time.end=4e-5", "body.width=0.1", "body.height=0.05", "mesh.fine_length=0.004",
+             "mesh.generator='grid'", "mesh.coarse_size=0.005", "mesh.growth=1.3"]
+    generated = run_case(load_case("ravi-chandar-knauss", short), tmp_path / "generated", progress=False)
+    mesh = crack_line_mesh(0.1, 0.05, 0.03, h, 0.034, coarse_size=0.005, growth=1.3, generator="grid")
+    path = tmp_path / "sheet.msh"
+    write_mesh(mesh, path)
+    from_file = run_case(load_case("ravi-chandar-knauss", short + [f"mesh.file='{path}'"]), tmp_path / "file",
+                         progress=False)
+    # The same grid read back through meshio: the same run, event for event.
+    assert from_file["tip_advances"] == generated["tip_advances"] > 0
+    assert from_file["initiation_time"] == pytest.approx(generated["initiation_time"], rel=1e-9)
+
+
+def test_rck_with_criterion_3(tmp_path):
+    # Form (3) restarts its window at each new tip: the crack runs, below c_R, at the speed
+    # (d/τ)(K̄/K_IC) that this implies (measured within 0.4 % on the steady stretch).
+    summary = run_case(load_case("ravi-chandar-knauss", RCK_COARSE + ["criterion.form='3'", "time.end=1.4e-4"]),
+                       tmp_path / "f3", progress=False)
+    assert summary["initiation_time"] < 5e-5
+    assert summary["max_advance_speed"] < HOMALITE.c_R(STRESS)
+    assert summary["steady_mean_speed"][0] == pytest.approx(summary["steady_speed_from_sif"][0], rel=0.15)
+
+
+def test_rule_state_round_trip(tmp_path):
+    from icrit.backend import get_backend
+
+    m = HOMALITE
+    setup = moving_crack_setup(m, analysis=STRESS, speed=0.5 * m.c_R(STRESS), cells=80, size=0.004,
+                               start_fraction=0.0)
+    backend = get_backend("numpy")(setup.problem, tmp_path, {})
+    dt = 0.9 * backend.critical_dt(released=True)
+    backend.start(dt)
+    rule = setup.rules[0]
+    rule.attach(backend, setup.problem, dt)
+    k_before = rule.series()["crack/sif"]
+    saved, checkpoint = rule.state(), backend.checkpoint()
+    for step in range(1, 40):
+        backend.advance(1)
+        rule.after_substep(backend, step)
+        rule.series()
+    assert rule.advances > 0
+    # Roll back (block stepping does): the rule is where it was, ledger and K samples included.
+    backend.restore(checkpoint)
+    rule.set_state(saved)
+    assert rule.advances == 0 and rule.advance_times == [] and rule.x_tip == rule.x_tip0
+    assert rule.k_values == [k_before]
+    assert rule.jint.tip == (rule.x_tip0, 0.0)
