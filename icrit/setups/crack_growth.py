@@ -479,10 +479,9 @@ def _history_figures(rule, material, analysis, arrest_gap):
                           arrest_gap, rule.speed_window, rule.release_form)
 
 
-# ------------------------------------------------------------------ Ravi-Chandar & Knauss
-@register_model("ravi-chandar-knauss")
-def ravi_chandar_knauss(case):
-    data = case.data
+def _cracked_body(data: dict):
+    """Material, idealisation and half-model size of a cracked sheet: (material, analysis, width, height,
+    crack length), the crack length checked against the width."""
     material = material_from(data)
     analysis = get(data, "body.analysis", str, choices=("plane_stress", "plane_strain"))
     width = get(data, "body.width", float, low=0.0, low_open=True)
@@ -490,6 +489,14 @@ def ravi_chandar_knauss(case):
     a0 = get(data, "body.crack_length", float, low=0.0, low_open=True)
     if a0 >= width:
         raise InputError("body.crack_length", a0, f"a crack shorter than the body width {width:g} m")
+    return material, analysis, width, height, a0
+
+
+# ------------------------------------------------------------------ Ravi-Chandar & Knauss
+@register_model("ravi-chandar-knauss")
+def ravi_chandar_knauss(case):
+    data = case.data
+    material, analysis, width, height, a0 = _cracked_body(data)
     history = pulse_history(data)
     reach = get(data, "mesh.fine_length", float, low=0.0, low_open=True)
     fine_to = min(a0 + reach, width)
@@ -625,13 +632,7 @@ def static_sif(mesh, material, analysis, loads, crack_length, j_radius):
 @register_model("pmma-crack-speed")
 def pmma_crack_speed(case):
     data = case.data
-    material = material_from(data)
-    analysis = get(data, "body.analysis", str, choices=("plane_stress", "plane_strain"))
-    width = get(data, "body.width", float, low=0.0, low_open=True)
-    height = get(data, "body.height", float, low=0.0, low_open=True)
-    a0 = get(data, "body.crack_length", float, low=0.0, low_open=True)
-    if a0 >= width:
-        raise InputError("body.crack_length", a0, f"a crack shorter than the body width {width:g} m")
+    material, analysis, width, height, a0 = _cracked_body(data)
     x_load = (get(data, "load.from", float, low=0.0), get(data, "load.to", float, low=0.0))
     if not x_load[0] < x_load[1] <= a0:
         raise InputError("load.from/to", x_load, f"a stretch of the crack faces, 0 <= from < to <= {a0:g} m")
