@@ -442,6 +442,8 @@ class NumpyBackend(Backend):
         See :data:`OPTIONS`.
     """
 
+    features = frozenset({"contact", "bulk_viscosity"})
+
     def __init__(self, problem, workdir, options=None):
         super().__init__(problem, workdir, options)
         opts = self.checked_options(OPTIONS)
@@ -475,8 +477,20 @@ class NumpyBackend(Backend):
         self._f = np.zeros(n_dof, dtype=self._dtype)
         self._first = np.zeros(mesh.n_cells, dtype=np.uint8)
         self._last = np.zeros(mesh.n_cells, dtype=np.uint8)
+        self._passes = self._substep_passes()
         self._rebuild()
         self.watch(None, ("xx", "yy"))
+
+    def _substep_passes(self) -> list:
+        """Forces other than ``K u`` that the problem asks for (see :mod:`icrit.adapters._passes`)."""
+        passes = []
+        if self.problem.contacts:
+            from ._contact import ContactPass
+            passes.append(ContactPass(self, self.problem.contacts))
+        if self.problem.viscosity is not None:
+            from ._viscosity import ViscosityPass
+            passes.append(ViscosityPass(self, self.problem.viscosity))
+        return passes
 
     # ================================================================ set-up
     def _build_element_tables(self):
@@ -577,6 +591,8 @@ class NumpyBackend(Backend):
         self._rebuild_codes()
         self._version += 1
         self._dt_cache = {}
+        for p in self._passes:
+            p.rebuild()
 
     def _rebuild_codes(self):
         site = self._site_of_node
@@ -619,7 +635,10 @@ class NumpyBackend(Backend):
         """
         key = (bool(released), self._version)
         if key not in self._dt_cache:
-            self._dt_cache[key] = self._element_dt() if released else self._global_dt()
+            limit = self._element_dt() if released else self._global_dt()
+            for p in self._passes:
+                limit *= p.dt_factor()
+            self._dt_cache[key] = limit
         return self._dt_cache[key]
 
     def _element_dt(self) -> float:
@@ -713,6 +732,8 @@ class NumpyBackend(Backend):
         self._acc[:] = 0.0
         self._a[:] = 0.0
         self._f[:] = 0.0
+        for p in self._passes:
+            p.reset()
         n_sites = len(self._u) // 2
         has_mass = self._mass > 0
 
@@ -816,6 +837,8 @@ class NumpyBackend(Backend):
         m = self.step_index
         v_target = self._group_velocities(np.array([m, m]))
         self._kernel(1, False, self._term_values(np.array([m])), v_target, np.zeros((1, len(self._groups))))
+        for p in self._passes:
+            p.apply(advanced=False)
 
     def _require_started(self):
         if self._dt is None:
@@ -842,7 +865,8 @@ class NumpyBackend(Backend):
         if n_substeps < 0:
             raise InputError("n_substeps", n_substeps, "an integer >= 0")
         while n_substeps > 0:
-            n = min(n_substeps, _MAX_BLOCK)
+            # A substep pass must see every substep: then the kernel takes one at a time.
+            n = 1 if self._passes else min(n_substeps, _MAX_BLOCK)
             m = self.step_index
             steps = np.arange(m + 1, m + n + 1)
             failed = self._kernel(n, True, self._term_values(steps),
@@ -864,6 +888,8 @@ class NumpyBackend(Backend):
                     "or use a smaller time.dt")
             self.step_index = m + n
             n_substeps -= n
+            for p in self._passes:
+                p.apply(advanced=True)
 
     # ================================================================ output
     def watch(self, cells, components=("xx", "yy")) -> None:
@@ -910,7 +936,7 @@ class NumpyBackend(Backend):
     def energies(self) -> Energies:
         """Kinetic (leapfrog form), strain, external work, released energy; see the module notes."""
         return Energies(kinetic=float(self._acc[0]), strain=float(self._acc[1]), external=float(self._acc[2]),
-                        released=float(self._released), dissipated=0.0)
+                        released=float(self._released), dissipated=float(sum(p.dissipated for p in self._passes)))
 
     def initial_energy(self) -> float:
         """Energy of the initial state, ``kinetic + strain − external`` at t = 0, in J.
@@ -1056,7 +1082,7 @@ class NumpyBackend(Backend):
                 "step": self.step_index,
                 "site": self._site_of_node.copy(), "alive": self._alive.copy(),
                 "symmetry": self._node_symmetry.copy(), "watch": self._watch_slot.copy(),
-                "stress": self._stress_out.copy()}
+                "stress": self._stress_out.copy(), "passes": [p.state() for p in self._passes]}
 
     def restore(self, state: dict) -> None:
         """Return to a state taken by :meth:`checkpoint`."""
@@ -1073,6 +1099,8 @@ class NumpyBackend(Backend):
         if topology_changed:
             self._rebuild()
         self._acc[:] = state["acc"]
+        for p, p_state in zip(self._passes, state["passes"]):
+            p.set_state(p_state)
         self._released = state["released"]
         self._last_change = state["last_change"]
         self.step_index = state["step"]

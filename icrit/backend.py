@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import UnknownNameError
+from .errors import InputError, UnknownNameError
 
 #: Stress component names, in the column order of :meth:`Backend.element_stress`.
 STRESS_COMPONENTS = ("xx", "yy", "xy", "tt")
@@ -69,11 +69,21 @@ class Backend(abc.ABC):
 
     #: The registry name (set by :func:`register_backend`).
     name: str = ""
+    #: Optional parts of a problem this backend can solve: ``"contact"`` (``problem.contacts``),
+    #: ``"bulk_viscosity"`` (``problem.viscosity``). A problem that needs one it lacks is refused.
+    features: frozenset = frozenset()
 
     def __init__(self, problem, workdir: Path, options: dict | None = None):
         self.problem = problem
         self.workdir = Path(workdir)
         self.options = dict(options or {})
+        needed = {"contact": bool(getattr(problem, "contacts", ())),
+                  "bulk_viscosity": getattr(problem, "viscosity", None) is not None}
+        for feature, used in needed.items():
+            if used and feature not in self.features:
+                able = sorted(n for n, info in _REGISTRY.items() if feature in info.cls.features)
+                raise InputError(f"problem ({feature})", f"backend {self.name!r}",
+                                 f"a backend with {feature}: {', '.join(able) or 'none registered'}")
 
     def checked_options(self, defaults: dict) -> dict:
         """``defaults`` updated with :attr:`options`; an unknown option lists the valid ones."""

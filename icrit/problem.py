@@ -35,6 +35,11 @@ class Problem:
     #: Which coincident nodes move as one: ``tie[n]`` is the representative ("site") of node n.
     #: ``None`` means every node is its own site (an ordinary mesh).
     tie: np.ndarray | None = None
+    #: Contact surfaces between bodies (:class:`icrit.contact.Contact`), e.g. an impactor
+    #: and its target; a backend that cannot enforce contact refuses a problem that has any.
+    contacts: tuple = ()
+    #: Artificial bulk viscosity (:class:`icrit.viscosity.BulkViscosity`) or ``None``.
+    viscosity: object | None = None
     #: Free-form description for reports.
     description: str = field(default="", compare=False)
 
@@ -58,6 +63,7 @@ class Problem:
             if tie.shape != (self.mesh.n_nodes,):
                 raise InputError("problem.tie", tie.shape, "one site index per node")
         object.__setattr__(self, "tie", tie)
+        object.__setattr__(self, "contacts", tuple(self.contacts))
         if self.thickness <= 0:
             raise InputError("problem.thickness", self.thickness, "a thickness > 0 m")
         if self.analysis == "axisymmetric" and self.mesh.points[:, 0].min() < -1e-12 * max(
