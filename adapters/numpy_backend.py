@@ -481,6 +481,10 @@ class NumpyBackend(Backend):
         self._rebuild()
         self.watch(None, ("xx", "yy"))
 
+    def passes(self) -> tuple:
+        """The substep passes of this run (contact, bulk viscosity), for their own read-outs."""
+        return tuple(self._passes)
+
     def _substep_passes(self) -> list:
         """Forces other than ``K u`` that the problem asks for (see :mod:`icrit.adapters._passes`)."""
         passes = []
