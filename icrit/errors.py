@@ -58,6 +58,18 @@ class StabilityError(IcritError):
     """The explicit time integration became unstable or was asked to run above its limit."""
 
 
+class EnergyBalanceError(StabilityError):
+    """The energy balance of a run went beyond its limit (the run stops; its results so far are kept)."""
+
+    def __init__(self, message: str, step: int = -1, time: float = float("nan")):
+        self.step = step
+        self.time = time
+        super().__init__(message)
+
+    def __reduce__(self):
+        return (type(self), (str(self), self.step, self.time))
+
+
 class SolverError(IcritError):
     """An external solver failed; the message names its log files."""
 

@@ -35,9 +35,13 @@ import numpy as np
 
 from .backend import get_backend
 from .blockstep import FrameMiss, FrameView
-from .errors import InputError
+from .errors import EnergyBalanceError, InputError
 from .progress import Progress
 from .results import ResultsWriter
+
+
+#: Default of :attr:`Setup.energy_error_limit`: relative energy-balance error at which a run stops.
+ENERGY_ERROR_LIMIT = 0.10
 
 
 @dataclass
@@ -72,6 +76,10 @@ class Setup:
     post: Callable | None = None
     #: Substeps per backend call (``0``: the backend's ``block_substeps``, 1 for most backends).
     block_substeps: int = 0
+    #: Energy monitor: the run stops (:class:`~icrit.errors.EnergyBalanceError`) at the first
+    #: record whose relative energy-balance error exceeds this (``None``: no monitor). The
+    #: default 10 % follows explicit codes (ANSYS Explicit stops at 10 %).
+    energy_error_limit: float | None = ENERGY_ERROR_LIMIT
 
 
 def choose_dt(setup: Setup, backend) -> float:
@@ -131,6 +139,8 @@ class Orchestrator:
                 wall = wallclock.perf_counter() - started
                 summary = {"status": "complete", "n_substeps": step, "dt": dt, "t_end": backend.time,
                            "wall_time_s": wall, "n_events": n_events, "stopped_on_events": stop}
+                if loop.monitor.limit is not None:
+                    summary["energy_error_max"] = loop.monitor.worst
                 if loop.blocks:
                     summary.update(n_blocks=loop.blocks, n_rollbacks=loop.rollbacks)
                 if first_event is not None:
@@ -164,9 +174,6 @@ class Orchestrator:
                             "dissipated": energies.dissipated},
                     series=series)
 
-    def _record(self, writer, backend, step):
-        writer.append(**self._record_values(backend, step))
-
     def _snapshot(self, writer, backend):
         fields = {}
         for name in self.setup.snapshot_fields:
@@ -184,6 +191,55 @@ class Orchestrator:
             else:
                 fields[name] = backend.cell_field(name)
         writer.snapshot(backend.time, fields)
+
+
+class EnergyMonitor:
+    """Stops a run whose energy balance goes wrong, naming the substep and the place.
+
+    The balance is that of :func:`icrit.results.energy_balance_error`:
+    ``|kinetic + strain + released + dissipated − initial − external|`` (``initial``: that sum
+    less the external work, at t = 0)
+    over ``max(external + initial, kinetic + strain)``. A backend that cannot book some
+    term (NaN) is not judged. The place is the node moving fastest at that instant: an
+    instability or a shock that the mesh cannot carry shows there first.
+    """
+
+    def __init__(self, limit: float | None):
+        if limit is not None and not (limit > 0):
+            raise InputError("numerics.energy_error_limit", limit, "a relative error > 0 (e.g. 0.1)")
+        self.limit = limit
+        self.initial = None
+        #: Largest error seen so far.
+        self.worst = 0.0
+
+    def check(self, record: dict, backend) -> None:
+        if self.limit is None:
+            return
+        e = record["energy"]
+        total = e["kinetic"] + e["strain"] + e["released"] + e["dissipated"]
+        if self.initial is None:             # the supply at t = 0 (see energy_balance_error)
+            self.initial = total - e["external"]
+            return
+        scale = max(e["external"] + self.initial, e["kinetic"] + e["strain"])
+        if not (math.isfinite(total) and math.isfinite(e["external"])) or scale <= 0:
+            return
+        error = abs(total - self.initial - e["external"]) / scale
+        self.worst = max(self.worst, error)
+        if error > self.limit:
+            where = ""
+            try:
+                v = np.linalg.norm(backend.nodal_field("velocity"), axis=1)
+                node = int(np.argmax(v))
+                x, y = backend.problem.mesh.points[node]
+                where = f"; fastest node {node} at ({x:.6g}, {y:.6g}) m, |v| = {v[node]:.4g} m/s"
+            except Exception:  # the message matters more than the place; never mask the stop
+                pass
+            raise EnergyBalanceError(
+                f"energy balance error {error:.3g} exceeds numerics.energy_error_limit = {self.limit:g} at "
+                f"substep {record['step']} (t = {record['time']:.6g} s): kinetic {e['kinetic']:.4g} J, "
+                f"strain {e['strain']:.4g} J, released {e['released']:.4g} J, dissipated {e['dissipated']:.4g} J, "
+                f"external {e['external']:.4g} J, initial {self.initial:.4g} J{where}; the results up to "
+                "here are kept (complete = false)", step=int(record["step"]), time=float(record["time"]))
 
 
 class _Loop:
@@ -205,6 +261,7 @@ class _Loop:
         self.rollbacks = 0
         self.snapshot_times = sorted(self.setup.snapshot_times)
         self.next_snapshot = 0
+        self.monitor = EnergyMonitor(self.setup.energy_error_limit)
 
     # ------------------------------------------------------------------ shared
     def _add_events(self, events) -> None:
@@ -213,6 +270,14 @@ class _Loop:
             if self.first_event is None or event.time < self.first_event.time:
                 self.first_event = event
         self.n_events += len(events)
+
+    def _record(self, backend, step) -> None:
+        self._write(self.o._record_values(backend, step))
+
+    def _write(self, record: dict) -> None:
+        """Append one record to the results and let the energy monitor judge it."""
+        self.writer.append(**record)
+        self.monitor.check(record, self.backend)
 
     def _stop_reached(self, n_events) -> bool:
         limit = self.setup.stop_after_events
@@ -236,7 +301,7 @@ class _Loop:
         return max(1, due - self.step)
 
     def run(self, block: int) -> None:
-        self.o._record(self.writer, self.backend, 0)
+        self._record(self.backend, 0)
         if self.snapshot_times and self.snapshot_times[0] <= 0.0:
             self.o._snapshot(self.writer, self.backend)
             self.next_snapshot = 1
@@ -262,7 +327,7 @@ class _Loop:
         if self._stop_reached(self.n_events):
             self.stop = True
         if self._is_record_step(self.step, self.stop):
-            self.o._record(self.writer, backend, self.step)
+            self._record(backend, self.step)
         self._snapshots()
 
     # ------------------------------------------------------------------ one block
@@ -303,7 +368,7 @@ class _Loop:
         if cut is None:
             self._add_events(events)
             for record in records:
-                self.writer.append(**record)
+                self._write(record)
             self.step += frames.n
             self._snapshots()
             return True
@@ -321,11 +386,11 @@ class _Loop:
             n_events += len(found)
         self._add_events(events)
         for record in records:
-            self.writer.append(**record)
+            self._write(record)
         if self._stop_reached(self.n_events):
             self.stop = True
         if self._is_record_step(self.step, self.stop):
-            self.o._record(self.writer, backend, self.step)
+            self._record(backend, self.step)
         self._snapshots()
         return True
 
@@ -353,6 +418,12 @@ def run_case(case, out, *, backend: str = "numpy", progress: bool = True, overwr
     if (out / "results.h5").exists() and not overwrite:
         raise InputError("--out", str(out), "a folder without results.h5 (or pass --overwrite)")
     setup = build_setup(case)
+    numerics = case.data.get("numerics", {})
+    if isinstance(numerics, dict) and "energy_error_limit" in numerics:
+        from .case import get
+
+        limit = get(case.data, "numerics.energy_error_limit", float, low=0.0)
+        setup.energy_error_limit = limit if limit > 0 else None      # 0: no monitor
     orchestrator = Orchestrator(setup, backend, out, case_name=case.name, case_hash=case.hash,
                                 parameters=case.data, progress=progress)
     return orchestrator.run(overwrite=overwrite)

@@ -197,7 +197,8 @@ def energy_balance_error(energy: Mapping) -> np.ndarray:
 
     The energy the body holds at t = 0 (an initial velocity field, say) counts on the
     supply side: ``|E - E_0 - external| / max(external + E_0, kinetic + strain)`` with
-    ``E = kinetic + strain + released + dissipated``; NaN where the denominator is zero
+    ``E = kinetic + strain + released + dissipated`` and ``E_0`` its first value less the
+    external work of the first record; NaN where the denominator is zero
     (nothing has happened yet).
 
     >>> e = {"kinetic": np.array([0.0, 1.0]), "strain": np.array([0.0, 2.0]),
@@ -213,7 +214,9 @@ def energy_balance_error(energy: Mapping) -> np.ndarray:
     released = np.asarray(energy.get("released", 0.0), float)
     dissipated = np.asarray(energy.get("dissipated", 0.0), float)
     total = k + s + released + dissipated
-    initial = float(total.flat[0]) if total.size else 0.0
+    # The supply at t = 0: the first record's energy less the work already booked there (the
+    # leapfrog books -Δt²/8 Σ m a₀² of external work at t = 0 when a load acts from the start).
+    initial = float(total.flat[0] - w.flat[0]) if total.size else 0.0
     mismatch = np.abs(total - initial - w)
     scale = np.maximum(w + initial, k + s)
     with np.errstate(divide="ignore", invalid="ignore"):
