@@ -296,8 +296,47 @@ img { max-width: 48%; margin: 0.5%; border: 1px solid #ddd; }
 {% for stem, title in plots %}<figure style="display:inline">
 <img src="{{ stem }}.png" alt="{{ title }}" title="{{ title }}"></figure>
 {% endfor %}
+{% if pictures or pictures_note %}<h2>Pictures</h2>
+{% if pictures_note %}<p>{{ pictures_note }}</p>{% endif %}
+{% for file, title in pictures %}<figure style="display:inline">
+<img src="{{ file }}" alt="{{ title }}" title="{{ title }}"></figure>
+{% endfor %}{% endif %}
 </body></html>
 """
+
+
+#: Snapshot fields a report draws when a run stored them, in this order; a run with none of
+#: them gets one picture of its displacement.
+PICTURE_FIELDS = ("criterion", "damage", "alive")
+
+
+def _pictures(runs, out: Path) -> tuple:
+    """Render the last snapshot of each run that has snapshots (:mod:`icrit.render`).
+
+    Returns the ``(file name, title)`` list and a note for the page (why pictures are missing).
+    """
+    with_fields = [(folder, results) for folder, results, _ in runs if len(results.field_time)]
+    if not with_fields:
+        return [], ""
+    try:
+        from .render import render
+        import pyvista  # noqa: F401  (the renderer's own import; checked here for a clear note)
+    except ImportError:
+        return [], "Pictures need pyvista: pip install 'icrit[render]'."
+    from .results import ResultsReader
+
+    pictures = []
+    for number, (folder, results) in enumerate(with_fields):
+        with ResultsReader(folder) as reader:
+            names = set(reader.field_names)
+        fields = [f for f in PICTURE_FIELDS if f in names] or (["displacement"] if "displacement" in names else [])
+        for field in fields:
+            file = f"picture-{number}-{field}.png"
+            info = render(folder, field=field, out=out / file, size=(900, 600))
+            title = (f"{_label(Path(folder), {'case': results.case, 'backend': results.backend})}: {field} at "
+                     f"t = {info.time:.4g} s ({info.n_released_nodes} released nodes, {info.n_eroded_cells} eroded cells)")
+            pictures.append((file, title))
+    return pictures, ""
 
 
 def _cell(value) -> str:
@@ -341,11 +380,12 @@ def write_report(folders, out=None) -> Path:
     summary = {"runs": [figures for _, _, figures in runs]}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     made = _plot_runs(runs, out)
+    pictures, pictures_note = _pictures(runs, out)
     keys = [k for k in LEADING if any(k in f for _, _, f in runs)]
     keys += sorted({k for _, _, f in runs for k in f} - set(keys) - {"folder"})
     html = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined).from_string(_HTML).render(
         runs=[{"label": _label(folder, f), "cells": {k: _cell(f.get(k)) for k in keys}} for folder, _, f in runs],
-        keys=keys, plots=[(stem, PLOTS[stem]) for stem in made])
+        keys=keys, plots=[(stem, PLOTS[stem]) for stem in made], pictures=pictures, pictures_note=pictures_note)
     (out / "report.html").write_text(html)
     return out
 

@@ -87,3 +87,15 @@ def test_report_refuses_a_folder_without_results(tmp_path):
     (tmp_path / "empty").mkdir()
     result = CliRunner().invoke(main, ["report", str(tmp_path / "empty")])
     assert result.exit_code != 0 and "results.h5" in result.output
+
+
+def test_report_embeds_pictures_of_runs_with_snapshots(tmp_path):
+    """A run with field snapshots gets its last snapshot rendered into the report (off-screen)."""
+    pytest.importorskip("pyvista")
+    out = tmp_path / "spall"
+    run_case(load_case("spall", ["mesh.target_cells=14", "output.fields=['displacement', 'tie']",
+                                 "output.snapshots=2"]), out, progress=False)
+    write_report([out])
+    html = (out / "report.html").read_text()
+    assert "picture-0-displacement.png" in html and "released nodes" in html
+    assert (out / "picture-0-displacement.png").read_bytes()[:8] == PNG_MAGIC
