@@ -35,10 +35,9 @@ import numpy as np
 
 from .backend import get_backend
 from .blockstep import FrameMiss, FrameView
-from .errors import EnergyBalanceError, InputError
+from .errors import EnergyBalanceError, IcritError, InputError
 from .progress import Progress
 from .results import ResultsWriter
-
 
 #: Default of :attr:`Setup.energy_error_limit`: relative energy-balance error at which a run stops.
 ENERGY_ERROR_LIMIT = 0.10
@@ -232,8 +231,8 @@ class EnergyMonitor:
                 node = int(np.argmax(v))
                 x, y = backend.problem.mesh.points[node]
                 where = f"; fastest node {node} at ({x:.6g}, {y:.6g}) m, |v| = {v[node]:.4g} m/s"
-            except Exception:  # the message matters more than the place; never mask the stop
-                pass
+            except (IcritError, AttributeError, NotImplementedError, ValueError):
+                where = "; (the backend could not report velocities to name the place)"
             raise EnergyBalanceError(
                 f"energy balance error {error:.3g} exceeds numerics.energy_error_limit = {self.limit:g} at "
                 f"substep {record['step']} (t = {record['time']:.6g} s): kinetic {e['kinetic']:.4g} J, "

@@ -319,8 +319,9 @@ def _pictures(runs, out: Path) -> tuple:
     if not with_fields:
         return [], ""
     try:
-        from .render import render
         import pyvista  # noqa: F401  (the renderer's own import; checked here for a clear note)
+
+        from .render import render
     except ImportError:
         return [], "Pictures need pyvista: pip install 'icrit[render]'."
     from .results import ResultsReader
