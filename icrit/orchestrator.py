@@ -188,7 +188,12 @@ class Orchestrator:
                 if rule_state is not None:
                     fields[name] = rule_state
             else:
-                fields[name] = backend.cell_field(name)
+                # A rule may provide a field of its own (e.g. a damage map); else the backend's.
+                provided = None
+                for rule in self.setup.rules:
+                    if provided is None and hasattr(rule, "snapshot_field"):
+                        provided = rule.snapshot_field(name)
+                fields[name] = provided if provided is not None else backend.cell_field(name)
         writer.snapshot(backend.time, fields)
 
 

@@ -125,7 +125,8 @@ def run_figures(folder) -> dict:
         if key in stored:
             figures[key] = stored[key]
     for key, value in stored.items():
-        if key.startswith("relative_error") or key.startswith("closed_form"):
+        if key.startswith(("relative_error", "closed_form", "damaged_", "fragmented_", "paper_", "ballistic_",
+                           "residual_velocity", "perforated")):
             figures[key] = value
     errors = closed_form_sif_error(results)
     if errors:
