@@ -146,7 +146,7 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
 #: Modules that contribute commands: each defines ``COMMANDS`` (click commands for the top level)
 #: and may define ``BENCH_COMMANDS`` (sub-commands of ``icrit bench``).
 COMMAND_MODULES = ("icrit.report", "icrit.studies", "icrit.stress_test", "icrit.bench_backends", "icrit.sweep",
-                   "icrit.render")
+                   "icrit.render", "icrit.ballistic_study")
 
 
 def _add_commands() -> None:
