@@ -262,6 +262,9 @@ class ViscosityPass(SubstepPass):
     (0.06, 0.941798)
     """
 
+    #: Dormant cells (at rest) get no viscous force: the backend may skip them.
+    supports_dormant_cells = True
+
     def __init__(self, backend, viscosity):
         super().__init__(backend)
         if not isinstance(viscosity, BulkViscosity):
@@ -332,7 +335,7 @@ class ViscosityPass(SubstepPass):
         self._stale = False
         n_cells = backend.problem.mesh.n_cells
         keys = np.empty(n_cells, dtype=np.int64)
-        _cell_keys(backend._order, backend._cell_sites, backend._ke_id, backend._code, keys)
+        _cell_keys(backend._live, backend._cell_sites, backend._ke_id, backend._code, keys)
         if self._keys is not None and np.array_equal(keys, self._keys):
             return
         self._keys = keys
@@ -340,7 +343,7 @@ class ViscosityPass(SubstepPass):
         self._omega2 = np.zeros(n_cells)
         self._b_minv_b = np.zeros(n_cells)
         self._xi = 0.0
-        cells = backend._order
+        cells = backend._live
         if cells.size == 0:
             return
         nd = 2 * backend.problem.mesh.nodes_per_cell
@@ -368,7 +371,7 @@ class ViscosityPass(SubstepPass):
     def _refresh_cap(self):
         """Largest quadratic s V per unit rate each cell may add at this step (module notes)."""
         dt = self.backend._dt
-        cells = self.backend._order
+        cells = self.backend._live
         n_cells = self.backend.problem.mesh.n_cells
         self._cap = np.full(n_cells, np.inf)
         if self.limit_quadratic and cells.size:
@@ -404,7 +407,7 @@ class ViscosityPass(SubstepPass):
         site velocity ``velocity`` (2 n_sites,) at the backend's current step (quadratic limit)."""
         velocity = self._checked_velocity(velocity)
         out = np.zeros(len(velocity))
-        self._forces(velocity, out, np.zeros(self.backend.problem.mesh.n_cells))
+        self._forces(velocity, out, np.zeros(self.backend.problem.mesh.n_cells), self.backend._live)
         return out
 
     def strain_rate(self, velocity: np.ndarray | None = None) -> np.ndarray:
@@ -414,7 +417,7 @@ class ViscosityPass(SubstepPass):
         if velocity is None:
             return self._rate.copy()
         rate = np.zeros(self.backend.problem.mesh.n_cells)
-        self._forces(self._checked_velocity(velocity), np.zeros(len(self.backend._v)), rate)
+        self._forces(self._checked_velocity(velocity), np.zeros(len(self.backend._v)), rate, self.backend._live)
         return rate
 
     def _checked_velocity(self, velocity):
@@ -424,10 +427,12 @@ class ViscosityPass(SubstepPass):
             raise InputError("velocity", velocity.shape, f"one value per site dof, shape {self.backend._v.shape}")
         return velocity
 
-    def _forces(self, velocity, out, rate_out):
+    def _forces(self, velocity, out, rate_out, cells=None):
+        """Forces over ``cells`` (default: the cells the kernel visits; dormant cells are at rest
+        and give none, so the read-outs pass every live cell)."""
         backend = self.backend
         kernel = _VISCOUS_FORCES[(backend.problem.mesh.nodes_per_cell, self._axisymmetric)]
-        kernel(backend._order, backend._cell_sites, backend._ke_id, self._grad, self._hoop, self._linear,
+        kernel(backend._order if cells is None else cells, backend._cell_sites, backend._ke_id, self._grad, self._hoop, self._linear,
                self._quadratic, self._cap, velocity, out, rate_out)
 
     def _prepare_tables(self):

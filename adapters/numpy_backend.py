@@ -76,11 +76,65 @@ A release (:meth:`~NumpyBackend.set_tie`) or a kill costs a few vectorised
 passes over the nodes and one force evaluation, O(n) with no reassembly; batch
 the changes of one substep into one call.
 
+Dormant cells
+-------------
+A cell whose sites are all at rest (u = v = a = 0 exactly, no load and no
+prescribed motion on them) adds exactly zero force, strain energy and stress:
+the kernel visits only the *active* cells (``_order``, ascending; option
+``skip_dormant``). A disturbance travels at most one cell layer per substep (a
+site's new acceleration depends only on the sites of its cells), so every
+:data:`ACTIVE_MARGIN` = k substeps the active cells grow to every cell within
+k + 1 layers of a moving site, one layer more than the next k substeps can
+reach. The update is a breadth-first search from the sites that started moving
+since the last one, over the band of covered sites still at rest; a site found
+moving counts as moving for good, so the active cells only grow (a change of
+topology or a restore finds them again from the state). Loaded and prescribed
+sites count as moving from the start. Once every live cell is active the
+tracking stops and the kernel runs exactly as without it.
+
+The results are those of the full pass bit for bit (u, v, energies, stresses,
+constraint forces; an acceleration may read −0.0 where the full pass visited a
+site at rest and the skipping one did not, +0.0): a skipped cell would add +0
+to every sum, and a moving site has all its cells active, so it keeps its first
+and last cell and every sum meets the same non-zero terms in the same order.
+
+*Rest is exact zero*, not a threshold, because the numerical precursor leaves
+plenty to skip: it runs at one cell per substep, ahead of the physical front
+(c_d Δt per substep, Courant number C = c_d Δt / h), and never underflows to
+zero (at the extreme front it shrinks by about C² per substep down to the
+smallest subnormal, 5e-324, where C² > 1/2 rounds it back up). So the active
+front moves at exactly one cell per substep (measured: a plane wave from an edge,
+and a wave from a corner, Q4 and T3), (1 − C) cells per substep ahead of the
+wave: 10 % more cells than the wave has reached at C = 0.9, 0.1 % in a spall
+strip at C = 0.999. A relative threshold would only save that band, and give up
+bitwise equality. Measured on a 500 × 500 Q4 plate hit on an edge (criterion on,
+one substep at a time): the substeps until the P wave has crossed it take about 0.65
+of the time without skipping; ``icrit run spall --set mesh.target_cells=8000``
+0.8 (CPU time); with every cell moving (``icrit bench``) the speed is unchanged.
+
+Substep passes: a pass's force can appear away from the moving region (contact
+with a body at rest). After the passes of each substep, a site that accelerates
+deeper than the substeps since the last update allow joins the moving sites
+before the next substep. Skipping needs every pass to declare
+``supports_dormant_cells = True``: the pass computes its forces over ``_order``,
+or only where sites move, and expects ``rebuild()`` when ``_order`` grows (it is
+called then); otherwise every cell is visited. :meth:`~NumpyBackend.critical_dt`
+is taken over all live cells (the passes see ``_order`` = all of them for their
+``dt_factor()``).
+
+Cost while tracking: the updates take 2–3 % of the kernel time while the front
+moves; the site → cells lists, layers and flags hold about 30 bytes per cell,
+freed when the tracking stops.
+
 Options
 -------
 ``allow_unstable`` : bool, default False
     Let :meth:`NumpyBackend.start` accept a step above the stability limit
     (the growth check then stops the run once it takes off).
+``skip_dormant`` : bool, default True
+    Skip the cells no disturbance has reached (see "Dormant cells"): the same
+    results bit for bit; off in runs with a substep pass that does not declare
+    ``supports_dormant_cells``.
 ``precision`` : {"float64", "float32"}, default "float64"
     Precision of the state (u, v, a, forces, element matrices). Energies,
     stresses handed to the criterion and the stability limit stay float64. The
@@ -127,7 +181,12 @@ from icrit.loads import (InitialDisplacement, InitialVelocity, Pressure, Prescri
 SAFETY = 0.9
 
 #: Options this backend understands, with their defaults.
-OPTIONS = {"allow_unstable": False, "precision": "float64"}
+OPTIONS = {"allow_unstable": False, "precision": "float64", "skip_dormant": True}
+
+#: Substeps between two updates of the active cells (``skip_dormant``); the active cells reach
+#: ACTIVE_MARGIN + 1 cell layers beyond the moving sites, the farthest a disturbance travels
+#: (one layer per substep) before the next update.
+ACTIVE_MARGIN = 8
 
 #: State precisions of the ``precision`` option and their numpy types.
 PRECISIONS = {"float64": np.float64, "float32": np.float32}
@@ -151,6 +210,9 @@ _DISPLACEMENT = 1
 
 # Most substeps one kernel call takes (bounds the size of the load schedule).
 _MAX_BLOCK = 65536
+
+# Layer of a site beyond the reach of the active cells (see _spread).
+_UNREACHED = 255
 
 # Cells sharing a shape (node coordinates relative to node 0, on a grid of 2**-_KEY_BITS
 # of the cell size) and a material share one element matrix.
@@ -337,6 +399,160 @@ def _touch_masks(order, cell_sites, n_sites, first, last):
                 last[e] |= np.uint8(1 << node)
 
 
+@numba.njit(cache=True)
+def _site_cells(live, cell_sites, ptr, cells_of_site):
+    """Compressed lists of the live cells around each site: ``cells_of_site[ptr[s]:ptr[s + 1]]``."""
+    nen = cell_sites.shape[1]
+    n_sites = ptr.shape[0] - 1
+    ptr[:] = 0
+    for i in range(live.shape[0]):
+        e = live[i]
+        for node in range(nen):
+            ptr[cell_sites[e, node] + 1] += 1
+    for s in range(n_sites):
+        ptr[s + 1] += ptr[s]
+    fill = ptr[:-1].copy()
+    for i in range(live.shape[0]):
+        e = live[i]
+        for node in range(nen):
+            s = cell_sites[e, node]
+            cells_of_site[fill[s]] = e
+            fill[s] += 1
+
+
+@numba.njit(cache=True)
+def _grow(cell_sites, ptr, cells_of_site, code, u, v, a, margin, depth, cell_on, band, n_band, new_cells):
+    """Add the cells within ``margin`` + 1 layers of the sites that started moving.
+
+    A site moves if u, v or a is non-zero, or a load or a prescribed motion acts on it
+    (``code``); once found moving it counts as moving for good (depth 0), so the active
+    cells only grow. ``depth[s]`` is the layer of site s, its distance to the moving sites:
+    L + 1 for a site of a layer-L cell (a cell with a site of depth L), :data:`_UNREACHED`
+    beyond layer ``margin``. Only the sites of ``band[:n_band]`` (depth 1 .. margin + 1) are
+    tested: the sites beyond are at rest, as the last call's margin covered every disturbance
+    since. The distances are relaxed from the new moving sites only (a multi-source
+    breadth-first search through the live cells around each site), and ``band`` is updated.
+    Writes the cells switched on to ``new_cells``; returns (n_band, number of new cells).
+    """
+    nen = cell_sites.shape[1]
+    queue = np.empty(depth.shape[0], dtype=np.int32)
+    n_queue = 0
+    kept = 0
+    for i in range(n_band):
+        s = band[i]
+        d0, d1 = 2 * s, 2 * s + 1
+        if (u[d0] != 0.0 or u[d1] != 0.0 or v[d0] != 0.0 or v[d1] != 0.0 or a[d0] != 0.0 or a[d1] != 0.0
+                or code[d0] == _LOADED or code[d1] == _LOADED or code[d0] >= 0 or code[d1] >= 0):
+            depth[s] = 0
+            queue[n_queue] = s
+            n_queue += 1
+        elif depth[s] != _UNREACHED:
+            band[kept] = s
+            kept += 1
+    n_band = kept
+    n_new = 0
+    begin, end = 0, n_queue
+    layer = 0
+    while layer <= margin and begin < end:
+        for i in range(begin, end):
+            s = queue[i]
+            for p in range(ptr[s], ptr[s + 1]):
+                e = cells_of_site[p]
+                if cell_on[e] == 0:
+                    cell_on[e] = 1
+                    new_cells[n_new] = e
+                    n_new += 1
+                for node in range(nen):
+                    t = cell_sites[e, node]
+                    if depth[t] > layer + 1:
+                        if depth[t] == _UNREACHED:
+                            band[n_band] = t
+                            n_band += 1
+                        depth[t] = layer + 1
+                        queue[n_queue] = t
+                        n_queue += 1
+        begin, end = end, n_queue
+        layer += 1
+    return n_band, n_new
+
+
+@numba.njit(cache=True)
+def _merge_sorted(old, new, out):
+    """``out`` = the sorted union of two sorted arrays without common entries."""
+    i = j = k = 0
+    while i < old.shape[0] and j < new.shape[0]:
+        if old[i] < new[j]:
+            out[k] = old[i]
+            i += 1
+        else:
+            out[k] = new[j]
+            j += 1
+        k += 1
+    while i < old.shape[0]:
+        out[k] = old[i]
+        i += 1
+        k += 1
+    while j < new.shape[0]:
+        out[k] = new[j]
+        j += 1
+        k += 1
+
+
+@numba.njit(cache=True)
+def _touch_masks_near(new_cells, cell_sites, ptr, cells_of_site, cell_on, first, last):
+    """Update the first/last-use bits (:func:`_touch_masks`) of the sites of ``new_cells``.
+
+    The kernel visits the active cells in ascending order, so a site's first user is its
+    active cell of smallest index (lowest node slot within it) and its last user the one of
+    largest index (highest slot); only the sites of newly active cells can change.
+    """
+    nen = cell_sites.shape[1]
+    for i in range(new_cells.shape[0]):
+        for node_of_new in range(nen):
+            s = cell_sites[new_cells[i], node_of_new]
+            lo = -1
+            hi = -1
+            for p in range(ptr[s], ptr[s + 1]):
+                e = cells_of_site[p]
+                if cell_on[e] == 0:
+                    continue
+                for node in range(nen):
+                    if cell_sites[e, node] == s:
+                        first[e] &= np.uint8(~(1 << node) & 0xFF)
+                        last[e] &= np.uint8(~(1 << node) & 0xFF)
+                if lo < 0 or e < lo:
+                    lo = e
+                if e > hi:
+                    hi = e
+            for node in range(nen):
+                if cell_sites[lo, node] == s:
+                    first[lo] |= np.uint8(1 << node)
+                    break
+            for node in range(nen - 1, -1, -1):
+                if cell_sites[hi, node] == s:
+                    last[hi] |= np.uint8(1 << node)
+                    break
+
+
+@numba.njit(cache=True)
+def _strays(a, depth, reach, band, n_band):
+    """Sites deeper than ``reach`` layers that accelerate: forces the layers did not foresee
+    (a substep pass acting away from the moving region, e.g. contact with a body at rest).
+
+    Those beyond the band are appended to it, so that the next :func:`_grow` finds them;
+    returns (their total number, the new band length).
+    """
+    count = 0
+    for s in range(depth.shape[0]):
+        if depth[s] > reach and (a[2 * s] != 0.0 or a[2 * s + 1] != 0.0):
+            count += 1
+            if depth[s] == _UNREACHED:
+                depth[s] = reach + 1
+                band[n_band] = s
+                n_band += 1
+    return count, n_band
+
+
 # ======================================================================== helpers
 def _renumber(tie: np.ndarray, n_nodes: int) -> np.ndarray:
     """Consecutive site numbers 0..n_sites-1 from representative indices, in representative order."""
@@ -452,6 +668,12 @@ class NumpyBackend(Backend):
         if precision not in PRECISIONS:
             raise InputError("numpy backend option precision", precision, "'float64' or 'float32'")
         self._dtype = PRECISIONS[precision]
+        if not isinstance(opts["skip_dormant"], (bool, np.bool_)):
+            raise InputError("numpy backend option skip_dormant", opts["skip_dormant"], "true or false")
+        self._skip_dormant = bool(opts["skip_dormant"])
+        self._tracking = False                   # active cells tracked (skip_dormant, some cells dormant)
+        self._spread_step = 0
+        self._full_scan = True
         mesh = problem.mesh
         self._mesh = mesh
         self._analysis = problem.analysis
@@ -587,16 +809,95 @@ class NumpyBackend(Backend):
         if alive_changed:
             cell_mass = self._cell_mass[self._ke_id] * self._alive[:, None]
             self._node_mass = np.bincount(mesh.cells.ravel(), weights=cell_mass.ravel(), minlength=mesh.n_nodes)
-            self._order = np.ascontiguousarray(np.flatnonzero(self._alive), dtype=np.int32)
+            self._live = np.ascontiguousarray(np.flatnonzero(self._alive), dtype=np.int32)
         self._mass = np.bincount(site, weights=self._node_mass, minlength=n_sites)
         self._inv_mass = np.divide(1.0, self._mass, out=np.zeros(n_sites), where=self._mass > 0).astype(self._dtype)
-        _touch_masks(self._order, self._cell_sites, n_sites, self._first, self._last)
         self._load_dof = 2 * site[self._load_node] + self._load_comp
         self._rebuild_codes()
         self._version += 1
         self._dt_cache = {}
+        if self._tracking:
+            self._build_adjacency()
+            self._refresh_active(notify_passes=False)
+        else:
+            self._set_order(self._live)
         for p in self._passes:
             p.rebuild()
+
+    # ================================================================ dormant cells
+    def _set_order(self, order: np.ndarray) -> None:
+        """The cells the kernel visits (ascending) and their first/last-use masks."""
+        self._order = order
+        _touch_masks(order, self._cell_sites, len(self._u) // 2, self._first, self._last)
+
+    def _build_adjacency(self) -> None:
+        """Live cells around each site, and the layer, band and flag arrays of :func:`_grow`."""
+        n_sites = len(self._u) // 2
+        self._site_ptr = np.zeros(n_sites + 1, dtype=np.int64)
+        self._cells_of_site = np.empty(len(self._live) * self._mesh.nodes_per_cell, dtype=np.int32)
+        _site_cells(self._live, self._cell_sites, self._site_ptr, self._cells_of_site)
+        self._depth = np.full(n_sites, _UNREACHED, dtype=np.uint8)
+        self._band = np.empty(n_sites, dtype=np.int32)
+        self._n_band = 0
+        self._cell_on = np.zeros(self._mesh.n_cells, dtype=np.uint8)
+        self._full_scan = True
+
+    def _stop_tracking(self) -> None:
+        """Every live cell is active: visit them all from now on, with no more updates."""
+        self._tracking = False
+        self._site_ptr = self._cells_of_site = self._band = np.zeros(0, dtype=np.int32)
+        self._depth = self._cell_on = np.zeros(0, dtype=np.uint8)
+
+    def _refresh_active(self, notify_passes: bool = True) -> None:
+        """Grow the active cells to every cell within ACTIVE_MARGIN + 1 layers of a moving site,
+        valid for the next ACTIVE_MARGIN substeps (see the module notes).
+
+        After a full scan (start, a change of topology, a restore) the active cells are found
+        from scratch; otherwise only the band of covered sites at rest is tested and the cells
+        around the sites that started moving are added.
+        """
+        full = self._full_scan
+        if full:
+            self._depth[:] = _UNREACHED
+            self._cell_on[:] = 0
+            self._band[:] = np.arange(len(self._depth), dtype=np.int32)
+            self._n_band = len(self._depth)
+        new_cells = np.empty(len(self._live), dtype=np.int32)
+        self._n_band, n_new = _grow(self._cell_sites, self._site_ptr, self._cells_of_site, self._code,
+                                    self._u, self._v, self._a, ACTIVE_MARGIN, self._depth, self._cell_on,
+                                    self._band, self._n_band, new_cells)
+        self._full_scan = False
+        self._spread_step = self.step_index
+        if not full and n_new == 0:
+            return
+        new_cells = np.sort(new_cells[:n_new])
+        if full:
+            order = new_cells
+        else:
+            order = np.empty(len(self._order) + n_new, dtype=np.int32)
+            _merge_sorted(self._order, new_cells, order)
+        if len(order) == len(self._live):
+            self._stop_tracking()
+            self._set_order(self._live)
+        elif full:
+            self._set_order(order)
+        else:
+            self._order = order
+            _touch_masks_near(new_cells, self._cell_sites, self._site_ptr, self._cells_of_site, self._cell_on,
+                              self._first, self._last)
+        if notify_passes:
+            for p in self._passes:
+                p.rebuild()
+
+    def skips_dormant_cells(self) -> bool:
+        """True if the kernel skips dormant cells in this run: option ``skip_dormant`` and every
+        substep pass declares ``supports_dormant_cells = True`` (see the module notes)."""
+        return self._skip_dormant and all(getattr(p, "supports_dormant_cells", False) for p in self._passes)
+
+    def active_cells(self) -> np.ndarray:
+        """The cells the next substep computes (ascending; all live cells once the waves have
+        reached every cell, or with ``skip_dormant=False``). A copy."""
+        return self._order.copy()
 
     def _rebuild_codes(self):
         site = self._site_of_node
@@ -640,8 +941,22 @@ class NumpyBackend(Backend):
         key = (bool(released), self._version)
         if key not in self._dt_cache:
             limit = self._element_dt() if released else self._global_dt()
-            for p in self._passes:
-                limit *= p.dt_factor()
+            if self._passes and self._order is not self._live:
+                # A pass's limit is taken over every live cell, dormant ones included: the
+                # passes see them all for this, then the active cells again.
+                active = self._order
+                self._order = self._live
+                try:
+                    for p in self._passes:
+                        p.rebuild()
+                        limit *= p.dt_factor()
+                finally:
+                    self._order = active
+                    for p in self._passes:
+                        p.rebuild()
+            else:
+                for p in self._passes:
+                    limit *= p.dt_factor()
             self._dt_cache[key] = limit
         return self._dt_cache[key]
 
@@ -653,7 +968,7 @@ class NumpyBackend(Backend):
         cells keep their held dofs (symmetry planes, the axis, prescribed motion). Leaving the
         held dofs out matters: a strip held at u_y on every node has the exact limit h/c.
         """
-        cells = self._order
+        cells = self._live
         if cells.size == 0:
             return math.inf
         nen = self._mesh.nodes_per_cell
@@ -689,7 +1004,7 @@ class NumpyBackend(Backend):
         y = np.zeros(len(self._u))
 
         def matvec(x):
-            _stiffness_matvec(scale * x, y, self._order, self._cell_sites, self._ke_id, self._table)
+            _stiffness_matvec(scale * x, y, self._live, self._cell_sites, self._ke_id, self._table)
             return scale * y
 
         n_free = int(free.sum())
@@ -720,6 +1035,11 @@ class NumpyBackend(Backend):
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
             raise InputError("time.dt", dt, "a substep > 0 s")
+        if self._order is not self._live:         # a run started before: all cells until the new start
+            self._stop_tracking()
+            self._set_order(self._live)
+            for p in self._passes:
+                p.rebuild()
         # The element bound never exceeds the tied limit: below it the (costlier) tied limit is not needed.
         limit = self.critical_dt(released=True)
         if dt > limit:
@@ -738,6 +1058,10 @@ class NumpyBackend(Backend):
         self._f[:] = 0.0
         for p in self._passes:
             p.reset()
+        # Dormant cells: tracked from the initial state on (the start sets u and v anywhere).
+        self._tracking = self.skips_dormant_cells() and len(self._live) > 0
+        if self._tracking:
+            self._build_adjacency()
         n_sites = len(self._u) // 2
         has_mass = self._mass > 0
 
@@ -838,11 +1162,20 @@ class NumpyBackend(Backend):
 
     def _evaluate(self):
         """Forces, accelerations, stresses and energies at the current state (no step)."""
+        if self._tracking:
+            # The state may have changed anywhere (start, a change of topology): visit every cell
+            # with a displaced site, then take a fresh margin from the evaluated state.
+            self._refresh_active()
         m = self.step_index
         v_target = self._group_velocities(np.array([m, m]))
         self._kernel(1, False, self._term_values(np.array([m])), v_target, np.zeros((1, len(self._groups))))
         for p in self._passes:
             p.apply(advanced=False)
+        if self._tracking:
+            if self._passes:
+                # The evaluation moves the sites one layer out; a pass may push any other.
+                _, self._n_band = _strays(self._a, self._depth, 1, self._band, self._n_band)
+            self._refresh_active()
 
     def _require_started(self):
         if self._dt is None:
@@ -871,6 +1204,11 @@ class NumpyBackend(Backend):
         while n_substeps > 0:
             # A substep pass must see every substep: then the kernel takes one at a time.
             n = 1 if self._passes else min(n_substeps, _MAX_BLOCK)
+            if self._tracking:
+                if self.step_index - self._spread_step >= ACTIVE_MARGIN:
+                    self._refresh_active()
+                if self._tracking:
+                    n = min(n, self._spread_step + ACTIVE_MARGIN - self.step_index)
             m = self.step_index
             steps = np.arange(m + 1, m + n + 1)
             failed = self._kernel(n, True, self._term_values(steps),
@@ -894,6 +1232,13 @@ class NumpyBackend(Backend):
             n_substeps -= n
             for p in self._passes:
                 p.apply(advanced=True)
+            # A pass may push a site the layers did not reach (contact with a body at rest):
+            # then the cells around it join the active ones before the next substep.
+            if self._tracking and self._passes:
+                count, self._n_band = _strays(self._a, self._depth, self.step_index - self._spread_step,
+                                              self._band, self._n_band)
+                if count:
+                    self._refresh_active()
 
     # ================================================================ output
     def watch(self, cells, components=("xx", "yy")) -> None:
@@ -1108,6 +1453,9 @@ class NumpyBackend(Backend):
         self._released = state["released"]
         self._last_change = state["last_change"]
         self.step_index = state["step"]
+        if self._tracking:
+            self._full_scan = True
+            self._refresh_active()
         if np.array_equal(state["watch"], self._watch_slot):
             self._stress_out[:] = state["stress"]
         else:

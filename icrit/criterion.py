@@ -65,6 +65,13 @@ _RESUM_BLOCKS = 256
 #: (h the block length); derived in :class:`IncubationWindow`.
 TRAILING_EDGE_CONSTANT = 1.0 / 16.0
 
+#: Smallest growth, in quantities, of the history of a sparse window (it grows by a
+#: quarter of its size at least, so that n admissions cost O(n) copies in all).
+_GROWTH_CHUNK = 4096
+
+# The column map of a dense window (column k is quantity k): not stored.
+_NO_INDEX = np.zeros(0, dtype=np.int64)
+
 
 # --------------------------------------------------------------------- kernels
 # Three push kernels share the symbols of IncubationWindow: the open-block
@@ -73,73 +80,109 @@ TRAILING_EDGE_CONSTANT = 1.0 / 16.0
 # window sum total of completed blocks from the edge block on, and the ring of
 # block integrals and block-start samples. Splitting them keeps the common
 # step a branch-free streaming loop.
-@njit(cache=True, nogil=True)
-def _push_plain(q, acc, total, edge_integral, edge_left, edge_right, w_out,
-                dt, half_dt, inv_tau, has_edge, weight_integral, weight_left, weight_right):
-    """Block mode, a substep that neither closes a block nor moves the edge block."""
-    if has_edge:
-        for i in range(q.size):
-            qi = q[i]
-            a = acc[i] + dt * qi
-            acc[i] = a
-            w_out[i] = (total[i] + a - half_dt * qi
-                        - (weight_integral * edge_integral[i] + weight_left * edge_left[i]
-                           + weight_right * edge_right[i])) * inv_tau
-    else:
-        for i in range(q.size):
-            qi = q[i]
-            a = acc[i] + dt * qi
-            acc[i] = a
-            w_out[i] = (total[i] + a - half_dt * qi) * inv_tau
-
-
-@njit(cache=True, nogil=True)
-def _push_event(q, acc, total, block_integral, block_start, w_out,
-                dt, half_dt, inv_tau,
-                complete, slot_done, slot_new,
-                leave, slot_leave,
-                has_edge, slot_edge, slot_edge_next, weight_integral, weight_left, weight_right):
-    """Block mode, a substep that closes a block and/or moves the edge block."""
-    for i in range(q.size):
-        qi = q[i]
-        a = acc[i] + dt * qi
-        s = total[i]
-        if complete:
-            b_int = a - half_dt * qi
-            block_integral[slot_done, i] = b_int
-            block_start[slot_new, i] = qi
-            a = half_dt * qi
-            s += b_int
-        if leave:
-            s -= block_integral[slot_leave, i]
-        acc[i] = a
-        total[i] = s
-        w = s + a - half_dt * qi
+#
+# Each kernel exists twice: for a dense window (column k of the state is
+# quantity k) and for a sparse one (column k is quantity index[k]; only the
+# quantities with a history have a column). ``indexed`` is a compile-time
+# constant, so the dense loops are the plain streaming loops.
+def _make_push_kernels(indexed):
+    @njit(cache=True, nogil=True)
+    def _push_plain(q, index, count, acc, total, edge_integral, edge_left, edge_right, w_out,
+                    dt, half_dt, inv_tau, has_edge, weight_integral, weight_left, weight_right):
+        """Block mode, a substep that neither closes a block nor moves the edge block."""
         if has_edge:
-            w -= (weight_integral * block_integral[slot_edge, i]
-                  + weight_left * block_start[slot_edge, i]
-                  + weight_right * block_start[slot_edge_next, i])
-        w_out[i] = w * inv_tau
+            for k in range(count):
+                i = index[k] if indexed else k
+                qi = q[i]
+                a = acc[k] + dt * qi
+                acc[k] = a
+                w_out[i] = (total[k] + a - half_dt * qi
+                            - (weight_integral * edge_integral[k] + weight_left * edge_left[k]
+                               + weight_right * edge_right[k])) * inv_tau
+        else:
+            for k in range(count):
+                i = index[k] if indexed else k
+                qi = q[i]
+                a = acc[k] + dt * qi
+                acc[k] = a
+                w_out[i] = (total[k] + a - half_dt * qi) * inv_tau
+
+    @njit(cache=True, nogil=True)
+    def _push_event(q, index, count, acc, total, block_integral, block_start, w_out,
+                    dt, half_dt, inv_tau,
+                    complete, slot_done, slot_new,
+                    leave, slot_leave,
+                    has_edge, slot_edge, slot_edge_next, weight_integral, weight_left, weight_right):
+        """Block mode, a substep that closes a block and/or moves the edge block."""
+        for k in range(count):
+            i = index[k] if indexed else k
+            qi = q[i]
+            a = acc[k] + dt * qi
+            s = total[k]
+            if complete:
+                b_int = a - half_dt * qi
+                block_integral[slot_done, k] = b_int
+                block_start[slot_new, k] = qi
+                a = half_dt * qi
+                s += b_int
+            if leave:
+                s -= block_integral[slot_leave, k]
+            acc[k] = a
+            total[k] = s
+            w = s + a - half_dt * qi
+            if has_edge:
+                w -= (weight_integral * block_integral[slot_edge, k]
+                      + weight_left * block_start[slot_edge, k]
+                      + weight_right * block_start[slot_edge_next, k])
+            w_out[i] = w * inv_tau
+
+    @njit(cache=True, nogil=True)
+    def _push_exact(q, index, count, total, samples, w_out, half_dt, inv_tau,
+                    slot_prev, slot_new, leave, slot_leave, slot_leave_next,
+                    has_edge, slot_edge, slot_edge_next, weight_left, weight_right):
+        """Exact mode (b = 1): each block is one substep, its integral is
+        Δt (q_L + q_R)/2, so only the samples are kept."""
+        for k in range(count):
+            i = index[k] if indexed else k
+            qi = q[i]
+            s = total[k] + half_dt * (samples[slot_prev, k] + qi)
+            # The leaving interval may start in the slot the new sample takes:
+            # read it before the write.
+            if leave:
+                s -= half_dt * (samples[slot_leave, k] + samples[slot_leave_next, k])
+            samples[slot_new, k] = qi
+            total[k] = s
+            if has_edge:
+                s -= weight_left * samples[slot_edge, k] + weight_right * samples[slot_edge_next, k]
+            w_out[i] = s * inv_tau
+
+    return _push_plain, _push_event, _push_exact
+
+
+#: (plain, event, exact) push kernels of dense and of sparse windows.
+_DENSE_KERNELS = _make_push_kernels(False)
+_SPARSE_KERNELS = _make_push_kernels(True)
 
 
 @njit(cache=True, nogil=True)
-def _push_exact(q, total, samples, w_out, half_dt, inv_tau,
-                slot_prev, slot_new, leave, slot_leave, slot_leave_next,
-                has_edge, slot_edge, slot_edge_next, weight_left, weight_right):
-    """Exact mode (b = 1): each block is one substep, its integral is
-    Δt (q_L + q_R)/2, so only the samples are kept."""
+def _count_new(q, has_history):
+    """Number of quantities with no history yet whose sample is not zero."""
+    count = 0
     for i in range(q.size):
-        qi = q[i]
-        s = total[i] + half_dt * (samples[slot_prev, i] + qi)
-        # The leaving interval may start in the slot the new sample takes:
-        # read it before the write.
-        if leave:
-            s -= half_dt * (samples[slot_leave, i] + samples[slot_leave_next, i])
-        samples[slot_new, i] = qi
-        total[i] = s
-        if has_edge:
-            s -= weight_left * samples[slot_edge, i] + weight_right * samples[slot_edge_next, i]
-        w_out[i] = s * inv_tau
+        if q[i] != 0.0 and has_history[i] == 0:
+            count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def _admit_new(q, has_history, index, start):
+    """Give the quantities counted by :func:`_count_new` the columns ``start``, ``start + 1``, ..."""
+    k = start
+    for i in range(q.size):
+        if q[i] != 0.0 and has_history[i] == 0:
+            has_history[i] = 1
+            index[k] = i
+            k += 1
 
 
 @njit(cache=True, nogil=True)
@@ -187,6 +230,8 @@ class WindowState:
 
     Made by :meth:`IncubationWindow.state`, restored by
     :meth:`IncubationWindow.set_state` on a window of the same configuration.
+    The per-quantity arrays have one column per quantity (n), or, for a sparse
+    window, one per quantity with a history, in the order of ``quantities``.
     """
 
     #: (n, tau, dt, block_size, n_slots) of the window the state was taken from.
@@ -195,18 +240,20 @@ class WindowState:
     step: int
     #: Index of the block holding the trailing edge t - τ (negative before t = τ).
     edge_block: int
-    #: Ring of block integrals ∫ q dt, shape (n_slots, n).
+    #: Ring of block integrals ∫ q dt, shape (n_slots, columns).
     block_integral: np.ndarray
-    #: Ring of samples q at the start of each block, shape (n_slots, n).
+    #: Ring of samples q at the start of each block, shape (n_slots, columns).
     block_start: np.ndarray
-    #: Trapezoid accumulator of the open block, shape (n,).
+    #: Trapezoid accumulator of the open block, shape (columns,).
     acc: np.ndarray
-    #: Sum of the completed blocks that touch the window, shape (n,).
+    #: Sum of the completed blocks that touch the window, shape (columns,).
     total: np.ndarray
-    #: W at the current substep, shape (n,).
+    #: W at the current substep, shape (columns,).
     value: np.ndarray
-    #: W at the previous substep, shape (n,).
+    #: W at the previous substep, shape (columns,).
     previous_value: np.ndarray
+    #: The quantity of each column (a sparse window), or None: column i is quantity i.
+    quantities: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------- window
@@ -239,6 +286,9 @@ class IncubationWindow:
         Substep Δt in s (> 0). Δt need not divide τ; m = τ/Δt may be below 1.
     max_blocks : int, optional
         Cap on the number R of stored blocks per window (>= 2, default 32).
+    sparse : bool, optional
+        Keep a history only for the quantities whose samples have not all been
+        exactly zero (default False: every quantity has one from the start).
 
     Notes
     -----
@@ -290,6 +340,19 @@ class IncubationWindow:
     integrals and the accumulator are not kept: 8 (R + 4) bytes. See
     :attr:`nbytes_per_quantity`.
 
+    **Sparse histories.** A quantity whose samples have all been exactly 0
+    has W = 0 exactly and a history of zeros. A sparse window stores none: it
+    holds only W (16 bytes per quantity, zero for these) and gives a quantity
+    its ring columns, zero-filled, at its first non-zero sample, before that
+    sample is pushed; from there on its arithmetic is that of a dense window,
+    so W is the same to the last bit (a sample −0.0 counts as zero; the dense
+    history would differ only in the sign of zeros). The columns grow in chunks
+    (:data:`_GROWTH_CHUNK` quantities, or a quarter of the kept ones); once
+    every quantity has a history the window turns dense, its columns put in
+    quantity order. Each push first scans the samples for new non-zeros (one
+    read per quantity). :attr:`nbytes` is the memory held,
+    :attr:`n_with_history` the number of quantities with a history.
+
     **Drift.** The window sum is updated by adding each completed block and
     subtracting each block that leaves; after every whole number of ring
     wraps spanning at least 256 blocks it is re-summed from the ring, so the
@@ -316,7 +379,7 @@ class IncubationWindow:
     (1, 4, 64)
     """
 
-    def __init__(self, n: int, tau: float, dt: float, max_blocks: int = 32):
+    def __init__(self, n: int, tau: float, dt: float, max_blocks: int = 32, sparse: bool = False):
         if not (isinstance(n, (int, np.integer)) and n >= 1):
             raise InputError("window.n", n, "an integer >= 1")
         if not (isinstance(max_blocks, (int, np.integer)) and max_blocks >= 2):
@@ -338,13 +401,12 @@ class IncubationWindow:
         self._R = math.ceil(m / self._b)
         self._slots = self._R + 1
         self._h = self._b * self._dt
-        # In exact mode (b = 1) a block integral is Δt (q_L + q_R)/2 and the
-        # open block is always empty: neither integrals nor accumulator are kept.
-        exact = self._b == 1
-        self._block_integral = np.zeros((0 if exact else self._slots, self._n))
-        self._block_start = np.zeros((self._slots, self._n))
-        self._acc = np.zeros(0 if exact else self._n)
-        self._total = np.zeros(self._n)
+        self._sparse_wanted = bool(sparse)
+        self._sparse = False
+        self._index = _NO_INDEX
+        self._n_live = self._n
+        self._has_history = None
+        self._allocate(0 if self._sparse_wanted else self._n)
         self._w = np.zeros((2, self._n))
         self._cur = 0
         self._resum_slots = np.zeros(self._slots, dtype=np.int64)
@@ -387,9 +449,26 @@ class IncubationWindow:
 
     @property
     def nbytes_per_quantity(self) -> int:
-        """Bytes of state per quantity: 8 (2 R + 6) for b > 1, 8 (R + 4) for b = 1."""
-        return (self._block_integral.nbytes + self._block_start.nbytes + self._acc.nbytes
-                + self._total.nbytes + self._w.nbytes) // self._n
+        """Bytes of state per quantity with a history: 8 (2 R + 6) for b > 1, 8 (R + 4) for b = 1."""
+        per_column = 8 * (self._slots + (self._slots + 1 if self._b > 1 else 0) + 1)
+        return per_column + self._w.itemsize * 2
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of state held now (all quantities; a sparse window holds less)."""
+        arrays = (self._block_integral, self._block_start, self._acc, self._total, self._w, self._index,
+                  self._has_history if self._has_history is not None else _NO_INDEX)
+        return int(sum(a.nbytes for a in arrays))
+
+    @property
+    def n_with_history(self) -> int:
+        """Number of quantities that hold a history (n for a dense window)."""
+        return self._n_live
+
+    @property
+    def sparse(self) -> bool:
+        """True while some quantities hold no history (a sparse window before all have one)."""
+        return self._sparse
 
     @property
     def step(self) -> int:
@@ -467,20 +546,102 @@ class IncubationWindow:
         q0 : array_like, shape (n,), optional
             The sample q(0). The history before t = 0 is zero.
         """
-        self._block_integral.fill(0.0)
-        self._block_start.fill(0.0)
-        self._total.fill(0.0)
+        if self._sparse_wanted:
+            self._make_sparse()
+        else:
+            self._block_integral.fill(0.0)
+            self._block_start.fill(0.0)
+            self._total.fill(0.0)
+            self._acc.fill(0.0)
         self._w.fill(0.0)
         self._cur = 0
         self._step = 0
         self._edge_block = self._edge_at(0)[0]
-        if q0 is None:
-            self._acc.fill(0.0)
-        else:
+        if q0 is not None:
             q0 = self._as_sample(q0, "q0")
-            self._block_start[0] = q0
+            if self._sparse:
+                self._admit(q0)
+            if self._sparse:
+                columns, q0 = slice(0, self._n_live), q0[self._index[:self._n_live]]
+            else:
+                columns = slice(None)
+            self._block_start[0, columns] = q0
             if self._acc.size:
-                np.multiply(q0, 0.5 * self._dt, out=self._acc)
+                self._acc[columns] = 0.5 * self._dt * q0
+
+    # ------------------------------------------------------------ sparse storage
+    def _allocate(self, columns: int) -> None:
+        """Zeroed history arrays with ``columns`` columns."""
+        # In exact mode (b = 1) a block integral is Δt (q_L + q_R)/2 and the
+        # open block is always empty: neither integrals nor accumulator are kept.
+        exact = self._b == 1
+        self._block_integral = np.zeros((0 if exact else self._slots, columns))
+        self._block_start = np.zeros((self._slots, columns))
+        self._acc = np.zeros(0 if exact else columns)
+        self._total = np.zeros(columns)
+
+    def _make_sparse(self) -> None:
+        """No quantity has a history (a sparse window at its reset)."""
+        if not self._sparse or self._total.size > _GROWTH_CHUNK:
+            self._allocate(0)
+            self._index = np.zeros(0, dtype=np.int64)
+        else:
+            for a in (self._block_integral, self._block_start, self._acc, self._total):
+                a.fill(0.0)
+        self._sparse = True
+        self._n_live = 0
+        self._has_history = np.zeros(self._n, dtype=np.uint8)
+
+    def _admit(self, q: np.ndarray) -> None:
+        """Columns for the quantities whose first non-zero sample is ``q``."""
+        new = _count_new(q, self._has_history)
+        if new == 0:
+            return
+        need = self._n_live + new
+        if need > self._total.size:
+            self._grow(need)
+        _admit_new(q, self._has_history, self._index, self._n_live)
+        self._n_live = need
+        if need == self._n:
+            self._make_dense()
+
+    def _grow(self, need: int) -> None:
+        size = self._total.size
+        columns = min(self._n, max(need, size + max(_GROWTH_CHUNK, size // 4)))
+        old = (self._block_integral, self._block_start, self._acc, self._total)
+        self._allocate(columns)
+        live = self._n_live
+        self._block_integral[:, :live] = old[0][:, :live]
+        self._block_start[:, :live] = old[1][:, :live]
+        self._acc[:live] = old[2][:live]
+        self._total[:live] = old[3][:live]
+        index = np.empty(columns, dtype=np.int64)
+        index[:live] = self._index[:live]
+        self._index = index
+
+    def _make_dense(self) -> None:
+        """Every quantity has a history: columns in quantity order, the dense kernels from now on."""
+        quantities = self._index[:self._n]
+        old = (self._block_integral, self._block_start, self._acc, self._total)
+        self._allocate(self._n)
+        self._block_integral[:, quantities] = old[0][:, :self._n]
+        self._block_start[:, quantities] = old[1][:, :self._n]
+        if self._acc.size:
+            self._acc[quantities] = old[2][:self._n]
+        self._total[quantities] = old[3][:self._n]
+        self._sparse = False
+        self._index = _NO_INDEX
+        self._n_live = self._n
+        self._has_history = None
+
+    def _columns_of(self, quantities: np.ndarray) -> np.ndarray:
+        """Columns of those ``quantities`` that have a history."""
+        if not self._sparse:
+            return quantities
+        column = np.full(self._n, -1, dtype=np.int64)
+        column[self._index[:self._n_live]] = np.arange(self._n_live)
+        found = column[quantities]
+        return found[found >= 0]
 
     def _as_sample(self, q, field):
         q = np.asarray(q, dtype=np.float64)
@@ -497,6 +658,10 @@ class IncubationWindow:
             q(t_{n+1}). float64 avoids a conversion copy.
         """
         q = self._as_sample(q, "q")
+        if self._sparse:
+            self._admit(q)
+        push_plain, push_event, push_exact = _SPARSE_KERNELS if self._sparse else _DENSE_KERNELS
+        index, count = self._index, self._n_live
         n = self._step + 1
         b, slots = self._b, self._slots
         open_block = (n - 1) // b
@@ -514,7 +679,7 @@ class IncubationWindow:
         w_out = self._w[self._cur]
         if b == 1:
             # ∫_0^{σΔt} of the linear piece: Δt (σ - σ²/2) q_L + Δt σ²/2 q_R.
-            _push_exact(q, self._total, self._block_start, w_out, 0.5 * self._dt, 1.0 / self._tau,
+            push_exact(q, index, count, self._total, self._block_start, w_out, 0.5 * self._dt, 1.0 / self._tau,
                         open_block % slots, n % slots, leave, edge_old % slots, edge % slots,
                         has_edge, slot_edge, slot_edge_next,
                         self._dt * (sigma - 0.5 * sigma * sigma), 0.5 * self._dt * sigma * sigma)
@@ -524,14 +689,14 @@ class IncubationWindow:
             weight_left = self._h * (sigma - 2.0 * s2 + s3)
             weight_right = self._h * (s3 - s2)
             if complete or leave:
-                _push_event(q, self._acc, self._total, self._block_integral, self._block_start,
+                push_event(q, index, count, self._acc, self._total, self._block_integral, self._block_start,
                             w_out, self._dt, 0.5 * self._dt, 1.0 / self._tau,
                             complete, open_block % slots, (open_block + 1) % slots,
                             leave, edge_old % slots,
                             has_edge, slot_edge, slot_edge_next,
                             weight_integral, weight_left, weight_right)
             else:
-                _push_plain(q, self._acc, self._total, self._block_integral[slot_edge],
+                push_plain(q, index, count, self._acc, self._total, self._block_integral[slot_edge],
                             self._block_start[slot_edge], self._block_start[slot_edge_next],
                             w_out, self._dt, 0.5 * self._dt, 1.0 / self._tau,
                             has_edge, weight_integral, weight_left, weight_right)
@@ -611,38 +776,87 @@ class IncubationWindow:
         elif idx.size and (not np.issubdtype(idx.dtype, np.integer)
                            or idx.min() < -self._n or idx.max() >= self._n):
             raise InputError("idx", idx, f"integer indices in [0, {self._n})")
-        self._block_integral[:, idx] = 0.0
-        self._block_start[:, idx] = 0.0
+        quantities = np.flatnonzero(idx) if idx.dtype == bool else idx.astype(np.int64).reshape(-1) % self._n
+        columns = self._columns_of(quantities)
+        self._block_integral[:, columns] = 0.0
+        self._block_start[:, columns] = 0.0
         if self._acc.size:
-            self._acc[idx] = 0.0
-        self._total[idx] = 0.0
-        self._w[:, idx] = 0.0
+            self._acc[columns] = 0.0
+        self._total[columns] = 0.0
+        self._w[:, quantities] = 0.0
 
     def _config(self):
         return (self._n, self._tau, self._dt, self._b, self._slots)
 
     def state(self) -> WindowState:
-        """A full copy of the window, for :meth:`set_state`."""
+        """A full copy of the window, for :meth:`set_state` (of the kept histories only, for a
+        sparse window)."""
+        if not self._sparse:
+            return WindowState(
+                config=self._config(), step=self._step, edge_block=self._edge_block,
+                block_integral=self._block_integral.copy(), block_start=self._block_start.copy(),
+                acc=self._acc.copy(), total=self._total.copy(),
+                value=self._w[self._cur].copy(), previous_value=self._w[1 - self._cur].copy())
+        live = self._n_live
+        quantities = self._index[:live].copy()
         return WindowState(
             config=self._config(), step=self._step, edge_block=self._edge_block,
-            block_integral=self._block_integral.copy(), block_start=self._block_start.copy(),
-            acc=self._acc.copy(), total=self._total.copy(),
-            value=self._w[self._cur].copy(), previous_value=self._w[1 - self._cur].copy())
+            block_integral=self._block_integral[:, :live].copy(), block_start=self._block_start[:, :live].copy(),
+            acc=self._acc[:live].copy(), total=self._total[:live].copy(),
+            value=self._w[self._cur][quantities], previous_value=self._w[1 - self._cur][quantities],
+            quantities=quantities)
 
     def set_state(self, s: WindowState) -> None:
-        """Restore a copy made by :meth:`state` (no reallocation)."""
+        """Restore a copy made by :meth:`state` (a dense window does not reallocate)."""
         if not isinstance(s, WindowState) or s.config != self._config():
             got = s.config if isinstance(s, WindowState) else type(s).__name__
             raise InputError("state", got,
                              f"a WindowState of a window with (n, tau, dt, b, slots) = {self._config()}")
         self._step = s.step
         self._edge_block = s.edge_block
-        np.copyto(self._block_integral, s.block_integral)
-        np.copyto(self._block_start, s.block_start)
-        np.copyto(self._acc, s.acc)
-        np.copyto(self._total, s.total)
-        np.copyto(self._w[self._cur], s.value)
-        np.copyto(self._w[1 - self._cur], s.previous_value)
+        if s.quantities is None:
+            if self._sparse:
+                self._allocate(self._n)
+                self._sparse = False
+                self._index = _NO_INDEX
+                self._n_live = self._n
+                self._has_history = None
+            np.copyto(self._block_integral, s.block_integral)
+            np.copyto(self._block_start, s.block_start)
+            np.copyto(self._acc, s.acc)
+            np.copyto(self._total, s.total)
+            np.copyto(self._w[self._cur], s.value)
+            np.copyto(self._w[1 - self._cur], s.previous_value)
+            return
+        quantities = s.quantities
+        live = len(quantities)
+        if self._sparse_wanted:
+            # Back to the kept histories of that instant; the columns beyond stay zero for
+            # quantities admitted later.
+            if not self._sparse or self._total.size < live:
+                self._allocate(live)
+                self._index = np.empty(live, dtype=np.int64)
+            else:
+                for a in (self._block_integral, self._block_start, self._acc, self._total):
+                    a[..., live:] = 0.0
+            self._sparse = True
+            self._n_live = live
+            self._index[:live] = quantities
+            self._has_history = np.zeros(self._n, dtype=np.uint8)
+            self._has_history[quantities] = 1
+            columns = slice(0, live)
+        else:
+            for a in (self._block_integral, self._block_start, self._acc, self._total):
+                a.fill(0.0)
+            columns = quantities
+        self._block_integral[:, columns] = s.block_integral
+        self._block_start[:, columns] = s.block_start
+        if self._acc.size:
+            self._acc[columns] = s.acc
+        self._total[columns] = s.total
+        self._w.fill(0.0)
+        self._w[self._cur][quantities] = s.value
+        self._w[1 - self._cur][quantities] = s.previous_value
 
 
 # ------------------------------------------------------------------ the forms

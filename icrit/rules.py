@@ -12,7 +12,10 @@ Rules
     Criterion (5): the window of the element normal stresses, per direction.
     ``action="none"`` only records where and when it is met (first time per cell
     and direction); ``"ties"`` releases couple sets by direction (paper, section 8);
-    ``"erode"`` kills the element (element death).
+    ``"erode"`` kills the element (element death). The action may differ by
+    direction, e.g. ``{"x": "ties", "y": "ties", "t": "erode"}`` in axisymmetric
+    runs: σrr and σzz split couple sets, hoop tension σθθ, which a 2D split cannot
+    represent, kills the cell.
 :class:`icrit.crack_line.CrackLineRule`
     A crack growing along a symmetry line of a half model, by constraint release;
     criterion (3) on K_I or (1) on the stress averaged over d ahead of the tip.
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -31,6 +35,9 @@ from .events import Event
 
 #: Stress component evaluated for each release direction.
 DIRECTION_COMPONENT = {"x": "xx", "y": "yy", "t": "tt"}
+
+#: What a fulfilled criterion (5) can do in a direction.
+ACTIONS = ("none", "ties", "erode")
 
 
 class FractureRule(abc.ABC):
@@ -76,16 +83,22 @@ class ElementStressRule(FractureRule):
 
     Every substep the watched cells' centroid stresses go into one incubation-time
     window per material (a cell of size d: its one-point stress is the mean over d, so
-    the spatial integral of (1) drops out, paper section 8).
+    the spatial integral of (1) drops out, paper section 8). The windows keep a history
+    only for the cells whose stress has not always been exactly zero (``sparse``): a cell
+    no wave has reached costs 16 bytes per direction, not the whole history.
 
     Parameters
     ----------
     directions : sequence of {"x", "y", "t"}
         Which normal stresses are checked ("t": hoop stress σθθ, axisymmetric runs).
-    action : {"none", "ties", "erode"}
+    action : {"none", "ties", "erode"} or mapping direction -> action
         What a fulfilled criterion does: ``"none"`` records where and when it is met
         (first time per cell and direction), ``"ties"`` releases couple sets by
-        direction, ``"erode"`` kills the cell.
+        direction, ``"erode"`` kills the cell. A mapping gives each direction of
+        ``directions`` its own action, e.g. ``{"x": "ties", "y": "ties", "t": "erode"}``
+        (hoop tension cannot split a 2D couple set). In a substep where both happen,
+        the couple sets are released first, then the cells killed, each batch with its
+        own energy.
     cells : array of int, optional
         The cells that can fracture (default: all).
     couples : icrit.couples.CoupleSets, optional
@@ -96,27 +109,55 @@ class ElementStressRule(FractureRule):
         History memory cap of the windows (see :class:`~icrit.criterion.IncubationWindow`).
     track_peak : bool
         Keep the largest window value reached (costs one pass over the values per substep).
+    sparse : bool
+        Keep no history for cells whose stress has always been exactly zero (default True;
+        the results are the same to the last bit, see :class:`~icrit.criterion.IncubationWindow`).
+
+    Examples
+    --------
+    >>> from icrit.couples import CoupleSets
+    >>> from icrit.mesh import rectangle
+    >>> from icrit.meshing import split_nodes
+    >>> mesh, tie = split_nodes(rectangle(1.0, 1.0, 2, 2))
+    >>> rule = ElementStressRule(("x", "y", "t"), {"x": "ties", "y": "ties", "t": "erode"},
+    ...                          couples=CoupleSets(mesh, tie))
+    >>> rule.actions, rule.changes_topology
+    (('ties', 'ties', 'erode'), True)
     """
 
     def __init__(self, directions=("x", "y"), action="none", cells=None, couples=None, max_blocks=32,
-                 track_peak=False):
+                 track_peak=False, sparse=True):
+        directions = tuple(directions)
         for d in directions:
             if d not in DIRECTION_COMPONENT:
                 raise InputError("criterion.directions", d, "'x', 'y' or 't'")
-        if action not in ("none", "ties", "erode"):
-            raise InputError("criterion.action", action, "'none', 'ties' or 'erode'")
-        if action == "ties" and couples is None:
-            raise InputError("criterion.action", action, "a split-node mesh (couple sets) for 'ties'")
-        if action == "ties" and "t" in directions:
+        if isinstance(action, Mapping):
+            if set(action) != set(directions) or len(set(directions)) != len(directions):
+                raise InputError("criterion.action", sorted(action),
+                                 f"one action for each of the directions {list(directions)}")
+            for d in directions:
+                if action[d] not in ACTIONS:
+                    raise InputError(f"criterion.action ({d})", action[d], "'none', 'ties' or 'erode'")
+            actions = tuple(action[d] for d in directions)
+        else:
+            if action not in ACTIONS:
+                raise InputError("criterion.action", action, "'none', 'ties' or 'erode'")
+            actions = (action,) * len(directions)
+        if "ties" in actions and couples is None:
+            raise InputError("criterion.action", "ties", "a split-node mesh (couple sets) for 'ties'")
+        if any(d == "t" and a == "ties" for d, a in zip(directions, actions)):
             raise InputError("criterion.directions", "t", "'x'/'y' with action 'ties' "
                              "(hoop tension cannot split a 2D couple set: use action 'erode')")
-        self.directions = tuple(directions)
-        self.action = action
+        self.directions = directions
+        #: The action of each direction, in the order of :attr:`directions`.
+        self.actions = actions
+        self.action = dict(action) if isinstance(action, Mapping) else action
         self.cells_arg = cells
         self.couples = couples
         self.max_blocks = max_blocks
         self.track_peak = track_peak
-        self.changes_topology = action != "none"
+        self.sparse = bool(sparse)
+        self.changes_topology = any(a != "none" for a in actions)
         self.peak = -math.inf
 
     # ------------------------------------------------------------------ set-up
@@ -134,7 +175,8 @@ class ElementStressRule(FractureRule):
         self.groups = []
         groups = _material_groups(problem, self.cells)
         for material, pos in groups:
-            window = IncubationWindow(len(pos) * self.n_dirs, material.tau, dt, max_blocks=self.max_blocks)
+            window = IncubationWindow(len(pos) * self.n_dirs, material.tau, dt, max_blocks=self.max_blocks,
+                                      sparse=self.sparse)
             window.reset()
             self.groups.append((material, None if len(groups) == 1 else pos, window))
         self.alive = np.ones(n, dtype=bool)
@@ -149,9 +191,14 @@ class ElementStressRule(FractureRule):
             window.push(stress.reshape(-1) if pos is None else np.ascontiguousarray(stress[pos]).reshape(-1))
         if self.track_peak:
             self.peak = max(self.peak, max(float(w.value.max()) for _, _, w in self.groups))
-        if self.action == "ties":
-            return self._release_ties(backend, step)
-        return self._cells_events(backend, step)
+        # Both kinds of hits are found on the windows of this substep, before any change.
+        tie_columns = [c for c, a in enumerate(self.actions) if a == "ties"]
+        sites = self._tie_hits(tie_columns) if tie_columns else {}
+        cells = self._cell_hits(backend) if len(tie_columns) < self.n_dirs else None
+        events = self._release_ties(backend, step, sites) if sites else []
+        if cells is not None:
+            events += self._cells_events(backend, step, *cells)
+        return events
 
     def _window_arrays(self):
         """Window values and previous values as (n_watched, n_dirs) arrays (copies)."""
@@ -165,7 +212,9 @@ class ElementStressRule(FractureRule):
             previous[pos] = w.previous_value.reshape(-1, self.n_dirs)
         return values, previous
 
-    def _cells_events(self, backend, step):
+    def _cell_hits(self, backend):
+        """Crossings of the directions that act on cells ("none", "erode"), not yet acted on:
+        (rows into :attr:`cells`, direction columns, θ, values, thresholds), or None."""
         rows, cols, thetas, values, thresholds = [], [], [], [], []
         for material, pos, window in self.groups:
             idx, theta = window.crossing(material.sigma_c)
@@ -178,38 +227,44 @@ class ElementStressRule(FractureRule):
             values.append(window.value[idx])
             thresholds.append(np.full(idx.size, material.sigma_c))
         if not rows:
-            return []
+            return None
         rows, cols, thetas = np.concatenate(rows), np.concatenate(cols), np.concatenate(thetas)
         values, thresholds = np.concatenate(values), np.concatenate(thresholds)
-        keep = ~self.fired[rows, cols]
-        if self.action == "erode":
-            keep &= self.alive[self.cells[rows]]
-        rows, cols, thetas, values, thresholds = rows[keep], cols[keep], thetas[keep], values[keep], thresholds[keep]
-        if rows.size == 0:
-            return []
+        action = np.array(self.actions)[cols]
+        keep = (action != "ties") & ~self.fired[rows, cols]
+        keep &= (action != "erode") | self.alive[self.cells[rows]]
+        if not keep.any():
+            return None
+        return rows[keep], cols[keep], thetas[keep], values[keep], thresholds[keep]
+
+    def _cells_events(self, backend, step, rows, cols, thetas, values, thresholds):
         self.fired[rows, cols] = True
         centroids = self.problem.mesh.centroids()
-        kind = "kill" if self.action == "erode" else "detected"
+        erode = np.array(self.actions)[cols] == "erode"
         times = backend.time - (1.0 - thetas) * self.dt
         events = [Event(time=float(t), step=step, x=float(centroids[c, 0]), y=float(centroids[c, 1]),
-                        direction=self.directions[col], kind=kind, value=float(v), threshold=float(th),
-                        index=int(c), form="5")
-                  for t, c, col, v, th in zip(times, self.cells[rows], cols, values, thresholds)]
-        if self.action == "erode":
-            killed = np.unique(self.cells[rows])
+                        direction=self.directions[col], kind="kill" if kill else "detected", value=float(v),
+                        threshold=float(th), index=int(c), form="5")
+                  for t, c, col, v, th, kill in zip(times, self.cells[rows], cols, values, thresholds, erode)]
+        if erode.any():
+            killed = np.unique(self.cells[rows[erode]])
             self.alive[killed] = False
             before = backend.energies().released
             if self.couples is not None:
                 self.couples.kill(killed)
                 backend.set_tie(self.couples.tie)
             backend.set_alive(self.alive)
-            events = _share_energy(events, backend.energies().released - before)
+            kills = _share_energy([e for e, kill in zip(events, erode) if kill], backend.energies().released - before)
+            found = iter(kills)
+            events = [next(found) if kill else e for e, kill in zip(events, erode)]
         return events
 
-    def _release_ties(self, backend, step):
+    def _tie_hits(self, columns):
+        """Couple sets whose mean window reached their strength in the "ties" directions
+        ``columns``: site -> [(direction, value, previous value, strength)]."""
         # A set's mean can reach σc only if one of its cells' windows has: cheap early exit.
         if max(float(w.value.max()) for _, _, w in self.groups) < self._min_threshold:
-            return []
+            return {}
         values, previous = self._window_arrays()
         n = self.problem.mesh.n_cells
         full_value = np.zeros((n, self.n_dirs))
@@ -220,7 +275,8 @@ class ElementStressRule(FractureRule):
         for material, pos, _ in self.groups:
             threshold_of_cell[self.cells if pos is None else self.cells[pos]] = material.sigma_c
         hits = {}
-        for c, direction in enumerate(self.directions):
+        for c in columns:
+            direction = self.directions[c]
             op = self.couples.averaging_operator(direction)
             if op.shape[0] == 0:
                 continue
@@ -234,8 +290,9 @@ class ElementStressRule(FractureRule):
                 for i, p_i in zip(hit, prev):
                     hits.setdefault(int(sites[i]), []).append((direction, float(value[i]), float(p_i),
                                                                float(strength[i])))
-        if not hits:
-            return []
+        return hits
+
+    def _release_ties(self, backend, step, hits):
         events = []
         for site, found in hits.items():
             direction = "both" if len(found) > 1 else found[0][0]

@@ -428,3 +428,22 @@ def test_dissipation_of_a_smooth_wave_vanishes_linearly_with_the_cell_size(tmp_p
     # log-log slope below 1 by about κh: 0.99 measured; 0.03 covers it.
     assert abs(slope - 1.0) < 0.03
     assert np.all(np.diff(1.0 - ratio) < 0) and 0 < 1.0 - ratio[-1] < 0.01
+
+
+def test_skipping_dormant_cells_changes_nothing_with_viscosity(tmp_path):
+    """A piston shock on a plate, with and without the skipping of cells at rest: bit for bit."""
+    mesh = rectangle(60 * H, 20 * H, 60, 20)
+    loads = (PrescribedVelocity("left", 0, Step(50.0)),)
+    runs = []
+    for skip in (False, True):
+        backend = make(mesh, loads, tmp_path=tmp_path, options={"skip_dormant": skip})
+        backend.start(SAFETY * backend.critical_dt(released=True))
+        assert backend.skips_dormant_cells() is skip
+        backend.advance(30)               # the front has crossed about half of the plate
+        if skip:
+            # Cells ahead of the front were left out (the precursor moves one cell per substep).
+            assert len(backend.active_cells()) < mesh.n_cells
+        runs.append((backend._u.copy(), backend._v.copy(), backend.energies()))
+    (u0, v0, e0), (u1, v1, e1) = runs
+    assert np.array_equal(u0, u1) and np.array_equal(v0, v1)
+    assert e0.dissipated == e1.dissipated > 0
