@@ -18,7 +18,7 @@ from pathlib import Path
 import click
 
 from . import __version__
-from .errors import IcritError
+from .errors import IcritError, InputError
 
 
 def _fail(exc: Exception) -> None:
@@ -80,9 +80,11 @@ def backends_command():
               help="Results folder (created; refused if it holds results unless --overwrite).")
 @click.option("--set", "overrides", multiple=True, metavar="TABLE.KEY=VALUE",
               help="Override a key of the case file (type-checked); repeatable.")
+@click.option("--option", "options", multiple=True, metavar="KEY=VALUE",
+              help="Backend option (TOML value, e.g. skip_dormant=false); unknown keys list the valid ones.")
 @click.option("--overwrite", is_flag=True, help="Replace the results of an earlier run in --out.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def run_command(case, backend, out, overrides, overwrite, quiet):
+def run_command(case, backend, out, overrides, options, overwrite, quiet):
     """Run CASE (a built-in case name or a .toml file) and write OUT/results.h5."""
     from .backend import get_backend
     from .case import load_case
@@ -91,13 +93,30 @@ def run_command(case, backend, out, overrides, overwrite, quiet):
     try:
         resolved = load_case(case, overrides)
         get_backend(backend)  # unknown names fail before anything is built
-        run_case(resolved, out, backend=backend, progress=not quiet, overwrite=overwrite)
+        run_case(resolved, out, backend=backend, progress=not quiet, overwrite=overwrite,
+                 backend_options=_backend_options(options))
     except KeyboardInterrupt:
         click.echo(f"interrupted: partial results kept in {out / 'results.h5'} (complete = false)", err=True)
         sys.exit(130)
     except IcritError as exc:
         _fail(exc)
     click.echo(_describe(out / "results.h5"))
+
+
+def _backend_options(items) -> dict:
+    """``KEY=VALUE`` pairs (values parsed as TOML) of ``--option``."""
+    import tomllib
+
+    options = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError("--option", item, "KEY=VALUE")
+        try:
+            options[key.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            options[key.strip()] = text.strip()      # a bare word: a string
+    return options
 
 
 @main.command("show")

@@ -414,14 +414,20 @@ def _json(data) -> str:
     return json.dumps(data, default=default, sort_keys=True)
 
 
-def run_case(case, out, *, backend: str = "numpy", progress: bool = True, overwrite: bool = False) -> dict:
-    """Build the set-up of a :class:`~icrit.case.Case` and run it into folder ``out``."""
+def run_case(case, out, *, backend: str = "numpy", progress: bool = True, overwrite: bool = False,
+             backend_options: dict | None = None) -> dict:
+    """Build the set-up of a :class:`~icrit.case.Case` and run it into folder ``out``.
+
+    ``backend_options`` are added to (and override) the set-up's own backend options.
+    """
     from .setups import build_setup
 
     out = Path(out)
     if (out / "results.h5").exists() and not overwrite:
         raise InputError("--out", str(out), "a folder without results.h5 (or pass --overwrite)")
     setup = build_setup(case)
+    if backend_options:
+        setup.backend_options = {**setup.backend_options, **backend_options}
     numerics = case.data.get("numerics", {})
     if isinstance(numerics, dict) and "energy_error_limit" in numerics:
         from .case import get

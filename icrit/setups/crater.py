@@ -384,6 +384,9 @@ class CraterDamage(FractureRule):
         #: (time, damaged diameter, damaged depth, fragmented diameter, fragmented depth) after every
         #: substep that changed the damage, in s and m.
         self.history: list[tuple] = []
+        # The zone figures change only with events: kept until the next one (series read them every record).
+        self._figures = None
+        self._volume = None
 
     @property
     def alive(self) -> np.ndarray:
@@ -405,7 +408,10 @@ class CraterDamage(FractureRule):
             if not math.isfinite(self.last_time) or event.time > self.last_time:
                 self.last_time = event.time
         if events:
-            self.history.append((backend.time, *self._extents()))
+            self._figures = None
+            f = self.zone_figures()
+            self.history.append((backend.time, f["damaged_diameter"], f["damaged_depth"], f["fragmented_diameter"],
+                                 f["fragmented_depth"]))
         return events
 
     # ------------------------------------------------------------------ read-outs
@@ -428,9 +434,6 @@ class CraterDamage(FractureRule):
         mesh = self.couples.mesh
         return mesh.points[mesh.cells[self.cells[fragmented_cells(self.couples, self.cells)]]].reshape(-1, 2)
 
-    def _extents(self) -> tuple:
-        return (*_extent(self._damaged_points()), *_extent(self._fragment_points()))
-
     def snapshot_field(self, name: str):
         """The cell field ``"damage"`` (:meth:`damage_map`) for snapshots; ``None`` for other names."""
         return self.damage_map() if name == "damage" else None
@@ -444,6 +447,11 @@ class CraterDamage(FractureRule):
 
     def zone_figures(self) -> dict:
         """Sizes of the damaged and fragmentation zones (m), counts and 3D volumes (m³)."""
+        if self._figures is None:
+            self._figures = self._zone_figures()
+        return dict(self._figures)
+
+    def _zone_figures(self) -> dict:
         mesh = self.couples.mesh
         damaged_points = self._damaged_points()
         fragments = self.cells[fragmented_cells(self.couples, self.cells)]
@@ -452,7 +460,9 @@ class CraterDamage(FractureRule):
         fragmented_diameter, fragmented_depth = _extent(fragment_points)
         damage = self.damage_map()
         # Volume of revolution of each cell: 2π × area × r of its centroid (Pappus; exact for rectangles).
-        volume = 2.0 * math.pi * mesh.cell_areas() * mesh.centroids()[:, 0]
+        if self._volume is None:
+            self._volume = 2.0 * math.pi * mesh.cell_areas() * mesh.centroids()[:, 0]
+        volume = self._volume
         radius, depth = self.region
         edge = 0.5 * self.cell_size
         reaches = bool(len(damaged_points) and (damaged_points[:, 0].max() >= radius - edge
@@ -490,6 +500,7 @@ class CraterDamage(FractureRule):
         self.cell_hit = state["cell_hit"].copy()
         self.first_time, self.last_time = state["times"]
         del self.history[state["history"]:]
+        self._figures = None
 
 
 # ------------------------------------------------------------------ the case
