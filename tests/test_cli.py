@@ -102,7 +102,10 @@ def test_interrupt_leaves_readable_incomplete_results(tmp_path):
     command = _icrit_command()
     proc = subprocess.Popen([command, "run", "strength-rate", "--out", str(out), "--quiet",
                              "--set", "load.rate=1e9", "--set", "time.resolution=20000"],
-                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # A test run started in the background inherits SIGINT ignored, and Python
+                            # then keeps ignoring it: give the child the default disposition back.
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 60
     while not (out / "results.h5").exists() and time.time() < deadline:
         time.sleep(0.1)
