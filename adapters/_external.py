@@ -240,29 +240,63 @@ class SolverProcess:
         _LIVE.discard(self)
 
 
-class PipeChannel:
-    """A line protocol with a solver over two named pipes: commands out, acknowledgements in.
+#: Capacity asked for the data pipe (bytes): a round's results then usually fit into the pipe at
+#: once, so the solver writes them in one call instead of waiting for the reader slice by slice.
+#: Linux caps unprivileged requests at /proc/sys/fs/pipe-max-size (1 MiB by default).
+DATA_PIPE_BYTES = 1 << 20
 
-    The acknowledgement pipe is opened without blocking and kept open for writing by this
-    side too, so that a solver closing its end is never mistaken for an answer; every read
-    waits with ``select`` in slices of :data:`POLL_INTERVAL` and checks the process between
-    slices, so a crash is seen at once and a hang ends in a timeout.
+_F_SETPIPE_SZ = 1031          # fcntl command (Linux); absent elsewhere, where pipes keep their size
+
+
+def _grow_pipe(fd: int, size: int) -> None:
+    """Ask for a larger pipe buffer; keep the default where the system refuses (best effort)."""
+    import fcntl
+
+    try:
+        limit = int(Path("/proc/sys/fs/pipe-max-size").read_text())
+    except (OSError, ValueError):
+        limit = size
+    try:
+        fcntl.fcntl(fd, _F_SETPIPE_SZ, min(size, limit))
+    except OSError:
+        pass
+
+
+class PipeChannel:
+    """A line protocol with a solver over named pipes: commands out, acknowledgements in,
+    and optionally a binary data pipe in.
+
+    The acknowledgement and data pipes are opened without blocking and kept open for writing
+    by this side too, so that a solver closing its end is never mistaken for an answer; every
+    read waits with ``select`` in slices of :data:`POLL_INTERVAL` and checks the process between
+    slices, so a crash is seen at once and a hang ends in a timeout. Commands are written the
+    same way (a long command line fills the pipe only while the solver is alive and reading).
 
     Parameters
     ----------
     folder : RunFolder
-        Where the pipes are created (``cmd.fifo``, ``ack.fifo``).
+        Where the pipes are created (``cmd.fifo``, ``ack.fifo`` and, with ``data``, ``data.fifo``).
+    data : bool
+        Create the binary data pipe (:meth:`receive_into` reads it).
     """
 
-    def __init__(self, folder: RunFolder):
+    def __init__(self, folder: RunFolder, data: bool = False):
         self.cmd_path = folder.file("cmd.fifo")
         self.ack_path = folder.file("ack.fifo")
-        for path in (self.cmd_path, self.ack_path):
+        self.data_path = folder.file("data.fifo") if data else None
+        for path in (self.cmd_path, self.ack_path, self.data_path):
+            if path is None:
+                continue
             if path.exists():
                 path.unlink()
             os.mkfifo(path)
         self._ack = os.open(self.ack_path, os.O_RDONLY | os.O_NONBLOCK)
         self._ack_keepalive = os.open(self.ack_path, os.O_WRONLY | os.O_NONBLOCK)
+        self._data = self._data_keepalive = None
+        if data:
+            self._data = os.open(self.data_path, os.O_RDONLY | os.O_NONBLOCK)
+            self._data_keepalive = os.open(self.data_path, os.O_WRONLY | os.O_NONBLOCK)
+            _grow_pipe(self._data, DATA_PIPE_BYTES)
         self._cmd = None
         self._buffer = b""
 
@@ -280,16 +314,31 @@ class PipeChannel:
                     process.kill()
                     raise process.failure(f"did not open its command pipe within {timeout:g} s (killed)") from None
                 time.sleep(0.005)
-        os.set_blocking(fd, True)
         self._cmd = fd
 
-    def send(self, process: SolverProcess, line: str) -> None:
+    def send(self, process: SolverProcess, line: str, timeout: float = DEFAULT_TIMEOUT) -> None:
+        """Write one command line, waiting (within ``timeout``) while the pipe is full."""
         if self._cmd is None:
             raise SolverError("solver pipe is not connected", process.logs)
-        try:
-            os.write(self._cmd, (line.rstrip("\n") + "\n").encode())
-        except BrokenPipeError:
-            raise process.failure(f"closed its command pipe (while sending {line.split()[0]!r})") from None
+        data = memoryview((line.rstrip("\n") + "\n").encode())
+        deadline = None
+        while data:
+            try:
+                data = data[os.write(self._cmd, data):]
+                continue
+            except BlockingIOError:
+                pass
+            except BrokenPipeError:
+                raise process.failure(f"closed its command pipe (while sending {line.split()[0]!r})") from None
+            if deadline is None:
+                deadline = time.monotonic() + timeout
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                process.kill()
+                raise process.failure(f"took no command within {timeout:g} s (killed)")
+            _, ready, _ = select.select([], [self._cmd], [], min(POLL_INTERVAL, remaining))
+            if not ready and not process.alive():
+                raise process.failure(f"ended while a command was sent ({line.split()[0]!r})")
 
     def receive(self, process: SolverProcess, timeout: float, expect: str = "ok") -> list:
         """The next acknowledgement line, split into words; its first word must be ``expect``."""
@@ -313,8 +362,35 @@ class PipeChannel:
             raise process.failure(f"answered {line[:200]!r} where {expect!r} was expected (killed)")
         return words
 
+    def receive_into(self, process: SolverProcess, timeout: float, buffer) -> None:
+        """Fill ``buffer`` (any writable buffer, e.g. a numpy array) with the next bytes of the data pipe.
+
+        Reads straight into ``buffer`` (no intermediate copies); waits, within ``timeout``, as
+        long as the solver is alive.
+        """
+        if self._data is None:
+            raise SolverError("this solver channel has no data pipe", process.logs)
+        view = memoryview(buffer).cast("B")
+        size, got = len(view), 0
+        deadline = None
+        while got < size:
+            try:
+                got += os.readv(self._data, [view[got:]])
+                continue
+            except BlockingIOError:
+                pass
+            if deadline is None:
+                deadline = time.monotonic() + timeout
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                process.kill()
+                raise process.failure(f"no data within {timeout:g} s ({got} of {size} bytes received; killed)")
+            ready, _, _ = select.select([self._data], [], [], min(POLL_INTERVAL, remaining))
+            if not ready and not process.alive():
+                raise process.failure(f"ended while data was awaited ({got} of {size} bytes received)")
+
     def close(self) -> None:
-        for name in ("_cmd", "_ack", "_ack_keepalive"):
+        for name in ("_cmd", "_ack", "_ack_keepalive", "_data", "_data_keepalive"):
             fd = getattr(self, name)
             if fd is not None:
                 try:

@@ -9,20 +9,27 @@ per substep); element death sets a P0 mask in the forms and reassembles. Plane s
 plane stress and axisymmetric runs; a quad mesh is solved on its triangles (each quad cut
 along its diagonal 0-2), and the stress of a quad is the area mean of its two triangles.
 
-One *round* is a command line on ``cmd.fifo`` and an acknowledgement on ``ack.fifo``; bulk
-data (the load schedule in, the watched stresses and energies out) go through binary
-files in the run folder (``int64 n`` then ``float64[n]``, FreeFEM's ``BinaryIO`` layout).
-Only the watched cells and components are transferred every round; nodal fields and
-constraint forces are fetched when asked for (one dump per state).
+One *round* (``advance``) is one command line on ``cmd.fifo``, carrying the load values of its
+substeps inline, and one acknowledgement on ``ack.fifo``; the round's results (the energies of
+every substep and the watched stresses, ``int64 n`` then ``float64[n]`` per vector, written by
+FreeFEM's ``bfstream`` in one call) are rewritten in place at the start of ``results.bin``,
+which Python maps into memory: :meth:`element_stress` is a view of the file's pages, with no
+copy and no parsing. The watched stresses are one sparse operator applied to the site
+displacements, built once per topology or watch change, with its rows in (cell, component)
+order, so that the product is already the table :meth:`element_stress` returns. Only the
+watched cells and components are transferred every round; nodal fields and constraint forces
+are fetched when asked for (once per state) through the binary pipe ``data.fifo``, restricted
+to :meth:`FreeFemBackend.watch_nodes` and to the asked dofs. Bulk inputs (state, masks,
+ties, ...) go through files.
 
 The scheme, loads and energy bookkeeping are those of the numpy reference backend
 (:mod:`icrit.adapters.numpy_backend`), so that on a triangle mesh both give the same
 numbers to round-off; the loads are applied as the same consistent nodal forces.
 
 Files in ``<workdir>/freefem/``: ``stepper.edp`` (the script, with a header naming the
-icrit version, case and case hash), ``mesh.msh``, the data files, ``command.txt`` (the exact
-command), ``freefem.stdout.log`` / ``freefem.stderr.log``, ``RERUN.txt`` (how to run the
-kept script by hand).
+icrit version, case and case hash), ``mesh.msh``, the input data files, the pipes,
+``command.txt`` (the exact command), ``freefem.stdout.log`` / ``freefem.stderr.log``,
+``RERUN.txt`` (how to run the kept script by hand).
 
 Options
 -------
@@ -35,7 +42,8 @@ Options
     Accept a step above the stability limit.
 ``block_substeps`` : int, default 1
     Substeps per round when the orchestrator steps in blocks (:mod:`icrit.blockstep`); one
-    round costs ~1 ms of coupling, so blocks only pay on small meshes.
+    round costs ~0.1 ms of coupling plus the transfer of its stresses, so blocks only pay on
+    small meshes.
 
 Examples
 --------
@@ -62,6 +70,8 @@ True
 from __future__ import annotations
 
 import math
+import mmap
+import os
 import time as wallclock
 from dataclasses import dataclass
 
@@ -90,6 +100,12 @@ from ._external import (
     triangulate_cells,
     write_vector,
 )
+
+#: Stress modes of the script's ``step`` command: energies only; the watched stresses of every
+#: substep; evaluated at every substep but only the last substep's sent (for benchmarks).
+_NO_STRESS, _EVERY_STRESS, _LAST_STRESS = 0, 1, 2
+#: Selection slots of the script's ``pick`` command.
+_NODE_SLOT, _FORCE_SLOT = 0, 1
 
 #: Options this backend understands, with their defaults.
 OPTIONS = {"executable": "FreeFem++", "timeout": DEFAULT_TIMEOUT, "allow_unstable": False, "block_substeps": 1}
@@ -120,14 +136,6 @@ class FreeFemFiles:
     loads: str = "loads.bin"
     #: Site-level indicator of each prescribed-motion group.
     groups: str = "groups.bin"
-    #: Load values and target motions of the substeps of a round.
-    schedule: str = "schedule.bin"
-    #: Written by the script: watched stresses of every substep of a round.
-    stress: str = "stress.bin"
-    #: Written by the script: kinetic, strain, work of every substep of a round.
-    energy: str = "energy.bin"
-    #: Written by the script: u, v, a, f, f_ext, m.
-    dump: str = "dump.bin"
     #: u, v, a, f to load.
     state: str = "state.bin"
     #: Changed ties: (node dof, old site dof, new site dof).
@@ -136,12 +144,14 @@ class FreeFemFiles:
     alive: str = "alive.bin"
     #: Watch operator triplets (row, triangle, weight).
     watch: str = "watch.bin"
-    #: Written by the script: centroid stress of every triangle.
-    allstress: str = "allstress.bin"
     #: Command pipe.
     commands: str = "cmd.fifo"
     #: Acknowledgement pipe.
     acks: str = "ack.fifo"
+    #: Binary pipe of the answers to queries (state vectors, stresses now, clocks).
+    data: str = "data.fifo"
+    #: Written by the script, in place, every round: energies and watched stresses (mapped by Python).
+    results: str = "results.bin"
 
 
 @dataclass(frozen=True)
@@ -223,6 +233,30 @@ class FreeFemBackend(Backend):
         The run folder is ``workdir/freefem``.
     options : dict, optional
         See :data:`OPTIONS`.
+
+    Examples
+    --------
+    Nodal transfers restricted to a few nodes, and FreeFEM's own clock:
+
+    >>> import tempfile, shutil
+    >>> from icrit.mesh import rectangle
+    >>> from icrit.materials import get_material
+    >>> from icrit.problem import Problem
+    >>> from icrit.loads import InitialVelocity
+    >>> problem = Problem(rectangle(1.0, 0.5, 4, 2, cell_type="tri"), (get_material("basalt"),),
+    ...                   "plane_strain", (InitialVelocity((1.0, 0.0)),))
+    >>> if shutil.which("FreeFem++"):
+    ...     with FreeFemBackend(problem, tempfile.mkdtemp()) as backend:
+    ...         backend.start(0.5 * backend.critical_dt())
+    ...         backend.watch_nodes([0, 14])
+    ...         backend.advance_compute_only(20)
+    ...         v = backend.nodal_field("velocity")
+    ...         ok = (bool(np.allclose(v[[0, 14]], [[1.0, 0.0]] * 2)) and bool(np.isnan(v[1]).all())
+    ...               and backend.freefem_clocks()["substeps"] == 20)
+    ... else:
+    ...     ok = True
+    >>> ok
+    True
     """
 
     def __init__(self, problem, workdir, options=None):
@@ -261,6 +295,12 @@ class FreeFemBackend(Backend):
         self._work_offset = 0.0
         self._released = 0.0
         self._dump_cache = None
+        self._pick_cache = {}
+        #: Site dofs selected in each slot of the script's "pick" command.
+        self._selection = {}
+        self._watched_nodes = None
+        self._results = None                  # mmap of the results file
+        self._mapped = None                   # views of it for the last layout of round results
         self._dt_cache = {}
         self.last_frames = None
         self.case_name = ""
@@ -375,21 +415,63 @@ class FreeFemBackend(Backend):
         return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
 
     # ================================================================ process
-    def _send(self, line: str) -> list:
-        self._channel.send(self._process, line)
-        words = self._channel.receive(self._process, self.timeout)
+    def _parse_ack(self, words) -> None:
         try:
-            self._energy = tuple(float(w) for w in words[1:4])
+            energy = tuple(float(w) for w in words[1:4])
         except ValueError:
-            self._process.kill()
-            raise SolverError(f"FreeFEM answered {' '.join(words)!r}, not three energies", self._process.logs) \
-                from None
-        if len(words) != 4:
+            energy = ()
+        if len(words) != 4 or len(energy) != 3:
             self._process.kill()
             raise SolverError(f"FreeFEM answered {' '.join(words)!r}, not 'ok' and three energies",
                               self._process.logs)
-        self._dump_cache = None
+        self._energy = energy
+
+    def _send(self, line: str) -> list:
+        """A command answered on the acknowledgement pipe (a new state: cached reads are dropped)."""
+        self._channel.send(self._process, line, self.timeout)
+        words = self._channel.receive(self._process, self.timeout)
+        self._parse_ack(words)
+        self._forget_reads()
         return words
+
+    def _forget_reads(self) -> None:
+        """The state changed: state vectors read before are stale."""
+        self._dump_cache = None
+        self._pick_cache = {}
+
+    def _query(self, line: str, n_values: int, what: str) -> np.ndarray:
+        """A command that reads the state: ``n_values`` float64 from the data pipe, then the
+        acknowledgement (the state, its energies and the cached reads stay as they are)."""
+        self._channel.send(self._process, line, self.timeout)
+        values = self._receive_vectors((n_values,), what)[0]
+        self._channel.receive(self._process, self.timeout)
+        if not np.isfinite(values).all():
+            bad = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise SolverError(f"FreeFEM {what} holds a non-finite value at entry {bad}", self._process.logs)
+        return values
+
+    def _receive_vectors(self, sizes, what: str, buffer=None) -> list:
+        """Vectors of the given lengths from the data pipe (each ``int64 n, float64[n]``), read
+        straight into ``buffer`` (a float64 array of at least ``sum(sizes) + len(sizes)`` values;
+        a new one if None); returns views into it. Each length field is checked before its
+        values are awaited, so a wrong answer fails at once instead of waiting for bytes that
+        never come."""
+        total = sum(sizes) + len(sizes)
+        if buffer is None:
+            buffer = np.empty(total)
+        out, offset = [], 0
+        for size in sizes:
+            self._channel.receive_into(self._process, self.timeout, buffer[offset:offset + 1])
+            n = int(buffer[offset:offset + 1].view(np.int64)[0])
+            if n != size:
+                self._process.kill()
+                raise SolverError(f"FreeFEM {what}: a vector of {n} values where {size} were expected (killed)",
+                                  self._process.logs)
+            body = buffer[offset + 1:offset + 1 + size]
+            self._channel.receive_into(self._process, self.timeout, body)
+            out.append(body)
+            offset += size + 1
+        return out
 
     def _file(self, name: str):
         return self._folder.file(name)
@@ -440,11 +522,14 @@ class FreeFemBackend(Backend):
                               rerun=f"cd {self._folder.path} && FF_LOADPATH=/usr/lib/freefem++ "
                                     f"FreeFem++ -nw -ns -v 0 stepper.edp (then commands into cmd.fifo)")
         text = render("freefem/stepper.edp.j2", {"files": files, "model": model, "step": TimeStep(self._dt)}, header)
+        # A new file, not the old one truncated: views of an earlier launch's results stay valid.
+        self._file(files.results).unlink(missing_ok=True)
         self._folder.write_script("stepper.edp", text)
-        self._channel = PipeChannel(self._folder)
-        note = ("The script waits for commands on cmd.fifo and answers on ack.fifo, e.g. in a second shell:\n"
-                "  cat ack.fifo &  printf 'step 10\\ndump\\nquit\\n' > cmd.fifo\n"
-                "It reads the data files kept beside it (the state of the last round).")
+        self._channel = PipeChannel(self._folder, data=True)
+        note = ("The script waits for commands on cmd.fifo, answers on ack.fifo and sends results on\n"
+                "data.fifo, e.g. in a second shell:\n"
+                "  cat ack.fifo &  cat data.fifo > data.bin &  printf 'step 10 0 0\\nquit\\n' > cmd.fifo\n"
+                "It reads the data files kept beside it (the state of the last topology change).")
         self._process = SolverProcess(argv, self._folder, "freefem", env=FREEFEM_ENV, rerun_note=note)
         self._channel.connect(self._process, self.timeout)
         self._files = files
@@ -488,16 +573,36 @@ class FreeFemBackend(Backend):
         comps = " ".join(str(c) for c in self._watch_comp)
         self._send(f"watch {len(self._watch_cells_arr)} {len(triplets)} {len(self._watch_comp)} {comps}")
 
-    def _schedule_eval(self):
-        m = self.step_index
-        tv = self._loads.term_values(np.array([m * self._dt]))[0]
-        vt = self._loads.group_velocities(np.array([m]), self._dt)[0]
-        write_vector(self._file(self._files.schedule),
-                     np.concatenate([tv if len(tv) else [0.0], vt if len(vt) else [0.0]]))
+    def _inline(self, parts) -> str:
+        """Load values for a command line: ``K v1 .. vK`` (``0`` for a problem without loads).
+
+        Python's ``repr`` of a float reads back to the same double, so nothing is lost in text.
+        """
+        loads = self._loads
+        if not (loads.n_terms or loads.n_groups):
+            return "0"
+        values = np.concatenate([np.asarray(p, dtype=float).ravel() for p in parts])
+        if not np.all(np.isfinite(values)):
+            raise InputError("load history", "a non-finite value", f"finite values at t = {self.time:.6g} s and after")
+        return f"{len(values)} " + " ".join(map(repr, values.tolist()))
+
+    def _schedule(self, n: int) -> str:
+        """Load values of the next ``n`` substeps: tv of n steps, vt of n + 1 half steps, ut of n steps."""
+        loads, m, dt = self._loads, self.step_index, self._dt
+        if not (loads.n_terms or loads.n_groups):
+            return "0"
+        steps = np.arange(m + 1, m + n + 1)
+        tv = loads.term_values(steps * dt) if loads.n_terms else np.zeros((n, 1))
+        vt = loads.group_velocities(np.arange(m, m + n + 1), dt) if loads.n_groups else np.zeros((n + 1, 1))
+        ut = loads.group_displacements(steps, dt) if loads.n_groups else np.zeros((n, 1))
+        return self._inline((tv, vt, ut))
 
     def _evaluate(self):
-        self._schedule_eval()
-        self._send("eval")
+        m = self.step_index
+        loads = self._loads
+        tv = loads.term_values(np.array([m * self._dt]))[0] if loads.n_terms else [0.0]
+        vt = loads.group_velocities(np.array([m]), self._dt)[0] if loads.n_groups else [0.0]
+        self._send(f"eval {self._inline((tv, vt))}")
 
     def _send_state(self, u, v, a, f, energy):
         write_vector(self._file(self._files.state), np.concatenate([u, v, a, f]))
@@ -512,17 +617,34 @@ class FreeFemBackend(Backend):
             self._dump_cache = {}
         missing = [k for k in keys if k not in self._dump_cache]
         if missing:
-            energy = self._energy
             index = " ".join(str(self._DUMP_KEYS.index(k)) for k in missing)
-            self._channel.send(self._process, f"dump {len(missing)} {index}")
-            self._channel.receive(self._process, self.timeout)
-            self._energy = energy
             ns = self._ns
-            d = read_vector(self._file(self._files.dump), len(missing) * ns, logs=self._process.logs,
-                            what="state dump")
+            d = self._query(f"dump {len(missing)} {index}", len(missing) * ns, "state dump")
             for i, k in enumerate(missing):
                 self._dump_cache[k] = d[i * ns:(i + 1) * ns]
         return self._dump_cache
+
+    def _pick(self, slot: int, dofs: np.ndarray, keys) -> dict:
+        """Site-dof vectors of the current state at ``dofs`` only (the selection of ``slot`` is
+        sent when it changes), fetched once per state; a full dump already fetched is used as is."""
+        full = self._dump_cache or {}
+        if all(k in full for k in keys):
+            return {k: full[k][dofs] for k in keys}
+        if not np.array_equal(self._selection.get(slot), dofs):
+            self._channel.send(self._process, f"select {slot} {len(dofs)} " + " ".join(map(str, dofs.tolist())),
+                               self.timeout)
+            self._channel.receive(self._process, self.timeout)
+            self._selection[slot] = dofs.copy()
+            self._pick_cache.pop(slot, None)
+        cache = self._pick_cache.setdefault(slot, {})
+        missing = [k for k in keys if k not in cache]
+        if missing:
+            index = " ".join(str(self._DUMP_KEYS.index(k)) for k in missing)
+            n = len(dofs)
+            d = self._query(f"pick {slot} {len(missing)} {index}", len(missing) * n, "selected state")
+            for i, k in enumerate(missing):
+                cache[k] = d[i * n:(i + 1) * n]
+        return {k: cache[k] for k in keys}
 
     # ================================================================ stepping
     def start(self, dt: float) -> None:
@@ -605,45 +727,118 @@ class FreeFemBackend(Backend):
             raise InputError("n_substeps", n_substeps, "an integer >= 0")
         if n == 0:
             return
-        m, dt, loads = self.step_index, self._dt, self._loads
+        want = self._stress_live and len(self._watch_cells_arr) * len(self._watch_comp) > 0
+        self._round(n, _EVERY_STRESS if want else _NO_STRESS)
+
+    def advance_compute_only(self, n_substeps: int) -> None:
+        """Advance ``n_substeps`` substeps in one round that evaluates the watched stresses at every
+        substep, as coupled rounds do, but transfers only those of the last one.
+
+        For benchmarks: the wall time per substep of a long such round is FreeFEM's own work
+        per substep (stepping and the stresses the criterion needs), with the coupling's cost
+        spread over many substeps. :attr:`last_frames` holds the energies only.
+        """
+        self._require_started()
+        n = int(n_substeps)
+        if n < 1:
+            raise InputError("n_substeps", n_substeps, "an integer >= 1")
+        self._round(n, _LAST_STRESS)
+
+    def _round(self, n: int, mode: int) -> None:
+        """One ``step`` round of ``n`` substeps: the energies of every substep and, per ``mode``,
+        the watched stresses, read from the mapped results file (so :meth:`element_stress` and
+        :attr:`last_frames` hold until the next round overwrites them)."""
+        m = self.step_index
+        n_watched = len(self._watch_cells_arr) * len(self._watch_comp)
+        if n_watched == 0:
+            mode = _NO_STRESS
+        sizes = [3 * n]
+        if mode == _EVERY_STRESS:
+            sizes.append(n * n_watched)
+        elif mode == _LAST_STRESS:
+            sizes.append(n_watched)
+        self._send(f"step {n} {mode} {self._schedule(n)}")
+        vectors = self._mapped_vectors(sizes)
+        energy = vectors[0].reshape(n, 3).copy()
+        # Finite energies vouch for the stresses: one non-finite displacement makes the strain
+        # energy u'Ku non-finite (NaN * 0 is NaN), and the stresses are a product with u.
+        self._check_energy(energy)
         steps = np.arange(m + 1, m + n + 1)
-        tv = loads.term_values(steps * dt) if loads.n_terms else np.zeros((n, 1))
-        vt = loads.group_velocities(np.arange(m, m + n + 1), dt) if loads.n_groups else np.zeros((n + 1, 1))
-        ut = loads.group_displacements(steps, dt) if loads.n_groups else np.zeros((n, 1))
-        write_vector(self._file(self._files.schedule), np.concatenate([tv.ravel(), vt.ravel(), ut.ravel()]))
-        nw, nc = len(self._watch_cells_arr), len(self._watch_comp)
-        want = self._stress_live and nw * nc > 0
-        self._send(f"step {n} {int(want)}")
-        energy = self._read_energy(n)
-        if want:
-            stress = read_vector(self._file(self._files.stress), n * nw * nc, logs=self._process.logs,
-                                 what="watched stresses")
-            stress = stress.reshape(n, nc, nw).transpose(0, 2, 1)
-            self._stress = np.ascontiguousarray(stress[-1])
+        stress = None
+        if mode != _NO_STRESS:
+            # Rows of the watch operator are (cell, component): the table needs no reordering.
+            table = vectors[1].reshape(-1, len(self._watch_cells_arr), len(self._watch_comp))
+            self._stress = table[-1]
             self._stress_step = m + n
-        else:
-            stress = None
+            stress = table if mode == _EVERY_STRESS else None
         self.step_index = m + n
         energy[:, 2] += self._work_offset
         self.last_frames = Frames(steps=steps, times=steps * self._dt, stress=stress, energy=energy,
                                   released=self._released)
 
-    def _read_energy(self, n):
-        path = self._file(self._files.energy)
+    def _mapped_vectors(self, sizes) -> list:
+        """Read-only views of the vectors at the start of the results file (each ``int64 n,
+        float64[n]``), after their lengths are checked; the mapping grows with the file, and
+        the views are kept while the layout stays the same (one round after another)."""
+        sizes = tuple(sizes)
+        cached = self._mapped
+        if cached is None or cached[0] != sizes or cached[1] is not self._results:
+            need = 8 * (sum(sizes) + len(sizes))
+            if self._results is None or len(self._results) < need:
+                self._map_results(need)
+            raw = np.frombuffer(self._results, dtype=np.float64, count=need // 8)
+            starts = np.cumsum([0] + [size + 1 for size in sizes[:-1]]).tolist()
+            vectors = [raw[start + 1:start + 1 + size] for start, size in zip(starts, sizes)]
+            cached = self._mapped = (sizes, self._results, vectors, raw.view(np.int64), starts)
+        _, _, vectors, raw_int, starts = cached
+        for start, size in zip(starts, sizes):
+            if raw_int[start] != size:
+                self._process.kill()
+                raise SolverError(f"FreeFEM round results: a vector of {int(raw_int[start])} values where "
+                                  f"{size} were expected (killed)", self._process.logs)
+        return vectors
+
+    def _map_results(self, need: int) -> None:
+        path = self._file(self._files.results)
+        fd = os.open(path, os.O_RDONLY)
         try:
-            raw = np.fromfile(path, dtype=np.float64, offset=8)
-        except OSError as exc:
-            raise SolverError(f"FreeFEM energies could not be read: {exc}", self._process.logs) from None
-        if raw.size != 3 * n:
-            raise SolverError(f"FreeFEM energies: {raw.size} values where {3 * n} were expected", self._process.logs)
-        energy = raw.reshape(n, 3)
-        if not np.all(np.isfinite(energy[:, :2])):
-            bad = int(np.flatnonzero(~np.all(np.isfinite(energy[:, :2]), axis=1))[0])
+            size = os.fstat(fd).st_size
+            if size < need:
+                self._process.kill()
+                raise SolverError(f"FreeFEM round results: {size} bytes in {path.name} where {need} were "
+                                  "expected (killed)", self._process.logs)
+            # Views of an older, smaller mapping stay valid: it closes when they are gone.
+            try:
+                self._results = mmap.mmap(fd, size, prot=mmap.PROT_READ)
+            except (OSError, ValueError) as exc:
+                self._process.kill()
+                raise SolverError(f"FreeFEM round results {path} could not be mapped into memory ({exc}); "
+                                  "use a run folder on a local file system", self._process.logs) from None
+        finally:
+            os.close(fd)
+
+    def _check_energy(self, energy: np.ndarray) -> None:
+        if len(energy) == 1 and math.isfinite(energy[0, 0]) and math.isfinite(energy[0, 1]):
+            return                            # the common one-substep round, without array temporaries
+        finite = np.isfinite(energy[:, :2]).all(axis=1)
+        if not finite.all():
+            bad = int(np.flatnonzero(~finite)[0])
             self.step_index += bad + 1
             raise StabilityError(
                 f"freefem backend: the energy became non-finite at substep {self.step_index} "
                 f"(t = {self.time:.6g} s, dt = {self._dt:.6g} s); restore a checkpoint or use a smaller time.dt")
-        return energy.copy()
+
+    def freefem_clocks(self) -> dict:
+        """FreeFEM's own CPU time (its ``clock()``) since start, by phase, in s.
+
+        Keys: ``rounds`` and ``substeps`` (counts), then the CPU time of the rounds in ``step``
+        (the explicit substeps), ``stress`` (the watched stresses), ``write`` (writing the round
+        results), ``read`` (reading the round commands and their load values) and ``ack``
+        (acknowledging).
+        """
+        self._require_started()
+        values = self._query("clocks", 7, "clocks")
+        return dict(zip(("rounds", "substeps", "step", "stress", "write", "read", "ack"), values.tolist()))
 
     # ================================================================ output
     def watch(self, cells, components=("xx", "yy")) -> None:
@@ -674,32 +869,38 @@ class FreeFemBackend(Backend):
             self._send_watch()
             self._stress_step = -1            # fetched when read
 
+    def watch_nodes(self, nodes) -> None:
+        """Restrict what :meth:`nodal_field` transfers to ``nodes`` (``None``: every node).
+
+        The arrays :meth:`nodal_field` returns keep their shape (n_nodes, 2); rows of nodes not
+        watched are NaN, so that a reader that strays outside its nodes notices at once.
+        """
+        if nodes is None:
+            self._watched_nodes = None
+            return
+        nodes = np.unique(np.asarray(nodes, dtype=np.int64).ravel())
+        if nodes.size and (nodes[0] < 0 or nodes[-1] >= self._n):
+            raise InputError("watch_nodes.nodes", "index out of range", f"node indices in [0, {self._n})")
+        self._watched_nodes = nodes
+
     def _all_triangle_stress(self) -> np.ndarray:
-        energy = self._energy
-        self._send("allstress")
-        self._energy = energy
-        values = read_vector(self._file(self._files.allstress), self._n_stress * len(self._triangles),
-                             logs=self._process.logs, what="cell stresses")
+        values = self._query("allstress", self._n_stress * len(self._triangles), "cell stresses")
         return values.reshape(self._n_stress, -1).T
 
-    def _stress_now(self) -> np.ndarray:
-        if not len(self._watch_cells_arr):
-            return np.zeros((0, len(self._watch_comp)))
-        cell = self.cell_field("stress")
-        return cell[self._watch_cells_arr][:, self._watch_comp]
-
     def element_stress(self) -> np.ndarray:
-        """Centroid stress of the watched cells after the last substep, (n_watched, n_components).
+        """Centroid stress of the watched cells after the last substep, (n_watched, n_components),
+        a read-only view that the next round overwrites (copy it to keep it).
 
         Stresses are transferred every round once a rule has called :meth:`watch`; before that they
         are fetched when asked for (and from then on every round)."""
         if self._process is not None and self._stress_step != self.step_index:
             self._stress_live = True
-            self._send("wstress")
             nw, nc = len(self._watch_cells_arr), len(self._watch_comp)
-            values = read_vector(self._file(self._files.stress), max(nw * nc, 1), logs=self._process.logs,
-                                 what="watched stresses")
-            self._stress = np.ascontiguousarray(values[:nw * nc].reshape(nc, nw).T)
+            if nw * nc:
+                values = self._query("wstress", nw * nc, "watched stresses")
+                self._stress = values.reshape(nw, nc)
+            else:
+                self._stress = np.zeros((nw, nc))
             self._stress_step = self.step_index
         view = self._stress.view()
         view.flags.writeable = False
@@ -717,14 +918,27 @@ class FreeFemBackend(Backend):
             raise UnknownNameError("nodal field", name, ("displacement", "velocity", "acceleration"))
         if self._process is None:
             return np.zeros((self._n, 2))
-        d = self._dump(("u", "v", "a"))
-        if name == "displacement":
-            values = d["u"]
-        elif name == "velocity":
-            values = d["v"] + 0.5 * self._dt * d["a"]
+        nodes = self._watched_nodes
+        if nodes is None:
+            d = self._dump(("u", "v", "a"))
+            dofs = site_dofs(self._tie)
         else:
-            values = d["a"]
-        return values[site_dofs(self._tie)].reshape(-1, 2)
+            # u, v and a come together: a reader of one usually reads the others (J-integral).
+            dofs = site_dofs(self._tie).reshape(-1, 2)[nodes].ravel()
+            d = self._pick(_NODE_SLOT, dofs, ("u", "v", "a")) if len(dofs) else \
+                {k: np.zeros(0) for k in ("u", "v", "a")}
+            dofs = np.arange(len(dofs))
+        if name == "displacement":
+            values = d["u"][dofs]
+        elif name == "velocity":
+            values = d["v"][dofs] + 0.5 * self._dt * d["a"][dofs]
+        else:
+            values = d["a"][dofs]
+        if nodes is None:
+            return values.reshape(-1, 2)
+        out = np.full((self._n, 2), np.nan)
+        out[nodes] = values.reshape(-1, 2)
+        return out
 
     def cell_field(self, name: str) -> np.ndarray:
         """``"stress"``: centroid stress of every cell (area mean of its triangles); killed cells 0."""
@@ -744,11 +958,11 @@ class FreeFemBackend(Backend):
             raise InputError("component", component, "0 (x or r) or 1 (y or z)")
         nodes = np.asarray(nodes, dtype=np.int64).ravel()
         dofs = 2 * self._tie[nodes] + component
-        if self._process is None:
+        if self._process is None or not len(nodes):
             return np.zeros(len(nodes))
-        d = self._dump(("f", "fext"))
+        d = self._pick(_FORCE_SLOT, dofs, ("f", "fext"))
         held = self._code[dofs] == _FIXED
-        return np.where(held, d["f"][dofs] - d["fext"][dofs], 0.0)
+        return np.where(held, d["f"] - d["fext"], 0.0)
 
     # ================================================================ topology changes
     def _change(self, apply) -> None:
@@ -849,8 +1063,6 @@ class FreeFemBackend(Backend):
                     v[held] = 0.0
                     a[held] = 0.0
                     self._send_state(d["u"], v, a, d["f"], self._energy)
-                dead = ~alive[self._watch_cells_arr]
-                self._stress[dead] = 0.0
 
         self._change(apply)
 
@@ -878,8 +1090,7 @@ class FreeFemBackend(Backend):
         self._send_masks()
         self.step_index = state["step"]
         self._send_state(state["u"], state["v"], state["a"], state["f"], state["energy"])
-        self._schedule_eval()
-        self._send("eval")
+        self._evaluate()
         self._energy = state["energy"]
         self._released = state["released"]
         cells, comps = state["watch"]
@@ -894,10 +1105,11 @@ class FreeFemBackend(Backend):
         process, channel = self._process, self._channel
         self._process = None
         self._channel = None
+        self._results = None          # unmapped once the views handed out are gone
         if process is not None:
             try:
                 if process.alive() and channel is not None:
-                    channel.send(process, "quit")
+                    channel.send(process, "quit", timeout=2.0)
                     process.popen.wait(timeout=2.0)
             except Exception:         # noqa: BLE001 - closing must not fail; the kill below is final
                 pass

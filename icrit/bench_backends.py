@@ -1,13 +1,38 @@
 """``icrit bench backends``: wall time per substep of every backend, compute against coupling overhead.
 
 On square plane-strain Q4 meshes (a smooth initial velocity keeps every cell busy), with
-criterion (5) watching both normal stresses of every cell:
+criterion (5) watching both normal stresses of every cell (the largest transfer a rule asks
+for: two float64 per cell and substep). Three figures per backend and size, in s per substep:
 
-* numpy: the substep as the orchestrator runs it (in process: no coupling);
-* FreeFEM: *compute* is the solver's own time per substep, measured as one round of many
-  substeps that transfers nothing; *coupled* is one round per substep with the watched
-  stresses transferred and read back; the difference is the coupling overhead (pipes,
-  binary files, parsing);
+*compute*
+    The solver's own work: the explicit substep *and* the evaluation of the stresses the
+    criterion reads (that is solver work; the numpy backend fuses it into its step).
+*overhead*
+    Everything the coupling adds to that: sending the command, waking the solver and being
+    woken by it, moving the results, checking and parsing them.
+*criterion*
+    The rule's own work on the stresses it got (the incubation-time windows); the same for
+    every backend, neither solver compute nor coupling.
+
+How each is measured:
+
+* numpy (in process, no coupling): *compute* is ``advance(1)``; *criterion* the rule's
+  ``after_substep``.
+* FreeFEM: *coupled* is the wall time of one round per substep with the watched stresses
+  transferred and read, as the orchestrator steps (the rule runs between the rounds, outside
+  the clock). *compute* is FreeFEM's own clock (``clock()``, CPU time) around the substeps
+  and the stress evaluation *in those same rounds*; *overhead* = coupled − compute. Taking
+  both from the same rounds keeps the split immune to the drift of a shared machine's speed
+  from one second to the next; FreeFEM being preempted while it computes counts as overhead
+  (the split errs against the coupling). Cross-check by wall clock alone: a long round
+  (:meth:`~icrit.adapters.freefem.FreeFemBackend.advance_compute_only`) evaluates the watched
+  stresses at every substep, as coupled rounds do, and transfers only the last substep's;
+  its wall time per substep is compute with the coupling spread over many substeps
+  (``compute_wall_s``, ``overhead_fraction_wall``); its CPU/wall ratio (``cpu_over_wall``,
+  1 on an idle machine) tells how far FreeFEM's clock is from the wall clock. Blocks alternate
+  (``repeats`` pairs); figures are medians over them, ratios medians of the blocks' ratios.
+  The load average before and after is recorded: on a machine whose cores are busy with
+  other work every wake-up waits for a time slice, and the overhead grows with the load.
 * GetDP: *compute* per substep is the slope of launch time against substeps per launch;
   the rest of a launch (start-up, mesh, matrices, factorisation, .res) is the relaunch
   overhead; block stepping is compared with one straight launch of the same substeps.
@@ -19,6 +44,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import tempfile
 import time
@@ -29,7 +55,7 @@ import numpy as np
 
 from . import __version__
 from .backend import get_backend
-from .errors import IcritError
+from .errors import IcritError, InputError
 from .loads import InitialVelocity
 from .materials import get_material
 from .mesh import rectangle
@@ -38,7 +64,11 @@ from .rules import ElementStressRule
 
 
 def bench_problem(n_cells: int) -> Problem:
-    """A square plane-strain Q4 mesh of about ``n_cells`` cells of size d, set in motion."""
+    """A square plane-strain Q4 mesh of about ``n_cells`` cells of size d, set in motion.
+
+    >>> bench_problem(5000).mesh.n_cells
+    5041
+    """
     material = get_material("homalite-100")
     side = max(2, int(round(math.sqrt(n_cells))))
     h = material.d
@@ -47,27 +77,49 @@ def bench_problem(n_cells: int) -> Problem:
     return Problem(mesh, (material,), "plane_strain", (velocity,))
 
 
-def _criterion_steps(backend, problem, dt, n):
+def _attach_rule(backend, problem, dt) -> ElementStressRule:
     rule = ElementStressRule(directions=("x", "y"), action="none")
     rule.attach(backend, problem, dt)
-    started = time.perf_counter()
-    for step in range(1, n + 1):
+    return rule
+
+
+def _coupled_steps(backend, rule, first_step: int, n: int) -> tuple:
+    """Substeps as the orchestrator runs them: (advance s/substep, criterion s/substep)."""
+    advancing = judging = 0.0
+    for step in range(first_step, first_step + n):
+        t0 = time.perf_counter()
         backend.advance(1)
+        t1 = time.perf_counter()
         rule.after_substep(backend, step)
-    return (time.perf_counter() - started) / n
+        judging += time.perf_counter() - t1
+        advancing += t1 - t0
+    return advancing / n, judging / n
 
 
-def measure_numpy(problem, steps: int) -> dict:
+def measure_numpy(problem, steps: int, repeats: int = 3) -> dict:
+    """Figures of the numpy backend (medians over ``repeats`` blocks of ``steps`` substeps)."""
     with tempfile.TemporaryDirectory() as work:
         backend = get_backend("numpy")(problem, Path(work))
         dt = 0.9 * backend.critical_dt(released=True)
         backend.start(dt)
-        _criterion_steps(backend, problem, dt, 3)          # compilation, caches
-        per_step = _criterion_steps(backend, problem, dt, steps)
-    return {"per_substep_s": per_step, "compute_s": per_step, "overhead_s": 0.0}
+        rule = _attach_rule(backend, problem, dt)
+        _coupled_steps(backend, rule, 1, 3)                 # compilation, caches
+        blocks = [_coupled_steps(backend, rule, 4 + i * steps, steps) for i in range(repeats)]
+    compute = float(np.median([b[0] for b in blocks]))
+    criterion = float(np.median([b[1] for b in blocks]))
+    return {"per_substep_s": compute + criterion, "compute_s": compute, "overhead_s": 0.0,
+            "overhead_fraction": 0.0, "criterion_s": criterion, "repeats": repeats, "substeps": steps}
 
 
-def measure_freefem(problem, steps: int) -> dict:
+def _cpu_compute(before: dict, after: dict) -> float:
+    """FreeFEM's CPU seconds in substeps and stress evaluation between two clock readings."""
+    return (after["step"] - before["step"]) + (after["stress"] - before["stress"])
+
+
+def measure_freefem(problem, steps: int, repeats: int = 5) -> dict:
+    """Figures of the FreeFEM backend: ``repeats`` alternating pairs of a compute-only block (one
+    round of ``steps`` substeps) and a coupled block (``steps`` rounds of one substep)."""
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as work:
         backend = get_backend("freefem")(problem, Path(work))
         with backend:
@@ -75,20 +127,45 @@ def measure_freefem(problem, steps: int) -> dict:
             started = time.perf_counter()
             backend.start(dt)
             start_s = time.perf_counter() - started
-            rule = ElementStressRule(directions=("x", "y"), action="none")
-            rule.attach(backend, problem, dt)
-            for step in range(1, 4):
-                backend.advance(1)
-                rule.after_substep(backend, step)
-            # Compute: many substeps in one round, nothing transferred.
-            backend._stress_live = False
-            started = time.perf_counter()
-            backend.advance(steps)
-            compute = (time.perf_counter() - started) / steps
-            backend._stress_live = True
-            coupled = _criterion_steps(backend, problem, dt, steps)
-    return {"per_substep_s": coupled, "compute_s": compute, "overhead_s": coupled - compute,
-            "overhead_fraction": (coupled - compute) / compute, "start_s": start_s}
+            rule = _attach_rule(backend, problem, dt)
+            step = 1
+            _coupled_steps(backend, rule, step, 3)          # first rounds: mappings, caches
+            step += 3
+            wall_rounds, cpu_rounds, wall_long, cpu_long, criterion = [], [], [], [], []
+            phases = {"rounds": 0.0, "substeps": 0.0, "step": 0.0, "stress": 0.0, "write": 0.0, "read": 0.0,
+                      "ack": 0.0}
+            for _ in range(repeats):
+                c0 = backend.freefem_clocks()
+                started = time.perf_counter()
+                backend.advance_compute_only(steps)
+                wall_long.append((time.perf_counter() - started) / steps)
+                c1 = backend.freefem_clocks()
+                cpu_long.append(_cpu_compute(c0, c1) / steps)
+                # The rule's windows skip the substeps of the compute block: they only time pushes.
+                step += steps
+                advancing, judging = _coupled_steps(backend, rule, step, steps)
+                c2 = backend.freefem_clocks()
+                step += steps
+                wall_rounds.append(advancing)
+                cpu_rounds.append(_cpu_compute(c1, c2) / steps)
+                criterion.append(judging)
+                for key in phases:
+                    phases[key] += c2[key] - c1[key]
+    load_after = os.getloadavg()
+    wall, cpu = np.array(wall_rounds), np.array(cpu_rounds)
+    long_wall, long_cpu = np.array(wall_long), np.array(cpu_long)
+    coupled = float(np.median(wall))
+    median_criterion = float(np.median(criterion))
+    rounds = max(phases["rounds"], 1.0)
+    return {"per_substep_s": coupled + median_criterion, "compute_s": float(np.median(cpu)), "coupled_s": coupled,
+            "overhead_s": float(np.median(wall - cpu)), "overhead_fraction": float(np.median(wall / cpu - 1.0)),
+            "compute_wall_s": float(np.median(long_wall)),
+            "overhead_fraction_wall": float(np.median(wall / long_wall - 1.0)),
+            "cpu_over_wall": float(np.median(long_cpu / long_wall)),
+            "criterion_s": median_criterion, "start_s": start_s, "repeats": repeats, "substeps": steps,
+            "coupled_blocks_s": wall_rounds, "compute_blocks_s": cpu_rounds, "compute_wall_blocks_s": wall_long,
+            "freefem_cpu_per_round_s": {k: phases[k] / rounds for k in ("step", "stress", "write", "read", "ack")},
+            "load_average": {"before": list(load_before), "after": list(load_after), "cores": os.cpu_count()}}
 
 
 def measure_getdp(problem, steps: int, block: int) -> dict:
@@ -122,19 +199,26 @@ def measure_getdp(problem, steps: int, block: int) -> dict:
             done += n
         blocked = time.perf_counter() - started
     return {"per_substep_s": blocked / steps, "compute_s": compute, "overhead_s": blocked / steps - compute,
+            "overhead_fraction": (blocked / steps - compute) / compute,
             "relaunch_s": relaunch, "straight_s": straight, "blocked_s": blocked,
             "blocked_over_straight": blocked / straight, "substeps": steps, "block_substeps": block}
 
 
-def run_benchmark(sizes, backends, steps, getdp_block, echo=print) -> dict:
-    report = {"icrit_version": __version__, "machine": platform.platform(), "runs": []}
+def run_benchmark(sizes, backends, steps, getdp_block, echo=print, repeats: int = 5) -> dict:
+    """Measure every backend at every size; ``echo`` gets one table line per measurement."""
+    if steps < 1 or repeats < 1:
+        raise InputError("bench backends steps / repeats", (steps, repeats), "integers >= 1")
+    report = {"icrit_version": __version__, "machine": platform.platform(), "runs": [],
+              "definitions": {"compute": "solver work per substep, the stresses the criterion reads included",
+                              "overhead": "what the coupling adds per substep: command, wake-ups, transfer, parsing",
+                              "criterion": "the rule's work on the stresses (same for every backend)"}}
     for n_cells in sizes:
         problem = bench_problem(n_cells)
         for name in backends:
             if name == "numpy":
-                figures = measure_numpy(problem, steps)
+                figures = measure_numpy(problem, steps, repeats)
             elif name == "freefem":
-                figures = measure_freefem(problem, steps)
+                figures = measure_freefem(problem, steps, repeats)
             elif name == "getdp":
                 figures = measure_getdp(problem, max(getdp_block, 2 * getdp_block), getdp_block)
             else:
@@ -142,13 +226,18 @@ def run_benchmark(sizes, backends, steps, getdp_block, echo=print) -> dict:
             figures.update(backend=name, n_cells=problem.mesh.n_cells)
             report["runs"].append(figures)
             extra = ""
-            if "overhead_fraction" in figures:
-                extra = f"  overhead/compute {figures['overhead_fraction']:.1%}"
+            if "criterion_s" in figures:
+                extra += f"  criterion {1e3 * figures['criterion_s']:7.3f}"
+            if name != "getdp":
+                extra += f"  overhead/compute {figures['overhead_fraction']:6.1%}"
+            if "overhead_fraction_wall" in figures:
+                extra += (f" (wall-clock cross-check {figures['overhead_fraction_wall']:.1%}, "
+                          f"load {figures['load_average']['before'][0]:.2f})")
             if "blocked_over_straight" in figures:
-                extra = (f"  relaunch {figures['relaunch_s']:.2f} s  blocks/straight "
-                         f"{figures['blocked_over_straight']:.2f}")
+                extra += (f"  relaunch {figures['relaunch_s']:.2f} s  blocks/straight "
+                          f"{figures['blocked_over_straight']:.2f}")
             echo(f"{name:8s} {problem.mesh.n_cells:7d} cells  {1e3 * figures['per_substep_s']:9.3f} ms/substep  "
-                 f"compute {1e3 * figures['compute_s']:9.3f}  overhead {1e3 * figures['overhead_s']:9.3f}{extra}")
+                 f"compute {1e3 * figures['compute_s']:8.3f}  overhead {1e3 * figures['overhead_s']:8.3f}{extra}")
     return report
 
 
@@ -157,17 +246,19 @@ def run_benchmark(sizes, backends, steps, getdp_block, echo=print) -> dict:
               show_default=True, help="JSON file the figures are written to.")
 @click.option("--sizes", default="5e3,5e4", show_default=True, help="Cell counts, comma-separated.")
 @click.option("--backends", "names", default="numpy,freefem,getdp", show_default=True)
-@click.option("--steps", default=100, show_default=True, help="Substeps per measurement (numpy, FreeFEM).")
+@click.option("--steps", default=100, show_default=True, help="Substeps per measured block (numpy, FreeFEM).")
+@click.option("--repeats", default=5, show_default=True,
+              help="Measured blocks (FreeFEM: compute/coupled pairs); the figures are medians over them.")
 @click.option("--getdp-block", default=50, show_default=True, help="Substeps per GetDP launch.")
-def backends_bench_command(out, sizes, names, steps, getdp_block):
-    """Wall time per substep of each backend, split into solver compute and coupling overhead."""
+def backends_bench_command(out, sizes, names, steps, repeats, getdp_block):
+    """Wall time per substep of each backend: solver compute, coupling overhead, criterion."""
     try:
         counts = [int(float(s)) for s in sizes.split(",") if s.strip()]
     except ValueError:
         raise click.ClickException(f"--sizes {sizes!r}: expected comma-separated cell counts") from None
     try:
         report = run_benchmark(counts, [n.strip() for n in names.split(",") if n.strip()], steps, getdp_block,
-                               echo=click.echo)
+                               echo=click.echo, repeats=repeats)
     except IcritError as exc:
         raise click.ClickException(str(exc)) from None
     out.write_text(json.dumps(report, indent=2))

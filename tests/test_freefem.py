@@ -196,6 +196,129 @@ def test_run_folder_keeps_script_command_and_logs(tmp_path):
     assert "stepper.edp" in (folder / "RERUN.txt").read_text()
 
 
+# ------------------------------------------------------------------ transport
+def loaded_problem():
+    """Every kind of load the schedule carries: two load terms and a prescribed-velocity group."""
+    mesh = rectangle(8 * H, 4 * H, 8, 4, cell_type="tri")
+    loads = (InitialVelocity(smooth_velocity), Pressure("right", Step(P)), Traction("top", tx=Step(0.3 * P)),
+             PrescribedVelocity("left", 0, Trapezoid(0.5, rise=2e-7, plateau=5e-7, decay=2e-7)),
+             Symmetry("bottom", 1))
+    return Problem(mesh, (MATERIAL,), "plane_strain", loads)
+
+
+def test_long_round_streams_command_and_results_through_the_pipes(tmp_path):
+    # 2500 substeps in one round: the command line carries ~10^4 load values (~200 kB, more
+    # than a pipe holds) and the answer ~3.8 MB of stresses (more than the data pipe holds),
+    # so both ends must stream. Every frame must be that substep's state.
+    problem = loaded_problem()
+    a, b = pair(problem, tmp_path)
+    with a, b:
+        dt = 0.9 * a.critical_dt()
+        for backend in (a, b):
+            backend.start(dt)
+            # Explicit cells, as a rule watches them: the stresses then travel with every round.
+            backend.watch(np.arange(problem.mesh.n_cells), ("xx", "yy", "xy"))
+        b.advance(2500)
+        frames = b.last_frames
+        assert frames.stress.shape == (2500, problem.mesh.n_cells, 3)
+        done = 0
+        for k in (1, 1000, 2500):
+            a.advance(k - done)
+            done = k
+            s, e = a.element_stress(), a.energies()
+            # Round-off grows slowly with the substeps; 1e-9 of the largest value is far above it.
+            np.testing.assert_allclose(frames.stress[k - 1], s, rtol=0, atol=1e-9 * np.abs(s).max())
+            scale = abs(e.kinetic) + abs(e.strain) + abs(e.external)
+            np.testing.assert_allclose(frames.energy[k - 1], [e.kinetic, e.strain, e.external], rtol=0,
+                                       atol=1e-9 * scale)
+        assert_same_state(a, b)
+
+
+def test_compute_only_round_is_the_same_physics_with_fewer_bytes(tmp_path):
+    # The benchmark's compute rounds must do the work of coupled rounds (stresses evaluated at
+    # every substep, FreeFEM's clock says so) and end in the same state.
+    problem = loaded_problem()
+    a, b = pair(problem, tmp_path)
+    with a, b:
+        dt = 0.9 * a.critical_dt()
+        for backend in (a, b):
+            backend.start(dt)
+            backend.watch(np.arange(0, problem.mesh.n_cells, 2), ("xx", "yy"))
+        before = b.freefem_clocks()
+        b.advance_compute_only(300)
+        after = b.freefem_clocks()
+        a.advance(300)
+        assert after["substeps"] - before["substeps"] == 300 and after["rounds"] - before["rounds"] == 1
+        assert after["stress"] > before["stress"]
+        assert b.last_frames.stress is None and b.last_frames.energy.shape == (300, 3)
+        s = a.element_stress()
+        np.testing.assert_allclose(b.element_stress(), s, rtol=0, atol=1e-9 * np.abs(s).max())
+        assert_same_state(a, b)
+
+
+def test_element_stress_is_read_only(tmp_path):
+    b = get_backend("freefem")(loaded_problem(), tmp_path)
+    with b:
+        b.start(0.5 * b.critical_dt())
+        b.watch(None, ("xx", "yy"))
+        b.advance(3)
+        with pytest.raises(ValueError):
+            b.element_stress()[0, 0] = 1.0
+
+
+def test_watched_nodes_and_constraint_forces_transfer_only_what_is_asked(tmp_path):
+    base = rectangle(6 * H, 3 * H, 6, 3, cell_type="tri")
+    mesh, tie = split_nodes(base)
+    loads = (InitialVelocity(smooth_velocity), Symmetry("bottom", 1), Pressure("left", Step(P)))
+    a, b = pair(Problem(mesh, (MATERIAL,), "plane_strain", loads, tie=tie), tmp_path)
+    sets = CoupleSets(mesh, tie)
+    nodes = np.array([0, 5, 11, 17, mesh.n_nodes - 1])
+    bottom = mesh.nodes_of("bottom")
+    with a, b:
+        dt = 0.9 * a.critical_dt(released=True)
+        for backend in (a, b):
+            backend.start(dt)
+            backend.advance(25)
+        b.watch_nodes(nodes)
+        for release in (False, True):
+            if release:
+                # New site dofs: the selections must follow the ties.
+                sets.release(sets.sites()[::4], "both")
+                for backend in (a, b):
+                    backend.set_tie(sets.tie)
+                    backend.advance(10)
+            for name in ("displacement", "velocity", "acceleration"):
+                x, y = a.nodal_field(name), b.nodal_field(name)
+                scale = np.abs(x).max()
+                np.testing.assert_allclose(y[nodes], x[nodes], rtol=0, atol=1e-9 * scale, err_msg=name)
+                others = np.setdiff1d(np.arange(mesh.n_nodes), nodes)
+                assert np.isnan(y[others]).all()
+            f = a.constraint_force(bottom, 1)
+            np.testing.assert_allclose(b.constraint_force(bottom, 1), f, rtol=0, atol=1e-9 * np.abs(f).max())
+        b.watch_nodes(None)
+        x = a.nodal_field("displacement")
+        np.testing.assert_allclose(b.nodal_field("displacement"), x, rtol=0, atol=1e-9 * np.abs(x).max())
+
+
+def test_non_finite_load_values_are_refused(tmp_path):
+    from icrit.errors import InputError
+    from icrit.loads import TimeFunction
+
+    class Broken(TimeFunction):
+        def __call__(self, t):
+            t = np.asarray(t, dtype=float)
+            return np.where(t > 5.5e-8, np.nan, P)
+
+    mesh = rectangle(4 * H, 2 * H, 4, 2, cell_type="tri")
+    backend = get_backend("freefem")(Problem(mesh, (MATERIAL,), "plane_strain", (Pressure("right", Broken()),)),
+                                     tmp_path)
+    with backend:
+        backend.start(1e-8)
+        backend.advance(5)
+        with pytest.raises(InputError, match="load history"):
+            backend.advance(1)
+
+
 # ------------------------------------------------------------------ failures
 def small_problem():
     return Problem(rectangle(4 * H, 2 * H, 4, 2, cell_type="tri"), (MATERIAL,), "plane_strain",
@@ -272,5 +395,50 @@ def test_garbage_answer_is_a_solver_error(tmp_path, monkeypatch):
     backend = module.FreeFemBackend(small_problem(), tmp_path, {"timeout": 5.0})
     with pytest.raises(SolverError, match="fine thanks"):
         backend.start(1e-9)
+    backend.close()
+    assert not freefem_processes(tmp_path / "freefem")
+
+
+def test_answer_of_the_wrong_length_is_a_solver_error(tmp_path, monkeypatch):
+    import icrit.adapters.freefem as module
+
+    # Acknowledges the commands of start(), but answers a state dump with one value.
+    script = ('load "bfstream"\nifstream cmd("cmd.fifo"); ofstream ack("ack.fifo"); ofstream out("data.fifo", binary);\n'
+              'string w;\nwhile (1) { w = ""; cmd >> w; if (w == "") break;\n'
+              '  if (w == "dump") { real[int] x(1); x = 0.; out.write(x); out.flush; }\n'
+              '  if (w == "masks" || w == "watch" || w == "state" || w == "eval" || w == "dump")\n'
+              '    { ack << "ok 0 0 0" << endl; ack.flush; } }\n')
+    monkeypatch.setattr(module, "render", lambda *args, **kwargs: script)
+    monkeypatch.setattr(module.FreeFemBackend, "_check_layout", lambda self, files: None)
+    backend = module.FreeFemBackend(small_problem(), tmp_path, {"timeout": 5.0})
+    started = time.monotonic()
+    with pytest.raises(SolverError, match="a vector of 1 values where"):
+        backend.start(1e-9)
+    # The length field is checked before the values are awaited: no waiting for the timeout.
+    assert time.monotonic() - started < 4.0
+    backend.close()
+    assert not freefem_processes(tmp_path / "freefem")
+
+
+def test_round_results_of_the_wrong_length_are_a_solver_error(tmp_path, monkeypatch):
+    import icrit.adapters.freefem as module
+
+    # Plays start() through (dumps of the right size: 15 nodes, 30 site dofs), then answers a
+    # round with a 4-value energy vector where one substep has 3.
+    script = ('load "bfstream"\nofstream res("results.bin", binary);\n'
+              'ifstream cmd("cmd.fifo"); ofstream ack("ack.fifo"); ofstream out("data.fifo", binary);\n'
+              'string w;\nwhile (1) { w = ""; cmd >> w; if (w == "") break;\n'
+              '  if (w == "dump") { int k, j; cmd >> k; for (int i = 0; i < k; i++) cmd >> j;\n'
+              '    real[int] x(30 * k); x = 0.; out.write(x); out.flush; }\n'
+              '  if (w == "step") { int n, mode, nsched; cmd >> n >> mode >> nsched;\n'
+              '    real[int] x(4); x = 0.; res.seekp(0); res.write(x); res.flush; }\n'
+              '  if (w == "masks" || w == "watch" || w == "state" || w == "eval" || w == "dump" || w == "step")\n'
+              '    { ack << "ok 0 0 0" << endl; ack.flush; } }\n')
+    monkeypatch.setattr(module, "render", lambda *args, **kwargs: script)
+    monkeypatch.setattr(module.FreeFemBackend, "_check_layout", lambda self, files: None)
+    backend = module.FreeFemBackend(small_problem(), tmp_path, {"timeout": 5.0})
+    backend.start(1e-9)
+    with pytest.raises(SolverError, match="a vector of 4 values where 3 were expected"):
+        backend.advance(1)
     backend.close()
     assert not freefem_processes(tmp_path / "freefem")
