@@ -27,14 +27,17 @@ import h5py
 import numpy as np
 import pytest
 
+from icrit.adapters._contact import GAP_TOLERANCE
 from icrit.case import load_case
 from icrit.crack_line import (advance_speeds, crack_history, moving_average, quasi_steady_speed,
                               universal_function_k)
 from icrit.errors import InputError
+from icrit.fem import lumped_mass
 from icrit.materials import get_material
 from icrit.orchestrator import Orchestrator, run_case
+from icrit.rules import FractureRule
 from icrit.setups import build_setup
-from icrit.setups.crack_growth import moving_crack_setup
+from icrit.setups.crack_growth import FACE_CONTACT, MIRROR_CELL_SIZE, moving_crack_setup
 
 HOMALITE = get_material("homalite-100")
 PMMA = get_material("pmma-crack-speed")
@@ -219,16 +222,83 @@ def test_moving_average_of_a_line_is_the_line():
 RCK_COARSE = ["mesh.cells_per_d=1", "mesh.coarse_size=0.01", "mesh.growth=1.3", "mesh.fine_length=0.01"]
 
 
+#: Substeps between two readings of the momentum (it is conserved exactly, so a sample shows it).
+MOMENTUM_EVERY = 8
+
+
+class LineWatch(FractureRule):
+    """Watches every substep of a run: the lowest u_y of the line nodes, the body's x momentum
+    and the force of the faces' contact (it changes nothing)."""
+
+    def __init__(self, mesh, body_cells, line_nodes, material, analysis):
+        self.line_nodes = line_nodes
+        xy = mesh.points[mesh.cells[body_cells]]
+        mass = lumped_mass(xy, material.rho, mesh.cell_type, analysis)
+        self.node_mass = np.bincount(mesh.cells[body_cells].ravel(), weights=mass.ravel(), minlength=mesh.n_nodes)
+        self.min_uy = math.inf
+        self.min_uy_at = None
+        self.worst_momentum = 0.0
+        self.worst_tangential = 0.0
+        self.min_normal_force = math.inf
+        self.max_active = 0
+
+    def attach(self, backend, problem, dt):
+        self.contact = None
+        if problem.contacts:
+            (contact_pass,) = backend.passes()
+            self.contact = contact_pass.surface(FACE_CONTACT)
+
+    def after_substep(self, backend, step):
+        u = backend.nodal_field("displacement")
+        low = int(np.argmin(u[self.line_nodes, 1]))
+        if u[self.line_nodes[low], 1] < self.min_uy:
+            self.min_uy = float(u[self.line_nodes[low], 1])
+            self.min_uy_at = (backend.time, float(backend.problem.mesh.points[self.line_nodes[low], 0]))
+        if step % MOMENTUM_EVERY == 0:
+            # Σ m v_x against Σ m |v_x|: no load, constraint or contact force acts along x.
+            v = backend.nodal_field("velocity")[:, 0]
+            scale = float(self.node_mass @ np.abs(v))
+            if scale > 0:
+                self.worst_momentum = max(self.worst_momentum, abs(float(self.node_mass @ v)) / scale)
+        if self.contact is not None:
+            self.worst_tangential = max(self.worst_tangential, abs(float(self.contact.force[0])))
+            self.min_normal_force = min(self.min_normal_force, self.contact.normal_force)
+            self.max_active = max(self.max_active, self.contact.active_nodes)
+        return []
+
+    def state(self):
+        return None
+
+    def set_state(self, state):
+        pass
+
+
+def watched_run(case, out):
+    """Run a crack-growth case with a :class:`LineWatch`: (summary, watch)."""
+    setup = build_setup(case)
+    mesh = setup.problem.mesh
+    body = mesh.cell_groups.get("body", np.arange(mesh.n_cells))
+    watch = LineWatch(mesh, body, np.unique(mesh.edge_groups["line"]), setup.problem.materials[0],
+                      setup.problem.analysis)
+    setup.rules.append(watch)
+    summary = Orchestrator(setup, "numpy", out, case_name=case.name, case_hash=case.hash, parameters=case.data,
+                           progress=False).run()
+    return summary, watch
+
+
 @pytest.fixture(scope="module")
 def rck(tmp_path_factory):
     out = tmp_path_factory.mktemp("rck") / "run"
     case = load_case("ravi-chandar-knauss", RCK_COARSE)
-    summary = run_case(case, out, progress=False)
+    summary, watch = watched_run(case, out)
     with h5py.File(out / "results.h5", "r") as f:
         kinds = f["events/kind"].asstr()[:]
         adv = kinds == "tip-advance"
         data = {"t": f["time"][:], "k": f["crack/sif"][:], "length": f["crack/length"][:],
-                "t_adv": f["events/time"][:][adv], "x_adv": f["events/x"][:][adv]}
+                "t_adv": f["events/time"][:][adv], "x_adv": f["events/x"][:][adv],
+                "energy": {name: f[f"energy/{name}"][:] for name in f["energy"]},
+                "line_min_uy": f["probes/line_min_uy"][:]}
+    data["watch"] = watch
     return case.data["load"], summary, data
 
 
@@ -260,14 +330,16 @@ def test_rck_near_constant_speed_and_the_speed_sif_relation(rck):
     for i in range(2):
         duration = summary["steady_end"][i] - summary["steady_start"][i]
         # A stretch of at least 3 τ (and > 10 advances) at near-constant speed: by its definition
-        # within 10 % of the run's peak speed; measured spread (max − min)/mean = 10 %.
+        # within 10 % of the run's peak speed; measured spread (max − min)/mean = 9.9 % and 10.3 %.
         assert duration > 3 * m.tau
         assert summary["steady_speed_variation"][i] < 0.12
         # The speed on that stretch is the quasi-steady speed of criterion (1) at the τ-averaged
-        # K_I: v = (d/τ)(K̄/K_IC)² within 15 % (the asymptotic form; measured within 2 %).
+        # K_I: v = (d/τ)(K̄/K_IC)² within 15 % (the asymptotic form; measured within 1.7 % and 6.2 %,
+        # 1.7 % and 1.0 % without the faces' contact).
         assert summary["steady_mean_speed"][i] == pytest.approx(summary["steady_speed_from_sif"][i], rel=0.15)
         # ... so K̄ on the stretch moves with the speed, as sqrt(v): it does not change markedly
-        # at near-constant speed in this model (measured max/min 1.10 and 1.08).
+        # at near-constant speed in this model (measured max/min 1.10 and 1.13; 1.10 and 1.08
+        # without the faces' contact).
         assert summary["steady_sif_max"][i] / summary["steady_sif_min"][i] < 1.3
 
 
@@ -282,6 +354,101 @@ def test_rck_speed_below_rayleigh_at_every_advance(rck):
     assert np.allclose(np.diff(data["x_adv"]), HOMALITE.d, rtol=1e-9)
 
 
+# ------------------------------------------------------------------ contact of the crack faces (coarse RCK)
+def test_rck_faces_never_cross_the_symmetry_line(rck):
+    _, summary, data = rck
+    watch = data["watch"]
+    h = summary["h"]
+    edge = MIRROR_CELL_SIZE * h
+    # Between the pulses the crack closes: the faces meet the mirror (measured: up to 49 line
+    # nodes in contact from 180 to 272 µs, between the arrest and the reinitiation).
+    assert watch.max_active > 0
+    # The run stops once a node is found behind the mirror by more than tolerance x edge; the
+    # contact closes every predicted gap to GAP_TOLERANCE x edge, so no line node ever goes lower
+    # (the lowest u_y over all substeps: measured -1e-22 m, round-off; without the contact
+    # the faces cross the line by 17.5 µm = 0.27 h at the mouth, t = 243 µs).
+    assert watch.min_uy >= -GAP_TOLERANCE * edge
+    assert float(data["line_min_uy"].min()) >= -GAP_TOLERANCE * edge
+    assert summary["face_contact"] is True
+
+
+def test_rck_face_contact_books_its_energy_and_keeps_momentum(rck):
+    _, summary, data = rck
+    energy, watch = data["energy"], data["watch"]
+    # The faces' inelastic closure takes energy out (measured 0.373 J of 14.5 J of external work),
+    # booked as dissipated: the balance with it closes to round-off at every record (measured
+    # 2.1e-14; 1e-12 leaves room for the summation order of ~2e4 substeps).
+    assert energy["dissipated"][-1] > 1e-3 * energy["external"][-1]
+    assert summary["energy_error_max"] < 1e-12
+    # It only grows (records ~11 substeps apart; a single increment may be round-off below zero).
+    assert np.all(np.diff(energy["dissipated"]) >= -1e-12 * energy["dissipated"][-1])
+    # Frictionless on the flat mirror: no force along x, and the faces are pushed, never pulled.
+    assert watch.worst_tangential == 0.0
+    assert watch.min_normal_force >= 0.0
+    # Nothing acts along x on the body (pressure and contact along y, no x constraint): its x
+    # momentum stays zero to round-off relative to Σ m |v_x| (measured 3e-14 at most).
+    assert watch.worst_momentum < 1e-11
+
+
+@pytest.mark.slow
+def test_rck_without_face_contact_the_faces_cross(tmp_path):
+    # The defect the contact removes: with a free line behind the tip the closing faces cross
+    # the symmetry line (measured 17.5 µm = 0.27 h below it, at the mouth, t = 243 µs).
+    case = load_case("ravi-chandar-knauss", RCK_COARSE + ["mesh.face_contact=false", "time.end=2.6e-4"])
+    summary, watch = watched_run(case, tmp_path / "free")
+    assert summary["face_contact"] is False
+    assert watch.min_uy < -0.1 * summary["h"]
+
+
+def test_face_contact_off_leaves_the_body_alone_and_external_backends_refuse_it(tmp_path):
+    from icrit.backend import get_backend
+
+    small = ["mesh.cells_per_d=1", "body.width=0.1", "body.height=0.05", "mesh.fine_length=0.004",
+             "mesh.generator='grid'", "mesh.coarse_size=0.005", "mesh.growth=1.3"]
+    on = build_setup(load_case("ravi-chandar-knauss", small))
+    off = build_setup(load_case("ravi-chandar-knauss", small + ["mesh.face_contact=false"]))
+    body, mirrored = off.problem.mesh, on.problem.mesh
+    assert off.problem.contacts == () and len(on.problem.contacts) == 1
+    # The body keeps its nodes and cells; the mirror comes after, sharing no node with it.
+    n = body.n_nodes
+    assert np.array_equal(mirrored.points[:n], body.points)
+    assert np.array_equal(mirrored.cells[mirrored.cell_groups["body"]], body.cells)
+    mirror_nodes = mirrored.nodes_of("mirror")
+    assert mirror_nodes.min() == n and not np.isin(mirrored.cells[mirrored.cell_groups["mirror"]], np.arange(n)).any()
+    # The mirror covers the line from before its start to past the reach of the crack; its top is y = 0.
+    contact = on.problem.contacts[0]
+    slaves_x = mirrored.points[contact.slave_nodes, 0]
+    top = mirror_nodes[mirrored.points[mirror_nodes, 1] == 0.0]
+    assert mirrored.points[top, 0].min() < slaves_x.min() and mirrored.points[top, 0].max() > slaves_x.max()
+    assert slaves_x.max() >= on.rules[0].x_stop
+    # Held on every node, the mirror does not change the stability limit: the element bound is
+    # exactly the same (the mirror's cells have no free dof); the tied limit is a Lanczos estimate
+    # from a random start (accurate to 1e-10 relative).
+    backends = [get_backend("numpy")(s.problem, tmp_path / name, {}) for s, name in ((off, "off"), (on, "on"))]
+    dt = backends[0].critical_dt(released=True)
+    assert backends[1].critical_dt(released=True) == dt
+    assert backends[0].critical_dt() == pytest.approx(backends[1].critical_dt(), rel=1e-9)
+    # Until a face touches the mirror the run is the one without it, bit for bit (the body's cells
+    # meet the same sums in the same order; the contact adds no force).
+    for backend, setup in zip(backends, (off, on)):
+        backend.start(0.9 * dt)
+        setup.rules[0].attach(backend, setup.problem, 0.9 * dt)
+        for step in range(1, 201):
+            backend.advance(1)
+            setup.rules[0].after_substep(backend, step)
+    u_off, u_on = (b.nodal_field("displacement") for b in backends)
+    assert np.array_equal(u_on[:n], u_off) and np.all(u_on[n:] == 0.0)
+    assert backends[1].energies() == backends[0].energies()
+    line = off.rules[0].line_nodes
+    assert np.array_equal(backends[1].constraint_force(line, 1), backends[0].constraint_force(line, 1))
+    assert on.rules[0].series()["crack/sif"] == off.rules[0].series()["crack/sif"] > 0
+    # A backend without contact refuses the problem, naming what it lacks.
+    for name in ("freefem", "getdp"):
+        with pytest.raises(InputError) as info:
+            get_backend(name)(on.problem, tmp_path / name, {})
+        assert "contact" in str(info.value)
+
+
 # ------------------------------------------------------------------ PMMA crack speed (coarse)
 @pytest.fixture(scope="module")
 def pmma(tmp_path_factory):
@@ -292,7 +459,8 @@ def pmma(tmp_path_factory):
         kinds = f["events/kind"].asstr()[:]
         adv = kinds == "tip-advance"
         data = {"t": f["time"][:], "k": f["crack/sif"][:], "kinetic": f["energy/kinetic"][:],
-                "strain": f["energy/strain"][:], "t_adv": f["events/time"][:][adv], "x_adv": f["events/x"][:][adv]}
+                "strain": f["energy/strain"][:], "t_adv": f["events/time"][:][adv], "x_adv": f["events/x"][:][adv],
+                "line_min_uy": f["probes/line_min_uy"][:]}
     return case.data, summary, data
 
 
@@ -335,6 +503,14 @@ def test_pmma_geometry_and_speed_growing_with_extension(pmma):
     assert np.nanmax(advance_speeds(data["t_adv"], data["x_adv"], window=1)) < m.c_R(STRESS)
 
 
+def test_pmma_faces_stay_on_their_side(pmma):
+    _, summary, data = pmma
+    # The load near the mouth keeps the crack open: no face reaches the mirror (measured: the
+    # lowest line node is the held ligament at u_y = 0; the run is the same as without the contact).
+    assert summary["face_contact"] is True
+    assert float(data["line_min_uy"].min()) >= -GAP_TOLERANCE * MIRROR_CELL_SIZE * summary["h"]
+
+
 # ------------------------------------------------------------------ bad input, refused before anything runs
 def _refused(case_name, overrides, field):
     with pytest.raises(InputError) as info:
@@ -355,6 +531,11 @@ def test_pulse_times_must_increase():
     # A second pulse that starts before the first has ended.
     _refused("ravi-chandar-knauss", ["load.pulse2_start=1e-4"], "load.pulse2_start")
     _refused("ravi-chandar-knauss", ["load.pulse1_rise=-1e-6"], "load.pulse1_rise")
+
+
+def test_face_contact_must_be_true_or_false():
+    _refused("ravi-chandar-knauss", ["mesh.face_contact=1"], "mesh.face_contact")
+    _refused("pmma-crack-speed", ["mesh.face_contact='yes'"], "mesh.face_contact")
 
 
 def test_crack_line_off_element_edges_is_refused(tmp_path):

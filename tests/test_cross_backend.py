@@ -116,3 +116,32 @@ def test_spall(tmp_path, reference, backend):
     # mass: the reflected front arrives a fraction of a cell transit later (measured 1.0 % and
     # 0.7 % later than numpy).
     assert summary["spall_time"] == pytest.approx(expected["spall_time"], rel=2e-2)
+
+
+# A coarse Ravi-Chandar–Knauss run (h = d, a coarser far field) on a triangle mesh, which
+# FreeFEM solves as it is: the same discrete system as the numpy backend. No face contact
+# (only the numpy backend enforces contacts).
+RCK_COARSE_TRI = ["mesh.cell='tri'", "mesh.cells_per_d=1", "mesh.coarse_size=0.01", "mesh.growth=1.3",
+                  "mesh.fine_length=0.01", "mesh.face_contact=false"]
+
+
+@pytest.mark.freefem
+def test_ravi_chandar_knauss_crack_history_freefem(tmp_path):
+    """Initiation, propagation, arrest and reinitiation on FreeFEM and numpy: the same history."""
+    require_solver("freefem")
+    numpy_summary, numpy_series = run(tmp_path / "np", "ravi-chandar-knauss", RCK_COARSE_TRI, "numpy")
+    freefem_summary, freefem_series = run(tmp_path / "ff", "ravi-chandar-knauss", RCK_COARSE_TRI, "freefem")
+    # Same mesh, same explicit scheme, same criterion in Python: every tip advance falls on the
+    # same substep, so the event times agree to the round-off of the two solvers (measured 2e-10
+    # relative on the arrest time); 1e-6 leaves room for a different summation order.
+    for key in ("initiation_time",):
+        assert freefem_summary[key] == pytest.approx(numpy_summary[key], rel=1e-6)
+    for key in ("arrest_times", "reinitiation_times", "run_mean_speeds"):
+        assert len(freefem_summary[key]) == len(numpy_summary[key]) >= 1
+        assert freefem_summary[key] == pytest.approx(numpy_summary[key], rel=1e-6)
+    assert freefem_summary["run_advances"] == numpy_summary["run_advances"]
+    # K_I(t) from the J integral on the transferred nodal fields: same to round-off as well,
+    # 2 % (the issue's agreement figure) of its peak as the bound.
+    k_np, k_ff = numpy_series["crack/sif"], freefem_series["crack/sif"]
+    n = min(len(k_np), len(k_ff))
+    assert np.nanmax(np.abs(k_ff[:n] - k_np[:n])) < 0.02 * np.nanmax(np.abs(k_np[:n]))

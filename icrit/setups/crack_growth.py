@@ -23,6 +23,21 @@ A mesh file
     bottom boundary must lie on y = 0 and carry line nodes at the tip and at every
     multiple of d ahead of it; the groups are found by geometry.
 
+Contact of the crack faces (``[mesh] face_contact``)
+----------------------------------------------------
+Behind the tip the faces are free; a crack that closes (between two pulses, or as
+the faces spring back after a load) would carry them across y = 0, into their own
+mirror image. With ``face_contact = true`` (the default of both cases) a rigid mirror
+lies under the line (:func:`add_face_mirror`: one row of held cells sharing no node
+with the body) and a frictionless, inelastic node-to-segment contact
+(:class:`icrit.contact.Contact`) keeps every line node on or above it: a closed crack
+then transmits compression like the intact half model. The energy the closing faces
+lose is booked as ``dissipated``; the mirror adds nothing to the body's stability
+limit, energies or momentum. The rule sees only the body's cells
+(:class:`BodyCrackLineRule`); criterion (1) still reads the constraint forces of the
+held ligament, which the contact never touches. Only backends with the ``"contact"``
+feature (numpy) take such a problem; ``face_contact = false`` runs the body alone.
+
 Models
 ------
 ``ravi-chandar-knauss``
@@ -56,9 +71,12 @@ from pathlib import Path
 import numpy as np
 
 from ..case import get
+from ..contact import Contact
+from ..contact import boundary_edges as cell_boundary_edges
 from ..crack_line import CrackLineRule, growth_figures, universal_function_k
 from ..errors import InputError, SolverError
-from ..loads import (Constant, InitialDisplacement, Pressure, Pulses, Ramp, Symmetry, Tabulated, Trapezoid)
+from ..loads import (Constant, InitialDisplacement, PrescribedDisplacement, Pressure, Pulses, Ramp, Symmetry,
+                     Tabulated, Trapezoid)
 from ..mesh import Mesh, rectangle
 from ..orchestrator import Setup
 from ..problem import Problem
@@ -372,6 +390,132 @@ def check_candidate_line(mesh: Mesh, crack_length: float, d: float, x_end: float
     return candidates
 
 
+# ------------------------------------------------------------------ contact of the crack faces
+#: Name of the contact that keeps the crack faces on their side of the symmetry line.
+FACE_CONTACT = "crack faces"
+
+#: Size of the mirror's cells in cells h of the line. The kernel visits the mirror's cells every
+#: substep (held nodes count as moving) and the contact search looks one master edge around each
+#: slave node, so a few large cells cost least; the gap to a flat, held plane is the same for any
+#: size of its edges.
+MIRROR_CELL_SIZE = 8
+
+
+def add_face_mirror(mesh: Mesh, size: float, x_end: float) -> tuple:
+    """The half model with a rigid mirror under its crack line, and the contact of the faces with it.
+
+    In a symmetric half model the faces of a closing crack meet their mirror images on
+    the line y = 0: for the upper half that is a rigid, frictionless plane. It is built as
+    one row of square cells of side ``size`` below the line, from one cell before the
+    body's left end to one cell past ``x_end`` (so that the end nodes stay over the plane
+    when they slide outwards). The mirror shares no node with the body; its nodes are the
+    node group ``mirror``, to be held by a prescribed zero displacement of both components
+    (:func:`mirror_loads`; a symmetry condition would make the contact treat its top as a
+    symmetry plane, which is no surface). Held on every node, its cells add no force, mass,
+    strain or kinetic energy to the body and do not enter the stability limit. Square cells
+    keep the mirror's bottom and sides farther from the line than the contact's tunnelling
+    tolerance (a fraction of the edge length), so a line node meets only the top.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The half model with the edge group ``line`` (:func:`line_groups`).
+    size : float
+        Side of the mirror's cells, in m (> 0).
+    x_end : float
+        The line nodes up to here are the contact's slaves (the reach of the crack; the
+        ligament beyond stays held).
+
+    Returns
+    -------
+    (Mesh, icrit.contact.Contact)
+        The body's nodes and cells keep their indices, the mirror's follow; cell groups
+        ``body`` and ``mirror`` (``all``: both), node group ``mirror``. The contact
+        :data:`FACE_CONTACT` has the mirror's boundary as master and the line nodes of the
+        body (faces and ligament) up to ``x_end`` as slaves.
+
+    Examples
+    --------
+    >>> body = line_groups(rectangle(4e-3, 2e-3, 4, 2), 2e-3)
+    >>> mirrored, contact = add_face_mirror(body, 2e-3, 3e-3)
+    >>> mirrored.n_cells - body.n_cells, contact.slave_nodes.tolist()
+    (4, [0, 3, 6, 9])
+    >>> mirrored.points[mirrored.nodes_of("mirror")].min(axis=0).tolist()
+    [-0.002, -0.002]
+    """
+    if not (math.isfinite(size) and size > 0):
+        raise InputError("mirror cell size", size, "a size > 0 m")
+    line_nodes = np.unique(mesh.edges_of("line"))
+    x_line = mesh.points[line_nodes, 0]
+    x_start = float(x_line.min())
+    if not x_start < x_end:
+        raise InputError("mirror x_end", x_end, f"a position past the start of the line {x_start:g} m")
+    slaves = line_nodes[x_line <= x_end + 1e-9 * size]
+    n = math.ceil((x_end - x_start) / size - 1e-9) + 2
+    strip = rectangle(n * size, size, n, 1, x0=x_start - size, y0=-size, cell_type=mesh.cell_type)
+    n_nodes, n_cells = mesh.n_nodes, mesh.n_cells
+    mirror_cells = n_cells + np.arange(strip.n_cells)
+    mirrored = Mesh(np.vstack([mesh.points, strip.points]), np.vstack([mesh.cells, strip.cells + n_nodes]),
+                    mesh.cell_type, edge_groups=mesh.edge_groups,
+                    cell_groups={**mesh.cell_groups, "all": np.arange(n_cells + strip.n_cells),
+                                 "body": np.arange(n_cells), "mirror": mirror_cells},
+                    node_groups={**mesh.node_groups, "mirror": n_nodes + np.arange(strip.n_nodes)})
+    contact = Contact(cell_boundary_edges(mirrored, mirror_cells), slaves, name=FACE_CONTACT)
+    contact.check_mesh(mirrored)
+    return mirrored, contact
+
+
+def mirror_loads() -> tuple:
+    """The mirror of :func:`add_face_mirror` held in place: zero displacement of both components."""
+    return tuple(PrescribedDisplacement("mirror", component, Constant(0.0)) for component in (0, 1))
+
+
+class BodyCrackLineRule(CrackLineRule):
+    """A :class:`~icrit.crack_line.CrackLineRule` that sees only the cells of the cracked body.
+
+    The rigid mirror of :func:`add_face_mirror` lies under the crack line: the rule's row
+    of cells along the line and its J domain must not take it for part of the body (the J
+    integral of a half model refuses cells on both sides of the line). The rule is
+    attached to a view of the problem with the body's cells only; node indices, and so
+    the backend's nodal fields and constraint forces, are those of the whole mesh.
+
+    Parameters
+    ----------
+    *args, **kwargs
+        As :class:`~icrit.crack_line.CrackLineRule`.
+    body_cells : array_like of int
+        The cells of the body.
+    """
+
+    def __init__(self, *args, body_cells, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.body_cells = np.asarray(body_cells, dtype=np.int64)
+
+    def attach(self, backend, problem, dt):
+        mesh = problem.mesh
+        body = Mesh(mesh.points, mesh.cells[self.body_cells], mesh.cell_type, edge_groups=mesh.edge_groups)
+        view = Problem(body, problem.materials, problem.analysis,
+                       material_of_cell=problem.material_of_cell[self.body_cells], thickness=problem.thickness,
+                       description=problem.description)
+        super().attach(backend, view, dt)
+
+
+def _face_contact(data, mesh, h, x_end):
+    """With ``mesh.face_contact``, the faces' mirror up to ``x_end`` (:func:`add_face_mirror`):
+    (mesh, loads to add, contacts, rule class, its extra arguments); else the body alone."""
+    if not get(data, "mesh.face_contact", bool):
+        return mesh, (), (), CrackLineRule, {}
+    mirrored, contact = add_face_mirror(mesh, MIRROR_CELL_SIZE * h, x_end)
+    return mirrored, mirror_loads(), (contact,), BodyCrackLineRule, {"body_cells": mirrored.cell_groups["body"]}
+
+
+def _line_min_uy(line_nodes):
+    """Probe: the lowest u_y of the line nodes, in m (below zero: a face across the symmetry line)."""
+    def probe(backend):
+        return float(backend.nodal_field("displacement")[line_nodes, 1].min())
+    return probe
+
+
 def _case_mesh(data, material, crack_length, width, height, fine_to, breaks=()):
     """The mesh a case asks for: generated (gmsh or grid) or read from ``mesh.file``."""
     per_d = get(data, "mesh.cells_per_d", int, low=1)
@@ -508,26 +652,33 @@ def ravi_chandar_knauss(case):
     x_stop = fine_to - d
     line_nodes = check_candidate_line(mesh, a0, d, fine_to)
     form = get(data, "criterion.form", str, choices=("1", "3"))
-    problem = Problem(mesh, (material,), analysis, loads=(Pressure("face", history), Symmetry("ligament", 1)),
+    all_line_nodes = np.unique(mesh.edge_groups["line"])
+    n_body_cells = mesh.n_cells
+    mesh, mirror, contacts, rule_class, rule_extra = _face_contact(data, mesh, h, fine_to)
+    loads = (Pressure("face", history), Symmetry("ligament", 1)) + mirror
+    problem = Problem(mesh, (material,), analysis, loads=loads, contacts=contacts,
                       description=f"Ravi-Chandar-Knauss half model {width:g} x {height:g} m, crack {a0:g} m, "
-                                  f"h = d/{get(data, 'mesh.cells_per_d', int)}")
-    rule = CrackLineRule(line_nodes, mesh.edge_groups["face"], history, x_tip=a0, j_radius=radius,
-                         release_form=form, advance=True, initial_length=a0, forms=(form,),
-                         speed_window=get(data, "criterion.speed_window", int, low=1), x_stop=x_stop)
+                                  f"h = d/{get(data, 'mesh.cells_per_d', int)}"
+                                  + (", faces in contact with their mirror" if contacts else ""))
+    rule = rule_class(line_nodes, mesh.edge_groups["face"], history, x_tip=a0, j_radius=radius,
+                      release_form=form, advance=True, initial_length=a0, forms=(form,),
+                      speed_window=get(data, "criterion.speed_window", int, low=1), x_stop=x_stop, **rule_extra)
     t_end = get(data, "time.end", float, low=0.0, low_open=True)
     arrest_gap = get(data, "criterion.arrest_gap", float, low=0.0, low_open=True)
 
     def post(summary):
         out = _history_figures(rule, material, analysis, arrest_gap)
-        out["n_cells"] = mesh.n_cells
+        out["n_cells"] = n_body_cells
         out["h"] = h
         out["d"] = d
+        out["face_contact"] = bool(contacts)
         return out
 
     snapshot_times, fields = _snapshots(data, t_end)
     return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
                  safety=get(data, "time.safety", float, low=0.05, high=1.0),
-                 probes={"pressure": lambda backend: float(history(backend.time))}, post=post,
+                 probes={"pressure": lambda backend: float(history(backend.time)),
+                         "line_min_uy": _line_min_uy(all_line_nodes)}, post=post,
                  snapshot_times=snapshot_times, snapshot_fields=fields)
 
 
@@ -675,37 +826,47 @@ def pmma_crack_speed(case):
     fraction = get(data, "load.preload_fraction", float, low=0.0, high=1.0)
     ramp_time = get(data, "load.ramp_time", float, low=0.0, low_open=True)
     rate = critical_load / ramp_time / span
-    if preload == "static":
-        p0 = fraction * critical_load / span
-        history = Pulses((Constant(p0), Ramp(rate)))
-        initial = (InitialDisplacement(fraction * critical_load * u_unit),)
-    else:
-        history = Ramp(rate)
-        initial = ()
-    problem = Problem(mesh, (material,), analysis, loads=(Pressure("load", history),) + constraints + initial,
-                      description=f"PMMA plate {width:g} x {height:g} m, crack {a0:g} m, dead load on "
-                                  f"x = {x_load[0]:g}..{x_load[1]:g} m, h = d/{get(data, 'mesh.cells_per_d', int)}")
-    # The face term of J: only the loaded stretch carries the pressure.
-    rule = CrackLineRule(line_nodes, mesh.edge_groups["load"], history, x_tip=a0, j_radius=radius,
-                         release_form=form, advance=True, initial_length=a0, forms=(form,),
-                         speed_window=get(data, "criterion.speed_window", int, low=1), x_stop=x_stop,
-                         prefill=preload == "static")
     # The static K_I at a few crack lengths: the geometry makes it grow as the crack extends.
     lengths = a0 + (x_stop - a0) * np.array([0.0, 0.25, 0.5, 0.75])
     k_static = [static_sif(mesh, material, analysis, (Pressure("load", Constant(critical_load / span)),)
                            + constraints, float(a), radius)[0] for a in lengths]
+    all_line_nodes = np.unique(mesh.edge_groups["line"])
+    n_body_cells, n_body_nodes = mesh.n_cells, mesh.n_nodes
+    mesh, mirror, contacts, rule_class, rule_extra = _face_contact(data, mesh, h, fine_to)
+    if preload == "static":
+        p0 = fraction * critical_load / span
+        history = Pulses((Constant(p0), Ramp(rate)))
+        # The static field of the body; the mirror, if any, stays at rest.
+        u0 = np.zeros((mesh.n_nodes, 2))
+        u0[:n_body_nodes] = fraction * critical_load * u_unit
+        initial = (InitialDisplacement(u0),)
+    else:
+        history = Ramp(rate)
+        initial = ()
+    loads = (Pressure("load", history),) + constraints + mirror + initial
+    problem = Problem(mesh, (material,), analysis, loads=loads, contacts=contacts,
+                      description=f"PMMA plate {width:g} x {height:g} m, crack {a0:g} m, dead load on "
+                                  f"x = {x_load[0]:g}..{x_load[1]:g} m, h = d/{get(data, 'mesh.cells_per_d', int)}"
+                                  + (", faces in contact with their mirror" if contacts else ""))
+    # The face term of J: only the loaded stretch carries the pressure.
+    rule = rule_class(line_nodes, mesh.edge_groups["load"], history, x_tip=a0, j_radius=radius,
+                      release_form=form, advance=True, initial_length=a0, forms=(form,),
+                      speed_window=get(data, "criterion.speed_window", int, low=1), x_stop=x_stop,
+                      prefill=preload == "static", **rule_extra)
     n_max = int(math.floor((x_stop - a0) / d + 1e-9))
     t_end = get(data, "time.end", float, low=0.0, low_open=True)
 
     def post(summary):
         out = _history_figures(rule, material, analysis, get(data, "criterion.arrest_gap", float, low=0.0,
                                                              low_open=True))
-        out.update(critical_load=critical_load, preload=preload, n_cells=mesh.n_cells, h=h, d=d,
-                   static_sif_lengths=lengths.tolist(), static_sif_at_critical_load=k_static)
+        out.update(critical_load=critical_load, preload=preload, n_cells=n_body_cells, h=h, d=d,
+                   static_sif_lengths=lengths.tolist(), static_sif_at_critical_load=k_static,
+                   face_contact=bool(contacts))
         return out
 
     snapshot_times, fields = _snapshots(data, t_end)
     return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
                  safety=get(data, "time.safety", float, low=0.05, high=1.0),
-                 probes={"load": lambda backend: float(history(backend.time)) * span}, post=post,
+                 probes={"load": lambda backend: float(history(backend.time)) * span,
+                         "line_min_uy": _line_min_uy(all_line_nodes)}, post=post,
                  stop_after_events=n_max, snapshot_times=snapshot_times, snapshot_fields=fields)
