@@ -15,8 +15,9 @@ For each plate thickness (``--thickness``, default the paper's 4, 5, 6 and 10 mm
 What it writes into ``--out``: ``curves/`` (the sweep, one folder per point),
 ``limit/<thickness>/V=<speed>/`` (the bisection runs), ``ballistic.json`` and
 ``ballistic.csv`` (every run: thickness, impact speed, perforated, residual velocity;
-the limits), and ``ballistic.png`` (residual against impact speed per thickness, the
-limits marked).
+the limits), ``ballistic.png`` (residual against impact speed per thickness, the
+limits marked) and ``pattern-H=<thickness>.png`` (the fracture pattern of the slowest
+perforating run of each plate, with pyvista).
 
 Examples
 --------
@@ -155,7 +156,31 @@ def run_study(case_name: str, thicknesses, speeds, out, *, tol: float = 0.02, se
         for lim in result["limits"]:
             writer.writerow([lim["thickness"], lim["limit"], "", "", f"ballistic limit ± {tol / 2:.3g}"])
     plot_study(out / "ballistic.png", result)
+    result["patterns"] = render_patterns(out, limits)
+    (out / "ballistic.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
+
+
+def render_patterns(out: Path, limits: list) -> list:
+    """Fracture pattern (eroded cells, deformed plate) of the slowest perforating run of each
+    thickness, ``pattern-H=<thickness>.png``; none without pyvista or without snapshots."""
+    try:
+        import pyvista  # noqa: F401
+    except ImportError:
+        return []
+    from .render import render
+
+    written = []
+    for lim in limits:
+        hi = lim["bracket"][1]
+        folder = out / "limit" / f"H={lim['thickness']:.6g}" / f"V={hi:.6g}"
+        try:
+            info = render(folder, field="alive", out=out / f"pattern-H={lim['thickness']:.6g}.png", size=(1000, 500))
+        except IcritError:                  # a case run without snapshots
+            continue
+        written.append({"thickness": lim["thickness"], "speed": hi, "file": info.path.name,
+                        "eroded_cells": info.n_eroded_cells})
+    return written
 
 
 def plot_study(path, result: dict) -> Path:

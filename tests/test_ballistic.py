@@ -73,12 +73,16 @@ def test_bisection_brackets_the_limit(tmp_path):
 def test_ballistic_command_writes_curves_limits_and_plot(tmp_path):
     out = tmp_path / "study"
     result = CliRunner().invoke(main, ["ballistic", "--thickness", "4e-3", "--speeds", "100,600", "--tol", "0.4",
-                                       "--workers", "1", "--out", str(out)] +
-                                sum((["--set", s] for s in THIN[1:]), []))
+                                       "--workers", "1", "--out", str(out), "--set", "target.radius=20e-3"])
     assert result.exit_code == 0, result.output
     data = json.loads((out / "ballistic.json").read_text())
     assert len(data["curves"]) == 2 and len(data["limits"]) == 1
     assert (out / "ballistic.png").read_bytes()[:4] == b"\x89PNG"
+    # The fracture pattern of the slowest perforating run, drawn from its snapshots.
+    pytest.importorskip("pyvista")
+    (pattern,) = data["patterns"]
+    assert pattern["speed"] == data["limits"][0]["bracket"][1] and pattern["eroded_cells"] > 0
+    assert (out / pattern["file"]).read_bytes()[:4] == b"\x89PNG"
     assert "ballistic limit" in result.output
 
 
