@@ -15,7 +15,10 @@ A pass that changes ``a`` must keep the backend's energy bookkeeping exact:
 * the work of its forces over the substep (trapezoidal, ``½ (g_n + g_{n+1})·(u_{n+1} − u_n)``,
   the form the kernel uses for the loads) goes to :attr:`SubstepPass.dissipated` with
   the opposite sign (a contact or a viscosity only takes energy out), so that
-  ``kinetic + strain + released + dissipated = external + initial`` still holds.
+  ``kinetic + strain + released + dissipated = external + initial`` still holds;
+* at loaded and prescribed dofs the kernel books ``½ (m a_n + f_int,n)·Δu`` as external
+  work, and ``m a_n`` already holds the pass's force of the previous state: take that
+  half back out of ``_acc[2]`` (the contact and viscosity passes show how).
 
 With passes, :meth:`NumpyBackend.advance` runs the kernel one substep at a time
 (the pass must see every substep); without any, the kernel takes up to

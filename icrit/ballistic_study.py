@@ -61,10 +61,12 @@ def _run(case_name: str, sets, thickness: float, speed: float, out: Path, backen
 
 
 def ballistic_limit(case_name: str, thickness: float, lo: float, hi: float, tol: float, out, *,
-                    sets=(), backend: str = "numpy") -> dict:
+                    sets=(), backend: str = "numpy", known: dict | None = None) -> dict:
     """Bisect the ballistic limit of one plate between ``lo`` (no perforation) and ``hi`` (perforation).
 
-    Returns the limit, the last bracket and every run (speed, perforated, residual velocity).
+    ``known`` maps impact speeds already run (e.g. the curve's) to ``(summary, folder)``; those
+    are not run again. Returns the limit, the last bracket and every run (speed, perforated,
+    residual velocity).
     """
     if not (0 < tol < 1):
         raise InputError("--tol", tol, "a relative tolerance in (0, 1)")
@@ -74,9 +76,13 @@ def ballistic_limit(case_name: str, thickness: float, lo: float, hi: float, tol:
     runs = []
 
     def perforates(speed: float) -> bool:
-        summary = _run(case_name, sets, thickness, speed, out / f"V={speed:.6g}", backend)
+        if known and speed in known:
+            summary, folder = known[speed]
+        else:
+            folder = out / f"V={speed:.6g}"
+            summary = _run(case_name, sets, thickness, speed, folder, backend)
         runs.append({"thickness": thickness, "speed": speed, "perforated": bool(summary.get("perforated")),
-                     "residual_velocity": summary.get("residual_velocity")})
+                     "residual_velocity": summary.get("residual_velocity"), "folder": str(folder)})
         return bool(summary.get("perforated"))
 
     for _ in range(MAX_EXTENSIONS + 1):
@@ -129,16 +135,21 @@ def run_study(case_name: str, thicknesses, speeds, out, *, tol: float = 0.02, se
     if sweep.failed:
         name, why = next(iter(sweep.failed.items()))
         raise IcritError(f"{len(sweep.failed)} curve point(s) failed, e.g. {name}: {why} (see {out / 'curves'})")
+    folders = {point.name: point.out for point in sweep.points}
     rows = [{"thickness": r["target.thickness"], "speed": r["load.speed"], "perforated": r.get("perforated"),
-             "residual_velocity": r.get("residual_velocity")} for r in sweep.rows]
+             "residual_velocity": r.get("residual_velocity"), "folder": str(folders[r["point"]])}
+            for r in sweep.rows]
     limits = []
     with ProcessPoolExecutor(max_workers=max(1, min(workers, len(thicknesses))),
                              mp_context=get_context("spawn")) as pool:
         futures = []
         for t in thicknesses:
             lo, hi = _bracket(rows, t, speeds)
+            known = {r["speed"]: ({"perforated": r["perforated"], "residual_velocity": r["residual_velocity"]},
+                                  r["folder"]) for r in rows if math.isclose(r["thickness"], t)
+                     and r["perforated"] is not None}
             futures.append(pool.submit(ballistic_limit, case_name, t, lo, hi, tol, out / "limit" / f"H={t:.6g}",
-                                       sets=tuple(sets), backend=backend))
+                                       sets=tuple(sets), backend=backend, known=known))
         for future in futures:
             limits.append(future.result())
     result = {"case": case_name, "tolerance": tol, "curves": rows,
@@ -173,7 +184,7 @@ def render_patterns(out: Path, limits: list) -> list:
     written = []
     for lim in limits:
         hi = lim["bracket"][1]
-        folder = out / "limit" / f"H={lim['thickness']:.6g}" / f"V={hi:.6g}"
+        folder = next(r["folder"] for r in lim["runs"] if r["speed"] == hi)
         try:
             info = render(folder, field="alive", out=out / f"pattern-H={lim['thickness']:.6g}.png", size=(1000, 500))
         except IcritError:                  # a case run without snapshots
