@@ -42,7 +42,7 @@ from ..orchestrator import Setup
 from ..problem import Problem
 from ..rules import ElementStressRule
 from . import register_model
-from .common import material_from, user_dt
+from .common import material_from, node_masses, user_dt
 
 ANALYSIS = "axisymmetric"
 
@@ -162,9 +162,7 @@ def ballistic(case):
     rule = ElementStressRule(directions=directions, action="erode", cells=fracture)
 
     # Read-outs: the impactor's mean velocity along z and its nose (lowest node) position.
-    from .. import fem
-
-    node_mass = _node_masses(mesh, problem, fem)
+    node_mass = node_masses(problem)
     impactor_nodes = np.unique(mesh.cells[impactor_cells])
     impactor_mass = float(node_mass[impactor_nodes].sum())
     nose_nodes = impactor_nodes[np.isclose(mesh.points[impactor_nodes, 1], 0.0, atol=1e-12 * L_i)]
@@ -213,13 +211,3 @@ def ballistic(case):
                          "contact_force": contact_force}, post=post,
                  snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
                  snapshot_fields=tuple(get(data, "output.fields", list)))
-
-
-def _node_masses(mesh, problem, fem) -> np.ndarray:
-    """Lumped nodal masses per radian (axisymmetric), of every cell with its own material."""
-    masses = np.zeros(len(mesh.points))
-    xy = mesh.points[mesh.cells]
-    rho = np.array([problem.materials[i].rho for i in problem.material_of_cell])
-    cell_mass = fem.lumped_mass(xy, rho, mesh.cell_type, ANALYSIS, problem.thickness)
-    np.add.at(masses, mesh.cells.ravel(), cell_mass.ravel())
-    return masses

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
+
+from .. import fem
 from ..case import get
 from ..materials import get_material
 
@@ -31,3 +34,12 @@ def user_dt(data: dict):
     """``time.dt`` of a case (``None`` when 0 = automatic)."""
     dt = get(data, "time.dt", float, low=0.0)
     return dt if dt > 0 else None
+
+
+def node_masses(problem) -> np.ndarray:
+    """Lumped mass of every mesh node, shape (n_nodes,): kg per radian in axisymmetric runs,
+    kg for the problem's thickness in plane runs (the backend's masses)."""
+    mesh = problem.mesh
+    rho = np.array([m.rho for m in problem.materials])[problem.material_of_cell]
+    cell_mass = fem.lumped_mass(mesh.points[mesh.cells], rho, mesh.cell_type, problem.analysis, problem.thickness)
+    return np.bincount(mesh.cells.ravel(), weights=cell_mass.ravel(), minlength=mesh.n_nodes)

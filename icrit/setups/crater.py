@@ -113,7 +113,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import fem
 from ..case import get
 from ..couples import CoupleSets
 from ..errors import InputError
@@ -126,7 +125,7 @@ from ..orchestrator import Setup
 from ..problem import Problem
 from ..rules import ElementStressRule, FractureRule
 from . import register_model
-from .common import material_from, user_dt
+from .common import material_from, node_masses, user_dt
 from .crack_growth import boundary_edges
 
 #: The idealisation: x = r >= 0, y = z; masses, momenta and energies of the backend are per radian.
@@ -304,14 +303,6 @@ class CraterGeometry:
                                  "impactor_face": edges[impactor_face], "far": edges[far]},
                     cell_groups={"all": np.arange(len(cells)), "impactor": np.flatnonzero(centre[:, 1] > 0.0),
                                  "target": target, "fracture": fracture})
-
-
-def node_masses(problem) -> np.ndarray:
-    """Lumped mass of every mesh node, per radian (kg/rad), shape (n_nodes,)."""
-    mesh = problem.mesh
-    rho = np.array([m.rho for m in problem.materials])[problem.material_of_cell]
-    cell_mass = fem.lumped_mass(mesh.points[mesh.cells], rho, mesh.cell_type, problem.analysis)
-    return np.bincount(mesh.cells.ravel(), weights=cell_mass.ravel(), minlength=mesh.n_nodes)
 
 
 # ------------------------------------------------------------------ damage bookkeeping
