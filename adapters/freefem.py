@@ -705,11 +705,6 @@ class FreeFemBackend(Backend):
         if self._process is None:
             raise SolverError("freefem backend: call start(dt) before stepping")
 
-    @property
-    def time(self) -> float:
-        """Current time in s: ``step_index × dt``."""
-        return 0.0 if self._dt is None else self.step_index * self._dt
-
     def advance(self, n_substeps: int = 1) -> None:
         """Advance ``n_substeps`` substeps in one round; the stresses and energies of every
         substep of the round are kept in :attr:`last_frames`.

@@ -523,10 +523,6 @@ class GetDPBackend(Backend):
         v = (u - um1) / self._dt
         self._energy = (0.5 * float(v @ (self._M @ v)), 0.5 * float(u @ (self._K @ u)), math.nan)
 
-    @property
-    def time(self) -> float:
-        return 0.0 if self._dt is None else self.step_index * self._dt
-
     def advance(self, n_substeps: int = 1) -> None:
         """Advance ``n_substeps`` substeps in one launch; per-substep results in :attr:`last_frames`."""
         if self._dt is None:

@@ -1181,11 +1181,6 @@ class NumpyBackend(Backend):
         if self._dt is None:
             raise SolverError("numpy backend: call start(dt) before stepping")
 
-    @property
-    def time(self) -> float:
-        """Current time in s: ``step_index × dt``."""
-        return 0.0 if self._dt is None else self.step_index * self._dt
-
     def advance(self, n_substeps: int = 1) -> None:
         """Advance ``n_substeps`` substeps.
 

@@ -107,10 +107,15 @@ class Backend(abc.ABC):
         """Apply initial conditions and get ready to step with substep ``dt``."""
 
     # --- stepping --------------------------------------------------------
+    #: Substeps taken since :meth:`start` (kept by the backend).
+    step_index: int = 0
+    #: The substep in s, ``None`` before :meth:`start` (kept by the backend).
+    _dt: float | None = None
+
     @property
-    @abc.abstractmethod
     def time(self) -> float:
-        """Current time in s."""
+        """Current time in s: ``step_index × dt`` (0 before :meth:`start`)."""
+        return 0.0 if self._dt is None else self.step_index * self._dt
 
     @abc.abstractmethod
     def advance(self, n_substeps: int = 1) -> None:
