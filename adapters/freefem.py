@@ -385,11 +385,25 @@ class FreeFemBackend(Backend):
         return fem.element_stiffness(xy, D_tri, "tri", self._analysis, self.problem.thickness)
 
     def _element_dt(self) -> float:
+        """2 / max_e ω_e over the live triangles, each triangle's held dofs left out.
+
+        As in the numpy backend: xᵀKx <= Σ_e ω_e² x_eᵀM_e x_e for every x that vanishes on the
+        held dofs, whatever ties are released later; a strip held at u_y on every node then
+        gets its exact limit instead of the smaller bound of the unconstrained triangle.
+        """
         alive = self._alive[self._owner]
         if not alive.any():
             return math.inf
-        eig = fem.element_max_eigenvalue(self._element_matrices()[alive], self._tri_mass[alive])
-        return 2.0 / math.sqrt(float(eig.max()))
+        code = self._codes(self._node_masses())
+        tri = self._triangles[alive]
+        dofs = site_dofs(self._tie)[(2 * tri[:, :, None] + np.arange(2)).reshape(len(tri), -1)]
+        free = (code[dofs] == _FREE) | (code[dofs] == _LOADED)
+        mass = np.repeat(self._tri_mass[alive], 2, axis=1)
+        scale = np.where(free, 1.0 / np.sqrt(mass), 0.0)
+        a = scale[:, :, None] * self._element_matrices()[alive] * scale[:, None, :]
+        worst = float(np.linalg.eigvalsh(0.5 * (a + a.transpose(0, 2, 1)))[:, -1].max())
+        # Rounded to the safe side like the numpy backend's bound (eigvalsh is exact to round-off).
+        return 2.0 / math.sqrt(worst) * (1.0 - 1e-10) if worst > 0 else math.inf
 
     def _global_dt(self) -> float:
         node_mass = self._node_masses()

@@ -97,6 +97,22 @@ def test_same_scheme_as_numpy_with_loads_and_constraints(tmp_path, analysis):
                                    atol=1e-9 * np.abs(a.cell_field("stress")).max())
 
 
+def test_element_bound_leaves_held_dofs_out_as_numpy_does(tmp_path):
+    """A strip one cell high, u_y held on every node: the element bound of the released mesh is
+    that of the held triangles, equal on both backends (before, FreeFEM's was 20 % lower)."""
+    mesh, tie = split_nodes(rectangle(10 * H, H, 10, 1, cell_type="tri"))
+    loads = (InitialVelocity((1.0, 0.0)), Symmetry("top", 1), Symmetry("bottom", 1))
+    a, b = pair(Problem(mesh, (MATERIAL,), "plane_strain", loads, tie=tie), tmp_path)
+    with a, b:
+        # Both take the same eigenvalues of the same masked element matrices (eigvalsh, round-off).
+        assert b.critical_dt(released=True) == pytest.approx(a.critical_dt(released=True), rel=1e-12)
+        # Held dofs left out, the bound lies above that of the free triangle.
+        free = Problem(mesh, (MATERIAL,), "plane_strain", (InitialVelocity((1.0, 0.0)),), tie=tie)
+        c, _ = pair(free, tmp_path / "free")
+        with c, _:
+            assert a.critical_dt(released=True) > 1.05 * c.critical_dt(released=True)
+
+
 def test_ties_kills_constraints_and_rollback_match_numpy(tmp_path):
     base = rectangle(6 * H, 3 * H, 6, 3, cell_type="tri")
     mesh, tie = split_nodes(base)
