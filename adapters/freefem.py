@@ -79,7 +79,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from icrit import fem
-from icrit.backend import STRESS_COMPONENTS, Backend, Energies, register_backend
+from icrit.backend import Backend, Energies, register_backend
 from icrit.blockstep import Frames
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
 from icrit.templating import ScriptHeader, render
@@ -853,23 +853,12 @@ class FreeFemBackend(Backend):
     def watch(self, cells, components=("xx", "yy")) -> None:
         """Restrict :meth:`element_stress` to ``cells`` (``None``: all) and ``components``;
         only these are transferred every round."""
-        n_cells = self._mesh.n_cells
-        allowed = STRESS_COMPONENTS[:self._n_stress]
         components = tuple(components)
-        for comp in components:
-            if comp not in allowed:
-                raise UnknownNameError(f"stress component ({self._analysis})", comp, allowed)
-        cells_arr = np.arange(n_cells) if cells is None else np.asarray(cells, dtype=np.int64).ravel()
-        if cells_arr.size and (cells_arr.min() < 0 or cells_arr.max() >= n_cells):
-            raise InputError("watch.cells", "index out of range", f"cell indices in [0, {n_cells})")
-        slot = np.full(n_cells, -1, dtype=np.int64)
-        slot[cells_arr] = np.arange(len(cells_arr))
-        if np.count_nonzero(slot >= 0) != len(cells_arr):
-            raise InputError("watch.cells", "repeated cell", "distinct cell indices")
+        cells_arr, comp_index, slot = self._watch_layout(cells, components, self._mesh.n_cells, self._n_stress)
         super().watch(cells, components)
         self._watch_slot_of_cell = slot
         self._watch_cells_arr = cells_arr
-        self._watch_comp = [allowed.index(c) for c in components]
+        self._watch_comp = comp_index
         self._stress = np.zeros((len(cells_arr), len(components)))
         self._stress_step = 0
         # An explicit watch (a rule's) means: transfer these stresses every round.

@@ -171,7 +171,7 @@ import numba
 import scipy.linalg
 
 from icrit import fem
-from icrit.backend import STRESS_COMPONENTS, Backend, Energies, register_backend
+from icrit.backend import Backend, Energies, register_backend
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
 from icrit.loads import (InitialDisplacement, InitialVelocity, Pressure, PrescribedDisplacement,
                          PrescribedVelocity, Symmetry, Traction)
@@ -1238,23 +1238,12 @@ class NumpyBackend(Backend):
     # ================================================================ output
     def watch(self, cells, components=("xx", "yy")) -> None:
         """Restrict :meth:`element_stress` to ``cells`` (``None``: all) and ``components``."""
-        n_cells = self._mesh.n_cells
-        allowed = STRESS_COMPONENTS[:self._n_stress]
         components = tuple(components)
-        for comp in components:
-            if comp not in allowed:
-                raise UnknownNameError(f"stress component ({self._analysis})", comp, allowed)
-        cells_arr = np.arange(n_cells) if cells is None else np.asarray(cells, dtype=np.int64).ravel()
-        if cells_arr.size and (cells_arr.min() < 0 or cells_arr.max() >= n_cells):
-            raise InputError("watch.cells", "index out of range", f"cell indices in [0, {n_cells})")
-        slot = np.full(n_cells, -1, dtype=np.int32)
-        slot[cells_arr] = np.arange(len(cells_arr), dtype=np.int32)
-        if np.count_nonzero(slot >= 0) != len(cells_arr):
-            raise InputError("watch.cells", "repeated cell", "distinct cell indices")
+        cells_arr, comp_index, slot = self._watch_layout(cells, components, self._mesh.n_cells, self._n_stress)
         super().watch(cells, components)
-        self._watch_slot = slot
+        self._watch_slot = slot.astype(np.int32)
         self._watch_cells_arr = cells_arr
-        self._watch_comp = np.array([allowed.index(c) for c in components], dtype=np.int32)
+        self._watch_comp = np.array(comp_index, dtype=np.int32)
         self._stress_out = np.zeros((len(cells_arr), len(components)))
         if self._dt is not None:                 # before start() the state is zero
             self._stress_out[:] = self._stress_of(cells_arr, self._watch_comp)

@@ -129,6 +129,26 @@ class Backend(abc.ABC):
         self._watch_cells = None if cells is None else np.asarray(cells, dtype=np.int64)
         self._watch_components = tuple(components)
 
+    def _watch_layout(self, cells, components, n_cells: int, n_stress: int) -> tuple:
+        """A checked :meth:`watch` request: ``(cells, component indices, slot)``.
+
+        ``cells`` as an int64 array (every cell for ``None``), the indices of ``components``
+        in :data:`STRESS_COMPONENTS`, and ``slot[e]`` = position of cell e among the watched
+        (-1: not watched). Unknown components, cells out of range and repeated cells are refused.
+        """
+        allowed = STRESS_COMPONENTS[:n_stress]
+        for comp in components:
+            if comp not in allowed:
+                raise UnknownNameError(f"stress component ({self.problem.analysis})", comp, allowed)
+        cells_arr = np.arange(n_cells) if cells is None else np.asarray(cells, dtype=np.int64).ravel()
+        if cells_arr.size and (cells_arr.min() < 0 or cells_arr.max() >= n_cells):
+            raise InputError("watch.cells", "index out of range", f"cell indices in [0, {n_cells})")
+        slot = np.full(n_cells, -1, dtype=np.int64)
+        slot[cells_arr] = np.arange(len(cells_arr))
+        if np.count_nonzero(slot >= 0) != len(cells_arr):
+            raise InputError("watch.cells", "repeated cell", "distinct cell indices")
+        return cells_arr, [allowed.index(c) for c in components], slot
+
     @abc.abstractmethod
     def element_stress(self) -> np.ndarray:
         """Centroid stress of the watched cells, shape (n_watched, n_watched_components)."""
