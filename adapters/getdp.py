@@ -8,8 +8,8 @@ live cells and the constraints. A launch costs 0.3–4 s, so the backend advance
 of ``block_substeps`` substeps (:mod:`icrit.blockstep`): it returns the watched stresses
 (``Format ElementTable`` every substep), the displacements of every substep (from the
 ``.res``) and derived velocities, accelerations and energies; when the criterion fires
-inside a block the orchestrator restores the block's checkpoint and reruns up to the
-event, so the event is resolved to one substep.
+inside a block the backend is set to the substep of the event from the block's frames,
+so the event is resolved to one substep.
 
 Ties and element death are the mesh itself (element connectivity by site; killed cells in
 a region of their own that no equation uses), so a release or a kill rewrites the mesh and
@@ -17,6 +17,19 @@ renumbers the state (``ValueFromIndex`` on a ``ListFromFile`` mask was tried for
 cells: GetDP 3.2 evaluated it with entity index 0 inside the formulation and warned
 "Unknown entity index 0", giving a singular system); loads are the consistent edge integrals of the tractions, with
 the time functions tabulated at the substeps of the block.
+
+When the problem has one load time function and no prescribed motion (every case but
+``strength-rate``), each launch assembles the mass and stiffness once (``GenerateSeparate``),
+factorises the iteration matrix once and only forms right-hand sides (``Update``,
+``SolveAgain``): 8 ms per substep instead of ~200 ms on 13k nodes. ``Update`` weights the
+load over three levels (¼, ½, ¼) as the Newmark recurrence wants; two details of its start
+are handled here: the first launch starts from u_{-1} = u_0 - Δt v_0 + Δt²/2 a_0 (the
+recurrence then begins as Newmark from a consistent a_0, to O(Δt³)), and later launches shift the
+older restart solution so that GetDP's use of the time function at t_m for both earlier
+levels leaves the equation unchanged (:meth:`GetDPBackend._restart_correction`). Otherwise
+(``reuse_matrix = false``, or several time functions, or prescribed motions) every step
+reassembles with ``Generate`` and the loads are taken at the end of the step, as GetDP's
+``TimeLoopNewmark`` does for source terms.
 
 Differences from the explicit backends (numpy, FreeFEM): implicit Newmark with a
 consistent mass is unconditionally stable and non-dissipative, but its waves travel
@@ -27,7 +40,10 @@ are smoothed; see ``tests/test_cross_backend.py`` for the measured effect.
 Velocity and acceleration at substep n are the differences v = (u_n - u_{n-1})/Δt and
 a = (u_n - 2u_{n-1} + u_{n-2})/Δt²; the kinetic energy is ½ vᵀMv with that v and the
 strain energy ½ uᵀKu (M, K assembled by :mod:`icrit.fem` with the same quadrature as the
-.pro); the external work is not booked (NaN).
+.pro); the external work is not booked (NaN). Constraint forces are the residuals, at the
+held dofs, of the equation GetDP solved centred on the substep (so each launch runs one
+substep beyond its block, a look-ahead that is not kept); every block keeps them as the
+nodal field ``reaction``. Solutions come back in GetDP's binary ``.res`` format (``-bin``).
 
 Options
 -------
@@ -36,9 +52,10 @@ Options
     Seconds one launch may take before it is killed and SolverError raised.
 ``block_substeps`` : int, default 50
     Substeps per launch.
+``reuse_matrix`` : bool, default true
+    Assemble and factorise once per launch when the loads allow it (see above).
 
-Limitations: one material per problem, plane strain and plane stress only, no constraint
-forces (criterion (1) then uses cell stresses).
+Limitations: one material per problem, plane strain and plane stress only.
 """
 
 from __future__ import annotations
@@ -66,7 +83,7 @@ from ._external import (
 )
 
 #: Options this backend understands, with their defaults.
-OPTIONS = {"executable": "getdp", "timeout": DEFAULT_TIMEOUT, "block_substeps": 50}
+OPTIONS = {"executable": "getdp", "timeout": DEFAULT_TIMEOUT, "block_substeps": 50, "reuse_matrix": True}
 
 #: Newmark parameters (average acceleration: second order, unconditionally stable, no damping).
 BETA, GAMMA = 0.25, 0.5
@@ -130,6 +147,8 @@ class GetDPMaterial:
 class NewmarkScheme:
     beta: float
     gamma: float
+    #: Assemble and factorise once per launch (GenerateSeparate + Update + SolveAgain).
+    reuse_matrix: bool
 
 
 @dataclass(frozen=True)
@@ -155,6 +174,8 @@ class GetDPBackend(Backend):
         if self.block_substeps < 1:
             raise InputError("backend option block_substeps", opts["block_substeps"], "an integer >= 1")
         self.executable = find_executable("getdp", opts["executable"] if "executable" in self.options else None)
+        if not isinstance(opts["reuse_matrix"], bool):
+            raise InputError("backend option reuse_matrix", opts["reuse_matrix"], "true or false")
         if problem.analysis not in ("plane_strain", "plane_stress"):
             raise InputError("body.analysis", problem.analysis, "plane_strain or plane_stress with the getdp backend")
         if len(problem.materials) != 1:
@@ -162,6 +183,12 @@ class GetDPBackend(Backend):
         self._mesh = problem.mesh
         self._n = problem.mesh.n_nodes
         self._loads = LoadModel(problem)
+        # The matrix can be kept for a whole launch when nothing but one load time function
+        # changes from step to step (GetDP's Update[] scales one right-hand side).
+        self.reuse_matrix = bool(opts["reuse_matrix"]) and self._loads.n_groups == 0 and self._loads.n_terms <= 1
+        self._shifted_solver = None
+        self._reaction = np.zeros((problem.mesh.n_nodes, 2))
+        self._rates = {"velocity": np.zeros(2 * problem.mesh.n_nodes), "acceleration": np.zeros(2 * problem.mesh.n_nodes)}
         self._tie = np.asarray(problem.tie, dtype=np.int64).copy()
         self._alive = np.ones(problem.mesh.n_cells, dtype=bool)
         self._symmetry = self._loads.symmetry.copy()
@@ -341,6 +368,10 @@ class GetDPBackend(Backend):
         for r, term in enumerate(term_of_region):
             lines.append(f"term{r}_values() = {{{', '.join(map(repr, tv[:, term].tolist()))}}};")
             lines.append(f"Term{r}[] = InterpolationLinear[$Time]{{ListAlt[block_times(), term{r}_values()]}};")
+        if self.reuse_matrix:
+            factor = tv[:, 0] if self._loads.n_terms else np.zeros(len(times))
+            lines.append(f"load_values() = {{{', '.join(map(repr, factor.tolist()))}}};")
+            lines.append("LoadFactor[] = InterpolationLinear[$Time]{ListAlt[block_times(), load_values()]};")
         for g in range(self._loads.n_groups):
             motion = self._group_motion(steps, g)
             lines.append(f"motion{g}_values() = {{{', '.join(map(repr, motion.tolist()))}}};")
@@ -374,10 +405,11 @@ class GetDPBackend(Backend):
                        for g in range(self._loads.n_groups))
         context = {"regions": regions, "loads": GetDPLoads(terms=terms, groups=groups),
                    "material": self._material(), "step": TimeStep(self._dt), "files": GetDPFiles(),
-                   "scheme": NewmarkScheme(BETA, GAMMA),
-                   "watch": WatchSpec(tuple(_COMPONENT_NAMES[c] for c in self._watch_components))}
+                   "scheme": NewmarkScheme(BETA, GAMMA, self.reuse_matrix),
+                   "watch": WatchSpec(tuple(_COMPONENT_NAMES[c] for c in self._watch_components)
+                                      if len(self._watch_cells_arr) else ())}
         header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="GetDP", comment="//",
-                              rerun=f"cd {self._folder.path} && getdp newmark.pro -msh mesh.msh -restart "
+                              rerun=f"cd {self._folder.path} && getdp newmark.pro -msh mesh.msh -restart -bin "
                                     f"-setnumber tmax T -v 2")
         self._folder.write_script("newmark.pro", render("getdp/newmark.pro.j2", context, header))
 
@@ -406,6 +438,7 @@ class GetDPBackend(Backend):
         self._script()
         process = self._run(["-pre", "Dynamics"], "getdp-pre")
         self._read_dofs(process)
+        self._shifted_solver = None
         self._topology_ready = True
 
     def _read_dofs(self, process):
@@ -450,16 +483,29 @@ class GetDPBackend(Backend):
         self._folder.file("newmark.res").write_text("\n".join(lines) + "\n")
 
     def _read_res(self, process, expected):
-        text = self._folder.file("newmark.res").read_text()
-        blocks = text.split("$Solution")[1:]
+        """(time, unknowns) of every solution in the .res: the two written here (text) and those
+        GetDP appended (binary, ``-bin``: a header line, then n float64, then a newline)."""
+        data = self._folder.file("newmark.res").read_bytes()
+        size = 8 * self._n_unknowns
         out = []
-        for blk in blocks:
-            body = blk.split("$EndSolution")[0].split("\n")[1:]
-            head = body[0].split()
-            values = np.array([float(x) for x in body[1:] if x.strip()])
-            if values.size != self._n_unknowns or not np.all(np.isfinite(values)):
-                raise SolverError("GetDP wrote a malformed or non-finite solution", process.logs)
-            out.append((float(head[1]), values))
+        position = data.find(b"$Solution")
+        try:
+            while position >= 0:
+                start = data.index(b"\n", position) + 1              # past "$Solution  /* ... */"
+                body = data.index(b"\n", start) + 1                  # past "0 time 0 step"
+                time_value = float(data[start:body].split()[1])
+                if data[body + size:body + size + 13] == b"\n$EndSolution":
+                    values = np.frombuffer(data, dtype="<f8", count=self._n_unknowns, offset=body)
+                    stop = body + size + 13
+                else:
+                    stop = data.index(b"$EndSolution", body)
+                    values = np.array(data[body:stop].split(), dtype=float)
+                if values.size != self._n_unknowns or not np.all(np.isfinite(values)):
+                    raise ValueError
+                out.append((time_value, values))
+                position = data.find(b"$Solution", stop)
+        except (ValueError, IndexError):
+            raise SolverError("GetDP wrote a malformed or non-finite solution", process.logs) from None
         if len(out) != expected:
             raise SolverError(f"GetDP wrote {len(out)} solutions where {expected} were expected", process.logs)
         return out
@@ -501,7 +547,17 @@ class GetDPBackend(Backend):
         um1 = self._prescribed_only(-1)
         free = self._free_mask()
         um1 = np.where(free, u0 - dt * v0.ravel(), um1)
+        a0 = np.zeros(2 * self._n)
+        if self.reuse_matrix:
+            # The three-level recurrence starts as Newmark from (u_0, v_0, a_0) when
+            # u_{-1} = u_0 - dt v_0 + dt²/2 a_0 with M a_0 = f_0 - K u_0 (GetDP's Update gives
+            # the level -1 the load of t = 0); without the a_0 term a load present at t = 0
+            # acts 1.5 times over the first step.
+            a0 = self._solve_sites(self._M, self._load_vector(0.0) - self._K @ u0)
+            um1 = um1 + 0.5 * dt * dt * a0
         self._history = [um1, um1, u0]
+        self._rates = {"velocity": np.where(free, v0.ravel(), 0.0), "acceleration": a0}
+        self._reaction = np.zeros((self._n, 2))
         self._stress = np.zeros((len(self._watch_cells_arr), len(self._watch_components)))
         self._update_energy()
 
@@ -524,7 +580,11 @@ class GetDPBackend(Backend):
         self._energy = (0.5 * float(v @ (self._M @ v)), 0.5 * float(u @ (self._K @ u)), math.nan)
 
     def advance(self, n_substeps: int = 1) -> None:
-        """Advance ``n_substeps`` substeps in one launch; per-substep results in :attr:`last_frames`."""
+        """Advance ``n_substeps`` substeps in one launch; per-substep results in :attr:`last_frames`.
+
+        The launch runs one substep further (a look-ahead, not kept): the constraint forces at
+        substep k are those of the three-level equation centred on k, which needs u_{k+1}.
+        """
         if self._dt is None:
             raise SolverError("getdp backend: call start(dt) before stepping")
         n = int(n_substeps)
@@ -539,36 +599,157 @@ class GetDPBackend(Backend):
             path = self._folder.file(f"{_COMPONENT_NAMES[comp]}.txt")
             if path.exists():
                 path.unlink()
-        self._write_tables(m, m + n)
-        self._write_res([((m - 1) * dt, m - 1, self._history[1]), (m * dt, m, self._history[2])])
-        process = self._run(["-restart", "-setnumber", "tmax", repr((m + n - 1e-6) * dt)], "getdp")
-        solutions = self._read_res(process, n + 2)[2:]
-        stress = self._read_stress(process, n)
-        sequence = list(self._history)             # u_{m-2}, u_{m-1}, u_m, then the block
-        energy = []
+        self._write_tables(m, m + n + 1)
+        older = self._history[1]
+        if self.reuse_matrix and m > 0:
+            older = older + self._restart_correction(m)
+        self._write_res([((m - 1) * dt, m - 1, older), (m * dt, m, self._history[2])])
+        process = self._run(["-restart", "-bin", "-setnumber", "tmax", repr((m + n + 1 - 1e-6) * dt)], "getdp")
+        solutions = self._read_res(process, n + 3)[2:]
+        stress = self._read_stress(process, n + 1)[:n]
+        sequence = list(self._history)             # u_{m-2}, u_{m-1}, u_m, then the block and the look-ahead
         for k, (_, values) in enumerate(solutions):
-            u = self._node_vector(values, m + k + 1)
-            v = (u - sequence[-1]) / dt
-            sequence.append(u)
-            energy.append((0.5 * float(v @ (self._M @ v)), 0.5 * float(u @ (self._K @ u)), math.nan))
+            sequence.append(self._node_vector(values, m + k + 1))
         seq = np.array(sequence)
-        u_all = seq[3:]
-        velocity = (seq[3:] - seq[2:-1]) / dt
-        acceleration = (seq[3:] - 2 * seq[2:-1] + seq[1:-2]) / dt**2
-        self._history = [seq[-3], seq[-2], seq[-1]]
+        u_all = seq[3:n + 3]
+        # Central differences at each substep (the look-ahead gives u_{k+1}): second order
+        # at t_k, where one-sided differences would lag by Δt/2 and Δt.
+        velocity = (seq[4:n + 4] - seq[2:n + 2]) / (2 * dt)
+        acceleration = (seq[4:n + 4] - 2 * seq[3:n + 3] + seq[2:n + 2]) / dt**2
+        energy = np.column_stack([0.5 * np.einsum("ij,ij->i", velocity, (self._M @ velocity.T).T),
+                                  0.5 * np.einsum("ij,ij->i", u_all, (self._K @ u_all.T).T),
+                                  np.full(n, math.nan)])
+        reaction = self._reactions(seq[2:], m)
+        self._history = [seq[n], seq[n + 1], seq[n + 2]]
         self.step_index = m + n
         steps = np.arange(m + 1, m + n + 1)
-        self.last_frames = Frames(steps=steps, times=steps * dt, stress=stress, energy=np.array(energy),
+        self.last_frames = Frames(steps=steps, times=steps * dt, stress=stress, energy=energy,
                                   released=0.0,
                                   nodal={"displacement": u_all.reshape(n, -1, 2),
                                          "velocity": velocity.reshape(n, -1, 2),
-                                         "acceleration": acceleration.reshape(n, -1, 2)})
+                                         "acceleration": acceleration.reshape(n, -1, 2),
+                                         "reaction": reaction})
         self._stress = np.ascontiguousarray(stress[-1])
-        self._energy = energy[-1]
+        self._energy = tuple(float(x) for x in energy[-1])
+        self._reaction = reaction[-1]
+        self._rates = {"velocity": velocity[-1], "acceleration": acceleration[-1]}
+        self._block_sequence = (m, seq)
+
+    def restore_frame(self, k: int) -> bool:
+        """The state after substep ``k`` of the last block, from its frames (no relaunch).
+
+        The state of this backend is the displacements of three levels, all of which the block
+        kept; the constraint forces of substep k used the block's u_{k+1} as a rerun would.
+        """
+        if self.last_frames is None or not 0 <= int(k) < self.last_frames.n:
+            return False
+        k = int(k)
+        m, seq = self._block_sequence
+        j = k + 3                                   # seq[j] = u_{m+k+1}
+        self._history = [seq[j - 2], seq[j - 1], seq[j]]
+        self.step_index = m + k + 1
+        frames = self.last_frames
+        self._stress = np.ascontiguousarray(frames.stress[k])
+        self._energy = tuple(float(x) for x in frames.energy[k])
+        self._reaction = frames.nodal["reaction"][k]
+        self._rates = {name: frames.nodal[name][k].ravel() for name in ("velocity", "acceleration")}
+        self.last_frames = Frames(steps=frames.steps[:k + 1], times=frames.times[:k + 1],
+                                  stress=frames.stress[:k + 1], energy=frames.energy[:k + 1],
+                                  released=frames.released,
+                                  nodal={name: value[:k + 1] for name, value in frames.nodal.items()})
+        return True
+
+    # ================================================================ site-level algebra
+    def _load_vector(self, t) -> np.ndarray:
+        """External nodal force at time(s) ``t`` (node dofs; shape (2n,) or (len(t), 2n))."""
+        times = np.atleast_1d(np.asarray(t, dtype=float))
+        values = self._loads.term_values(times) @ self._loads.patterns.T if self._loads.n_terms \
+            else np.zeros((len(times), 2 * self._n))
+        return values[0] if np.ndim(t) == 0 else values
+
+    def _site_sum(self):
+        """Sparse S summing node dofs onto the dofs of their sites (2n x 2n)."""
+        rows = (2 * self._tie[:, None] + np.arange(2)).ravel()
+        return sp.csr_matrix((np.ones(2 * self._n), (rows, np.arange(2 * self._n))), shape=(2 * self._n,) * 2)
+
+    def _free_site_dofs(self) -> np.ndarray:
+        """Site dofs GetDP solves for (not held, not prescribed, touched by a live cell), bool (2n,)."""
+        free = np.zeros((self._n, 2), dtype=bool)
+        free[self._site_nodes()] = True
+        for comp in range(2):
+            held = self._symmetry[:, comp] | (self._loads.node_group[:, comp] >= 0)
+            free[self._tie[np.flatnonzero(held)], comp] = False
+        free[self._orphans()] = False
+        return free.ravel()
+
+    def _site_solver(self, matrix):
+        import scipy.sparse.linalg as spla
+
+        free = self._free_site_dofs()
+        S = self._site_sum()
+        reduced = (S @ matrix @ S.T).tocsr()[free][:, free].tocsc()
+        return free, S, spla.splu(reduced)
+
+    def _solve_sites(self, matrix, rhs, solver=None) -> np.ndarray:
+        """x (node dofs, equal on the nodes of a site, 0 where held) with (S A Sᵀ)_ff x_f = (S rhs)_f."""
+        free, S, lu = solver or self._site_solver(matrix)
+        x = np.zeros(2 * self._n)
+        b = S @ rhs
+        if free.any():
+            x[free] = lu.solve(b[free])
+        return x.reshape(-1, 2)[self._tie].ravel()
+
+    def _restart_correction(self, m: int) -> np.ndarray:
+        """Change of u_{m-1} that gives the first step of a launch the load of level m-1.
+
+        GetDP's Update[] takes the time function at t_m for both earlier levels when it
+        starts; the first step then carries (g_m - g_{m-1})/4 of the load pattern too much.
+        u_{m-1} enters that step only through -(M/Δt² + K/4) u_{m-1}, so shifting it by
+        δ = -(g_{m-1} - g_m)/4 · (M/Δt² + K/4)⁻¹ F restores the three-level equation exactly.
+        """
+        dt = self._dt
+        g = self._loads.term_values(np.array([(m - 1) * dt, m * dt])) if self._loads.n_terms else np.zeros((2, 0))
+        if not g.size or g[0, 0] == g[1, 0]:
+            return np.zeros(2 * self._n)
+        if self._shifted_solver is None:
+            self._shifted_solver = self._site_solver(self._M / dt**2 + 0.25 * self._K)
+        return -(g[0, 0] - g[1, 0]) / 4.0 * self._solve_sites(None, self._loads.patterns[:, 0], self._shifted_solver)
+
+    def _residuals(self, seq: np.ndarray, m: int) -> np.ndarray:
+        """Residuals of the three-level equations centred on the substeps m+1 .. of ``seq``.
+
+        ``seq`` = [u_m, u_{m+1}, ..., u_{m+n+1}] (node dofs). The residual at k is
+        M (u_{k+1} - 2u_k + u_{k-1})/Δt² + K (u_{k+1} + 2u_k + u_{k-1})/4 - f̄_k summed onto the
+        sites, with f̄_k the load the equation GetDP solved carried (Update: ¼, ½, ¼ of three
+        levels; Generate: f_{k+1}). It vanishes at the free dofs (to the solver's precision)
+        and is the constraint force at the held ones. Shape (n, n_nodes, 2), by site index.
+        """
+        dt = self._dt
+        n = len(seq) - 2
+        second = (seq[2:] - 2 * seq[1:-1] + seq[:-2]) / dt**2
+        mean = 0.25 * (seq[2:] + 2 * seq[1:-1] + seq[:-2])
+        steps = np.arange(m + 1, m + n + 1)
+        if self.reuse_matrix:
+            load = 0.25 * (self._load_vector((steps + 1) * dt) + 2 * self._load_vector(steps * dt)
+                           + self._load_vector((steps - 1) * dt))
+        else:
+            load = self._load_vector((steps + 1) * dt)
+        residual = (self._M @ second.T + self._K @ mean.T).T - load
+        return (self._site_sum() @ residual.T).T.reshape(n, self._n, 2)
+
+    def _reactions(self, seq: np.ndarray, m: int) -> np.ndarray:
+        """Constraint forces (n, n_nodes, 2): a node gets its site's residual where held, else 0."""
+        held = np.zeros((self._n, 2), dtype=bool)
+        for comp in range(2):
+            held[self._tie[np.flatnonzero(self._symmetry[:, comp])], comp] = True
+        site = np.where(held[None], self._residuals(seq, m), 0.0)
+        return site[:, self._tie, :]
 
     def _read_stress(self, process, n) -> np.ndarray:
         nw = len(self._watch_cells_arr)
         out = np.zeros((n, nw, len(self._watch_components)))
+        if nw == 0:
+            return out
         position = np.full(self._mesh.n_cells + 1, -1, dtype=np.int64)
         position[self._watch_cells_arr + 1] = np.arange(nw)
         for j, comp in enumerate(self._watch_components):
@@ -622,18 +803,19 @@ class GetDPBackend(Backend):
     def nodal_field(self, name: str) -> np.ndarray:
         if name not in ("displacement", "velocity", "acceleration"):
             raise UnknownNameError("nodal field", name, ("displacement", "velocity", "acceleration"))
-        u2, u1, u0 = self._history[2], self._history[1], self._history[0]
-        dt = self._dt or 1.0
-        if name == "displacement":
-            values = u2
-        elif name == "velocity":
-            values = (u2 - u1) / dt
-        else:
-            values = (u2 - 2 * u1 + u0) / dt**2
-        return values.reshape(-1, 2)
+        values = self._history[2] if name == "displacement" else self._rates[name]
+        return np.array(values, copy=True).reshape(-1, 2)
 
     def constraint_force(self, nodes, component):
-        raise NotImplementedError("the getdp backend does not report constraint forces")
+        """Force the held dofs exert at the sites of ``nodes`` after the last substep, in N.
+
+        From the equation GetDP solved centred on that substep (see :meth:`_reactions`):
+        consistent mass, so the inertia of the free neighbours counts too. Free dofs give 0.
+        """
+        if component not in (0, 1):
+            raise InputError("component", component, "0 (x) or 1 (y)")
+        nodes = np.asarray(nodes, dtype=np.int64).ravel()
+        return self._reaction[nodes, component].copy()
 
     # ================================================================ topology
     def set_tie(self, tie) -> None:
@@ -665,7 +847,8 @@ class GetDPBackend(Backend):
     def checkpoint(self) -> dict:
         return {"history": [None if h is None else h.copy() for h in self._history], "step": self.step_index,
                 "tie": self._tie.copy(), "alive": self._alive.copy(), "symmetry": self._symmetry.copy(),
-                "stress": self._stress.copy(), "energy": self._energy}
+                "stress": self._stress.copy(), "energy": self._energy, "reaction": self._reaction.copy(),
+                "rates": {name: value.copy() for name, value in self._rates.items()}}
 
     def restore(self, state: dict) -> None:
         if not (np.array_equal(state["tie"], self._tie) and np.array_equal(state["alive"], self._alive)
@@ -677,6 +860,9 @@ class GetDPBackend(Backend):
             self._topology_ready = False
         self._history = [h.copy() for h in state["history"]]
         self.step_index = state["step"]
+        self.last_frames = None
+        self._reaction = state["reaction"].copy()
+        self._rates = {name: value.copy() for name, value in state["rates"].items()}
         self._stress = state["stress"].copy()
         self._energy = state["energy"]
 

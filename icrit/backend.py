@@ -204,6 +204,15 @@ class Backend(abc.ABC):
     def restore(self, state: Any) -> None:
         """Return to a state taken by :meth:`checkpoint`."""
 
+    def restore_frame(self, k: int) -> bool:
+        """Go back to the state after substep ``k`` (0-based) of the last block, if the frames
+        of that block hold the whole state; True when done, False when a rerun is needed.
+
+        Block stepping with roll-back (:mod:`icrit.blockstep`) then sets the backend to the
+        substep of an event without a second launch.
+        """
+        return False
+
     def close(self) -> None:
         """Release resources (processes, files). Safe to call twice."""
 

@@ -113,7 +113,12 @@ class FrameView:
         return np.array(self._frames.nodal[name][self.k], copy=True)
 
     def constraint_force(self, nodes, component):
-        raise FrameMiss("constraint_force")
+        # A backend that records the constraint forces of every substep keeps them as the
+        # nodal field "reaction" (a node carries its site's force).
+        if not self._frames.nodal or "reaction" not in self._frames.nodal:
+            raise FrameMiss("constraint_force")
+        nodes = np.asarray(nodes, dtype=np.int64).ravel()
+        return np.array(self._frames.nodal["reaction"][self.k][nodes, int(component)], copy=True)
 
     def cell_field(self, name):
         raise FrameMiss(f"cell_field({name!r})")

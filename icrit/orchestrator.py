@@ -378,10 +378,12 @@ class _Loop:
             return True
         k, next_rule = cut
         if k < frames.n - 1:
-            # Roll back and rerun up to the substep of the event.
+            # Roll back to the substep of the event: from the frames when they hold the whole
+            # state, else from the checkpoint with a rerun.
             self.rollbacks += 1
-            backend.restore(checkpoint)
-            backend.advance(k + 1)
+            if not backend.restore_frame(k):
+                backend.restore(checkpoint)
+                backend.advance(k + 1)
         view.apply_changes(backend)
         self.step += k + 1
         for rule in rules[next_rule:]:

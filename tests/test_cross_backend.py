@@ -79,16 +79,29 @@ def test_freund_fracture_time_and_sif(tmp_path, reference, backend):
     require_solver(backend)
     summary, series = run(tmp_path, "freund", FREUND, backend, OPTIONS[backend])
     expected, ref_series = reference["freund"]
-    # Time to fracture by (3): measured 0.007 % (FreeFEM, T3 split) and 0.4 % (GetDP, whose
-    # velocity and acceleration are differences of the displacements of successive substeps).
+    # Time to fracture by (3): measured 0.007 % (FreeFEM, T3 split) and 0.57 % later (GetDP: the
+    # J integral's velocities and accelerations are central differences of its displacements,
+    # and its waves lag the explicit ones slightly).
     assert summary["fracture_time_K"] == pytest.approx(expected["fracture_time_K"], rel=2e-2)
+    if backend == "getdp":
+        # Time to fracture by (1) from the ligament's constraint forces (GetDP: the residuals of
+        # its own equations at the held dofs, same Q4 mesh): measured 0.013 %. FreeFEM's T3 split
+        # gives other ligament forces at h = d (5.7 % here); on a triangle mesh it equals numpy
+        # (test_freund_on_triangles_freefem_equals_numpy).
+        assert summary["fracture_time_stress"] == pytest.approx(expected["fracture_time_stress"], rel=2e-2)
+    m = get_material("homalite-100")
+    t, k = ref_series["time"], ref_series["crack/sif"]
     if backend == "freefem":
-        m = get_material("homalite-100")
-        t, k = ref_series["time"], ref_series["crack/sif"]
         late = t > 5 * m.d / m.c_d("plane_strain")          # the near-tip field spans a few cells first
-        k_ff = np.interp(t[late], series["time"], series["crack/sif"])
         # K_I(t) after five transit times: T3 and Q4 fields at h = d differ by < 2 % (measured 1.7 %).
-        assert np.max(np.abs(k_ff / k[late] - 1)) < 2e-2
+    else:
+        # Implicit Newmark trails the front with a dispersive tail; once the front is 1.5 J-domain
+        # radii past the tip the tail has left the domain (measured 1.25 % after, 2.1 % at 1 radius).
+        radius = 0.2 * 0.005                                 # case j_radius x mesh.size
+        late = t > 1.5 * radius / m.c_d("plane_strain")
+    k_other = np.interp(t[late], series["time"], series["crack/sif"])
+    assert late.sum() > 0.3 * len(t)
+    assert np.max(np.abs(k_other / k[late] - 1)) < 2e-2
 
 
 def test_freund_on_triangles_freefem_equals_numpy(tmp_path):
@@ -125,11 +138,17 @@ RCK_COARSE_TRI = ["mesh.cell='tri'", "mesh.cells_per_d=1", "mesh.coarse_size=0.0
                   "mesh.fine_length=0.01", "mesh.face_contact=false"]
 
 
+@pytest.fixture(scope="module")
+def rck_reference(tmp_path_factory):
+    """The coarse Ravi-Chandar–Knauss run on the numpy backend (shared by the two backends)."""
+    return run(tmp_path_factory.mktemp("rck"), "ravi-chandar-knauss", RCK_COARSE_TRI, "numpy")
+
+
 @pytest.mark.freefem
-def test_ravi_chandar_knauss_crack_history_freefem(tmp_path):
+def test_ravi_chandar_knauss_crack_history_freefem(tmp_path, rck_reference):
     """Initiation, propagation, arrest and reinitiation on FreeFEM and numpy: the same history."""
     require_solver("freefem")
-    numpy_summary, numpy_series = run(tmp_path / "np", "ravi-chandar-knauss", RCK_COARSE_TRI, "numpy")
+    numpy_summary, numpy_series = rck_reference
     freefem_summary, freefem_series = run(tmp_path / "ff", "ravi-chandar-knauss", RCK_COARSE_TRI, "freefem")
     # Same mesh, same explicit scheme, same criterion in Python: every tip advance falls on the
     # same substep, so the event times agree to the round-off of the two solvers (measured 2e-10
@@ -145,3 +164,26 @@ def test_ravi_chandar_knauss_crack_history_freefem(tmp_path):
     k_np, k_ff = numpy_series["crack/sif"], freefem_series["crack/sif"]
     n = min(len(k_np), len(k_ff))
     assert np.nanmax(np.abs(k_ff[:n] - k_np[:n])) < 0.02 * np.nanmax(np.abs(k_np[:n]))
+
+
+@pytest.mark.slow
+@pytest.mark.getdp
+def test_ravi_chandar_knauss_crack_history_getdp(tmp_path, rck_reference):
+    """The same crack history on GetDP (implicit Newmark, consistent mass) as on numpy, within 2 %.
+
+    About 6 minutes (128 tip advances, each a new mesh and a -pre launch): ``slow``, and run
+    in CI by ``.ci/run`` after the default suite.
+    """
+    require_solver("getdp")
+    numpy_summary, _ = rck_reference
+    getdp_summary, _ = run(tmp_path / "gd", "ravi-chandar-knauss", RCK_COARSE_TRI, "getdp", {"block_substeps": 200})
+    # 2 % (the issue's figure) on every event time and run speed. What differs is the scheme:
+    # GetDP's waves lag the explicit ones (period elongation), its ligament stresses are the
+    # residuals of its own equations with a consistent mass; measured: initiation -0.19 %,
+    # arrest -0.80 %, reinitiation -0.04 %, mean speeds +0.9 % and +0.4 %.
+    assert getdp_summary["initiation_time"] == pytest.approx(numpy_summary["initiation_time"], rel=2e-2)
+    for key in ("arrest_times", "reinitiation_times", "run_mean_speeds"):
+        assert len(getdp_summary[key]) == len(numpy_summary[key]) >= 1
+        assert getdp_summary[key] == pytest.approx(numpy_summary[key], rel=2e-2)
+    # Advances per run: measured equal; an advance near an arrest may fall either side of it.
+    assert np.all(np.abs(np.subtract(getdp_summary["run_advances"], numpy_summary["run_advances"])) <= 1)

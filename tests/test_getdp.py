@@ -124,3 +124,98 @@ def _sleeping_run(original):
         process = SolverProcess(["sleep", "30"], self._folder, label)
         process.wait(self.timeout)
     return run
+
+
+def _ramp_problem():
+    from icrit.loads import Ramp
+
+    mesh = rectangle(8 * H, 4 * H, 8, 4)
+    loads = (Pressure("right", Ramp(1e13, 40e-9)), Symmetry("bottom", 1))      # 1 MPa after 140 ns
+    return Problem(mesh, (MATERIAL,), "plane_strain", loads)
+
+
+def test_launches_continue_the_three_level_equation(tmp_path):
+    """A load changing across launch starts: the restart correction keeps every step's equation."""
+    backend = get_backend("getdp")(_ramp_problem(), tmp_path / "blocks")
+    straight = get_backend("getdp")(_ramp_problem(), tmp_path / "straight")
+    assert backend.reuse_matrix                # one load, no prescribed motion: Update[] path
+    dt = 0.9 * backend.critical_dt()
+    for b in (backend, straight):
+        b.start(dt)
+    frames = []
+    for n in (3, 4, 5):                         # launch starts inside the ramp
+        backend.advance(n)
+        frames.append(backend.last_frames.nodal["displacement"].reshape(n, -1))
+    straight.advance(12)
+    u_blocks = np.concatenate(frames)
+    u_straight = straight.last_frames.nodal["displacement"].reshape(12, -1)
+    # Without the correction the second and third launches start with (g_m - g_{m-1})/4 of the
+    # load pattern too much (measured 2e-2 of |u| on this ramp); with it only the text round
+    # trip of the restart solutions differs.
+    np.testing.assert_allclose(u_blocks, u_straight, rtol=0, atol=1e-9 * np.abs(u_straight).max())
+    # The residual of GetDP's equations, recomputed here from M, K and the averaged load, is
+    # zero at the free dofs: the loads, the start and the look-ahead are the ones GetDP solved.
+    seq = np.concatenate([np.zeros((1, u_straight.shape[1])), u_straight])
+    residual = straight._residuals(seq, 0).reshape(len(seq) - 2, -1)
+    free = straight._free_site_dofs()
+    scale = np.abs(straight._load_vector(12 * dt)).max()
+    assert np.abs(residual[:, free]).max() < 1e-8 * scale
+
+
+def test_constraint_force_balances_the_load(tmp_path):
+    """Quasi-static limit: the symmetry plane carries the pressure resultant on the opposite face."""
+    from icrit.loads import Ramp
+
+    mesh = rectangle(4 * H, 2 * H, 4, 2)
+    rate = 1.25e10                                 # Pa/s: 1 MPa after 80 µs, ~100 transit times of the block
+    loads = (Pressure("top", Ramp(rate)), Symmetry("bottom", 1), Symmetry("left", 0))
+    problem = Problem(mesh, (MATERIAL,), "plane_strain", loads)
+    backend = get_backend("getdp")(problem, tmp_path, {"block_substeps": 400})
+    dt = 0.9 * backend.critical_dt()
+    n = round(80e-6 / dt)
+    backend.start(dt)
+    backend.advance(n)
+    bottom = mesh.nodes_of("bottom")
+    history = backend.last_frames.nodal["reaction"][:, bottom, 1].sum(axis=1)
+    assert backend.constraint_force(bottom, 1).sum() == history[-1]
+    # The pressure on the top face (4 mm, unit thickness) pushes down; the plane pushes back
+    # with the resultant rate t 4 mm. A ramp leaves ringing of relative amplitude ~ one
+    # transit time over the elapsed time, 1/50 or less for t > 40 µs (measured 1.2 %); its
+    # mean over that stretch cancels (measured 9e-5).
+    t = backend.last_frames.times
+    expected = rate * t * 4 * H
+    late = t > 40e-6
+    assert np.max(np.abs(history[late] / expected[late] - 1)) < 2.5e-2
+    assert history[late].mean() == pytest.approx(expected[late].mean(), rel=1e-3)
+
+
+def test_roll_back_from_frames_equals_a_rerun(tmp_path, monkeypatch):
+    """An event inside a block: setting the state from the block's frames = rerunning up to it."""
+    import h5py
+    import icrit.adapters.getdp as module
+
+    from icrit.case import load_case
+    from icrit.orchestrator import Orchestrator
+    from icrit.setups import build_setup
+
+    overrides = ["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1", "criterion.advance=true",
+                 "criterion.form='1'"]
+
+    def run(name):
+        setup = build_setup(load_case("freund", overrides))
+        setup.backend_options = {"block_substeps": 40}
+        out = tmp_path / name
+        summary = Orchestrator(setup, "getdp", out, case_name="freund", progress=False).run()
+        with h5py.File(out / "results.h5", "r") as f:
+            return summary, f["time"][:], f["crack/sif"][:]
+
+    from_frames = run("frames")
+    monkeypatch.setattr(module.GetDPBackend, "restore_frame", lambda self, k: False)
+    rerun = run("rerun")
+    assert from_frames[0]["tip_advances"] == rerun[0]["tip_advances"] >= 1
+    assert from_frames[0]["n_rollbacks"] == rerun[0]["n_rollbacks"] >= 1
+    # The same substeps (event times equal exactly) and the same fields: the rerun writes the
+    # same solutions back to the .res (17 digits: exact), so only GetDP's own summation may differ.
+    np.testing.assert_array_equal(from_frames[1], rerun[1])
+    np.testing.assert_allclose(from_frames[2], rerun[2], rtol=1e-9, atol=1e-9 * np.abs(rerun[2]).max())
+    assert from_frames[0]["fracture_time_stress"] == rerun[0]["fracture_time_stress"]
