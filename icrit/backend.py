@@ -82,8 +82,11 @@ class Backend(abc.ABC):
         for feature, used in needed.items():
             if used and feature not in self.features:
                 able = sorted(n for n, info in _REGISTRY.items() if feature in info.cls.features)
+                what = ""
+                if feature == "contact":
+                    what = " (the problem's contacts: " + ", ".join(c.name for c in problem.contacts) + ")"
                 raise InputError(f"problem ({feature})", f"backend {self.name!r}",
-                                 f"a backend with {feature}: {', '.join(able) or 'none registered'}")
+                                 f"a backend with {feature}: {', '.join(able) or 'none registered'}{what}")
 
     def checked_options(self, defaults: dict) -> dict:
         """``defaults`` updated with :attr:`options`; an unknown option lists the valid ones."""

@@ -392,7 +392,7 @@ def check_candidate_line(mesh: Mesh, crack_length: float, d: float, x_end: float
 
 # ------------------------------------------------------------------ contact of the crack faces
 #: Name of the contact that keeps the crack faces on their side of the symmetry line.
-FACE_CONTACT = "crack faces"
+FACE_CONTACT = "crack faces (mesh.face_contact)"
 
 #: Size of the mirror's cells in cells h of the line. The kernel visits the mirror's cells every
 #: substep (held nodes count as moving) and the contact search looks one master edge around each
