@@ -5,9 +5,9 @@ Every launch of ``getdp`` restarts ``TimeLoopNewmark`` (average acceleration, β
 ``.res`` file itself in GetDP's dof numbering (read from the ``.pre`` file). The state of
 the run therefore lives in Python: displacements at the last two substeps, the ties, the
 live cells and the constraints. A launch costs 0.3–4 s, so the backend advances in blocks
-of ``block_substeps`` substeps (:mod:`icrit.blockstep`): it returns the watched stresses
-(``Format ElementTable`` every substep), the displacements of every substep (from the
-``.res``) and derived velocities, accelerations and energies; when the criterion fires
+of ``block_substeps`` substeps (:mod:`icrit.blockstep`): it returns the displacements of
+every substep (from the ``.res``), the watched stresses and the velocities, accelerations
+and energies derived from them; when the criterion fires
 inside a block the backend is set to the substep of the event from the block's frames,
 so the event is resolved to one substep.
 
@@ -54,6 +54,10 @@ Options
     Substeps per launch.
 ``reuse_matrix`` : bool, default true
     Assemble and factorise once per launch when the loads allow it (see above).
+``stresses`` : {"python", "getdp"}, default "python"
+    Watched cell stresses as D B u at the centroids of GetDP's displacements, or printed
+    by GetDP (``Format ElementTable``, Depth 0) at every substep: the same values, but the
+    print costs ~25 ms per substep at 5k cells and ~350 ms at 50k.
 
 Limitations: one material per problem, plane strain and plane stress only.
 """
@@ -83,7 +87,11 @@ from ._external import (
 )
 
 #: Options this backend understands, with their defaults.
-OPTIONS = {"executable": "getdp", "timeout": DEFAULT_TIMEOUT, "block_substeps": 50, "reuse_matrix": True}
+OPTIONS = {"executable": "getdp", "timeout": DEFAULT_TIMEOUT, "block_substeps": 50, "reuse_matrix": True,
+           "stresses": "python"}
+
+#: Where the watched cell stresses come from (backend option ``stresses``).
+STRESS_SOURCES = ("python", "getdp")
 
 #: Newmark parameters (average acceleration: second order, unconditionally stable, no damping).
 BETA, GAMMA = 0.25, 0.5
@@ -176,6 +184,9 @@ class GetDPBackend(Backend):
         self.executable = find_executable("getdp", opts["executable"] if "executable" in self.options else None)
         if not isinstance(opts["reuse_matrix"], bool):
             raise InputError("backend option reuse_matrix", opts["reuse_matrix"], "true or false")
+        if opts["stresses"] not in STRESS_SOURCES:
+            raise UnknownNameError("backend option stresses", opts["stresses"], STRESS_SOURCES)
+        self.stress_source = opts["stresses"]
         if problem.analysis not in ("plane_strain", "plane_stress"):
             raise InputError("body.analysis", problem.analysis, "plane_strain or plane_stress with the getdp backend")
         if len(problem.materials) != 1:
@@ -407,7 +418,7 @@ class GetDPBackend(Backend):
                    "material": self._material(), "step": TimeStep(self._dt), "files": GetDPFiles(),
                    "scheme": NewmarkScheme(BETA, GAMMA, self.reuse_matrix),
                    "watch": WatchSpec(tuple(_COMPONENT_NAMES[c] for c in self._watch_components)
-                                      if len(self._watch_cells_arr) else ())}
+                                      if len(self._watch_cells_arr) and self.stress_source == "getdp" else ())}
         header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="GetDP", comment="//",
                               rerun=f"cd {self._folder.path} && getdp newmark.pro -msh mesh.msh -restart -bin "
                                     f"-setnumber tmax T -v 2")
@@ -606,12 +617,14 @@ class GetDPBackend(Backend):
         self._write_res([((m - 1) * dt, m - 1, older), (m * dt, m, self._history[2])])
         process = self._run(["-restart", "-bin", "-setnumber", "tmax", repr((m + n + 1 - 1e-6) * dt)], "getdp")
         solutions = self._read_res(process, n + 3)[2:]
-        stress = self._read_stress(process, n + 1)[:n]
+        stress = self._read_stress(process, n + 1)[:n] if self.stress_source == "getdp" else None
         sequence = list(self._history)             # u_{m-2}, u_{m-1}, u_m, then the block and the look-ahead
         for k, (_, values) in enumerate(solutions):
             sequence.append(self._node_vector(values, m + k + 1))
         seq = np.array(sequence)
         u_all = seq[3:n + 3]
+        if stress is None:
+            stress = self._stress_of(u_all)
         # Central differences at each substep (the look-ahead gives u_{k+1}): second order
         # at t_k, where one-sided differences would lag by Δt/2 and Δt.
         velocity = (seq[4:n + 4] - seq[2:n + 2]) / (2 * dt)
@@ -745,6 +758,31 @@ class GetDPBackend(Backend):
         site = np.where(held[None], self._residuals(seq, m), 0.0)
         return site[:, self._tie, :]
 
+    def _stress_of(self, u_all: np.ndarray) -> np.ndarray:
+        """Watched centroid stresses (n, n_watched, n_components) of the node displacements.
+
+        σ = D B u at each cell's centroid (:func:`icrit.fem.centroid_stress_operator`), the
+        value GetDP's ``Print[..., Depth 0, Format ElementTable]`` gives (backend option
+        ``stresses = "getdp"``; the two agree to round-off, see the tests), without a
+        post-processing pass over the watched cells at every substep.
+        """
+        if self._stress_operator is None:
+            mesh, m = self._mesh, self.problem.materials[0]
+            cells = self._watch_cells_arr
+            D = fem.elasticity_matrix(m.E, m.nu, self.problem.analysis)
+            S = fem.centroid_stress_operator(mesh.points[mesh.cells[cells]], D, mesh.cell_type, self.problem.analysis)
+            rows_of = [STRESS_COMPONENTS.index(c) for c in self._watch_components]
+            S = S[:, rows_of, :]                                    # (nw, nc, 2 nen)
+            nen = mesh.nodes_per_cell
+            dofs = np.stack([2 * mesh.cells[cells], 2 * mesh.cells[cells] + 1], axis=2).reshape(len(cells), 2 * nen)
+            nc = len(rows_of)
+            rows = np.repeat(np.arange(len(cells) * nc), 2 * nen)
+            cols = np.repeat(dofs[:, None, :], nc, axis=1).ravel()
+            self._stress_operator = sp.csr_matrix((S.ravel(), (rows, cols)), shape=(len(cells) * nc, 2 * self._n))
+        n = len(u_all)
+        stress = (self._stress_operator @ u_all.T).T.reshape(n, len(self._watch_cells_arr), len(self._watch_components))
+        return stress * self._alive[self._watch_cells_arr][None, :, None]
+
     def _read_stress(self, process, n) -> np.ndarray:
         nw = len(self._watch_cells_arr)
         out = np.zeros((n, nw, len(self._watch_components)))
@@ -790,6 +828,7 @@ class GetDPBackend(Backend):
         super().watch(cells, components)
         self._watch_cells_arr = order
         self._watch_components = components
+        self._stress_operator = None
         self._stress = np.zeros((len(order), len(components)))
         self._topology_ready = False
 

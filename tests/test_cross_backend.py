@@ -57,7 +57,7 @@ def test_strength_rate(tmp_path, reference, backend):
     summary, _ = run(tmp_path, "strength-rate", [], backend, OPTIONS[backend])
     expected = reference["strength-rate"][0]
     # The motion is homogeneous and wave-free: every scheme integrates it exactly, so only the
-    # event interpolation inside a substep differs (GetDP: its u_{-1} start; measured 3e-5).
+    # event interpolation inside a substep differs (GetDP: its u_{-1} start; measured 3.2e-6).
     assert summary["fracture_time"] == pytest.approx(expected["fracture_time"], rel=2e-2)
     assert summary["dynamic_strength"] == pytest.approx(expected["dynamic_strength"], rel=2e-2)
     assert summary["relative_error"] < 1e-2
@@ -68,7 +68,7 @@ def test_pulse_threshold(tmp_path, reference, backend):
     require_solver(backend)
     summary, _ = run(tmp_path, "pulse-threshold", [], backend, OPTIONS[backend])
     expected = reference["pulse-threshold"][0]
-    # 2 %: FreeFEM (T3 split of the strip) measured 0.05 %; GetDP measured 0.6 %: implicit
+    # 2 %: FreeFEM (T3 split of the strip) measured 0.045 %; GetDP measured 0.85 %: implicit
     # Newmark with a consistent mass does not overshoot the rectangular front as the explicit
     # lumped-mass scheme does (+0.45 % in the numpy result), so its peak window is lower.
     assert summary["threshold_amplitude"] == pytest.approx(expected["threshold_amplitude"], rel=2e-2)
@@ -126,8 +126,8 @@ def test_spall(tmp_path, reference, backend):
     # boundary, the same one in every scheme (measured: identical).
     assert abs(summary["spall_plane"] - expected["spall_plane"]) < 0.5 * d
     # 2 %: FreeFEM solves the strip on triangles, GetDP with implicit Newmark and consistent
-    # mass: the reflected front arrives a fraction of a cell transit later (measured 1.0 % and
-    # 0.7 % later than numpy).
+    # mass: the reflected front arrives a fraction of a cell transit later (measured 0.75 % and
+    # 0.73 % later than numpy).
     assert summary["spall_time"] == pytest.approx(expected["spall_time"], rel=2e-2)
 
 

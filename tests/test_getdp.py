@@ -219,3 +219,26 @@ def test_roll_back_from_frames_equals_a_rerun(tmp_path, monkeypatch):
     np.testing.assert_array_equal(from_frames[1], rerun[1])
     np.testing.assert_allclose(from_frames[2], rerun[2], rtol=1e-9, atol=1e-9 * np.abs(rerun[2]).max())
     assert from_frames[0]["fracture_time_stress"] == rerun[0]["fracture_time_stress"]
+
+
+@pytest.mark.parametrize("cell_type", ["quad", "tri"])
+def test_stresses_from_displacements_equal_getdp_print(tmp_path, cell_type):
+    """Centroid stresses from GetDP's displacements = GetDP's own ElementTable print (Depth 0)."""
+    backends = {}
+    for source in ("python", "getdp"):
+        backend = get_backend("getdp")(problem(cell_type), tmp_path / source, {"stresses": source})
+        backend.start(0.9 * backend.critical_dt())
+        backend.watch(np.arange(0, backend.problem.mesh.n_cells, 3), ("yy", "xy", "xx"))
+        backend.advance(6)
+        backends[source] = backend
+    ours, theirs = (backends[s].last_frames.stress for s in ("python", "getdp"))
+    # The same D B u at the same point; GetDP prints 16 significant digits.
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-12 * np.abs(theirs).max())
+    assert np.abs(theirs).max() > 0
+
+
+def test_unknown_stress_source(tmp_path):
+    from icrit.errors import UnknownNameError
+
+    with pytest.raises(UnknownNameError, match="python"):
+        get_backend("getdp")(problem(), tmp_path, {"stresses": "abaqus"})
