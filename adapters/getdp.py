@@ -50,8 +50,9 @@ Options
 ``executable`` : str, default "getdp"
 ``timeout`` : float, default 60
     Seconds one launch may take before it is killed and SolverError raised.
-``block_substeps`` : int, default 50
-    Substeps per launch.
+``block_substeps`` : int, default 200
+    Substeps per launch. A launch costs ~0.4 s (5k cells) to ~2.5 s (50k) besides its
+    substeps; a block keeps four nodal fields per substep (200 substeps of 13k nodes: 170 MB).
 ``reuse_matrix`` : bool, default true
     Assemble and factorise once per launch when the loads allow it (see above).
 ``stresses`` : {"python", "getdp"}, default "python"
@@ -87,7 +88,7 @@ from ._external import (
 )
 
 #: Options this backend understands, with their defaults.
-OPTIONS = {"executable": "getdp", "timeout": DEFAULT_TIMEOUT, "block_substeps": 50, "reuse_matrix": True,
+OPTIONS = {"executable": "getdp", "timeout": DEFAULT_TIMEOUT, "block_substeps": 200, "reuse_matrix": True,
            "stresses": "python"}
 
 #: Where the watched cell stresses come from (backend option ``stresses``).

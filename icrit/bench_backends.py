@@ -249,7 +249,7 @@ def run_benchmark(sizes, backends, steps, getdp_block, echo=print, repeats: int 
 @click.option("--steps", default=100, show_default=True, help="Substeps per measured block (numpy, FreeFEM).")
 @click.option("--repeats", default=5, show_default=True,
               help="Measured blocks (FreeFEM: compute/coupled pairs); the figures are medians over them.")
-@click.option("--getdp-block", default=50, show_default=True, help="Substeps per GetDP launch.")
+@click.option("--getdp-block", default=200, show_default=True, help="Substeps per GetDP launch.")
 def backends_bench_command(out, sizes, names, steps, repeats, getdp_block):
     """Wall time per substep of each backend: solver compute, coupling overhead, criterion."""
     try:
