@@ -8,9 +8,9 @@ and writes, into OUT (default: the run folder itself when there is one, else
     One entry per run: case, backend, status, wall time, and the figures of
     :func:`run_figures` — for a growing crack the initiation time, the mean speed of
     each run of propagation (m/s and as a fraction of c_R), the arrest and
-    reinitiation times and the peak K_I; for a case with a closed form the relative
-    errors the case itself stored (``relative_error*``) and, where a closed-form K_I(t)
-    probe exists (``probes/sif_*``), the error of K_I(t) against it.
+    reinitiation times and the peak K_I; every figure the case itself stored in its
+    summary (fracture times, closed forms, relative errors, ...); and, where a
+    closed-form K_I(t) probe exists (``probes/sif_*``), the error of K_I(t) against it.
 ``report.html``
     The runs side by side: a table of the figures (one column per run) and plots
     (``*.png``, matplotlib) with every run overlaid — crack extension, crack speed and
@@ -23,6 +23,7 @@ Examples
     icrit run ravi-chandar-knauss --out runs/rck
     icrit report runs/rck                              # runs/rck/report.html
     icrit report runs/rck-d1 runs/rck-d2 --out cmp     # two meshes side by side
+    icrit report runs/spall runs/spall-getdp --out cmp # two backends side by side
 """
 
 from __future__ import annotations
@@ -125,8 +126,13 @@ def run_figures(folder) -> dict:
         if key in stored:
             figures[key] = stored[key]
     for key, value in stored.items():
-        if key.startswith(("relative_error", "closed_form", "damaged_", "fragmented_", "paper_", "ballistic_",
-                           "residual_velocity", "perforated")):
+        # Every figure of the case's summary (numbers, flags, short lists), so that runs of
+        # one case on several backends or meshes line up key by key.
+        if key in figures or key == "status":
+            continue
+        if isinstance(value, (bool, int, float, str)) or (
+                isinstance(value, list) and len(value) <= 20
+                and all(isinstance(v, (bool, int, float)) or v is None for v in value)):
             figures[key] = value
     errors = closed_form_sif_error(results)
     if errors:

@@ -99,3 +99,22 @@ def test_report_embeds_pictures_of_runs_with_snapshots(tmp_path):
     html = (out / "report.html").read_text()
     assert "picture-0-displacement.png" in html and "released nodes" in html
     assert (out / "picture-0-displacement.png").read_bytes()[:8] == PNG_MAGIC
+
+
+def test_backends_side_by_side(tmp_path):
+    """One case on two backends: every figure of the case's summary in both columns."""
+    from conftest import require_solver
+
+    require_solver("getdp")
+    folders = []
+    for backend in ("numpy", "getdp"):
+        folder = tmp_path / backend
+        run_case(load_case("spall", ["mesh.target_cells=400"]), folder, backend=backend, progress=False)
+        folders.append(folder)
+    write_report(folders, tmp_path / "cmp")
+    runs = json.loads((tmp_path / "cmp" / "summary.json").read_text())["runs"]
+    assert [r["backend"] for r in runs] == ["numpy", "getdp"]
+    for key in ("spall_time", "spall_plane", "closed_form_spall_time", "momentum_relative_drift"):
+        assert all(isinstance(r.get(key), float) for r in runs), key
+    html = (tmp_path / "cmp" / "report.html").read_text()
+    assert "spall_time" in html and "getdp" in html
