@@ -26,7 +26,8 @@ load over three levels (¼, ½, ¼) as the Newmark recurrence wants; two details
 are handled here: the first launch starts from u_{-1} = u_0 - Δt v_0 + Δt²/2 a_0 (the
 recurrence then begins as Newmark from a consistent a_0, to O(Δt³)), and later launches shift the
 older restart solution so that GetDP's use of the time function at t_m for both earlier
-levels leaves the equation unchanged (:meth:`GetDPBackend._restart_correction`). Otherwise
+levels leaves the equation unchanged (:meth:`GetDPBackend._restart_correction`; the same
+shift undoes a restart's giving prescribed dofs at level m-1 their value of level m). Otherwise
 (``reuse_matrix = false``, or several time functions, or prescribed motions) every step
 reassembles with ``Generate`` and the loads are taken at the end of the step, as GetDP's
 ``TimeLoopNewmark`` does for source terms.
@@ -37,10 +38,12 @@ slower than the explicit lumped-mass ones at the same step (period elongation in
 the explicit scheme's slight lead), so fronts arrive later by O((c Δt / h)²) and peaks
 are smoothed; see ``tests/test_cross_backend.py`` for the measured effect.
 
-Velocity and acceleration at substep n are the differences v = (u_n - u_{n-1})/Δt and
-a = (u_n - 2u_{n-1} + u_{n-2})/Δt²; the kinetic energy is ½ vᵀMv with that v and the
-strain energy ½ uᵀKu (M, K assembled by :mod:`icrit.fem` with the same quadrature as the
-.pro); the external work is not booked (NaN). Constraint forces are the residuals, at the
+Velocity and acceleration at substep n are the central differences of the displacements.
+The energies are those the three-level recurrence conserves, at t_{n-½}: kinetic
+½ v̇ᵀMv̇ with v̇ = (u_n - u_{n-1})/Δt, strain ½ ūᵀKū with ū = (u_n + u_{n-1})/2 (M, K
+assembled by :mod:`icrit.fem` with the same quadrature as the .pro); the external work
+sums (f̄_k + r_k)ᵀ(u_{k+1} - u_{k-1})/2 over the equations solved (loads and prescribed
+motions), so the energy balance checks GetDP's solves to round-off. Constraint forces are the residuals, at the
 held dofs, of the equation GetDP solved centred on the substep (so each launch runs one
 substep beyond its block, a look-ahead that is not kept); every block keeps them as the
 nodal field ``reaction``. Solutions come back in GetDP's binary ``.res`` format (``-bin``).
@@ -200,6 +203,9 @@ class GetDPBackend(Backend):
         self.reuse_matrix = bool(opts["reuse_matrix"]) and self._loads.n_groups == 0 and self._loads.n_terms <= 1
         self._shifted_solver = None
         self._reaction = np.zeros((problem.mesh.n_nodes, 2))
+        self._work = 0.0
+        self._released = 0.0
+        self._energy = (0.0, 0.0, 0.0)
         self._rates = {"velocity": np.zeros(2 * problem.mesh.n_nodes), "acceleration": np.zeros(2 * problem.mesh.n_nodes)}
         self._tie = np.asarray(problem.tie, dtype=np.int64).copy()
         self._alive = np.ones(problem.mesh.n_cells, dtype=bool)
@@ -571,6 +577,8 @@ class GetDPBackend(Backend):
         self._rates = {"velocity": np.where(free, v0.ravel(), 0.0), "acceleration": a0}
         self._reaction = np.zeros((self._n, 2))
         self._stress = np.zeros((len(self._watch_cells_arr), len(self._watch_components)))
+        self._work = 0.0
+        self._released = 0.0
         self._update_energy()
 
     def _prescribed_only(self, step) -> np.ndarray:
@@ -587,9 +595,8 @@ class GetDPBackend(Backend):
         return ~held.ravel()
 
     def _update_energy(self):
-        um1, u = self._history[1], self._history[2]
-        v = (u - um1) / self._dt
-        self._energy = (0.5 * float(v @ (self._M @ v)), 0.5 * float(u @ (self._K @ u)), math.nan)
+        kinetic, strain = self._half_step_energy(self._history[1], self._history[2])
+        self._energy = (float(kinetic[0]), float(strain[0]), self._work)
 
     def advance(self, n_substeps: int = 1) -> None:
         """Advance ``n_substeps`` substeps in one launch; per-substep results in :attr:`last_frames`.
@@ -612,9 +619,7 @@ class GetDPBackend(Backend):
             if path.exists():
                 path.unlink()
         self._write_tables(m, m + n + 1)
-        older = self._history[1]
-        if self.reuse_matrix and m > 0:
-            older = older + self._restart_correction(m)
+        older = self._history[1] + self._restart_correction(m)
         self._write_res([((m - 1) * dt, m - 1, older), (m * dt, m, self._history[2])])
         process = self._run(["-restart", "-bin", "-setnumber", "tmax", repr((m + n + 1 - 1e-6) * dt)], "getdp")
         solutions = self._read_res(process, n + 3)[2:]
@@ -630,15 +635,18 @@ class GetDPBackend(Backend):
         # at t_k, where one-sided differences would lag by Δt/2 and Δt.
         velocity = (seq[4:n + 4] - seq[2:n + 2]) / (2 * dt)
         acceleration = (seq[4:n + 4] - 2 * seq[3:n + 3] + seq[2:n + 2]) / dt**2
-        energy = np.column_stack([0.5 * np.einsum("ij,ij->i", velocity, (self._M @ velocity.T).T),
-                                  0.5 * np.einsum("ij,ij->i", u_all, (self._K @ u_all.T).T),
-                                  np.full(n, math.nan)])
-        reaction = self._reactions(seq[2:], m)
+        # Residuals of the equations centred on m .. m+n: the first n give the work done over
+        # the block, the last n the constraint forces of its substeps.
+        residual = self._residuals(seq[1:], m - 1)
+        work = self._work + np.cumsum(self._work_increments(seq[1:n + 3], residual[:n], m))
+        energy = np.column_stack([*self._half_step_energy(seq[2:n + 2], seq[3:n + 3]), work])
+        reaction = self._held_only(residual[1:])
+        self._work = float(work[-1])
         self._history = [seq[n], seq[n + 1], seq[n + 2]]
         self.step_index = m + n
         steps = np.arange(m + 1, m + n + 1)
         self.last_frames = Frames(steps=steps, times=steps * dt, stress=stress, energy=energy,
-                                  released=0.0,
+                                  released=self._released,
                                   nodal={"displacement": u_all.reshape(n, -1, 2),
                                          "velocity": velocity.reshape(n, -1, 2),
                                          "acceleration": acceleration.reshape(n, -1, 2),
@@ -665,6 +673,7 @@ class GetDPBackend(Backend):
         frames = self.last_frames
         self._stress = np.ascontiguousarray(frames.stress[k])
         self._energy = tuple(float(x) for x in frames.energy[k])
+        self._work = self._energy[2]
         self._reaction = frames.nodal["reaction"][k]
         self._rates = {name: frames.nodal[name][k].ravel() for name in ("velocity", "acceleration")}
         self.last_frames = Frames(steps=frames.steps[:k + 1], times=frames.times[:k + 1],
@@ -680,6 +689,19 @@ class GetDPBackend(Backend):
         values = self._loads.term_values(times) @ self._loads.patterns.T if self._loads.n_terms \
             else np.zeros((len(times), 2 * self._n))
         return values[0] if np.ndim(t) == 0 else values
+
+    def _averaged_load(self, steps: np.ndarray) -> np.ndarray:
+        """The load f̄_k the equation centred on each of ``steps`` carries (node dofs, (len, 2n)).
+
+        Update[]: ¼ f_{k+1} + ½ f_k + ¼ f_{k-1}, with f_{-1} = f_0 (GetDP's start; u_{-1} is
+        chosen for it). Generate: the load at the end of the step, f_{k+1}.
+        """
+        dt = self._dt
+        steps = np.asarray(steps, dtype=float)
+        if not self.reuse_matrix:
+            return self._load_vector((steps + 1) * dt)
+        return 0.25 * (self._load_vector((steps + 1) * dt) + 2 * self._load_vector(steps * dt)
+                       + self._load_vector(np.maximum(steps - 1, 0) * dt))
 
     def _site_sum(self):
         """Sparse S summing node dofs onto the dofs of their sites (2n x 2n)."""
@@ -714,20 +736,38 @@ class GetDPBackend(Backend):
         return x.reshape(-1, 2)[self._tie].ravel()
 
     def _restart_correction(self, m: int) -> np.ndarray:
-        """Change of u_{m-1} that gives the first step of a launch the load of level m-1.
+        """Change of the free dofs of u_{m-1} that makes the first step of a launch exact.
 
-        GetDP's Update[] takes the time function at t_m for both earlier levels when it
-        starts; the first step then carries (g_m - g_{m-1})/4 of the load pattern too much.
-        u_{m-1} enters that step only through -(M/Δt² + K/4) u_{m-1}, so shifting it by
-        δ = -(g_{m-1} - g_m)/4 · (M/Δt² + K/4)⁻¹ F restores the three-level equation exactly.
+        A restart gives level m-1 two values of level m:
+
+        - Update[] takes the time function at t_m for both earlier levels, so the first step
+          carries (g_m - g_{m-1})/4 of the load pattern F too much (right-hand side +).
+        - Prescribed dofs at level m-1 get their value of level m (measured: the residuals
+          of the first step vanish exactly with that assumption), which adds
+          -A_fp (u^p_m - u^p_{m-1}) with A = M/Δt² + K/4.
+
+        u_{m-1} enters the first step only through -A u_{m-1}, so shifting its free dofs by
+        δ = -A_ff⁻¹ [(g_{m-1} - g_m)/4 · F + A_fp (u^p_m - u^p_{m-1})] restores the
+        three-level equation exactly (one sparse solve, factorised once per topology).
         """
         dt = self._dt
-        g = self._loads.term_values(np.array([(m - 1) * dt, m * dt])) if self._loads.n_terms else np.zeros((2, 0))
-        if not g.size or g[0, 0] == g[1, 0]:
-            return np.zeros(2 * self._n)
+        rhs = np.zeros(2 * self._n)
+        if self.reuse_matrix and m > 0 and self._loads.n_terms:
+            g = self._loads.term_values(np.array([(m - 1) * dt, m * dt]))
+            rhs += (g[0, 0] - g[1, 0]) / 4.0 * self._loads.patterns[:, 0]
+        if self._loads.n_groups:
+            shift = self._prescribed_only(m) - self._prescribed_only(m - 1)
+            if np.any(shift):
+                rhs += self._shifted_matrix() @ shift
+        if not np.any(rhs):
+            return rhs
         if self._shifted_solver is None:
-            self._shifted_solver = self._site_solver(self._M / dt**2 + 0.25 * self._K)
-        return -(g[0, 0] - g[1, 0]) / 4.0 * self._solve_sites(None, self._loads.patterns[:, 0], self._shifted_solver)
+            self._shifted_solver = self._site_solver(self._shifted_matrix())
+        return -self._solve_sites(None, rhs, self._shifted_solver)
+
+    def _shifted_matrix(self):
+        """A = M/Δt² + K/4: how u_{m-1} enters the equation centred on m (node dofs)."""
+        return self._M / self._dt**2 + 0.25 * self._K
 
     def _residuals(self, seq: np.ndarray, m: int) -> np.ndarray:
         """Residuals of the three-level equations centred on the substeps m+1 .. of ``seq``.
@@ -742,22 +782,50 @@ class GetDPBackend(Backend):
         n = len(seq) - 2
         second = (seq[2:] - 2 * seq[1:-1] + seq[:-2]) / dt**2
         mean = 0.25 * (seq[2:] + 2 * seq[1:-1] + seq[:-2])
-        steps = np.arange(m + 1, m + n + 1)
-        if self.reuse_matrix:
-            load = 0.25 * (self._load_vector((steps + 1) * dt) + 2 * self._load_vector(steps * dt)
-                           + self._load_vector((steps - 1) * dt))
-        else:
-            load = self._load_vector((steps + 1) * dt)
+        load = self._averaged_load(np.arange(m + 1, m + n + 1))
         residual = (self._M @ second.T + self._K @ mean.T).T - load
         return (self._site_sum() @ residual.T).T.reshape(n, self._n, 2)
 
-    def _reactions(self, seq: np.ndarray, m: int) -> np.ndarray:
-        """Constraint forces (n, n_nodes, 2): a node gets its site's residual where held, else 0."""
+    def _held_only(self, residual: np.ndarray) -> np.ndarray:
+        """Constraint forces (n, n_nodes, 2) from site residuals: a node gets its site's where held."""
         held = np.zeros((self._n, 2), dtype=bool)
         for comp in range(2):
             held[self._tie[np.flatnonzero(self._symmetry[:, comp])], comp] = True
-        site = np.where(held[None], self._residuals(seq, m), 0.0)
+        site = np.where(held[None], residual, 0.0)
         return site[:, self._tie, :]
+
+    def _half_step_energy(self, before: np.ndarray, after: np.ndarray) -> tuple:
+        """Kinetic and strain energy at the half steps between rows of ``before`` and ``after``.
+
+        The three-level recurrence conserves exactly E_{k+½} = ½ v̇ᵀ M v̇ + ½ ūᵀ K ū with
+        v̇ = (u_{k+1} - u_k)/Δt and ū = (u_{k+1} + u_k)/2: multiplying the equation centred
+        on k by (u_{k+1} - u_{k-1})/2 gives E_{k+½} - E_{k-½} = (f̄_k + r_k)ᵀ (u_{k+1} - u_{k-1})/2,
+        with r_k the constraint forces (no work at held dofs, which do not move).
+        """
+        before, after = np.atleast_2d(before), np.atleast_2d(after)
+        rate = (after - before) / self._dt
+        mean = 0.5 * (after + before)
+        kinetic = 0.5 * np.einsum("ij,ij->i", rate, (self._M @ rate.T).T)
+        strain = 0.5 * np.einsum("ij,ij->i", mean, (self._K @ mean.T).T)
+        return kinetic, strain
+
+    def _work_increments(self, seq: np.ndarray, residual: np.ndarray, m: int) -> np.ndarray:
+        """Work of the loads and of the prescribed motions over each step of the energy balance.
+
+        ``seq`` = [u_{m-1}, u_m, ..., u_{m+n}], ``residual`` those of the equations centred on
+        m .. m+n-1: increment k is (f̄_k + r_k)ᵀ (u_{k+1} - u_{k-1})/2, r_k at prescribed dofs
+        only (the free dofs' residuals are GetDP's solver error: leaving them out is what
+        makes the balance a check).
+        """
+        n = len(seq) - 2
+        stride = seq[2:] - seq[:-2]
+        load = self._averaged_load(np.arange(m, m + n))
+        prescribed = np.zeros((self._n, 2), dtype=bool)
+        for comp in range(2):
+            prescribed[self._tie[np.flatnonzero(self._loads.node_group[:, comp] >= 0)], comp] = True
+        site_stride = stride.reshape(n, self._n, 2)     # a site's node is the site index itself
+        reaction_work = np.einsum("kij,kij->k", np.where(prescribed[None], residual, 0.0), site_stride)
+        return 0.5 * (np.einsum("ki,ki->k", load, stride) + reaction_work)
 
     def _stress_of(self, u_all: np.ndarray) -> np.ndarray:
         """Watched centroid stresses (n, n_watched, n_components) of the node displacements.
@@ -838,7 +906,7 @@ class GetDPBackend(Backend):
 
     def energies(self) -> Energies:
         kinetic, strain, external = self._energy
-        return Energies(kinetic=kinetic, strain=strain, external=external, released=0.0)
+        return Energies(kinetic=kinetic, strain=strain, external=external, released=self._released)
 
     def nodal_field(self, name: str) -> np.ndarray:
         if name not in ("displacement", "velocity", "acceleration"):
@@ -864,9 +932,16 @@ class GetDPBackend(Backend):
             raise InputError("tie", tie.shape, f"one site index per node, shape ({self._n},)")
         if np.array_equal(tie, self._tie):
             return
-        # Node displacements carry over (a new site takes the state of its nodes' old site).
+        # A node takes the state of its new site's node (unchanged where sites only split);
+        # what merging sites lose is booked as released.
         self._tie = tie
         self._topology_ready = False
+        if self._dt is None:                     # not started: no state yet
+            return
+        before = sum(self._energy[:2])
+        self._history = [h.reshape(-1, 2)[tie].ravel() for h in self._history]
+        self._update_energy()
+        self._released += before - sum(self._energy[:2])
 
     def release_constraint(self, nodes, component: int) -> None:
         nodes = np.asarray(nodes, dtype=np.int64).ravel()
@@ -879,15 +954,22 @@ class GetDPBackend(Backend):
             raise InputError("alive", alive.shape, f"one flag per cell, shape ({self._mesh.n_cells},)")
         if np.array_equal(alive, self._alive):
             return
+        before = sum(self._energy[:2])
         self._alive = alive.copy()
         self._assemble()
         self._topology_ready = False
+        if self._dt is None:
+            return
+        # The killed cells take their kinetic and strain energy with them: booked as released.
+        self._update_energy()
+        self._released += before - sum(self._energy[:2])
 
     # ================================================================ roll-back
     def checkpoint(self) -> dict:
         return {"history": [None if h is None else h.copy() for h in self._history], "step": self.step_index,
                 "tie": self._tie.copy(), "alive": self._alive.copy(), "symmetry": self._symmetry.copy(),
                 "stress": self._stress.copy(), "energy": self._energy, "reaction": self._reaction.copy(),
+                "work": self._work, "released": self._released,
                 "rates": {name: value.copy() for name, value in self._rates.items()}}
 
     def restore(self, state: dict) -> None:
@@ -905,6 +987,8 @@ class GetDPBackend(Backend):
         self._rates = {name: value.copy() for name, value in state["rates"].items()}
         self._stress = state["stress"].copy()
         self._energy = state["energy"]
+        self._work = state["work"]
+        self._released = state["released"]
 
     def close(self) -> None:
         """Nothing runs between launches; kept for the protocol."""

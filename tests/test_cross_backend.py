@@ -56,10 +56,11 @@ def test_strength_rate(tmp_path, reference, backend):
     require_solver(backend)
     summary, _ = run(tmp_path, "strength-rate", [], backend, OPTIONS[backend])
     expected = reference["strength-rate"][0]
-    # The motion is homogeneous and wave-free: every scheme integrates it exactly, so only the
-    # event interpolation inside a substep differs (GetDP: its u_{-1} start; measured 3.2e-6).
-    assert summary["fracture_time"] == pytest.approx(expected["fracture_time"], rel=2e-2)
-    assert summary["dynamic_strength"] == pytest.approx(expected["dynamic_strength"], rel=2e-2)
+    # The motion is homogeneous and wave-free: every scheme integrates it exactly (GetDP too,
+    # since its restarts are corrected), so the figures agree to round-off (measured 2e-16 on
+    # FreeFEM, 9e-16 on GetDP); 1e-9 leaves room for the solvers' summation order.
+    assert summary["fracture_time"] == pytest.approx(expected["fracture_time"], rel=1e-9)
+    assert summary["dynamic_strength"] == pytest.approx(expected["dynamic_strength"], rel=1e-9)
     assert summary["relative_error"] < 1e-2
 
 
