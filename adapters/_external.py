@@ -340,15 +340,35 @@ class PipeChannel:
             if not ready and not process.alive():
                 raise process.failure(f"ended while a command was sent ({line.split()[0]!r})")
 
-    def receive(self, process: SolverProcess, timeout: float, expect: str = "ok") -> list:
-        """The next acknowledgement line, split into words; its first word must be ``expect``."""
-        deadline = time.monotonic() + timeout
+    def receive(self, process: SolverProcess, timeout: float, expect: str = "ok", expected: float = 0.0) -> list:
+        """The next acknowledgement line, split into words; its first word must be ``expect``.
+
+        ``expected``: how long the answer should take (s), e.g. the last round of the same
+        size. The wait then sleeps through the first half of it and polls without sleeping
+        for up to as long again (4 ms at most), then sleeps again: a sleeping reader wakes
+        ~0.25 ms after the answer on a loaded 2-core machine, 4 % of a 6 ms round, and rounds
+        of one size vary by ±20 % there.
+        """
+        started = time.monotonic()
+        deadline = started + timeout
+        spin_from = started + 0.5 * expected
+        spin_until = spin_from + min(expected, 4e-3) if expected > 0 else started
         while b"\n" not in self._buffer:
-            remaining = deadline - time.monotonic()
+            now = time.monotonic()
+            remaining = deadline - now
             if remaining <= 0:
                 process.kill()
                 raise process.failure(f"no answer within {timeout:g} s (killed)")
-            ready, _, _ = select.select([self._ack], [], [], min(POLL_INTERVAL, remaining))
+            if spin_from <= now < spin_until:
+                try:
+                    chunk = os.read(self._ack, 1 << 16)
+                except BlockingIOError:
+                    continue
+                if chunk:
+                    self._buffer += chunk
+                    continue
+            nap = min(POLL_INTERVAL, remaining, spin_from - now) if now < spin_from else min(POLL_INTERVAL, remaining)
+            ready, _, _ = select.select([self._ack], [], [], max(nap, 0.0))
             if ready:
                 chunk = os.read(self._ack, 1 << 16)
                 self._buffer += chunk

@@ -303,6 +303,7 @@ class FreeFemBackend(Backend):
         self._mapped = None                   # views of it for the last layout of round results
         self._dt_cache = {}
         self.last_frames = None
+        self._round_seconds = {}          # (substeps, mode) -> wall seconds of the last such round
         self.case_name = ""
         self.case_hash = ""
         self.watch(None, ("xx", "yy"))
@@ -440,10 +441,12 @@ class FreeFemBackend(Backend):
                               self._process.logs)
         self._energy = energy
 
-    def _send(self, line: str) -> list:
-        """A command answered on the acknowledgement pipe (a new state: cached reads are dropped)."""
+    def _send(self, line: str, expected: float = 0.0) -> list:
+        """A command answered on the acknowledgement pipe (a new state: cached reads are dropped).
+
+        ``expected``: the seconds the answer should take (see :meth:`PipeChannel.receive`)."""
         self._channel.send(self._process, line, self.timeout)
-        words = self._channel.receive(self._process, self.timeout)
+        words = self._channel.receive(self._process, self.timeout, expected=expected)
         self._parse_ack(words)
         self._forget_reads()
         return words
@@ -766,7 +769,12 @@ class FreeFemBackend(Backend):
             sizes.append(n * n_watched)
         elif mode == _LAST_STRESS:
             sizes.append(n_watched)
-        self._send(f"step {n} {mode} {self._schedule(n)}")
+        # A round takes what the last one of the same kind took: the answer is awaited
+        # without sleeping from shortly before then.
+        kind = (n, mode)
+        started = wallclock.perf_counter()
+        self._send(f"step {n} {mode} {self._schedule(n)}", expected=self._round_seconds.get(kind, 0.0))
+        self._round_seconds[kind] = wallclock.perf_counter() - started
         vectors = self._mapped_vectors(sizes)
         energy = vectors[0].reshape(n, 3).copy()
         # Finite energies vouch for the stresses: one non-finite displacement makes the strain
