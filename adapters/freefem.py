@@ -40,10 +40,12 @@ Options
     and :class:`~icrit.errors.SolverError` raised.
 ``allow_unstable`` : bool, default False
     Accept a step above the stability limit.
-``block_substeps`` : int, default 1
-    Substeps per round when the orchestrator steps in blocks (:mod:`icrit.blockstep`); one
-    round costs ~0.1 ms of coupling plus the transfer of its stresses, so blocks only pay on
-    small meshes.
+``block_substeps`` : int, default 8
+    Substeps per round when the orchestrator steps in blocks (:mod:`icrit.blockstep`); an
+    event inside a round is resolved to its substep by a roll-back and a rerun. A round
+    costs ~0.3 ms of coupling (command, two wake-ups) besides the transfer of its stresses:
+    rounds of 8 substeps halve the overhead at 50k cells (``icrit bench backends``). Rules
+    that read nodal fields (the crack cases' J integral) step one substep at a time.
 
 Examples
 --------
@@ -108,7 +110,7 @@ _NO_STRESS, _EVERY_STRESS, _LAST_STRESS = 0, 1, 2
 _NODE_SLOT, _FORCE_SLOT = 0, 1
 
 #: Options this backend understands, with their defaults.
-OPTIONS = {"executable": "FreeFem++", "timeout": DEFAULT_TIMEOUT, "allow_unstable": False, "block_substeps": 1}
+OPTIONS = {"executable": "FreeFem++", "timeout": DEFAULT_TIMEOUT, "allow_unstable": False, "block_substeps": 8}
 
 #: Environment of every FreeFem++ process: Debian's /etc/freefem++.pref names a plugin folder
 #: that does not exist, so the plugins are found through FF_LOADPATH.

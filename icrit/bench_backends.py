@@ -116,12 +116,36 @@ def _cpu_compute(before: dict, after: dict) -> float:
     return (after["step"] - before["step"]) + (after["stress"] - before["stress"])
 
 
-def measure_freefem(problem, steps: int, repeats: int = 5) -> dict:
-    """Figures of the FreeFEM backend: ``repeats`` alternating pairs of a compute-only block (one
-    round of ``steps`` substeps) and a coupled block (``steps`` rounds of one substep)."""
+def _coupled_blocks(backend, rule, first_step: int, n: int, block: int) -> tuple:
+    """Substeps as the orchestrator runs them in blocks: rounds of ``block`` substeps, the rule
+    replayed on every substep's frame. (advance s/substep, criterion s/substep)."""
+    from .blockstep import FrameView
+
+    advancing = judging = 0.0
+    step = first_step
+    for _ in range(n // block):
+        t0 = time.perf_counter()
+        backend.advance(block)
+        t1 = time.perf_counter()
+        view = FrameView(backend, backend.last_frames)
+        for k in range(block):
+            view.select(k)
+            rule.after_substep(view, step)
+            step += 1
+        judging += time.perf_counter() - t1
+        advancing += t1 - t0
+    done = (n // block) * block
+    return advancing / done, judging / done
+
+
+def measure_freefem(problem, steps: int, repeats: int = 5, block: int | None = None) -> dict:
+    """Figures of the FreeFEM backend: ``repeats`` alternating triples of a compute-only block (one
+    round of ``steps`` substeps), a coupled block (``steps`` rounds of one substep) and a coupled
+    block in rounds of ``block`` substeps (default: the backend's own ``block_substeps``)."""
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as work:
         backend = get_backend("freefem")(problem, Path(work))
+        block = max(1, min(int(block or backend.block_substeps), steps))
         with backend:
             dt = 0.9 * backend.critical_dt(released=True)
             started = time.perf_counter()
@@ -132,6 +156,7 @@ def measure_freefem(problem, steps: int, repeats: int = 5) -> dict:
             _coupled_steps(backend, rule, step, 3)          # first rounds: mappings, caches
             step += 3
             wall_rounds, cpu_rounds, wall_long, cpu_long, criterion = [], [], [], [], []
+            wall_blocked, cpu_blocked = [], []
             phases = {"rounds": 0.0, "substeps": 0.0, "step": 0.0, "stress": 0.0, "write": 0.0, "read": 0.0,
                       "ack": 0.0}
             for _ in range(repeats):
@@ -151,6 +176,11 @@ def measure_freefem(problem, steps: int, repeats: int = 5) -> dict:
                 criterion.append(judging)
                 for key in phases:
                     phases[key] += c2[key] - c1[key]
+                advancing, _ = _coupled_blocks(backend, rule, step, steps, block)
+                c3 = backend.freefem_clocks()
+                step += (steps // block) * block
+                wall_blocked.append(advancing)
+                cpu_blocked.append(_cpu_compute(c2, c3) / ((steps // block) * block))
     load_after = os.getloadavg()
     wall, cpu = np.array(wall_rounds), np.array(cpu_rounds)
     long_wall, long_cpu = np.array(wall_long), np.array(cpu_long)
@@ -163,6 +193,9 @@ def measure_freefem(problem, steps: int, repeats: int = 5) -> dict:
             "overhead_fraction_wall": float(np.median(wall / long_wall - 1.0)),
             "cpu_over_wall": float(np.median(long_cpu / long_wall)),
             "criterion_s": median_criterion, "start_s": start_s, "repeats": repeats, "substeps": steps,
+            "block_substeps": block,
+            "blocked_overhead_fraction": float(np.median(np.array(wall_blocked) / np.array(cpu_blocked) - 1.0)),
+            "blocked_per_substep_s": float(np.median(wall_blocked)) + median_criterion,
             "coupled_blocks_s": wall_rounds, "compute_blocks_s": cpu_rounds, "compute_wall_blocks_s": wall_long,
             "freefem_cpu_per_round_s": {k: phases[k] / rounds for k in ("step", "stress", "write", "read", "ack")},
             "load_average": {"before": list(load_before), "after": list(load_after), "cores": os.cpu_count()}}
@@ -230,6 +263,8 @@ def run_benchmark(sizes, backends, steps, getdp_block, echo=print, repeats: int 
                 extra += f"  criterion {1e3 * figures['criterion_s']:7.3f}"
             if name != "getdp":
                 extra += f"  overhead/compute {figures['overhead_fraction']:6.1%}"
+            if "blocked_overhead_fraction" in figures:
+                extra += f"  in rounds of {figures['block_substeps']}: {figures['blocked_overhead_fraction']:.1%}"
             if "overhead_fraction_wall" in figures:
                 extra += (f" (wall-clock cross-check {figures['overhead_fraction_wall']:.1%}, "
                           f"load {figures['load_average']['before'][0]:.2f})")

@@ -57,6 +57,9 @@ def test_freefem_figures_are_assembled_as_documented():
     assert cpu_split["stress"] > 0
     assert len(run["load_average"]["before"]) == 3
     assert len(lines) == 1 and "overhead/compute" in lines[0] and "cross-check" in lines[0]
+    # Rounds of the backend's block size (8), cut to the measured block of 6 substeps.
+    assert run["block_substeps"] == 6 and math.isfinite(run["blocked_overhead_fraction"])
+    assert run["blocked_per_substep_s"] > run["criterion_s"] and "in rounds of 6" in lines[0]
 
 
 def test_command_writes_the_json_report(tmp_path):
