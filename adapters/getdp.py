@@ -712,11 +712,16 @@ class GetDPBackend(Backend):
         """Site dofs GetDP solves for (not held, not prescribed, touched by a live cell), bool (2n,)."""
         free = np.zeros((self._n, 2), dtype=bool)
         free[self._site_nodes()] = True
-        for comp in range(2):
-            held = self._symmetry[:, comp] | (self._loads.node_group[:, comp] >= 0)
-            free[self._tie[np.flatnonzero(held)], comp] = False
+        free &= ~self._site_mask(self._symmetry | (self._loads.node_group >= 0))
         free[self._orphans()] = False
         return free.ravel()
+
+    def _site_mask(self, node_mask: np.ndarray) -> np.ndarray:
+        """Site dofs (by site index, shape (n, 2)) of which some node's dof is flagged in ``node_mask``."""
+        out = np.zeros((self._n, 2), dtype=bool)
+        for comp in range(2):
+            out[self._tie[np.flatnonzero(node_mask[:, comp])], comp] = True
+        return out
 
     def _site_solver(self, matrix):
         import scipy.sparse.linalg as spla
@@ -788,10 +793,7 @@ class GetDPBackend(Backend):
 
     def _held_only(self, residual: np.ndarray) -> np.ndarray:
         """Constraint forces (n, n_nodes, 2) from site residuals: a node gets its site's where held."""
-        held = np.zeros((self._n, 2), dtype=bool)
-        for comp in range(2):
-            held[self._tie[np.flatnonzero(self._symmetry[:, comp])], comp] = True
-        site = np.where(held[None], residual, 0.0)
+        site = np.where(self._site_mask(self._symmetry)[None], residual, 0.0)
         return site[:, self._tie, :]
 
     def _half_step_energy(self, before: np.ndarray, after: np.ndarray) -> tuple:
@@ -820,9 +822,7 @@ class GetDPBackend(Backend):
         n = len(seq) - 2
         stride = seq[2:] - seq[:-2]
         load = self._averaged_load(np.arange(m, m + n))
-        prescribed = np.zeros((self._n, 2), dtype=bool)
-        for comp in range(2):
-            prescribed[self._tie[np.flatnonzero(self._loads.node_group[:, comp] >= 0)], comp] = True
+        prescribed = self._site_mask(self._loads.node_group >= 0)
         site_stride = stride.reshape(n, self._n, 2)     # a site's node is the site index itself
         reaction_work = np.einsum("kij,kij->k", np.where(prescribed[None], residual, 0.0), site_stride)
         return 0.5 * (np.einsum("ki,ki->k", load, stride) + reaction_work)
