@@ -332,13 +332,9 @@ class PipeChannel:
                 raise process.failure(f"closed its command pipe (while sending {line.split()[0]!r})") from None
             if deadline is None:
                 deadline = time.monotonic() + timeout
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                process.kill()
-                raise process.failure(f"took no command within {timeout:g} s (killed)")
-            _, ready, _ = select.select([], [self._cmd], [], min(POLL_INTERVAL, remaining))
-            if not ready and not process.alive():
-                raise process.failure(f"ended while a command was sent ({line.split()[0]!r})")
+            _wait_on(self._cmd, process, deadline, write=True,
+                     late=f"took no command within {timeout:g} s (killed)",
+                     ended=f"ended while a command was sent ({line.split()[0]!r})")
 
     def receive(self, process: SolverProcess, timeout: float, expect: str = "ok", expected: float = 0.0) -> list:
         """The next acknowledgement line, split into words; its first word must be ``expect``.
@@ -354,27 +350,18 @@ class PipeChannel:
         spin_from = started + 0.5 * expected
         spin_until = spin_from + min(expected, 4e-3) if expected > 0 else started
         while b"\n" not in self._buffer:
-            now = time.monotonic()
-            remaining = deadline - now
-            if remaining <= 0:
-                process.kill()
-                raise process.failure(f"no answer within {timeout:g} s (killed)")
-            if spin_from <= now < spin_until:
-                try:
-                    chunk = os.read(self._ack, 1 << 16)
-                except BlockingIOError:
-                    continue
-                if chunk:
-                    self._buffer += chunk
-                    continue
-            nap = min(POLL_INTERVAL, remaining, spin_from - now) if now < spin_from else min(POLL_INTERVAL, remaining)
-            ready, _, _ = select.select([self._ack], [], [], max(nap, 0.0))
-            if ready:
+            try:
                 chunk = os.read(self._ack, 1 << 16)
+            except BlockingIOError:
+                chunk = b""
+            if chunk:
                 self._buffer += chunk
                 continue
-            if not process.alive():
-                raise process.failure("ended while an answer was awaited")
+            now = time.monotonic()
+            if spin_from <= now < spin_until:
+                continue                                  # poll without sleeping
+            _wait_on(self._ack, process, deadline, nap=spin_from - now if now < spin_from else None,
+                     late=f"no answer within {timeout:g} s (killed)", ended="ended while an answer was awaited")
         line, self._buffer = self._buffer.split(b"\n", 1)
         words = line.decode(errors="replace").split()
         if not words or words[0] != expect:
@@ -401,13 +388,9 @@ class PipeChannel:
                 pass
             if deadline is None:
                 deadline = time.monotonic() + timeout
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                process.kill()
-                raise process.failure(f"no data within {timeout:g} s ({got} of {size} bytes received; killed)")
-            ready, _, _ = select.select([self._data], [], [], min(POLL_INTERVAL, remaining))
-            if not ready and not process.alive():
-                raise process.failure(f"ended while data was awaited ({got} of {size} bytes received)")
+            _wait_on(self._data, process, deadline,
+                     late=f"no data within {timeout:g} s ({got} of {size} bytes received; killed)",
+                     ended=f"ended while data was awaited ({got} of {size} bytes received)")
 
     def close(self) -> None:
         for name in ("_cmd", "_ack", "_ack_keepalive", "_data", "_data_keepalive"):
@@ -418,6 +401,21 @@ class PipeChannel:
                 except OSError:
                     pass
                 setattr(self, name, None)
+
+
+def _wait_on(fd: int, process: SolverProcess, deadline: float, *, late: str, ended: str, write: bool = False,
+             nap: float | None = None) -> None:
+    """Wait until ``fd`` is ready (readable, or writable with ``write``), ``nap`` s at most
+    (``POLL_INTERVAL`` by default): past ``deadline`` the solver is killed (message ``late``);
+    a solver found dead while waiting raises ``ended``."""
+    remaining = deadline - time.monotonic()
+    if remaining <= 0:
+        process.kill()
+        raise process.failure(late)
+    limit = min(POLL_INTERVAL, remaining) if nap is None else max(0.0, min(POLL_INTERVAL, remaining, nap))
+    readable, writable, _ = select.select([] if write else [fd], [fd] if write else [], [], limit)
+    if not (writable if write else readable) and not process.alive():
+        raise process.failure(ended)
 
 
 # ------------------------------------------------------------------ binary vectors
