@@ -28,7 +28,7 @@ With g_n, g_{n+1} the contact forces of the two ends of the substep and
   the work of the load, and m a_n + f_int,n = f_ext,n + g_n there, so ½ g_n·Δu is
   taken back out (the external work stays that of the loads alone).
 
-Then ``kinetic + strain + released + dissipated = external + initial`` holds at every
+Then ``conserved + released + dissipated = external + initial`` holds at every
 substep to round-off. A pair that closes within a substep dissipates
 ½ λ (h_n − h_{n+1}) > 0 at its first force; a pair held closed does no work (its gap
 stays zero); an increment can be slightly negative when a pair opens and closes

@@ -204,7 +204,15 @@ class SolverProcess:
     def failure(self, what: str) -> SolverError:
         """A SolverError about this process (its exit status and the end of its logs)."""
         code = self.returncode()
-        status = "still running" if code is None else f"exit status {code}"
+        if code is None:
+            status = "still running"
+        elif code < 0:                          # Popen's way of saying a signal ended it
+            try:
+                status = f"killed by signal {signal.Signals(-code).name}"
+            except ValueError:
+                status = f"killed by signal {-code}"
+        else:
+            status = f"exit status {code}"
         tail = self.tail()
         return SolverError(f"{self.argv[0]} ({self.label}): {what} [{status}]" + (f": {tail}" if tail else ""),
                            self.logs)

@@ -39,7 +39,7 @@ With f_n, f_{n+1} the viscous forces of the two ends of the substep and
   carries the viscous force, so its work ½ (f_n + f_{n+1})·Δu is added (a piston pushing
   into a viscous front does that work, and the front dissipates it).
 
-Then ``kinetic + strain + released + dissipated = external + initial`` holds at every
+Then ``conserved + released + dissipated = external + initial`` holds at every
 substep to round-off. The dissipation of the second half of a substep, s_e(v_{n+½}) V_e
 ε̇_e(v_{n+½}) Δt per cell, is never negative; that of the first half, s_e(v_{n−½}) V_e
 ε̇_e(v_{n+½}) Δt, is negative in a cell whose rate changes sign within the substep, so a
@@ -120,7 +120,7 @@ Examples
 >>> e = backend.energies()
 >>> e.dissipated > 0
 True
->>> bool(abs(e.kinetic + e.strain + e.dissipated - e.external - backend.initial_energy()) < 1e-9 * e.dissipated)
+>>> bool(abs(e.conserved + e.dissipated - e.external - backend.initial_energy()) < 1e-9 * e.dissipated)
 True
 """
 

@@ -8,6 +8,9 @@ tie matrix of the couple sets. A release changes a few entries of ``Z`` (one bat
 per substep); element death sets a P0 mask in the forms and reassembles. Plane strain,
 plane stress and axisymmetric runs; a quad mesh is solved on its triangles (each quad cut
 along its diagonal 0-2), and the stress of a quad is the area mean of its two triangles.
+Axisymmetric forms use the numpy backend's three-point interior rule (its points never lie on
+the axis r = 0, where FreeFEM's built-in qf7pT and qf2pT evaluate 1/r), the hoop stress is
+taken at the centroids, and u_r is held on the axis, so meshes touching the axis run.
 
 One *round* (``advance``) is one command line on ``cmd.fifo``, carrying the load values of its
 substeps inline, and one acknowledgement on ``ack.fifo``; the round's results (the energies of
@@ -24,7 +27,9 @@ ties, ...) go through files.
 
 The scheme, loads and energy bookkeeping are those of the numpy reference backend
 (:mod:`icrit.adapters.numpy_backend`), so that on a triangle mesh both give the same
-numbers to round-off; the loads are applied as the same consistent nodal forces.
+numbers to round-off; the loads are applied as the same consistent nodal forces. The one
+difference: the script sums the leapfrog kinetic product of the conserved energy, not the
+physical kinetic energy ½ v_nᵀMv_n, which is therefore NaN here (``energy/kinetic``).
 
 Files in ``<workdir>/freefem/``: ``stepper.edp`` (the script, with a header naming the
 icrit version, case and case hash), ``mesh.msh``, the input data files, the pipes,
@@ -62,7 +67,7 @@ Examples
 ...         backend.start(0.9 * backend.critical_dt())
 ...         backend.advance(10)
 ...         e = backend.energies()
-...         ok = abs(e.kinetic + e.strain - 0.5 * 1180.0 * 0.5) < 1e-9
+...         ok = abs(e.conserved - 0.5 * 1180.0 * 0.5) < 1e-9
 ... else:
 ...     ok = True
 >>> ok
@@ -74,6 +79,7 @@ from __future__ import annotations
 import math
 import mmap
 import os
+import shlex
 import time as wallclock
 from dataclasses import dataclass
 
@@ -260,6 +266,10 @@ class FreeFemBackend(Backend):
     >>> ok
     True
     """
+
+    cell_fields = ("stress",)
+    #: icrit bench backends: 7.4 ms per substep at 50k cells.
+    cell_steps_per_second = 6.7e6
 
     def __init__(self, problem, workdir, options=None):
         super().__init__(problem, workdir, options)
@@ -538,7 +548,7 @@ class FreeFemBackend(Backend):
                              n_terms=self._loads.n_terms, n_groups=self._loads.n_groups, n_stress=self._n_stress)
         argv = [self.executable, "-nw", "-ns", "-v", "0", "stepper.edp"]
         header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="FreeFEM", comment="//",
-                              rerun=f"cd {self._folder.path} && FF_LOADPATH=/usr/lib/freefem++ "
+                              rerun=f"cd {shlex.quote(str(self._folder.path))} && FF_LOADPATH=/usr/lib/freefem++ "
                                     f"FreeFem++ -nw -ns -v 0 stepper.edp (then commands into cmd.fifo)")
         text = render("freefem/stepper.edp.j2", {"files": files, "model": model, "step": TimeStep(self._dt)}, header)
         # A new file, not the old one truncated: views of an earlier launch's results stay valid.
@@ -792,8 +802,12 @@ class FreeFemBackend(Backend):
             stress = table if mode == _EVERY_STRESS else None
         self.step_index = m + n
         energy[:, 2] += self._work_offset
+        # The script books the leapfrog product v_{n-½}ᵀMv_{n+½}, the kinetic part of the conserved
+        # energy, not the physical ½ v_nᵀMv_n: that one is not booked (NaN), see energies().
+        conserved = energy[:, 0] + energy[:, 1]
+        energy[:, 0] = math.nan
         self.last_frames = Frames(steps=steps, times=steps * self._dt, stress=stress, energy=energy,
-                                  released=self._released)
+                                  released=self._released, conserved=conserved)
 
     def _mapped_vectors(self, sizes) -> list:
         """Read-only views of the vectors at the start of the results file (each ``int64 n,
@@ -915,10 +929,16 @@ class FreeFemBackend(Backend):
         return view
 
     def energies(self) -> Energies:
-        """Kinetic (leapfrog form), strain, external work and released energy, as the numpy backend."""
-        kinetic, strain, work = self._energy
-        return Energies(kinetic=kinetic, strain=strain, external=work + self._work_offset,
-                        released=self._released, dissipated=0.0)
+        """Strain, external work, released and conserved (leapfrog) energy, as the numpy backend;
+        the physical kinetic energy ½ v_nᵀMv_n is NaN (not booked).
+
+        The script sums the leapfrog product ½ v_{n-½}ᵀMv_{n+½}, whose sum with the strain is
+        the conserved energy; the physical kinetic energy exceeds it by Δt²/8 aᵀMa, which the
+        script does not sum (a fourth number per substep in its round results would give it).
+        """
+        leapfrog, strain, work = self._energy
+        return Energies(kinetic=math.nan, strain=strain, external=work + self._work_offset,
+                        released=self._released, dissipated=0.0, conserved=leapfrog + strain)
 
     def nodal_field(self, name: str) -> np.ndarray:
         """``"displacement"``, ``"velocity"`` (full step) or ``"acceleration"`` per mesh node."""
@@ -1075,6 +1095,13 @@ class FreeFemBackend(Backend):
         self._change(apply)
 
     # ================================================================ roll-back
+    def resume_refusal(self) -> str:
+        """``""``: :meth:`checkpoint` is plain arrays and numbers, and :meth:`restore` sends all of
+        it (ties, alive cells, constraints, u, v, a, f, energies) to the FreeFem++ session of a new
+        started instance, which then continues the run (equal to the uninterrupted one bit for
+        bit in the resume tests)."""
+        return ""
+
     def checkpoint(self) -> dict:
         """A copy of the full state (taken from FreeFEM): u, v, a, f, energies, step, ties, alive cells."""
         self._require_started()

@@ -43,10 +43,12 @@ The energies are those the three-level recurrence conserves, at t_{n-½}: kineti
 ½ v̇ᵀMv̇ with v̇ = (u_n - u_{n-1})/Δt, strain ½ ūᵀKū with ū = (u_n + u_{n-1})/2 (M, K
 assembled by :mod:`icrit.fem` with the same quadrature as the .pro); the external work
 sums (f̄_k + r_k)ᵀ(u_{k+1} - u_{k-1})/2 over the equations solved (loads and prescribed
-motions), so the energy balance checks GetDP's solves to round-off. Constraint forces are the residuals, at the
-held dofs, of the equation GetDP solved centred on the substep (so each launch runs one
-substep beyond its block, a look-ahead that is not kept); every block keeps them as the
-nodal field ``reaction``. Solutions come back in GetDP's binary ``.res`` format (``-bin``).
+motions), so the energy balance checks GetDP's solves to round-off. Both energies are
+physical (never negative) and their sum is the one the recurrence conserves, so
+``energy/conserved`` is ``kinetic + strain`` here (no gap to judge). Constraint forces
+are the residuals, at the held dofs, of the equation GetDP solved centred on the substep
+(so each launch runs one substep beyond its block, a look-ahead that is not kept); every
+block keeps them as the nodal field ``reaction``. Solutions come back in GetDP's binary ``.res`` format (``-bin``).
 
 Options
 -------
@@ -69,6 +71,7 @@ Limitations: one material per problem, plane strain and plane stress only.
 from __future__ import annotations
 
 import math
+import shlex
 from dataclasses import dataclass
 
 import numpy as np
@@ -177,6 +180,9 @@ class WatchSpec:
 @register_backend("getdp", "GetDP: implicit Newmark in a generated .pro, stepped in blocks by restarts")
 class GetDPBackend(Backend):
     """GetDP backend (see the module notes)."""
+
+    #: icrit bench backends: 109 ms per substep at 50k cells (implicit, consistent mass).
+    cell_steps_per_second = 4.6e5
 
     def __init__(self, problem, workdir, options=None):
         super().__init__(problem, workdir, options)
@@ -427,7 +433,7 @@ class GetDPBackend(Backend):
                    "watch": WatchSpec(tuple(_COMPONENT_NAMES[c] for c in self._watch_components)
                                       if len(self._watch_cells_arr) and self.stress_source == "getdp" else ())}
         header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="GetDP", comment="//",
-                              rerun=f"cd {self._folder.path} && getdp newmark.pro -msh mesh.msh -restart -bin "
+                              rerun=f"cd {shlex.quote(str(self._folder.path))} && getdp newmark.pro -msh mesh.msh -restart -bin "
                                     f"-setnumber tmax T -v 2")
         self._folder.write_script("newmark.pro", render("getdp/newmark.pro.j2", context, header))
 
@@ -650,7 +656,8 @@ class GetDPBackend(Backend):
                                   nodal={"displacement": u_all.reshape(n, -1, 2),
                                          "velocity": velocity.reshape(n, -1, 2),
                                          "acceleration": acceleration.reshape(n, -1, 2),
-                                         "reaction": reaction})
+                                         "reaction": reaction},
+                                  conserved=energy[:, 0] + energy[:, 1])
         self._stress = np.ascontiguousarray(stress[-1])
         self._energy = tuple(float(x) for x in energy[-1])
         self._reaction = reaction[-1]
@@ -679,7 +686,8 @@ class GetDPBackend(Backend):
         self.last_frames = Frames(steps=frames.steps[:k + 1], times=frames.times[:k + 1],
                                   stress=frames.stress[:k + 1], energy=frames.energy[:k + 1],
                                   released=frames.released,
-                                  nodal={name: value[:k + 1] for name, value in frames.nodal.items()})
+                                  nodal={name: value[:k + 1] for name, value in frames.nodal.items()},
+                                  conserved=frames.conserved[:k + 1])
         return True
 
     # ================================================================ site-level algebra
@@ -905,8 +913,11 @@ class GetDPBackend(Backend):
         return self._stress
 
     def energies(self) -> Energies:
+        """Kinetic, strain (both at t_{n-½}, see the module notes), external work and released energy;
+        the recurrence conserves kinetic + strain itself, so that is also the conserved energy."""
         kinetic, strain, external = self._energy
-        return Energies(kinetic=kinetic, strain=strain, external=external, released=self._released)
+        return Energies(kinetic=kinetic, strain=strain, external=external, released=self._released,
+                        conserved=kinetic + strain)
 
     def nodal_field(self, name: str) -> np.ndarray:
         if name not in ("displacement", "velocity", "acceleration"):
@@ -965,6 +976,13 @@ class GetDPBackend(Backend):
         self._released += before - sum(self._energy[:2])
 
     # ================================================================ roll-back
+    def resume_refusal(self) -> str:
+        """``""``: :meth:`checkpoint` is plain arrays and numbers (the solution history the next
+        launch restarts from, ties, energies, rates), and :meth:`restore` of a new started
+        instance continues the run from it (equal to the uninterrupted one bit for bit in the
+        resume tests)."""
+        return ""
+
     def checkpoint(self) -> dict:
         return {"history": [None if h is None else h.copy() for h in self._history], "step": self.step_index,
                 "tie": self._tie.copy(), "alive": self._alive.copy(), "symmetry": self._symmetry.copy(),

@@ -20,27 +20,35 @@ every substep at no extra cost.
 
 Energies (per unit thickness in plane runs, per radian in axisymmetric runs):
 
-* kinetic ``½ v_{n-½}ᵀ M v_{n+½}`` — the form the leapfrog scheme conserves; it
-  equals ``½ v_nᵀ M v_n − Δt²/8 a_nᵀ M a_n``, i.e. the full-step value + O(Δt²);
+* kinetic ``½ v_nᵀ M v_n`` with the full-step velocity v_n = (v_{n-½} + v_{n+½})/2
+  (the one :meth:`NumpyBackend.nodal_field` reports): the physical kinetic energy,
+  never negative;
 * strain ``½ u_nᵀ f_int(u_n)``;
+* conserved ``½ v_{n-½}ᵀ M v_{n+½} + ½ u_nᵀ f_int(u_n)`` — the form the leapfrog
+  scheme conserves; its kinetic part is ``½ v_nᵀ M v_n − Δt²/8 a_nᵀ M a_n``, so
+  ``kinetic + strain − conserved = Δt²/8 aᵀMa >= 0``. Per mode (r = ωΔt/2) that is
+  r² times the mode's strain energy, which a stable step bounds by its conserved
+  energy over 1 − r²: small for resolved motion, but near the stability limit the
+  leapfrog product turns negative and the physical energies swell (a cell cut free
+  ringing at 0.999 of the limit: up to 500 times its conserved energy);
 * external: trapezoidal work ``½ (F_n + F_{n+1})·(u_{n+1} − u_n)`` of the loads
   and of the reactions at prescribed degrees of freedom (``F = M a + f_int``,
   which is f_ext on loaded free dofs and f_ext + reaction on prescribed dofs).
 
-With these definitions ``kinetic + strain − external`` is constant to round-off
+With these definitions ``conserved − external`` is constant to round-off
 (exactly, for the discrete system): it is the initial energy
 (:meth:`NumpyBackend.initial_energy`). External work starts at
 ``−Δt²/8 Σ m a₀²`` over the loaded dofs, the offset of the leapfrog kinetic
 energy at t = 0 when a load acts at t = 0, so that an undeformed body at rest
-has ``kinetic + strain = external`` from the first step. An initial velocity
+has ``conserved = external`` from the first step. An initial velocity
 v₀ and an initial displacement u₀ (:class:`~icrit.loads.InitialDisplacement`,
 e.g. a static preload from :func:`icrit.fem.static_solution`) make the initial
 energy ``½v₀ᵀMv₀ + ½u₀ᵀKu₀`` in its leapfrog form (minus ``Δt²/8 Σ m a₀²`` over
 the free unloaded dofs, zero for a body in equilibrium): the balance is
-``kinetic + strain + released + dissipated = external + initial``.
+``conserved + released + dissipated = external + initial``.
 
 Topology changes (releases, element kills, freed constraints) are booked in
-``released`` as the drop of kinetic + strain at the instant of the change
+``released`` as the drop of the conserved energy at the instant of the change
 (:meth:`NumpyBackend.last_change_energy` gives that of the last change). For
 an element kill this is ``½ u_{n-1}ᵀ k_e u_n`` per killed cell plus
 ``½ Δm v_{n-½}²`` per (free, unloaded) site that loses mass: the strain energy
@@ -56,7 +64,7 @@ Stability check
 below the limit each mode of the lumped-mass system keeps S_m <= H_m/(1 − r_m²)
 (H_m its leapfrog energy, r_m = ω_m Δt/2 <= 1), so in a stable run
 ``S <= scale / (1 − r²)`` with ``scale = |initial| + |released| + |external| +
-|kinetic + strain|`` and r = Δt / (the limit Δt was checked against). The run
+|conserved|`` and r = Δt / (the limit Δt was checked against). The run
 stops with a :class:`~icrit.errors.StabilityError` once S exceeds
 :data:`GROWTH_MARGIN` times that bound (1e13 at most), or
 :data:`FORCED_GROWTH_CAP` × scale in a run forced above the limit. The leapfrog
@@ -659,6 +667,9 @@ class NumpyBackend(Backend):
     """
 
     features = frozenset({"contact", "bulk_viscosity"})
+    cell_fields = ("stress",)
+    #: icrit bench backends: 4.7 ms per substep at 50k cells, criterion on.
+    cell_steps_per_second = 1.0e7
 
     def __init__(self, problem, workdir, options=None):
         super().__init__(problem, workdir, options)
@@ -1110,7 +1121,7 @@ class NumpyBackend(Backend):
         self._evaluate()
         # On free dofs the leapfrog kinetic energy at t = 0 is the full-step one minus
         # Δt²/8 a₀ᵀMa₀. On loaded dofs that offset is due to the loads acting at t = 0: external
-        # work starts there, so that a body at rest and undeformed has kinetic + strain = external
+        # work starts there, so that a body at rest and undeformed has conserved = external
         # from the first substep. On unloaded dofs (a₀ from an initial strain) it stays in the
         # initial energy, the leapfrog form of ½v₀ᵀMv₀ + ½u₀ᵀKu₀.
         loaded = self._code == _LOADED
@@ -1267,18 +1278,30 @@ class NumpyBackend(Backend):
         return self._stress_view
 
     def energies(self) -> Energies:
-        """Kinetic (leapfrog form), strain, external work, released energy; see the module notes."""
-        return Energies(kinetic=float(self._acc[0]), strain=float(self._acc[1]), external=float(self._acc[2]),
-                        released=float(self._released), dissipated=float(sum(p.dissipated for p in self._passes)))
+        """Kinetic ½ v_nᵀMv_n and strain ½ u_nᵀKu_n at the full step, external work, released and
+        dissipated energy, and the leapfrog energy the scheme conserves; see the module notes."""
+        return Energies(kinetic=self._full_step_kinetic(), strain=float(self._acc[1]), external=float(self._acc[2]),
+                        released=float(self._released), dissipated=float(sum(p.dissipated for p in self._passes)),
+                        conserved=self._energy())
+
+    def _full_step_kinetic(self) -> float:
+        """½ v_nᵀ M v_n with v_n = v_{n-½} + ½Δt a_n (the mean of the half-step velocities, the
+        velocity :meth:`nodal_field` reports).
+
+        A sum of squares, so never negative; it exceeds the leapfrog kinetic energy by exactly
+        Δt²/8 aᵀMa (the passes' changes of a included), in float64 whatever the state precision.
+        """
+        v = self._v.reshape(-1, 2).astype(float) + (0.5 * (self._dt or 0.0)) * self._a.reshape(-1, 2)
+        return 0.5 * float(self._mass @ np.einsum("ij,ij->i", v, v))
 
     def initial_energy(self) -> float:
-        """Energy of the initial state, ``kinetic + strain − external`` at t = 0, in J.
+        """Energy of the initial state, ``conserved − external`` at t = 0, in J.
 
         The strain energy of an initial displacement u₀ (a preload) counts as initial energy,
         like the kinetic energy of an initial velocity v₀: in the leapfrog form,
         ½v₀ᵀMv₀ + ½u₀ᵀKu₀ − Δt²/8 Σ m a₀² over the free dofs without load (a₀ the initial
         acceleration; zero for a body in equilibrium, e.g. a static preload under its loads).
-        The balance ``kinetic + strain + released + dissipated = external + initial`` then holds
+        The balance ``conserved + released + dissipated = external + initial`` then holds
         at every substep, to round-off.
         """
         return float(self._initial_energy)
@@ -1416,6 +1439,12 @@ class NumpyBackend(Backend):
                 "site": self._site_of_node.copy(), "alive": self._alive.copy(),
                 "symmetry": self._node_symmetry.copy(), "watch": self._watch_slot.copy(),
                 "stress": self._stress_out.copy(), "passes": [p.state() for p in self._passes]}
+
+    def resume_refusal(self) -> str:
+        """``""``: :meth:`checkpoint` is plain arrays and numbers, and :meth:`restore` of a new
+        started instance continues the run bit for bit (the dormant-cell tracking starts from a
+        full scan there, which leaves the results unchanged)."""
+        return ""
 
     def restore(self, state: dict) -> None:
         """Return to a state taken by :meth:`checkpoint`."""

@@ -25,6 +25,7 @@ runs, ``tt`` (hoop): :data:`STRESS_COMPONENTS`.
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,19 +40,49 @@ STRESS_COMPONENTS = ("xx", "yy", "xy", "tt")
 
 @dataclass(frozen=True)
 class Energies:
-    """Energy bookkeeping at the current substep, in J (per unit thickness or per radian)."""
+    """Energy bookkeeping at the current substep, in J (per unit thickness or per radian).
 
-    #: Kinetic energy ½ vᵀMv (velocity at the full step).
+    ``kinetic`` and ``strain`` are the physical energies of one state, never negative.
+    ``conserved`` is the mechanical energy in the form the time integrator conserves exactly:
+    ``conserved + released + dissipated − external`` stays at its value at t = 0 to
+    round-off, which makes it the quantity of the energy-balance check
+    (:func:`icrit.results.energy_balance_error`). It equals ``kinetic + strain`` for an
+    energy-conserving scheme (trapezoidal Newmark) and differs from it for central
+    differences (by Δt²/8 aᵀMa, which grows to the order of the energy itself near the
+    stability limit). A backend that cannot compute a term gives NaN.
+    """
+
+    #: Kinetic energy ½ vᵀMv (velocity at the full step, or at the instant ``strain`` is taken).
     kinetic: float
     #: Strain energy ½ uᵀKu.
     strain: float
     #: Work done by loads and prescribed motions since t = 0.
     external: float
     #: Energy removed from the mesh by releases and element kills since t = 0
-    #: (strain and kinetic energy of a killed element; mismatch energy of a release).
+    #: (strain and kinetic energy of a killed element; mismatch energy of a release),
+    #: booked as the drop of ``conserved`` at the change.
     released: float = 0.0
     #: Energy dissipated by artificial viscosity since t = 0.
     dissipated: float = 0.0
+    #: Mechanical energy in the scheme's conserved form (central differences: the leapfrog
+    #: ½ v_{n-½}ᵀMv_{n+½} + ½ u_nᵀKu_n; NaN: not booked).
+    conserved: float = float("nan")
+
+
+def _check_option(field: str, default, value) -> None:
+    """A backend option of the type of its default (see :meth:`Backend.checked_options`)."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise InputError(field, value, "true or false")
+    elif isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(field, value, f"an integer (the default is {default})")
+    elif isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(field, value, f"a finite number (the default is {default:g})")
+    elif isinstance(default, str):
+        if not isinstance(value, str) or not value.strip() or "\x00" in value:
+            raise InputError(field, value, f"a non-empty text (the default is {default!r})")
 
 
 class Backend(abc.ABC):
@@ -72,6 +103,13 @@ class Backend(abc.ABC):
     #: Optional parts of a problem this backend can solve: ``"contact"`` (``problem.contacts``),
     #: ``"bulk_viscosity"`` (``problem.viscosity``). A problem that needs one it lacks is refused.
     features: frozenset = frozenset()
+    #: Names :meth:`cell_field` answers (snapshot fields a case may ask for beyond the nodal ones).
+    cell_fields: tuple = ()
+    #: Typical throughput in cell-substeps per second on a 2-core machine, for the run-time
+    #: estimate that refuses runs of days before they start (:mod:`icrit.budget`).
+    cell_steps_per_second: float = 1e6
+    #: Typical cost of one substep besides its cells (rules, records, calls), in s; same use.
+    substep_overhead_s: float = 1e-4
 
     def __init__(self, problem, workdir: Path, options: dict | None = None):
         self.problem = problem
@@ -89,10 +127,16 @@ class Backend(abc.ABC):
                                  f"a backend with {feature}: {', '.join(able) or 'none registered'}{what}")
 
     def checked_options(self, defaults: dict) -> dict:
-        """``defaults`` updated with :attr:`options`; an unknown option lists the valid ones."""
-        for key in self.options:
+        """``defaults`` updated with :attr:`options`; an unknown option lists the valid ones.
+
+        Each option must have the type of its default: a flag true or false, a count an integer
+        (not 1.5, not ``true``), a number finite (an integer will do), a text not empty.
+        """
+        label = f"{self.name or type(self).__name__} backend option"
+        for key, value in self.options.items():
             if key not in defaults:
-                raise UnknownNameError(f"{self.name or type(self).__name__} backend option", key, defaults)
+                raise UnknownNameError(label, key, defaults)
+            _check_option(f"{label} {key}", defaults[key], value)
         return {**defaults, **self.options}
 
     # --- set-up ----------------------------------------------------------
@@ -206,6 +250,19 @@ class Backend(abc.ABC):
     @abc.abstractmethod
     def restore(self, state: Any) -> None:
         """Return to a state taken by :meth:`checkpoint`."""
+
+    def resume_refusal(self) -> str:
+        """Why a run on this backend cannot be resumed in a new process; ``""`` when it can.
+
+        Resuming (:mod:`icrit.checkpoint`) writes :meth:`checkpoint` to a file and hands it to
+        :meth:`restore` of a new instance (same problem, options and ``dt``, after :meth:`start`).
+        A backend answers ``""`` when its checkpoint is plain data (arrays, numbers, lists,
+        tuples, dicts) and restores the whole state that way. A run on a backend that gives a
+        reason keeps no checkpoint files, and ``icrit run --resume`` fails with that reason.
+        """
+        return (f"its checkpoint() is a roll-back state of the solver session that took it (block stepping); "
+                f"the {self.name or type(self).__name__} backend does not declare that a new solver session "
+                "restores it (resume_refusal)")
 
     def restore_frame(self, k: int) -> bool:
         """Go back to the state after substep ``k`` (0-based) of the last block, if the frames

@@ -45,12 +45,14 @@ class Frames:
     times: np.ndarray
     #: Watched stresses, shape (n, n_watched, n_components) (``None``: not recorded).
     stress: np.ndarray | None
-    #: Kinetic, strain and external energy, shape (n, 3).
+    #: Kinetic, strain and external energy, shape (n, 3) (NaN where a backend does not book one).
     energy: np.ndarray
     #: Released energy (constant within a block without topology changes).
     released: float = 0.0
     #: Optional nodal fields by name, each of shape (n, n_nodes, 2).
     nodal: dict | None = None
+    #: The conserved energy (:attr:`icrit.backend.Energies.conserved`), shape (n,) (``None``: not booked).
+    conserved: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -104,7 +106,9 @@ class FrameView:
 
     def energies(self) -> Energies:
         kinetic, strain, external = (float(x) for x in self._frames.energy[self.k])
-        return Energies(kinetic=kinetic, strain=strain, external=external, released=self._frames.released)
+        conserved = self._frames.conserved
+        return Energies(kinetic=kinetic, strain=strain, external=external, released=self._frames.released,
+                        conserved=float("nan") if conserved is None else float(conserved[self.k]))
 
     def nodal_field(self, name: str) -> np.ndarray:
         if not self._frames.nodal or name not in self._frames.nodal:
@@ -177,7 +181,7 @@ class RecordingBackend:
 
     def advance(self, n_substeps: int = 1) -> None:
         inner = self._inner
-        steps, times, stress, energy = [], [], [], []
+        steps, times, stress, energy, conserved = [], [], [], [], []
         nodal = {name: [] for name in self.record}
         for _ in range(int(n_substeps)):
             inner.advance(1)
@@ -186,13 +190,15 @@ class RecordingBackend:
             stress.append(np.array(inner.element_stress(), copy=True))
             e = inner.energies()
             energy.append((e.kinetic, e.strain, e.external))
+            conserved.append(e.conserved)
             for name in self.record:
                 nodal[name].append(np.array(inner.nodal_field(name), copy=True))
         self.last_frames = Frames(steps=np.array(steps), times=np.array(times),
                                   stress=np.array(stress) if stress else None,
                                   energy=np.array(energy).reshape(-1, 3),
                                   released=inner.energies().released,
-                                  nodal={k: np.array(v) for k, v in nodal.items()} or None)
+                                  nodal={k: np.array(v) for k, v in nodal.items()} or None,
+                                  conserved=np.array(conserved, dtype=float))
 
     def __enter__(self):
         return self

@@ -12,6 +12,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -22,22 +23,34 @@ from .errors import IcritError, InputError
 
 
 def _fail(exc: Exception) -> None:
-    raise click.ClickException(str(exc))
+    ctx = click.get_current_context(silent=True)
+    if ctx is not None and ctx.meta.get("icrit.debug"):
+        raise exc
+    raise click.ClickException(_message(exc))
 
 
 def _describe(path: Path) -> str:
-    """The results summary plus the case's own figures (closed-form comparisons, ...)."""
-    import json
+    """The results summary plus the case's own figures (closed-form comparisons, ...).
 
-    import h5py
+    Parameters
+    ----------
+    path : pathlib.Path
+        A run folder or its ``results.h5``.
 
+    Raises
+    ------
+    icrit.errors.ResultsFileError
+        When the file is missing or not a readable results file (the message says why).
+    """
+    from .results import read_results
     from .results import summary as results_summary
 
-    text = results_summary(path)
-    with h5py.File(path, "r", locking=False) as f:
-        raw = f.attrs.get("summary")
-    if raw:
-        figures = json.loads(raw)
+    # One checked read (icrit.results.ResultsReader) for both parts: a bad file fails here,
+    # naming its problem, and a partial one (complete = false) is described as such.
+    run = read_results(path, fields=False)
+    text = results_summary(run)
+    figures = run.summary
+    if figures:
         lines = []
         for key in sorted(figures):
             value = figures[key]
@@ -49,10 +62,49 @@ def _describe(path: Path) -> str:
     return text
 
 
-@click.group()
+class IcritGroup(click.Group):
+    """The command group: a user sees a message for every error, a traceback only with ``--debug``.
+
+    Errors icrit raises on purpose (:class:`~icrit.errors.IcritError`: bad input, a failing
+    solver, an unstable run) print their message. So do the errors of the machine a user can
+    act on: a file system refusing a path (:class:`OSError`), memory running out. Anything else
+    is a bug: the message says so and how to see the traceback (``icrit --debug ...``).
+    """
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+            raise
+        except KeyboardInterrupt:
+            raise click.ClickException("interrupted") from None
+        except Exception as exc:
+            if ctx.meta.get("icrit.debug"):   # set by main's --debug (ctx.meta is shared)
+                raise
+            raise click.ClickException(_message(exc)) from None
+
+
+def _message(exc: Exception) -> str:
+    """What a user reads for an exception (see :class:`IcritGroup`)."""
+    if isinstance(exc, IcritError):
+        return str(exc)
+    if isinstance(exc, MemoryError):
+        return ("out of memory: the problem is too large for this machine (coarsen the mesh, shorten the run "
+                "or ask for fewer fields)")
+    if isinstance(exc, OSError):
+        where = f" {exc.filename!r}" if exc.filename else ""
+        return f"cannot use{where}: {exc.strerror or exc}"
+    return (f"internal error ({type(exc).__name__}: {exc}); this is a bug in icrit, please report it with the "
+            "command that gave it (icrit --debug ... shows the traceback)")
+
+
+@click.group(cls=IcritGroup)
 @click.version_option(__version__, prog_name="icrit")
-def main():
+@click.option("--debug", is_flag=True, help="Show the Python traceback of an error instead of its message.")
+@click.pass_context
+def main(ctx, debug):
     """icrit: dynamic brittle fracture with the incubation-time criterion."""
+    ctx.meta["icrit.debug"] = debug
 
 
 @main.command("cases")
@@ -83,21 +135,36 @@ def backends_command():
 @click.option("--option", "options", multiple=True, metavar="KEY=VALUE",
               help="Backend option (TOML value, e.g. skip_dormant=false); unknown keys list the valid ones.")
 @click.option("--overwrite", is_flag=True, help="Replace the results of an earlier run in --out.")
+@click.option("--resume", is_flag=True,
+              help="Continue the interrupted or killed run in --out from its last checkpoint (give the same CASE, "
+                   "--set, --backend and --option as the first time).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def run_command(case, backend, out, overrides, options, overwrite, quiet):
-    """Run CASE (a built-in case name or a .toml file) and write OUT/results.h5."""
+def run_command(case, backend, out, overrides, options, overwrite, resume, quiet):
+    """Run CASE (a built-in case name or a .toml file) and write OUT/results.h5.
+
+    While it runs, OUT/checkpoint.npz is written every output.checkpoint_every seconds (default
+    60) and when the run is interrupted (Ctrl-C, SIGTERM); --resume continues from there.
+    """
     from .backend import get_backend
     from .case import load_case
+    from .checkpoint import CHECKPOINT_FILE, RunInterrupted
     from .orchestrator import run_case
 
     try:
+        if resume and overwrite:
+            raise InputError("--resume", "with --overwrite", "one of the two: --resume continues the run in --out, "
+                             "--overwrite replaces it")
         resolved = load_case(case, overrides)
         get_backend(backend)  # unknown names fail before anything is built
         run_case(resolved, out, backend=backend, progress=not quiet, overwrite=overwrite,
-                 backend_options=_backend_options(options))
-    except KeyboardInterrupt:
-        click.echo(f"interrupted: partial results kept in {out / 'results.h5'} (complete = false)", err=True)
-        sys.exit(130)
+                 backend_options=_backend_options(options), resume=resume)
+    except KeyboardInterrupt as exc:
+        hint = ""
+        if (out / CHECKPOINT_FILE).is_file():
+            hint = f"; continue it with the same command and --resume (checkpoint {out / CHECKPOINT_FILE})"
+        click.echo(f"interrupted: partial results kept in {out / 'results.h5'} (complete = false){hint}", err=True)
+        # 128 + the signal, as a shell reports a process a signal ended (SIGINT: 130, SIGTERM: 143).
+        sys.exit(128 + exc.signum if isinstance(exc, RunInterrupted) else 130)
     except IcritError as exc:
         _fail(exc)
     click.echo(_describe(out / "results.h5"))
@@ -105,29 +172,25 @@ def run_command(case, backend, out, overrides, options, overwrite, quiet):
 
 def _backend_options(items) -> dict:
     """``KEY=VALUE`` pairs (values parsed as TOML) of ``--option``."""
-    import tomllib
+    from .case import parse_value
 
     options = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
             raise InputError("--option", item, "KEY=VALUE")
-        try:
-            options[key.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            options[key.strip()] = text.strip()      # a bare word: a string
+        # One TOML value (a bare word: a string); never more keys or tables.
+        options[key.strip()] = parse_value(text.strip(), f"--option {key.strip()}")
     return options
 
 
 @main.command("show")
 @click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
 def show_command(folder):
-    """Print a short summary of the run in FOLDER."""
-    path = folder / "results.h5"
-    if not path.exists():
-        _fail(IcritError(f"{folder} holds no results.h5"))
+    """Print a short summary of the run in FOLDER (also of an unfinished run, marked incomplete)."""
     try:
-        click.echo(_describe(path))
+        # The folder, not FOLDER/results.h5: a missing file is then reported as "FOLDER holds no results.h5".
+        click.echo(_describe(folder))
     except IcritError as exc:
         _fail(exc)
 
@@ -149,11 +212,20 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
     if ctx.invoked_subcommand is not None:
         return
     from .bench import run_backend_benchmark
+    from .budget import check_cells
 
-    try:
-        counts = [int(float(s)) for s in sizes.split(",") if s.strip()]
-    except ValueError:
-        _fail(IcritError(f"--sizes {sizes!r}: expected comma-separated cell counts, e.g. 1e4,1e5"))
+    counts = []
+    for text in sizes.split(","):
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not (math.isfinite(value) and value >= 1 and value == int(value)):
+            _fail(InputError("--sizes", text.strip(), "comma-separated cell counts >= 1, e.g. 1e4,1e5"))
+        check_cells(value, "--sizes")
+        counts.append(int(value))
+    if steps < 0:
+        _fail(InputError("--steps", steps, "a number of substeps >= 0 (0: about 2 s of work each)"))
     try:
         report = run_backend_benchmark(counts, steps=steps, out=out, echo=click.echo,
                                        peer_script=peer_script, peer_python=peer_python)

@@ -468,10 +468,15 @@ class CoupleSets:
 
     # ------------------------------------------------------------------ roll-back
     def state(self) -> dict:
-        """A copy of everything releases and kills change, for roll-back."""
+        """A copy of everything releases and kills change, for roll-back and checkpoints.
+
+        The history is copied whole (its records are immutable, so that is a list of
+        references): a checkpoint restores the sets into a new instance, whose history
+        would otherwise start empty.
+        """
         return {"tie": self._tie.copy(), "alive": self._alive.copy(), "node_bits": self._node_bits.copy(),
                 "site_bits": self._site_bits.copy(), "site_size": self._site_size.copy(),
-                "history": len(self.history)}
+                "history": list(self.history)}
 
     def set_state(self, state: dict) -> None:
         """Return to a state taken by :meth:`state` (later history records are dropped)."""
@@ -480,7 +485,7 @@ class CoupleSets:
         self._node_bits = state["node_bits"].copy()
         self._site_bits = state["site_bits"].copy()
         self._site_size = state["site_size"].copy()
-        del self.history[state["history"]:]
+        self.history[:] = state["history"]
         self._bump()
         self._incidence = None
 

@@ -654,11 +654,16 @@ class CrackLineRule(FractureRule):
                 "reached_x_stop": self.reached_x_stop}
 
     def state(self):
+        """A copy of the rule's state, for roll-back and checkpoints (plain data only).
+
+        The K_I samples are copied whole (a checkpoint restores a new rule, whose lists start
+        empty); the backend the series read is not part of it: every substep sets it first.
+        """
         return {"k": self.k_window.state(), "s": self.s_window.state(), "x_tip": self.x_tip,
                 "tip_point": self.tip_point, "first": dict(self.first), "advances": self.advances,
                 "advance_times": list(self.advance_times), "advance_x": list(self.advance_x),
-                "n_k": len(self.k_times), "peaks": (self.peak_k, self.peak_s, self.peak_k_value),
-                "reached_x_stop": self.reached_x_stop, "backend": self._backend}
+                "k_times": list(self.k_times), "k_values": list(self.k_values),
+                "peaks": (self.peak_k, self.peak_s, self.peak_k_value), "reached_x_stop": self.reached_x_stop}
 
     def set_state(self, state):
         self.k_window.set_state(state["k"])
@@ -669,11 +674,10 @@ class CrackLineRule(FractureRule):
         self.advances = state["advances"]
         self.advance_times = list(state["advance_times"])
         self.advance_x = list(state["advance_x"])
-        del self.k_times[state["n_k"]:]
-        del self.k_values[state["n_k"]:]
+        self.k_times = list(state["k_times"])
+        self.k_values = list(state["k_values"])
         self.peak_k, self.peak_s, self.peak_k_value = state["peaks"]
         self.reached_x_stop = state["reached_x_stop"]
-        self._backend = state["backend"]
         self.jint.move_tip(self.x_tip)
         self._build_face_term()
         self._k_time = -math.inf

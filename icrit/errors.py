@@ -35,6 +35,45 @@ class InputError(IcritError, ValueError):
         return (type(self), (self.field, self.value, self.allowed))
 
 
+class ResultsFileError(InputError):
+    """A results file (``results.h5``) that cannot be read as one: missing, not HDF5, not ours,
+    or not in the documented layout.
+
+    It is an :class:`InputError` (field ``"results"``, value the path, ``allowed`` the problem),
+    so that code catching bad input catches it too, but its message is the file and the
+    problem alone.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The results file (or run folder) concerned.
+    problem : str
+        What is wrong, phrased to follow the path: ``"is not an HDF5 file (truncated or corrupt)"``;
+        or, about one part of the file, a sentence of its own that starts with ``"dataset "`` or
+        ``"group "``, which then follows the path after a colon.
+
+    Examples
+    --------
+    >>> str(ResultsFileError("runs/x/results.h5", "has no dataset 'time': not an icrit results file"))
+    "runs/x/results.h5 has no dataset 'time': not an icrit results file"
+    >>> str(ResultsFileError("runs/x/results.h5", "dataset energy/kinetic has 10 values, time has 12"))
+    'runs/x/results.h5: dataset energy/kinetic has 10 values, time has 12'
+    """
+
+    def __init__(self, path, problem: str):
+        self.path = str(path)
+        self.problem = problem
+        self.field = "results"
+        self.value = self.path
+        self.allowed = problem
+        # Not InputError.__init__: "results = '...' is not allowed: expected ..." reads badly here.
+        separator = ": " if problem.startswith(("dataset ", "group ")) else " "
+        IcritError.__init__(self, f"{self.path}{separator}{problem}")
+
+    def __reduce__(self):
+        return (type(self), (self.path, self.problem))
+
+
 class UnknownNameError(IcritError, KeyError):
     """A name (case, backend, key, material, ...) that is not known.
 

@@ -68,6 +68,25 @@ class Material:
                 raise InputError(f"material.{key}", value, "a finite number > 0")
         if not (isinstance(self.nu, (int, float)) and 0.0 <= self.nu < 0.5):
             raise InputError("material.nu", self.nu, "0 <= nu < 0.5")
+        # Each constant may be finite and the quantities made of them still overflow or vanish
+        # (E = 1e300 gives an infinite wave speed squared, K_IC = 1e-300 a zero process zone).
+        derived = {"process-zone size d = (2/pi) K_IC^2/sigma_c^2": (lambda: self.d, ("K_IC", "sigma_c")),
+                   "squared wave speed (lambda + 2 mu)/rho":
+                       (lambda: (self.lame_lambda + 2 * self.shear_modulus) / self.rho, ("E", "rho")),
+                   "time scale tau": (lambda: self.tau, ("tau",))}
+        for what, (compute, keys) in derived.items():
+            try:
+                value = compute()
+                good = math.isfinite(value) and value > 0 and math.isfinite(1.0 / value)
+            except (OverflowError, ZeroDivisionError):
+                value, good = "an overflow", False
+            if not good:
+                raise InputError("material." + "/".join(keys), tuple(getattr(self, k) for k in keys),
+                                 f"constants whose {what} is a finite number > 0 (these give {value})")
+        # Linear elasticity up to fracture: the strain at the strength must be small.
+        if not self.sigma_c / self.E < 1.0:
+            raise InputError("material.sigma_c/E", (self.sigma_c, self.E),
+                             "a strength below Young's modulus (a brittle solid fails at a small strain)")
 
     # ------------------------------------------------------------------ derived
     @property

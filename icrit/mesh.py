@@ -21,10 +21,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .budget import check_cells
 from .errors import InputError
 
 #: Number of nodes of each supported cell type.
 NODES_PER_CELL = {"quad": 4, "tri": 3}
+
+
+#: What a message about a mesh's size tells the user to change.
+MESH_KEYS = "the case's mesh.* keys"
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +144,10 @@ def rectangle(width: float, height: float, nx: int, ny: int, *, x0: float = 0.0,
         With edge groups ``left``, ``right``, ``bottom``, ``top`` (body to the left of each edge)
         and the cell group ``all``.
     """
+    # Before anything is allocated: a mesh that cannot fit in memory is refused with the estimate.
+    n_x = len(x_coords) - 1 if x_coords is not None else nx
+    n_y = len(y_coords) - 1 if y_coords is not None else ny
+    check_cells(float(n_x) * float(n_y) * (2 if cell_type == "tri" else 1), MESH_KEYS)
     xs = np.asarray(x_coords, float) if x_coords is not None else x0 + np.linspace(0.0, width, nx + 1)
     ys = np.asarray(y_coords, float) if y_coords is not None else y0 + np.linspace(0.0, height, ny + 1)
     if np.any(np.diff(xs) <= 0) or np.any(np.diff(ys) <= 0):

@@ -32,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .budget import check_cells
 from .errors import InputError, SolverError
-from .mesh import Mesh
+from .mesh import MESH_KEYS, Mesh
 
 #: Sides of a rectangle, in counter-clockwise order from the bottom edge.
 SIDES = ("bottom", "right", "top", "left")
@@ -312,6 +313,9 @@ def graded_coords(x_start: float, x_end: float, h_fine: float, h_coarse: float, 
         raise InputError("graded_coords.ratio", ratio, "a growth factor > 1")
     tol = 1e-9 * (x_end - x_start)
     band = fine_to - fine_from
+    # Grid lines of one axis are at most as many as the cells of the mesh: refuse an axis that
+    # could not fit before its lines are allocated.
+    check_cells(band / h_fine + (x_end - x_start - band) / h_coarse, MESH_KEYS)
     n_band = max(1, round(band / h_fine)) if band > tol else 0
     fine = fine_from + band * np.arange(n_band + 1) / max(n_band, 1) if n_band else np.array([fine_from])
     right = fine_to + np.cumsum(_outward_sizes(x_end - fine_to, h_fine, h_coarse, ratio, tol))
@@ -381,6 +385,24 @@ def _number(name: str, value, allowed: str = "a finite number > 0", positive: bo
             (positive and value <= 0):
         raise InputError(name, value, allowed)
     return float(value)
+
+
+def _cells_at_least(width, height, size_fine, size_coarse, refine_box, refine_line, refine_width) -> float:
+    """A lower bound of the cells gmsh makes (a square cell per h² of area), known before meshing."""
+    if refine_box is None and refine_line is None:
+        return width * height / size_fine**2
+    fine_area = 0.0
+    try:
+        if refine_box is not None:
+            xa, ya, xb, yb = (float(v) for v in refine_box)
+            fine_area += abs(xb - xa) * abs(yb - ya)
+        if refine_line is not None:
+            (xa, ya), (xb, yb) = refine_line
+            fine_area += math.hypot(float(xb) - float(xa), float(yb) - float(ya)) * 2.0 * refine_width
+    except (TypeError, ValueError):
+        return 0.0                        # malformed regions are refused below, with their names
+    fine_area = min(fine_area, width * height)
+    return fine_area / size_fine**2 + (width * height - fine_area) / size_coarse**2
 
 
 def gmsh_rectangle(width: float, height: float, size_fine: float, size_coarse: float | None = None, *,
@@ -473,6 +495,8 @@ def gmsh_rectangle(width: float, height: float, size_fine: float, size_coarse: f
         raise InputError("gmsh_rectangle.refine_width", refine_width, "a finite number >= 0")
     x1, y1 = x0 + width, y0 + height
     tol = 1e-9 * max(width, height)
+    check_cells(_cells_at_least(width, height, size_fine, size_coarse, refine_box, refine_line, refine_width),
+                MESH_KEYS)
     # Distance over which the size grows from fine to coarse: dh/ds = growth - 1.
     grading = (size_coarse - size_fine) / (growth - 1.0)
 
@@ -671,7 +695,7 @@ def gmsh_rectangle(width: float, height: float, size_fine: float, size_coarse: f
 _DIM_OF_MESHIO_TYPE = {"vertex": 0, "line": 1, "triangle": 2, "quad": 2}
 
 
-def read_mesh(path, file_format: str | None = None) -> Mesh:
+def read_mesh(path, file_format: str | None = None, *, field: str = "mesh file") -> Mesh:
     """Read a 2D mesh of quads or triangles with meshio (any format meshio reads).
 
     The z coordinate is dropped (it must be constant). Named groups become
@@ -689,6 +713,8 @@ def read_mesh(path, file_format: str | None = None) -> Mesh:
         The mesh file.
     file_format : str, optional
         A meshio format name, when the suffix does not tell.
+    field : str
+        What errors name as the source of the file (e.g. the case key ``"mesh.file"``).
 
     Returns
     -------
@@ -720,10 +746,11 @@ def read_mesh(path, file_format: str | None = None) -> Mesh:
     with contextlib.redirect_stdout(messages), contextlib.redirect_stderr(messages):
         try:
             raw = meshio.read(os.fspath(path), file_format=file_format)
-        except (OSError, meshio.ReadError, SystemExit) as exc:
-            detail = " ".join(messages.getvalue().split()) or str(exc)
-            raise InputError("mesh file", os.fspath(path),
-                             f"a mesh file meshio can read ({detail})") from None
+        except (Exception, SystemExit) as exc:
+            # meshio's readers fail on a corrupt or truncated file with whatever the parsing hit
+            # (ReadError, ValueError, IndexError, struct.error, ...): all say the file is unreadable.
+            detail = " ".join(messages.getvalue().split()) or f"{type(exc).__name__}: {exc}"
+            raise InputError(field, os.fspath(path), f"a mesh file meshio can read ({detail})") from None
     two_d = sorted({block.type for block in raw.cells if _DIM_OF_MESHIO_TYPE.get(block.type) == 2})
     others = sorted({block.type for block in raw.cells if block.type not in _DIM_OF_MESHIO_TYPE})
     if others:

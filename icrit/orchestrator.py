@@ -25,19 +25,25 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 import time as wallclock
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import checkpoint as ckpt
 from .backend import get_backend
 from .blockstep import FrameMiss, FrameView
-from .errors import EnergyBalanceError, IcritError, InputError
+from .budget import MAX_HOURS, check_run_time
+from .errors import EnergyBalanceError, IcritError, InputError, UnknownNameError
 from .progress import Progress
-from .results import ResultsWriter
+from .results import ResultsWriter, energy_figures, energy_gap, initial_energy
 
 #: Default of :attr:`Setup.energy_error_limit`: relative energy-balance error at which a run stops.
 ENERGY_ERROR_LIMIT = 0.10
@@ -69,6 +75,11 @@ class Setup:
     stop_after_events: int | None = None
     #: Named probes, each ``f(backend) -> float``, recorded as ``probes/<name>``.
     probes: dict = field(default_factory=dict)
+    #: The containers (dicts, lists) of plain data that the probes and ``post`` fill as the run
+    #: goes (e.g. values kept for the post figures), by name: saved in checkpoints and refilled
+    #: in place when a run resumes (:mod:`icrit.checkpoint`); a probe that keeps data elsewhere
+    #: would lose what it kept before the checkpoint.
+    probe_state: dict = field(default_factory=dict)
     #: Backend options.
     backend_options: dict = field(default_factory=dict)
     #: Figures computed from the finished run: ``f(summary) -> dict`` (added to the summary).
@@ -79,6 +90,8 @@ class Setup:
     #: record whose relative energy-balance error exceeds this (``None``: no monitor). The
     #: default 10 % follows explicit codes (ANSYS Explicit stops at 10 %).
     energy_error_limit: float | None = ENERGY_ERROR_LIMIT
+    #: Longest estimated run time in hours; a longer run is refused before it starts (:mod:`icrit.budget`).
+    max_hours: float = MAX_HOURS
 
 
 def choose_dt(setup: Setup, backend) -> float:
@@ -92,7 +105,20 @@ def choose_dt(setup: Setup, backend) -> float:
     dt = setup.safety * limit
     if setup.dt_max is not None:
         dt = min(dt, setup.dt_max)
+    _check_run_size(setup, backend, dt)
     return dt
+
+
+def _check_run_size(setup: Setup, backend, dt: float) -> None:
+    """Refuse a run whose substeps cannot be counted or would take longer than ``setup.max_hours``."""
+    if not (math.isfinite(dt) and dt > 0):
+        raise InputError("time step", dt, "a finite substep > 0 s (check the material constants and mesh sizes)")
+    if not (math.isfinite(setup.t_end) and setup.t_end > 0):
+        raise InputError("end time", setup.t_end, "a finite time > 0 s (the case's time.* keys)")
+    n_steps = math.ceil(setup.t_end / dt)
+    check_run_time(backend.problem.mesh.n_cells, n_steps, backend.cell_steps_per_second,
+                   backend.substep_overhead_s, setup.max_hours,
+                   f"end time {setup.t_end:.4g} s in substeps of {dt:.4g} s on the {backend.name} backend")
 
 
 class Orchestrator:
@@ -108,9 +134,30 @@ class Orchestrator:
         self.parameters = parameters or {}
         self.progress = progress
 
-    def run(self, overwrite: bool = False) -> dict:
+    def run(self, overwrite: bool = False, resume: bool = False) -> dict:
+        """Run the set-up into the results folder and return the summary.
+
+        Parameters
+        ----------
+        overwrite : bool
+            Replace the results (and the checkpoint) of an earlier run in the folder.
+        resume : bool
+            Continue the interrupted or killed run in the folder from its last checkpoint
+            (:mod:`icrit.checkpoint`) instead of starting a new one; refused with a
+            :class:`~icrit.checkpoint.CheckpointError` naming why when that run is complete,
+            kept no checkpoint, or is of another case, backend or icrit.
+
+        While the run steps it writes a checkpoint every ``output.checkpoint_every`` s of wall
+        time (default 60; 0: at every record) when its backend can resume, and SIGINT or
+        SIGTERM end it at the end of the substep it is in, after a last checkpoint (a second
+        signal stops it at once). A run that completes removes its checkpoint.
+        """
         setup = self.setup
         problem = setup.problem
+        if resume and overwrite:
+            raise InputError("--resume", "with --overwrite", "one of the two: --resume continues the run in the "
+                             "folder, --overwrite replaces it")
+        every = ckpt.checkpoint_every(self.parameters)
         self.out.mkdir(parents=True, exist_ok=True)
         backend_cls = get_backend(self.backend_name)
         backend = backend_cls(problem, self.out / "backend", setup.backend_options)
@@ -118,24 +165,56 @@ class Orchestrator:
         backend.case_name = self.case_name
         backend.case_hash = self.case_hash
         with backend:
+            refusal = backend.resume_refusal()
+            saved_meta = None
+            if resume:
+                # Checked before the backend starts: a backend or folder that cannot resume fails at once.
+                if refusal:
+                    raise ckpt.CheckpointError(f"--resume: backend {self.backend_name!r} cannot resume a run: "
+                                               f"{refusal}")
+                saved_meta = ckpt.open_for_resume(self.out, case=self.case_name, case_hash=self.case_hash,
+                                                  backend=self.backend_name, backend_options=setup.backend_options)
             dt = choose_dt(setup, backend)
             n_steps = max(1, int(math.ceil(setup.t_end / dt - 1e-9)))
             record_every = setup.record_every or max(1, n_steps // 2000)
+            if saved_meta is not None:
+                ckpt.check_same_setup(saved_meta, dt=dt, n_steps=n_steps, record_every=record_every)
             backend.start(dt)
             for rule in setup.rules:
                 rule.attach(backend, problem, dt)
-            writer = ResultsWriter(self.out / "results.h5", case=self.case_name, case_hash=self.case_hash,
-                                   backend=self.backend_name, parameters=self.parameters,
-                                   materials=problem.materials, analysis=problem.analysis, overwrite=overwrite)
+            checkpoints = None if refusal else ckpt.Checkpoints(self.out, every, ckpt.run_meta(
+                case=self.case_name, case_hash=self.case_hash, backend=self.backend_name,
+                backend_options=setup.backend_options, dt=dt, n_steps=n_steps, record_every=record_every))
+            if saved_meta is None:
+                writer = ResultsWriter(self.out / "results.h5", case=self.case_name, case_hash=self.case_hash,
+                                       backend=self.backend_name, parameters=self.parameters,
+                                       materials=problem.materials, analysis=problem.analysis, overwrite=overwrite)
+                # The writer took the folder: a checkpoint left there belongs to the results it replaced.
+                ckpt.remove_checkpoint(self.out)
+            else:
+                meta, saved = ckpt.read_checkpoint(self.out)
+                writer = ResultsWriter.reopen(self.out / "results.h5", n_rows=meta["n_rows"],
+                                              n_events=meta["n_events"], n_snapshots=meta["n_snapshots"])
             started = wallclock.perf_counter()
             with writer:
-                writer.set_attr("dt", dt)
-                writer.set_attr("n_substeps_planned", n_steps)
-                writer.write_mesh(problem.mesh)
-                loop = _Loop(self, backend, writer, dt, n_steps, record_every)
-                loop.run(self._block_size(backend))
+                loop = _Loop(self, backend, writer, dt, n_steps, record_every, checkpoints)
+                if saved_meta is None:
+                    writer.set_attr("dt", dt)
+                    writer.set_attr("n_substeps_planned", n_steps)
+                    writer.write_mesh(problem.mesh)
+                else:
+                    # Rules after the backend: a rule's state may refer to the backend's topology.
+                    backend.restore(saved["backend"])
+                    for rule, state in zip(setup.rules, saved["rules"], strict=True):
+                        rule.set_state(state)
+                    ckpt.refill(setup.probe_state, saved["probe_state"])
+                    loop.set_state(saved["loop"])
+                    loop.resumes.append(loop.step)
+                    writer.set_attr("resumed_at_steps", loop.resumes)
+                loop.run(self._block_size(backend), resumed=saved_meta is not None)
                 step, n_events, first_event, stop = loop.step, loop.n_events, loop.first_event, loop.stop
-                wall = wallclock.perf_counter() - started
+                # Wall time of the whole run: the sessions before a resume count too.
+                wall = loop.wall_before + wallclock.perf_counter() - started
                 summary = {"status": "complete", "n_substeps": step, "dt": dt, "t_end": backend.time,
                            "wall_time_s": wall, "n_events": n_events, "stopped_on_events": stop}
                 if loop.monitor.limit is not None:
@@ -149,9 +228,15 @@ class Orchestrator:
                     summary.update(rule.summary())
                 writer.set_attr("n_substeps", step)
                 writer.set_attr("wall_time_s", wall)
+                if checkpoints is not None and checkpoints.written:
+                    writer.set_attr("checkpoints_written", checkpoints.written)
+                    writer.set_attr("checkpoint_bytes", checkpoints.last_size)
+                    writer.set_attr("checkpoint_write_s", checkpoints.write_time)
                 if setup.post is not None:
                     summary.update(setup.post(summary))
                 writer.set_attr("summary", _json(summary))
+        if checkpoints is not None:
+            ckpt.remove_checkpoint(self.out)      # the run is complete: nothing left to resume
         return summary
 
     def _block_size(self, backend) -> int:
@@ -170,7 +255,7 @@ class Orchestrator:
         return dict(time=backend.time, step=step,
                     energy={"kinetic": energies.kinetic, "strain": energies.strain,
                             "external": energies.external, "released": energies.released,
-                            "dissipated": energies.dissipated},
+                            "dissipated": energies.dissipated, "conserved": energies.conserved},
                     series=series)
 
     def _snapshot(self, writer, backend):
@@ -191,65 +276,137 @@ class Orchestrator:
                 # A rule may provide a field of its own (e.g. a damage map); else the backend's.
                 provided = None
                 for rule in self.setup.rules:
-                    if provided is None and hasattr(rule, "snapshot_field"):
+                    if provided is None and name in rule.snapshot_fields:
                         provided = rule.snapshot_field(name)
                 fields[name] = provided if provided is not None else backend.cell_field(name)
         writer.snapshot(backend.time, fields)
 
 
 class EnergyMonitor:
-    """Stops a run whose energy balance goes wrong, naming the substep and the place.
+    """Stops a run whose energies stop meaning anything, naming the substep, the quantity and the place.
 
-    The balance is that of :func:`icrit.results.energy_balance_error`:
-    ``|kinetic + strain + released + dissipated − initial − external|`` (``initial``: that sum
-    less the external work, at t = 0)
-    over ``max(external + initial, kinetic + strain)``. A backend that cannot book some
-    term (NaN) is not judged. The place is the node moving fastest at that instant: an
-    instability or a shock that the mesh cannot carry shows there first.
+    Every record is judged against the limit L (``numerics.energy_error_limit``), each test
+    relative to the energy in play E = ``max(external + initial, conserved)``
+    (:func:`icrit.results.energy_in_play`; ``initial``: the supply at t = 0), with these rules:
+
+    1. *Balance* (:func:`icrit.results.energy_balance_error`): ``|conserved + released +
+       dissipated − initial − external| > L·E``. The conserved energy is the form the time
+       integrator conserves exactly, so a sound run holds this to round-off; beyond L the
+       bookkeeping or the solver is wrong.
+    2. *Physical energies* (:func:`icrit.results.physical_energy_gap`):
+       ``|(kinetic + strain − conserved) − G₀| > L·E``, G₀ that departure at t = 0 (a load
+       acting from t = 0 puts Δt²/8 a₀ᵀMa₀ there at once, which the leapfrog books as external
+       work): the balance of the physical energies themselves, the conserved one being exact.
+       For central differences the departure is Δt²/8 aᵀMa = Σ r_m² S_m (r_m = ω_mΔt/2): it
+       reaches a share L of the energy when modes near the stability limit carry the energy
+       (their strain energy swells towards H_m/(1 − r_m²)), e.g. cells cut free ringing in the
+       mesh's highest mode, or an unstable step; the kinetic and strain energies, and the
+       stresses there, then mean nothing: lower ``time.safety`` (or ``time.dt``). The same L
+       as the balance: the energies the user reads are trusted to the fraction asked for.
+       The test starts at the first record within L: the onset of a load (a jump or a kink in
+       time, which no step resolves: measured 15 % of the energy after the first substep of
+       pulse-threshold, 11 % after two substeps of a ramp on a coarse ravi-chandar-knauss,
+       both gone a few substeps later) leaves the first records unresolved, and what is judged
+       is whether the physical energies *become* meaningless.
+    3. *Sign and finiteness*: a kinetic or strain energy below −L·E (a physical energy is
+       never negative; less than that is round-off), or any term that was booked at t = 0
+       becoming NaN or infinite.
+
+    A term NaN in the first record is not booked by the backend (e.g. FreeFEM's kinetic
+    energy) and is not judged; no test is made while E <= 0 (nothing has happened yet). The
+    place named is the node with the largest acceleration for rule 2 (where the unresolved
+    motion is) and the fastest node otherwise: an instability or a shock that the mesh cannot
+    carry shows there first.
     """
+
+    #: The terms of a record's ``energy`` the monitor reads.
+    TERMS = ("kinetic", "strain", "external", "released", "dissipated", "conserved")
 
     def __init__(self, limit: float | None):
         if limit is not None and not (limit > 0):
             raise InputError("numerics.energy_error_limit", limit, "a relative error > 0 (e.g. 0.1)")
         self.limit = limit
+        #: Supply at t = 0 (:func:`icrit.results.initial_energy`) and the physical energies'
+        #: departure from the conserved one then; the terms booked at t = 0 (plain data, for checkpoints).
         self.initial = None
-        #: Largest error seen so far.
+        self.initial_gap = None
+        self.booked = None
+        #: Whether a record's physical energies have been within the limit yet (rule 2 starts then).
+        self.armed = False
+        #: Largest balance error and largest physical-energy gap seen so far.
         self.worst = 0.0
+        self.worst_gap = 0.0
 
     def check(self, record: dict, backend) -> None:
         if self.limit is None:
             return
-        e = record["energy"]
-        total = e["kinetic"] + e["strain"] + e["released"] + e["dissipated"]
-        if self.initial is None:             # the supply at t = 0 (see energy_balance_error)
-            self.initial = total - e["external"]
+        e = {name: float(value) for name, value in record["energy"].items() if name in self.TERMS}
+        if self.initial is None:
+            self.booked = [name for name in self.TERMS if not math.isnan(e.get(name, math.nan))]
+            self.initial = initial_energy(e)
+            self.initial_gap = float(energy_gap(e))
+        broken = [name for name in self.booked if not math.isfinite(e.get(name, math.nan))]
+        if broken:
+            self._stop(f"the {' and '.join(broken)} energy became non-finite {_where(record)}", record, e, backend,
+                       "velocity", "the run blew up: use a smaller time.safety or time.dt")
+        # One pass for the three figures (this runs at every record).
+        scale, error, gap = (float(v) for v in energy_figures(e, self.initial, self.initial_gap))
+        if not scale > 0:
             return
-        scale = max(e["external"] + self.initial, e["kinetic"] + e["strain"])
-        if not (math.isfinite(total) and math.isfinite(e["external"])) or scale <= 0:
-            return
-        error = abs(total - self.initial - e["external"]) / scale
-        self.worst = max(self.worst, error)
-        if error > self.limit:
-            where = ""
-            try:
-                v = np.linalg.norm(backend.nodal_field("velocity"), axis=1)
-                node = int(np.argmax(v))
-                x, y = backend.problem.mesh.points[node]
-                where = f"; fastest node {node} at ({x:.6g}, {y:.6g}) m, |v| = {v[node]:.4g} m/s"
-            except (IcritError, AttributeError, NotImplementedError, ValueError):
-                where = "; (the backend could not report velocities to name the place)"
-            raise EnergyBalanceError(
-                f"energy balance error {error:.3g} exceeds numerics.energy_error_limit = {self.limit:g} at "
-                f"substep {record['step']} (t = {record['time']:.6g} s): kinetic {e['kinetic']:.4g} J, "
-                f"strain {e['strain']:.4g} J, released {e['released']:.4g} J, dissipated {e['dissipated']:.4g} J, "
-                f"external {e['external']:.4g} J, initial {self.initial:.4g} J{where}; the results up to "
-                "here are kept (complete = false)", step=int(record["step"]), time=float(record["time"]))
+        if math.isfinite(error):
+            self.worst = max(self.worst, error)
+            if error > self.limit:
+                self._stop(f"energy balance error {error:.3g} of the conserved energy exceeds "
+                           f"numerics.energy_error_limit = {self.limit:g} {_where(record)}", record, e, backend, "velocity",
+                           "a sound run balances it to round-off, so the bookkeeping or the solver is wrong")
+        for name in ("kinetic", "strain"):
+            if e.get(name, math.nan) < -self.limit * scale:
+                self._stop(f"the {name} energy {e[name]:.4g} J is negative beyond numerics.energy_error_limit = "
+                           f"{self.limit:g} of the energy in play {scale:.4g} J {_where(record)}", record, e, backend,
+                           "velocity", "a physical energy is never negative: the time step is too close to the "
+                           "stability limit or the backend books it wrongly; use a smaller time.safety")
+        if math.isfinite(gap):
+            self.armed = self.armed or gap <= self.limit
+            if self.armed:
+                self.worst_gap = max(self.worst_gap, gap)
+            if self.armed and gap > self.limit:
+                self._stop(f"the physical energies (kinetic + strain) depart from the conserved energy by {gap:.3g} "
+                           f"of the energy in play {scale:.4g} J, beyond numerics.energy_error_limit = "
+                           f"{self.limit:g}, {_where(record)}", record, e, backend, "acceleration",
+                           "modes near the stability limit carry the energy, so the kinetic and strain energies "
+                           "and the stresses there mean nothing: use a smaller time.safety (or time.dt)")
+
+    def _stop(self, what: str, record: dict, e: dict, backend, field: str, advice: str) -> None:
+        try:
+            values = np.linalg.norm(backend.nodal_field(field), axis=1)
+            node = int(np.nanargmax(values))
+            x, y = backend.problem.mesh.points[node]
+            unit, label = ("m/s", "|v|") if field == "velocity" else ("m/s²", "|a|")
+            name = "fastest node" if field == "velocity" else "node of largest acceleration"
+            place = f"; {name} {node} at ({x:.6g}, {y:.6g}) m, {label} = {values[node]:.4g} {unit}"
+        except (IcritError, AttributeError, NotImplementedError, ValueError):
+            place = f"; (the backend could not report the {field} to name the place)"
+        terms = ", ".join(f"{name} {e[name]:.4g} J" for name in self.TERMS if name in e)
+        raise EnergyBalanceError(
+            f"{what}: {terms}, initial {self.initial:.4g} J{place}; {advice} (or raise "
+            "numerics.energy_error_limit); the results up to here are kept (complete = false)",
+            step=int(record["step"]), time=float(record["time"]))
+
+
+def _where(record: dict) -> str:
+    return f"at substep {record['step']} (t = {record['time']:.6g} s)"
 
 
 class _Loop:
-    """The stepping loop of one run: substep by substep, or in blocks with roll-back."""
+    """The stepping loop of one run: substep by substep, or in blocks with roll-back.
 
-    def __init__(self, orchestrator, backend, writer, dt, n_steps, record_every):
+    With ``checkpoints`` (an :class:`icrit.checkpoint.Checkpoints`) it writes a checkpoint
+    at a record step once the cadence has elapsed (after a whole block when stepping in
+    blocks), and, SIGINT or SIGTERM arriving while it steps, one more at the end of the
+    substep in progress before it stops (:class:`~icrit.checkpoint.RunInterrupted`).
+    """
+
+    def __init__(self, orchestrator, backend, writer, dt, n_steps, record_every, checkpoints=None):
         self.o = orchestrator
         self.setup = orchestrator.setup
         self.backend = backend
@@ -266,6 +423,84 @@ class _Loop:
         self.snapshot_times = sorted(self.setup.snapshot_times)
         self.next_snapshot = 0
         self.monitor = EnergyMonitor(self.setup.energy_error_limit)
+        self.checkpoints = checkpoints
+        #: Substeps per backend call (falls to 1 for good once the rules need more than frames).
+        self.block = 1
+        #: Wall time of the sessions before this one (a resumed run), in s.
+        self.wall_before = 0.0
+        #: Substeps at which the run was resumed.
+        self.resumes: list = []
+        self._started = wallclock.perf_counter()
+        self._interrupt = None            # the signal that asks the loop to stop, once one came
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> dict:
+        """The loop's counters, for a checkpoint (the writer's counts go into its meta)."""
+        return {"step": self.step, "n_events": self.n_events, "first_event": self.first_event, "stop": self.stop,
+                "blocks": self.blocks, "rollbacks": self.rollbacks, "next_snapshot": self.next_snapshot,
+                "block": self.block, "resumes": list(self.resumes),
+                # The monitor keeps plain data (limit, initial supply, worst errors, booked terms).
+                "monitor": dict(vars(self.monitor)),
+                "wall_time_s": self.wall_before + wallclock.perf_counter() - self._started}
+
+    def set_state(self, state: dict) -> None:
+        """Return to the counters of :meth:`state` (a resumed run)."""
+        for name in ("step", "n_events", "first_event", "stop", "blocks", "rollbacks", "next_snapshot", "block"):
+            setattr(self, name, state[name])
+        self.resumes = list(state["resumes"])
+        vars(self.monitor).update(state["monitor"])
+        self.wall_before = state["wall_time_s"]
+        self._started = wallclock.perf_counter()
+
+    def _checkpoint(self) -> None:
+        """Write a checkpoint of the run as it stands after a whole substep (or block)."""
+        # The results must hold every record the checkpoint counts before it replaces the last one.
+        self.writer.flush()
+        rules = self.setup.rules
+        state = {"loop": self.state(), "backend": self.backend.checkpoint(), "rules": [rule.state() for rule in rules],
+                 "probe_state": dict(self.setup.probe_state)}
+        try:
+            self.checkpoints.write(state, sync=(self.writer.path,), step=self.step, time=self.backend.time,
+                                   n_rows=self.writer.n_rows, n_events=self.writer.n_events,
+                                   n_snapshots=self.writer.n_snapshots)
+        except (ckpt.CheckpointError, OSError) as exc:
+            # The run matters more than being able to resume it: it goes on without checkpoints.
+            warnings.warn(f"checkpoint not written ({exc}); the run goes on without checkpoints", RuntimeWarning,
+                          stacklevel=2)
+            self.checkpoints = None
+
+    def _after_record(self) -> None:
+        if self.checkpoints is not None and self.checkpoints.due():
+            self._checkpoint()
+
+    @contextlib.contextmanager
+    def _graceful_signals(self):
+        """SIGINT and SIGTERM end the loop at the end of a substep (a second one stops it at once).
+
+        Only with checkpoints (the stop is there to write the last one) and in the main thread,
+        where Python delivers signals.
+        """
+        if self.checkpoints is None or threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def handler(signum, frame):
+            if self._interrupt is not None:
+                raise ckpt.RunInterrupted(signum, self.step)
+            self._interrupt = signum
+
+        previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, old in previous.items():
+                # None: a handler not set from Python; the default is the closest one can put back.
+                signal.signal(sig, old if old is not None else signal.SIG_DFL)
+
+    def _stop_on_signal(self) -> None:
+        if self.checkpoints is not None:
+            self._checkpoint()
+        raise ckpt.RunInterrupted(self._interrupt, self.step)
 
     # ------------------------------------------------------------------ shared
     def _add_events(self, events) -> None:
@@ -304,20 +539,27 @@ class _Loop:
         due = math.ceil((self.snapshot_times[self.next_snapshot] - 1e-12 * self.dt) / self.dt - 1e-9)
         return max(1, due - self.step)
 
-    def run(self, block: int) -> None:
-        self._record(self.backend, 0)
-        if self.snapshot_times and self.snapshot_times[0] <= 0.0:
-            self.o._snapshot(self.writer, self.backend)
-            self.next_snapshot = 1
+    def run(self, block: int, resumed: bool = False) -> None:
+        """Step to the end; ``resumed``: from the state :meth:`set_state` restored (whose block size counts)."""
+        if not resumed:
+            self.block = block
+            self._record(self.backend, 0)
+            if self.snapshot_times and self.snapshot_times[0] <= 0.0:
+                self.o._snapshot(self.writer, self.backend)
+                self.next_snapshot = 1
+            self._after_record()
         bar = Progress(self.n_steps, enabled=self.o.progress, label=self.o.case_name or "run")
         try:
-            while self.step < self.n_steps and not self.stop:
-                if block > 1 and getattr(self.backend, "last_frames", False) is not False:
-                    if not self._block(min(block, self.n_steps - self.step, self._steps_to_snapshot())):
-                        block = 1          # the rules need more than the frames hold
-                else:
-                    self._substep()
-                bar.update(self.step)
+            with self._graceful_signals():
+                while self.step < self.n_steps and not self.stop:
+                    if self.block > 1 and getattr(self.backend, "last_frames", False) is not False:
+                        if not self._block(min(self.block, self.n_steps - self.step, self._steps_to_snapshot())):
+                            self.block = 1          # the rules need more than the frames hold
+                    else:
+                        self._substep()
+                    bar.update(self.step)
+                    if self._interrupt is not None:
+                        self._stop_on_signal()
         finally:
             bar.close()
 
@@ -330,9 +572,12 @@ class _Loop:
             self._add_events(rule.after_substep(backend, self.step))
         if self._stop_reached(self.n_events):
             self.stop = True
-        if self._is_record_step(self.step, self.stop):
+        recorded = self._is_record_step(self.step, self.stop)
+        if recorded:
             self._record(backend, self.step)
         self._snapshots()
+        if recorded:
+            self._after_record()        # the clock is read at record steps only: nothing per substep
 
     # ------------------------------------------------------------------ one block
     def _block(self, n: int) -> bool:
@@ -375,6 +620,7 @@ class _Loop:
                 self._write(record)
             self.step += frames.n
             self._snapshots()
+            self._after_record()        # a block boundary: the state is whole there
             return True
         k, next_rule = cut
         if k < frames.n - 1:
@@ -398,6 +644,7 @@ class _Loop:
         if self._is_record_step(self.step, self.stop):
             self._record(backend, self.step)
         self._snapshots()
+        self._after_record()
         return True
 
 
@@ -417,16 +664,19 @@ def _json(data) -> str:
 
 
 def run_case(case, out, *, backend: str = "numpy", progress: bool = True, overwrite: bool = False,
-             backend_options: dict | None = None) -> dict:
+             backend_options: dict | None = None, resume: bool = False) -> dict:
     """Build the set-up of a :class:`~icrit.case.Case` and run it into folder ``out``.
 
-    ``backend_options`` are added to (and override) the set-up's own backend options.
+    ``backend_options`` are added to (and override) the set-up's own backend options. The
+    folder is checked before anything is built and locked while the run writes
+    (:mod:`icrit.outfolder`); SIGTERM ends the run as Ctrl-C does (status ``interrupted``).
+    ``resume`` continues the interrupted run in ``out`` from its checkpoint (:meth:`Orchestrator.run`).
     """
+    from . import outfolder
     from .setups import build_setup
 
-    out = Path(out)
-    if (out / "results.h5").exists() and not overwrite:
-        raise InputError("--out", str(out), "a folder without results.h5 (or pass --overwrite)")
+    out = outfolder.check_folder(out, create=False)
+    _refuse_existing_results(out, overwrite or resume)      # resuming needs the results there
     setup = build_setup(case)
     if backend_options:
         setup.backend_options = {**setup.backend_options, **backend_options}
@@ -436,6 +686,54 @@ def run_case(case, out, *, backend: str = "numpy", progress: bool = True, overwr
 
         limit = get(case.data, "numerics.energy_error_limit", float, low=0.0)
         setup.energy_error_limit = limit if limit > 0 else None      # 0: no monitor
+    if isinstance(numerics, dict) and "max_hours" in numerics:
+        from .case import get
+
+        setup.max_hours = get(case.data, "numerics.max_hours", float, low=0.0, low_open=True)
+    check_snapshot_fields(setup, get_backend(backend))
     orchestrator = Orchestrator(setup, backend, out, case_name=case.name, case_hash=case.hash,
                                 parameters=case.data, progress=progress)
-    return orchestrator.run(overwrite=overwrite)
+    with outfolder.claim(out), sigterm_as_interrupt():
+        _refuse_existing_results(out, overwrite or resume)      # again: another run may have finished meanwhile
+        return orchestrator.run(overwrite=overwrite, resume=resume)
+
+
+def _refuse_existing_results(out: Path, overwrite: bool) -> None:
+    if (out / "results.h5").exists() and not overwrite:
+        raise InputError("--out", str(out), "a folder without results.h5 (or pass --overwrite)")
+
+
+#: Fields every run can snapshot: the backend's nodal fields and the rules' topology.
+NODAL_FIELDS = ("displacement", "velocity", "acceleration")
+TOPOLOGY_FIELDS = ("alive", "tie")
+
+
+def check_snapshot_fields(setup: Setup, backend_cls) -> None:
+    """Refuse snapshot fields nobody can provide, before the run starts (names the valid ones)."""
+    valid = set(NODAL_FIELDS) | set(TOPOLOGY_FIELDS) | set(backend_cls.cell_fields)
+    for rule in setup.rules:
+        valid |= set(rule.snapshot_fields)
+    for name in setup.snapshot_fields:
+        if name not in valid:
+            raise UnknownNameError("output.fields entry", name, valid)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived: the run ends as after Ctrl-C (results kept, status ``interrupted``)."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """While inside, SIGTERM raises :class:`Terminated` (only in the main thread, where signals go)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated(f"signal {signum} (SIGTERM)")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

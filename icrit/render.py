@@ -38,7 +38,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .errors import IcritError, InputError, UnknownNameError
+from .errors import IcritError, InputError, ResultsFileError, UnknownNameError
 
 #: Nodal vector fields (2 components) and their components.
 VECTOR_FIELDS = ("displacement", "velocity", "acceleration")
@@ -154,14 +154,14 @@ def render(folder, *, time: float | None = None, field: str = "displacement", ou
         names = reader.field_names
         times = reader.snapshot_times
         if run.mesh_points is None or not len(times):
-            raise InputError("results", str(reader.path), "a run with field snapshots (output.fields and "
-                             "output.snapshots of the case)")
+            raise ResultsFileError(reader.label, "holds no field snapshots (set output.fields and "
+                                                 "output.snapshots in the case)")
         index = len(times) - 1 if time is None else int(np.argmin(np.abs(times - float(time))))
         name, part = parse_field(field)
         if name not in names:
             raise UnknownNameError("field", field, names)
         values = reader.field(name, index)
-        components, center = _field_layout(reader.path, name, values.shape[0] == len(run.mesh_points))
+        components, center = _field_layout(reader.field_attrs(name), values.shape[0] == len(run.mesh_points))
         displacement = reader.field("displacement", index) if "displacement" in names else None
         alive = reader.field("alive", index).astype(bool) if "alive" in names else None
         tie_now = reader.field("tie", index) if "tie" in names else None
@@ -206,14 +206,18 @@ def render(folder, *, time: float | None = None, field: str = "displacement", ou
                       size=(width, height))
 
 
-def _field_layout(path, name: str, on_nodes: bool) -> tuple:
-    """Component names and centre (``"node"``/``"cell"``) of a stored field (results layout 1)."""
-    import h5py
+def _field_layout(attrs: dict, on_nodes: bool) -> tuple:
+    """Component names and centre (``"node"``/``"cell"``) of a stored field (results layout 1).
 
-    with h5py.File(path, "r", locking=False) as f:
-        attrs = f["fields"][name].attrs
-        components = attrs.get("components", "")
-        center = attrs.get("center", "node" if on_nodes else "cell")
+    Parameters
+    ----------
+    attrs : dict
+        The field's attributes (:meth:`icrit.results.ResultsReader.field_attrs`).
+    on_nodes : bool
+        Whether the field has one value per node (the centre when the file does not say).
+    """
+    components = attrs.get("components", "")
+    center = attrs.get("center", "node" if on_nodes else "cell")
     as_text = [v.decode() if isinstance(v, bytes) else str(v) for v in (components, center)]
     return [c for c in as_text[0].split(",") if c], as_text[1]
 

@@ -67,15 +67,24 @@ def _clean(value):
 
 
 def load_run(folder):
-    """Read a run folder: its :class:`~icrit.results.RunResults` (fields skipped) and stored summary."""
+    """Read a run folder: its :class:`~icrit.results.RunResults` (fields skipped) and stored summary.
+
+    Raises
+    ------
+    icrit.errors.ResultsFileError
+        When the folder holds no results file, or one that is not in the layout (the
+        message names the file and the problem; see :class:`icrit.results.ResultsReader`).
+    """
     from .results import read_results
 
-    folder = Path(folder)
-    if not (folder / "results.h5").exists():
-        raise InputError("run folder", str(folder), "a folder holding results.h5 (from icrit run)")
-    results = read_results(folder, fields=False)
-    stored = json.loads(results.attrs.get("summary", "{}") or "{}")
-    return results, stored
+    results = read_results(Path(folder), fields=False)
+    return results, results.summary
+
+
+def _criterion(parameters: dict) -> dict:
+    """The ``criterion`` table of a run's parameters (``{}`` when there is none or it is not a table)."""
+    criterion = parameters.get("criterion", {})
+    return criterion if isinstance(criterion, dict) else {}
 
 
 def _tip_advances(results):
@@ -141,9 +150,10 @@ def run_figures(folder) -> dict:
     material = _material(results)
     if len(t_adv) and material is not None:
         analysis = results.attrs.get("analysis", "plane_strain")
-        gap = parameters.get("criterion", {}).get("arrest_gap", 3 * material.tau)
-        window = parameters.get("criterion", {}).get("speed_window", 3)
-        form = str(parameters.get("criterion", {}).get("form", "1"))
+        criterion = _criterion(parameters)
+        gap = criterion.get("arrest_gap", 3 * material.tau)
+        window = criterion.get("speed_window", 3)
+        form = str(criterion.get("form", "1"))
         k = results.series.get("crack/sif", np.zeros(0))
         figures.update(growth_figures(t_adv, x_adv, results.time[:len(k)], k, material, analysis, gap, window,
                                       form if form in ("1", "3") else "1"))
@@ -203,7 +213,7 @@ def _plot_runs(runs, out: Path) -> list:
         x0 = x_adv[0] - (x_adv[1] - x_adv[0] if len(x_adv) > 1 else 0.0) if len(x_adv) else 0.0
         if "crack/tip_x" in results.series and len(results.series["crack/tip_x"]):
             x0 = float(results.series["crack/tip_x"][0])
-        window = results.parameters.get("criterion", {}).get("speed_window", 3)
+        window = _criterion(results.parameters).get("speed_window", 3)
         speeds = advance_speeds(t_adv, x_adv, window) if len(t_adv) else np.zeros(0)
         k = results.series.get("crack/sif")
         k_mean = moving_average(results.time[:len(k)], k, tau) if k is not None and tau > 0 else k
@@ -404,12 +414,20 @@ def write_report(folders, out=None) -> Path:
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Report folder (default: the run folder for one run, ./report for several).")
 def report_command(folders, out):
-    """Write report.html (PNG plots) and summary.json for one or more run FOLDERS, side by side."""
+    """Write report.html (PNG plots) and summary.json for one or more run FOLDERS, side by side.
+
+    Unfinished runs (interrupted, failed, killed) are reported as far as they went, with a note.
+    """
     try:
         written = write_report(folders, out)
     except IcritError as exc:
         raise click.ClickException(str(exc))
     click.echo(f"written {written / 'report.html'} and {written / 'summary.json'}")
+    # The statuses as the report itself states them, so that no results file is read again.
+    for run in json.loads((written / "summary.json").read_text())["runs"]:
+        if run.get("status") != "complete":
+            click.echo(f"note: {run['folder']} is an incomplete run (status {run.get('status') or '?'}): "
+                       "its figures cover the partial results")
 
 
 #: Top-level commands picked up by :mod:`icrit.cli`.

@@ -41,11 +41,19 @@ path                       shape, type       meaning
                                              ``source``
 ``time``                   (n,) float64      time of each record in s
 ``step``                   (n,) int64        substep index of each record
-``energy/kinetic``         (n,) float64      kinetic energy in J
-``energy/strain``          (n,) float64      strain energy in J
+``energy/kinetic``         (n,) float64      kinetic energy ½ vᵀMv in J (never negative; NaN: not booked)
+``energy/strain``          (n,) float64      strain energy ½ uᵀKu in J
 ``energy/external``        (n,) float64      work of the loads since t = 0 in J
 ``energy/released``        (n,) float64      energy removed by releases and kills since t = 0 in J
 ``energy/dissipated``      (n,) float64      energy dissipated by artificial viscosity in J
+``energy/conserved``       (n,) float64      mechanical energy in the form the time integrator
+                                             conserves exactly, in J: ``conserved + released +
+                                             dissipated − external`` is constant to round-off
+                                             (the balance of :func:`energy_balance_error`).
+                                             Central differences: the leapfrog
+                                             ½ v_{n-½}ᵀMv_{n+½} + ½ u_nᵀKu_n, which is
+                                             ``kinetic + strain − Δt²/8 aᵀMa``; trapezoidal
+                                             Newmark: ``kinetic + strain``. NaN: not booked
 ``crack/length``           (n,) float64      optional: crack length in m
 ``crack/sif``              (n,) float64      optional: K_I in Pa·√m
 ``crack/tip_x``            (n,) float64      optional: x of the crack tip in m
@@ -117,6 +125,7 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime
 import enum
@@ -126,6 +135,7 @@ import math
 import operator
 import os
 import re
+import stat
 import time as wallclock
 import xml.etree.ElementTree as ET
 from collections import Counter
@@ -138,8 +148,9 @@ import numpy as np
 
 from . import __version__
 from .backend import STRESS_COMPONENTS
-from .errors import InputError
+from .errors import IcritError, InputError, ResultsFileError
 from .materials import Material, check_analysis
+from .outfolder import check_entry
 
 #: Version of the layout described in the module docstring.
 LAYOUT_VERSION = 1
@@ -148,7 +159,7 @@ RESULTS_FILE = "results.h5"
 #: File name of the XDMF description of the field snapshots, beside the results file.
 XDMF_FILE = "fields.xdmf"
 #: Energy datasets, in the order of :class:`icrit.backend.Energies`.
-ENERGY_NAMES = ("kinetic", "strain", "external", "released", "dissipated")
+ENERGY_NAMES = ("kinetic", "strain", "external", "released", "dissipated", "conserved")
 #: The six material constants stored under ``material/<name>``.
 MATERIAL_CONSTANTS = ("rho", "E", "nu", "sigma_c", "K_IC", "tau")
 #: Event columns and their kinds: ``"f"`` float64, ``"i"`` int64, ``"s"`` UTF-8 string.
@@ -192,14 +203,52 @@ def case_text_hash(text: str) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def energy_balance_error(energy: Mapping) -> np.ndarray:
-    """Relative energy balance error of each record.
+def _energy_terms(energy: Mapping, initial: float | None) -> tuple:
+    """``(conserved, held, external, initial, scale)`` of the balance on the conserved energy.
 
-    The energy the body holds at t = 0 (an initial velocity field, say) counts on the
-    supply side: ``|E - E_0 - external| / max(external + E_0, kinetic + strain)`` with
-    ``E = kinetic + strain + released + dissipated`` and ``E_0`` its first value less the
-    external work of the first record; NaN where the denominator is zero
-    (nothing has happened yet).
+    ``held = conserved + released + dissipated``; ``initial`` (when not given) is the first
+    record's ``held`` less its external work; ``scale``, the energy in play, is
+    ``max(external + initial, conserved)``. A mapping without ``conserved`` (a file written
+    before that series existed, whose ``kinetic`` was the leapfrog product) takes
+    ``kinetic + strain`` as the conserved energy.
+    """
+    w = np.asarray(energy["external"], float)
+    if "conserved" in energy:
+        conserved = np.asarray(energy["conserved"], float)
+    else:
+        conserved = np.asarray(energy["kinetic"], float) + np.asarray(energy["strain"], float)
+    held = conserved + np.asarray(energy.get("released", 0.0), float) + np.asarray(energy.get("dissipated", 0.0), float)
+    if initial is None:
+        # The supply at t = 0: the first record's energy less the work already booked there (the
+        # leapfrog books -Δt²/8 Σ m a₀² of external work at t = 0 when a load acts from the start).
+        initial = float(held.flat[0] - w.flat[0]) if held.size else 0.0
+    return conserved, held, w, initial, np.maximum(w + initial, conserved)
+
+
+def _relative(value: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(scale > 0, value / np.where(scale > 0, scale, 1.0), np.nan)
+
+
+def initial_energy(energy: Mapping) -> float:
+    """The supply at t = 0 of :func:`energy_balance_error`, from the first record of ``energy``.
+
+    >>> initial_energy({"kinetic": [2.0], "strain": [0.5], "external": [0.0], "conserved": [2.5]})
+    2.5
+    """
+    return _energy_terms(energy, None)[3]
+
+
+def energy_balance_error(energy: Mapping, initial: float | None = None) -> np.ndarray:
+    """Relative energy balance error of each record, on the conserved energy.
+
+    ``|E - E_0 - external| / max(external + E_0, conserved)`` with
+    ``E = conserved + released + dissipated`` (``energy/conserved``, the form the time
+    integrator conserves exactly, so that the error is round-off in a sound run) and ``E_0``
+    the supply at t = 0 (the energy the body holds then, an initial velocity field, say):
+    ``initial``, or the first record's ``E`` less its external work; NaN where the
+    denominator is zero (nothing has happened yet) or a term is NaN (not booked). Without a
+    ``conserved`` entry, ``kinetic + strain`` is taken as the conserved energy.
 
     >>> e = {"kinetic": np.array([0.0, 1.0]), "strain": np.array([0.0, 2.0]),
     ...      "external": np.array([0.0, 4.0]), "released": np.array([0.0, 0.5]),
@@ -209,18 +258,74 @@ def energy_balance_error(energy: Mapping) -> np.ndarray:
     >>> energy_balance_error({"kinetic": np.array([2.0, 1.0]), "strain": np.array([0.0, 1.0]),
     ...                       "external": np.array([0.0, 0.0])})
     array([0., 0.])
+    >>> energy_balance_error({"kinetic": np.array([2.0, 1.5]), "strain": np.array([0.0, 1.0]),
+    ...                       "external": np.array([0.0, 0.0]), "conserved": np.array([2.0, 2.0])})
+    array([0., 0.])
     """
-    k, s, w = (np.asarray(energy[n], float) for n in ("kinetic", "strain", "external"))
-    released = np.asarray(energy.get("released", 0.0), float)
-    dissipated = np.asarray(energy.get("dissipated", 0.0), float)
-    total = k + s + released + dissipated
-    # The supply at t = 0: the first record's energy less the work already booked there (the
-    # leapfrog books -Δt²/8 Σ m a₀² of external work at t = 0 when a load acts from the start).
-    initial = float(total.flat[0] - w.flat[0]) if total.size else 0.0
-    mismatch = np.abs(total - initial - w)
-    scale = np.maximum(w + initial, k + s)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(scale > 0, mismatch / np.where(scale > 0, scale, 1.0), np.nan)
+    _, held, w, initial, scale = _energy_terms(energy, initial)
+    return _relative(np.abs(held - initial - w), scale)
+
+
+def energy_in_play(energy: Mapping, initial: float | None = None) -> np.ndarray:
+    """The scale of :func:`energy_balance_error` and :func:`physical_energy_gap`, in J:
+    ``max(external + E_0, conserved)``, the supply so far (or the energy held, where the
+    leapfrog's offset of a load acting from t = 0 makes the supply start below it).
+
+    >>> energy_in_play({"kinetic": [0.0, 1.0], "strain": [0.0, 2.0], "external": [0.0, 4.0]})
+    array([0., 4.])
+    """
+    return _energy_terms(energy, initial)[4]
+
+
+def energy_gap(energy: Mapping) -> np.ndarray:
+    """``kinetic + strain - conserved`` of each record in J (0 without a ``conserved`` entry).
+
+    >>> energy_gap({"kinetic": [2.0, 1.5], "strain": [0.0, 1.0], "external": [0.0, 0.0], "conserved": [2.0, 2.0]})
+    array([0. , 0.5])
+    """
+    physical = np.asarray(energy["kinetic"], float) + np.asarray(energy["strain"], float)
+    return physical - _energy_terms(energy, 0.0)[0]
+
+
+def physical_energy_gap(energy: Mapping, initial: float | None = None,
+                        initial_gap: float | None = None) -> np.ndarray:
+    """How far the physical energies stray from the conserved one, relative to the energy in play.
+
+    ``|(kinetic + strain - conserved) - G_0| / max(external + E_0, conserved)`` (the scale and
+    ``E_0`` of :func:`energy_balance_error`; ``G_0``: ``initial_gap``, or the first record's
+    ``kinetic + strain - conserved``). Since the conserved balance holds to round-off, this is
+    the balance error of the physical energies themselves, the supply at t = 0 being the
+    physical energy then. For central differences ``kinetic + strain - conserved`` is
+    Δt²/8 aᵀMa = Σ_m r_m² S_m over the modes (r_m = ω_mΔt/2, S_m their strain energy): small
+    while the motion is resolved in time, of the order of the energy itself when modes near
+    the stability limit (r → 1) carry it. ``G_0`` is the part a load acting from t = 0 puts
+    there in the first step whatever the step (its jump is not resolved by any Δt; the
+    leapfrog books it as external work at t = 0), carried on by the fronts it starts. NaN
+    where a term is NaN (not booked) or nothing has happened yet.
+
+    >>> physical_energy_gap({"kinetic": np.array([2.0, 1.5]), "strain": np.array([0.0, 1.0]),
+    ...                      "external": np.array([0.0, 0.0]), "conserved": np.array([2.0, 2.0])})
+    array([0.  , 0.25])
+    """
+    return energy_figures(energy, initial, initial_gap)[2]
+
+
+def energy_figures(energy: Mapping, initial: float | None = None, initial_gap: float | None = None) -> tuple:
+    """``(energy_in_play, energy_balance_error, physical_energy_gap)`` of each record, in one pass.
+
+    The three functions of that name give one each; the energy monitor judges every record
+    with all three and takes them from here.
+
+    >>> scale, error, gap = energy_figures({"kinetic": [2.0, 1.5], "strain": [0.0, 1.0], "external": [0.0, 0.0],
+    ...                                     "conserved": [2.0, 2.0]})
+    >>> scale.tolist(), error.tolist(), gap.tolist()
+    ([2.0, 2.0], [0.0, 0.0], [0.0, 0.25])
+    """
+    conserved, held, w, initial, scale = _energy_terms(energy, initial)
+    gap = np.asarray(energy["kinetic"], float) + np.asarray(energy["strain"], float) - conserved
+    if initial_gap is None:
+        initial_gap = float(gap.flat[0]) if gap.size else 0.0
+    return scale, _relative(np.abs(held - initial - w), scale), _relative(np.abs(gap - initial_gap), scale)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -262,10 +367,299 @@ def _split_path(path) -> tuple[Path, Path]:
 
 
 def _existing_results(path) -> Path:
+    """The results file of a run folder (or a results file path), if it is a readable regular file.
+
+    Raises
+    ------
+    ResultsFileError
+        Naming what is there instead: nothing, a directory, a broken symlink, a FIFO or
+        device, a file that cannot be read.
+    """
     folder, h5path = _split_path(path)
-    if not h5path.is_file():
-        raise InputError("results", str(path), f"a run folder holding {RESULTS_FILE} or the path of one")
+    try:
+        return _examine_results_path(path, folder, h5path)
+    except OSError as exc:
+        # The file system refusing even to look (a folder without search permission, say).
+        raise ResultsFileError(h5path, f"cannot be examined: {exc.strerror or exc}") from None
+
+
+def _examine_results_path(path, folder: Path, h5path: Path) -> Path:
+    if not h5path.exists():
+        if h5path.is_symlink():
+            raise ResultsFileError(h5path, f"is a broken symlink to {os.readlink(h5path)}")
+        if h5path.parent.is_file():
+            raise ResultsFileError(h5path.parent, "is a file, not a run folder")
+        if Path(path).suffix in (".h5", ".hdf5") or not folder.exists():
+            raise ResultsFileError(h5path if folder.exists() else folder, "does not exist")
+        raise ResultsFileError(folder, f"holds no {RESULTS_FILE} (not a run folder, or its run never started)")
+    label = _results_label(h5path)
+    if h5path.is_dir():
+        raise ResultsFileError(label, "is a directory, not a results file")
+    mode = h5path.stat().st_mode
+    if not stat.S_ISREG(mode):
+        # HDF5 would block on a FIFO and read nothing sensible from a device.
+        kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a character device" if stat.S_ISCHR(mode)
+                else "a block device" if stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode) else "special")
+        raise ResultsFileError(label, f"is not a regular file ({kind})")
+    if not os.access(h5path, os.R_OK):
+        raise ResultsFileError(label, "cannot be read: permission denied")
     return h5path
+
+
+def _results_label(h5path: Path) -> str:
+    """How messages name a results file: its path, and where it leads when it is a symlink."""
+    if h5path.is_symlink():
+        return f"{h5path} (a symlink to {h5path.resolve()})"
+    return str(h5path)
+
+
+def _open_results_file(h5path: Path, label: str) -> h5py.File:
+    """``h5py.File(h5path, "r")`` without HDF5 file locking; what HDF5 refuses becomes a ResultsFileError."""
+    size = h5path.stat().st_size
+    if size == 0:
+        raise ResultsFileError(label, "is empty (0 bytes): not an HDF5 file")
+    try:
+        # No file locking, so that a run can be inspected while it writes.
+        return h5py.File(h5path, "r", locking=False)
+    except PermissionError:
+        raise ResultsFileError(label, "cannot be read: permission denied") from None
+    except OSError as exc:
+        message = str(exc)
+        truncated = re.search(r"truncated file: eof = (\d+).*stored_eof = (\d+)", message)
+        if truncated:
+            raise ResultsFileError(label, f"is truncated: {truncated[1]} of its {truncated[2]} bytes are there "
+                                          "(an unfinished copy, or a full disk?)") from None
+        if "signature not found" in message:
+            raise ResultsFileError(label, "is not an HDF5 file (no HDF5 signature: corrupt, truncated, "
+                                          "or another kind of file)") from None
+        raise ResultsFileError(label, f"is corrupt or not an HDF5 file: HDF5 cannot open it ({message})") from None
+
+
+# --------------------------------------------------------------------------- layout check
+#: Datasets every results file holds on its time axis (``energy/released``, ``/dissipated`` and
+#: ``/conserved`` may be missing from files written before those series existed).
+REQUIRED_COLUMNS = ("time", "step", "energy/kinetic", "energy/strain", "energy/external")
+#: Root attributes that hold text when present.
+_TEXT_ATTRS = ("case", "case_hash", "backend", "icrit_version", "status", "started", "finished", "analysis")
+#: Root attributes that hold a JSON object when present.
+_JSON_ATTRS = ("parameters", "summary")
+#: What each dtype kind code of the layout accepts: float columns also take integers
+#: (their values are exact as floats); integer columns take no floats.
+_KINDS = {"f": ("fiu", "numbers"), "i": ("iu", "integers"), "s": (None, "strings"), "n": ("fiub", "numbers")}
+_JSON_TYPES = {list: "an array", str: "a string", bool: "a boolean", int: "a number", float: "a number",
+               type(None): "null"}
+# Errors h5py raises when the HDF5 library meets damaged metadata or data.
+_DAMAGE = (OSError, RuntimeError, KeyError, ValueError)
+
+
+def _kind_of(value) -> str:
+    """A short description of an attribute value's type, for messages."""
+    if isinstance(value, np.ndarray):
+        return f"an array of {value.dtype} with shape {value.shape}"
+    return f"a {type(value).__name__}"
+
+
+def _dataset(f, name: str, fail) -> h5py.Dataset:
+    """The dataset ``name``; ``fail`` when it is missing or a group."""
+    obj = f.get(name)
+    if obj is None:
+        fail(f"has no dataset '{name}'")
+    if not isinstance(obj, h5py.Dataset):
+        fail(f"has a group '{name}' where the layout has a dataset")
+    return obj
+
+
+def _check_dtype(ds: h5py.Dataset, name: str, kind: str, fail) -> None:
+    """``fail`` unless the values of ``ds`` are of ``kind`` (a key of :data:`_KINDS`)."""
+    codes, what = _KINDS[kind]
+    is_string = h5py.check_string_dtype(ds.dtype) is not None
+    if kind == "s" and not is_string:
+        fail(f"dataset {name} has dtype {ds.dtype}, expected strings")
+    if kind != "s" and (is_string or ds.dtype.kind not in codes or ds.dtype.names is not None):
+        fail(f"dataset {name} has dtype {ds.dtype}, expected {what}")
+
+
+def _check_rows(ds: h5py.Dataset, name: str, ndim: tuple, fail) -> int:
+    """Number of rows of ``ds``; ``fail`` unless its number of dimensions is in ``ndim``."""
+    if ds.ndim not in ndim:
+        expected = " or ".join({1: "(n,)", 2: "(n, c)", 3: "(n, c, d)"}[d] for d in ndim)
+        fail(f"dataset {name} has shape {ds.shape}, expected {expected}")
+    return ds.shape[0]
+
+
+def _material_from(group, name: str, fail) -> Material:
+    """The material stored in group ``material/<name>``; ``fail`` when it is incomplete or out of range."""
+    where = f"material/{name}"
+    if not isinstance(group, h5py.Group):
+        fail(f"has a dataset '{where}' where the layout has a group")
+    attrs = {key: _attr_value(value) for key, value in group.attrs.items()}
+    constants = {}
+    for key in MATERIAL_CONSTANTS:
+        if key not in attrs:
+            fail(f"group {where} has no attribute '{key}'")
+        value = attrs[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            fail(f"group {where} has attribute {key} = {value!r}, expected a number")
+        constants[key] = float(value)
+    source = attrs.get("source", "")
+    try:
+        return Material(name, **constants, source=source if isinstance(source, str) else str(source))
+    except InputError as exc:
+        fail(f"group {where} holds a material icrit refuses: {exc}")
+
+
+def _check_layout(f: h5py.File, fail) -> None:
+    """Check an open results file against the layout of the module notes, reading metadata only.
+
+    Root attributes, the presence, dtype and shape of every dataset, the lengths on the time
+    axis and of the event columns, the materials and the mesh and field shapes; ``fail(problem)``
+    (which raises) at the first thing that is wrong. No array data are read: the check costs
+    the same for a run of ten records as for one of ten million.
+
+    A file whose run did not end cleanly (``complete`` false: interrupted, failed, or killed)
+    is a valid partial result; only there may the columns differ in length (a process killed
+    between the resizes of one batch), and the readers keep the rows all of them hold.
+    """
+    attrs = f.attrs
+    if "time" not in f:
+        fail("has no dataset 'time'" + ("" if "layout" in attrs else ": not an icrit results file"))
+    if "layout" not in attrs:
+        fail("has no attribute 'layout': not an icrit results file")
+    layout = _attr_value(attrs["layout"])
+    if isinstance(layout, bool) or not isinstance(layout, int) or layout < 1:
+        fail(f"has attribute layout = {layout!r}, expected an integer 1 .. {LAYOUT_VERSION}")
+    if layout > LAYOUT_VERSION:
+        fail(f"has layout {layout}, newer than this icrit reads ({LAYOUT_VERSION}): upgrade icrit")
+
+    for key in _TEXT_ATTRS:
+        if key in attrs and not isinstance(_attr_value(attrs[key]), str):
+            fail(f"has attribute '{key}' that is {_kind_of(_attr_value(attrs[key]))}, expected text")
+    analysis = _attr_value(attrs.get("analysis", "plane_strain"))
+    try:
+        check_analysis(analysis)
+    except IcritError as exc:
+        fail(f"has attribute 'analysis' = {analysis!r}: {exc}")
+    complete = _attr_value(attrs.get("complete", False))
+    if not isinstance(complete, (bool, int)):
+        fail(f"has attribute 'complete' that is {_kind_of(complete)}, expected a boolean")
+    for key in _JSON_ATTRS:
+        if key not in attrs:
+            continue
+        text = _attr_value(attrs[key])
+        if not isinstance(text, str):
+            fail(f"has attribute '{key}' that is {_kind_of(text)}, expected JSON text")
+        if not text:
+            continue                          # "" reads as {} (RunResults.parameters)
+        try:
+            value = json.loads(text)
+        except ValueError as exc:
+            fail(f"has attribute '{key}' that is not valid JSON ({exc})")
+        if not isinstance(value, dict):
+            fail(f"has attribute '{key}' holding {_JSON_TYPES.get(type(value), type(value).__name__)}, "
+                 "expected a JSON object")
+
+    # The time axis: the fixed columns, then every series that says it lives there.
+    n = _check_rows(_dataset(f, "time", fail), "time", (1,), fail)
+    _check_dtype(f["time"], "time", "f", fail)
+    columns = {}
+    for name in REQUIRED_COLUMNS[1:]:
+        columns[name] = _dataset(f, name, fail)
+
+    def collect(name, obj):
+        if isinstance(obj, h5py.Dataset) and name != "time" and _attr_value(obj.attrs.get("axis", "")) == "time":
+            columns.setdefault(name, obj)
+
+    f.visititems(collect)
+    for name, ds in columns.items():
+        fixed = name == "step" or name.startswith("energy/")
+        rows = _check_rows(ds, name, (1,) if fixed else (1, 2, 3), fail)
+        _check_dtype(ds, name, "i" if name == "step" else "f", fail)
+        if complete and rows != n:
+            fail(f"dataset {name} has {rows} values, time has {n}")
+
+    if "events" in f:
+        events = f["events"]
+        if not isinstance(events, h5py.Group):
+            fail("has a dataset 'events' where the layout has a group")
+        lengths = {}
+        for name, kind in EVENT_COLUMNS.items():
+            if name not in events:
+                if name in EVENT_REQUIRED:
+                    fail(f"has no dataset 'events/{name}'")
+                continue
+            ds = _dataset(f, f"events/{name}", fail)
+            lengths[name] = _check_rows(ds, f"events/{name}", (1,), fail)
+            _check_dtype(ds, f"events/{name}", kind, fail)
+        for name, rows in lengths.items():
+            if complete and rows != lengths["time"]:
+                fail(f"dataset events/{name} has {rows} values, events/time has {lengths['time']}")
+
+    if "material" in f:
+        if not isinstance(f["material"], h5py.Group):
+            fail("has a dataset 'material' where the layout has a group")
+        for name, group in f["material"].items():
+            _material_from(group, name, fail)
+
+    if "fields" in f:
+        _check_fields(f, fail)
+
+
+def _check_fields(f: h5py.File, fail) -> None:
+    """The ``fields`` part of :func:`_check_layout`: mesh, snapshot times and field shapes."""
+    fields = f["fields"]
+    if not isinstance(fields, h5py.Group):
+        fail("has a dataset 'fields' where the layout has a group")
+    names = [name for name in fields if name not in ("mesh", "time") and isinstance(fields[name], h5py.Dataset)]
+    if "mesh" not in fields:
+        if names:
+            fail(f"has field snapshots ({', '.join(names)}) but no fields/mesh")
+        return
+    points = _dataset(f, "fields/mesh/points", fail)
+    cells = _dataset(f, "fields/mesh/cells", fail)
+    if points.ndim != 2 or points.shape[1] != 2:
+        fail(f"dataset fields/mesh/points has shape {points.shape}, expected (N, 2)")
+    _check_dtype(points, "fields/mesh/points", "f", fail)
+    if cells.ndim != 2 or cells.shape[1] not in (3, 4):
+        fail(f"dataset fields/mesh/cells has shape {cells.shape}, expected (M, 4) or (M, 3)")
+    _check_dtype(cells, "fields/mesh/cells", "i", fail)
+    if "cell_type" not in cells.attrs:
+        fail("dataset fields/mesh/cells has no attribute 'cell_type'")
+    cell_type = _attr_value(cells.attrs["cell_type"])
+    if cell_type not in ("quad", "tri") or cells.shape[1] != {"quad": 4, "tri": 3}[cell_type]:
+        fail(f"dataset fields/mesh/cells of shape {cells.shape} has cell_type = {cell_type!r}, "
+             "expected 'quad' with 4 nodes per cell or 'tri' with 3")
+    n_nodes, n_cells = points.shape[0], cells.shape[0]
+    if "time" in fields:
+        _check_rows(_dataset(f, "fields/time", fail), "fields/time", (1,), fail)
+        _check_dtype(fields["time"], "fields/time", "f", fail)
+    for name in names:
+        ds = fields[name]
+        where = f"fields/{name}"
+        _check_dtype(ds, where, "n", fail)
+        center = _attr_value(ds.attrs.get("center", ""))
+        if name in NODE_FIELDS or center == "node":
+            sizes, on = (n_nodes,), f"on the {n_nodes} nodes"
+        elif name in CELL_FIELDS or center == "cell":
+            sizes, on = (n_cells,), f"on the {n_cells} cells"
+        else:
+            sizes, on = (n_nodes, n_cells), f"on the {n_nodes} nodes or the {n_cells} cells"
+        vector = name in ("displacement", "velocity", "acceleration")
+        if vector:
+            good = ds.ndim == 3 and ds.shape[1] in sizes and ds.shape[2] == 2
+            expected = f"(k, {sizes[0]}, 2)"
+        else:
+            good = ds.ndim in (2, 3) and ds.shape[1] in sizes
+            expected = "(k, N|M[, c])"
+        if not good:
+            fail(f"dataset {where} has shape {ds.shape}, expected {expected} {on}")
+
+
+def _check_cells(label: str, cells: np.ndarray, n_nodes: int) -> None:
+    """Connectivity that refers only to existing nodes (checked where the cells are read anyway)."""
+    if cells.size and (int(cells.min()) < 0 or int(cells.max()) >= n_nodes):
+        bad = int(cells.min()) if int(cells.min()) < 0 else int(cells.max())
+        raise ResultsFileError(label, f"dataset fields/mesh/cells refers to node {bad}, but "
+                                      f"fields/mesh/points holds {n_nodes} nodes")
 
 
 def _attr_value(value):
@@ -438,6 +832,9 @@ class ResultsWriter:
 
         self.folder, self.path = _split_path(path)
         self.xdmf_path = self.folder / XDMF_FILE
+        for entry in (self.path, self.xdmf_path):
+            # Never through a link: with overwrite, h5py would replace the file it points to.
+            check_entry(entry, "file")
         if not overwrite:
             for existing in (self.path, self.xdmf_path):
                 if existing.exists():
@@ -453,12 +850,7 @@ class ResultsWriter:
         if overwrite and self.xdmf_path.exists():
             self.xdmf_path.unlink()  # it described the replaced file
 
-        self.flush_rows = flush_rows
-        self.flush_seconds = float(flush_seconds)
-        self._clock = clock
-        self._closed = False
-        self._last_flush = clock()
-        self._n_substeps_explicit = False
+        self._start_buffering(flush_rows, flush_seconds, clock)
         self._last_step = 0
 
         f = self._file
@@ -575,7 +967,10 @@ class ResultsWriter:
             Substep index.
         energy : dict or icrit.backend.Energies, optional
             Energies by name (:data:`ENERGY_NAMES`). Missing ``kinetic``, ``strain`` or
-            ``external`` are NaN; missing ``released``/``dissipated`` are 0, as in ``Energies``.
+            ``external`` are NaN; missing ``released``/``dissipated`` are 0, as in ``Energies``;
+            a missing ``conserved`` is ``kinetic + strain`` (a scheme that conserves the physical
+            energies; :func:`energy_balance_error` reads a mapping without it the same way),
+            while an ``Energies`` object always carries its own (NaN: not booked).
         series : dict, optional
             Optional series by name (registered on first use); absent ones are NaN in this record.
         """
@@ -654,6 +1049,8 @@ class ResultsWriter:
             raise InputError("energy", unknown, "names among " + ", ".join(ENERGY_NAMES))
         out = {"kinetic": math.nan, "strain": math.nan, "external": math.nan, "released": 0.0, "dissipated": 0.0}
         out.update(energy)
+        if "conserved" not in out:
+            out["conserved"] = np.add(out["kinetic"], out["strain"])
         return out
 
     # ------------------------------------------------------------------ events
@@ -950,6 +1347,160 @@ class ResultsWriter:
             self.close(f"failed: {message}")
         return False  # the exception, if any, propagates
 
+    # ------------------------------------------------------------------ resuming
+    @classmethod
+    def reopen(cls, path, *, n_rows: int, n_events: int, n_snapshots: int, flush_rows: int = 1000,
+               flush_seconds: float = 2.0, clock=wallclock.monotonic) -> ResultsWriter:
+        """Go on writing the results file of an interrupted run from a checkpoint (:mod:`icrit.checkpoint`).
+
+        The file is cut back to its first ``n_rows`` records, ``n_events`` events and
+        ``n_snapshots`` snapshots (what the run wrote after its checkpoint is dropped, to be
+        computed again), its status is ``running`` again, and the writer appends from there.
+        The kept part is copied into a new file beside the old one, read the way the readers
+        read (so that a tail a kill left half written stays behind), fsynced and renamed over
+        the old file: a crash while resuming leaves the old file as it was.
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            The run folder or its results file.
+        n_rows, n_events, n_snapshots : int
+            What the checkpoint counted.
+        flush_rows, flush_seconds, clock
+            As for :class:`ResultsWriter`.
+
+        Raises
+        ------
+        InputError
+            ``results`` when the file cannot be opened or holds less than the checkpoint counts.
+        """
+        folder, h5path = _split_path(path)
+        for entry in (h5path, folder / XDMF_FILE):
+            check_entry(entry, "file")       # never through a link, as for a new file
+        temporary = folder / (h5path.name + ".resume.tmp")
+        if os.path.lexists(temporary):
+            os.unlink(temporary)             # left by a resume that was killed; never written through a link
+        try:
+            old = h5py.File(h5path, "r", locking=False)
+        except OSError as exc:
+            raise InputError("results", str(h5path), f"a results file HDF5 can open to resume ({exc})") from None
+        try:
+            with old, h5py.File(temporary, "w-", locking=False) as new:
+                _copy_prefix(old, new, {"time": int(n_rows), "events": int(n_events), "fields": int(n_snapshots)})
+            fd = os.open(temporary, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        except BaseException:
+            temporary.unlink(missing_ok=True)
+            raise
+        os.replace(temporary, h5path)
+        writer = cls.__new__(cls)
+        writer._attach(h5path, flush_rows, flush_seconds, clock)
+        return writer
+
+    def _start_buffering(self, flush_rows: int, flush_seconds: float, clock) -> None:
+        """The flush policy and the writer's open state (a new file, or one reopened to resume)."""
+        self.flush_rows = flush_rows
+        self.flush_seconds = float(flush_seconds)
+        self._clock = clock
+        self._closed = False
+        self._last_flush = clock()
+        self._n_substeps_explicit = False
+
+    def _attach(self, h5path: Path, flush_rows: int, flush_seconds: float, clock) -> None:
+        """The writer state of :meth:`__init__` for an existing file (see :meth:`reopen`)."""
+        self.folder, self.path = _split_path(h5path)
+        self.xdmf_path = self.folder / XDMF_FILE
+        self._file = h5py.File(self.path, "r+", locking=False)
+        self._start_buffering(flush_rows, flush_seconds, clock)
+        f = self._file
+        f.attrs.update({"complete": False, "status": _STATUS_RUNNING, "finished": ""})
+
+        self._columns = {}
+        self._buffers = {}
+
+        def collect(name, obj):
+            if isinstance(obj, h5py.Dataset) and _attr_value(obj.attrs.get("axis", "")) == "time":
+                row_shape = tuple(obj.shape[1:])
+                fill = obj.fillvalue
+                self._columns[name] = (obj, row_shape, fill if not row_shape else np.full(row_shape, fill, obj.dtype))
+                self._buffers[name] = []
+
+        f.visititems(collect)
+        self._n_written = len(f["time"])
+        self._n_buffered = 0
+        self._last_step = int(f["step"][-1]) if self._n_written else 0
+        self._events_written = len(f["events/time"])
+        self._events_buffered = 0
+        self._event_buffers = {name: [] for name in EVENT_COLUMNS}
+
+        self._mesh_sizes = None
+        self._field_specs = None
+        self._n_snapshots = 0
+        fields = f.get("fields")
+        if fields is not None and "mesh" in fields:
+            self._mesh_sizes = (fields["mesh/points"].shape[0], fields["mesh/cells"].shape[0])
+            names = [name for name in fields if name not in ("mesh", "time") and isinstance(fields[name], h5py.Dataset)]
+            if names:
+                self._field_specs = {}
+                for name in names:
+                    ds = fields[name]
+                    components = _attr_value(ds.attrs.get("components", ""))
+                    self._field_specs[name] = {
+                        "center": _attr_value(ds.attrs.get("center", "node")), "shape": tuple(ds.shape[1:]),
+                        "chunk": tuple(ds.chunks[1:]), "dtype": ds.dtype,
+                        "components": tuple(components.split(",")) if components else (),
+                        "boolean": bool(_attr_value(ds.attrs.get("boolean", 0)))}
+            self._n_snapshots = len(fields["time"]) if "time" in fields else 0
+        f.flush()
+        # The XDMF must describe the snapshots kept, no more.
+        if write_xdmf(f, self.xdmf_path) is None and self.xdmf_path.exists():
+            self.xdmf_path.unlink()
+
+
+def _copy_prefix(old: h5py.File, new: h5py.File, keep: dict) -> None:
+    """Copy ``old`` into ``new``, its time axis, events and snapshots cut to ``keep["time"]``,
+    ``keep["events"]`` and ``keep["fields"]`` rows; everything else whole, attributes included."""
+
+    def rows_of(ds: h5py.Dataset):
+        if _attr_value(ds.attrs.get("axis", "")) == "time":
+            return keep["time"]
+        if ds.parent.name == "/events":
+            return keep["events"]
+        if ds.name.startswith("/fields/") and not ds.name.startswith("/fields/mesh/"):
+            return keep["fields"]
+        return None
+
+    def copy_group(source: h5py.Group, target: h5py.Group) -> None:
+        for key, value in source.attrs.items():
+            target.attrs[key] = value
+        for name, obj in source.items():
+            if isinstance(obj, h5py.Group):
+                copy_group(obj, target.create_group(name))
+                continue
+            n = rows_of(obj)
+            if n is None:
+                source.copy(obj, target, name=name)
+                continue
+            strings = h5py.check_string_dtype(obj.dtype) is not None
+            data = _read_prefix(obj, n, strings=strings)
+            if len(data) < n:
+                raise InputError("results", obj.name, f"at least the {n} rows the checkpoint counts "
+                                 f"({len(data)} could be read): the file lost data the checkpoint relies on")
+            options = {} if strings else {"fillvalue": obj.fillvalue}
+            if obj.compression is not None:
+                options.update(compression=obj.compression, compression_opts=obj.compression_opts)
+            ds = target.create_dataset(name, shape=(n, *obj.shape[1:]), maxshape=obj.maxshape, chunks=obj.chunks,
+                                       dtype=obj.dtype, **options)
+            if n:
+                ds[...] = data
+            for key, value in obj.attrs.items():
+                ds.attrs[key] = value
+
+    copy_group(old, new)
+
 
 # --------------------------------------------------------------------------- XDMF
 def _data_item(parent, h5name: str, ds: h5py.Dataset) -> ET.Element:
@@ -1105,6 +1656,11 @@ class RunResults:
         return json.loads(self.attrs.get("parameters", "{}") or "{}")
 
     @property
+    def summary(self) -> dict:
+        """The case's own figures (attribute ``summary``, parsed from JSON; ``{}`` without one)."""
+        return json.loads(self.attrs.get("summary", "{}") or "{}")
+
+    @property
     def n_events(self) -> int:
         return len(self.events.get("time", ()))
 
@@ -1124,6 +1680,15 @@ class RunResults:
 class ResultsReader:
     """Read access to a ``results.h5``, also while its run is still going on.
 
+    This is the one way icrit reads a results file (:func:`read_results`, :func:`summary`,
+    ``icrit show``, ``report`` and ``render`` go through it). Opening checks the file against
+    the layout of the module notes (metadata and shapes only, see :func:`_check_layout`), so
+    that a file that is missing, not HDF5, not ours or not in the layout fails here with a
+    :class:`~icrit.errors.ResultsFileError` that names it and the problem, not later with
+    an error from deep inside numpy or h5py. Damage HDF5 meets while reading (a file
+    corrupted after the check) raises the same error. A partial file (``complete`` false:
+    interrupted, failed, or killed while running) is valid and reads as far as it goes.
+
     The file is opened without HDF5 file locking, so that a run can be inspected while it
     writes; what is read is then the state of its last flushed batch.
 
@@ -1131,6 +1696,11 @@ class ResultsReader:
     ----------
     path : str or pathlib.Path
         A run folder or the path of its results file.
+
+    Raises
+    ------
+    ResultsFileError
+        The file is missing, unreadable, not HDF5, or not in the layout (the message says which).
 
     Examples
     --------
@@ -1147,27 +1717,54 @@ class ResultsReader:
 
     def __init__(self, path):
         self.path = _existing_results(path)
-        self._file = h5py.File(self.path, "r", locking=False)
+        #: The file as messages name it (with its target when it is a symlink).
+        self.label = _results_label(self.path)
+        self._file = _open_results_file(self.path, self.label)
+        try:
+            with self._reading():
+                _check_layout(self._file, self._fail)
+        except BaseException:
+            self._file.close()
+            raise
+
+    def _fail(self, problem: str):
+        raise ResultsFileError(self.label, problem)
+
+    @contextlib.contextmanager
+    def _reading(self):
+        """Turn what h5py raises on damaged metadata or data into a ResultsFileError naming the file."""
+        try:
+            yield
+        except IcritError:
+            raise
+        except _DAMAGE as exc:
+            # A reader can also meet a batch half written by a live run (there is no file locking).
+            raise ResultsFileError(self.label, f"is corrupt: HDF5 could not read it ({exc}); if its run is "
+                                               "still going on, try again") from None
 
     @property
     def attrs(self) -> dict:
         """Root attributes as plain Python values."""
-        return {key: _attr_value(value) for key, value in self._file.attrs.items()}
+        with self._reading():
+            return {key: _attr_value(value) for key, value in self._file.attrs.items()}
 
     @property
     def field_names(self) -> list[str]:
-        fields = self._file.get("fields")
-        if fields is None:
-            return []
-        return [name for name in fields if name not in ("mesh", "time") and isinstance(fields[name], h5py.Dataset)]
+        with self._reading():
+            fields = self._file.get("fields")
+            if fields is None:
+                return []
+            return [name for name in fields
+                    if name not in ("mesh", "time") and isinstance(fields[name], h5py.Dataset)]
 
     @property
     def snapshot_times(self) -> np.ndarray:
-        fields = self._file.get("fields")
-        if fields is None or "time" not in fields:
-            return np.zeros(0)
-        k = min([len(fields["time"])] + [fields[name].shape[0] for name in self.field_names])
-        return _read_prefix(fields["time"], k)
+        with self._reading():
+            fields = self._file.get("fields")
+            if fields is None or "time" not in fields:
+                return np.zeros(0)
+            k = min([len(fields["time"])] + [fields[name].shape[0] for name in self.field_names])
+            return _read_prefix(fields["time"], k)
 
     def field(self, name: str, index: int) -> np.ndarray:
         """Snapshot ``index`` of field ``name`` (without reading the others)."""
@@ -1175,8 +1772,18 @@ class ResultsReader:
         if name not in names:
             from .errors import UnknownNameError
             raise UnknownNameError("field", name, names)
-        ds = self._file["fields"][name]
-        return self._field_values(ds, ds[index])
+        with self._reading():
+            ds = self._file["fields"][name]
+            return self._field_values(ds, ds[index])
+
+    def field_attrs(self, name: str) -> dict:
+        """Attributes of the stored field ``name`` (``center``, ``components``, ``boolean``) as plain values."""
+        names = self.field_names
+        if name not in names:
+            from .errors import UnknownNameError
+            raise UnknownNameError("field", name, names)
+        with self._reading():
+            return {key: _attr_value(value) for key, value in self._file["fields"][name].attrs.items()}
 
     @staticmethod
     def _field_values(ds: h5py.Dataset, values: np.ndarray) -> np.ndarray:
@@ -1184,11 +1791,17 @@ class ResultsReader:
 
     def read(self, *, fields: bool = True) -> RunResults:
         """Everything in the file; ``fields=False`` skips the snapshot data (which may be large)."""
+        with self._reading():
+            return self._read(fields)
+
+    def _read(self, fields: bool) -> RunResults:
         f = self._file
         time_datasets = {}
 
         def collect(name, obj):
-            if isinstance(obj, h5py.Dataset) and _attr_value(obj.attrs.get("axis", "")) == "time":
+            # The fixed columns count even without their axis attribute (the check requires them).
+            if isinstance(obj, h5py.Dataset) and (
+                    name in REQUIRED_COLUMNS or _attr_value(obj.attrs.get("axis", "")) == "time"):
                 time_datasets[name] = obj
 
         f.visititems(collect)
@@ -1204,9 +1817,10 @@ class ResultsReader:
         events = {}
         if "events" in f:
             group = f["events"]
+            # The known columns only: a stray dataset in the group must not cut the events short.
             for name in group:
                 ds = group[name]
-                if isinstance(ds, h5py.Dataset):
+                if name in EVENT_COLUMNS and isinstance(ds, h5py.Dataset):
                     strings = h5py.check_string_dtype(ds.dtype) is not None
                     values = _read_prefix(ds, strings=strings)
                     events[name] = np.array(values, dtype=str) if strings else values
@@ -1215,8 +1829,7 @@ class ResultsReader:
 
         materials = {}
         for name, group in f.get("material", {}).items():
-            a = {key: _attr_value(value) for key, value in group.attrs.items()}
-            materials[name] = Material(name, **{key: a[key] for key in MATERIAL_CONSTANTS}, source=a.get("source", ""))
+            materials[name] = _material_from(group, name, self._fail)
 
         mesh_points = mesh_cells = cell_type = None
         field_time = self.snapshot_times
@@ -1225,6 +1838,7 @@ class ResultsReader:
             mesh_points = f["fields/mesh/points"][()]
             mesh_cells = f["fields/mesh/cells"][()]
             cell_type = _attr_value(f["fields/mesh/cells"].attrs["cell_type"])
+            _check_cells(self.label, mesh_cells, len(mesh_points))
             if fields:
                 for name in self.field_names:
                     ds = f["fields"][name]
@@ -1264,6 +1878,17 @@ def read_results(path, *, fields: bool = True) -> RunResults:
 def summary(path) -> str:
     """A short human-readable account of a run: what ran, how far, what broke, whether energy adds up.
 
+    Parameters
+    ----------
+    path : str, pathlib.Path or RunResults
+        A run folder or the path of its results file (read with ``fields=False``), or what
+        :meth:`ResultsReader.read` returned for one.
+
+    Raises
+    ------
+    ResultsFileError
+        From :class:`ResultsReader`, for a file that cannot be read as a results file.
+
     Examples
     --------
     >>> import tempfile, pathlib
@@ -1276,12 +1901,15 @@ def summary(path) -> str:
     >>> print(summary(out).splitlines()[0])
     case demo, backend numpy: complete
     """
-    r = read_results(path, fields=False)
+    r = path if isinstance(path, RunResults) else read_results(path, fields=False)
     a = r.attrs
     status = r.status
     if status == _STATUS_RUNNING:
         status += " (not closed: still running, or the process died)"
     lines = [f"case {r.case or '?'}, backend {r.backend or '?'}: {status}"]
+    if not r.complete:
+        lines.append(f"incomplete run (complete = false, status {r.status or '?'}): the results below are partial, "
+                     "up to the last record written")
     lines.append(f"icrit {a.get('icrit_version', '?')}, {a.get('analysis', '?')}, started {a.get('started', '?')}"
                  + (f", finished {a['finished']}" if a.get("finished") else ""))
     dt = a.get("dt", math.nan)
@@ -1311,7 +1939,7 @@ def summary(path) -> str:
     if length is not None and np.any(np.isfinite(length)):
         lines.append(f"crack length {np.nanmin(length):.6g} .. {np.nanmax(length):.6g} m")
     if len(r.field_time):
-        with ResultsReader(path) as reader:
+        with ResultsReader(r.path) as reader:
             names = reader.field_names
         lines.append(f"snapshots: {len(r.field_time)} ({', '.join(names)}) at {r.field_time[0]:.6g} .. "
                      f"{r.field_time[-1]:.6g} s")

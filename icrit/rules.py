@@ -46,6 +46,8 @@ class FractureRule(abc.ABC):
     #: True if the rule changes couple sets or kills elements (the stable time step must
     #: then hold for the fully released mesh).
     changes_topology: bool = False
+    #: Cell fields of the rule's own that snapshots may ask for (see :meth:`snapshot_field`).
+    snapshot_fields: tuple = ()
 
     @abc.abstractmethod
     def attach(self, backend, problem, dt: float) -> None:
@@ -62,6 +64,10 @@ class FractureRule(abc.ABC):
     def summary(self) -> dict:
         """Figures for the run summary (e.g. the peak criterion value)."""
         return {}
+
+    def snapshot_field(self, name: str):
+        """The field ``name`` of :attr:`snapshot_fields` (an array), ``None`` for any other name."""
+        return None
 
     @abc.abstractmethod
     def state(self):

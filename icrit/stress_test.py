@@ -240,7 +240,7 @@ def _run_sampled(backend, n_substeps: int, samples: int = 200):
         e = backend.energies()
         steps.append(done)
         strain.append(e.strain)
-        total.append(e.kinetic + e.strain + e.released - e.external)
+        total.append(e.conserved + e.released - e.external)
     return np.array(steps), np.array(strain), np.array(total)
 
 
@@ -410,7 +410,7 @@ def long_run_study(sizes: Sizes, echo=None) -> dict:
             full_kinetic = 0.5 * float(masses @ (v**2).sum(axis=1))
             p, angular, _ = _momenta(problem, masses, backend)
             steps.append((i + 1) * chunk)
-            shadow.append((e.kinetic + e.strain) / e0 - 1.0)
+            shadow.append(e.conserved / e0 - 1.0)
             physical.append((full_kinetic + e.strain) / e0 - 1.0)
             p_drift.append(float(np.abs(p - p0).max()) / scale0)
             l_drift.append(abs(angular - l0) / (scale0 * size))
@@ -474,11 +474,11 @@ def notched_plate(nx: int, ny: int, notch: int, rate: float, material: Material 
 
 
 def _balance(backend) -> tuple[float, float]:
-    """(imbalance, scale): kinetic + strain + released + dissipated − external − initial, and the
+    """(imbalance, scale): conserved + released + dissipated − external − initial, and the
     energy scale it is measured against (the largest of |external|, |initial|, kinetic + strain)."""
     e = backend.energies()
     initial = backend.initial_energy()
-    imbalance = e.kinetic + e.strain + e.released + e.dissipated - e.external - initial
+    imbalance = e.conserved + e.released + e.dissipated - e.external - initial
     scale = max(abs(e.external), abs(initial), abs(e.kinetic) + e.strain, 1e-300)
     return imbalance, scale
 
@@ -793,7 +793,7 @@ def _run_case(name: str, overrides, precision: str, out: Path) -> dict:
         series = {"time": f["time"][:]}
         if "crack/sif" in f:
             series["sif"] = f["crack/sif"][:]
-        for key in ("kinetic", "strain", "external", "released"):
+        for key in ("kinetic", "strain", "external", "released", "conserved"):
             series[key] = f[f"energy/{key}"][:]
     return {"summary": summary, "series": series, "wall_time_s": wall}
 
@@ -857,7 +857,7 @@ def precision_study(sizes: Sizes, runs_dir: Path, echo=None) -> dict:
             row["sif_curves"] = (t, k64, k32)
         e64, e32 = runs["float64"]["series"], runs["float32"]["series"]
         for p, e in (("float64", e64), ("float32", e32)):
-            balance = e["kinetic"] + e["strain"] + e["released"] - e["external"]
+            balance = e["conserved"] + e["released"] - e["external"]
             scale = np.maximum(np.abs(e["external"]), np.abs(e["kinetic"]) + e["strain"]).max()
             row[f"energy_balance_{p}"] = float(np.abs(balance - balance[0]).max() / max(scale, 1e-300))
         cases.append(row)

@@ -50,7 +50,7 @@ from pathlib import Path
 
 import click
 
-from .case import Case, _parse_value, load_case
+from .case import Case, load_case, parse_value
 from .errors import IcritError, InputError
 from .progress import Progress
 
@@ -109,7 +109,7 @@ def parse_vary(items) -> dict:
             raise InputError("--vary", item, "a dotted key table.key=v1,v2,...")
         if key in grid:
             raise InputError("--vary", key, "each key once")
-        values = [_parse_value(v) for v in _split_values(raw) if v != ""]
+        values = [parse_value(v, f"--vary {key}") for v in _split_values(raw) if v != ""]
         if not values:
             raise InputError("--vary", item, "at least one value after '='")
         grid[key] = values
@@ -281,6 +281,20 @@ class SweepReport:
     files: list = field(default_factory=list)
 
 
+#: Most points a sweep may have: each is a run with its own folder, planned (case resolved,
+#: hashed) before the first starts.
+MAX_POINTS = 10_000
+
+
+def _require_dask() -> None:
+    try:
+        import dask.distributed  # noqa: F401
+    except ImportError:
+        raise InputError("--scheduler", "dask.distributed is not installed",
+                         "dask installed for a cluster: pip install 'icrit[distributed]' (or run without "
+                         "--scheduler on a local process pool)") from None
+
+
 def _submit_all(todo, backend, workers, scheduler):
     """Start the points; yields (point, result or exception) as they finish."""
     if scheduler:
@@ -350,6 +364,12 @@ def run_sweep(case_name: str, grid: dict, out, *, sets=(), backend: str = "numpy
     if not isinstance(workers, int) or workers < 1:
         raise InputError("--workers", workers, "an integer >= 1")
     get_backend(backend)                   # unknown names fail before anything runs
+    n_points = math.prod(len(values) for values in grid.values())
+    if n_points > MAX_POINTS:
+        raise InputError("--vary", " x ".join(str(len(v)) for v in grid.values()) + f" = {n_points} points",
+                         f"a grid of at most {MAX_POINTS} points (one run folder each): vary fewer values")
+    if scheduler:
+        _require_dask()
     out = Path(out)
     points = plan_sweep(case_name, grid, out, sets)
     out.mkdir(parents=True, exist_ok=True)

@@ -44,16 +44,18 @@ class RecordedNumpy(NumpyBackend):
     last_frames = None
 
     def advance(self, n_substeps=1):
-        steps, stress, energy = [], [], []
+        steps, stress, energy, conserved = [], [], [], []
         for _ in range(int(n_substeps)):
             super().advance(1)
             steps.append(self.step_index)
             stress.append(self.element_stress().copy())
             e = self.energies()
             energy.append((e.kinetic, e.strain, e.external))
+            conserved.append(e.conserved)
         steps = np.array(steps)
         self.last_frames = Frames(steps=steps, times=steps * self._dt, stress=np.array(stress),
-                                  energy=np.array(energy).reshape(-1, 3), released=self.energies().released)
+                                  energy=np.array(energy).reshape(-1, 3), released=self.energies().released,
+                                  conserved=np.array(conserved))
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -85,7 +87,8 @@ def run(tmp_path, name, setup, backend):
     summary = Orchestrator(setup, backend, tmp_path / name, progress=False).run()
     with h5py.File(tmp_path / name / "results.h5", "r") as f:
         events = {k: f["events"][k][:] for k in ("time", "step", "index", "direction")}
-        energy = {k: f["energy"][k][:] for k in ("kinetic", "strain", "external", "released")}
+        # The conserved energy, not the kinetic one: FreeFEM books no physical kinetic energy (NaN).
+        energy = {k: f["energy"][k][:] for k in ("conserved", "strain", "external", "released")}
         steps = f["step"][:]
     return summary, events, energy, steps
 
@@ -101,7 +104,7 @@ def assert_same_run(a, b, rel=1e-12):
     np.testing.assert_array_equal(steps_b, steps_a)        # the same records on the time axis
     # Relative to the energy in the body (a pure split books exactly 0 released energy in one
     # backend and round-off of the body's energy in another).
-    scale = np.abs(energy_a["kinetic"] + energy_a["strain"]).max()
+    scale = np.abs(energy_a["conserved"]).max()
     for name in energy_a:
         np.testing.assert_allclose(energy_b[name], energy_a[name], rtol=0, atol=rel * scale, err_msg=name)
     assert summary_b["n_substeps"] == summary_a["n_substeps"]

@@ -101,7 +101,9 @@ def test_interrupt_leaves_readable_incomplete_results(tmp_path):
     out = tmp_path / "long"
     command = _icrit_command()
     proc = subprocess.Popen([command, "run", "strength-rate", "--out", str(out), "--quiet",
-                             "--set", "load.rate=1e9", "--set", "time.resolution=20000"],
+                             "--set", "load.rate=1e9", "--set", "time.resolution=20000",
+                             # hours of substeps on purpose: lift the run-size limit
+                             "--set", "numerics.max_hours=1000"],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             # A test run started in the background inherits SIGINT ignored, and Python
                             # then keeps ignoring it: give the child the default disposition back.

@@ -70,10 +70,10 @@ def momentum(backend, component):
 
 
 def balance_error(backend):
-    """|kinetic + strain + released + dissipated − external − initial| over |initial|."""
+    """|conserved + released + dissipated − external − initial| over |initial|."""
     e = backend.energies()
     initial = backend.initial_energy()
-    return abs(e.kinetic + e.strain + e.released + e.dissipated - e.external - initial) / abs(initial)
+    return abs(e.conserved + e.released + e.dissipated - e.external - initial) / abs(initial)
 
 
 def mean_velocity(backend, nodes, component):
@@ -281,7 +281,7 @@ def test_energy_is_exact_with_loads_on_contact_nodes():
         active = max(active, contact.active_nodes)
         # External work is the loads' alone; the scale is the work done so far.
         e = backend.energies()
-        assert abs(e.kinetic + e.strain + e.released + e.dissipated - e.external - backend.initial_energy()) \
+        assert abs(e.conserved + e.released + e.dissipated - e.external - backend.initial_energy()) \
             < 1e-10 * abs(e.external)
     assert active == 3
 

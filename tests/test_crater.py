@@ -144,7 +144,7 @@ def small_run(tmp_path_factory):
         data = {"time": f["time"][:], "momentum": f["probes/momentum"][:], "energy_error": f["probes/energy_error"][:],
                 "velocity": f["fields/velocity"][-1], "stored": json.loads(f.attrs["summary"]),
                 **{f"energy/{k}": f[f"energy/{k}"][:] for k in ("kinetic", "strain", "external", "released",
-                                                                  "dissipated")},
+                                                                  "dissipated", "conserved")},
                 "kinds": f["events/kind"][:].astype(str)}
     return setup, summary, data
 
@@ -169,9 +169,9 @@ def test_momentum_is_conserved(small_run):
 
 def test_energy_balance_and_the_initial_merge(small_run):
     setup, _, data = small_run
-    total = data["energy/kinetic"] + data["energy/strain"] + data["energy/released"] + data["energy/dissipated"]
+    total = data["energy/conserved"] + data["energy/released"] + data["energy/dissipated"]
     balance = total - data["energy/external"]
-    # Round-off only: the leapfrog energy of the discrete system is conserved exactly.
+    # Round-off only: the leapfrog energy of the discrete system (energy/conserved) is conserved exactly.
     assert np.max(np.abs(balance - balance[0])) <= 1e-9 * balance[0]
     # t = 0: ½ M V² less the inelastic merge of each interface set (derivation in the module notes).
     problem = setup.problem

@@ -145,9 +145,15 @@ def rck_reference(tmp_path_factory):
     return run(tmp_path_factory.mktemp("rck"), "ravi-chandar-knauss", RCK_COARSE_TRI, "numpy")
 
 
+@pytest.mark.slow
 @pytest.mark.freefem
 def test_ravi_chandar_knauss_crack_history_freefem(tmp_path, rck_reference):
-    """Initiation, propagation, arrest and reinitiation on FreeFEM and numpy: the same history."""
+    """Initiation, propagation, arrest and reinitiation on FreeFEM and numpy: the same history.
+
+    About 50 s with its numpy reference: ``slow``, run in CI by ``.ci/run`` after the default
+    suite (the default suite keeps FreeFEM's criterion (1) agreement on a crack line:
+    ``test_freund_on_triangles_freefem_equals_numpy``).
+    """
     require_solver("freefem")
     numpy_summary, numpy_series = rck_reference
     freefem_summary, freefem_series = run(tmp_path / "ff", "ravi-chandar-knauss", RCK_COARSE_TRI, "freefem")

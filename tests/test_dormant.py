@@ -428,7 +428,7 @@ def test_hoop_tension_erodes_cells_while_rr_and_zz_release_ties(tmp_path):
     assert sum(e.energy for e in events if e.kind == "kill") > 0
     assert sum(abs(e.energy) for e in events if e.kind == "release") < 1e-12 * backend.energies().released
     e = backend.energies()
-    assert e.kinetic + e.strain + e.released == pytest.approx(e.external + backend.initial_energy(), rel=1e-10)
+    assert e.conserved + e.released == pytest.approx(e.external + backend.initial_energy(), rel=1e-10)
     # Up to the first kill the run is the one that only detects hoop tension: same releases,
     # and the detection of the first kill at the same instant with the same value.
     first_kill = min(e.step for e in events if e.kind == "kill")

@@ -58,8 +58,16 @@ def assert_same_state(a, b, rel=1e-9):
         np.testing.assert_allclose(y, x, rtol=0, atol=rel * scale, err_msg=name)
     ea, eb = a.energies(), b.energies()
     scale = max(abs(ea.kinetic) + abs(ea.strain), abs(ea.external), 1e-300)
-    for field in ("kinetic", "strain", "external", "released"):
-        assert getattr(eb, field) == pytest.approx(getattr(ea, field), rel=0, abs=rel * scale), field
+    # Every energy both backends book; a backend gives NaN for a term it does not book (the
+    # FreeFEM script sums the leapfrog kinetic product, i.e. the conserved energy, not ½ v_nᵀMv_n).
+    compared = []
+    for field in ("kinetic", "strain", "external", "released", "conserved"):
+        x, y = getattr(ea, field, np.nan), getattr(eb, field, np.nan)
+        if np.isnan(x) or np.isnan(y):
+            continue
+        assert y == pytest.approx(x, rel=0, abs=rel * scale), field
+        compared.append(field)
+    assert {"strain", "external", "released"} <= set(compared) and {"kinetic", "conserved"} & set(compared), compared
 
 
 def smooth_velocity(points):
@@ -160,8 +168,7 @@ def test_ties_kills_constraints_and_rollback_match_numpy(tmp_path):
 
 def test_axisymmetric_column_in_uniaxial_strain(tmp_path):
     # u_r = 0 everywhere (held on both sides of a one-cell-wide column): the hoop strain vanishes and the axial
-    # wave is exactly one-dimensional, so the choice of quadrature rule for the 1/r terms (7
-    # points here, 3 in the numpy backend) does not enter; both must agree to round-off.
+    # wave is exactly one-dimensional; both must agree to round-off.
     mesh = rectangle(H, 12 * H, 1, 12, x0=H, cell_type="tri")     # every node on the axis side or the wall
     loads = (Symmetry("left", 0), Symmetry("right", 0), Pressure("top", Step(P)), Symmetry("bottom", 1))
     a, b = pair(Problem(mesh, (MATERIAL,), "axisymmetric", loads), tmp_path)
@@ -174,6 +181,104 @@ def test_axisymmetric_column_in_uniaxial_strain(tmp_path):
         assert_same_state(a, b)
         s = a.element_stress()
         np.testing.assert_allclose(b.element_stress(), s, rtol=0, atol=1e-9 * np.abs(s).max())
+
+
+def test_axisymmetric_mesh_touching_the_axis_is_the_numpy_discretisation(tmp_path):
+    """Nodes on r = 0 (smart1-crater's mesh does this): FreeFEM once stopped with "Div by 0",
+    its qf7pT rule evaluating 1/r at the vertices. Both backends integrate the 1/r terms with
+    the same three interior points and hold u_r = 0 on the axis, so they solve the same system:
+    measured 1e-14 of the largest value after 120 substeps, hoop stress of the axis cells included."""
+    mesh = rectangle(6 * H, 4 * H, 6, 4, cell_type="tri")
+    loads = (InitialVelocity(smooth_velocity), Pressure("top", Step(P)), Traction("right", tx=Step(0.3 * P)),
+             Symmetry("bottom", 1))
+    a, b = pair(Problem(mesh, (MATERIAL,), "axisymmetric", loads), tmp_path)
+    axis = np.flatnonzero(mesh.points[:, 0] == 0.0)
+    # Cells with a vertex on the axis: there the hoop strain u_r / r is largest relative to the others.
+    axis_cells = np.flatnonzero(np.isin(mesh.cells, axis).any(axis=1))
+    with a, b:
+        # The same matrices give the same stability limits (Lanczos 1e-10 relative, eigvalsh round-off).
+        assert b.critical_dt() == pytest.approx(a.critical_dt(), rel=1e-8)
+        assert b.critical_dt(released=True) == pytest.approx(a.critical_dt(released=True), rel=1e-12)
+        dt = 0.9 * a.critical_dt()
+        for backend in (a, b):
+            backend.start(dt)
+            backend.watch(None, ("xx", "yy", "xy", "tt"))
+        for _ in range(3):
+            a.advance(40)
+            b.advance(40)
+            # Round-off grows slowly over 120 steps; 1e-9 of the largest value is far above it.
+            assert_same_state(a, b)
+            s = a.element_stress()
+            np.testing.assert_allclose(b.element_stress(), s, rtol=0, atol=1e-9 * np.abs(s).max())
+            hoop = s[axis_cells, 3]
+            np.testing.assert_allclose(b.element_stress()[axis_cells, 3], hoop, rtol=0,
+                                       atol=1e-9 * np.abs(hoop).max())
+        assert np.abs(s[axis_cells, 3]).max() > 0.1 * np.abs(s[:, 3]).max()   # the axis cells do carry hoop stress
+        # The axis condition: u_r stays exactly 0 on r = 0 in both (held dofs never move).
+        for backend in (a, b):
+            assert not np.any(backend.nodal_field("displacement")[axis, 0])
+        np.testing.assert_allclose(b.cell_field("stress"), a.cell_field("stress"), rtol=0,
+                                   atol=1e-9 * np.abs(a.cell_field("stress")).max())
+
+
+def test_axisymmetric_fracture_at_the_axis_matches_numpy(tmp_path):
+    """Split nodes on the axis, a tensile pad load around it (r <= 2 d): the first couple set to
+    open sits on the axis, then hoop stress is detected in axis cells. The event ledger (substep,
+    couple set, direction), the fracture times and the energies must be those of numpy."""
+    import dataclasses
+
+    import h5py
+
+    from icrit.materials import get_material
+    from icrit.orchestrator import Orchestrator, Setup
+    from icrit.rules import ElementStressRule
+
+    material = get_material("homalite-100")
+    d = material.d
+
+    def setup():
+        base = rectangle(6 * d, 4 * d, 6, 4, cell_type="tri")
+        top = base.edge_groups["top"]
+        pad = top[base.points[top, 0].max(axis=1) <= 2 * d * (1 + 1e-9)]    # the two top edges nearest the axis
+        base = dataclasses.replace(base, edge_groups={**base.edge_groups, "pad": pad})
+        mesh, tie = split_nodes(base)
+        pull = Trapezoid(4.0 * material.sigma_c, rise=0.0, plateau=3 * material.tau, decay=0.0)
+        problem = Problem(mesh, (material,), "axisymmetric", (Traction("pad", ty=pull), Symmetry("bottom", 1)),
+                          tie=tie)
+        # As smart1-crater: couple sets split by sigma_rr and sigma_zz; the hoop stress is only detected.
+        rule = ElementStressRule(("x", "y", "t"), {"x": "ties", "y": "ties", "t": "none"},
+                                 couples=CoupleSets(mesh, tie))
+        # No energy monitor: the test compares the two backends' energies itself, below, and must
+        # not hang on the monitor's judgement of the step load's first substeps.
+        return Setup(problem=problem, rules=[rule], t_end=0.8 * material.tau, dt_max=material.tau / 50,
+                     snapshot_fields=("displacement", "velocity", "stress"), snapshot_times=(0.8 * material.tau,),
+                     energy_error_limit=None)
+
+    runs = {}
+    for name in ("numpy", "freefem"):
+        summary = Orchestrator(setup(), name, tmp_path / name, progress=False).run()
+        with h5py.File(tmp_path / name / "results.h5", "r") as f:
+            events = {k: f["events"][k][:] for k in ("time", "step", "index", "direction", "kind", "x")}
+            # Kinetic energy left out: the backends book it in different forms (see Energies).
+            energy = {k: f["energy"][k][:] for k in ("strain", "external", "released")}
+            fields = {k: f["fields"][k][-1] for k in ("displacement", "velocity", "stress")}
+        runs[name] = summary, events, energy, fields
+    (sa, ea, na, fa), (sb, eb, nb, fb) = runs["numpy"], runs["freefem"]
+    kinds = set(zip(ea["kind"].tolist(), ea["direction"].tolist()))
+    assert {(b"release", b"y"), (b"detected", b"t")} <= kinds        # the test needs both kinds of event
+    assert sa["first_event_x"] == 0.0                                # the first fracture is on the axis
+    for key in ("step", "index", "direction", "kind"):
+        np.testing.assert_array_equal(eb[key], ea[key], err_msg=key)
+    # Same substeps: the times differ by the round-off of step * dt (measured 4e-21 s against 1.5e-8 s).
+    np.testing.assert_allclose(eb["time"], ea["time"], rtol=1e-12, atol=0)
+    assert sb["first_event_time"] == pytest.approx(sa["first_event_time"], rel=1e-12)
+    # Round-off only (measured 1e-14 of the largest value after 487 substeps and 4 releases, in
+    # the energies and the final fields); 1e-9 leaves room for its slow growth.
+    scale = max(np.abs(na["strain"]).max(), np.abs(na["external"]).max())
+    for key in na:
+        np.testing.assert_allclose(nb[key], na[key], rtol=0, atol=1e-9 * scale, err_msg=key)
+    for key in fa:
+        np.testing.assert_allclose(fb[key], fa[key], rtol=0, atol=1e-9 * np.abs(fa[key]).max(), err_msg=key)
 
 
 def test_quads_are_solved_on_their_triangles(tmp_path):
@@ -245,8 +350,14 @@ def test_long_round_streams_command_and_results_through_the_pipes(tmp_path):
             # Round-off grows slowly with the substeps; 1e-9 of the largest value is far above it.
             np.testing.assert_allclose(frames.stress[k - 1], s, rtol=0, atol=1e-9 * np.abs(s).max())
             scale = abs(e.kinetic) + abs(e.strain) + abs(e.external)
-            np.testing.assert_allclose(frames.energy[k - 1], [e.kinetic, e.strain, e.external], rtol=0,
-                                       atol=1e-9 * scale)
+            # Strain and external work; the kinetic column is NaN where FreeFEM does not book it,
+            # then its conserved energy (leapfrog kinetic + strain) is compared instead.
+            np.testing.assert_allclose(frames.energy[k - 1, 1:], [e.strain, e.external], rtol=0, atol=1e-9 * scale)
+            if np.isnan(frames.energy[k - 1, 0]):
+                assert frames.conserved is not None
+                assert frames.conserved[k - 1] == pytest.approx(e.conserved, rel=0, abs=1e-9 * scale)
+            else:
+                assert frames.energy[k - 1, 0] == pytest.approx(e.kinetic, rel=0, abs=1e-9 * scale)
         assert_same_state(a, b)
 
 

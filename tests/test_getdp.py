@@ -301,3 +301,58 @@ def test_prescribed_motion_across_launches(tmp_path):
     assert np.abs(residual).max() < 1e-9 * np.abs(backend._K @ seq[3]).max()
     balance = energy[:, 0] + energy[:, 1] - energy[:, 2] - (start.kinetic + start.strain)
     assert np.abs(balance).max() < 1e-9 * energy[:, :2].sum(axis=1).max()
+
+
+def _solver_processes_in(folder) -> list:
+    """PIDs of processes whose working directory is inside ``folder``."""
+    import os
+    from pathlib import Path
+
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cwd = Path(os.readlink(entry / "cwd"))
+            except OSError:
+                continue
+            if cwd == folder or folder in cwd.parents:
+                found.append(int(entry.name))
+    return found
+
+
+def test_killed_child_is_reported_and_leaves_nothing_behind(tmp_path):
+    """kill -9 of the GetDP child mid-run: the run fails naming the signal and the logs, no solver
+    process is left, nothing is written outside the output folder, the results say failed."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    import h5py
+
+    work = tmp_path / "work"
+    work.mkdir()
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-c", "from icrit.cli import main; main()", "run", "freund",
+                             "--backend", "getdp", "--out", str(out), "--quiet"], cwd=work,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 120
+        children = []
+        while not children and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+            children = [pid for pid in _solver_processes_in(out) if pid != proc.pid]
+        assert children, "no GetDP process started"
+        for pid in children:
+            os.kill(pid, signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err
+    assert "killed by signal SIGKILL" in err and str(out / "backend" / "getdp" / "getdp") in err, err
+    assert "Traceback" not in err
+    assert _solver_processes_in(out) == []
+    assert list(work.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["run", "work"]
+    with h5py.File(out / "results.h5", "r") as f:
+        assert not bool(f.attrs["complete"]) and str(f.attrs["status"]).startswith("failed")

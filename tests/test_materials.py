@@ -77,7 +77,7 @@ def test_unknown_material_lists_valid_names():
 
 
 def test_material_is_frozen():
-    m = Material("x", 1.0, 1.0, 0.2, 1.0, 1.0, 1.0)
+    m = Material("x", 1.0, 1.0, 0.2, 1e-3, 1.0, 1.0)       # sigma_c < E: a brittle solid
     with pytest.raises(Exception):
         m.E = 2.0
 
@@ -92,3 +92,21 @@ def test_errors_survive_pickling():
                   SolverError("solver died", ["run/stderr.txt"])):
         again = pickle.loads(pickle.dumps(error))
         assert type(again) is type(error) and str(again) == str(error)
+
+
+@pytest.mark.parametrize("changes, field", [
+    ({"rho": 1e-320}, "material.E/rho"),
+    ({"K_IC": 1e-300}, "material.K_IC/sigma_c"), # d underflows to 0
+    ({"sigma_c": 1e300, "E": 1e301}, "material.K_IC/sigma_c"),
+    ({"tau": 1e-320}, "material.tau"),           # 1/tau overflows
+    ({"sigma_c": 5e9}, "material.sigma_c/E"),    # strength above the modulus
+])
+def test_constants_whose_derived_quantities_break_are_refused(changes, field):
+    from dataclasses import replace
+
+    from icrit.errors import InputError
+    from icrit.materials import get_material
+
+    with pytest.raises(InputError) as info:
+        replace(get_material("pmma-ballistic"), **changes)
+    assert info.value.field == field

@@ -75,7 +75,7 @@ def node_masses(mesh, alive=None):
 
 def total_energy(backend):
     e = backend.energies()
-    return e.kinetic + e.strain + e.released - e.external
+    return e.conserved + e.released - e.external         # the leapfrog energy's balance
 
 
 # ------------------------------------------------------------------ waves and stability
@@ -205,7 +205,7 @@ def test_free_vibration_conserves_kinetic_plus_strain(tmp_path, cell_type):
     assert middle.strain > 0.1 * e0.kinetic
     # ... and the leapfrog energy ½v₋Mv₊ + ½uᵀKu is conserved exactly up to round-off
     # (1e4 substeps; ~5e-14 is what round-off gives here).
-    assert e1.kinetic + e1.strain == pytest.approx(e0.kinetic, rel=1e-12)
+    assert e1.conserved == pytest.approx(e0.conserved, rel=1e-12)
     assert e1.external == 0.0
 
 
@@ -222,7 +222,7 @@ def test_energy_balance_of_a_loaded_bar(tmp_path, load_kind):
     e = backend.energies()
     assert e.external > 0
     # The discrete balance is exact; 1e-3 is the physical-accuracy bar, round-off gives ~1e-12.
-    assert e.kinetic + e.strain == pytest.approx(e.external, rel=1e-9)
+    assert e.conserved == pytest.approx(e.external, rel=1e-9)
 
 
 def test_energy_balance_with_a_load_applied_at_time_zero(tmp_path):
@@ -237,12 +237,13 @@ def test_energy_balance_with_a_load_applied_at_time_zero(tmp_path):
     # loaded nodes (each carries the force P h/2 and the mass ρ h²/4); external work starts there.
     force, mass = P * H / 2, MATERIAL.rho * H * H / 4
     offset = -dt**2 / 8 * 2 * force**2 / mass
-    assert e0.kinetic == pytest.approx(offset, rel=1e-12)
+    assert e0.conserved == pytest.approx(offset, rel=1e-12)
     assert e0.external == pytest.approx(offset, rel=1e-12)
+    assert e0.kinetic == 0.0                         # the full-step velocity: the body is at rest
     backend.advance(100)
     e = backend.energies()
     # Exact discrete balance from rest, across the load's jumps: round-off only.
-    assert e.kinetic + e.strain == pytest.approx(e.external, rel=1e-12)
+    assert e.conserved == pytest.approx(e.external, rel=1e-12)
 
 
 def test_prescribed_displacement_is_imposed_every_step(tmp_path):
@@ -318,7 +319,7 @@ def test_release_conserves_momentum_and_carries_the_state(tmp_path):
         members = right_nodes[tie[right_nodes] == site]
         new_tie[members] = members.min()
     u0, v0 = backend.nodal_field("displacement"), backend.nodal_field("velocity")
-    energy0 = backend.energies().kinetic + backend.energies().strain
+    energy0 = backend.energies().conserved
     backend.set_tie(new_tie)
     u1, v1 = backend.nodal_field("displacement"), backend.nodal_field("velocity")
     momentum0, momentum1 = m @ v0, m @ v1
@@ -559,7 +560,7 @@ def test_static_preload_with_its_loads_stays_at_rest(tmp_path, cell_type, analys
     assert np.abs(u - u0).max() <= 1e-10 * np.abs(u0).max()
     assert abs(e.kinetic) <= 1e-18 * e.strain
     assert abs(e.external) <= 1e-12 * e.strain
-    assert e.kinetic + e.strain - e.external == pytest.approx(backend.initial_energy(), rel=1e-12)
+    assert e.conserved - e.external == pytest.approx(backend.initial_energy(), rel=1e-12)
 
 
 def test_initial_displacement_alone_vibrates_with_its_strain_energy(tmp_path):
@@ -587,7 +588,7 @@ def test_initial_displacement_alone_vibrates_with_its_strain_energy(tmp_path):
     e = backend.energies()
     assert e.kinetic > 0.1 * e0                      # the unloaded body springs back
     # Exact discrete conservation (no load): round-off only.
-    assert e.kinetic + e.strain == pytest.approx(e0, rel=1e-12)
+    assert e.conserved == pytest.approx(e0, rel=1e-12)
     assert e.external == 0.0
 
 
@@ -665,7 +666,7 @@ def test_growth_check_never_fires_at_the_limit(tmp_path):
     e = backend.energies()
     # At the limit itself the top mode is marginal: large but bounded strain energy, and the
     # leapfrog energy conserved up to the round-off of that large mode (~S ε).
-    assert e.kinetic + e.strain == pytest.approx(e0, rel=1e-6)
+    assert e.conserved == pytest.approx(e0, rel=1e-6)
 
 
 # ------------------------------------------------------------------ float32 state

@@ -131,9 +131,10 @@ def test_energies_object_is_accepted(tmp_path):
     from icrit.backend import Energies
 
     with new_writer(tmp_path) as w:
-        w.append(time=0.0, step=0, energy=Energies(kinetic=1.0, strain=2.0, external=3.0, released=0.5))
+        w.append(time=0.0, step=0, energy=Energies(kinetic=1.0, strain=2.0, external=3.0, released=0.5,
+                                                   conserved=2.75))
     r = read_results(tmp_path)
-    assert [r.energy[n][0] for n in ENERGY_NAMES] == [1.0, 2.0, 3.0, 0.5, 0.0]
+    assert [r.energy[n][0] for n in ENERGY_NAMES] == [1.0, 2.0, 3.0, 0.5, 0.0, 2.75]
 
 
 # --------------------------------------------------------------------------- buffering

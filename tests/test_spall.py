@@ -54,8 +54,17 @@ def closed_spall_time(m, h_f, h_t, V):
     return (h_t + h_f) / c + 0.5 * m.tau * (1 + m.sigma_c / sigma0)
 
 
-def run(tmp_path, overrides=(), name="run"):
+#: The dispersion-free step: for quads one cell high the limit is d/c, where central differences
+#: carry the 1D pulse exactly; the tolerances of the figure tests rest on it. (The case's default,
+#: 0.5, is for runs that go on after the spall; see cases/spall.toml.)
+DISPERSION_FREE = "time.safety=0.999"
+
+
+def run(tmp_path, overrides=(), name="run", monitor=True):
+    """Run the case; ``monitor=False`` turns the energy monitor off (numerics.energy_error_limit = 0)."""
     case = load_case("spall", list(overrides))
+    if not monitor:
+        case.data["numerics"] = {"energy_error_limit": 0.0}
     summary = run_case(case, tmp_path / name, progress=False)
     return case, summary, read_results(tmp_path / name, fields=False)
 
@@ -95,10 +104,15 @@ def test_quad_strip_step_limit_is_one_cell_transit():
     assert element_step_limit(problem, constrained=False) < element_step_limit(problem)
 
 
-# ----------------------------------------------------------------- the default run (spalls)
+# ----------------------------------------------------------------- the default speed (spalls)
 def test_spall_plane_time_momentum_and_separation(tmp_path):
     m = MATERIAL
-    case, summary, results = run(tmp_path, ["output.record_every=1"])
+    # At the dispersion-free step the cells cut free at the spall ring in the mesh's highest mode
+    # (r = 0.999), their physical energies 45 x the impact energy within 18 substeps: the monitor
+    # stops such a run (test_energy_monitor), so it is off here. Every figure checked below is set
+    # at or before the first release, or belongs to the flyer and the interface (apart from the
+    # target from T on, before any release), or is the momentum, which releases carry over exactly.
+    case, summary, results = run(tmp_path, ["output.record_every=1", DISPERSION_FREE], monitor=False)
     d, c = m.d, wave_speed(m)
     n_f, n_t = case.data["mesh"]["flyer_cells"], case.data["mesh"]["target_cells"]
     h_f, h_t, V = n_f * d, n_t * d, case.data["load"]["speed"]
@@ -154,11 +168,15 @@ def test_threshold_speed_from_linearity(tmp_path, flyer_cells, target_cells):
     speeds = (0.4 * exact, 0.8 * exact)
     thresholds = []
     for i, V in enumerate(speeds):
+        # No fracture, but at the dispersion-free step the sharp fronts of a 2-cell flyer hold up to
+        # 11 % of the energy in motion the grid does not resolve (m Δv²/8 per front node; 3 % with
+        # 6 cells, measured), beyond the monitor's 10 %: the energies are not what is tested here.
         _, summary, _ = run(tmp_path, [f"load.speed={V!r}", f"mesh.flyer_cells={flyer_cells}",
-                                       f"mesh.target_cells={target_cells}"], name=f"v{i}")
+                                       f"mesh.target_cells={target_cells}", DISPERSION_FREE],
+                            name=f"v{i}", monitor=False)
         assert not summary["spalled"]
         thresholds.append(summary["threshold_speed"])
-        # 2 %: the accuracy asked (measured 4e-5 at the default step, 0.999 of d/c).
+        # 2 %: the accuracy asked (measured 4e-5 at the dispersion-free step, 0.999 of d/c).
         assert summary["threshold_speed"] == pytest.approx(exact, rel=2e-2)
     # Below the first fracture release the run is linear in V, the contact opening included
     # (it depends on the sign of the stress only): the two estimates agree to round-off.
@@ -183,7 +201,7 @@ def test_threshold_near_t_equal_tau_follows_the_cell_averaged_closed_form(tmp_pa
     s = 0.5 * (m.tau - p_len)
     assert T >= m.tau and 0 < s <= r
     v_set = closed_threshold(m, h_f) * m.tau / (m.tau - s * s / r)
-    _, summary, _ = run(tmp_path, ["load.speed=30.0", "mesh.flyer_cells=3", "mesh.target_cells=20"])
+    _, summary, _ = run(tmp_path, ["load.speed=30.0", "mesh.flyer_cells=3", "mesh.target_cells=20", DISPERSION_FREE])
     # The averaged closed form of the module: same formula by a midpoint rule over 64 points of
     # the 2d (ramps as 64-step staircases): 1e-3.
     assert summary["closed_form_threshold_speed_set"] == pytest.approx(v_set, rel=1e-3)
@@ -238,13 +256,15 @@ def test_contact_stress_is_the_mean_of_the_adjacent_cells():
 @pytest.mark.slow
 def test_threshold_by_bisection_matches_linearity(tmp_path):
     m = MATERIAL
-    _, summary, _ = run(tmp_path, ["load.speed=30.0"], name="linear")
+    # The dispersion-free step, as for the linearity tests; the runs that spall go on after it,
+    # where the monitor would stop them (see test_spall_plane_time_momentum_and_separation).
+    _, summary, _ = run(tmp_path, ["load.speed=30.0", DISPERSION_FREE], name="linear", monitor=False)
     v_lin = summary["threshold_speed"]
     # An off-centre bracket, so that no probe lands on v_lin itself (where the peak is sigma_c).
     lo, hi = 0.95 * v_lin, 1.07 * v_lin
     for i in range(5):                                          # 12 % -> 0.4 % bracket
         mid = 0.5 * (lo + hi)
-        _, s, _ = run(tmp_path, [f"load.speed={mid!r}"], name=f"b{i}")
+        _, s, _ = run(tmp_path, [f"load.speed={mid!r}", DISPERSION_FREE], name=f"b{i}", monitor=False)
         if s["spalled"]:
             hi = mid
         else:

@@ -42,11 +42,11 @@ def make(mesh, loads=(), analysis="plane_strain", viscosity=DEFAULT, materials=(
 
 
 def imbalance(backend):
-    """(kinetic + strain + released + dissipated − external − initial) / energy scale."""
+    """(conserved + released + dissipated − external − initial) / energy scale."""
     e = backend.energies()
     initial = backend.initial_energy()
-    scale = abs(e.external) + abs(initial) + abs(e.kinetic) + abs(e.strain) + abs(e.released) + e.dissipated
-    return (e.kinetic + e.strain + e.released + e.dissipated - e.external - initial) / scale
+    scale = abs(e.external) + abs(initial) + abs(e.conserved) + abs(e.released) + e.dissipated
+    return (e.conserved + e.released + e.dissipated - e.external - initial) / scale
 
 
 def strip(n, cell=H, length=None):

@@ -209,5 +209,6 @@ def ballistic(case):
                  record_every=get(data, "output.record_every", int, low=0),
                  probes={"impactor_velocity": impactor_velocity, "nose_position": nose_position,
                          "contact_force": contact_force}, post=post,
+                 probe_state={"record": record},        # what the probes kept, for checkpoints
                  snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
                  snapshot_fields=tuple(get(data, "output.fields", list)))

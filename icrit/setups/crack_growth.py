@@ -70,6 +70,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..budget import check_cells
 from ..case import get
 from ..contact import Contact
 from ..contact import boundary_edges as cell_boundary_edges
@@ -77,7 +78,7 @@ from ..crack_line import CrackLineRule, growth_figures, universal_function_k
 from ..errors import InputError, SolverError
 from ..loads import (Constant, InitialDisplacement, PrescribedDisplacement, Pressure, Pulses, Ramp, Symmetry,
                      Tabulated, Trapezoid)
-from ..mesh import Mesh, rectangle
+from ..mesh import MESH_KEYS, Mesh, rectangle
 from ..orchestrator import Setup
 from ..problem import Problem
 from . import register_model
@@ -146,6 +147,8 @@ def crack_line_mesh(width: float, height: float, crack_length: float, h: float, 
         raise InputError("mesh.fine_length", fine_to - crack_length, f"a fine region of at least two cells {h:.4g} m "
                          f"in a body at least two cells high")
     s0, s1 = crack_length - n_behind * h, crack_length + n_ahead * h
+    # The strip alone, before any generator allocates it: refused if it cannot fit.
+    check_cells(float(n_ahead + n_behind) * n_up + width * height / coarse_size**2, MESH_KEYS)
     if generator == "grid":
         from ..meshing import graded_coords
 
@@ -524,7 +527,7 @@ def _case_mesh(data, material, crack_length, width, height, fine_to, breaks=()):
     if path:
         from ..meshing import read_mesh
 
-        mesh = read_mesh(path)
+        mesh = read_mesh(path, field="mesh.file")
         pts = mesh.points
         if pts[:, 1].min() < -1e-9 * float(np.ptp(pts, axis=0).max()):
             raise InputError("mesh.file", path, "a half model in y >= 0 with the crack line on y = 0")

@@ -425,6 +425,8 @@ class CraterDamage(FractureRule):
         mesh = self.couples.mesh
         return mesh.points[mesh.cells[self.cells[fragmented_cells(self.couples, self.cells)]]].reshape(-1, 2)
 
+    snapshot_fields = ("damage",)
+
     def snapshot_field(self, name: str):
         """The cell field ``"damage"`` (:meth:`damage_map`) for snapshots; ``None`` for other names."""
         return self.damage_map() if name == "damage" else None
@@ -482,15 +484,16 @@ class CraterDamage(FractureRule):
         return out
 
     def state(self):
+        # The zone history whole: a checkpoint restores a new rule, whose history starts empty.
         return {"rule": self.rule.state(), "site_hit": self.site_hit.copy(), "cell_hit": self.cell_hit.copy(),
-                "times": (self.first_time, self.last_time), "history": len(self.history)}
+                "times": (self.first_time, self.last_time), "history": list(self.history)}
 
     def set_state(self, state):
         self.rule.set_state(state["rule"])
         self.site_hit = state["site_hit"].copy()
         self.cell_hit = state["cell_hit"].copy()
         self.first_time, self.last_time = state["times"]
-        del self.history[state["history"]:]
+        self.history[:] = state["history"]
         self._figures = None
 
 
@@ -684,14 +687,17 @@ def normal_impact(case):
         return value
 
     def energy_error(backend):
-        # The balance of icrit.results.energy_balance_error, the supply being the energy at t = 0.
-        e = backend.energies()
-        total = e.kinetic + e.strain + e.released + e.dissipated
+        # icrit.results.energy_balance_error (on the conserved energy), the supply being that at t = 0.
+        import dataclasses
+
+        from ..results import energy_balance_error, initial_energy
+
+        e = dataclasses.asdict(backend.energies())
         if "initial" not in supply:
-            supply["initial"] = total - e.external
-            supply["kinetic"] = e.kinetic
-        scale = max(e.external + supply["initial"], e.kinetic + e.strain)
-        value = abs(total - supply["initial"] - e.external) / scale if scale > 0 else 0.0
+            supply["initial"] = initial_energy(e)
+            supply["kinetic"] = e["kinetic"]
+        value = float(energy_balance_error(e, supply["initial"]))
+        value = value if math.isfinite(value) else 0.0          # nothing in play yet
         record["energy_error"][backend.time] = value
         return value
 
@@ -738,5 +744,6 @@ def normal_impact(case):
                  record_every=get(data, "output.record_every", int, low=0),
                  probes={"impactor_velocity": impactor_velocity, "momentum": momentum,
                          "axis_pressure": axis_pressure, "energy_error": energy_error}, post=post,
+                 probe_state={"record": record, "supply": supply},      # what the probes kept, for checkpoints
                  snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
                  snapshot_fields=fields)

@@ -61,11 +61,13 @@ Time step
     cell cut free on both sides breathes at ω = 2c/d, which the step cannot
     resolve, and the leapfrog turns the strain it had when released into a
     near-Nyquist oscillation 1/cos(θ/2) times larger (cos θ = 1 − 2C², C = c·dt/d):
-    ×22 at C = 0.999, ×2.3 at 0.9, ×1.4 at 0.7. Energy stays balanced, but the
-    stresses in such fragments, and further releases next to them, are not
-    physical. The figures above come from the dynamics up to the first release
-    and are unaffected; for fields and fracture patterns after it use
-    ``time.safety`` = 0.7.
+    ×22 at C = 0.999, ×2.3 at 0.9, ×1.4 at 0.7, ×1.15 at 0.5. The conserved energy
+    stays balanced, but the stresses in such fragments, their physical energies
+    (the strain energy reached 45 times the impact energy at 0.999, which the
+    energy monitor stops) and further releases next to them are not physical.
+    The figures above come from the dynamics up to the first release; they are
+    dispersion-free at 0.999, and the case's default, 0.5, is for the fields and
+    fracture patterns after it (see ``cases/spall.toml`` for the numbers).
 
 Outputs (summary): the spall plane (distance of the first release from the
 free face) and time, against the closed forms; the threshold speed from the
@@ -458,6 +460,7 @@ def flyer_plate(case):
                  safety=get(data, "time.safety", float, low=0.1, high=1.0),
                  record_every=get(data, "output.record_every", int, low=0),
                  probes={"flyer_velocity": flyer_velocity, "momentum": momentum}, post=post,
+                 probe_state={"record": record},        # what the probes kept, for checkpoints
                  # One more at t = 0: the reference ties and positions for renders.
                  snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
                  snapshot_fields=tuple(get(data, "output.fields", list)))
