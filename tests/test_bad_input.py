@@ -288,13 +288,15 @@ def test_read_only_install_gets_a_numba_cache_folder(monkeypatch, tmp_path):
     # ("no locator available"); icrit points numba at a private folder under the temp dir.
     import icrit
 
-    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    # A private copy of the environment: the folder set here must not reach later tests' child
+    # processes (their numba would compile every kernel again into an empty cache).
+    monkeypatch.setattr(os, "environ", {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"})
     monkeypatch.setattr(os, "access", lambda path, mode: str(path).startswith(str(tmp_path)))
     monkeypatch.setattr("tempfile.gettempdir", lambda: str(tmp_path))
     icrit._numba_cache_folder()
     folder = os.environ["NUMBA_CACHE_DIR"]
     assert folder.startswith(str(tmp_path)) and os.path.isdir(folder)
     # A user's own choice is kept.
-    monkeypatch.setenv("NUMBA_CACHE_DIR", "/somewhere/else")
+    os.environ["NUMBA_CACHE_DIR"] = "/somewhere/else"
     icrit._numba_cache_folder()
     assert os.environ["NUMBA_CACHE_DIR"] == "/somewhere/else"
