@@ -673,6 +673,7 @@ def run_case(case, out, *, backend: str = "numpy", progress: bool = True, overwr
     ``resume`` continues the interrupted run in ``out`` from its checkpoint (:meth:`Orchestrator.run`).
     """
     from . import outfolder
+    from .case import get
     from .setups import build_setup
 
     out = outfolder.check_folder(out, create=False)
@@ -680,15 +681,11 @@ def run_case(case, out, *, backend: str = "numpy", progress: bool = True, overwr
     setup = build_setup(case)
     if backend_options:
         setup.backend_options = {**setup.backend_options, **backend_options}
-    numerics = case.data.get("numerics", {})
-    if isinstance(numerics, dict) and "energy_error_limit" in numerics:
-        from .case import get
-
+    numerics = case.data.get("numerics", {})        # a table: icrit.case checks the shape
+    if "energy_error_limit" in numerics:
         limit = get(case.data, "numerics.energy_error_limit", float, low=0.0)
         setup.energy_error_limit = limit if limit > 0 else None      # 0: no monitor
-    if isinstance(numerics, dict) and "max_hours" in numerics:
-        from .case import get
-
+    if "max_hours" in numerics:
         setup.max_hours = get(case.data, "numerics.max_hours", float, low=0.0, low_open=True)
     check_snapshot_fields(setup, get_backend(backend))
     orchestrator = Orchestrator(setup, backend, out, case_name=case.name, case_hash=case.hash,

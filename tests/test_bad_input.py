@@ -225,7 +225,9 @@ def test_debug_shows_the_traceback(sandbox):
 
 # ------------------------------------------------------------------ processes
 def _icrit():
-    return [sys.executable, "-c", "from icrit.cli import main; main()"]
+    # The installed console script: ``python -c`` would import icrit from the working folder
+    # first, which in a checkout is the source tree, not the installed package.
+    return [str(Path(sys.executable).parent / "icrit")]
 
 
 def _long_run(out: Path) -> subprocess.Popen:
@@ -233,7 +235,7 @@ def _long_run(out: Path) -> subprocess.Popen:
     proc = subprocess.Popen([*_icrit(), "run", "strength-rate", "--out", str(out), "--quiet",
                              "--set", "load.rate=1e9", "--set", "time.resolution=20000",
                              "--set", "numerics.max_hours=1000"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=out.parent, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 60
     while not (out / "results.h5").exists() and time.time() < deadline and proc.poll() is None:

@@ -327,13 +327,15 @@ def test_killed_child_is_reported_and_leaves_nothing_behind(tmp_path):
     import signal
     import subprocess
     import sys
+    from pathlib import Path
 
     import h5py
 
     work = tmp_path / "work"
     work.mkdir()
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-c", "from icrit.cli import main; main()", "run", "freund",
+    icrit = str(Path(sys.executable).parent / "icrit")          # the installed console script
+    proc = subprocess.Popen([icrit, "run", "freund",
                              "--backend", "getdp", "--out", str(out), "--quiet"], cwd=work,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
