@@ -164,8 +164,15 @@ def test_floats_in_the_context_must_be_finite():
             render_string("real dt = {{ dt|num }};", {"dt": value}, header)
 
 
-@pytest.mark.parametrize("backend", ["freefem", "getdp"])
-def test_hostile_case_name_and_output_path_run_nothing(tmp_path, monkeypatch, backend):
+#: Case names that are code: one line that FreeFEM would run (it did, before the escaping: a PWNED
+#: file in the run folder), and a mix of string, statement and block ends (no "/": it cannot
+#: stand in a file name).
+EVIL_NAMES = {"exec": 'x\nexec("touch PWNED");',
+              "mixed": 'x\nexec("touch PWNED");\n"; exec("touch PWNED"); Printf["x"] > "PWNED"; } ]'}
+
+
+@pytest.mark.parametrize("backend, evil", [("freefem", "exec"), ("freefem", "mixed"), ("getdp", "mixed")])
+def test_hostile_case_name_and_output_path_run_nothing(tmp_path, monkeypatch, backend, evil):
     """A real run whose case file name and output folder carry code: the run completes, the script
     header holds the text escaped, and nothing was executed."""
     require_solver(backend)
@@ -175,8 +182,7 @@ def test_hostile_case_name_and_output_path_run_nothing(tmp_path, monkeypatch, ba
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)
-    # (no "/": it cannot stand in a file name)
-    evil = 'x\nexec("touch PWNED");\n"; exec("touch PWNED"); Printf["x"] > "PWNED"; } ]'
+    evil = EVIL_NAMES[evil]
     case_dir = tmp_path / "cases"
     case_dir.mkdir()
     case_file = case_dir / f"{evil}.toml"
