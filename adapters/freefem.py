@@ -268,12 +268,13 @@ class FreeFemBackend(Backend):
     """
 
     cell_fields = ("stress",)
+    option_defaults = OPTIONS
     #: icrit bench backends: 7.4 ms per substep at 50k cells.
     cell_steps_per_second = 6.7e6
 
     def __init__(self, problem, workdir, options=None):
         super().__init__(problem, workdir, options)
-        opts = self.checked_options(OPTIONS)
+        opts = self.checked_options(self.option_defaults)
         self.timeout = check_timeout(opts["timeout"])
         self.allow_unstable = bool(opts["allow_unstable"])
         self.block_substeps = int(opts["block_substeps"])

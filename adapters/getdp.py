@@ -183,10 +183,11 @@ class GetDPBackend(Backend):
 
     #: icrit bench backends: 109 ms per substep at 50k cells (implicit, consistent mass).
     cell_steps_per_second = 4.6e5
+    option_defaults = OPTIONS
 
     def __init__(self, problem, workdir, options=None):
         super().__init__(problem, workdir, options)
-        opts = self.checked_options(OPTIONS)
+        opts = self.checked_options(self.option_defaults)
         self.timeout = check_timeout(opts["timeout"])
         self.block_substeps = int(opts["block_substeps"])
         if self.block_substeps < 1:

@@ -668,12 +668,13 @@ class NumpyBackend(Backend):
 
     features = frozenset({"contact", "bulk_viscosity"})
     cell_fields = ("stress",)
+    option_defaults = OPTIONS
     #: icrit bench backends: 4.7 ms per substep at 50k cells, criterion on.
     cell_steps_per_second = 1.0e7
 
     def __init__(self, problem, workdir, options=None):
         super().__init__(problem, workdir, options)
-        opts = self.checked_options(OPTIONS)
+        opts = self.checked_options(self.option_defaults)
         self._allow_unstable = bool(opts["allow_unstable"])
         precision = opts["precision"]
         if precision not in PRECISIONS:

@@ -103,6 +103,9 @@ class Backend(abc.ABC):
     #: Optional parts of a problem this backend can solve: ``"contact"`` (``problem.contacts``),
     #: ``"bulk_viscosity"`` (``problem.viscosity``). A problem that needs one it lacks is refused.
     features: frozenset = frozenset()
+    #: The backend's options and their defaults (:meth:`check_options`); ``None``: not declared,
+    #: the options are then checked only when the backend is built.
+    option_defaults: dict | None = None
     #: Names :meth:`cell_field` answers (snapshot fields a case may ask for beyond the nodal ones).
     cell_fields: tuple = ()
     #: Typical throughput in cell-substeps per second on a 2-core machine, for the run-time
@@ -132,12 +135,21 @@ class Backend(abc.ABC):
         Each option must have the type of its default: a flag true or false, a count an integer
         (not 1.5, not ``true``), a number finite (an integer will do), a text not empty.
         """
-        label = f"{self.name or type(self).__name__} backend option"
-        for key, value in self.options.items():
+        return type(self).check_options(self.options, defaults)
+
+    @classmethod
+    def check_options(cls, options: dict, defaults: dict | None = None) -> dict:
+        """:meth:`checked_options` without an instance (``defaults``: :attr:`option_defaults`),
+        so that a run refuses bad options before it builds or writes anything."""
+        defaults = cls.option_defaults if defaults is None else defaults
+        if defaults is None:
+            return dict(options)
+        label = f"{cls.name or cls.__name__} backend option"
+        for key, value in options.items():
             if key not in defaults:
                 raise UnknownNameError(label, key, defaults)
             _check_option(f"{label} {key}", defaults[key], value)
-        return {**defaults, **self.options}
+        return {**defaults, **options}
 
     # --- set-up ----------------------------------------------------------
     @abc.abstractmethod

@@ -687,7 +687,9 @@ def run_case(case, out, *, backend: str = "numpy", progress: bool = True, overwr
         setup.energy_error_limit = limit if limit > 0 else None      # 0: no monitor
     if "max_hours" in numerics:
         setup.max_hours = get(case.data, "numerics.max_hours", float, low=0.0, low_open=True)
-    check_snapshot_fields(setup, get_backend(backend))
+    backend_cls = get_backend(backend)
+    backend_cls.check_options(setup.backend_options)       # before the folder is made
+    check_snapshot_fields(setup, backend_cls)
     orchestrator = Orchestrator(setup, backend, out, case_name=case.name, case_hash=case.hash,
                                 parameters=case.data, progress=progress)
     with outfolder.claim(out), sigterm_as_interrupt():

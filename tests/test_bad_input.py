@@ -302,3 +302,14 @@ def test_read_only_install_gets_a_numba_cache_folder(monkeypatch, tmp_path):
     os.environ["NUMBA_CACHE_DIR"] = "/somewhere/else"
     icrit._numba_cache_folder()
     assert os.environ["NUMBA_CACHE_DIR"] == "/somewhere/else"
+
+
+@pytest.mark.parametrize("option", ["block_substeps=1.5", "no_such_option=1"])
+def test_bad_backend_option_leaves_no_folder_behind(tmp_path, option):
+    # Options are checked before the output folder is made (not only when the backend is built).
+    out = tmp_path / "never"
+    result = CliRunner().invoke(main, ["run", "strength-rate", "--backend", "freefem", "--option", option,
+                                       "--out", str(out), "--quiet"])
+    assert result.exit_code == 1 and isinstance(result.exception, SystemExit), result.output
+    assert option.split("=")[0] in result.output
+    assert not out.exists()
