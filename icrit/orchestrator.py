@@ -717,8 +717,9 @@ def check_snapshot_fields(setup: Setup, backend_cls) -> None:
             raise UnknownNameError("output.fields entry", name, valid)
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM arrived: the run ends as after Ctrl-C (results kept, status ``interrupted``)."""
+class Terminated(ckpt.RunInterrupted):
+    """SIGTERM arrived outside the stepping loop (while the run is set up): the run ends as after
+    Ctrl-C (results kept, status ``interrupted``; the command exits 143)."""
 
 
 @contextlib.contextmanager
@@ -729,7 +730,7 @@ def sigterm_as_interrupt():
         return
 
     def handler(signum, frame):
-        raise Terminated(f"signal {signum} (SIGTERM)")
+        raise Terminated(signum)
 
     previous = signal.signal(signal.SIGTERM, handler)
     try:
