@@ -50,6 +50,19 @@ def pair(problem, tmp_path, **options):
     return numpy_backend, freefem_backend
 
 
+def start_pair_at_the_same_limit(a, b, cells, components):
+    """Check that both backends give the same stability limits, start both at 0.9 of it and watch
+    ``cells`` (``None``: all) and ``components``; the substep."""
+    # The same matrices: Lanczos to 1e-10 relative for the tied limit, eigvalsh round-off for the bound.
+    assert b.critical_dt() == pytest.approx(a.critical_dt(), rel=1e-8)
+    assert b.critical_dt(released=True) == pytest.approx(a.critical_dt(released=True), rel=1e-12)
+    dt = 0.9 * a.critical_dt()
+    for backend in (a, b):
+        backend.start(dt)
+        backend.watch(cells, components)
+    return dt
+
+
 def assert_same_state(a, b, rel=1e-9):
     """Nodal fields and energies equal up to round-off (relative to the largest value)."""
     for name in ("displacement", "velocity", "acceleration"):
@@ -83,13 +96,7 @@ def test_same_scheme_as_numpy_with_loads_and_constraints(tmp_path, analysis):
              Traction("top", tx=Step(0.3 * P)))
     a, b = pair(Problem(mesh, (MATERIAL,), analysis, loads), tmp_path)
     with a, b:
-        # The same stability limit (Lanczos on the same matrices, 1e-10 relative).
-        assert b.critical_dt() == pytest.approx(a.critical_dt(), rel=1e-8)
-        assert b.critical_dt(released=True) == pytest.approx(a.critical_dt(released=True), rel=1e-12)
-        dt = 0.9 * a.critical_dt()
-        for backend in (a, b):
-            backend.start(dt)
-            backend.watch(np.arange(0, mesh.n_cells, 3), ("xx", "yy", "xy"))
+        start_pair_at_the_same_limit(a, b, np.arange(0, mesh.n_cells, 3), ("xx", "yy", "xy"))
         assert_same_state(a, b)
         for _ in range(3):
             a.advance(40)
@@ -196,13 +203,7 @@ def test_axisymmetric_mesh_touching_the_axis_is_the_numpy_discretisation(tmp_pat
     # Cells with a vertex on the axis: there the hoop strain u_r / r is largest relative to the others.
     axis_cells = np.flatnonzero(np.isin(mesh.cells, axis).any(axis=1))
     with a, b:
-        # The same matrices give the same stability limits (Lanczos 1e-10 relative, eigvalsh round-off).
-        assert b.critical_dt() == pytest.approx(a.critical_dt(), rel=1e-8)
-        assert b.critical_dt(released=True) == pytest.approx(a.critical_dt(released=True), rel=1e-12)
-        dt = 0.9 * a.critical_dt()
-        for backend in (a, b):
-            backend.start(dt)
-            backend.watch(None, ("xx", "yy", "xy", "tt"))
+        start_pair_at_the_same_limit(a, b, None, ("xx", "yy", "xy", "tt"))
         for _ in range(3):
             a.advance(40)
             b.advance(40)
