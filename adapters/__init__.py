@@ -1,6 +1,6 @@
 """Backend adapters. Importing this package registers every adapter it holds.
 
-Each module registers its class with :func:`icrit.backend.register_backend`;
+Each module registers its class with :func:`icrit.run.backend.register_backend`;
 the core finds them through the registry only.
 """
 

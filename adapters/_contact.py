@@ -1,7 +1,7 @@
 """Kinematic node-to-segment contact in the numpy backend: a :class:`~icrit.adapters._passes.SubstepPass`.
 
 The algorithm, its assumptions and what is exact are described in
-:mod:`icrit.contact`; this module is its implementation after each kernel pass
+:mod:`icrit.model.contact`; this module is its implementation after each kernel pass
 of :class:`~icrit.adapters.numpy_backend.NumpyBackend` (state u_{n+1}, v_{n+½},
 a_{n+1}).
 
@@ -10,7 +10,7 @@ current and predicted positions, a uniform grid of the edges' swept boxes), one
 over the slave sites (predicted position and a box test; the few inside are
 matched against the edges of their grid cells), projected Gauss–Seidel over the
 pairs found (repeated in the frame of the corrected prediction, see
-:mod:`icrit.contact`), and the forces added to the accelerations of the free and
+:mod:`icrit.model.contact`), and the forces added to the accelerations of the free and
 loaded degrees of freedom. Sites without mass (killed cells) are skipped; a dof that is
 held (symmetry plane, the axis r = 0, prescribed motion) takes no correction and
 the other side of the pair takes the whole (at a held dof the force is part of
@@ -59,11 +59,11 @@ Examples
 --------
 >>> import tempfile
 >>> import numpy as np
->>> from icrit.mesh import rectangle, Mesh
->>> from icrit.contact import impact_contact
->>> from icrit.problem import Problem
->>> from icrit.materials import get_material
->>> from icrit.loads import InitialVelocity, Symmetry
+>>> from icrit.model.mesh import rectangle, Mesh
+>>> from icrit.model.contact import impact_contact
+>>> from icrit.model.problem import Problem
+>>> from icrit.model.materials import get_material
+>>> from icrit.model.loads import InitialVelocity, Symmetry
 >>> from icrit.adapters.numpy_backend import NumpyBackend
 >>> flyer, target = rectangle(1e-3, 1e-3, 2, 2, x0=-1e-3), rectangle(3e-3, 1e-3, 6, 2)
 >>> n = flyer.n_nodes
@@ -90,10 +90,10 @@ import math
 import numba
 import numpy as np
 
+from icrit.discrete.dofs import DOF_FREE, DOF_LOADED
 from icrit.errors import InputError, StabilityError
 
-from ._passes import SubstepPass
-from .numpy_backend import _FREE, _LOADED
+from icrit.adapters._passes import SubstepPass
 
 #: Most projected Gauss–Seidel sweeps per substep and contact.
 MAX_SWEEPS = 200
@@ -400,7 +400,7 @@ def _solve(dt, u, v, a, mass, inv_mass, code, local_of_site, s_site, s_X, m_site
         for c in range(2):
             d = 2 * site + c
             cd = code[d]
-            free[loc, c] = inv_mass[site] if (cd == _FREE or cd == _LOADED) else 0.0
+            free[loc, c] = inv_mass[site] if (cd == DOF_FREE or cd == DOF_LOADED) else 0.0
             base[loc, c] = u[d] + dt * (v[d] + dt * a[d])
     force = np.zeros((n_local, 2))
     shift = np.zeros((n_local, 2))               # change of the predicted positions
@@ -514,7 +514,7 @@ def _solve(dt, u, v, a, mass, inv_mass, code, local_of_site, s_site, s_X, m_site
 
 # ======================================================================== the pass
 class ContactSurface:
-    """One :class:`~icrit.contact.Contact` in a numpy-backend run, with its read-outs.
+    """One :class:`~icrit.model.contact.Contact` in a numpy-backend run, with its read-outs.
 
     Read-outs describe the force added after the last substep (or re-evaluation).
     """
@@ -673,12 +673,12 @@ class ContactSurface:
 
 
 class ContactPass(SubstepPass):
-    """Kinematic node-to-segment contact for every :class:`~icrit.contact.Contact` of the problem.
+    """Kinematic node-to-segment contact for every :class:`~icrit.model.contact.Contact` of the problem.
 
     Parameters
     ----------
     backend : icrit.adapters.numpy_backend.NumpyBackend
-    contacts : tuple of icrit.contact.Contact
+    contacts : tuple of icrit.model.contact.Contact
     """
 
     #: The pass reads and pushes only the sites of its contacts: a site at rest in a dormant
@@ -687,11 +687,11 @@ class ContactPass(SubstepPass):
 
     def __init__(self, backend, contacts):
         super().__init__(backend)
-        from icrit.contact import Contact
+        from icrit.model.contact import Contact
 
         for c in contacts:
             if not isinstance(c, Contact):
-                raise InputError("problem.contacts", type(c).__name__, "a tuple of icrit.contact.Contact")
+                raise InputError("problem.contacts", type(c).__name__, "a tuple of icrit.model.contact.Contact")
         names = [c.name for c in contacts]
         if len(set(names)) != len(names):
             raise InputError("problem.contacts", names, "contacts with distinct names")
@@ -754,7 +754,7 @@ class ContactPass(SubstepPass):
             # the kernel booked it as work of the loads: take it back out of the external work.
             half = 0.5 * dt * self._prev_forces * v[self._prev_dofs].astype(float)
             work += float(half.sum())
-            loaded = b._code[self._prev_dofs] == _LOADED
+            loaded = b._code[self._prev_dofs] == DOF_LOADED
             if loaded.any():
                 b._acc[2] -= float(half[loaded].sum())
         all_dofs, all_forces = [], []
@@ -785,7 +785,7 @@ class ContactPass(SubstepPass):
                      f"{info[4]:.3g} m edge) at t = {b.time:.6g} s")
             if b.step_index == 0 and not advanced:
                 raise InputError(f"contact {contact.name!r}", f"slave node {node} inside the master body at t = 0",
-                                 "bodies that touch at most at t = 0 (see icrit.contact.check_no_overlap)")
+                                 "bodies that touch at most at t = 0 (see icrit.model.contact.check_no_overlap)")
             raise StabilityError(
                 f"{where}: it passed through unnoticed (a pair that no force can separate, both sides held; "
                 f"or corrections that did not converge within {MAX_SWEEPS} sweeps at dt = {b._dt:.6g} s); "

@@ -491,10 +491,10 @@ VELOCITY, DISPLACEMENT = 0, 1
 
 
 class LoadModel:
-    """Loads and constraints of a :class:`~icrit.problem.Problem` at the level of mesh-node dofs.
+    """Loads and constraints of a :class:`~icrit.model.problem.Problem` at the level of mesh-node dofs.
 
     Node dof ``2 n + c`` is component ``c`` of node ``n``. Edge loads become consistent nodal
-    forces (:func:`icrit.fem.edge_load_weights`), one pattern per time function, exactly as the
+    forces (:func:`icrit.discrete.fem.edge_load_weights`), one pattern per time function, exactly as the
     numpy reference backend builds them, so that every backend is driven by the same forces.
 
     Attributes
@@ -513,15 +513,8 @@ class LoadModel:
     """
 
     def __init__(self, problem):
-        from icrit import fem
-        from icrit.loads import (
-            InitialVelocity,
-            PrescribedDisplacement,
-            PrescribedVelocity,
-            Pressure,
-            Symmetry,
-            Traction,
-        )
+        from icrit.discrete import fem
+        from icrit.model.loads import (InitialVelocity, PrescribedDisplacement, PrescribedVelocity, Pressure, Symmetry, Traction)
 
         mesh, analysis = problem.mesh, problem.analysis
         n = mesh.n_nodes

@@ -1,6 +1,6 @@
 """Artificial bulk viscosity in the numpy backend: a :class:`~icrit.adapters._passes.SubstepPass`.
 
-The formula, its defaults and their sources are in :mod:`icrit.viscosity`. After
+The formula, its defaults and their sources are in :mod:`icrit.model.viscosity`. After
 each kernel pass (state n+1, half-step velocity v_{n+½} in ``backend._v``) this
 pass computes, for every live cell e,
 
@@ -59,7 +59,7 @@ cell has
 ω_e the cell's highest frequency and λ_e its largest damping rate (C_e is of rank one),
 both without the cell's held dofs, as the backend's element bound. With
 ξ_e = λ_e / (2 ω_e) the condition is ω_e Δt <= 2 (sqrt(1 + ξ_e²) − ξ_e), the Abaqus/Explicit
-form (see :mod:`icrit.viscosity`), and :meth:`ViscosityPass.dt_factor` returns
+form (see :mod:`icrit.model.viscosity`), and :meth:`ViscosityPass.dt_factor` returns
 sqrt(1 + ξ²) − ξ with ξ = max_e ξ_e: ``critical_dt(released=True)`` times it satisfies
 the condition in every cell. For a uniaxial-strain strip of square cells ξ_e = b1 exactly
 (the 1D element); for a free square Q4 cell ξ_e = 2 b1 at ν = 0 and 1.61 b1 in plane strain
@@ -105,11 +105,11 @@ released constraints) costs the element eigenvalues again.
 Examples
 --------
 >>> import tempfile
->>> from icrit.mesh import rectangle
->>> from icrit.materials import get_material
->>> from icrit.problem import Problem
->>> from icrit.loads import InitialVelocity
->>> from icrit.viscosity import BulkViscosity
+>>> from icrit.model.mesh import rectangle
+>>> from icrit.model.materials import get_material
+>>> from icrit.model.problem import Problem
+>>> from icrit.model.loads import InitialVelocity
+>>> from icrit.model.viscosity import BulkViscosity
 >>> from icrit.adapters.numpy_backend import NumpyBackend, SAFETY
 >>> squeeze = InitialVelocity(lambda xy: -100.0 * (xy - 0.5))           # uniform compression
 >>> problem = Problem(rectangle(1.0, 1.0, 4, 4), (get_material("basalt"),), "plane_strain",
@@ -131,12 +131,12 @@ import math
 import numba
 import numpy as np
 
-from icrit import fem
+from icrit.discrete.dofs import DOF_FREE, DOF_LOADED
+from icrit.discrete import fem
 from icrit.errors import InputError, StabilityError
-from icrit.viscosity import BulkViscosity, step_factor
+from icrit.model.viscosity import BulkViscosity, step_factor
 
-from ._passes import SubstepPass
-from .numpy_backend import _FREE, _LOADED
+from icrit.adapters._passes import SubstepPass
 
 
 # ======================================================================== kernels
@@ -201,14 +201,14 @@ def _apply_forces(code, v, a, inv_mass, force, force_old, dt, advanced, out):
         cd = code[d]
         fn = force[d]
         vd = v[d]
-        if cd == _FREE or cd == _LOADED:
+        if cd == DOF_FREE or cd == DOF_LOADED:
             a[d] -= fn * inv_mass[d // 2]
             kinetic -= 0.5 * dt * vd * fn
             if advanced:
                 du = dt * vd
                 fo = force_old[d]
                 dissipated += 0.5 * (fo + fn) * du
-                if cd == _LOADED:
+                if cd == DOF_LOADED:
                     external += 0.5 * fo * du
         elif cd >= 0 and advanced:
             work = 0.5 * (force_old[d] + fn) * (dt * vd)
@@ -231,7 +231,7 @@ def _cell_keys(order, cell_sites, kind, code, keys):
             s = cell_sites[e, node]
             for c in range(2):
                 cd = code[2 * s + c]
-                if cd == _FREE or cd == _LOADED:
+                if cd == DOF_FREE or cd == DOF_LOADED:
                     bits |= 1 << (2 * node + c)
         keys[e] = np.int64(kind[e]) * (1 << (2 * nen)) + bits
 
@@ -243,17 +243,17 @@ class ViscosityPass(SubstepPass):
     Parameters
     ----------
     backend : icrit.adapters.numpy_backend.NumpyBackend
-    viscosity : icrit.viscosity.BulkViscosity
+    viscosity : icrit.model.viscosity.BulkViscosity
         The coefficients b1, b2.
 
     Examples
     --------
     >>> import tempfile
-    >>> from icrit.mesh import rectangle
-    >>> from icrit.materials import get_material
-    >>> from icrit.problem import Problem
-    >>> from icrit.loads import Symmetry
-    >>> from icrit.viscosity import BulkViscosity
+    >>> from icrit.model.mesh import rectangle
+    >>> from icrit.model.materials import get_material
+    >>> from icrit.model.problem import Problem
+    >>> from icrit.model.loads import Symmetry
+    >>> from icrit.model.viscosity import BulkViscosity
     >>> from icrit.adapters.numpy_backend import NumpyBackend
     >>> strip = Problem(rectangle(0.01, 0.001, 10, 1), (get_material("basalt"),), "plane_strain",
     ...                 (Symmetry("top", 1), Symmetry("bottom", 1)), viscosity=BulkViscosity())
@@ -268,7 +268,7 @@ class ViscosityPass(SubstepPass):
     def __init__(self, backend, viscosity):
         super().__init__(backend)
         if not isinstance(viscosity, BulkViscosity):
-            raise InputError("problem.viscosity", type(viscosity).__name__, "an icrit.viscosity.BulkViscosity or None")
+            raise InputError("problem.viscosity", type(viscosity).__name__, "an icrit.model.viscosity.BulkViscosity or None")
         self.viscosity = viscosity
         #: Limit the quadratic term of each cell to the damping the step allows (module notes).
         self.limit_quadratic = True

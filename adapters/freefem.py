@@ -46,7 +46,7 @@ Options
 ``allow_unstable`` : bool, default False
     Accept a step above the stability limit.
 ``block_substeps`` : int, default 8
-    Substeps per round when the orchestrator steps in blocks (:mod:`icrit.blockstep`); an
+    Substeps per round when the orchestrator steps in blocks (:mod:`icrit.run.blockstep`); an
     event inside a round is resolved to its substep by a roll-back and a rerun. A round
     costs ~0.3 ms of coupling (command, two wake-ups) besides the transfer of its stresses:
     rounds of 8 substeps halve the overhead at 50k cells (``icrit bench backends``). Rules
@@ -55,10 +55,10 @@ Options
 Examples
 --------
 >>> import tempfile, shutil
->>> from icrit.mesh import rectangle
->>> from icrit.materials import get_material
->>> from icrit.problem import Problem
->>> from icrit.loads import InitialVelocity
+>>> from icrit.model.mesh import rectangle
+>>> from icrit.model.materials import get_material
+>>> from icrit.model.problem import Problem
+>>> from icrit.model.loads import InitialVelocity
 >>> from icrit.adapters.freefem import FreeFemBackend
 >>> problem = Problem(rectangle(1.0, 0.5, 4, 2, cell_type="tri"), (get_material("pmma-ballistic"),),
 ...                   "plane_strain", (InitialVelocity((1.0, 0.0)),))
@@ -86,28 +86,14 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from icrit import fem
-from icrit.backend import Backend, Energies, register_backend
-from icrit.blockstep import Frames
+from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED
+from icrit.discrete import fem
+from icrit.run.backend import Backend, Energies, register_backend
+from icrit.run.blockstep import Frames
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
 from icrit.templating import ScriptHeader, render
 
-from ._external import (
-    DEFAULT_TIMEOUT,
-    DISPLACEMENT,
-    LoadModel,
-    PipeChannel,
-    RunFolder,
-    SolverProcess,
-    check_timeout,
-    find_executable,
-    forget_files,
-    merge_coincident,
-    read_vector,
-    site_dofs,
-    triangulate_cells,
-    write_vector,
-)
+from icrit.adapters._external import (DEFAULT_TIMEOUT, DISPLACEMENT, LoadModel, PipeChannel, RunFolder, SolverProcess, check_timeout, find_executable, forget_files, merge_coincident, read_vector, site_dofs, triangulate_cells, write_vector)
 
 #: Stress modes of the script's ``step`` command: energies only; the watched stresses of every
 #: substep; evaluated at every substep but only the last substep's sent (for benchmarks).
@@ -122,8 +108,6 @@ OPTIONS = {"executable": "FreeFem++", "timeout": DEFAULT_TIMEOUT, "allow_unstabl
 #: that does not exist, so the plugins are found through FF_LOADPATH.
 FREEFEM_ENV = {"FF_LOADPATH": "/usr/lib/freefem++"}
 
-# Dof codes (as the numpy backend): >= 0 a prescribed-motion group.
-_FREE, _FIXED, _LOADED = -1, -2, -3
 
 
 @dataclass(frozen=True)
@@ -236,7 +220,7 @@ class FreeFemBackend(Backend):
 
     Parameters
     ----------
-    problem : icrit.problem.Problem
+    problem : icrit.model.problem.Problem
     workdir : pathlib.Path
         The run folder is ``workdir/freefem``.
     options : dict, optional
@@ -247,10 +231,10 @@ class FreeFemBackend(Backend):
     Nodal transfers restricted to a few nodes, and FreeFEM's own clock:
 
     >>> import tempfile, shutil
-    >>> from icrit.mesh import rectangle
-    >>> from icrit.materials import get_material
-    >>> from icrit.problem import Problem
-    >>> from icrit.loads import InitialVelocity
+    >>> from icrit.model.mesh import rectangle
+    >>> from icrit.model.materials import get_material
+    >>> from icrit.model.problem import Problem
+    >>> from icrit.model.loads import InitialVelocity
     >>> problem = Problem(rectangle(1.0, 0.5, 4, 2, cell_type="tri"), (get_material("basalt"),),
     ...                   "plane_strain", (InitialVelocity((1.0, 0.0)),))
     >>> if shutil.which("FreeFem++"):
@@ -344,22 +328,22 @@ class FreeFemBackend(Backend):
         """Dof code of every site dof (numpy backend semantics; unused sites are held)."""
         loads = self._loads
         sdof = site_dofs(self._tie)
-        code = np.full(self._ns, _FREE, dtype=np.int64)
-        code[sdof[loads.loaded]] = _LOADED
+        code = np.full(self._ns, DOF_FREE, dtype=np.int64)
+        code[sdof[loads.loaded]] = DOF_LOADED
         fixed = self._symmetry.ravel()
-        code[sdof[fixed]] = _FIXED
+        code[sdof[fixed]] = DOF_FIXED
         group = loads.node_group.ravel()
         has = group >= 0
         code[sdof[has]] = group[has]
         site_mass = np.bincount(self._tie, weights=node_mass, minlength=self._n)
         frozen = site_mass <= 0                  # also every id that is no site at all
-        code[0::2][frozen] = _FIXED
-        code[1::2][frozen] = _FIXED
+        code[0::2][frozen] = DOF_FIXED
+        code[1::2][frozen] = DOF_FIXED
         return code
 
     def _masks(self, code: np.ndarray) -> np.ndarray:
-        free = (code == _FREE) | (code == _LOADED)
-        work = (code == _LOADED) | (code >= 0)
+        free = (code == DOF_FREE) | (code == DOF_LOADED)
+        work = (code == DOF_LOADED) | (code >= 0)
         presc = code >= 0
         keep = np.ones(self._ns)
         for g, (kind, _) in enumerate(self._loads.groups):
@@ -411,7 +395,7 @@ class FreeFemBackend(Backend):
         code = self._codes(self._node_masses())
         tri = self._triangles[alive]
         dofs = site_dofs(self._tie)[(2 * tri[:, :, None] + np.arange(2)).reshape(len(tri), -1)]
-        free = (code[dofs] == _FREE) | (code[dofs] == _LOADED)
+        free = (code[dofs] == DOF_FREE) | (code[dofs] == DOF_LOADED)
         mass = np.repeat(self._tri_mass[alive], 2, axis=1)
         scale = np.where(free, 1.0 / np.sqrt(mass), 0.0)
         a = scale[:, :, None] * self._element_matrices()[alive] * scale[:, None, :]
@@ -422,7 +406,7 @@ class FreeFemBackend(Backend):
     def _global_dt(self) -> float:
         node_mass = self._node_masses()
         code = self._codes(node_mass)
-        free = (code == _FREE) | (code == _LOADED)
+        free = (code == DOF_FREE) | (code == DOF_LOADED)
         if not free.any():
             return math.inf
         ke = self._element_matrices() * self._alive[self._owner][:, None, None]
@@ -717,12 +701,12 @@ class FreeFemBackend(Backend):
             v[presc] = v_half[code[presc]]
             disp = presc[self._loads.group_kind[code[presc]] == DISPLACEMENT]
             u[disp] = u0[code[disp]]
-        v[code == _FIXED] = 0.0
+        v[code == DOF_FIXED] = 0.0
         zeros = np.zeros(self._ns)
         self._send_state(u, v, zeros, zeros, (0.0, 0.0, 0.0))
         self._evaluate()
         state = self._dump(("a", "f"))
-        free = (code == _FREE) | (code == _LOADED)
+        free = (code == DOF_FREE) | (code == DOF_LOADED)
         v[free] -= 0.5 * dt * state["a"][free]
         self._send_state(u, v, state["a"], state["f"], self._energy)
         self._evaluate()
@@ -990,7 +974,7 @@ class FreeFemBackend(Backend):
         if self._process is None or not len(nodes):
             return np.zeros(len(nodes))
         d = self._pick(_FORCE_SLOT, dofs, ("f", "fext"))
-        held = self._code[dofs] == _FIXED
+        held = self._code[dofs] == DOF_FIXED
         return np.where(held, d["f"] - d["fext"], 0.0)
 
     # ================================================================ topology changes
@@ -1049,7 +1033,7 @@ class FreeFemBackend(Backend):
             self._tie = tie
             self._send_masks()
             u, v = u_new.ravel(), v_new.ravel()
-            v[self._code == _FIXED] = 0.0
+            v[self._code == DOF_FIXED] = 0.0
             zeros = np.zeros(self._ns)
             self._send_state(u, v, zeros, zeros, self._energy)
 
@@ -1086,7 +1070,7 @@ class FreeFemBackend(Backend):
                 self._send_alive()
                 self._send_masks()
                 d = self._dump(("u", "v", "a", "f"))
-                held = self._code == _FIXED
+                held = self._code == DOF_FIXED
                 if held.any():
                     v, a = d["v"].copy(), d["a"].copy()
                     v[held] = 0.0

@@ -5,7 +5,7 @@ Every launch of ``getdp`` restarts ``TimeLoopNewmark`` (average acceleration, β
 ``.res`` file itself in GetDP's dof numbering (read from the ``.pre`` file). The state of
 the run therefore lives in Python: displacements at the last two substeps, the ties, the
 live cells and the constraints. A launch costs 0.3–4 s, so the backend advances in blocks
-of ``block_substeps`` substeps (:mod:`icrit.blockstep`): it returns the displacements of
+of ``block_substeps`` substeps (:mod:`icrit.run.blockstep`): it returns the displacements of
 every substep (from the ``.res``), the watched stresses and the velocities, accelerations
 and energies derived from them; when the criterion fires
 inside a block the backend is set to the substep of the event from the block's frames,
@@ -41,7 +41,7 @@ are smoothed; see ``tests/test_cross_backend.py`` for the measured effect.
 Velocity and acceleration at substep n are the central differences of the displacements.
 The energies are those the three-level recurrence conserves, at t_{n-½}: kinetic
 ½ v̇ᵀMv̇ with v̇ = (u_n - u_{n-1})/Δt, strain ½ ūᵀKū with ū = (u_n + u_{n-1})/2 (M, K
-assembled by :mod:`icrit.fem` with the same quadrature as the .pro); the external work
+assembled by :mod:`icrit.discrete.fem` with the same quadrature as the .pro); the external work
 sums (f̄_k + r_k)ᵀ(u_{k+1} - u_{k-1})/2 over the equations solved (loads and prescribed
 motions), so the energy balance checks GetDP's solves to round-off. Both energies are
 physical (never negative) and their sum is the one the recurrence conserves, so
@@ -77,21 +77,13 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from icrit import fem
-from icrit.backend import STRESS_COMPONENTS, Backend, Energies, register_backend
-from icrit.blockstep import Frames
+from icrit.discrete import fem
+from icrit.run.backend import STRESS_COMPONENTS, Backend, Energies, register_backend
+from icrit.run.blockstep import Frames
 from icrit.errors import InputError, SolverError, UnknownNameError
 from icrit.templating import ScriptHeader, render
 
-from ._external import (
-    DEFAULT_TIMEOUT,
-    DISPLACEMENT,
-    LoadModel,
-    RunFolder,
-    SolverProcess,
-    check_timeout,
-    find_executable,
-)
+from icrit.adapters._external import (DEFAULT_TIMEOUT, DISPLACEMENT, LoadModel, RunFolder, SolverProcess, check_timeout, find_executable)
 
 #: Options this backend understands, with their defaults.
 OPTIONS = {"executable": "getdp", "timeout": DEFAULT_TIMEOUT, "block_substeps": 200, "reuse_matrix": True,
@@ -237,7 +229,7 @@ class GetDPBackend(Backend):
 
     def _split_load_edges(self):
         """Loaded edges grouped by (term, traction direction): one boundary region each."""
-        from icrit.loads import Pressure, Traction
+        from icrit.model.loads import Pressure, Traction
 
         mesh = self._mesh
         regions = []            # (term index, edges, fx, fy)
@@ -311,7 +303,7 @@ class GetDPBackend(Backend):
         return limit * self._tied_factor()
 
     def _tied_factor(self) -> float:
-        from icrit.backend import get_backend
+        from icrit.run.backend import get_backend
 
         # The tied-mesh explicit limit over the element bound, from the reference backend's Lanczos.
         reference = get_backend("numpy")(self.problem, self.workdir)
@@ -839,7 +831,7 @@ class GetDPBackend(Backend):
     def _stress_of(self, u_all: np.ndarray) -> np.ndarray:
         """Watched centroid stresses (n, n_watched, n_components) of the node displacements.
 
-        σ = D B u at each cell's centroid (:func:`icrit.fem.centroid_stress_operator`), the
+        σ = D B u at each cell's centroid (:func:`icrit.discrete.fem.centroid_stress_operator`), the
         value GetDP's ``Print[..., Depth 0, Format ElementTable]`` gives (backend option
         ``stresses = "getdp"``; the two agree to round-off, see the tests), without a
         post-processing pass over the watched cells at every substep.

@@ -41,8 +41,8 @@ With these definitions ``conserved − external`` is constant to round-off
 ``−Δt²/8 Σ m a₀²`` over the loaded dofs, the offset of the leapfrog kinetic
 energy at t = 0 when a load acts at t = 0, so that an undeformed body at rest
 has ``conserved = external`` from the first step. An initial velocity
-v₀ and an initial displacement u₀ (:class:`~icrit.loads.InitialDisplacement`,
-e.g. a static preload from :func:`icrit.fem.static_solution`) make the initial
+v₀ and an initial displacement u₀ (:class:`~icrit.model.loads.InitialDisplacement`,
+e.g. a static preload from :func:`icrit.discrete.fem.static_solution`) make the initial
 energy ``½v₀ᵀMv₀ + ½u₀ᵀKu₀`` in its leapfrog form (minus ``Δt²/8 Σ m a₀²`` over
 the free unloaded dofs, zero for a body in equilibrium): the balance is
 ``conserved + released + dissipated = external + initial``.
@@ -153,10 +153,10 @@ Options
 Examples
 --------
 >>> import tempfile
->>> from icrit.mesh import rectangle
->>> from icrit.materials import get_material
->>> from icrit.problem import Problem
->>> from icrit.loads import InitialVelocity
+>>> from icrit.model.mesh import rectangle
+>>> from icrit.model.materials import get_material
+>>> from icrit.model.problem import Problem
+>>> from icrit.model.loads import InitialVelocity
 >>> from icrit.adapters.numpy_backend import NumpyBackend, SAFETY
 >>> problem = Problem(rectangle(1.0, 0.5, 8, 4), (get_material("pmma-ballistic"),), "plane_strain",
 ...                   (InitialVelocity((1.0, 0.0)),))
@@ -178,11 +178,11 @@ import numpy as np
 import numba
 import scipy.linalg
 
-from icrit import fem
-from icrit.backend import Backend, Energies, register_backend
+from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED
+from icrit.discrete import fem
+from icrit.run.backend import Backend, Energies, register_backend
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
-from icrit.loads import (InitialDisplacement, InitialVelocity, Pressure, PrescribedDisplacement,
-                         PrescribedVelocity, Symmetry, Traction)
+from icrit.model.loads import (InitialDisplacement, InitialVelocity, Pressure, PrescribedDisplacement, PrescribedVelocity, Symmetry, Traction)
 
 #: Safety factor callers apply to :meth:`NumpyBackend.critical_dt` when the user gives no step
 #: (dt = SAFETY × critical_dt), so that the step stays clear of the limit itself.
@@ -207,10 +207,6 @@ GROWTH_MARGIN = 10.0
 #: limit (``allow_unstable``) is stopped.
 FORCED_GROWTH_CAP = 100.0
 
-# Degree-of-freedom codes of the stepping kernel; codes >= 0 name a prescribed-motion group.
-_FREE = -1         # free, no load on it
-_FIXED = -2        # held at its displacement: symmetry plane, axis r = 0, or a site without mass
-_LOADED = -3       # free, with a nodal load (its work is booked)
 
 # Prescribed-motion kinds.
 _VELOCITY = 0
@@ -272,11 +268,11 @@ def _make_substeps(nen):
                                 d = 2 * s + c
                                 if update:
                                     cd = code[d]
-                                    if cd == _FREE:
+                                    if cd == DOF_FREE:
                                         vn = v[d] + dt * a[d]
                                         v[d] = vn
                                         u[d] += dt * vn
-                                    elif cd == _LOADED:
+                                    elif cd == DOF_LOADED:
                                         vn = v[d] + dt * a[d]
                                         work += (mass[s] * a[d] + f[d]) * (dt * vn)
                                         v[d] = vn
@@ -326,17 +322,17 @@ def _make_substeps(nen):
                                 d = 2 * s + c
                                 cd = code[d]
                                 vh = v[d]
-                                if cd == _FREE:
+                                if cd == DOF_FREE:
                                     ad = -f[d] * inv_mass[s]
-                                elif cd == _LOADED:
+                                elif cd == DOF_LOADED:
                                     ad = (fext[d] - f[d]) * inv_mass[s]
-                                elif cd == _FIXED:
+                                elif cd == DOF_FIXED:
                                     ad = 0.0
                                 else:
                                     ad = (v_target[step + 1, cd] - vh) / dt
                                 a[d] = ad
                                 kinetic += mass[s] * vh * (vh + dt * ad)
-                                if update and (cd == _LOADED or cd >= 0):
+                                if update and (cd == DOF_LOADED or cd >= 0):
                                     work += (mass[s] * ad + f[d]) * (dt * vh)
             strain = 0.0
             for i in range(nd):
@@ -450,7 +446,7 @@ def _grow(cell_sites, ptr, cells_of_site, code, u, v, a, margin, depth, cell_on,
         s = band[i]
         d0, d1 = 2 * s, 2 * s + 1
         if (u[d0] != 0.0 or u[d1] != 0.0 or v[d0] != 0.0 or v[d1] != 0.0 or a[d0] != 0.0 or a[d1] != 0.0
-                or code[d0] == _LOADED or code[d1] == _LOADED or code[d0] >= 0 or code[d1] >= 0):
+                or code[d0] == DOF_LOADED or code[d1] == DOF_LOADED or code[d0] >= 0 or code[d1] >= 0):
             depth[s] = 0
             queue[n_queue] = s
             n_queue += 1
@@ -658,7 +654,7 @@ class NumpyBackend(Backend):
 
     Parameters
     ----------
-    problem : icrit.problem.Problem
+    problem : icrit.model.problem.Problem
         Mesh, materials, analysis, loads and ties.
     workdir : pathlib.Path
         Not written to (everything stays in memory).
@@ -723,10 +719,10 @@ class NumpyBackend(Backend):
         """Forces other than ``K u`` that the problem asks for (see :mod:`icrit.adapters._passes`)."""
         passes = []
         if self.problem.contacts:
-            from ._contact import ContactPass
+            from icrit.adapters._contact import ContactPass
             passes.append(ContactPass(self, self.problem.contacts))
         if self.problem.viscosity is not None:
-            from ._viscosity import ViscosityPass
+            from icrit.adapters._viscosity import ViscosityPass
             passes.append(ViscosityPass(self, self.problem.viscosity))
         return passes
 
@@ -914,20 +910,20 @@ class NumpyBackend(Backend):
     def _rebuild_codes(self):
         site = self._site_of_node
         n_dof = len(self._u)
-        code = np.full(n_dof, _FREE, dtype=np.int32)
-        code[self._load_dof] = _LOADED
+        code = np.full(n_dof, DOF_FREE, dtype=np.int32)
+        code[self._load_dof] = DOF_LOADED
         fixed = self._node_symmetry | self._node_axis
         for comp in range(2):
             nodes = np.flatnonzero(fixed[:, comp])
-            code[2 * site[nodes] + comp] = _FIXED
+            code[2 * site[nodes] + comp] = DOF_FIXED
             nodes = np.flatnonzero(self._node_group[:, comp] >= 0)
             code[2 * site[nodes] + comp] = self._node_group[nodes, comp]
         frozen = np.flatnonzero(self._mass <= 0)
-        code[2 * frozen] = _FIXED
-        code[2 * frozen + 1] = _FIXED
+        code[2 * frozen] = DOF_FIXED
+        code[2 * frozen + 1] = DOF_FIXED
         self._code = code
         # Held dofs neither move nor accelerate.
-        held = code == _FIXED
+        held = code == DOF_FIXED
         self._v[held] = 0.0
         self._a[held] = 0.0
         self._fext = np.zeros(n_dof, dtype=self._dtype)
@@ -986,7 +982,7 @@ class NumpyBackend(Backend):
         nen = self._mesh.nodes_per_cell
         dofs = 2 * self._cell_sites[cells][:, :, None] + np.arange(2)[None, None, :]
         codes = self._code[dofs.reshape(len(cells), -1)]
-        free = (codes == _FREE) | (codes == _LOADED)
+        free = (codes == DOF_FREE) | (codes == DOF_LOADED)
         bits = (free.astype(np.int64) << np.arange(2 * nen, dtype=np.int64)).sum(axis=1)
         all_free = (1 << (2 * nen)) - 1
         worst = 0.0
@@ -1009,7 +1005,7 @@ class NumpyBackend(Backend):
 
     def _global_dt(self) -> float:
         # Held dofs (fixed, prescribed, without mass) are left out: scale 0 puts them in the null space.
-        free = (self._code == _FREE) | (self._code == _LOADED)
+        free = (self._code == DOF_FREE) | (self._code == DOF_LOADED)
         if not free.any():
             return math.inf
         scale = np.where(free, np.sqrt(np.repeat(self._inv_mass, 2)), 0.0)
@@ -1038,8 +1034,8 @@ class NumpyBackend(Backend):
     def start(self, dt: float) -> None:
         """Apply the initial conditions; refuse ``dt`` above :meth:`critical_dt` unless ``allow_unstable``.
 
-        Initial displacement (:class:`~icrit.loads.InitialDisplacement`) and velocity
-        (:class:`~icrit.loads.InitialVelocity`) are mass-weighted means over the nodes of a site;
+        Initial displacement (:class:`~icrit.model.loads.InitialDisplacement`) and velocity
+        (:class:`~icrit.model.loads.InitialVelocity`) are mass-weighted means over the nodes of a site;
         dofs held by a symmetry plane or the axis start at 0 (a given value there must be 0 to
         within 1e-9 of the field's largest value), prescribed displacements start on their
         histories. :meth:`initial_energy` is the energy of that state.
@@ -1113,11 +1109,11 @@ class NumpyBackend(Backend):
             self._v[prescribed] = v_half[groups]
             is_disp = self._group_kind[groups] == _DISPLACEMENT
             self._u[prescribed[is_disp]] = u0[groups[is_disp]]
-        self._v[self._code == _FIXED] = 0.0
+        self._v[self._code == DOF_FIXED] = 0.0
         # v_{-½} = v_0 − ½Δt a_0 on free dofs; the second evaluation gives the kinetic energy with it.
         self._evaluate()
-        free = self._code == _FREE
-        free |= self._code == _LOADED
+        free = self._code == DOF_FREE
+        free |= self._code == DOF_LOADED
         self._v[free] -= 0.5 * dt * self._a[free]
         self._evaluate()
         # On free dofs the leapfrog kinetic energy at t = 0 is the full-step one minus
@@ -1125,7 +1121,7 @@ class NumpyBackend(Backend):
         # work starts there, so that a body at rest and undeformed has conserved = external
         # from the first substep. On unloaded dofs (a₀ from an initial strain) it stays in the
         # initial energy, the leapfrog form of ½v₀ᵀMv₀ + ½u₀ᵀKu₀.
-        loaded = self._code == _LOADED
+        loaded = self._code == DOF_LOADED
         dof_mass = np.repeat(self._mass, 2)[loaded]
         self._acc[2] = -dt * dt / 8.0 * (dof_mass @ (self._a[loaded].astype(float) ** 2))
         self._initial_energy = float(self._acc[0] + self._acc[1] - self._acc[2])
@@ -1413,7 +1409,7 @@ class NumpyBackend(Backend):
         self._check_component(component, "component")
         nodes = np.asarray(nodes, dtype=np.int64).ravel()
         dofs = 2 * self._site_of_node[nodes] + component
-        held = self._code[dofs] == _FIXED
+        held = self._code[dofs] == DOF_FIXED
         return np.where(held, self._f[dofs] - self._fext[dofs], 0.0)
 
     def set_alive(self, alive: np.ndarray) -> None:

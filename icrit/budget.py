@@ -6,8 +6,8 @@ change, instead of ending in a ``MemoryError`` after minutes or running for days
 - memory: :data:`PEAK_BYTES_PER_CELL` times the cells, against the memory this machine has
   available now (``MemAvailable`` of ``/proc/meminfo``);
 - run time: substeps × (the backend's cost of a substep besides its cells,
-  :attr:`~icrit.backend.Backend.substep_overhead_s`, + cells over its throughput,
-  :attr:`~icrit.backend.Backend.cell_steps_per_second`), against ``numerics.max_hours``
+  :attr:`~icrit.run.backend.Backend.substep_overhead_s`, + cells over its throughput,
+  :attr:`~icrit.run.backend.Backend.cell_steps_per_second`), against ``numerics.max_hours``
   (:data:`MAX_HOURS` by default; a case may raise it).
 
 Examples
@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import os
 
-from .errors import InputError
+from icrit.errors import InputError
 
 #: Peak resident memory of a run per cell, in bytes. Measured with ``/usr/bin/time -v icrit bench
 #: --sizes 4e5 --steps 20`` (numpy backend, quads then triangles, criterion on every cell): 1.1 GB

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import click
 
-from . import __version__
-from .errors import IcritError, InputError
+from icrit import __version__
+from icrit.errors import IcritError, InputError
 
 
 def _fail(exc: Exception) -> None:
@@ -42,10 +42,10 @@ def _describe(path: Path) -> str:
     icrit.errors.ResultsFileError
         When the file is missing or not a readable results file (the message says why).
     """
-    from .results import read_results
-    from .results import summary as results_summary
+    from icrit.results.files import read_results
+    from icrit.results.files import summary as results_summary
 
-    # One checked read (icrit.results.ResultsReader) for both parts: a bad file fails here,
+    # One checked read (icrit.results.files.ResultsReader) for both parts: a bad file fails here,
     # naming its problem, and a partial one (complete = false) is described as such.
     run = read_results(path, fields=False)
     text = results_summary(run)
@@ -110,7 +110,7 @@ def main(ctx, debug):
 @main.command("cases")
 def cases_command():
     """List the built-in cases."""
-    from .case import list_cases
+    from icrit.model.case import list_cases
 
     for name, description in list_cases().items():
         click.echo(f"{name:22s} {description}")
@@ -119,7 +119,7 @@ def cases_command():
 @main.command("backends")
 def backends_command():
     """List the registered solver backends."""
-    from .backend import available_backends
+    from icrit.run.backend import available_backends
 
     for name, info in sorted(available_backends().items()):
         click.echo(f"{name:10s} {info.description}")
@@ -145,10 +145,10 @@ def run_command(case, backend, out, overrides, options, overwrite, resume, quiet
     While it runs, OUT/checkpoint.npz is written every output.checkpoint_every seconds (default
     60) and when the run is interrupted (Ctrl-C, SIGTERM); --resume continues from there.
     """
-    from .backend import get_backend
-    from .case import load_case
-    from .checkpoint import CHECKPOINT_FILE, RunInterrupted
-    from .orchestrator import run_case
+    from icrit.run.backend import get_backend
+    from icrit.model.case import load_case
+    from icrit.run.checkpoint import CHECKPOINT_FILE, RunInterrupted
+    from icrit.tools.run import run_case
 
     try:
         if resume and overwrite:
@@ -172,7 +172,7 @@ def run_command(case, backend, out, overrides, options, overwrite, resume, quiet
 
 def _backend_options(items) -> dict:
     """``KEY=VALUE`` pairs (values parsed as TOML) of ``--option``."""
-    from .case import parse_value
+    from icrit.model.case import parse_value
 
     options = {}
     for item in items:
@@ -211,8 +211,8 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
     """
     if ctx.invoked_subcommand is not None:
         return
-    from .bench import run_backend_benchmark
-    from .budget import check_cells
+    from icrit.tools.bench import run_backend_benchmark
+    from icrit.budget import check_cells
 
     counts = []
     for text in sizes.split(","):
@@ -236,8 +236,8 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
 
 #: Modules that contribute commands: each defines ``COMMANDS`` (click commands for the top level)
 #: and may define ``BENCH_COMMANDS`` (sub-commands of ``icrit bench``).
-COMMAND_MODULES = ("icrit.report", "icrit.studies", "icrit.stress_test", "icrit.bench_backends", "icrit.sweep",
-                   "icrit.render", "icrit.ballistic_study")
+COMMAND_MODULES = ("icrit.tools.report", "icrit.tools.convergence", "icrit.tools.stress_test", "icrit.tools.bench_backends", "icrit.tools.sweep",
+                   "icrit.tools.render", "icrit.tools.ballistic")
 
 
 def _add_commands() -> None:

@@ -56,8 +56,8 @@ from functools import cache
 import jinja2
 import jinja2.meta
 
-from . import __version__
-from .errors import InputError
+from icrit import __version__
+from icrit.errors import InputError
 
 #: Context value types a template may receive besides frozen dataclasses.
 PLAIN_TYPES = (bool, int, float, str)

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from icrit.ballistic_study import ballistic_limit
-from icrit.case import load_case
+from icrit.tools.ballistic import ballistic_limit
+from icrit.model.case import load_case
 from icrit.cli import main
 from icrit.errors import InputError
-from icrit.orchestrator import run_case
-from icrit.results import read_results
+from icrit.tools.run import run_case
+from icrit.results.files import read_results
 from icrit.setups import build_setup
 
 #: A thin plate keeps each run to a few seconds.

@@ -15,7 +15,7 @@ import pytest
 from click.testing import CliRunner
 from conftest import require_solver
 
-from icrit.bench_backends import backends_bench_command, bench_problem, run_benchmark
+from icrit.tools.bench_backends import backends_bench_command, bench_problem, run_benchmark
 from icrit.errors import InputError
 
 

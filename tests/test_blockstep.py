@@ -14,17 +14,18 @@ import h5py
 import numpy as np
 import pytest
 
-from icrit.backend import _REGISTRY, register_backend
-from icrit.blockstep import Frames, FrameView, RecordingBackend
-from icrit.case import load_case
-from icrit.couples import CoupleSets
-from icrit.loads import Symmetry, Traction, Trapezoid
-from icrit.materials import get_material
-from icrit.mesh import rectangle
-from icrit.meshing import split_nodes
-from icrit.orchestrator import Orchestrator, Setup
-from icrit.problem import Problem
-from icrit.rules import ElementStressRule
+from icrit.run.backend import _REGISTRY, register_backend
+from icrit.run.blockstep import Frames, FrameView, RecordingBackend
+from icrit.model.case import load_case
+from icrit.discrete.couples import CoupleSets
+from icrit.model.loads import Symmetry, Traction, Trapezoid
+from icrit.model.materials import get_material
+from icrit.model.mesh import rectangle
+from icrit.model.meshing import split_nodes
+from icrit.run.orchestrator import Orchestrator, Setup
+from icrit.results.files import ResultsWriter
+from icrit.model.problem import Problem
+from icrit.rules.element import ElementStressRule
 from icrit.setups import build_setup
 
 try:
@@ -84,7 +85,7 @@ def strip_setup(cell_type="quad", block_substeps=0, backend_options=None):
 
 
 def run(tmp_path, name, setup, backend):
-    summary = Orchestrator(setup, backend, tmp_path / name, progress=False).run()
+    summary = Orchestrator(setup, backend, tmp_path / name, store=ResultsWriter, progress=False).run()
     with h5py.File(tmp_path / name / "results.h5", "r") as f:
         events = {k: f["events"][k][:] for k in ("time", "step", "index", "direction")}
         # The conserved energy, not the kinetic one: FreeFEM books no physical kinetic energy (NaN).
@@ -145,8 +146,8 @@ def test_rules_needing_nodal_fields_fall_back_to_substeps(tmp_path):
     case = load_case("freund", ["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1"])
     plain_setup, blocked_setup = build_setup(case), build_setup(case)
     blocked_setup.block_substeps = 7
-    plain = Orchestrator(plain_setup, "numpy", tmp_path / "plain", progress=False).run()
-    blocked = Orchestrator(blocked_setup, "numpy-recorded", tmp_path / "blocked", progress=False).run()
+    plain = Orchestrator(plain_setup, "numpy", tmp_path / "plain", store=ResultsWriter, progress=False).run()
+    blocked = Orchestrator(blocked_setup, "numpy-recorded", tmp_path / "blocked", store=ResultsWriter, progress=False).run()
     # The crack-tip rule reads nodal fields: the first block is rolled back and the run continues
     # substep by substep, so the figures are those of plain stepping exactly.
     assert blocked["fracture_time_K"] == plain["fracture_time_K"]

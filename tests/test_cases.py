@@ -1,6 +1,6 @@
 """Verification of the closed-form cases through the whole pipeline (case file → orchestrator → results).
 
-The closed forms are derived here again, independently of icrit.criterion:
+The closed forms are derived here again, independently of icrit.criterion.window:
 
 * linear ramp σ = σ̇t, criterion (5): for t <= τ the window holds all of the history,
   (1/τ)∫_0^t σ̇t' dt' = σ̇t²/(2τ) = σc → t* = sqrt(2σcτ/σ̇), valid when t* <= τ, i.e.
@@ -20,9 +20,9 @@ import h5py
 import numpy as np
 import pytest
 
-from icrit.case import load_case
-from icrit.materials import get_material
-from icrit.orchestrator import run_case
+from icrit.model.case import load_case
+from icrit.model.materials import get_material
+from icrit.tools.run import run_case
 
 
 def ramp_time(rate, sigma_c, tau):

@@ -1,4 +1,4 @@
-"""Kinematic node-to-segment contact (icrit.contact, adapters/_contact.py) against closed forms.
+"""Kinematic node-to-segment contact (icrit.model.contact, adapters/_contact.py) against closed forms.
 
 Closed forms used below (plane waves in uniaxial strain, c = sqrt((λ + 2μ)/ρ), the
 plane-strain dilatational speed, impedance Z = ρ c):
@@ -22,14 +22,14 @@ import tempfile
 import numpy as np
 import pytest
 
-from icrit.backend import get_backend
-from icrit.contact import Contact, boundary_edges, check_no_overlap, impact_contact, rigid_tie
+from icrit.run.backend import get_backend
+from icrit.model.contact import Contact, boundary_edges, check_no_overlap, impact_contact, rigid_tie
 from icrit.errors import InputError, StabilityError
-from icrit.loads import Constant, InitialVelocity, Pressure, PrescribedVelocity, Symmetry
-from icrit.materials import get_material
-from icrit.mesh import Mesh, rectangle
-from icrit.meshing import split_nodes
-from icrit.problem import Problem
+from icrit.model.loads import Constant, InitialVelocity, Pressure, PrescribedVelocity, Symmetry
+from icrit.model.materials import get_material
+from icrit.model.mesh import Mesh, rectangle
+from icrit.model.meshing import split_nodes
+from icrit.model.problem import Problem
 
 PMMA = get_material("pmma-ballistic")
 STEEL = get_material("steel")

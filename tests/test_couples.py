@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from icrit.couples import CoupleSets, ReleaseRecord, coincident_tie
+from icrit.discrete.couples import CoupleSets, ReleaseRecord, coincident_tie
 from icrit.errors import InputError
-from icrit.materials import get_material
-from icrit.mesh import Mesh, rectangle
-from icrit.meshing import split_nodes
-from icrit.problem import Problem
+from icrit.model.materials import get_material
+from icrit.model.mesh import Mesh, rectangle
+from icrit.model.meshing import split_nodes
+from icrit.model.problem import Problem
 
 
 def split_block(nx=4, ny=4, cell_type="quad", width=None, height=None):

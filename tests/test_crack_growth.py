@@ -28,14 +28,15 @@ import numpy as np
 import pytest
 
 from icrit.adapters._contact import GAP_TOLERANCE
-from icrit.case import load_case
-from icrit.crack_line import (advance_speeds, crack_history, moving_average, quasi_steady_speed,
-                              universal_function_k)
+from icrit.model.case import load_case
+from icrit.rules.crack_line import (advance_speeds, crack_history, moving_average, quasi_steady_speed, universal_function_k)
 from icrit.errors import InputError
-from icrit.fem import lumped_mass
-from icrit.materials import get_material
-from icrit.orchestrator import Orchestrator, run_case
-from icrit.rules import FractureRule
+from icrit.discrete.fem import lumped_mass
+from icrit.model.materials import get_material
+from icrit.run.orchestrator import Orchestrator
+from icrit.results.files import ResultsWriter
+from icrit.tools.run import run_case
+from icrit.rules.base import FractureRule
 from icrit.setups import build_setup
 from icrit.setups.crack_growth import FACE_CONTACT, MIRROR_CELL_SIZE, moving_crack_setup
 
@@ -109,14 +110,14 @@ def _moving_run(tmp_path, fraction):
     m = HOMALITE
     v = fraction * m.c_R(STRESS)
     setup = moving_crack_setup(m, analysis=STRESS, pressure=10e6, speed=v, cells=300, size=0.01)
-    summary = Orchestrator(setup, "numpy", tmp_path / f"v{fraction}", progress=False).run()
+    summary = Orchestrator(setup, "numpy", tmp_path / f"v{fraction}", store=ResultsWriter, progress=False).run()
     with h5py.File(tmp_path / f"v{fraction}" / "results.h5", "r") as f:
         t, k, x = f["time"][:], f["crack/sif"][:], f["crack/tip_x"][:]
     return summary, t, k, x
 
 
 def test_release_frees_the_old_tip_and_holds_the_new_one(tmp_path):
-    from icrit.backend import get_backend
+    from icrit.run.backend import get_backend
 
     m = HOMALITE
     setup = moving_crack_setup(m, analysis=STRESS, pressure=10e6, speed=0.5 * m.c_R(STRESS), cells=80,
@@ -281,7 +282,7 @@ def watched_run(case, out):
     watch = LineWatch(mesh, body, np.unique(mesh.edge_groups["line"]), setup.problem.materials[0],
                       setup.problem.analysis)
     setup.rules.append(watch)
-    summary = Orchestrator(setup, "numpy", out, case_name=case.name, case_hash=case.hash, parameters=case.data,
+    summary = Orchestrator(setup, "numpy", out, store=ResultsWriter, case_name=case.name, case_hash=case.hash, parameters=case.data,
                            progress=False).run()
     return summary, watch
 
@@ -401,7 +402,7 @@ def test_rck_without_face_contact_the_faces_cross(tmp_path):
 
 
 def test_face_contact_off_leaves_the_body_alone_and_external_backends_refuse_it(tmp_path):
-    from icrit.backend import get_backend
+    from icrit.run.backend import get_backend
 
     small = ["mesh.cells_per_d=1", "body.width=0.1", "body.height=0.05", "mesh.fine_length=0.004",
              "mesh.generator='grid'", "mesh.coarse_size=0.005", "mesh.growth=1.3"]
@@ -539,8 +540,8 @@ def test_face_contact_must_be_true_or_false():
 
 
 def test_crack_line_off_element_edges_is_refused(tmp_path):
-    from icrit.mesh import rectangle
-    from icrit.meshing import write_mesh
+    from icrit.model.mesh import rectangle
+    from icrit.model.meshing import write_mesh
 
     # Line nodes every 0.7 d: no node at the tip + d.
     d = HOMALITE.d
@@ -570,7 +571,7 @@ def test_cli_refuses_before_running(tmp_path):
 
 
 def test_a_user_mesh_file_runs_like_the_generated_mesh(tmp_path):
-    from icrit.meshing import write_mesh
+    from icrit.model.meshing import write_mesh
     from icrit.setups.crack_growth import crack_line_mesh
 
     m = HOMALITE
@@ -599,7 +600,7 @@ def test_rck_with_criterion_3(tmp_path):
 
 
 def test_rule_state_round_trip(tmp_path):
-    from icrit.backend import get_backend
+    from icrit.run.backend import get_backend
 
     m = HOMALITE
     setup = moving_crack_setup(m, analysis=STRESS, speed=0.5 * m.c_R(STRESS), cells=80, size=0.004,

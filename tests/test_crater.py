@@ -30,16 +30,18 @@ import h5py
 import numpy as np
 import pytest
 
-from icrit import fem
-from icrit.backend import get_backend
-from icrit.case import load_case
-from icrit.couples import CoupleSets
+from icrit.discrete import fem
+from icrit.run.backend import get_backend
+from icrit.model.case import load_case
+from icrit.discrete.couples import CoupleSets
 from icrit.errors import InputError
-from icrit.materials import get_material
-from icrit.mesh import rectangle
-from icrit.meshing import split_nodes
-from icrit.orchestrator import Orchestrator, choose_dt, run_case
-from icrit.rules import ElementStressRule
+from icrit.model.materials import get_material
+from icrit.model.mesh import rectangle
+from icrit.model.meshing import split_nodes
+from icrit.run.orchestrator import Orchestrator, choose_dt
+from icrit.results.files import ResultsWriter
+from icrit.tools.run import run_case
+from icrit.rules.element import ElementStressRule
 from icrit.setups import build_setup
 from icrit.setups.crater import fragmented_cells
 
@@ -139,7 +141,7 @@ def small_run(tmp_path_factory):
     case = load_case("smart1-crater", SMALL + ["output.fields=['velocity']", "output.snapshots=1",
                                                "output.record_every=1"])
     setup = build_setup(case)
-    summary = Orchestrator(setup, "numpy", folder / "run", case_name=case.name).run()
+    summary = Orchestrator(setup, "numpy", folder / "run", store=ResultsWriter, case_name=case.name).run()
     with h5py.File(folder / "run" / "results.h5", "r") as f:
         data = {"time": f["time"][:], "momentum": f["probes/momentum"][:], "energy_error": f["probes/energy_error"][:],
                 "velocity": f["fields/velocity"][-1], "stored": json.loads(f.attrs["summary"]),

@@ -13,16 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from icrit.criterion import (
-    TRAILING_EDGE_CONSTANT,
-    CrackTipWindow,
-    ElementStressWindow,
-    IncubationWindow,
-    ahead_average,
-    pulse_threshold,
-    ramp_fracture_time,
-    sqrt_history_fracture_time,
-)
+from icrit.criterion.window import (TRAILING_EDGE_CONSTANT, CrackTipWindow, ElementStressWindow, IncubationWindow, ahead_average, pulse_threshold, ramp_fracture_time, sqrt_history_fracture_time)
 from icrit.errors import InputError
 
 

@@ -16,9 +16,10 @@ import numpy as np
 import pytest
 from conftest import require_solver
 
-from icrit.case import load_case
-from icrit.materials import get_material
-from icrit.orchestrator import Orchestrator
+from icrit.model.case import load_case
+from icrit.model.materials import get_material
+from icrit.run.orchestrator import Orchestrator
+from icrit.results.files import ResultsWriter
 from icrit.setups import build_setup
 
 BACKENDS = ("freefem", "getdp")
@@ -29,7 +30,7 @@ def run(tmp_path, case, overrides, backend, options=None):
     if options:
         setup.backend_options = dict(options)
     out = tmp_path / f"{case}-{backend}"
-    summary = Orchestrator(setup, backend, out, case_name=case, progress=False).run()
+    summary = Orchestrator(setup, backend, out, store=ResultsWriter, case_name=case, progress=False).run()
     with h5py.File(out / "results.h5", "r") as f:
         series = {k: f[k][:] for k in ("time", "crack/sif") if k in f}
     return summary, series

@@ -15,15 +15,15 @@ import math
 import numpy as np
 import pytest
 
-from icrit.couples import CoupleSets
-from icrit.criterion import IncubationWindow
+from icrit.discrete.couples import CoupleSets
+from icrit.criterion.window import IncubationWindow
 from icrit.errors import InputError
-from icrit.loads import InitialVelocity, Pressure, Step, Symmetry, Trapezoid
-from icrit.materials import Material
-from icrit.mesh import rectangle
-from icrit.meshing import split_nodes
-from icrit.problem import Problem
-from icrit.rules import ElementStressRule
+from icrit.model.loads import InitialVelocity, Pressure, Step, Symmetry, Trapezoid
+from icrit.model.materials import Material
+from icrit.model.mesh import rectangle
+from icrit.model.meshing import split_nodes
+from icrit.model.problem import Problem
+from icrit.rules.element import ElementStressRule
 
 try:
     from icrit.adapters._passes import SubstepPass

@@ -1,4 +1,4 @@
-"""Element formulations (icrit.fem): patch tests, rigid-body modes, masses, edge loads, eigenvalue bound.
+"""Element formulations (icrit.discrete.fem): patch tests, rigid-body modes, masses, edge loads, eigenvalue bound.
 
 Every expected value is a closed form: linear displacement fields give uniform
 strains, whose stresses are D ε; rigid-body motions give no force; masses and
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from icrit import fem
-from icrit.mesh import rectangle
+from icrit.discrete import fem
+from icrit.model.mesh import rectangle
 
 ANALYSES = ("plane_strain", "plane_stress", "axisymmetric")
 CELL_TYPES = ("quad", "tri")
@@ -197,11 +197,11 @@ def test_one_dimensional_chain_limit_of_a_square_q4():
 
 # ------------------------------------------------------------------ static problem
 from icrit.errors import InputError  # noqa: E402
-from icrit.loads import (Constant, InitialVelocity, Pressure, PrescribedDisplacement,  # noqa: E402
-                         PrescribedVelocity, Ramp, Symmetry, Traction)
-from icrit.materials import Material  # noqa: E402
-from icrit.meshing import split_nodes  # noqa: E402
-from icrit.problem import Problem  # noqa: E402
+from icrit.model.loads import (Constant, InitialVelocity, Pressure, PrescribedDisplacement,  # noqa: E402
+                               PrescribedVelocity, Ramp, Symmetry, Traction)
+from icrit.model.materials import Material  # noqa: E402
+from icrit.model.meshing import split_nodes  # noqa: E402
+from icrit.model.problem import Problem  # noqa: E402
 
 MATERIAL = Material("test", rho=RHO, E=E, nu=NU, sigma_c=1e8, K_IC=1e6, tau=1e-6)
 SIGMA = 2.0e6
@@ -289,7 +289,7 @@ def test_static_solution_refuses_free_rigid_motions():
 
 def test_assembled_stiffness_is_symmetric_and_annihilates_rigid_motions():
     points, cells, _ = distorted_patch("quad")
-    from icrit.mesh import Mesh
+    from icrit.model.mesh import Mesh
 
     problem = Problem(Mesh(points, cells, "quad"), (MATERIAL,), "plane_strain")
     K = fem.assemble_stiffness(problem).toarray()

@@ -17,22 +17,14 @@ import numpy as np
 import pytest
 from conftest import require_solver
 
-from icrit.backend import get_backend
-from icrit.couples import CoupleSets
+from icrit.run.backend import get_backend
+from icrit.discrete.couples import CoupleSets
 from icrit.errors import SolverError
-from icrit.loads import (
-    InitialVelocity,
-    PrescribedVelocity,
-    Pressure,
-    Step,
-    Symmetry,
-    Traction,
-    Trapezoid,
-)
-from icrit.materials import Material
-from icrit.mesh import rectangle
-from icrit.meshing import split_nodes
-from icrit.problem import Problem
+from icrit.model.loads import InitialVelocity, PrescribedVelocity, Pressure, Step, Symmetry, Traction, Trapezoid
+from icrit.model.materials import Material
+from icrit.model.mesh import rectangle
+from icrit.model.meshing import split_nodes
+from icrit.model.problem import Problem
 
 MATERIAL = Material("test-pmma", rho=1180.0, E=3.3e9, nu=0.35, sigma_c=72e6, K_IC=1.7e6, tau=1e-6)
 H = 1e-3
@@ -230,9 +222,10 @@ def test_axisymmetric_fracture_at_the_axis_matches_numpy(tmp_path):
 
     import h5py
 
-    from icrit.materials import get_material
-    from icrit.orchestrator import Orchestrator, Setup
-    from icrit.rules import ElementStressRule
+    from icrit.model.materials import get_material
+    from icrit.run.orchestrator import Orchestrator, Setup
+    from icrit.results.files import ResultsWriter
+    from icrit.rules.element import ElementStressRule
 
     material = get_material("homalite-100")
     d = material.d
@@ -257,7 +250,7 @@ def test_axisymmetric_fracture_at_the_axis_matches_numpy(tmp_path):
 
     runs = {}
     for name in ("numpy", "freefem"):
-        summary = Orchestrator(setup(), name, tmp_path / name, progress=False).run()
+        summary = Orchestrator(setup(), name, tmp_path / name, store=ResultsWriter, progress=False).run()
         with h5py.File(tmp_path / name / "results.h5", "r") as f:
             events = {k: f["events"][k][:] for k in ("time", "step", "index", "direction", "kind", "x")}
             # Kinetic energy left out: the backends book it in different forms (see Energies).
@@ -302,8 +295,8 @@ def test_quads_are_solved_on_their_triangles(tmp_path):
 
 
 def test_run_folder_keeps_script_command_and_logs(tmp_path):
-    from icrit.case import load_case
-    from icrit.orchestrator import run_case
+    from icrit.model.case import load_case
+    from icrit.tools.run import run_case
 
     case = load_case("strength-rate", ['mesh.cell="tri"'])
     summary = run_case(case, tmp_path / "run", backend="freefem", progress=False)
@@ -430,7 +423,7 @@ def test_watched_nodes_and_constraint_forces_transfer_only_what_is_asked(tmp_pat
 
 def test_non_finite_load_values_are_refused(tmp_path):
     from icrit.errors import InputError
-    from icrit.loads import TimeFunction
+    from icrit.model.loads import TimeFunction
 
     class Broken(TimeFunction):
         def __call__(self, t):

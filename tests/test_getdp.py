@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from conftest import require_solver
 
-from icrit.backend import get_backend
+from icrit.run.backend import get_backend
 from icrit.errors import SolverError
-from icrit.loads import InitialVelocity, Pressure, Step, Symmetry
-from icrit.materials import Material
-from icrit.mesh import rectangle
-from icrit.problem import Problem
+from icrit.model.loads import InitialVelocity, Pressure, Step, Symmetry
+from icrit.model.materials import Material
+from icrit.model.mesh import rectangle
+from icrit.model.problem import Problem
 
 MATERIAL = Material("test-pmma", rho=1180.0, E=3.3e9, nu=0.35, sigma_c=72e6, K_IC=1.7e6, tau=1e-6)
 H = 1e-3
@@ -71,13 +71,14 @@ def test_checkpoint_restore_and_kill(tmp_path):
 
 
 def test_run_folder_keeps_script_and_command(tmp_path):
-    from icrit.case import load_case
-    from icrit.orchestrator import Orchestrator
+    from icrit.model.case import load_case
+    from icrit.run.orchestrator import Orchestrator
+    from icrit.results.files import ResultsWriter
     from icrit.setups import build_setup
 
     case = load_case("strength-rate", ["load.rate=1e14"])
     setup = build_setup(case)
-    summary = Orchestrator(setup, "getdp", tmp_path / "run", case_name=case.name, case_hash=case.hash,
+    summary = Orchestrator(setup, "getdp", tmp_path / "run", store=ResultsWriter, case_name=case.name, case_hash=case.hash,
                            progress=False).run()
     assert summary["relative_error"] < 1e-2
     folder = tmp_path / "run" / "backend" / "getdp"
@@ -127,7 +128,7 @@ def _sleeping_run(original):
 
 
 def _ramp_problem():
-    from icrit.loads import Ramp
+    from icrit.model.loads import Ramp
 
     mesh = rectangle(8 * H, 4 * H, 8, 4)
     loads = (Pressure("right", Ramp(1e13, 40e-9)), Symmetry("bottom", 1))      # 1 MPa after 140 ns
@@ -164,7 +165,7 @@ def test_launches_continue_the_three_level_equation(tmp_path):
 
 def test_constraint_force_balances_the_load(tmp_path):
     """Quasi-static limit: the symmetry plane carries the pressure resultant on the opposite face."""
-    from icrit.loads import Ramp
+    from icrit.model.loads import Ramp
 
     mesh = rectangle(4 * H, 2 * H, 4, 2)
     rate = 1.25e10                                 # Pa/s: 1 MPa after 80 µs, ~100 transit times of the block
@@ -194,8 +195,9 @@ def test_roll_back_from_frames_equals_a_rerun(tmp_path, monkeypatch):
     import h5py
     import icrit.adapters.getdp as module
 
-    from icrit.case import load_case
-    from icrit.orchestrator import Orchestrator
+    from icrit.model.case import load_case
+    from icrit.run.orchestrator import Orchestrator
+    from icrit.results.files import ResultsWriter
     from icrit.setups import build_setup
 
     overrides = ["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1", "criterion.advance=true",
@@ -205,7 +207,7 @@ def test_roll_back_from_frames_equals_a_rerun(tmp_path, monkeypatch):
         setup = build_setup(load_case("freund", overrides))
         setup.backend_options = {"block_substeps": 40}
         out = tmp_path / name
-        summary = Orchestrator(setup, "getdp", out, case_name="freund", progress=False).run()
+        summary = Orchestrator(setup, "getdp", out, store=ResultsWriter, case_name="freund", progress=False).run()
         with h5py.File(out / "results.h5", "r") as f:
             return summary, f["time"][:], f["crack/sif"][:]
 
@@ -248,7 +250,7 @@ def test_unknown_stress_source(tmp_path):
 def test_energy_balance_of_the_three_level_recurrence(tmp_path, reuse):
     """Kinetic + strain - work of the loads is GetDP's conserved energy: it balances to round-off,
     across launches, a kill (energy booked as released) and with either assembly path."""
-    from icrit.loads import Ramp
+    from icrit.model.loads import Ramp
 
     mesh = rectangle(8 * H, 4 * H, 8, 4)
     loads = (InitialVelocity(lambda p: np.column_stack([np.sin(p[:, 1] / H), np.zeros(len(p))])),
@@ -280,7 +282,7 @@ def test_energy_balance_of_the_three_level_recurrence(tmp_path, reuse):
 def test_prescribed_motion_across_launches(tmp_path):
     """strength-rate's homogeneous stretching: GetDP restarts give prescribed dofs at level m-1
     their value of level m; the correction of u_{m-1} makes every step exact again."""
-    from icrit.case import load_case
+    from icrit.model.case import load_case
     from icrit.setups import build_setup
 
     backend = get_backend("getdp")(build_setup(load_case("strength-rate", [])).problem, tmp_path)

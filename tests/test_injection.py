@@ -60,10 +60,10 @@ def _capture(module, monkeypatch, start) -> list:
 
 
 def _problem():
-    from icrit.loads import InitialVelocity, Pressure, Step, Symmetry
-    from icrit.materials import Material
-    from icrit.mesh import rectangle
-    from icrit.problem import Problem
+    from icrit.model.loads import InitialVelocity, Pressure, Step, Symmetry
+    from icrit.model.materials import Material
+    from icrit.model.mesh import rectangle
+    from icrit.model.problem import Problem
 
     material = Material("test-pmma", rho=1180.0, E=3.3e9, nu=0.35, sigma_c=72e6, K_IC=1.7e6, tau=1e-6)
     h = 1e-3
@@ -176,8 +176,8 @@ def test_hostile_case_name_and_output_path_run_nothing(tmp_path, monkeypatch, ba
     """A real run whose case file name and output folder carry code: the run completes, the script
     header holds the text escaped, and nothing was executed."""
     require_solver(backend)
-    from icrit.case import load_case
-    from icrit.orchestrator import run_case
+    from icrit.model.case import load_case
+    from icrit.tools.run import run_case
 
     work = tmp_path / "work"
     work.mkdir()

@@ -8,7 +8,7 @@ from dataclasses import replace
 import pytest
 
 from icrit.errors import InputError, UnknownNameError
-from icrit.materials import LIBRARY, Material, get_material
+from icrit.model.materials import LIBRARY, Material, get_material
 
 
 def test_process_zone_size():
@@ -105,7 +105,7 @@ def test_constants_whose_derived_quantities_break_are_refused(changes, field):
     from dataclasses import replace
 
     from icrit.errors import InputError
-    from icrit.materials import get_material
+    from icrit.model.materials import get_material
 
     with pytest.raises(InputError) as info:
         replace(get_material("pmma-ballistic"), **changes)

@@ -5,12 +5,12 @@ import meshio
 import numpy as np
 import pytest
 
-from icrit.couples import CoupleSets
+from icrit.discrete.couples import CoupleSets
 from icrit.errors import InputError, SolverError
-from icrit.materials import get_material
-from icrit.mesh import Mesh, rectangle
-from icrit.meshing import gmsh_rectangle, graded_coords, read_mesh, split_nodes, write_mesh
-from icrit.problem import Problem
+from icrit.model.materials import get_material
+from icrit.model.mesh import Mesh, rectangle
+from icrit.model.meshing import gmsh_rectangle, graded_coords, read_mesh, split_nodes, write_mesh
+from icrit.model.problem import Problem
 
 
 def assert_edges_oriented(mesh):

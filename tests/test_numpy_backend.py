@@ -13,13 +13,12 @@ import math
 import numpy as np
 import pytest
 
-from icrit import fem
+from icrit.discrete import fem
 from icrit.errors import InputError, StabilityError, UnknownNameError
-from icrit.loads import (Constant, InitialVelocity, Pressure, PrescribedDisplacement, PrescribedVelocity, Ramp,
-                         Step, Symmetry, Traction, Trapezoid)
-from icrit.materials import Material
-from icrit.mesh import Mesh, rectangle
-from icrit.problem import Problem
+from icrit.model.loads import (Constant, InitialVelocity, Pressure, PrescribedDisplacement, PrescribedVelocity, Ramp, Step, Symmetry, Traction, Trapezoid)
+from icrit.model.materials import Material
+from icrit.model.mesh import Mesh, rectangle
+from icrit.model.problem import Problem
 
 try:
     from icrit.adapters.numpy_backend import SAFETY, NumpyBackend
@@ -529,7 +528,7 @@ def test_bytes_per_cell_are_reported(tmp_path):
 
 
 # ------------------------------------------------------------------ initial displacement (static preload)
-from icrit.loads import InitialDisplacement  # noqa: E402
+from icrit.model.loads import InitialDisplacement  # noqa: E402
 
 
 def preload_loads(analysis):

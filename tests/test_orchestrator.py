@@ -8,9 +8,9 @@ import h5py
 import numpy as np
 import pytest
 
-from icrit.case import load_case
+from icrit.model.case import load_case
 from icrit.errors import InputError, UnknownNameError
-from icrit.orchestrator import run_case
+from icrit.tools.run import run_case
 
 
 def test_snapshots_hold_only_the_requested_fields(tmp_path):
@@ -73,13 +73,14 @@ def test_case_file_from_path(tmp_path):
 def test_event_energies_add_up_to_the_released_energy(tmp_path):
     # Element death under a homogeneous ramp: every kill books the energy of the removed cells;
     # the ledger's energies must add up to the backend's released energy.
-    from icrit.loads import Constant, InitialVelocity, PrescribedVelocity
-    from icrit.materials import get_material
-    from icrit.mesh import rectangle
-    from icrit.orchestrator import Orchestrator, Setup
-    from icrit.problem import Problem
-    from icrit.results import read_results
-    from icrit.rules import ElementStressRule
+    from icrit.model.loads import Constant, InitialVelocity, PrescribedVelocity
+    from icrit.model.materials import get_material
+    from icrit.model.mesh import rectangle
+    from icrit.run.orchestrator import Orchestrator, Setup
+    from icrit.results.files import ResultsWriter
+    from icrit.model.problem import Problem
+    from icrit.results.files import read_results
+    from icrit.rules.element import ElementStressRule
 
     m = get_material("homalite-100")
     mesh = rectangle(6 * m.d, 2 * m.d, 6, 2)
@@ -90,7 +91,7 @@ def test_event_energies_add_up_to_the_released_energy(tmp_path):
     problem = Problem(mesh, (m,), "plane_stress", loads)
     setup = Setup(problem=problem, rules=[ElementStressRule(("x",), action="erode")], t_end=2e-5,
                   dt_max=m.tau / 200)
-    Orchestrator(setup, "numpy", tmp_path / "e", progress=False).run()
+    Orchestrator(setup, "numpy", tmp_path / "e", store=ResultsWriter, progress=False).run()
     r = read_results(tmp_path / "e")
     kills = r.events["kind"] == "kill"
     assert kills.sum() > 0

@@ -17,17 +17,17 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings, strategies as st
 
-from icrit import fem
-from icrit.backend import available_backends
-from icrit.case import list_cases, load_case
-from icrit.couples import CoupleSets
-from icrit.criterion import IncubationWindow
+from icrit.discrete import fem
+from icrit.run.backend import available_backends
+from icrit.model.case import list_cases, load_case
+from icrit.discrete.couples import CoupleSets
+from icrit.criterion.window import IncubationWindow
 from icrit.errors import SolverError
-from icrit.loads import InitialVelocity, Pressure, Step, Symmetry
-from icrit.materials import get_material
-from icrit.mesh import rectangle
-from icrit.meshing import split_nodes
-from icrit.problem import Problem
+from icrit.model.loads import InitialVelocity, Pressure, Step, Symmetry
+from icrit.model.materials import get_material
+from icrit.model.mesh import rectangle
+from icrit.model.meshing import split_nodes
+from icrit.model.problem import Problem
 
 MATERIAL = get_material("pmma-ballistic")
 H = 1e-3
@@ -91,7 +91,7 @@ operation = st.one_of(
 @settings(max_examples=40, deadline=None)
 @given(ops=st.lists(operation, min_size=1, max_size=8), cell_type=st.sampled_from(["quad", "tri"]))
 def test_couple_set_operations_conserve_mass_and_momentum(ops, cell_type):
-    from icrit.backend import get_backend
+    from icrit.run.backend import get_backend
 
     V = np.array([3.0, -2.0])
     mesh, tie, problem = split_problem(cell_type, loads=(InitialVelocity(tuple(V)),))
@@ -133,7 +133,7 @@ def test_couple_set_operations_conserve_mass_and_momentum(ops, cell_type):
 @given(picks=st.lists(st.integers(0, 10**6), min_size=1, max_size=10), direction=st.sampled_from(["x", "y", "both"]),
        merge=st.booleans())
 def test_releases_and_merges_conserve_momentum_of_a_deforming_body(picks, direction, merge):
-    from icrit.backend import get_backend
+    from icrit.run.backend import get_backend
 
     def velocity(points):
         x, y = points[:, 0] / H, points[:, 1] / H

@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from icrit.case import load_case
+from icrit.model.case import load_case
 from icrit.cli import main
-from icrit.materials import get_material
-from icrit.mesh import rectangle
-from icrit.meshing import split_nodes
-from icrit.orchestrator import run_case
-from icrit.render import released_nodes, render
-from icrit.results import ResultsWriter
+from icrit.model.materials import get_material
+from icrit.model.mesh import rectangle
+from icrit.model.meshing import split_nodes
+from icrit.tools.run import run_case
+from icrit.tools.render import released_nodes, render
+from icrit.results.files import ResultsWriter
 
-# icrit.render imports pyvista only when it draws.
+# icrit.tools.render imports pyvista only when it draws.
 pytest.importorskip("pyvista")
 
 

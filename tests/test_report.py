@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from icrit.case import load_case
+from icrit.model.case import load_case
 from icrit.cli import main
-from icrit.materials import get_material
-from icrit.orchestrator import run_case
-from icrit.report import run_figures, write_report
-from icrit.results import ResultsWriter
+from icrit.model.materials import get_material
+from icrit.tools.run import run_case
+from icrit.tools.report import run_figures, write_report
+from icrit.results.files import ResultsWriter
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -1,4 +1,4 @@
-"""Tests of the results file (icrit.results) and the progress line (icrit.progress)."""
+"""Tests of the results file (icrit.results.files) and the progress line (icrit.run.progress)."""
 
 from __future__ import annotations
 
@@ -18,11 +18,11 @@ import pytest
 
 import icrit
 from icrit.errors import InputError
-from icrit.materials import get_material
-from icrit.mesh import rectangle
-from icrit.progress import Progress
-from icrit.results import (ENERGY_NAMES, EVENT_COLUMNS, RESULTS_FILE, XDMF_FILE, ResultsReader, ResultsWriter,
-                           case_text_hash, energy_balance_error, read_results, summary)
+from icrit.model.materials import get_material
+from icrit.model.mesh import rectangle
+from icrit.run.progress import Progress
+from icrit.results.files import (ENERGY_NAMES, EVENT_COLUMNS, RESULTS_FILE, XDMF_FILE, ResultsReader, ResultsWriter, case_text_hash, read_results, summary)
+from icrit.discrete.energy import energy_balance_error
 
 CASE_TEXT = "[case]\nname = 'unit'\n"
 
@@ -123,12 +123,12 @@ def test_block_append_equals_record_by_record(tmp_path):
     for name in ENERGY_NAMES:
         np.testing.assert_array_equal(a.energy[name], b.energy[name])
     np.testing.assert_array_equal(a.series["probes/v"], b.series["probes/v"])
-    # Missing released/dissipated default to 0, as in icrit.backend.Energies.
+    # Missing released/dissipated default to 0, as in icrit.run.backend.Energies.
     np.testing.assert_array_equal(a.energy["released"], np.zeros(7))
 
 
 def test_energies_object_is_accepted(tmp_path):
-    from icrit.backend import Energies
+    from icrit.run.backend import Energies
 
     with new_writer(tmp_path) as w:
         w.append(time=0.0, step=0, energy=Energies(kinetic=1.0, strain=2.0, external=3.0, released=0.5,
@@ -425,9 +425,9 @@ def test_bad_arguments_name_their_field(tmp_path):
 CRASH_SCRIPT = textwrap.dedent("""
     import os, sys
     import numpy as np
-    from icrit.materials import get_material
-    from icrit.mesh import rectangle
-    from icrit.results import ResultsWriter
+    from icrit.model.materials import get_material
+    from icrit.model.mesh import rectangle
+    from icrit.results.files import ResultsWriter
     w = ResultsWriter(sys.argv[1], case="crash", case_hash="", backend="numpy", parameters={},
                       materials=[get_material("basalt")], analysis="plane_strain", flush_rows=10_000)
     w.write_mesh(rectangle(1.0, 1.0, 2, 2))

@@ -23,11 +23,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from icrit import checkpoint as ckpt
-from icrit.case import load_case
+from icrit.run import checkpoint as ckpt
+from icrit.model.case import load_case
 from icrit.cli import main
 from icrit.errors import InputError
-from icrit.orchestrator import Orchestrator, run_case
+from icrit.run.orchestrator import Orchestrator
+from icrit.tools.run import run_case
 
 #: Root attributes that differ between two runs of the same case (wall clock, resume bookkeeping).
 CLOCK_ATTRS = {"started", "finished", "wall_time_s", "summary", "resumed_at_steps", "checkpoints_written",
@@ -287,7 +288,7 @@ def test_resume_of_another_case_or_backend_is_refused(interrupted):
 
 
 def test_a_backend_that_cannot_resume_keeps_no_checkpoints_and_refuses(tmp_path, monkeypatch):
-    from icrit.backend import get_backend
+    from icrit.run.backend import get_backend
 
     monkeypatch.setattr(get_backend("numpy"), "resume_refusal", lambda self: "its state lives in a solver process")
     out = tmp_path / "run"
@@ -338,8 +339,8 @@ def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
 
 
 def test_state_tree_round_trip_and_refusals(tmp_path):
-    from icrit.criterion import IncubationWindow
-    from icrit.events import Event
+    from icrit.criterion.window import IncubationWindow
+    from icrit.rules.events import Event
 
     window = IncubationWindow(5, tau=1e-6, dt=1e-7, sparse=True)
     window.push(np.array([0.0, 1.0, 0.0, 2.0, 0.0]))
@@ -368,9 +369,9 @@ def test_cadence_key():
 
 
 def test_results_writer_reopen_cuts_back_to_the_checkpoint(tmp_path):
-    from icrit.materials import get_material
-    from icrit.mesh import rectangle
-    from icrit.results import ResultsWriter, read_results
+    from icrit.model.materials import get_material
+    from icrit.model.mesh import rectangle
+    from icrit.results.files import ResultsWriter, read_results
 
     mesh = rectangle(1.0, 1.0, 2, 2)
 

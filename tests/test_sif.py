@@ -15,10 +15,9 @@ import numpy as np
 import pytest
 
 from icrit.errors import InputError, UnknownNameError
-from icrit.materials import get_material
-from icrit.mesh import Mesh, rectangle
-from icrit.sif import (JIntegral, effective_poisson, freund_k, plane_modulus,
-                       universal_function_a_i)
+from icrit.model.materials import get_material
+from icrit.model.mesh import Mesh, rectangle
+from icrit.criterion.lefm import JIntegral, effective_poisson, freund_k, plane_modulus, universal_function_a_i
 
 MATERIAL = get_material("homalite-100")
 ANALYSES = ("plane_strain", "plane_stress")
@@ -285,7 +284,7 @@ def test_j_vanishes_for_a_standing_wave_without_crack():
     # u_x = A sin(k_d x) cos(ω_d t) and u_y = B sin(k_s x) cos(ω_s t) are exact solutions
     # (ω = c k); with no crack in the domain, the dynamic J must vanish. The static term
     # alone does not: the kinetic and inertia terms cancel it, with the signs derived in
-    # icrit.sif (a W − T form would leave 2∫T q_,1 dA).
+    # icrit.criterion.lefm (a W − T form would leave 2∫T q_,1 dA).
     analysis = "plane_strain"
     c_d, c_s = MATERIAL.c_d(analysis), MATERIAL.c_s(analysis)
     k_d, k_s = 2 * math.pi / 0.8, 2 * math.pi / 0.6
@@ -408,7 +407,7 @@ def numpy_backend_class():
     """The backend registered as "numpy"; skip only if its module does not exist at all."""
     from pathlib import Path
 
-    from icrit.backend import get_backend
+    from icrit.run.backend import get_backend
 
     source = Path(__file__).resolve().parents[1] / "adapters" / "numpy_backend.py"
     try:
@@ -421,8 +420,8 @@ def numpy_backend_class():
 
 
 def test_freund_k_history(tmp_path):
-    from icrit.loads import Pressure, Step, Symmetry
-    from icrit.problem import Problem
+    from icrit.model.loads import Pressure, Step, Symmetry
+    from icrit.model.problem import Problem
 
     backend_class = numpy_backend_class()
     analysis = "plane_strain"

@@ -25,11 +25,11 @@ import math
 import numpy as np
 import pytest
 
-from icrit.case import load_case
+from icrit.model.case import load_case
 from icrit.errors import InputError
-from icrit.materials import get_material
-from icrit.orchestrator import run_case
-from icrit.results import read_results
+from icrit.model.materials import get_material
+from icrit.tools.run import run_case
+from icrit.results.files import read_results
 from icrit.setups import build_setup
 from icrit.setups.spall import element_step_limit, first_crossing, threshold_speed
 
@@ -230,12 +230,12 @@ def test_contact_stress_is_the_mean_of_the_adjacent_cells():
     """In 1D the rule's normal stress is the tie force: the mean σxx of the two cells at the interface."""
     import tempfile
 
-    from icrit.backend import get_backend
+    from icrit.run.backend import get_backend
 
     setup = build_setup(load_case("spall", ["load.speed=30.0"]))
     contact = setup.rules[0]
     problem = setup.problem
-    from icrit.orchestrator import choose_dt
+    from icrit.run.orchestrator import choose_dt
 
     backend = get_backend("numpy")(problem, tempfile.mkdtemp(), setup.backend_options)
     dt = choose_dt(setup, backend)

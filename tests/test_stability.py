@@ -1,4 +1,4 @@
-"""Numerical stability under stress (icrit.stress_test): the studies' building blocks and the command.
+"""Numerical stability under stress (icrit.tools.stress_test): the studies' building blocks and the command.
 
 Closed forms: the uniaxial-strain strip has the stability limit h/c_d (lumped-mass
 chain, ω_max = 2c_d/h); a stable leapfrog run keeps S <= H/(1 − r²); an unstable
@@ -17,11 +17,10 @@ import pytest
 from click.testing import CliRunner
 
 from icrit.cli import main
-from icrit.loads import Symmetry
-from icrit.mesh import rectangle
-from icrit.problem import Problem
-from icrit.stress_test import (H, MATERIAL, QUICK, STUDIES, fracture_run, jittered_mesh, largest_stable_factor,
-                               node_masses, storm_run, white_noise_velocity, without_rigid_motion)
+from icrit.model.loads import Symmetry
+from icrit.model.mesh import rectangle
+from icrit.model.problem import Problem
+from icrit.tools.stress_test import (H, MATERIAL, QUICK, STUDIES, fracture_run, jittered_mesh, largest_stable_factor, node_masses, storm_run, white_noise_velocity, without_rigid_motion)
 
 try:
     from icrit.adapters.numpy_backend import NumpyBackend

@@ -9,9 +9,9 @@ import pytest
 from click.testing import CliRunner
 
 from icrit.cli import main
-from icrit.crack_line import extension_history, history_difference
+from icrit.rules.crack_line import extension_history, history_difference
 from icrit.errors import InputError
-from icrit.studies import run_ladder
+from icrit.tools.convergence import run_ladder
 
 
 # ------------------------------------------------------------------ the metric

@@ -16,8 +16,8 @@ from click.testing import CliRunner
 
 from icrit.cli import main
 from icrit.errors import InputError, UnknownNameError
-from icrit.materials import get_material
-from icrit.sweep import default_figure, grid_points, parse_vary, plan_sweep, point_name, run_sweep
+from icrit.model.materials import get_material
+from icrit.tools.sweep import default_figure, grid_points, parse_vary, plan_sweep, point_name, run_sweep
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -1,4 +1,4 @@
-"""Artificial bulk viscosity (icrit.viscosity, the numpy backend's ViscosityPass).
+"""Artificial bulk viscosity (icrit.model.viscosity, the numpy backend's ViscosityPass).
 
 Closed forms: zero volumetric rate of rigid motions and shears; the rate k of a uniform
 dilatation v = k x/2 (plane) and of v_r = k r/2 (axisymmetric, half of it the hoop rate);
@@ -16,14 +16,14 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from icrit.case import Case
+from icrit.model.case import Case
 from icrit.errors import InputError, StabilityError
-from icrit.loads import Constant, InitialVelocity, PrescribedVelocity, Pressure, Step, Symmetry, TimeFunction
-from icrit.materials import Material, get_material
-from icrit.mesh import rectangle
-from icrit.meshing import split_nodes
-from icrit.problem import Problem
-from icrit.viscosity import BulkViscosity, step_factor, viscosity_from
+from icrit.model.loads import Constant, InitialVelocity, PrescribedVelocity, Pressure, Step, Symmetry, TimeFunction
+from icrit.model.materials import Material, get_material
+from icrit.model.mesh import rectangle
+from icrit.model.meshing import split_nodes
+from icrit.model.problem import Problem
+from icrit.model.viscosity import BulkViscosity, step_factor, viscosity_from
 
 try:
     from icrit.adapters.numpy_backend import SAFETY, NumpyBackend

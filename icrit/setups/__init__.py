@@ -1,4 +1,4 @@
-"""Set-up builders: from a case's parameters to a :class:`~icrit.orchestrator.Setup`.
+"""Set-up builders: from a case's parameters to a :class:`~icrit.run.orchestrator.Setup`.
 
 Each module of this package registers its builders with :func:`register_model`
 under the model names that case files give in ``[case] model``.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
-from ..errors import UnknownNameError
+from icrit.errors import UnknownNameError
 
 _MODELS: dict = {}
 
@@ -36,7 +36,7 @@ def available_models() -> list:
 
 
 def build_setup(case):
-    """The :class:`~icrit.orchestrator.Setup` of a resolved case."""
+    """The :class:`~icrit.run.orchestrator.Setup` of a resolved case."""
     _load()
     if case.model not in _MODELS:
         raise UnknownNameError("case model", case.model, _MODELS)

@@ -4,7 +4,7 @@
     Axisymmetric (x = r, y = z). The plate, of thickness H and radius R_p, lies in
     -H <= z <= 0; the impactor, a cylinder of radius R_i and length L_i, stands on it
     (0 <= z <= L_i, touching at t = 0, never overlapping) and moves at -V along z.
-    The two bodies share no nodes: a node-to-segment contact (:mod:`icrit.contact`)
+    The two bodies share no nodes: a node-to-segment contact (:mod:`icrit.model.contact`)
     keeps the plate's nodes out of the impactor, also after cells under it have been
     killed, so the impactor meets each new surface the erosion opens.
 
@@ -32,17 +32,17 @@ import math
 
 import numpy as np
 
-from ..case import get
-from ..errors import InputError
-from ..loads import InitialVelocity, PrescribedDisplacement
-from ..materials import get_material
-from ..mesh import Mesh, rectangle
-from ..meshing import graded_coords
-from ..orchestrator import Setup
-from ..problem import Problem
-from ..rules import ElementStressRule
-from . import register_model
-from .common import material_from, node_masses, user_dt
+from icrit.model.case import get
+from icrit.errors import InputError
+from icrit.model.loads import InitialVelocity, PrescribedDisplacement
+from icrit.model.materials import get_material
+from icrit.model.mesh import Mesh, rectangle
+from icrit.model.meshing import graded_coords
+from icrit.run.orchestrator import Setup
+from icrit.model.problem import Problem
+from icrit.rules.element import ElementStressRule
+from icrit.setups import register_model
+from icrit.setups.common import material_from, node_masses, user_dt
 
 ANALYSIS = "axisymmetric"
 
@@ -120,8 +120,8 @@ def plate_and_impactor(data: dict, target_material, impactor_material):
 
 @register_model("ballistic")
 def ballistic(case):
-    from ..contact import check_no_overlap, impact_contact, rigid_tie
-    from ..viscosity import viscosity_from
+    from icrit.model.contact import check_no_overlap, impact_contact, rigid_tie
+    from icrit.model.viscosity import viscosity_from
 
     data = case.data
     target_material = material_from(data, "material")

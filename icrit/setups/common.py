@@ -6,9 +6,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from .. import fem
-from ..case import get
-from ..materials import get_material
+from icrit.discrete import fem
+from icrit.model.case import get
+from icrit.model.materials import get_material
 
 #: The six constants a case may override, with their units (for messages and docs).
 MATERIAL_KEYS = {"rho": "kg/m^3", "E": "Pa", "nu": "-", "sigma_c": "Pa", "K_IC": "Pa*sqrt(m)", "tau": "s"}

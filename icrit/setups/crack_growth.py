@@ -3,7 +3,7 @@
 Both are symmetric half models (y >= 0) of a sheet with a straight crack from
 its left edge (x = 0) to the tip at x = a on the line y = 0. The crack faces
 (y = 0, x < a) are free or loaded; ahead of the tip the line is a symmetry line
-(u_y = 0) on which a :class:`~icrit.crack_line.CrackLineRule` lets the crack grow:
+(u_y = 0) on which a :class:`~icrit.rules.crack_line.CrackLineRule` lets the crack grow:
 each time the chosen criterion — (1), the stress averaged over d ahead of the
 tip and over τ, or (3), K_I averaged over τ — holds at the tip, the tip moves by
 exactly d (the constraint of the line nodes in [x_tip, x_tip + d) is released).
@@ -17,9 +17,9 @@ Meshes (``[mesh] generator``)
     behind the tip), meshed transfinite with gmsh, inside an unstructured quad mesh
     graded from h at the strip to ``coarse_size`` far away (dh/ds = growth − 1).
 ``"grid"``
-    A tensor-product grid (:func:`icrit.meshing.graded_coords`) with the same fine band.
+    A tensor-product grid (:func:`icrit.model.meshing.graded_coords`) with the same fine band.
 A mesh file
-    ``[mesh] file`` = any mesh meshio reads (:func:`icrit.meshing.read_mesh`): its
+    ``[mesh] file`` = any mesh meshio reads (:func:`icrit.model.meshing.read_mesh`): its
     bottom boundary must lie on y = 0 and carry line nodes at the tip and at every
     multiple of d ahead of it; the groups are found by geometry.
 
@@ -30,7 +30,7 @@ the faces spring back after a load) would carry them across y = 0, into their ow
 mirror image. With ``face_contact = true`` (the default of both cases) a rigid mirror
 lies under the line (:func:`add_face_mirror`: one row of held cells sharing no node
 with the body) and a frictionless, inelastic node-to-segment contact
-(:class:`icrit.contact.Contact`) keeps every line node on or above it: a closed crack
+(:class:`icrit.model.contact.Contact`) keeps every line node on or above it: a closed crack
 then transmits compression like the intact half model. The energy the closing faces
 lose is booked as ``dissipated``; the mirror adds nothing to the body's stability
 limit, energies or momentum. The rule sees only the body's cells
@@ -45,12 +45,12 @@ Models
     consecutive trapezoidal pulses (or a table), as in the electromagnetic loading of
     Ravi-Chandar and Knauss; records crack length, speed and K_I(t) and splits the
     tip-advance ledger into initiation, runs, arrests and reinitiations
-    (:func:`icrit.crack_line.crack_history`).
+    (:func:`icrit.rules.crack_line.crack_history`).
 ``pmma-crack-speed``
     PMMA plate with an edge crack pulled open by a dead load on a short stretch of the
     faces near the mouth (pin or wedge, as in a compact-tension specimen), which makes
     K_I grow as the crack extends. The dynamics start at rest from the static solution
-    (:func:`icrit.fem.static_solution` as an :class:`~icrit.loads.InitialDisplacement`)
+    (:func:`icrit.discrete.fem.static_solution` as an :class:`~icrit.model.loads.InitialDisplacement`)
     at ``preload_fraction`` of the load at which the criterion first holds statically,
     with the windows full (the history of a slow load); the load then keeps rising slowly
     up to initiation. No spurious wave is excited. Records crack speed vs extension and
@@ -70,19 +70,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..budget import check_cells
-from ..case import get
-from ..contact import Contact
-from ..contact import boundary_edges as cell_boundary_edges
-from ..crack_line import CrackLineRule, growth_figures, universal_function_k
-from ..errors import InputError, SolverError
-from ..loads import (Constant, InitialDisplacement, PrescribedDisplacement, Pressure, Pulses, Ramp, Symmetry,
-                     Tabulated, Trapezoid)
-from ..mesh import MESH_KEYS, Mesh, rectangle
-from ..orchestrator import Setup
-from ..problem import Problem
-from . import register_model
-from .common import material_from, user_dt
+from icrit.budget import check_cells
+from icrit.model.case import get
+from icrit.model.contact import Contact
+from icrit.model.contact import boundary_edges as cell_boundary_edges
+from icrit.rules.crack_line import CrackLineRule, growth_figures, universal_function_k
+from icrit.errors import InputError, SolverError
+from icrit.model.loads import (Constant, InitialDisplacement, PrescribedDisplacement, Pressure, Pulses, Ramp, Symmetry, Tabulated, Trapezoid)
+from icrit.model.mesh import MESH_KEYS, Mesh, rectangle
+from icrit.run.orchestrator import Setup
+from icrit.model.problem import Problem
+from icrit.setups import register_model
+from icrit.setups.common import material_from, user_dt
 
 
 # ------------------------------------------------------------------ meshes
@@ -150,7 +149,7 @@ def crack_line_mesh(width: float, height: float, crack_length: float, h: float, 
     # The strip alone, before any generator allocates it: refused if it cannot fit.
     check_cells(float(n_ahead + n_behind) * n_up + width * height / coarse_size**2, MESH_KEYS)
     if generator == "grid":
-        from ..meshing import graded_coords
+        from icrit.model.meshing import graded_coords
 
         xs = graded_coords(0.0, width, h, coarse_size, s0, s1, ratio=growth)
         ys = graded_coords(0.0, height, h, coarse_size, 0.0, n_up * h, ratio=growth)
@@ -176,7 +175,7 @@ _QUAD_STRATEGIES = ((6, 1, False), (8, 3, False), (8, 1, True))
 def _gmsh_strip_mesh(width, height, s0, a, s1, h, n_behind, n_ahead, n_up, coarse, growth, breaks, cell_type):
     import gmsh
 
-    from ..meshing import read_mesh
+    from icrit.model.meshing import read_mesh
 
     own = not gmsh.isInitialized()
     if own:
@@ -431,7 +430,7 @@ def add_face_mirror(mesh: Mesh, size: float, x_end: float) -> tuple:
 
     Returns
     -------
-    (Mesh, icrit.contact.Contact)
+    (Mesh, icrit.model.contact.Contact)
         The body's nodes and cells keep their indices, the mirror's follow; cell groups
         ``body`` and ``mirror`` (``all``: both), node group ``mirror``. The contact
         :data:`FACE_CONTACT` has the mirror's boundary as master and the line nodes of the
@@ -474,7 +473,7 @@ def mirror_loads() -> tuple:
 
 
 class BodyCrackLineRule(CrackLineRule):
-    """A :class:`~icrit.crack_line.CrackLineRule` that sees only the cells of the cracked body.
+    """A :class:`~icrit.rules.crack_line.CrackLineRule` that sees only the cells of the cracked body.
 
     The rigid mirror of :func:`add_face_mirror` lies under the crack line: the rule's row
     of cells along the line and its J domain must not take it for part of the body (the J
@@ -485,7 +484,7 @@ class BodyCrackLineRule(CrackLineRule):
     Parameters
     ----------
     *args, **kwargs
-        As :class:`~icrit.crack_line.CrackLineRule`.
+        As :class:`~icrit.rules.crack_line.CrackLineRule`.
     body_cells : array_like of int
         The cells of the body.
     """
@@ -525,7 +524,7 @@ def _case_mesh(data, material, crack_length, width, height, fine_to, breaks=()):
     h = material.d / per_d
     path = get(data, "mesh.file", str)
     if path:
-        from ..meshing import read_mesh
+        from icrit.model.meshing import read_mesh
 
         mesh = read_mesh(path, field="mesh.file")
         pts = mesh.points
@@ -700,9 +699,9 @@ def moving_crack_setup(material, *, analysis: str = "plane_stress", pressure: fl
     time), T = ``fraction_of_reflection``·L/c_d being the end of the run (before the
     first reflected wave reaches the tip). LEFM gives K_I = A sqrt(t) before t_d and
     k(v) A sqrt(t) after it (Freund's result for this loading, k the universal function
-    :func:`icrit.crack_line.universal_function_k`); the probe ``sif_closed_form`` records it.
+    :func:`icrit.rules.crack_line.universal_function_k`); the probe ``sif_closed_form`` records it.
     """
-    from ..sif import effective_poisson
+    from icrit.criterion.lefm import effective_poisson
 
     n = 2 * int(round(cells / 2))
     h = size / n
@@ -746,10 +745,10 @@ def moving_crack_setup(material, *, analysis: str = "plane_stress", pressure: fl
 def _static_tip_stress(problem, u, line_x, line_nodes, x_tip, d):
     """σyy averaged over [x_tip, x_tip + d] in a static state, from the constraint forces K u.
 
-    Same weights as :class:`~icrit.crack_line.CrackLineRule` at the tip (1 at the tip node and
+    Same weights as :class:`~icrit.rules.crack_line.CrackLineRule` at the tip (1 at the tip node and
     inside, ½ at x_tip + d), so that the static criterion matches the dynamic one at t = 0.
     """
-    from ..fem import assemble_stiffness, compact_sites
+    from icrit.discrete.fem import assemble_stiffness, compact_sites
 
     site = compact_sites(problem.tie)
     u_site = np.zeros((int(site.max()) + 1, 2))
@@ -767,8 +766,8 @@ def static_sif(mesh, material, analysis, loads, crack_length, j_radius):
 
     Returns (K_I in Pa√m, the displacement field).
     """
-    from ..fem import static_solution
-    from ..sif import JIntegral
+    from icrit.discrete.fem import static_solution
+    from icrit.criterion.lefm import JIntegral
 
     pts = mesh.points
     line = mesh.edge_groups["line"]
@@ -810,7 +809,7 @@ def pmma_crack_speed(case):
     unit = Constant(1.0 / span)
     constraints = (Symmetry("ligament", 1), Symmetry("anchor", 0))
     unit_problem = Problem(mesh, (material,), analysis, loads=(Pressure("load", unit),) + constraints)
-    from ..fem import static_solution
+    from icrit.discrete.fem import static_solution
 
     u_unit = static_solution(unit_problem)
     line_x = mesh.points[line_nodes, 0]
@@ -818,7 +817,7 @@ def pmma_crack_speed(case):
         per_unit = _static_tip_stress(unit_problem, u_unit, line_x, line_nodes, a0, d)
         threshold = material.sigma_c
     else:
-        from ..sif import JIntegral
+        from icrit.criterion.lefm import JIntegral
 
         per_unit = JIntegral(mesh, material, analysis, tip=(a0, 0.0), radius=radius).k_I(u_unit)
         threshold = material.K_IC

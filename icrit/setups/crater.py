@@ -10,17 +10,17 @@
 
     The region that can fracture, r < R_f, −D_f < z < 0, holds square cells of
     size h ≈ d (``mesh.cell_size`` = 0: h = d, the process-zone size) with nodes
-    of their own (:func:`icrit.meshing.split_nodes`) tied into couple sets;
+    of their own (:func:`icrit.model.meshing.split_nodes`) tied into couple sets;
     outside it the mesh is an ordinary conforming grid graded from h to
-    ``mesh.coarse_size`` (:func:`icrit.meshing.graded_coords`). The impactor is
+    ``mesh.coarse_size`` (:func:`icrit.model.meshing.graded_coords`). The impactor is
     meshed with the same grid lines and is conforming in itself. It touches the
     target at t = 0 through the interface couple sets (an impactor node and the
     target's copies at z = 0, r <= R_i), which a
-    :class:`~icrit.interface.UnilateralContactRule` opens as soon as the normal
+    :class:`~icrit.rules.interface.UnilateralContactRule` opens as soon as the normal
     stress across them turns tensile after having been compressive: contact
     without adhesion, exact for bodies that touch at t = 0 and do not touch
     again (no contact algorithm is used). The target fractures by criterion (5)
-    (:class:`~icrit.rules.ElementStressRule`) on σrr and σzz (directions
+    (:class:`~icrit.rules.element.ElementStressRule`) on σrr and σzz (directions
     ``("x", "y")``, couple sets split as in Fig. 8 of the paper). With
     ``criterion.hoop = "erode"`` the hoop stress σθθ is checked as well and kills
     the cell (``action = {"x": "ties", "y": "ties", "t": "erode"}``): hoop
@@ -31,7 +31,7 @@ Impactor
     (2000 m/s) only. Its elastic constants are a choice of the case
     (``impactor.E``, ``impactor.nu``), its density ρ_i = mass / (π R_i² H). It
     never fractures: :data:`IMPACTOR_STRENGTH` only completes its
-    :class:`~icrit.materials.Material`.
+    :class:`~icrit.model.materials.Material`.
 
 Closed form (early contact pressure)
     Until relief waves from the edge of the contact reach the axis, the material
@@ -90,7 +90,7 @@ Outputs
     Probes ``impactor_velocity`` (mass-weighted mean v_z of the impactor, m/s,
     negative downwards), ``momentum`` (total z momentum of the 3D bodies, N s),
     ``axis_pressure`` (Pa) and ``energy_error`` (relative balance error, as
-    :func:`icrit.results.energy_balance_error`); series ``crater/*`` (zone sizes
+    :func:`icrit.results.files.energy_balance_error`); series ``crater/*`` (zone sizes
     and counts on the time axis); the summary with the zone sizes, the paper's
     values, the closed-form pressure and its error, the momentum drift, the
     energy balance and the far-field timing. The map: the events hold every
@@ -113,20 +113,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..case import get
-from ..couples import CoupleSets
-from ..errors import InputError
-from ..interface import UnilateralContactRule, sites_between
-from ..loads import InitialVelocity, Symmetry
-from ..materials import Material
-from ..mesh import Mesh, rectangle
-from ..meshing import graded_coords, split_nodes
-from ..orchestrator import Setup
-from ..problem import Problem
-from ..rules import ElementStressRule, FractureRule
-from . import register_model
-from .common import material_from, node_masses, user_dt
-from .crack_growth import boundary_edges
+from icrit.model.case import get
+from icrit.discrete.couples import CoupleSets
+from icrit.errors import InputError
+from icrit.rules.interface import UnilateralContactRule, sites_between
+from icrit.model.loads import InitialVelocity, Symmetry
+from icrit.model.materials import Material
+from icrit.model.mesh import Mesh, rectangle
+from icrit.model.meshing import graded_coords, split_nodes
+from icrit.run.orchestrator import Setup
+from icrit.model.problem import Problem
+from icrit.rules.base import FractureRule
+from icrit.rules.element import ElementStressRule
+from icrit.setups import register_model
+from icrit.setups.common import material_from, node_masses, user_dt
+from icrit.setups.crack_growth import boundary_edges
 
 #: The idealisation: x = r >= 0, y = z; masses, momenta and energies of the backend are per radian.
 ANALYSIS = "axisymmetric"
@@ -174,7 +175,7 @@ def impedance_match_pressure(impactor: Material, target: Material, speed: float)
 
     Examples
     --------
-    >>> from icrit.materials import get_material
+    >>> from icrit.model.materials import get_material
     >>> b = get_material("basalt")
     >>> round(impedance_match_pressure(b, b, 2.0) / (impedance(b) * 1.0), 12)   # equal bodies: Z V / 2
     1.0
@@ -191,7 +192,7 @@ def one_d_phase_end(impactor: Material, target: Material, radius: float, height:
 
     Examples
     --------
-    >>> from icrit.materials import get_material
+    >>> from icrit.model.materials import get_material
     >>> b = get_material("basalt")
     >>> round(one_d_phase_end(b, b, 0.5, 1.0) * b.c_d("axisymmetric"), 12)   # the edge: R_i / c
     0.5
@@ -311,7 +312,7 @@ def fragmented_cells(couples: CoupleSets, cells) -> np.ndarray:
 
     Examples
     --------
-    >>> from icrit.mesh import rectangle
+    >>> from icrit.model.mesh import rectangle
     >>> sets = CoupleSets(*split_nodes(rectangle(2.0, 1.0, 2, 1)))
     >>> fragmented_cells(sets, [0, 1]).tolist()
     [False, False]
@@ -339,15 +340,15 @@ def _extent(points: np.ndarray) -> tuple[float, float]:
 class CraterDamage(FractureRule):
     """Criterion (5) on the region that can fracture, with the damage map and the zone sizes.
 
-    Wraps the :class:`~icrit.rules.ElementStressRule` of the run: every event passes
+    Wraps the :class:`~icrit.rules.element.ElementStressRule` of the run: every event passes
     through unchanged, and the sites (releases) and cells (kills, detections) where the
     criterion was met are remembered for :meth:`damage_map` and :meth:`zone_figures`.
 
     Parameters
     ----------
-    rule : icrit.rules.ElementStressRule
+    rule : icrit.rules.element.ElementStressRule
         The criterion; it shares ``couples`` with the contact rule.
-    couples : icrit.couples.CoupleSets
+    couples : icrit.discrete.couples.CoupleSets
     cells : array of int
         The region that can fracture.
     cell_size : float
@@ -687,10 +688,10 @@ def normal_impact(case):
         return value
 
     def energy_error(backend):
-        # icrit.results.energy_balance_error (on the conserved energy), the supply being that at t = 0.
+        # icrit.results.files.energy_balance_error (on the conserved energy), the supply being that at t = 0.
         import dataclasses
 
-        from ..results import energy_balance_error, initial_energy
+        from icrit.discrete.energy import energy_balance_error, initial_energy
 
         e = dataclasses.asdict(backend.energies())
         if "initial" not in supply:

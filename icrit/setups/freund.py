@@ -9,7 +9,7 @@ reflected from the top, right and left edges reach the tip at t = L / c_d;
 the run stops before that (``time.fraction_of_reflection``).
 
 K_I(t) is extracted by the dynamic J domain integral over a disc of fixed
-physical radius around the tip (:class:`icrit.sif.JIntegral`) and compared with
+physical radius around the tip (:class:`icrit.criterion.lefm.JIntegral`) and compared with
 Freund's closed form K_I = 2p sqrt(c_d t (1-2ν)/π)/(1-ν) (plane strain; plane
 stress with ν → ν/(1+ν)). The criterion is evaluated at the tip in form (3)
 (window of K_I) and in form (1) (window of σyy averaged over d ahead of the
@@ -31,16 +31,16 @@ import math
 
 import numpy as np
 
-from ..case import get
-from ..criterion import sqrt_history_fracture_time
-from ..loads import Pressure, Step, Symmetry
-from ..mesh import Mesh, rectangle
-from ..orchestrator import Setup
-from ..problem import Problem
-from ..crack_line import CrackLineRule
-from ..sif import effective_poisson, freund_k
-from . import register_model
-from .common import material_from, user_dt
+from icrit.model.case import get
+from icrit.criterion.window import sqrt_history_fracture_time
+from icrit.model.loads import Pressure, Step, Symmetry
+from icrit.model.mesh import Mesh, rectangle
+from icrit.run.orchestrator import Setup
+from icrit.model.problem import Problem
+from icrit.rules.crack_line import CrackLineRule
+from icrit.criterion.lefm import effective_poisson, freund_k
+from icrit.setups import register_model
+from icrit.setups.common import material_from, user_dt
 
 
 def freund_amplitude(p: float, material, analysis: str) -> float:
@@ -88,7 +88,7 @@ def freund(case):
     A = freund_amplitude(p, material, analysis)
     closed = sqrt_history_fracture_time(A, material.K_IC, material.tau)
     if closed > t_end:
-        from ..errors import InputError
+        from icrit.errors import InputError
 
         raise InputError("load.pressure", p, f"a pressure that fractures before the first reflection at "
                          f"{t_end:.3g} s (closed-form fracture time {closed:.3g} s): raise it or mesh.size")

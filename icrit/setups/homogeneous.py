@@ -19,15 +19,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..case import get
-from ..criterion import pulse_threshold, ramp_fracture_time
-from ..loads import Constant, InitialVelocity, PrescribedVelocity, Symmetry, Traction, Trapezoid
-from ..mesh import rectangle
-from ..orchestrator import Setup
-from ..problem import Problem
-from ..rules import ElementStressRule
-from . import register_model
-from .common import material_from, user_dt
+from icrit.model.case import get
+from icrit.criterion.window import pulse_threshold, ramp_fracture_time
+from icrit.model.loads import Constant, InitialVelocity, PrescribedVelocity, Symmetry, Traction, Trapezoid
+from icrit.model.mesh import rectangle
+from icrit.run.orchestrator import Setup
+from icrit.model.problem import Problem
+from icrit.rules.element import ElementStressRule
+from icrit.setups import register_model
+from icrit.setups.common import material_from, user_dt
 
 
 def _bar_mesh(data, material, cells_along):

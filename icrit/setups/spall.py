@@ -8,12 +8,12 @@
     t = 0; the target's cells have nodes of their own (split nodes) tied into
     couple sets, including the copies on the interface. The impact needs no
     contact algorithm: the interface sets are released by a
-    :class:`~icrit.interface.UnilateralContactRule` as soon as the normal stress
+    :class:`~icrit.rules.interface.UnilateralContactRule` as soon as the normal stress
     across them turns tensile after having been compressive (contact without
     adhesion, exact for bodies that touch at t = 0 and do not touch again; see
-    :mod:`icrit.interface`). The rest of the target fractures by criterion (5) on
-    σxx (:class:`~icrit.rules.ElementStressRule`, ``action = "ties"``: a couple set
-    splits left/right). Both rules share one :class:`~icrit.couples.CoupleSets`.
+    :mod:`icrit.rules.interface`). The rest of the target fractures by criterion (5) on
+    σxx (:class:`~icrit.rules.element.ElementStressRule`, ``action = "ties"``: a couple set
+    splits left/right). Both rules share one :class:`~icrit.discrete.couples.CoupleSets`.
 
 Closed form (1D plane waves, c = sqrt((λ+2μ)/ρ), σ0 = ρcV/2)
     The impact sends compression −σ0 both ways. Its reflection from the flyer's
@@ -85,19 +85,20 @@ import math
 
 import numpy as np
 
-from .. import fem
-from ..case import get
-from ..couples import CoupleSets
-from ..errors import InputError
-from ..interface import UnilateralContactRule, sites_between
-from ..loads import InitialVelocity, Symmetry
-from ..mesh import Mesh, rectangle
-from ..meshing import split_nodes
-from ..orchestrator import Setup
-from ..problem import Problem
-from ..rules import ElementStressRule, FractureRule
-from . import register_model
-from .common import material_from, user_dt
+from icrit.discrete import fem
+from icrit.model.case import get
+from icrit.discrete.couples import CoupleSets
+from icrit.errors import InputError
+from icrit.rules.interface import UnilateralContactRule, sites_between
+from icrit.model.loads import InitialVelocity, Symmetry
+from icrit.model.mesh import Mesh, rectangle
+from icrit.model.meshing import split_nodes
+from icrit.run.orchestrator import Setup
+from icrit.model.problem import Problem
+from icrit.rules.base import FractureRule
+from icrit.rules.element import ElementStressRule
+from icrit.setups import register_model
+from icrit.setups.common import material_from, user_dt
 
 #: The 1D-strain idealisation of the strip.
 ANALYSIS = "plane_strain"
@@ -113,7 +114,7 @@ def threshold_speed(material, flyer_thickness: float) -> float:
 
     Examples
     --------
-    >>> from icrit.materials import get_material
+    >>> from icrit.model.materials import get_material
     >>> m = get_material("pmma-ballistic")
     >>> v_long = threshold_speed(m, 10 * m.d)                   # T > tau: 2 sigma_c / (rho c)
     >>> round(v_long / (2 * m.sigma_c / (m.rho * wave_speed(m))), 12)
@@ -184,7 +185,7 @@ def averaged_peak(material, flyer_thickness: float, target_thickness: float, spe
 
     Examples
     --------
-    >>> from icrit.materials import get_material
+    >>> from icrit.model.materials import get_material
     >>> m = get_material("pmma-ballistic")
     >>> V = threshold_speed(m, 10 * m.d)
     >>> p = averaged_peak(m, 10 * m.d, 25 * m.d, V, m.d)     # T = 3.4 tau: the plateau fits
@@ -225,7 +226,7 @@ def first_crossing(material, flyer_thickness: float, target_thickness: float, sp
 
     Examples
     --------
-    >>> from icrit.materials import get_material
+    >>> from icrit.model.materials import get_material
     >>> m = get_material("pmma-ballistic")
     >>> h_f = 6 * m.d
     >>> out = first_crossing(m, h_f, 16 * m.d, 1.2 * threshold_speed(m, h_f))
@@ -259,16 +260,16 @@ def element_step_limit(problem, constrained: bool = True) -> float:
 
     ω_e² is the largest eigenvalue of M_e⁻¹K_e of each cell alone (lumped mass), which
     bounds the assembled system whatever ties are later released. With ``constrained``
-    the degrees of freedom that :class:`~icrit.loads.Symmetry` planes hold are removed
+    the degrees of freedom that :class:`~icrit.model.loads.Symmetry` planes hold are removed
     from each cell first: in a strip one cell high (u_y held at every node) a bilinear
     quad then has ω_e = 2c/h, so the limit is exactly h/c, the step at which central
     differences with lumped mass carry 1D waves without dispersion.
 
     Examples
     --------
-    >>> from icrit.case import load_case
+    >>> from icrit.model.case import load_case
     >>> from icrit.setups import build_setup
-    >>> from icrit.materials import get_material
+    >>> from icrit.model.materials import get_material
     >>> m = get_material("pmma-ballistic")
     >>> problem = build_setup(load_case("spall")).problem
     >>> round(element_step_limit(problem) * wave_speed(m) / m.d, 9)    # Courant number 1
@@ -297,7 +298,7 @@ def element_step_limit(problem, constrained: bool = True) -> float:
 
 class _FirstEvent(FractureRule):
     """A rule that remembers its own earliest event (the first spall release) and the peak
-    of the couple-set criterion, around an :class:`~icrit.rules.ElementStressRule`."""
+    of the couple-set criterion, around an :class:`~icrit.rules.element.ElementStressRule`."""
 
     def __init__(self, rule: ElementStressRule):
         self.rule = rule

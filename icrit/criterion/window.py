@@ -1,0 +1,1139 @@
+"""The incubation-time window of the Petrov–Morozov criterion.
+
+Every form of the criterion averages a load history over the incubation time
+τ and compares the average with a quasistatic constant::
+
+    (1/τ) ∫_{t-τ}^{t} (1/d) ∫_{x}^{x+d} σ(x',t') dx' dt'  ≥  σc    form (1)
+    (1/τ) ∫_{t-τ}^{t} K_I(t') dt'                      ≥  K_IC  form (3)
+    (1/τ) ∫_{t-τ}^{t} σ_ii(t') dt'                      ≥  σc    form (5)
+
+:class:`IncubationWindow` keeps the time average W(t_n) for many quantities at
+once, one substep at a time, in fixed memory. :class:`ElementStressWindow`
+(form 5) and :class:`CrackTipWindow` (form 3) are thin wrappers that shape the
+quantities; :func:`ahead_average` is the space average of form (1), whose
+result is then fed to an :class:`IncubationWindow` with threshold σc.
+:func:`ramp_fracture_time`, :func:`pulse_threshold` and
+:func:`sqrt_history_fracture_time` are the closed forms the window reproduces.
+
+Examples
+--------
+A linear ramp σ = σ̇ t crosses σc = 1 at t* = sqrt(2 σc τ / σ̇) when σ̇ ≥ 2σc/τ:
+
+>>> import numpy as np
+>>> from icrit.criterion.window import IncubationWindow, ramp_fracture_time
+>>> tau, dt, rate = 1.0, 1e-3, 8.0
+>>> w = IncubationWindow(1, tau, dt)
+>>> w.reset()
+>>> while True:
+...     w.push(np.array([rate * (w.time + dt)]))
+...     idx, theta = w.crossing(1.0)
+...     if idx.size:
+...         break
+>>> t_event = w.time - dt + theta[0] * dt
+>>> bool(abs(t_event - ramp_fracture_time(rate, 1.0, tau)) < 1e-6)
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from icrit.errors import InputError
+
+__all__ = [
+    "IncubationWindow",
+    "WindowState",
+    "ElementStressWindow",
+    "CrackTipWindow",
+    "ahead_average",
+    "ramp_fracture_time",
+    "pulse_threshold",
+    "sqrt_history_fracture_time",
+    "TRAILING_EDGE_CONSTANT",
+]
+
+#: The window sum is recomputed from the ring after (a whole number of ring
+#: wraps of) at least this many completed blocks; between two re-sums it
+#: carries at most 2·_RESUM_BLOCKS roundings, about 1e-13 relative.
+_RESUM_BLOCKS = 256
+
+#: Sharp constant C of the trailing-edge error bound |ΔW| ≤ C · max|dq/dt| · h² / τ
+#: (h the block length); derived in :class:`IncubationWindow`.
+TRAILING_EDGE_CONSTANT = 1.0 / 16.0
+
+#: Smallest growth, in quantities, of the history of a sparse window (it grows by a
+#: quarter of its size at least, so that n admissions cost O(n) copies in all).
+_GROWTH_CHUNK = 4096
+
+# The column map of a dense window (column k is quantity k): not stored.
+_NO_INDEX = np.zeros(0, dtype=np.int64)
+
+
+# --------------------------------------------------------------------- kernels
+# Three push kernels share the symbols of IncubationWindow: the open-block
+# accumulator acc = Δt q_start/2 + Δt Σ q_k (the trapezoid sum of the open
+# block without its last half sample, so no previous sample is stored), the
+# window sum total of completed blocks from the edge block on, and the ring of
+# block integrals and block-start samples. Splitting them keeps the common
+# step a branch-free streaming loop.
+#
+# Each kernel exists twice: for a dense window (column k of the state is
+# quantity k) and for a sparse one (column k is quantity index[k]; only the
+# quantities with a history have a column). ``indexed`` is a compile-time
+# constant, so the dense loops are the plain streaming loops.
+def _make_push_kernels(indexed):
+    @njit(cache=True, nogil=True)
+    def _push_plain(q, index, count, acc, total, edge_integral, edge_left, edge_right, w_out,
+                    dt, half_dt, inv_tau, has_edge, weight_integral, weight_left, weight_right):
+        """Block mode, a substep that neither closes a block nor moves the edge block."""
+        if has_edge:
+            for k in range(count):
+                i = index[k] if indexed else k
+                qi = q[i]
+                a = acc[k] + dt * qi
+                acc[k] = a
+                w_out[i] = (total[k] + a - half_dt * qi
+                            - (weight_integral * edge_integral[k] + weight_left * edge_left[k]
+                               + weight_right * edge_right[k])) * inv_tau
+        else:
+            for k in range(count):
+                i = index[k] if indexed else k
+                qi = q[i]
+                a = acc[k] + dt * qi
+                acc[k] = a
+                w_out[i] = (total[k] + a - half_dt * qi) * inv_tau
+
+    @njit(cache=True, nogil=True)
+    def _push_event(q, index, count, acc, total, block_integral, block_start, w_out,
+                    dt, half_dt, inv_tau,
+                    complete, slot_done, slot_new,
+                    leave, slot_leave,
+                    has_edge, slot_edge, slot_edge_next, weight_integral, weight_left, weight_right):
+        """Block mode, a substep that closes a block and/or moves the edge block."""
+        for k in range(count):
+            i = index[k] if indexed else k
+            qi = q[i]
+            a = acc[k] + dt * qi
+            s = total[k]
+            if complete:
+                b_int = a - half_dt * qi
+                block_integral[slot_done, k] = b_int
+                block_start[slot_new, k] = qi
+                a = half_dt * qi
+                s += b_int
+            if leave:
+                s -= block_integral[slot_leave, k]
+            acc[k] = a
+            total[k] = s
+            w = s + a - half_dt * qi
+            if has_edge:
+                w -= (weight_integral * block_integral[slot_edge, k]
+                      + weight_left * block_start[slot_edge, k]
+                      + weight_right * block_start[slot_edge_next, k])
+            w_out[i] = w * inv_tau
+
+    @njit(cache=True, nogil=True)
+    def _push_exact(q, index, count, total, samples, w_out, half_dt, inv_tau,
+                    slot_prev, slot_new, leave, slot_leave, slot_leave_next,
+                    has_edge, slot_edge, slot_edge_next, weight_left, weight_right):
+        """Exact mode (b = 1): each block is one substep, its integral is
+        Δt (q_L + q_R)/2, so only the samples are kept."""
+        for k in range(count):
+            i = index[k] if indexed else k
+            qi = q[i]
+            s = total[k] + half_dt * (samples[slot_prev, k] + qi)
+            # The leaving interval may start in the slot the new sample takes:
+            # read it before the write.
+            if leave:
+                s -= half_dt * (samples[slot_leave, k] + samples[slot_leave_next, k])
+            samples[slot_new, k] = qi
+            total[k] = s
+            if has_edge:
+                s -= weight_left * samples[slot_edge, k] + weight_right * samples[slot_edge_next, k]
+            w_out[i] = s * inv_tau
+
+    return _push_plain, _push_event, _push_exact
+
+
+#: (plain, event, exact) push kernels of dense and of sparse windows.
+_DENSE_KERNELS = _make_push_kernels(False)
+_SPARSE_KERNELS = _make_push_kernels(True)
+
+
+@njit(cache=True, nogil=True)
+def _count_new(q, has_history):
+    """Number of quantities with no history yet whose sample is not zero."""
+    count = 0
+    for i in range(q.size):
+        if q[i] != 0.0 and has_history[i] == 0:
+            count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def _admit_new(q, has_history, index, start):
+    """Give the quantities counted by :func:`_count_new` the columns ``start``, ``start + 1``, ..."""
+    k = start
+    for i in range(q.size):
+        if q[i] != 0.0 and has_history[i] == 0:
+            has_history[i] = 1
+            index[k] = i
+            k += 1
+
+
+@njit(cache=True, nogil=True)
+def _resum(total, rows, slot_list, weight_list, count):
+    """total = Σ_k weight_k rows[slot_k], recomputed from the ring."""
+    for i in range(total.size):
+        s = 0.0
+        for k in range(count):
+            s += weight_list[k] * rows[slot_list[k], i]
+        total[i] = s
+
+
+@njit(cache=True, nogil=True)
+def _count_crossings(prev, cur, threshold, group):
+    # threshold[k] applies to quantities k*group .. (k+1)*group - 1; the
+    # nested loop avoids an integer division per quantity.
+    count = 0
+    for k in range(threshold.size):
+        thr = threshold[k]
+        for i in range(k * group, (k + 1) * group):
+            if prev[i] < thr and thr <= cur[i]:
+                count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def _fill_crossings(prev, cur, threshold, group, idx, theta):
+    j = 0
+    for k in range(threshold.size):
+        thr = threshold[k]
+        for i in range(k * group, (k + 1) * group):
+            if prev[i] < thr and thr <= cur[i]:
+                idx[j] = i
+                # prev < thr <= cur, so cur - prev > 0 and the fraction lies in
+                # (0, 1] up to round-off, which the clamp removes.
+                f = (thr - prev[i]) / (cur[i] - prev[i])
+                theta[j] = min(max(f, 1e-300), 1.0)
+                j += 1
+
+
+# ----------------------------------------------------------------------- state
+@dataclass(frozen=True)
+class WindowState:
+    """A full copy of an :class:`IncubationWindow`, for roll-back.
+
+    Made by :meth:`IncubationWindow.state`, restored by
+    :meth:`IncubationWindow.set_state` on a window of the same configuration.
+    The per-quantity arrays have one column per quantity (n), or, for a sparse
+    window, one per quantity with a history, in the order of ``quantities``.
+    """
+
+    #: (n, tau, dt, block_size, n_slots) of the window the state was taken from.
+    config: tuple
+    #: Number of substeps pushed since the reset.
+    step: int
+    #: Index of the block holding the trailing edge t - τ (negative before t = τ).
+    edge_block: int
+    #: Ring of block integrals ∫ q dt, shape (n_slots, columns).
+    block_integral: np.ndarray
+    #: Ring of samples q at the start of each block, shape (n_slots, columns).
+    block_start: np.ndarray
+    #: Trapezoid accumulator of the open block, shape (columns,).
+    acc: np.ndarray
+    #: Sum of the completed blocks that touch the window, shape (columns,).
+    total: np.ndarray
+    #: W at the current substep, shape (columns,).
+    value: np.ndarray
+    #: W at the previous substep, shape (columns,).
+    previous_value: np.ndarray
+    #: The quantity of each column (a sparse window), or None: column i is quantity i.
+    quantities: np.ndarray | None = None
+
+
+# ---------------------------------------------------------------------- window
+def _positive(field, value):
+    if not (isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
+            and value > 0):
+        raise InputError(field, value, "a finite number > 0")
+    return float(value)
+
+
+class IncubationWindow:
+    r"""Running incubation-time average of n piecewise-linear histories.
+
+    Keeps, for i = 0..n-1,
+
+    .. math:: W_i(t_n) = \frac{1}{\tau} \int_{\max(0, t_n-\tau)}^{t_n} q_i(t')\,dt'
+
+    where q_i is sampled at the substeps t_k = kΔt and linear in between.
+    The history is zero before t = 0 (a jump from 0 to q(0) at t = 0 is
+    allowed), so W(0) = 0 and W rises from there. Compression (q < 0) counts
+    with its sign.
+
+    Parameters
+    ----------
+    n : int
+        Number of quantities (>= 1).
+    tau : float
+        Incubation time τ in s (> 0).
+    dt : float
+        Substep Δt in s (> 0). Δt need not divide τ; m = τ/Δt may be below 1.
+    max_blocks : int, optional
+        Cap on the number R of stored blocks per window (>= 2, default 32).
+    sparse : bool, optional
+        Keep a history only for the quantities whose samples have not all been
+        exactly zero (default False: every quantity has one from the start).
+
+    Notes
+    -----
+    **Blocks.** The history is cut into blocks of b substeps, block j covering
+    [j h, (j+1) h] with h = bΔt. b is the smallest block size giving
+    R = ceil(m / b) <= ``max_blocks`` blocks per window, i.e.
+    b = max(1, ceil(m / max_blocks)); b = 1 whenever m <= ``max_blocks``.
+    A ring of R + 1 slots keeps, per block, its exact integral B_j (trapezoid
+    sum of its substeps) and the sample q(j h) at its start. The open block is
+    accumulated exactly, the completed blocks inside the window are summed
+    exactly, and only the oldest block, the one holding the trailing edge
+    t_n - τ, needs its interior: the history there is replaced by the
+    quadratic Q that matches the two boundary samples q_L, q_R and the
+    integral B. With σ = (trailing edge - block start)/h, the part of the block
+    before the edge is
+
+    .. math:: \int_0^{\sigma h} Q = \sigma(1-\sigma)^2\,h q_L
+              - \sigma^2(1-\sigma)\,h q_R + (3\sigma^2 - 2\sigma^3)\,B,
+
+    which is subtracted from the sum. For b = 1 the history inside a block is
+    one linear piece, Q equals it, and W is exact to round-off, including the
+    part-substep at the trailing edge.
+
+    **Error bound (b > 1).** The error of the part before the edge is a linear
+    functional of q' (q_L drops out):
+    E(σ) = h ∫_0^h k_σ(y/h) q'(y) dy with
+    k_σ(η) = (σ-η)_+ - (2-3η)σ² - (2η-1)σ³. For |q'| <= D,
+    |E| <= D h² ∫_0^1 |k_σ(η)| dη, and the largest value of that integral over
+    σ is 1/16, reached at σ = 1/2 (k_{1/2} is piecewise linear with zeros at
+    1/4 and 3/4, two pairs of triangles of area 1/64 each). Hence
+
+    .. math:: |W_{computed} - W_{exact}| \le \frac{D h^2}{16\,\tau}
+              = \frac{D\,b^2 \Delta t^2}{16\,\tau},
+
+    sharp: the history with q' = +D, -D, +D on the quarters [0, h/4],
+    [h/4, 3h/4], [3h/4, h] of the oldest block reaches it. D is the largest
+    |dq/dt| of the piecewise-linear history in that block, i.e.
+    max |q_k - q_{k-1}| / Δt. In terms of the variation V of q within the
+    block the same kernel gives |ΔW| <= (h/τ) · max|k| · V with
+    max|k| = 4/27 (at σ = 1/3, η = 0 and σ = 2/3, η = 1). For smooth
+    histories the error is of higher order (O(h⁴ max|d³q/dt³|) from the
+    quadratic, plus O(h Δt² max|d²q/dt²|) from the substep sampling), far
+    below the bound. See :meth:`error_bound`.
+
+    **Memory.** Per quantity, all float64: the R + 1 block integrals and R + 1
+    block-start samples of the ring, the open-block accumulator, the window
+    sum and the current and previous W, i.e. 8 (2 R + 6) bytes: 560 bytes for
+    the default R = 32 (1.12 GB for n = 2·10⁶). In exact mode (b = 1) the
+    integrals and the accumulator are not kept: 8 (R + 4) bytes. See
+    :attr:`nbytes_per_quantity`.
+
+    **Sparse histories.** A quantity whose samples have all been exactly 0
+    has W = 0 exactly and a history of zeros. A sparse window stores none: it
+    holds only W (16 bytes per quantity, zero for these) and gives a quantity
+    its ring columns, zero-filled, at its first non-zero sample, before that
+    sample is pushed; from there on its arithmetic is that of a dense window,
+    so W is the same to the last bit (a sample −0.0 counts as zero; the dense
+    history would differ only in the sign of zeros). The columns grow in chunks
+    (:data:`_GROWTH_CHUNK` quantities, or a quarter of the kept ones); once
+    every quantity has a history the window turns dense, its columns put in
+    quantity order. Each push first scans the samples for new non-zeros (one
+    read per quantity). :attr:`nbytes` is the memory held,
+    :attr:`n_with_history` the number of quantities with a history.
+
+    **Drift.** The window sum is updated by adding each completed block and
+    subtracting each block that leaves; after every whole number of ring
+    wraps spanning at least 256 blocks it is re-summed from the ring, so the
+    round-off never exceeds that of about 512 additions (~1e-13 relative)
+    however long the run.
+
+    **Cost.** One pass over 8 float64 streams per push in block mode (about
+    9 in exact mode) and no allocation;
+    arrays returned by :attr:`value` and :attr:`previous_value` are read-only
+    views valid until the next push or reset (copy them to keep them).
+    Non-finite samples are not checked for; they spoil W until they have left
+    the window and the window sum has been re-summed.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> w = IncubationWindow(2, tau=1.0, dt=0.25)
+    >>> w.reset(np.array([1.0, -2.0]))
+    >>> for _ in range(8):
+    ...     w.push(np.array([1.0, -2.0]))
+    >>> w.value.tolist(), w.time
+    ([1.0, -2.0], 2.0)
+    >>> w.block_size, w.n_blocks, w.nbytes_per_quantity
+    (1, 4, 64)
+    """
+
+    def __init__(self, n: int, tau: float, dt: float, max_blocks: int = 32, sparse: bool = False):
+        if not (isinstance(n, (int, np.integer)) and n >= 1):
+            raise InputError("window.n", n, "an integer >= 1")
+        if not (isinstance(max_blocks, (int, np.integer)) and max_blocks >= 2):
+            raise InputError("window.max_blocks", max_blocks, "an integer >= 2")
+        self._tau = _positive("window.tau", tau)
+        self._dt = _positive("window.dt", dt)
+        m = self._tau / self._dt
+        # τ/Δt that is an integer up to the rounding of the division is taken
+        # as that integer, so that the ring is not one block longer than needed.
+        if abs(m - round(m)) <= 1e-12 * m:
+            m = float(round(m))
+        if not (m <= 1e9):
+            raise InputError("window.tau/dt", m, "at most 1e9 substeps per window")
+        self._m = m
+        self._m_whole = math.floor(m)
+        self._m_frac = m - self._m_whole  # exact in floating point
+        self._n = int(n)
+        self._b = max(1, math.ceil(m / max_blocks))
+        self._R = math.ceil(m / self._b)
+        self._slots = self._R + 1
+        self._h = self._b * self._dt
+        self._sparse_wanted = bool(sparse)
+        self._sparse = False
+        self._index = _NO_INDEX
+        self._n_live = self._n
+        self._has_history = None
+        self._allocate(0 if self._sparse_wanted else self._n)
+        self._w = np.zeros((2, self._n))
+        self._cur = 0
+        self._resum_slots = np.zeros(self._slots, dtype=np.int64)
+        self._resum_weights = np.zeros(self._slots)
+        # Blocks between two re-sums of the window sum: whole ring wraps, at
+        # least _RESUM_BLOCKS, so the re-sum costs little even when b = 1.
+        self._resum_period = self._slots * math.ceil(_RESUM_BLOCKS / self._slots)
+        self.reset()
+
+    # ------------------------------------------------------------ properties
+    @property
+    def n(self) -> int:
+        """Number of quantities."""
+        return self._n
+
+    @property
+    def tau(self) -> float:
+        """Incubation time τ in s."""
+        return self._tau
+
+    @property
+    def dt(self) -> float:
+        """Substep Δt in s."""
+        return self._dt
+
+    @property
+    def substeps_per_window(self) -> float:
+        """m = τ/Δt (not necessarily an integer)."""
+        return self._m
+
+    @property
+    def block_size(self) -> int:
+        """Substeps per block b (1: exact mode)."""
+        return self._b
+
+    @property
+    def n_blocks(self) -> int:
+        """Blocks per window R = ceil(m/b) (<= max_blocks)."""
+        return self._R
+
+    @property
+    def nbytes_per_quantity(self) -> int:
+        """Bytes of state per quantity with a history: 8 (2 R + 6) for b > 1, 8 (R + 4) for b = 1."""
+        per_column = 8 * (self._slots + (self._slots + 1 if self._b > 1 else 0) + 1)
+        return per_column + self._w.itemsize * 2
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of state held now (all quantities; a sparse window holds less)."""
+        arrays = (self._block_integral, self._block_start, self._acc, self._total, self._w, self._index,
+                  self._has_history if self._has_history is not None else _NO_INDEX)
+        return int(sum(a.nbytes for a in arrays))
+
+    @property
+    def n_with_history(self) -> int:
+        """Number of quantities that hold a history (n for a dense window)."""
+        return self._n_live
+
+    @property
+    def sparse(self) -> bool:
+        """True while some quantities hold no history (a sparse window before all have one)."""
+        return self._sparse
+
+    @property
+    def step(self) -> int:
+        """Number of substeps pushed since the reset."""
+        return self._step
+
+    @property
+    def time(self) -> float:
+        """Time t_n = n Δt of the current sample in s."""
+        return self._step * self._dt
+
+    @property
+    def value(self) -> np.ndarray:
+        """W at the current substep, shape (n,) (read-only view)."""
+        v = self._w[self._cur].view()
+        v.flags.writeable = False
+        return v
+
+    @property
+    def previous_value(self) -> np.ndarray:
+        """W at the previous substep, shape (n,) (read-only view; 0 after reset)."""
+        v = self._w[1 - self._cur].view()
+        v.flags.writeable = False
+        return v
+
+    def error_bound(self, qdot_max: float) -> float:
+        """Bound on |W_computed - W_exact| from the trailing-edge interpolation.
+
+        Parameters
+        ----------
+        qdot_max : float
+            Largest |dq/dt| of the history (>= 0), in units of q per second.
+
+        Returns
+        -------
+        float
+            qdot_max · h² / (16 τ) in units of q for b > 1; 0 for b = 1, where
+            W is exact up to round-off.
+
+        Examples
+        --------
+        >>> w = IncubationWindow(1, tau=1.0, dt=1e-3, max_blocks=10)
+        >>> w.block_size, round(w.error_bound(2.0), 12)
+        (100, 0.00125)
+        """
+        if not (isinstance(qdot_max, (int, float, np.integer, np.floating))
+                and math.isfinite(qdot_max) and qdot_max >= 0):
+            raise InputError("qdot_max", qdot_max, "a finite number >= 0")
+        if self._b == 1:
+            return 0.0
+        return TRAILING_EDGE_CONSTANT * float(qdot_max) * self._h ** 2 / self._tau
+
+    # ------------------------------------------------------------ operations
+    def _edge_at(self, step: int):
+        """Block j holding the trailing edge t_step - τ, and the edge's position
+        σ in [0, 1) inside it.
+
+        m = p + f with p integer: step - m = (step - p) - f is split so that
+        only small integers meet f, which keeps σ exact to round-off however
+        large step grows (step - m in floating point would lose digits).
+        """
+        r, b, f = step - self._m_whole, self._b, self._m_frac
+        if f == 0.0:
+            edge = r // b
+            return edge, (r - edge * b) / b
+        # r - f lies in (r - 1, r), and floor((r - f)/b) = (r - 1) // b
+        edge = (r - 1) // b
+        return edge, ((r - edge * b) - f) / b
+
+    def reset(self, q0=None) -> None:
+        """Start a new history at t = 0 with sample ``q0`` (default zeros).
+
+        Parameters
+        ----------
+        q0 : array_like, shape (n,), optional
+            The sample q(0). The history before t = 0 is zero.
+        """
+        if self._sparse_wanted:
+            self._make_sparse()
+        else:
+            self._block_integral.fill(0.0)
+            self._block_start.fill(0.0)
+            self._total.fill(0.0)
+            self._acc.fill(0.0)
+        self._w.fill(0.0)
+        self._cur = 0
+        self._step = 0
+        self._edge_block = self._edge_at(0)[0]
+        if q0 is not None:
+            q0 = self._as_sample(q0, "q0")
+            if self._sparse:
+                self._admit(q0)
+            if self._sparse:
+                columns, q0 = slice(0, self._n_live), q0[self._index[:self._n_live]]
+            else:
+                columns = slice(None)
+            self._block_start[0, columns] = q0
+            if self._acc.size:
+                self._acc[columns] = 0.5 * self._dt * q0
+
+    # ------------------------------------------------------------ sparse storage
+    def _allocate(self, columns: int) -> None:
+        """Zeroed history arrays with ``columns`` columns."""
+        # In exact mode (b = 1) a block integral is Δt (q_L + q_R)/2 and the
+        # open block is always empty: neither integrals nor accumulator are kept.
+        exact = self._b == 1
+        self._block_integral = np.zeros((0 if exact else self._slots, columns))
+        self._block_start = np.zeros((self._slots, columns))
+        self._acc = np.zeros(0 if exact else columns)
+        self._total = np.zeros(columns)
+
+    def _make_sparse(self) -> None:
+        """No quantity has a history (a sparse window at its reset)."""
+        if not self._sparse or self._total.size > _GROWTH_CHUNK:
+            self._allocate(0)
+            self._index = np.zeros(0, dtype=np.int64)
+        else:
+            for a in (self._block_integral, self._block_start, self._acc, self._total):
+                a.fill(0.0)
+        self._sparse = True
+        self._n_live = 0
+        self._has_history = np.zeros(self._n, dtype=np.uint8)
+
+    def _admit(self, q: np.ndarray) -> None:
+        """Columns for the quantities whose first non-zero sample is ``q``."""
+        new = _count_new(q, self._has_history)
+        if new == 0:
+            return
+        need = self._n_live + new
+        if need > self._total.size:
+            self._grow(need)
+        _admit_new(q, self._has_history, self._index, self._n_live)
+        self._n_live = need
+        if need == self._n:
+            self._make_dense()
+
+    def _grow(self, need: int) -> None:
+        size = self._total.size
+        columns = min(self._n, max(need, size + max(_GROWTH_CHUNK, size // 4)))
+        old = (self._block_integral, self._block_start, self._acc, self._total)
+        self._allocate(columns)
+        live = self._n_live
+        self._block_integral[:, :live] = old[0][:, :live]
+        self._block_start[:, :live] = old[1][:, :live]
+        self._acc[:live] = old[2][:live]
+        self._total[:live] = old[3][:live]
+        index = np.empty(columns, dtype=np.int64)
+        index[:live] = self._index[:live]
+        self._index = index
+
+    def _make_dense(self) -> None:
+        """Every quantity has a history: columns in quantity order, the dense kernels from now on."""
+        quantities = self._index[:self._n]
+        old = (self._block_integral, self._block_start, self._acc, self._total)
+        self._allocate(self._n)
+        self._block_integral[:, quantities] = old[0][:, :self._n]
+        self._block_start[:, quantities] = old[1][:, :self._n]
+        if self._acc.size:
+            self._acc[quantities] = old[2][:self._n]
+        self._total[quantities] = old[3][:self._n]
+        self._sparse = False
+        self._index = _NO_INDEX
+        self._n_live = self._n
+        self._has_history = None
+
+    def _columns_of(self, quantities: np.ndarray) -> np.ndarray:
+        """Columns of those ``quantities`` that have a history."""
+        if not self._sparse:
+            return quantities
+        column = np.full(self._n, -1, dtype=np.int64)
+        column[self._index[:self._n_live]] = np.arange(self._n_live)
+        found = column[quantities]
+        return found[found >= 0]
+
+    def _as_sample(self, q, field):
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape != (self._n,):
+            raise InputError(field, q.shape, f"an array of shape ({self._n},)")
+        return q
+
+    def push(self, q) -> None:
+        """Add the sample at the next substep and update W.
+
+        Parameters
+        ----------
+        q : ndarray, shape (n,)
+            q(t_{n+1}). float64 avoids a conversion copy.
+        """
+        q = self._as_sample(q, "q")
+        if self._sparse:
+            self._admit(q)
+        push_plain, push_event, push_exact = _SPARSE_KERNELS if self._sparse else _DENSE_KERNELS
+        index, count = self._index, self._n_live
+        n = self._step + 1
+        b, slots = self._b, self._slots
+        open_block = (n - 1) // b
+        complete = n % b == 0
+        edge_old = self._edge_block
+        edge, sigma = self._edge_at(n)
+        # The edge moves by one substep, so it enters at most one new block.
+        leave = edge > edge_old and edge_old >= 0
+        resum = complete and (open_block + 1) % self._resum_period == 0
+        has_edge = edge >= 0
+        if not has_edge:
+            sigma = 0.0
+        slot_edge, slot_edge_next = edge % slots, (edge + 1) % slots
+        self._cur = 1 - self._cur
+        w_out = self._w[self._cur]
+        if b == 1:
+            # ∫_0^{σΔt} of the linear piece: Δt (σ - σ²/2) q_L + Δt σ²/2 q_R.
+            push_exact(q, index, count, self._total, self._block_start, w_out, 0.5 * self._dt, 1.0 / self._tau,
+                        open_block % slots, n % slots, leave, edge_old % slots, edge % slots,
+                        has_edge, slot_edge, slot_edge_next,
+                        self._dt * (sigma - 0.5 * sigma * sigma), 0.5 * self._dt * sigma * sigma)
+        else:
+            s2, s3 = sigma * sigma, sigma * sigma * sigma
+            weight_integral = 3.0 * s2 - 2.0 * s3
+            weight_left = self._h * (sigma - 2.0 * s2 + s3)
+            weight_right = self._h * (s3 - s2)
+            if complete or leave:
+                push_event(q, index, count, self._acc, self._total, self._block_integral, self._block_start,
+                            w_out, self._dt, 0.5 * self._dt, 1.0 / self._tau,
+                            complete, open_block % slots, (open_block + 1) % slots,
+                            leave, edge_old % slots,
+                            has_edge, slot_edge, slot_edge_next,
+                            weight_integral, weight_left, weight_right)
+            else:
+                push_plain(q, index, count, self._acc, self._total, self._block_integral[slot_edge],
+                            self._block_start[slot_edge], self._block_start[slot_edge_next],
+                            w_out, self._dt, 0.5 * self._dt, 1.0 / self._tau,
+                            has_edge, weight_integral, weight_left, weight_right)
+        if resum:
+            self._resum_total(max(edge, 0), open_block + 1)
+        self._step = n
+        self._edge_block = edge
+
+    def _resum_total(self, first: int, stop: int) -> None:
+        """Recompute the window sum of blocks first..stop-1 from the ring."""
+        slots, count = self._slots, 0
+        if self._b == 1:
+            # Σ_j Δt (q_j + q_{j+1})/2 over j = first..stop-1, as weights on
+            # the samples first..stop.
+            for j in range(first, stop + 1):
+                self._resum_slots[count] = j % slots
+                self._resum_weights[count] = (0.5 if j in (first, stop) else 1.0) * self._dt
+                count += 1
+            rows = self._block_start
+        else:
+            for j in range(first, stop):
+                self._resum_slots[count] = j % slots
+                self._resum_weights[count] = 1.0
+                count += 1
+            rows = self._block_integral
+        _resum(self._total, rows, self._resum_slots, self._resum_weights, count)
+
+    def crossing(self, threshold):
+        """Quantities whose W reached ``threshold`` at the last substep.
+
+        Parameters
+        ----------
+        threshold : float or ndarray
+            A scalar, an array of shape (n,), or an array of shape (n // g,)
+            whose value k applies to the g consecutive quantities
+            k g .. (k+1) g - 1 (e.g. one strength per cell for g directions).
+
+        Returns
+        -------
+        indices : ndarray of int64
+            Quantities with previous < threshold <= value.
+        theta : ndarray of float64
+            For each, the fraction θ in (0, 1] of the last substep at which
+            the linear interpolation of W between the two substeps reaches the
+            threshold; the event time is ``time - dt + theta * dt``.
+        """
+        thr = np.asarray(threshold, dtype=np.float64).reshape(-1)
+        if thr.size == 0 or self._n % thr.size != 0:
+            raise InputError("threshold", thr.shape,
+                             f"a scalar or an array whose length divides n = {self._n}")
+        group = self._n // thr.size
+        prev, cur = self._w[1 - self._cur], self._w[self._cur]
+        count = _count_crossings(prev, cur, thr, group)
+        idx = np.empty(count, dtype=np.int64)
+        theta = np.empty(count)
+        if count:
+            _fill_crossings(prev, cur, thr, group, idx, theta)
+        return idx, theta
+
+    def reset_quantities(self, idx) -> None:
+        """Zero the history of some quantities from now on back to t = 0.
+
+        Used when a quantity is re-targeted (e.g. a crack-tip slot moved to a
+        new tip). Afterwards W = 0 (current and previous) for those
+        quantities, and their current sample counts as 0: the history ramps
+        linearly from 0 to the next pushed sample over one substep.
+
+        Parameters
+        ----------
+        idx : array_like of int or bool, shape (k,) or (n,)
+            Quantities to reset.
+        """
+        idx = np.asarray(idx)
+        if idx.dtype == bool:
+            if idx.shape != (self._n,):
+                raise InputError("idx", idx.shape, f"a boolean mask of shape ({self._n},)")
+        elif idx.size and (not np.issubdtype(idx.dtype, np.integer)
+                           or idx.min() < -self._n or idx.max() >= self._n):
+            raise InputError("idx", idx, f"integer indices in [0, {self._n})")
+        quantities = np.flatnonzero(idx) if idx.dtype == bool else idx.astype(np.int64).reshape(-1) % self._n
+        columns = self._columns_of(quantities)
+        self._block_integral[:, columns] = 0.0
+        self._block_start[:, columns] = 0.0
+        if self._acc.size:
+            self._acc[columns] = 0.0
+        self._total[columns] = 0.0
+        self._w[:, quantities] = 0.0
+
+    def _config(self):
+        return (self._n, self._tau, self._dt, self._b, self._slots)
+
+    def state(self) -> WindowState:
+        """A full copy of the window, for :meth:`set_state` (of the kept histories only, for a
+        sparse window)."""
+        if not self._sparse:
+            return WindowState(
+                config=self._config(), step=self._step, edge_block=self._edge_block,
+                block_integral=self._block_integral.copy(), block_start=self._block_start.copy(),
+                acc=self._acc.copy(), total=self._total.copy(),
+                value=self._w[self._cur].copy(), previous_value=self._w[1 - self._cur].copy())
+        live = self._n_live
+        quantities = self._index[:live].copy()
+        return WindowState(
+            config=self._config(), step=self._step, edge_block=self._edge_block,
+            block_integral=self._block_integral[:, :live].copy(), block_start=self._block_start[:, :live].copy(),
+            acc=self._acc[:live].copy(), total=self._total[:live].copy(),
+            value=self._w[self._cur][quantities], previous_value=self._w[1 - self._cur][quantities],
+            quantities=quantities)
+
+    def set_state(self, s: WindowState) -> None:
+        """Restore a copy made by :meth:`state` (a dense window does not reallocate)."""
+        if not isinstance(s, WindowState) or s.config != self._config():
+            got = s.config if isinstance(s, WindowState) else type(s).__name__
+            raise InputError("state", got,
+                             f"a WindowState of a window with (n, tau, dt, b, slots) = {self._config()}")
+        self._step = s.step
+        self._edge_block = s.edge_block
+        if s.quantities is None:
+            if self._sparse:
+                self._allocate(self._n)
+                self._sparse = False
+                self._index = _NO_INDEX
+                self._n_live = self._n
+                self._has_history = None
+            np.copyto(self._block_integral, s.block_integral)
+            np.copyto(self._block_start, s.block_start)
+            np.copyto(self._acc, s.acc)
+            np.copyto(self._total, s.total)
+            np.copyto(self._w[self._cur], s.value)
+            np.copyto(self._w[1 - self._cur], s.previous_value)
+            return
+        quantities = s.quantities
+        live = len(quantities)
+        if self._sparse_wanted:
+            # Back to the kept histories of that instant; the columns beyond stay zero for
+            # quantities admitted later.
+            if not self._sparse or self._total.size < live:
+                self._allocate(live)
+                self._index = np.empty(live, dtype=np.int64)
+            else:
+                for a in (self._block_integral, self._block_start, self._acc, self._total):
+                    a[..., live:] = 0.0
+            self._sparse = True
+            self._n_live = live
+            self._index[:live] = quantities
+            self._has_history = np.zeros(self._n, dtype=np.uint8)
+            self._has_history[quantities] = 1
+            columns = slice(0, live)
+        else:
+            for a in (self._block_integral, self._block_start, self._acc, self._total):
+                a.fill(0.0)
+            columns = quantities
+        self._block_integral[:, columns] = s.block_integral
+        self._block_start[:, columns] = s.block_start
+        if self._acc.size:
+            self._acc[columns] = s.acc
+        self._total[columns] = s.total
+        self._w.fill(0.0)
+        self._w[self._cur][quantities] = s.value
+        self._w[1 - self._cur][quantities] = s.previous_value
+
+
+# ------------------------------------------------------------------ the forms
+class ElementStressWindow:
+    """Form (5): the window on the normal stresses σ_ii of each element.
+
+    Element c of size d fails in direction i once
+    (1/τ) ∫_{t-τ}^{t} σ_ii dt' >= σc. The (n_cells, n_dirs) stresses are
+    kept as one flat window of n_cells · n_dirs quantities, row-major.
+
+    Parameters
+    ----------
+    n_cells, n_dirs : int
+        Number of elements and of directions (>= 1; 2 for σ11, σ22).
+    tau, dt : float
+        Incubation time and substep in s.
+    max_blocks : int, optional
+        See :class:`IncubationWindow`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> w = ElementStressWindow(3, 2, tau=1.0, dt=0.5)
+    >>> w.reset()
+    >>> sigma = np.array([[2.0, 0.0], [0.5, 0.5], [0.0, 3.0]])
+    >>> for _ in range(2):
+    ...     w.push(sigma)
+    >>> cells, dirs, theta = w.crossing(1.0)
+    >>> cells.tolist(), dirs.tolist()
+    ([0, 2], [0, 1])
+    """
+
+    def __init__(self, n_cells: int, n_dirs: int, tau: float, dt: float, max_blocks: int = 32):
+        for key, value in (("n_cells", n_cells), ("n_dirs", n_dirs)):
+            if not (isinstance(value, (int, np.integer)) and value >= 1):
+                raise InputError(f"window.{key}", value, "an integer >= 1")
+        self.shape = (int(n_cells), int(n_dirs))
+        #: The underlying flat window.
+        self.window = IncubationWindow(self.shape[0] * self.shape[1], tau, dt, max_blocks)
+
+    def _flat(self, sigma, field):
+        sigma = np.ascontiguousarray(sigma, dtype=np.float64)
+        if sigma.shape != self.shape:
+            raise InputError(field, sigma.shape, f"an array of shape {self.shape}")
+        return sigma.reshape(-1)
+
+    def reset(self, sigma0=None) -> None:
+        """Start at t = 0 with stresses ``sigma0`` (n_cells, n_dirs), default zeros."""
+        self.window.reset(None if sigma0 is None else self._flat(sigma0, "sigma0"))
+
+    def push(self, sigma) -> None:
+        """Add the stresses (n_cells, n_dirs) at the next substep."""
+        self.window.push(self._flat(sigma, "sigma"))
+
+    @property
+    def value(self) -> np.ndarray:
+        """Time-averaged stresses, shape (n_cells, n_dirs) (read-only view)."""
+        return self.window.value.reshape(self.shape)
+
+    def crossing(self, sigma_c):
+        """Cells and directions that reached ``sigma_c`` at the last substep.
+
+        Parameters
+        ----------
+        sigma_c : float or ndarray
+            A scalar, one value per cell (n_cells,), or per entry (n_cells, n_dirs).
+
+        Returns
+        -------
+        cells, dirs : ndarray of int64
+        theta : ndarray of float64
+            Fraction of the last substep, see :meth:`IncubationWindow.crossing`.
+        """
+        idx, theta = self.window.crossing(sigma_c)
+        cells, dirs = np.divmod(idx, self.shape[1])
+        return cells, dirs, theta
+
+
+class CrackTipWindow:
+    """Form (3): the window on the stress intensity factor K_I of crack tips.
+
+    A tip advances once (1/τ) ∫_{t-τ}^{t} K_I dt' >= K_IC.
+
+    Parameters
+    ----------
+    tau, dt : float
+        Incubation time and substep in s.
+    n_tips : int, optional
+        Number of tips (default 1).
+    max_blocks : int, optional
+        See :class:`IncubationWindow`.
+
+    Examples
+    --------
+    >>> w = CrackTipWindow(tau=1.0, dt=0.25)
+    >>> w.reset()
+    >>> w.push(3.0)           # W = (0 + 3)/2 * 0.25 = 0.375
+    >>> w.push(3.0)           # W = 0.375 + 3 * 0.25 = 1.125
+    >>> tips, theta = w.crossing(1.0)
+    >>> tips.tolist(), float(w.value[0]), round(float(theta[0]), 3)
+    ([0], 1.125, 0.833)
+    """
+
+    def __init__(self, tau: float, dt: float, n_tips: int = 1, max_blocks: int = 32):
+        #: The underlying window, one quantity per tip.
+        self.window = IncubationWindow(n_tips, tau, dt, max_blocks)
+        self._sample = np.zeros(self.window.n)
+
+    def _fill(self, K):
+        # Scalars are broadcast into a kept buffer so that a push does not allocate.
+        self._sample[...] = K
+        return self._sample
+
+    def reset(self, K0=None) -> None:
+        """Start at t = 0 with K_I = ``K0`` (scalar or (n_tips,)), default 0."""
+        self.window.reset(None if K0 is None else self._fill(K0))
+
+    def push(self, K) -> None:
+        """Add K_I (scalar or (n_tips,)) at the next substep."""
+        self.window.push(self._fill(K))
+
+    @property
+    def value(self) -> np.ndarray:
+        """Time-averaged K_I per tip (read-only view)."""
+        return self.window.value
+
+    def crossing(self, K_IC):
+        """Tips whose average reached ``K_IC`` at the last substep, and θ (see
+        :meth:`IncubationWindow.crossing`)."""
+        return self.window.crossing(K_IC)
+
+
+def ahead_average(x0, x1, values, x_tip: float, d: float) -> float:
+    """Average of a piecewise-constant field over [x_tip, x_tip + d] (form 1).
+
+    Cell i covers [x0_i, x1_i] along the crack line with value values_i; a
+    cell partly inside the interval counts by its overlap, so the result is
+    the exact integral divided by d.
+
+    Parameters
+    ----------
+    x0, x1, values : array_like, shape (k,)
+        Cell ends (x1 > x0) and cell values. Cells must not overlap.
+    x_tip : float
+        Position of the crack tip along the line.
+    d : float
+        Process-zone size (> 0).
+
+    Returns
+    -------
+    float
+        (1/d) ∫_{x_tip}^{x_tip+d} σ(x) dx.
+
+    Raises
+    ------
+    InputError
+        If the cells that meet the interval leave a gap in it or overlap
+        (beyond 1e-9 d), or if the arrays are malformed.
+
+    Examples
+    --------
+    >>> ahead_average([0.0, 1.0, 2.0], [1.0, 2.0, 3.0], [1.0, 2.0, 4.0], 0.5, 2.0)
+    2.25
+    """
+    d = _positive("d", d)
+    if not (isinstance(x_tip, (int, float, np.integer, np.floating)) and math.isfinite(x_tip)):
+        raise InputError("x_tip", x_tip, "a finite number")
+    x0 = np.asarray(x0, dtype=np.float64).reshape(-1)
+    x1 = np.asarray(x1, dtype=np.float64).reshape(-1)
+    values = np.asarray(values, dtype=np.float64).reshape(-1)
+    if not (x0.shape == x1.shape == values.shape):
+        raise InputError("x0, x1, values", (x0.shape, x1.shape, values.shape),
+                         "three arrays of the same length")
+    if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(x1)) and np.all(x1 > x0)):
+        raise InputError("x1 - x0", "non-finite or <= 0 for some cell", "finite cells with x1 > x0")
+    lo, hi = float(x_tip), float(x_tip) + d
+    tol = 1e-9 * d
+    inside = (x1 > lo) & (x0 < hi)
+    order = np.argsort(x0[inside], kind="stable")
+    a, b, v = x0[inside][order], x1[inside][order], values[inside][order]
+    if a.size == 0 or a[0] > lo + tol or b[-1] < hi - tol:
+        raise InputError("cells", f"[{lo}, {hi}] not covered",
+                         "cells that cover [x_tip, x_tip + d]")
+    if a.size > 1:
+        gaps = a[1:] - b[:-1]
+        if np.any(gaps > tol):
+            raise InputError("cells", f"gap at x = {b[:-1][gaps > tol][0]}",
+                             "cells that cover [x_tip, x_tip + d] without gaps")
+        if np.any(gaps < -tol):
+            raise InputError("cells", f"overlap at x = {a[1:][gaps < -tol][0]}",
+                             "cells that do not overlap")
+    overlap = np.minimum(b, hi) - np.maximum(a, lo)
+    return float(np.dot(v, overlap) / d)
+
+
+# ---------------------------------------------------------------- closed forms
+def ramp_fracture_time(rate: float, sigma_c: float, tau: float) -> float:
+    """Fracture time under a linear ramp σ = σ̇ t (σ = 0 before t = 0).
+
+    For t <= τ the window holds the whole history:
+    W = (1/τ) ∫_0^t σ̇ t' dt' = σ̇ t² / (2τ), which reaches σc at
+    t* = sqrt(2 σc τ / σ̇); that is <= τ exactly when σ̇ >= 2σc/τ.
+    For t >= τ, W = (1/τ) ∫_{t-τ}^t σ̇ t' dt' = σ̇ (t - τ/2), giving
+    t* = σc/σ̇ + τ/2 (>= τ exactly when σ̇ <= 2σc/τ). The dynamic strength is
+    σ̇ t*.
+
+    Examples
+    --------
+    >>> ramp_fracture_time(8.0, 1.0, 1.0), ramp_fracture_time(0.5, 1.0, 1.0)
+    (0.5, 2.5)
+    """
+    rate = _positive("rate", rate)
+    sigma_c = _positive("sigma_c", sigma_c)
+    tau = _positive("tau", tau)
+    if rate >= 2.0 * sigma_c / tau:
+        return math.sqrt(2.0 * sigma_c * tau / rate)
+    return sigma_c / rate + 0.5 * tau
+
+
+def pulse_threshold(duration: float, sigma_c: float, tau: float) -> float:
+    """Smallest amplitude of a rectangular pulse of length T that fractures.
+
+    A pulse A on [0, T] gives W(t) = (A/τ) · |[t-τ, t] ∩ [0, T]|, largest when
+    the window holds as much of the pulse as it can: max W = A min(T, τ)/τ.
+    Setting it to σc gives A = σc for T >= τ and A = σc τ / T for T < τ.
+
+    Examples
+    --------
+    >>> pulse_threshold(2.0, 1.0, 1.0), pulse_threshold(0.25, 1.0, 1.0)
+    (1.0, 4.0)
+    """
+    duration = _positive("duration", duration)
+    sigma_c = _positive("sigma_c", sigma_c)
+    tau = _positive("tau", tau)
+    return sigma_c * tau / min(duration, tau)
+
+
+def sqrt_history_fracture_time(A: float, K_IC: float, tau: float) -> float:
+    """Fracture time under K_I = A sqrt(t) (e.g. Freund's suddenly loaded crack).
+
+    For t <= τ: (1/τ) ∫_0^t A sqrt(t') dt' = 2 A t^{3/2} / (3τ) = K_IC gives
+    t* = (3 K_IC τ / (2A))^{2/3}, which is <= τ exactly when
+    A >= 3 K_IC / (2 sqrt(τ)). Otherwise t* > τ solves
+    g(t) = (2A/(3τ)) (t^{3/2} - (t-τ)^{3/2}) = K_IC. g increases
+    (g' = (A/τ)(sqrt(t) - sqrt(t-τ)) > 0) and A sqrt(t-τ) <= g(t) <= A sqrt(t)
+    (the mean of sqrt over [t-τ, t] lies between its end values), so the root
+    is bracketed by max(τ, (K_IC/A)²) and τ + (K_IC/A)²; it is found by
+    bisection, with g written as τ(3t² - 3tτ + τ²)/(t^{3/2} + (t-τ)^{3/2})
+    to avoid the cancellation of the difference of powers for t >> τ.
+
+    Examples
+    --------
+    >>> sqrt_history_fracture_time(1.5, 1.0, 1.0)
+    1.0
+    >>> round(sqrt_history_fracture_time(0.1, 1.0, 1.0), 6)
+    100.500208
+    """
+    A = _positive("A", A)
+    K_IC = _positive("K_IC", K_IC)
+    tau = _positive("tau", tau)
+    if A >= 1.5 * K_IC / math.sqrt(tau):
+        return (1.5 * K_IC * tau / A) ** (2.0 / 3.0)
+
+    def excess(t):
+        s = t - tau
+        g = (2.0 * A / (3.0 * tau)) * tau * (3.0 * t * t - 3.0 * t * tau + tau * tau) / (
+            t ** 1.5 + s ** 1.5)
+        return g - K_IC
+
+    lo = max(tau, (K_IC / A) ** 2)
+    hi = tau + (K_IC / A) ** 2
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if excess(mid) < 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)

@@ -1,0 +1,587 @@
+"""Couple sets: coincident nodes that move as one until the criterion releases them.
+
+In the split-node model of section 8 of the seed paper the elements share no
+nodes; the degrees of freedom of nodes at the same position are coupled, so that
+until a release the solution equals that of a conforming mesh. A
+:class:`CoupleSets` keeps this bookkeeping for an :class:`icrit.model.mesh.Mesh`:
+
+- ``tie[n]`` is the *site* of node ``n``. Site ids are node indices: each set is
+  represented by its smallest node, so ``tie[tie] == tie`` and every value of
+  ``tie`` is a node of its own set (the array is valid as
+  :attr:`icrit.model.problem.Problem.tie`). Site ids are not compact; :meth:`CoupleSets.site_index`
+  numbers them 0..n_sites-1 when a backend wants that. A site id, once created,
+  stays a site for the rest of the run (it names the part that keeps its node).
+- Release rules (Fig. 8 of the paper): when condition (5) holds for σ11 the set
+  splits into its left and right parts (direction ``"x"``), for σ22 into its
+  bottom and top parts (``"y"``), for both into single nodes (``"both"``, alias
+  ``"all"``). Later checks apply to each new set separately, and a set keeps
+  only the splits that can still separate its nodes: after an ``"x"`` split the
+  left set of an interior site can still split ``"y"``, but not ``"x"``.
+- A node's side is decided by the centroids of its cells relative to the site: a
+  cell with centroid at ``x > x_site`` is on the right, at ``x < x_site`` on the
+  left; a centroid within ``1e-9·h`` of the line ``x = x_site`` (``h`` the cell's
+  shortest edge; this happens with some triangle meshes) counts as on the right
+  (top for ``y``), so that such cells always go with the positive side. A node
+  whose live cells lie on both sides (a conforming node of an unsplit region)
+  cannot be separated in that direction: a set holding such a node does not split
+  that way (the site is then a crack tip rather than a crack face).
+- In axisymmetric runs x = r and y = z: ``"x"`` is σrr (cylindrical crack
+  surfaces), ``"y"`` is σzz (disc-like crack surfaces).
+- Element death (:meth:`CoupleSets.kill`): a node whose cells are all dead leaves
+  its set and becomes a private site, so that nothing stays tied to dead material.
+
+Examples
+--------
+>>> from icrit.model.mesh import rectangle
+>>> from icrit.model.meshing import split_nodes
+>>> mesh, tie = split_nodes(rectangle(2.0, 2.0, nx=2, ny=2))
+>>> sets = CoupleSets(mesh, tie)
+>>> centre = int(sets.tie[mesh.cells[0, 2]])          # the site where the 4 cells meet
+>>> [r.new_sites for r in sets.release([centre], "x")]
+[(4, 12)]
+>>> sets.release([centre], "x")                       # already apart in x: nothing changes
+[]
+>>> len(sets.nodes_of(centre)), bool(sets.can_split([centre], "y")[0])
+(2, True)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from icrit.errors import InputError
+from icrit.model.mesh import Mesh
+
+#: Release directions: split left/right, bottom/top, or every node apart.
+DIRECTIONS = ("x", "y", "both")
+_ALIASES = {"x": "x", "y": "y", "both": "both", "all": "both"}
+
+# Per-node side bits (see CoupleSets._node_bits): for x, 1 = only left cells, 2 = only right
+# cells, 4 = cells on both sides; the same shifted by 3 for y.
+_AXIS_SHIFT = {"x": 0, "y": 3}
+
+
+def _direction(direction: str) -> str:
+    if direction not in _ALIASES:
+        raise InputError("release.direction", direction, "'x', 'y', 'both' or 'all'")
+    return _ALIASES[direction]
+
+
+@dataclass(frozen=True)
+class ReleaseRecord:
+    """One couple set that changed: which site, what it became, why and where."""
+
+    #: Site of the set before the change.
+    site: int
+    #: Sites of the sets it became, increasing (the first is ``site`` unless its node died).
+    new_sites: tuple
+    #: ``"x"``, ``"y"``, ``"both"`` or ``"kill"`` (element death).
+    direction: str
+    #: Position ``(x, y)`` of the site (``(r, z)`` in axisymmetric runs).
+    position: tuple
+
+
+def coincident_tie(points: np.ndarray, tolerance: float) -> np.ndarray:
+    """Tie every group of nodes closer than ``tolerance`` to each other (chains included).
+
+    Returns ``tie`` with each group represented by its smallest node.
+
+    Examples
+    --------
+    >>> coincident_tie(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]]), 1e-9).tolist()
+    [0, 1, 0]
+    """
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, dtype=float)
+    n = len(points)
+    pairs = cKDTree(points).query_pairs(float(tolerance), output_type="ndarray")
+    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    _, first = np.unique(label, return_index=True)      # smallest node of each group
+    return first[label].astype(np.int64)
+
+
+class CoupleSets:
+    """Which coincident nodes are still tied, and how each set may still split.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        A (usually split-node) mesh.
+    tie : array_like of int, optional
+        Any labelling of the nodes, one label per node, equal labels = one set (e.g. the
+        ``tie`` of :func:`icrit.model.meshing.split_nodes`). ``None``: every node alone. The
+        labels are renumbered to smallest-node sites.
+    tolerance : float
+        Nodes of one set must lie within ``tolerance × (shortest cell edge)`` of each other.
+
+    Notes
+    -----
+    The criterion quantity of a set: the paper evaluates (5) at the node where the
+    elements meet; here it is the mean normal stress of the live cells around the set
+    (the cells of its nodes), in the direction that would split it (σxx for ``"x"``,
+    σyy for ``"y"``). :meth:`averaging_operator` gives the averaging as a sparse
+    matrix; since it is linear, the time window of the mean equals the mean of the
+    cells' windows, so per-cell windows can be kept and mapped.
+
+    Nodes that no cell uses are given private sites.
+
+    Examples
+    --------
+    >>> from icrit.model.mesh import rectangle
+    >>> from icrit.model.meshing import split_nodes
+    >>> sets = CoupleSets(*split_nodes(rectangle(3.0, 1.0, nx=3, ny=1)))
+    >>> sets.n_sites, len(sets.candidates("x")), len(sets.candidates("y"))
+    (8, 4, 0)
+    >>> A = sets.averaging_operator("x")          # rows: candidate sets, columns: cells
+    >>> A.shape, A.sum(axis=1).A1.tolist()
+    ((4, 3), [1.0, 1.0, 1.0, 1.0])
+    """
+
+    def __init__(self, mesh: Mesh, tie=None, *, tolerance: float = 1e-6):
+        if not isinstance(mesh, Mesh):
+            raise InputError("couple_sets.mesh", type(mesh).__name__, "an icrit.model.mesh.Mesh")
+        self.mesh = mesh
+        n_nodes, n_cells, nen = mesh.n_nodes, mesh.n_cells, mesh.nodes_per_cell
+        self._n_nodes = n_nodes
+        points = mesh.points
+
+        # Node-cell incidences, with the side of each cell as seen from the node.
+        self._inc_node = mesh.cells.ravel().copy()
+        self._inc_cell = np.repeat(np.arange(n_cells, dtype=np.int64), nen)
+        centroids = mesh.centroids()
+        sizes = mesh.cell_sizes()
+        cell_tol = 1e-9 * sizes[self._inc_cell]
+        offset = centroids[self._inc_cell] - points[self._inc_node]
+        # |offset| <= 1e-9 h counts as the positive side (see the module notes).
+        self._inc_positive = offset >= -cell_tol[:, None]            # (n_inc, 2): x, y
+        self._alive = np.ones(n_cells, dtype=bool)
+        has_cells = np.zeros(n_nodes, dtype=bool)
+        has_cells[self._inc_node] = True
+
+        if tie is None:
+            labels = np.arange(n_nodes, dtype=np.int64)
+        else:
+            labels = np.asarray(tie)
+            if labels.shape != (n_nodes,) or not np.issubdtype(labels.dtype, np.integer):
+                raise InputError("couple_sets.tie", labels.shape, f"one integer label per node ({n_nodes})")
+            labels = labels.astype(np.int64)
+        # Orphan nodes get labels of their own (negative, so they clash with nothing).
+        labels = np.where(has_cells, labels, -1 - np.arange(n_nodes, dtype=np.int64))
+        _, inverse = np.unique(labels, return_inverse=True)
+        inverse = inverse.ravel()
+        _, first = np.unique(inverse, return_index=True)             # smallest node per label
+        self._tie = first[inverse].astype(np.int64)
+
+        allowed = float(tolerance) * (float(sizes.min()) if len(sizes) else 1.0)
+        gap = np.hypot(*(points - points[self._tie]).T) if n_nodes else np.zeros(0)
+        if gap.size and gap.max() > allowed:
+            bad = int(np.argmax(gap))
+            raise InputError("couple_sets.tie",
+                             f"node {bad} is {gap[bad]:.3g} from node {int(self._tie[bad])} of its set",
+                             f"coincident nodes (within {allowed:.3g})")
+        if n_cells:
+            sites_of_cells = np.sort(self._tie[mesh.cells], axis=1)
+            twice = np.any(sites_of_cells[:, 1:] == sites_of_cells[:, :-1], axis=1)
+            if twice.any():
+                raise InputError("couple_sets.tie", f"cell {int(np.flatnonzero(twice)[0])} has two nodes "
+                                 "in one set", "the nodes of each cell in different sets")
+
+        self._node_bits = np.zeros(n_nodes, dtype=np.uint8)
+        self._site_bits = np.zeros(n_nodes, dtype=np.uint8)
+        self._site_size = np.zeros(n_nodes, dtype=np.int64)
+        self._update_node_bits(np.ones(len(self._inc_node), dtype=bool))
+        self._update_sites(np.arange(n_nodes))
+        #: Every change, in order (releases and kills).
+        self.history: list[ReleaseRecord] = []
+        self._version = 0
+        self._cache: dict = {}                 # keyed by (what, ..., version)
+        self._incidence = None                 # live node-cell incidence (for set_means)
+
+    @classmethod
+    def from_mesh(cls, mesh: Mesh, tie=None, *, tolerance: float = 1e-6) -> CoupleSets:
+        """Couple sets of ``mesh``; with ``tie=None`` every group of coincident nodes is tied.
+
+        Nodes within ``tolerance × (shortest cell edge)`` of each other count as coincident.
+
+        Examples
+        --------
+        >>> from icrit.model.mesh import rectangle
+        >>> from icrit.model.meshing import split_nodes
+        >>> mesh, tie = split_nodes(rectangle(1.0, 1.0, 2, 2))
+        >>> bool((CoupleSets.from_mesh(mesh).tie == tie).all())
+        True
+        """
+        if tie is None:
+            sizes = mesh.cell_sizes()
+            tie = coincident_tie(mesh.points, tolerance * (float(sizes.min()) if len(sizes) else 1.0))
+        return cls(mesh, tie, tolerance=tolerance)
+
+    # ------------------------------------------------------------------ internals
+    def _update_node_bits(self, incidences: np.ndarray) -> None:
+        """Recompute the side bits of the nodes touched by the ``incidences`` mask (live cells only)."""
+        touched = np.zeros(self._n_nodes, dtype=bool)
+        touched[self._inc_node[incidences]] = True
+        nodes = np.flatnonzero(touched)
+        use = touched[self._inc_node] & self._alive[self._inc_cell]
+        inc_node = self._inc_node[use]
+        bits = np.zeros(self._n_nodes, dtype=np.uint8)
+        for axis, shift in ((0, 0), (1, 3)):
+            positive = self._inc_positive[use, axis]
+            has_neg = np.zeros(self._n_nodes, dtype=bool)
+            has_pos = np.zeros(self._n_nodes, dtype=bool)
+            has_neg[inc_node[~positive]] = True
+            has_pos[inc_node[positive]] = True
+            code = np.where(has_neg & has_pos, 4, np.where(has_neg, 1, np.where(has_pos, 2, 0)))
+            bits |= (code << shift).astype(np.uint8)
+        self._node_bits[nodes] = bits[nodes]
+
+    def _update_sites(self, nodes: np.ndarray) -> None:
+        """Recompute size and side bits of the sets that ``nodes`` (all their members) belong to."""
+        sites = self._tie[nodes]
+        self._site_size[sites] = 0
+        np.add.at(self._site_size, sites, 1)
+        self._site_bits[sites] = 0
+        np.bitwise_or.at(self._site_bits, sites, self._node_bits[nodes])
+
+    def _can_mask(self, direction: str) -> np.ndarray:
+        """Boolean mask over site ids (node indices): sets that can still split in ``direction``."""
+        key = ("can", direction, self._version)
+        if key not in self._cache:
+            if direction == "both":
+                mask = self._site_size >= 2
+            else:
+                bits = self._site_bits >> _AXIS_SHIFT[direction]
+                # Both sides present and no node that straddles the line.
+                mask = ((bits & 3) == 3) & ((bits & 4) == 0)
+            self._cache[key] = mask
+        return self._cache[key]
+
+    def _check_sites(self, sites, field: str) -> np.ndarray:
+        sites = np.unique(np.asarray(sites, dtype=np.int64).ravel())
+        if sites.size and (sites.min() < 0 or sites.max() >= self._n_nodes
+                           or np.any(self._tie[sites] != sites)):
+            bad = sites[(sites < 0) | (sites >= self._n_nodes)]
+            if not bad.size:
+                bad = sites[self._tie[sites] != sites]
+            raise InputError(field, int(bad[0]), "a current site id (a node n with tie[n] == n)")
+        return sites
+
+    def _records(self, old: np.ndarray, new: np.ndarray, direction: str) -> list[ReleaseRecord]:
+        """One record per old site: the new sites its nodes went to."""
+        pairs = np.sort(old * np.int64(self._n_nodes) + new)
+        pairs = pairs[np.r_[True, pairs[1:] != pairs[:-1]]]
+        old_p, new_p = pairs // self._n_nodes, pairs % self._n_nodes
+        starts = np.flatnonzero(np.r_[True, old_p[1:] != old_p[:-1]])
+        bounds = np.r_[starts, len(pairs)].tolist()
+        new_list = new_p.tolist()
+        positions = self.mesh.points[old_p[starts]].tolist()
+        return [ReleaseRecord(site, tuple(new_list[a:b]), direction, tuple(p))
+                for site, a, b, p in zip(old_p[starts].tolist(), bounds[:-1], bounds[1:], positions)]
+
+    def _changed(self, records: list[ReleaseRecord]) -> list[ReleaseRecord]:
+        if records:
+            self._bump()
+            self.history.extend(records)
+        return records
+
+    def _bump(self) -> None:
+        """The sets changed: a new version, and the cached masks and operators go."""
+        self._version += 1
+        self._cache.clear()
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def tie(self) -> np.ndarray:
+        """Site of every node (a copy), shape (n_nodes,): valid as :attr:`Problem.tie`."""
+        return self._tie.copy()
+
+    @property
+    def alive(self) -> np.ndarray:
+        """Live-cell mask (a copy), shape (n_cells,)."""
+        return self._alive.copy()
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Node positions (a read-only view of the mesh's points), shape (n_nodes, 2)."""
+        view = self.mesh.points.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def version(self) -> int:
+        """Counter that grows with every change of the sets (to tell when to rebuild)."""
+        return self._version
+
+    @property
+    def n_sites(self) -> int:
+        """Number of sets (sites)."""
+        return int(np.count_nonzero(self._tie == np.arange(self._n_nodes)))
+
+    def sites(self) -> np.ndarray:
+        """All site ids, increasing."""
+        return np.flatnonzero(self._tie == np.arange(self._n_nodes))
+
+    def site_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """Compact numbering: ``(sites, index)`` with ``sites[index[n]] == tie[n]``."""
+        sites = self.sites()
+        return sites, np.searchsorted(sites, self._tie)
+
+    def nodes_of(self, site: int) -> np.ndarray:
+        """Nodes of the set ``site``, increasing."""
+        site = int(self._check_sites([site], "couple_sets.site")[0])
+        return np.flatnonzero(self._tie == site)
+
+    def cells_of(self, site: int) -> np.ndarray:
+        """Live cells around the set ``site`` (the cells of its nodes), increasing."""
+        nodes = self.nodes_of(site)
+        member = np.zeros(self._n_nodes, dtype=bool)
+        member[nodes] = True
+        use = member[self._inc_node] & self._alive[self._inc_cell]
+        return np.unique(self._inc_cell[use])
+
+    def position(self, site: int) -> np.ndarray:
+        """Position of a site, shape (2,)."""
+        return self.mesh.points[int(self._check_sites([site], "couple_sets.site")[0])].copy()
+
+    def can_split(self, sites, direction: str) -> np.ndarray:
+        """For each given site (in the given order): can its set still split in ``direction``?"""
+        direction = _direction(direction)
+        sites = np.asarray(sites, dtype=np.int64).ravel()
+        self._check_sites(sites, "couple_sets.sites")
+        return self._can_mask(direction)[sites]
+
+    def splits_left(self, site: int) -> tuple:
+        """The directions in which the set ``site`` can still split, e.g. ``("y", "both")``."""
+        site = int(self._check_sites([site], "couple_sets.site")[0])
+        return tuple(d for d in DIRECTIONS if self._can_mask(d)[site])
+
+    def candidates(self, direction: str) -> np.ndarray:
+        """Sites whose sets can still split in ``direction``, increasing."""
+        direction = _direction(direction)
+        key = ("candidates", direction, self._version)
+        if key not in self._cache:
+            candidates = np.flatnonzero(self._can_mask(direction))
+            candidates.flags.writeable = False         # shared with the cached operator's rows
+            self._cache[key] = candidates
+        return self._cache[key]
+
+    def averaging_operator(self, direction: str) -> sp.csr_matrix:
+        """Averaging of the live cells around each candidate set.
+
+        Row ``i`` belongs to ``candidates(direction)[i]`` and holds ``1/k`` in the columns
+        of the ``k`` live cells around that set, so ``A @ cell_values`` is the mean of a
+        cell quantity over each set (σxx windows for ``"x"``, σyy for ``"y"``). Built in
+        O(n_nodes) numpy operations and cached until the sets change (see :attr:`version`).
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix
+            Shape (n_candidates, n_cells).
+        """
+        direction = _direction(direction)
+        key = ("operator", direction, self._version)
+        if key not in self._cache:
+            candidates = self.candidates(direction)
+            row_of_site = np.full(self._n_nodes, -1, dtype=np.int64)
+            row_of_site[candidates] = np.arange(len(candidates))
+            rows = row_of_site[self._tie[self._inc_node]]
+            keep = (rows >= 0) & self._alive[self._inc_cell]
+            rows, cols = rows[keep], self._inc_cell[keep]
+            counts = np.bincount(rows, minlength=len(candidates))
+            matrix = sp.csr_matrix((1.0 / counts[rows], (rows, cols)),
+                                   shape=(len(candidates), self.mesh.n_cells))
+            self._cache[key] = matrix
+        return self._cache[key]
+
+    def set_means(self, cell_values, direction: str) -> np.ndarray:
+        """Mean of a cell quantity over each candidate set, without building an operator.
+
+        Equal to ``averaging_operator(direction) @ cell_values``, but computed from a
+        fixed node-cell incidence matrix and a bincount over ``tie``: nothing to rebuild
+        after releases, at a cost of O(n_nodes) per call. Prefer the cached operator when
+        the sets change rarely and this when they change at most substeps.
+
+        Parameters
+        ----------
+        cell_values : array_like, shape (n_cells,) or (n_cells, k)
+        direction : {"x", "y", "both", "all"}
+
+        Returns
+        -------
+        numpy.ndarray, shape (n_candidates,) or (n_candidates, k)
+            Row ``i`` belongs to ``candidates(direction)[i]``.
+        """
+        direction = _direction(direction)
+        values = np.asarray(cell_values, dtype=float)
+        if values.shape[0] != self.mesh.n_cells:
+            raise InputError("set_means.cell_values", values.shape, f"one row per cell ({self.mesh.n_cells})")
+        if self._incidence is None:            # changes only when cells die
+            live = self._alive[self._inc_cell]
+            self._incidence = sp.csr_matrix(
+                (np.ones(int(live.sum())), (self._inc_node[live], self._inc_cell[live])),
+                shape=(self._n_nodes, self.mesh.n_cells))
+        incidence = self._incidence
+        key = ("counts", self._version)
+        if key not in self._cache:
+            self._cache[key] = np.bincount(self._tie, weights=np.diff(incidence.indptr), minlength=self._n_nodes)
+        counts = self._cache[key]
+        candidates = self.candidates(direction)
+        node_sums = (incidence @ values).reshape(self._n_nodes, -1)
+        means = np.empty((len(candidates), node_sums.shape[1]))
+        for k in range(node_sums.shape[1]):
+            means[:, k] = np.bincount(self._tie, weights=node_sums[:, k],
+                                      minlength=self._n_nodes)[candidates] / counts[candidates]
+        return means.reshape((len(candidates),) + values.shape[1:])
+
+    def merge_nodal(self, values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """Weighted mean of a nodal quantity over each set, given back per node.
+
+        With ``weights`` the nodal masses and ``values`` the velocities this is the
+        momentum-conserving velocity of each set (what a tied set moves with).
+
+        Parameters
+        ----------
+        values : array_like, shape (n_nodes,) or (n_nodes, k)
+        weights : array_like, shape (n_nodes,), > 0 on each set
+
+        Returns
+        -------
+        numpy.ndarray, same shape as ``values``
+        """
+        values = np.asarray(values, dtype=float)
+        weights = np.asarray(weights, dtype=float)
+        if weights.shape != (self._n_nodes,) or values.shape[0] != self._n_nodes:
+            raise InputError("merge_nodal", (values.shape, weights.shape), f"arrays with {self._n_nodes} rows")
+        flat = values.reshape(self._n_nodes, -1)
+        total = np.bincount(self._tie, weights=weights, minlength=self._n_nodes)
+        out = np.empty_like(flat)
+        for k in range(flat.shape[1]):
+            summed = np.bincount(self._tie, weights=weights * flat[:, k], minlength=self._n_nodes)
+            out[:, k] = summed[self._tie] / total[self._tie]
+        return out.reshape(values.shape)
+
+    # ------------------------------------------------------------------ roll-back
+    def state(self) -> dict:
+        """A copy of everything releases and kills change, for roll-back and checkpoints.
+
+        The history is copied whole (its records are immutable, so that is a list of
+        references): a checkpoint restores the sets into a new instance, whose history
+        would otherwise start empty.
+        """
+        return {"tie": self._tie.copy(), "alive": self._alive.copy(), "node_bits": self._node_bits.copy(),
+                "site_bits": self._site_bits.copy(), "site_size": self._site_size.copy(),
+                "history": list(self.history)}
+
+    def set_state(self, state: dict) -> None:
+        """Return to a state taken by :meth:`state` (later history records are dropped)."""
+        self._tie = state["tie"].copy()
+        self._alive = state["alive"].copy()
+        self._node_bits = state["node_bits"].copy()
+        self._site_bits = state["site_bits"].copy()
+        self._site_size = state["site_size"].copy()
+        self.history[:] = state["history"]
+        self._bump()
+        self._incidence = None
+
+    # ------------------------------------------------------------------ changes
+    def release(self, sites, direction: str) -> list[ReleaseRecord]:
+        """Split the sets of ``sites`` in ``direction``.
+
+        ``"x"`` separates the nodes whose cells lie left of the site from those on the
+        right, ``"y"`` bottom from top, ``"both"``/``"all"`` takes every node apart.
+        Sets that cannot split that way (already apart, a single node, a straddling
+        node) are left alone.
+
+        Parameters
+        ----------
+        sites : array_like of int
+            Current site ids.
+        direction : {"x", "y", "both", "all"}
+
+        Returns
+        -------
+        list of ReleaseRecord
+            One per set that actually changed, by increasing site.
+        """
+        direction = _direction(direction)
+        sites = self._check_sites(sites, "release.sites")
+        sites = sites[self._can_mask(direction)[sites]]
+        if not sites.size:
+            return []
+        selected = np.zeros(self._n_nodes, dtype=bool)
+        selected[sites] = True
+        nodes = np.flatnonzero(selected[self._tie])            # increasing
+        old = self._tie[nodes]
+        if direction == "both":
+            new = nodes
+        else:
+            side = (self._node_bits[nodes] >> _AXIS_SHIFT[direction]) & 3   # 1 left/bottom, 2 right/top
+            # Nodes are increasing, so the first of each (set, side) group is its smallest node.
+            _, first, inverse = np.unique(old * 4 + side, return_index=True, return_inverse=True)
+            new = nodes[first][inverse.ravel()]
+        self._tie[nodes] = new
+        self._update_sites(nodes)
+        return self._changed(self._records(old, new, direction))
+
+    def kill(self, cells) -> np.ndarray:
+        """Element death: mark ``cells`` dead; nodes left with no live cell get private sites.
+
+        A set that loses nodes this way is recorded with direction ``"kill"`` in
+        :attr:`history`; the other nodes of the set stay tied (under their smallest node
+        if the old site's node died). Killing a dead cell again does nothing.
+
+        Parameters
+        ----------
+        cells : array_like of int or bool mask
+
+        Returns
+        -------
+        numpy.ndarray of bool
+            The live-cell mask after the kill, shape (n_cells,).
+        """
+        n_cells = self.mesh.n_cells
+        chosen = np.asarray(cells)
+        if chosen.dtype == bool:
+            if chosen.shape != (n_cells,):
+                raise InputError("kill.cells", chosen.shape, f"a mask of shape ({n_cells},)")
+            chosen = np.flatnonzero(chosen)
+        chosen = np.unique(chosen.astype(np.int64).ravel())
+        if chosen.size and (chosen.min() < 0 or chosen.max() >= n_cells):
+            raise InputError("kill.cells", "cell index out of range", f"indices in [0, {n_cells})")
+        chosen = chosen[self._alive[chosen]]
+        if not chosen.size:
+            return self._alive.copy()
+        self._alive[chosen] = False
+        dying = np.zeros(n_cells, dtype=bool)
+        dying[chosen] = True
+        self._update_node_bits(dying[self._inc_cell])
+        touched_nodes = np.unique(self.mesh.cells[chosen].ravel())
+        touched_sites = np.zeros(self._n_nodes, dtype=bool)
+        touched_sites[self._tie[touched_nodes]] = True
+        members = np.flatnonzero(touched_sites[self._tie])      # increasing
+        old = self._tie[members]
+        dead = np.zeros(self._n_nodes, dtype=bool)
+        dead[self._inc_node[self._alive[self._inc_cell]]] = True
+        dead = ~dead[members]                                  # no live cell left
+        # Live members stay together under their smallest node; dead ones go alone.
+        key = np.where(dead, -1 - members, old)
+        _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+        new = members[first][inverse.ravel()]
+        self._tie[members] = new
+        self._update_sites(members)
+        changed = np.zeros(self._n_nodes, dtype=bool)
+        changed[old[new != old]] = True
+        keep = changed[old]
+        records = self._records(old[keep], new[keep], "kill") if keep.any() else []
+        # Side bits may have changed even where no tie did: the cached masks are stale.
+        self._bump()
+        self._incidence = None
+        if records:
+            self.history.extend(records)
+        return self._alive.copy()

@@ -1,0 +1,327 @@
+"""Case files: TOML documents that say what to simulate.
+
+A case file has a ``[case]`` table naming the ``model`` (the set-up builder, see
+:mod:`icrit.setups`) and tables of parameters (``[material]``, ``[load]``,
+``[mesh]``, ``[time]``, ``[criterion]``, ``[output]``, ...). The values in the
+file are the defaults; ``--set table.key=value`` overrides one of them, and the
+override must have the type of the default (an integer is accepted where a
+float is expected). Unknown tables or keys are refused with the list of the
+valid ones.
+
+A case file of one's own names a ``model`` and gives the keys it changes: the
+built-in case of that model is its schema. Its tables and keys are the valid
+ones (plus the optional keys of :data:`OPTIONAL_KEYS`, accepted in every
+case), every value must have the type of the built-in default, and keys the
+file leaves out take the built-in default. Every number of a case, in a file or
+an override, must be finite: TOML's ``nan`` and ``inf`` are refused with the
+key's name (a comparison with NaN is false, so no later range check would
+catch it).
+
+Examples
+--------
+>>> from icrit.model.case import load_case
+>>> case = load_case("strength-rate", overrides=["load.rate=1e12"])
+>>> case.data["load"]["rate"]
+1000000000000.0
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import tomli_w
+
+from icrit.errors import InputError, UnknownNameError
+
+#: Keys every case may give although its built-in file does not, with their defaults (the type
+#: of a value is that of its default). ``numerics.energy_error_limit`` is read by the run
+#: (:func:`icrit.run.orchestrator.run_case`), ``numerics.bulk_viscosity`` by
+#: :func:`icrit.model.viscosity.viscosity_from`, ``numerics.max_hours`` by the run-size check
+#: (:mod:`icrit.budget`), ``output.checkpoint_every`` by the run's checkpoints.
+OPTIONAL_KEYS = {
+    "numerics": {"energy_error_limit": 0.1, "bulk_viscosity": [0.0], "max_hours": 4.0},
+    "output": {"checkpoint_every": 60.0},
+}
+
+#: Longest case file read (bytes): a case is a page of parameters, not data.
+MAX_CASE_BYTES = 1 << 20
+
+
+@dataclass(frozen=True)
+class Case:
+    """A resolved case: its name, where it came from and its parameters."""
+
+    #: Case name (file stem).
+    name: str
+    #: Where the case file was read from.
+    source: str
+    #: The parameters after overrides, as nested dicts.
+    data: dict
+
+    @property
+    def text(self) -> str:
+        """The resolved parameters as TOML (what the hash is taken of)."""
+        return tomli_w.dumps(self.data)
+
+    @property
+    def hash(self) -> str:
+        """SHA-256 of :attr:`text`: two runs with the same hash ran the same case."""
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+    @property
+    def model(self) -> str:
+        return self.data["case"]["model"]
+
+
+def _case_files() -> dict[str, Path]:
+    root = resources.files("icrit.cases")
+    return {p.name[:-5]: p for p in root.iterdir() if p.name.endswith(".toml")}
+
+
+def list_cases() -> dict[str, str]:
+    """The built-in cases: name → one-line description."""
+    out = {}
+    for name, path in sorted(_case_files().items()):
+        data = tomllib.loads(path.read_text())
+        out[name] = data.get("case", {}).get("description", "")
+    return out
+
+
+def load_case(name_or_path: str, overrides=()) -> Case:
+    """Read a built-in case by name, or a case file by path, and apply overrides.
+
+    Parameters
+    ----------
+    name_or_path : str
+        A built-in case name (see :func:`list_cases`) or the path of a TOML file.
+    overrides : iterable of str
+        ``"table.key=value"`` strings; ``value`` is parsed as a TOML value (a bare word
+        that is not valid TOML is taken as a string).
+
+    Raises
+    ------
+    InputError
+        For a file that is not UTF-8 TOML, tables of the wrong shape, values of the wrong
+        type, non-finite numbers, or a bad override (each names the key).
+    UnknownNameError
+        For an unknown case, model, table or key (the valid ones are listed).
+    """
+    files = _case_files()
+    path = Path(name_or_path)
+    if name_or_path in files:
+        text = files[name_or_path].read_text()
+        name, source = name_or_path, f"built-in case {name_or_path}"
+        data = _parse_case_text(text, source)
+    elif path.suffix == ".toml" and path.is_file():
+        source = str(path.resolve())
+        name = path.stem
+        data = _parse_case_text(_read_case_file(path, source), source)
+        data = _with_schema(data, source)
+    else:
+        raise UnknownNameError("case", name_or_path, list(files) + ["<path to a .toml file>"])
+    for item in overrides:
+        apply_override(data, item)
+    check_finite(data)
+    return Case(name=name, source=source, data=data)
+
+
+def _read_case_file(path: Path, source: str) -> str:
+    try:
+        size = path.stat().st_size
+        if size > MAX_CASE_BYTES:
+            raise InputError("case file", source, f"a TOML file of at most {MAX_CASE_BYTES} bytes (it has {size})")
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise InputError("case file", source, f"a readable file ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError("case file", source, f"UTF-8 text (byte {exc.start} is not UTF-8: a binary file?)") from None
+    if "\x00" in text:
+        raise InputError("case file", source, "text without NUL bytes (a binary file?)")
+    return text
+
+
+def _parse_case_text(text: str, source: str) -> dict:
+    """The TOML document of a case, with the shape every case has: tables of values, a model name."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError("case file", source, f"valid TOML ({exc})") from None
+    except RecursionError:
+        raise InputError("case file", source, "TOML nested at most a few levels deep") from None
+    for table, value in data.items():
+        if not isinstance(value, dict):
+            raise InputError(table, _short(value), f"a table [{table}] of keys (not a {_kind(value)})")
+    case = data.get("case")
+    if case is None or "model" not in case:
+        raise InputError("case.model", None, "a [case] table with a 'model' key")
+    if not isinstance(case["model"], str):
+        raise InputError("case.model", _short(case["model"]), "a model name (a string)")
+    return data
+
+
+def _kind(value) -> str:
+    return {list: "list (an array of tables [[...]] or a value list)", str: "string", bool: "boolean",
+            int: "integer", float: "number"}.get(type(value), type(value).__name__)
+
+
+def _short(value, limit: int = 80):
+    """``value`` for a message: long texts and containers cut to ``limit`` characters."""
+    text = repr(value)
+    return value if len(text) <= limit else text[:limit] + "..."
+
+
+def _schema(model: str) -> dict:
+    """The built-in case data of ``model`` (its tables, keys and default values)."""
+    for path in _case_files().values():
+        data = tomllib.loads(path.read_text())
+        if data["case"]["model"] == model:
+            return data
+    models = sorted(tomllib.loads(p.read_text())["case"]["model"] for p in _case_files().values())
+    raise UnknownNameError("case.model", model, models)
+
+
+def _with_schema(data: dict, source: str) -> dict:
+    """A user's case data checked against the built-in case of its model, missing keys filled in."""
+    schema = _schema(data["case"]["model"])
+    resolved = {table: dict(values) for table, values in schema.items()}
+    for table, values in data.items():
+        known = {**OPTIONAL_KEYS.get(table, {}), **schema.get(table, {})}
+        if table not in schema and table not in OPTIONAL_KEYS:
+            raise UnknownNameError(f"table of a {data['case']['model']!r} case", table,
+                                   sorted(set(schema) | set(OPTIONAL_KEYS)))
+        for key, value in values.items():
+            dotted = f"{table}.{key}"
+            if key not in known:
+                raise UnknownNameError(f"key of a {data['case']['model']!r} case", dotted,
+                                       [f"{table}.{k}" for k in known])
+            resolved.setdefault(table, {})[key] = _checked_value(dotted, known[key], value)
+    return resolved
+
+
+def _checked_value(dotted: str, default, value):
+    """``value`` if it has the type of ``default`` (ints promoted to float), else InputError."""
+    if isinstance(default, dict) or isinstance(value, dict):
+        if not (isinstance(default, dict) and isinstance(value, dict)):
+            raise InputError(dotted, _short(value), f"a value of type {type(default).__name__} "
+                                                   f"(the default is {_short(default)!r})")
+        return value
+    if not _same_type(default, value):
+        raise InputError(dotted, _short(value), f"a value of type {type(default).__name__} "
+                                               f"(the default is {_short(default)!r})")
+    if isinstance(default, list) and default:
+        element = default[0]
+        for i, item in enumerate(value):
+            if not _same_type(element, item):
+                raise InputError(f"{dotted}[{i}]", _short(item), f"a {type(element).__name__} "
+                                                                 f"(the default is {_short(default)!r})")
+        if isinstance(element, float):
+            value = [float(v) for v in value]
+    if isinstance(default, float) and not isinstance(value, bool):
+        value = float(value)
+    return value
+
+
+def check_finite(data, where: str = "") -> None:
+    """Refuse NaN and infinities anywhere in ``data`` (nested tables and lists), naming the key."""
+    if isinstance(data, dict):
+        for key, value in data.items():
+            check_finite(value, f"{where}.{key}" if where else str(key))
+    elif isinstance(data, list):
+        for i, value in enumerate(data):
+            check_finite(value, f"{where}[{i}]")
+    elif isinstance(data, float) and not math.isfinite(data):
+        raise InputError(where, data, "a finite number (NaN and infinities are not allowed)")
+
+
+def parse_value(text: str, field: str = "--set"):
+    """One TOML value (a bare word that is not TOML is taken as a string).
+
+    The text must be one value: a newline, or text that TOML reads as more than the value
+    (``1 \\n[evil]``), is refused, so an override cannot add tables or keys of its own.
+    """
+    if any(c in text for c in "\n\r"):
+        raise InputError(field, text, "one TOML value on one line")
+    try:
+        document = tomllib.loads(f"v = {text}")
+    except tomllib.TOMLDecodeError:
+        return text
+    except RecursionError:
+        raise InputError(field, text[:80], "a TOML value nested at most a few levels deep") from None
+    if set(document) != {"v"}:
+        raise InputError(field, text, "one TOML value")
+    return document["v"]
+
+
+def _same_type(default, value) -> bool:
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(default, bool) and isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float))
+    if isinstance(default, list):
+        return isinstance(value, list)
+    return isinstance(value, type(default))
+
+
+def apply_override(data: dict, item: str) -> None:
+    """Apply one ``table.key=value`` override to ``data`` in place (type-checked)."""
+    if "=" not in item:
+        raise InputError("--set", item, "table.key=value")
+    key, _, raw = item.partition("=")
+    parts = key.strip().split(".")
+    if len(parts) < 2:
+        raise InputError("--set", item, "a dotted key table.key=value (e.g. load.rate=1e12)")
+    if len(parts) == 2 and parts[1] in OPTIONAL_KEYS.get(parts[0], {}):
+        # An optional key the case does not give yet (e.g. numerics.energy_error_limit).
+        table = data.setdefault(parts[0], {})
+        if not isinstance(table, dict):
+            raise InputError(parts[0], _short(table), f"a table [{parts[0]}] of keys")
+        table.setdefault(parts[1], OPTIONAL_KEYS[parts[0]][parts[1]])
+    node = data
+    for depth, part in enumerate(parts[:-1]):
+        if part not in node or not isinstance(node[part], dict):
+            tables = [k for k, v in node.items() if isinstance(v, dict)]
+            raise UnknownNameError("table", ".".join(parts[: depth + 1]), tables)
+        node = node[part]
+    leaf = parts[-1]
+    if leaf not in node or isinstance(node[leaf], dict):
+        keys = [f"{'.'.join(parts[:-1])}.{k}" for k, v in node.items() if not isinstance(v, dict)]
+        raise UnknownNameError("key", key.strip(), keys)
+    value = parse_value(raw.strip(), key.strip())
+    node[leaf] = _checked_value(key.strip(), node[leaf], value)
+
+
+def get(data: dict, dotted: str, kind=None, *, low=None, high=None, low_open=False, choices=None):
+    """Read ``data[a][b]`` for ``dotted = "a.b"`` and check its range.
+
+    Raises :class:`InputError` naming the field and the allowed range if the value is
+    out of range, and :class:`UnknownNameError` if the key is missing.
+    """
+    node = data
+    parts = dotted.split(".")
+    for depth, part in enumerate(parts):
+        if not isinstance(node, dict) or part not in node:
+            valid = list(node) if isinstance(node, dict) else []
+            raise UnknownNameError("key", dotted, [".".join(parts[:depth] + [k]) for k in valid])
+        node = node[part]
+    value = node
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if kind is not None and not isinstance(value, kind):
+        raise InputError(dotted, value, f"a value of type {kind.__name__}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise InputError(dotted, value, "a finite number (NaN and infinities are not allowed)")
+    if choices is not None and value not in choices:
+        raise InputError(dotted, value, "one of " + ", ".join(map(repr, choices)))
+    if low is not None and (value < low or (low_open and value == low)):
+        rng = f"{'>' if low_open else '>='} {low}" + (f" and <= {high}" if high is not None else "")
+        raise InputError(dotted, value, f"a value {rng}")
+    if high is not None and value > high:
+        raise InputError(dotted, value, f"a value <= {high}")
+    return value

@@ -1,0 +1,184 @@
+"""2D meshes: nodes, cells, named boundary-edge groups and cell groups.
+
+A :class:`Mesh` is plain data. Cells are either bilinear quadrilaterals
+(``"quad"``, 4 nodes, counter-clockwise) or linear triangles (``"tri"``, 3
+nodes, counter-clockwise). Whether two cells *share* a node or merely have
+*coincident* nodes tied together is not the mesh's business: ties live in
+:class:`icrit.discrete.couples.CoupleSets`, so a split-node mesh is an ordinary
+:class:`Mesh` whose cells have nodes of their own.
+
+Examples
+--------
+>>> from icrit.model.mesh import rectangle
+>>> m = rectangle(2.0, 1.0, nx=4, ny=2)
+>>> m.n_cells, m.n_nodes, sorted(m.edge_groups)
+(8, 15, ['bottom', 'left', 'right', 'top'])
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from icrit.budget import check_cells
+from icrit.errors import InputError
+
+#: Number of nodes of each supported cell type.
+NODES_PER_CELL = {"quad": 4, "tri": 3}
+
+
+#: What a message about a mesh's size tells the user to change.
+MESH_KEYS = "the case's mesh.* keys"
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """A 2D finite-element mesh (coordinates x, y; in axisymmetric runs x is r and y is z)."""
+
+    #: Node coordinates, float64 array of shape (n_nodes, 2).
+    points: np.ndarray
+    #: Cell connectivity, int array of shape (n_cells, 4) for quads or (n_cells, 3) for triangles,
+    #: nodes counter-clockwise.
+    cells: np.ndarray
+    #: ``"quad"`` or ``"tri"``.
+    cell_type: str
+    #: Named groups of boundary edges, each an int array of shape (k, 2) of node pairs,
+    #: ordered so that the body lies to the left of each edge (outward normal to the right).
+    edge_groups: dict = field(default_factory=dict)
+    #: Named groups of cells, each an int array of cell indices.
+    cell_groups: dict = field(default_factory=dict)
+    #: Named groups of nodes, each an int array of node indices (edge-group nodes are
+    #: available through :meth:`nodes_of` without being listed here).
+    node_groups: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.cell_type not in NODES_PER_CELL:
+            raise InputError("mesh.cell_type", self.cell_type, "'quad' or 'tri'")
+        pts = np.ascontiguousarray(self.points, dtype=np.float64)
+        cells = np.ascontiguousarray(self.cells, dtype=np.int64)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise InputError("mesh.points", pts.shape, "an array of shape (n_nodes, 2)")
+        nen = NODES_PER_CELL[self.cell_type]
+        if cells.ndim != 2 or cells.shape[1] != nen:
+            raise InputError("mesh.cells", cells.shape, f"an array of shape (n_cells, {nen})")
+        if cells.size and (cells.min() < 0 or cells.max() >= len(pts)):
+            raise InputError("mesh.cells", "node index out of range", f"indices in [0, {len(pts)})")
+        object.__setattr__(self, "points", pts)
+        object.__setattr__(self, "cells", cells)
+        for name in ("edge_groups", "cell_groups", "node_groups"):
+            groups = {k: np.asarray(v, dtype=np.int64) for k, v in dict(getattr(self, name)).items()}
+            object.__setattr__(self, name, groups)
+        if cells.size and np.any(self.cell_areas() <= 0):
+            bad = int(np.flatnonzero(self.cell_areas() <= 0)[0])
+            raise InputError("mesh.cells", f"cell {bad} has non-positive area",
+                             "counter-clockwise cells with positive area")
+
+    # ----------------------------------------------------------------- basics
+    @property
+    def n_nodes(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.cells)
+
+    @property
+    def nodes_per_cell(self) -> int:
+        return NODES_PER_CELL[self.cell_type]
+
+    def cell_areas(self) -> np.ndarray:
+        """Signed cell areas (shoelace formula), shape (n_cells,)."""
+        xy = self.points[self.cells]
+        x, y = xy[..., 0], xy[..., 1]
+        return 0.5 * np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1)
+
+    def centroids(self) -> np.ndarray:
+        """Cell centroids (mean of the vertices), shape (n_cells, 2)."""
+        return self.points[self.cells].mean(axis=1)
+
+    def cell_sizes(self) -> np.ndarray:
+        """Characteristic cell size: the shortest edge of each cell, shape (n_cells,)."""
+        xy = self.points[self.cells]
+        edges = np.roll(xy, -1, axis=1) - xy
+        return np.sqrt((edges**2).sum(axis=2)).min(axis=1)
+
+    def nodes_of(self, group: str) -> np.ndarray:
+        """Sorted node indices of a node group, an edge group or a cell group."""
+        if group in self.node_groups:
+            return np.unique(self.node_groups[group])
+        if group in self.edge_groups:
+            return np.unique(self.edge_groups[group])
+        if group in self.cell_groups:
+            return np.unique(self.cells[self.cell_groups[group]])
+        from icrit.errors import UnknownNameError
+        raise UnknownNameError("mesh group", group,
+                               list(self.node_groups) + list(self.edge_groups) + list(self.cell_groups))
+
+    def edges_of(self, group: str) -> np.ndarray:
+        """Edges (k, 2) of an edge group; unknown names list the valid ones."""
+        if group not in self.edge_groups:
+            from icrit.errors import UnknownNameError
+            raise UnknownNameError("edge group", group, self.edge_groups)
+        return self.edge_groups[group]
+
+
+def rectangle(width: float, height: float, nx: int, ny: int, *, x0: float = 0.0, y0: float = 0.0,
+              cell_type: str = "quad", x_coords=None, y_coords=None) -> Mesh:
+    """A structured mesh of the rectangle [x0, x0+width] × [y0, y0+height].
+
+    Parameters
+    ----------
+    width, height : float
+        Size of the rectangle.
+    nx, ny : int
+        Number of cells along x and y.
+    cell_type : {"quad", "tri"}
+        Quads, or each quad cut into two triangles along its rising diagonal.
+    x_coords, y_coords : array_like, optional
+        Explicit, increasing grid lines (overrides width/nx or height/ny), for graded meshes.
+
+    Returns
+    -------
+    Mesh
+        With edge groups ``left``, ``right``, ``bottom``, ``top`` (body to the left of each edge)
+        and the cell group ``all``.
+    """
+    # Before anything is allocated: a mesh that cannot fit in memory is refused with the estimate.
+    n_x = len(x_coords) - 1 if x_coords is not None else nx
+    n_y = len(y_coords) - 1 if y_coords is not None else ny
+    check_cells(float(n_x) * float(n_y) * (2 if cell_type == "tri" else 1), MESH_KEYS)
+    xs = np.asarray(x_coords, float) if x_coords is not None else x0 + np.linspace(0.0, width, nx + 1)
+    ys = np.asarray(y_coords, float) if y_coords is not None else y0 + np.linspace(0.0, height, ny + 1)
+    if np.any(np.diff(xs) <= 0) or np.any(np.diff(ys) <= 0):
+        raise InputError("mesh grid lines", "not increasing", "strictly increasing coordinates")
+    nx, ny = len(xs) - 1, len(ys) - 1
+    if nx < 1 or ny < 1:
+        raise InputError("mesh.nx/ny", (nx, ny), "at least one cell in each direction")
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    points = np.column_stack([X.ravel(), Y.ravel()])
+
+    def nid(i, j):
+        return i * (ny + 1) + j
+
+    I, J = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    I, J = I.ravel(), J.ravel()
+    quads = np.column_stack([nid(I, J), nid(I + 1, J), nid(I + 1, J + 1), nid(I, J + 1)])
+    if cell_type == "quad":
+        cells = quads
+    elif cell_type == "tri":
+        cells = np.empty((2 * len(quads), 3), dtype=np.int64)
+        cells[0::2] = quads[:, [0, 1, 2]]
+        cells[1::2] = quads[:, [0, 2, 3]]
+    else:
+        raise InputError("mesh.cell_type", cell_type, "'quad' or 'tri'")
+    i = np.arange(nx)
+    j = np.arange(ny)
+    edge_groups = {
+        "bottom": np.column_stack([nid(i, 0), nid(i + 1, 0)]),
+        "right": np.column_stack([nid(nx, j), nid(nx, j + 1)]),
+        "top": np.column_stack([nid(i + 1, ny), nid(i, ny)]),
+        "left": np.column_stack([nid(0, j + 1), nid(0, j)]),
+    }
+    return Mesh(points, cells, cell_type, edge_groups=edge_groups,
+                cell_groups={"all": np.arange(len(cells))})

@@ -1,0 +1,74 @@
+"""The problem a backend is asked to solve: mesh, materials, idealisation, loads, ties.
+
+A :class:`Problem` is everything a backend needs and nothing about the fracture
+criterion: the orchestrator keeps that side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from icrit.errors import InputError
+from icrit.model.materials import Material, check_analysis
+from icrit.model.mesh import Mesh
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A linear elastodynamics problem on a 2D mesh."""
+
+    #: The mesh.
+    mesh: Mesh
+    #: Materials; cell ``e`` has ``materials[material_of_cell[e]]``.
+    materials: tuple
+    #: ``"plane_strain"``, ``"plane_stress"`` or ``"axisymmetric"`` (x = r >= 0, y = z).
+    analysis: str
+    #: Loads and boundary conditions (objects of :mod:`icrit.model.loads`).
+    loads: tuple = ()
+    #: Material index per cell (int array, n_cells); ``None`` means all cells use material 0.
+    material_of_cell: np.ndarray | None = None
+    #: Out-of-plane thickness for plane stress/strain in m (forces and energies are per this
+    #: thickness); axisymmetric results are per radian.
+    thickness: float = 1.0
+    #: Which coincident nodes move as one: ``tie[n]`` is the representative ("site") of node n.
+    #: ``None`` means every node is its own site (an ordinary mesh).
+    tie: np.ndarray | None = None
+    #: Contact surfaces between bodies (:class:`icrit.model.contact.Contact`), e.g. an impactor
+    #: and its target; a backend that cannot enforce contact refuses a problem that has any.
+    contacts: tuple = ()
+    #: Artificial bulk viscosity (:class:`icrit.model.viscosity.BulkViscosity`) or ``None``.
+    viscosity: object | None = None
+    #: Free-form description for reports.
+    description: str = field(default="", compare=False)
+
+    def __post_init__(self):
+        check_analysis(self.analysis)
+        if not self.materials or not all(isinstance(m, Material) for m in self.materials):
+            raise InputError("problem.materials", self.materials, "a non-empty tuple of Material")
+        object.__setattr__(self, "materials", tuple(self.materials))
+        if self.material_of_cell is None:
+            mat = np.zeros(self.mesh.n_cells, dtype=np.int64)
+        else:
+            mat = np.asarray(self.material_of_cell, dtype=np.int64)
+            if mat.shape != (self.mesh.n_cells,) or mat.min() < 0 or mat.max() >= len(self.materials):
+                raise InputError("problem.material_of_cell", mat.shape,
+                                 f"one index in [0, {len(self.materials)}) per cell")
+        object.__setattr__(self, "material_of_cell", mat)
+        if self.tie is None:
+            tie = np.arange(self.mesh.n_nodes, dtype=np.int64)
+        else:
+            tie = np.asarray(self.tie, dtype=np.int64)
+            if tie.shape != (self.mesh.n_nodes,):
+                raise InputError("problem.tie", tie.shape, "one site index per node")
+        object.__setattr__(self, "tie", tie)
+        object.__setattr__(self, "contacts", tuple(self.contacts))
+        if self.thickness <= 0:
+            raise InputError("problem.thickness", self.thickness, "a thickness > 0 m")
+        if self.analysis == "axisymmetric" and self.mesh.points[:, 0].min() < -1e-12 * max(
+                1.0, float(np.abs(self.mesh.points).max())):
+            raise InputError("mesh.points", "negative radius", "r = x >= 0 in axisymmetric runs")
+
+    def material_of(self, cell: int) -> Material:
+        return self.materials[int(self.material_of_cell[cell])]

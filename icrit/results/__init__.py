@@ -1,0 +1,4 @@
+"""The results layer: the results file (``results.h5`` and ``fields.xdmf``), written and read.
+
+:mod:`~icrit.results.files` holds the layout, the writer, the checked reader and the XDMF.
+"""

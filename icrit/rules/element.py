@@ -1,0 +1,299 @@
+"""Criterion (5) on element stresses: :class:`ElementStressRule`."""
+
+from __future__ import annotations
+
+import abc
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from icrit.criterion.window import IncubationWindow
+from icrit.errors import InputError
+from icrit.rules.base import FractureRule
+from icrit.rules.events import Event
+
+#: Stress component evaluated for each release direction.
+DIRECTION_COMPONENT = {"x": "xx", "y": "yy", "t": "tt"}
+
+#: What a fulfilled criterion (5) can do in a direction.
+ACTIONS = ("none", "ties", "erode")
+
+
+def _material_groups(problem, cells: np.ndarray):
+    """Split ``cells`` by material: list of (material, positions into ``cells``)."""
+    mats = problem.material_of_cell[cells]
+    return [(problem.materials[m], np.flatnonzero(mats == m)) for m in np.unique(mats)]
+
+
+class ElementStressRule(FractureRule):
+    """Criterion (5): (1/τ)∫σ_ii dt ≥ σc in the elements, per direction i.
+
+    Every substep the watched cells' centroid stresses go into one incubation-time
+    window per material (a cell of size d: its one-point stress is the mean over d, so
+    the spatial integral of (1) drops out, paper section 8). The windows keep a history
+    only for the cells whose stress has not always been exactly zero (``sparse``): a cell
+    no wave has reached costs 16 bytes per direction, not the whole history.
+
+    Parameters
+    ----------
+    directions : sequence of {"x", "y", "t"}
+        Which normal stresses are checked ("t": hoop stress σθθ, axisymmetric runs).
+    action : {"none", "ties", "erode"} or mapping direction -> action
+        What a fulfilled criterion does: ``"none"`` records where and when it is met
+        (first time per cell and direction), ``"ties"`` releases couple sets by
+        direction, ``"erode"`` kills the cell. A mapping gives each direction of
+        ``directions`` its own action, e.g. ``{"x": "ties", "y": "ties", "t": "erode"}``
+        (hoop tension cannot split a 2D couple set). In a substep where both happen,
+        the couple sets are released first, then the cells killed, each batch with its
+        own energy.
+    cells : array of int, optional
+        The cells that can fracture (default: all).
+    couples : icrit.discrete.couples.CoupleSets, optional
+        Required for ``action="ties"``. A couple set's value is the mean of the windows
+        of the cells around it (the window is linear, so this is the window of the mean
+        stress; see :meth:`icrit.discrete.couples.CoupleSets.averaging_operator`).
+    max_blocks : int
+        History memory cap of the windows (see :class:`~icrit.criterion.window.IncubationWindow`).
+    track_peak : bool
+        Keep the largest window value reached (costs one pass over the values per substep).
+    sparse : bool
+        Keep no history for cells whose stress has always been exactly zero (default True;
+        the results are the same to the last bit, see :class:`~icrit.criterion.window.IncubationWindow`).
+
+    Examples
+    --------
+    >>> from icrit.discrete.couples import CoupleSets
+    >>> from icrit.model.mesh import rectangle
+    >>> from icrit.model.meshing import split_nodes
+    >>> mesh, tie = split_nodes(rectangle(1.0, 1.0, 2, 2))
+    >>> rule = ElementStressRule(("x", "y", "t"), {"x": "ties", "y": "ties", "t": "erode"},
+    ...                          couples=CoupleSets(mesh, tie))
+    >>> rule.actions, rule.changes_topology
+    (('ties', 'ties', 'erode'), True)
+    """
+
+    def __init__(self, directions=("x", "y"), action="none", cells=None, couples=None, max_blocks=32,
+                 track_peak=False, sparse=True):
+        directions = tuple(directions)
+        for d in directions:
+            if d not in DIRECTION_COMPONENT:
+                raise InputError("criterion.directions", d, "'x', 'y' or 't'")
+        if isinstance(action, Mapping):
+            if set(action) != set(directions) or len(set(directions)) != len(directions):
+                raise InputError("criterion.action", sorted(action),
+                                 f"one action for each of the directions {list(directions)}")
+            for d in directions:
+                if action[d] not in ACTIONS:
+                    raise InputError(f"criterion.action ({d})", action[d], "'none', 'ties' or 'erode'")
+            actions = tuple(action[d] for d in directions)
+        else:
+            if action not in ACTIONS:
+                raise InputError("criterion.action", action, "'none', 'ties' or 'erode'")
+            actions = (action,) * len(directions)
+        if "ties" in actions and couples is None:
+            raise InputError("criterion.action", "ties", "a split-node mesh (couple sets) for 'ties'")
+        if any(d == "t" and a == "ties" for d, a in zip(directions, actions)):
+            raise InputError("criterion.directions", "t", "'x'/'y' with action 'ties' "
+                             "(hoop tension cannot split a 2D couple set: use action 'erode')")
+        self.directions = directions
+        #: The action of each direction, in the order of :attr:`directions`.
+        self.actions = actions
+        self.action = dict(action) if isinstance(action, Mapping) else action
+        self.cells_arg = cells
+        self.couples = couples
+        self.max_blocks = max_blocks
+        self.track_peak = track_peak
+        self.sparse = bool(sparse)
+        self.changes_topology = any(a != "none" for a in actions)
+        self.peak = -math.inf
+
+    # ------------------------------------------------------------------ set-up
+    def attach(self, backend, problem, dt):
+        n = problem.mesh.n_cells
+        self.problem = problem
+        self.dt = dt
+        self.cells = np.arange(n) if self.cells_arg is None else np.asarray(self.cells_arg, dtype=np.int64)
+        components = tuple(DIRECTION_COMPONENT[d] for d in self.directions)
+        if "tt" in components and problem.analysis != "axisymmetric":
+            raise InputError("criterion.directions", "t", "hoop stress only in axisymmetric runs")
+        self.n_dirs = len(components)
+        backend.watch(self.cells, components)
+        #: (material, positions into self.cells or None for all of them, window)
+        self.groups = []
+        groups = _material_groups(problem, self.cells)
+        for material, pos in groups:
+            window = IncubationWindow(len(pos) * self.n_dirs, material.tau, dt, max_blocks=self.max_blocks,
+                                      sparse=self.sparse)
+            window.reset()
+            self.groups.append((material, None if len(groups) == 1 else pos, window))
+        self.alive = np.ones(n, dtype=bool)
+        self.fired = np.zeros((len(self.cells), self.n_dirs), dtype=bool)
+        self._min_threshold = min(m.sigma_c for m, _, _ in self.groups)
+
+    # ------------------------------------------------------------------ stepping
+    def after_substep(self, backend, step):
+        stress = backend.element_stress()
+        for _, pos, window in self.groups:
+            # One material: the backend's (n, dirs) buffer is pushed as it is (no copy).
+            window.push(stress.reshape(-1) if pos is None else np.ascontiguousarray(stress[pos]).reshape(-1))
+        if self.track_peak:
+            self.peak = max(self.peak, max(float(w.value.max()) for _, _, w in self.groups))
+        # Both kinds of hits are found on the windows of this substep, before any change.
+        tie_columns = [c for c, a in enumerate(self.actions) if a == "ties"]
+        sites = self._tie_hits(tie_columns) if tie_columns else {}
+        cells = self._cell_hits(backend) if len(tie_columns) < self.n_dirs else None
+        events = self._release_ties(backend, step, sites) if sites else []
+        if cells is not None:
+            events += self._cells_events(backend, step, *cells)
+        return events
+
+    def _window_arrays(self):
+        """Window values and previous values as (n_watched, n_dirs) arrays (copies)."""
+        if len(self.groups) == 1:
+            w = self.groups[0][2]
+            return w.value.reshape(-1, self.n_dirs).copy(), w.previous_value.reshape(-1, self.n_dirs).copy()
+        values = np.empty((len(self.cells), self.n_dirs))
+        previous = np.empty_like(values)
+        for _, pos, w in self.groups:
+            values[pos] = w.value.reshape(-1, self.n_dirs)
+            previous[pos] = w.previous_value.reshape(-1, self.n_dirs)
+        return values, previous
+
+    def _cell_hits(self, backend):
+        """Crossings of the directions that act on cells ("none", "erode"), not yet acted on:
+        (rows into :attr:`cells`, direction columns, θ, values, thresholds), or None."""
+        rows, cols, thetas, values, thresholds = [], [], [], [], []
+        for material, pos, window in self.groups:
+            idx, theta = window.crossing(material.sigma_c)
+            if idx.size == 0:
+                continue
+            local, col = np.divmod(idx, self.n_dirs)
+            rows.append(local if pos is None else pos[local])
+            cols.append(col)
+            thetas.append(theta)
+            values.append(window.value[idx])
+            thresholds.append(np.full(idx.size, material.sigma_c))
+        if not rows:
+            return None
+        rows, cols, thetas = np.concatenate(rows), np.concatenate(cols), np.concatenate(thetas)
+        values, thresholds = np.concatenate(values), np.concatenate(thresholds)
+        action = np.array(self.actions)[cols]
+        keep = (action != "ties") & ~self.fired[rows, cols]
+        keep &= (action != "erode") | self.alive[self.cells[rows]]
+        if not keep.any():
+            return None
+        return rows[keep], cols[keep], thetas[keep], values[keep], thresholds[keep]
+
+    def _cells_events(self, backend, step, rows, cols, thetas, values, thresholds):
+        self.fired[rows, cols] = True
+        centroids = self.problem.mesh.centroids()
+        erode = np.array(self.actions)[cols] == "erode"
+        times = backend.time - (1.0 - thetas) * self.dt
+        events = [Event(time=float(t), step=step, x=float(centroids[c, 0]), y=float(centroids[c, 1]),
+                        direction=self.directions[col], kind="kill" if kill else "detected", value=float(v),
+                        threshold=float(th), index=int(c), form="5")
+                  for t, c, col, v, th, kill in zip(times, self.cells[rows], cols, values, thresholds, erode)]
+        if erode.any():
+            killed = np.unique(self.cells[rows[erode]])
+            self.alive[killed] = False
+            before = backend.energies().released
+            if self.couples is not None:
+                self.couples.kill(killed)
+                backend.set_tie(self.couples.tie)
+            backend.set_alive(self.alive)
+            kills = _share_energy([e for e, kill in zip(events, erode) if kill], backend.energies().released - before)
+            found = iter(kills)
+            events = [next(found) if kill else e for e, kill in zip(events, erode)]
+        return events
+
+    def _tie_hits(self, columns):
+        """Couple sets whose mean window reached their strength in the "ties" directions
+        ``columns``: site -> [(direction, value, previous value, strength)]."""
+        # A set's mean can reach σc only if one of its cells' windows has: cheap early exit.
+        if max(float(w.value.max()) for _, _, w in self.groups) < self._min_threshold:
+            return {}
+        values, previous = self._window_arrays()
+        n = self.problem.mesh.n_cells
+        full_value = np.zeros((n, self.n_dirs))
+        full_prev = np.zeros_like(full_value)
+        full_value[self.cells] = values
+        full_prev[self.cells] = previous
+        threshold_of_cell = np.full(n, np.inf)
+        for material, pos, _ in self.groups:
+            threshold_of_cell[self.cells if pos is None else self.cells[pos]] = material.sigma_c
+        hits = {}
+        for c in columns:
+            direction = self.directions[c]
+            op = self.couples.averaging_operator(direction)
+            if op.shape[0] == 0:
+                continue
+            sites = self.couples.candidates(direction)
+            value = op @ full_value[:, c]
+            # The strength of a set: the smallest σc among its cells (the weakest material opens).
+            strength = _row_min((op != 0).multiply(threshold_of_cell[None, :]).tocsr())
+            hit = np.flatnonzero(value >= strength)
+            if hit.size:
+                prev = op[hit] @ full_prev[:, c]
+                for i, p_i in zip(hit, prev):
+                    hits.setdefault(int(sites[i]), []).append((direction, float(value[i]), float(p_i),
+                                                               float(strength[i])))
+        return hits
+
+    def _release_ties(self, backend, step, hits):
+        events = []
+        for site, found in hits.items():
+            direction = "both" if len(found) > 1 else found[0][0]
+            value = max(f[1] for f in found)
+            prev = max(f[2] for f in found)
+            threshold = found[0][3]
+            theta = (threshold - prev) / (value - prev) if value > prev else 1.0
+            t = backend.time - (1.0 - min(max(theta, 0.0), 1.0)) * self.dt
+            for rec in self.couples.release([site], direction):
+                events.append(Event(time=float(t), step=step, x=float(rec.position[0]), y=float(rec.position[1]),
+                                    direction=rec.direction, kind="release", value=value, threshold=threshold,
+                                    index=int(rec.site), form="5"))
+        if events:
+            before = backend.energies().released
+            backend.set_tie(self.couples.tie)
+            events = _share_energy(events, backend.energies().released - before)
+        return events
+
+    def summary(self):
+        return {"peak_criterion": self.peak} if self.track_peak else {}
+
+    def state(self):
+        return {"windows": [w.state() for _, _, w in self.groups], "alive": self.alive.copy(),
+                "fired": self.fired.copy(), "peak": self.peak,
+                "couples": None if self.couples is None else self.couples.state()}
+
+    def set_state(self, state):
+        for (_, _, w), s in zip(self.groups, state["windows"]):
+            w.set_state(s)
+        self.alive = state["alive"].copy()
+        self.fired = state["fired"].copy()
+        self.peak = state["peak"]
+        if self.couples is not None:
+            self.couples.set_state(state["couples"])
+
+
+def _share_energy(events: list, energy: float) -> list:
+    """Attach the energy the backend booked for one substep's batch of changes to its events.
+
+    The backend measures the batch (strain and kinetic energy of killed cells; 0 for a split
+    of couple sets, whose freed strain energy stays in the mesh as motion of the new faces);
+    a batch of several events shares it equally: a per-event split is not measured.
+    """
+    from dataclasses import replace
+
+    share = float(energy) / len(events) if events else 0.0
+    return [replace(event, energy=share) for event in events]
+
+
+def _row_min(matrix) -> np.ndarray:
+    """Smallest stored entry of each row of a CSR matrix (inf for an empty row)."""
+    out = np.full(matrix.shape[0], np.inf)
+    nonempty = np.diff(matrix.indptr) > 0
+    if nonempty.any():
+        out[nonempty] = np.minimum.reduceat(matrix.data, matrix.indptr[:-1][nonempty])
+    return out

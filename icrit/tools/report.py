@@ -1,0 +1,434 @@
+"""Comparison reports of finished runs: ``report.html`` with PNG plots, and ``summary.json``.
+
+``icrit report DIR [DIR ...] [--out OUT]`` reads each run folder's ``results.h5``
+and writes, into OUT (default: the run folder itself when there is one, else
+``./report``):
+
+``summary.json``
+    One entry per run: case, backend, status, wall time, and the figures of
+    :func:`run_figures` — for a growing crack the initiation time, the mean speed of
+    each run of propagation (m/s and as a fraction of c_R), the arrest and
+    reinitiation times and the peak K_I; every figure the case itself stored in its
+    summary (fracture times, closed forms, relative errors, ...); and, where a
+    closed-form K_I(t) probe exists (``probes/sif_*``), the error of K_I(t) against it.
+``report.html``
+    The runs side by side: a table of the figures (one column per run) and plots
+    (``*.png``, matplotlib) with every run overlaid — crack extension, crack speed and
+    K_I against time, crack speed against extension and K_I against speed, the load.
+
+Examples
+--------
+::
+
+    icrit run ravi-chandar-knauss --out runs/rck
+    icrit report runs/rck                              # runs/rck/report.html
+    icrit report runs/rck-d1 runs/rck-d2 --out cmp     # two meshes side by side
+    icrit report runs/spall runs/spall-getdp --out cmp # two backends side by side
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import click
+import numpy as np
+
+from icrit.errors import IcritError, InputError
+
+#: Plots of a report: file stem → title.
+PLOTS = {
+    "extension": "Crack extension vs time",
+    "speed": "Crack speed vs time",
+    "sif": "K_I vs time (thin: every record; thick: averaged over tau)",
+    "speed_extension": "Crack speed vs crack extension",
+    "sif_speed": "K_I (mean over each speed estimate's steps) vs crack speed",
+    "load": "Load vs time",
+}
+
+#: Figures listed first in the table, in this order (others follow alphabetically).
+LEADING = ("case", "backend", "status", "wall_time_s", "n_cells", "h", "dt", "initiation_time", "arrest_times",
+           "reinitiation_times", "run_mean_speeds", "run_mean_speeds_over_c_R", "max_advance_speed_over_c_R",
+           "peak_sif", "peak_sif_mean", "crack_extension")
+
+
+def _clean(value):
+    """JSON-safe values: NaN and inf become None, numpy scalars plain numbers."""
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def load_run(folder):
+    """Read a run folder: its :class:`~icrit.results.files.RunResults` (fields skipped) and stored summary.
+
+    Raises
+    ------
+    icrit.errors.ResultsFileError
+        When the folder holds no results file, or one that is not in the layout (the
+        message names the file and the problem; see :class:`icrit.results.files.ResultsReader`).
+    """
+    from icrit.results.files import read_results
+
+    results = read_results(Path(folder), fields=False)
+    return results, results.summary
+
+
+def _criterion(parameters: dict) -> dict:
+    """The ``criterion`` table of a run's parameters (``{}`` when there is none or it is not a table)."""
+    criterion = parameters.get("criterion", {})
+    return criterion if isinstance(criterion, dict) else {}
+
+
+def _tip_advances(results):
+    kinds = results.events.get("kind", np.zeros(0, dtype=str))
+    chosen = kinds == "tip-advance"
+    return results.events["time"][chosen], results.events["x"][chosen]
+
+
+def _material(results):
+    return next(iter(results.materials.values())) if results.materials else None
+
+
+def closed_form_sif_error(results) -> dict:
+    """Error of K_I(t) against each closed-form probe ``probes/sif_<name>`` of a run.
+
+    Over the records where the closed form exceeds 20 % of its peak (the start of a √t
+    history is resolved by a few cells only): ``max`` = max |K − K_cf| / max |K_cf| and
+    ``mean`` = mean |K − K_cf| / |K_cf|.
+    """
+    out = {}
+    k = results.series.get("crack/sif")
+    if k is None:
+        return out
+    for name, reference in results.series.items():
+        if not name.startswith("probes/sif_"):
+            continue
+        ref = np.asarray(reference, dtype=float)
+        peak = float(np.nanmax(np.abs(ref))) if ref.size else 0.0
+        if peak <= 0:
+            continue
+        use = np.abs(ref) > 0.2 * peak
+        out[name.split("/", 1)[1]] = {
+            "max": float(np.nanmax(np.abs(k[use] - ref[use])) / peak),
+            "mean": float(np.nanmean(np.abs(k[use] - ref[use]) / np.abs(ref[use])))}
+    return out
+
+
+def run_figures(folder) -> dict:
+    """The figures of one run folder (see the module notes)."""
+    from icrit.rules.crack_line import growth_figures
+
+    results, stored = load_run(folder)
+    parameters = results.parameters
+    figures = {"folder": str(folder), "case": results.case, "backend": results.backend, "status": results.status,
+               "wall_time_s": results.attrs.get("wall_time_s"), "dt": results.attrs.get("dt")}
+    for key in ("n_cells", "h", "d", "c_R", "critical_load", "crack_extension", "static_sif_at_critical_load",
+                "static_sif_lengths"):
+        if key in stored:
+            figures[key] = stored[key]
+    for key, value in stored.items():
+        # Every figure of the case's summary (numbers, flags, short lists), so that runs of
+        # one case on several backends or meshes line up key by key.
+        if key in figures or key == "status":
+            continue
+        if isinstance(value, (bool, int, float, str)) or (
+                isinstance(value, list) and len(value) <= 20
+                and all(isinstance(v, (bool, int, float)) or v is None for v in value)):
+            figures[key] = value
+    errors = closed_form_sif_error(results)
+    if errors:
+        figures["sif_error_vs_closed_form"] = errors
+    t_adv, x_adv = _tip_advances(results)
+    material = _material(results)
+    if len(t_adv) and material is not None:
+        analysis = results.attrs.get("analysis", "plane_strain")
+        criterion = _criterion(parameters)
+        gap = criterion.get("arrest_gap", 3 * material.tau)
+        window = criterion.get("speed_window", 3)
+        form = str(criterion.get("form", "1"))
+        k = results.series.get("crack/sif", np.zeros(0))
+        figures.update(growth_figures(t_adv, x_adv, results.time[:len(k)], k, material, analysis, gap, window,
+                                      form if form in ("1", "3") else "1"))
+    elif "crack/sif" in results.series:
+        k = results.series["crack/sif"]
+        figures["peak_sif"] = float(np.nanmax(k)) if len(k) else None
+    return _clean(figures)
+
+
+def _sif_over_speed_windows(t, k, t_adv, window: int) -> np.ndarray:
+    """Mean K_I over the time span of each advance's speed estimate (the last ``window`` steps),
+    so that each (speed, K_I) pair of the K_I-vs-speed plot covers the same interval."""
+    out = np.full(len(t_adv), np.nan)
+    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (k[1:] + k[:-1]) * np.diff(t))]) if len(t) > 1 else None
+    for i in range(1, len(t_adv)):
+        lo, hi = t_adv[max(0, i - window)], t_adv[i]
+        if cumulative is not None and hi > lo:
+            out[i] = (np.interp(hi, t, cumulative) - np.interp(lo, t, cumulative)) / (hi - lo)
+    return out
+
+
+def _label(folder: Path, figures: dict) -> str:
+    return f"{folder.name} ({figures.get('case', '?')}, {figures.get('backend', '?')})"
+
+
+def _plot_runs(runs, out: Path) -> list:
+    """Write the PNG plots; returns the stems written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from icrit.rules.crack_line import advance_speeds, moving_average
+
+    made = []
+
+    def figure(stem):
+        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
+        ax.set_title(PLOTS[stem], fontsize=10)
+        ax.grid(True, alpha=0.3)
+        return fig, ax
+
+    def save(fig, ax, stem, legend=True):
+        if legend and ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / f"{stem}.png")
+        plt.close(fig)
+        made.append(stem)
+
+    series = []
+    for folder, results, figures in runs:
+        label = _label(folder, figures)
+        t_adv, x_adv = _tip_advances(results)
+        material = _material(results)
+        tau = material.tau if material is not None else 0.0
+        x0 = x_adv[0] - (x_adv[1] - x_adv[0] if len(x_adv) > 1 else 0.0) if len(x_adv) else 0.0
+        if "crack/tip_x" in results.series and len(results.series["crack/tip_x"]):
+            x0 = float(results.series["crack/tip_x"][0])
+        window = _criterion(results.parameters).get("speed_window", 3)
+        speeds = advance_speeds(t_adv, x_adv, window) if len(t_adv) else np.zeros(0)
+        k = results.series.get("crack/sif")
+        k_mean = moving_average(results.time[:len(k)], k, tau) if k is not None and tau > 0 else k
+        series.append(dict(label=label, results=results, t_adv=t_adv, x_adv=x_adv, x0=x0, speeds=speeds,
+                           k=k, k_mean=k_mean, material=material, figures=figures, window=window))
+
+    if any(len(s["t_adv"]) for s in series):
+        fig, ax = figure("extension")
+        for s in series:
+            if len(s["t_adv"]):
+                t = np.concatenate([[0.0], s["t_adv"], [s["results"].time[-1]]])
+                a = np.concatenate([[0.0], s["x_adv"] - s["x0"], [s["x_adv"][-1] - s["x0"]]])
+                ax.step(t * 1e6, a * 1e3, where="post", label=s["label"])
+        ax.set_xlabel("time (µs)")
+        ax.set_ylabel("crack extension (mm)")
+        save(fig, ax, "extension")
+
+        fig, ax = figure("speed")
+        c_R = None
+        for s in series:
+            if len(s["t_adv"]):
+                ax.plot(s["t_adv"] * 1e6, s["speeds"], ".", ms=3, label=s["label"])
+                c_R = s["figures"].get("c_R") or c_R
+        if c_R:
+            ax.axhline(c_R, color="k", ls="--", lw=0.8, label=f"c_R = {c_R:.0f} m/s")
+        ax.set_xlabel("time (µs)")
+        ax.set_ylabel("crack speed (m/s)")
+        save(fig, ax, "speed")
+
+        fig, ax = figure("speed_extension")
+        for s in series:
+            if len(s["t_adv"]):
+                ax.plot((s["x_adv"] - s["x0"]) * 1e3, s["speeds"], ".-", ms=3, lw=0.6, label=s["label"])
+        ax.set_xlabel("crack extension (mm)")
+        ax.set_ylabel("crack speed (m/s)")
+        save(fig, ax, "speed_extension")
+
+        fig, ax = figure("sif_speed")
+        drawn = set()
+        for s in series:
+            if len(s["t_adv"]) and s["k"] is not None:
+                k_at = _sif_over_speed_windows(s["results"].time[:len(s["k"])], s["k"], s["t_adv"], s["window"])
+                ax.plot(s["speeds"], k_at / 1e6, ".", ms=3, label=s["label"])
+                m = s["material"]
+                if m is not None and m.name not in drawn:
+                    drawn.add(m.name)
+                    v = np.linspace(m.d / m.tau, np.nanmax(s["speeds"]) if np.isfinite(s["speeds"]).any() else 1, 50)
+                    ax.plot(v, m.K_IC * np.sqrt(v * m.tau / m.d) / 1e6, "k:", lw=0.8,
+                            label="K_IC sqrt(v tau / d) (quasi-steady (1))")
+        ax.set_xlabel("crack speed (m/s)")
+        ax.set_ylabel("K_I (MPa √m)")
+        save(fig, ax, "sif_speed")
+
+    if any(s["k"] is not None for s in series):
+        fig, ax = figure("sif")
+        for i, s in enumerate(series):
+            if s["k"] is None:
+                continue
+            t = s["results"].time[:len(s["k"])] * 1e6
+            line, = ax.plot(t, s["k"] / 1e6, lw=0.4, alpha=0.5)
+            ax.plot(t, s["k_mean"] / 1e6, lw=1.5, color=line.get_color(), label=s["label"])
+            for name, values in s["results"].series.items():
+                if name.startswith("probes/sif_"):
+                    ax.plot(t, values[:len(t)] / 1e6, "k--", lw=0.8, label=f"{name[7:]} (closed form)")
+        ax.set_xlabel("time (µs)")
+        ax.set_ylabel("K_I (MPa √m)")
+        save(fig, ax, "sif")
+
+    loads = [(s, name) for s in series for name in s["results"].series
+             if name in ("probes/pressure", "probes/load")]
+    if loads:
+        fig, ax = figure("load")
+        for s, name in loads:
+            ax.plot(s["results"].time * 1e6, s["results"].series[name], label=f"{s['label']}: {name[7:]}")
+        ax.set_xlabel("time (µs)")
+        ax.set_ylabel("pressure (Pa) / load (N/m)")
+        save(fig, ax, "load")
+    return made
+
+
+_HTML = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>icrit report</title>
+<style>
+body { font-family: sans-serif; margin: 2em; max-width: 1200px; }
+table { border-collapse: collapse; font-size: 0.85em; }
+td, th { border: 1px solid #bbb; padding: 0.25em 0.6em; text-align: left; vertical-align: top; }
+th { background: #eee; }
+img { max-width: 48%; margin: 0.5%; border: 1px solid #ddd; }
+</style></head><body>
+<h1>icrit report</h1>
+<p>{{ runs|length }} run(s). Times in s, speeds in m/s, K_I in Pa&middot;&radic;m unless the name says otherwise.</p>
+<table>
+<tr><th>figure</th>{% for run in runs %}<th>{{ run.label }}</th>{% endfor %}</tr>
+{% for key in keys %}<tr><td>{{ key }}</td>{% for run in runs %}<td>{{ run.cells[key] }}</td>{% endfor %}</tr>
+{% endfor %}</table>
+<h2>Plots</h2>
+{% for stem, title in plots %}<figure style="display:inline">
+<img src="{{ stem }}.png" alt="{{ title }}" title="{{ title }}"></figure>
+{% endfor %}
+{% if pictures or pictures_note %}<h2>Pictures</h2>
+{% if pictures_note %}<p>{{ pictures_note }}</p>{% endif %}
+{% for file, title in pictures %}<figure style="display:inline">
+<img src="{{ file }}" alt="{{ title }}" title="{{ title }}"></figure>
+{% endfor %}{% endif %}
+</body></html>
+"""
+
+
+#: Snapshot fields a report draws when a run stored them, in this order; a run with none of
+#: them gets one picture of its displacement.
+PICTURE_FIELDS = ("criterion", "damage", "alive")
+
+
+def _pictures(runs, out: Path) -> tuple:
+    """Render the last snapshot of each run that has snapshots (:mod:`icrit.tools.render`).
+
+    Returns the ``(file name, title)`` list and a note for the page (why pictures are missing).
+    """
+    with_fields = [(folder, results) for folder, results, _ in runs if len(results.field_time)]
+    if not with_fields:
+        return [], ""
+    try:
+        import pyvista  # noqa: F401  (the renderer's own import; checked here for a clear note)
+
+        from icrit.tools.render import render
+    except ImportError:
+        return [], "Pictures need pyvista: pip install 'icrit[render]'."
+    from icrit.results.files import ResultsReader
+
+    pictures = []
+    for number, (folder, results) in enumerate(with_fields):
+        with ResultsReader(folder) as reader:
+            names = set(reader.field_names)
+        fields = [f for f in PICTURE_FIELDS if f in names] or (["displacement"] if "displacement" in names else [])
+        for field in fields:
+            file = f"picture-{number}-{field}.png"
+            info = render(folder, field=field, out=out / file, size=(900, 600))
+            title = (f"{_label(Path(folder), {'case': results.case, 'backend': results.backend})}: {field} at "
+                     f"t = {info.time:.4g} s ({info.n_released_nodes} released nodes, {info.n_eroded_cells} eroded cells)")
+            pictures.append((file, title))
+    return pictures, ""
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, list):
+        return ", ".join(_cell(v) for v in value)
+    if isinstance(value, dict):
+        return "; ".join(f"{k}: {_cell(v)}" for k, v in value.items())
+    return str(value)
+
+
+def write_report(folders, out=None) -> Path:
+    """Write ``summary.json``, ``report.html`` and the plots of the runs in ``folders`` into ``out``.
+
+    Parameters
+    ----------
+    folders : sequence of path
+        Run folders (each with a ``results.h5``).
+    out : path, optional
+        Where to write (created); default: the run folder for one run, ``./report`` for several.
+
+    Returns
+    -------
+    pathlib.Path
+        The report folder.
+    """
+    import jinja2
+
+    folders = [Path(f) for f in folders]
+    if not folders:
+        raise InputError("DIR", "none", "at least one run folder")
+    out = Path(out) if out is not None else (folders[0] if len(folders) == 1 else Path("report"))
+    out.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for folder in folders:
+        results, _ = load_run(folder)
+        runs.append((folder, results, run_figures(folder)))
+    summary = {"runs": [figures for _, _, figures in runs]}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    made = _plot_runs(runs, out)
+    pictures, pictures_note = _pictures(runs, out)
+    keys = [k for k in LEADING if any(k in f for _, _, f in runs)]
+    keys += sorted({k for _, _, f in runs for k in f} - set(keys) - {"folder"})
+    html = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined).from_string(_HTML).render(
+        runs=[{"label": _label(folder, f), "cells": {k: _cell(f.get(k)) for k in keys}} for folder, _, f in runs],
+        keys=keys, plots=[(stem, PLOTS[stem]) for stem in made], pictures=pictures, pictures_note=pictures_note)
+    (out / "report.html").write_text(html)
+    return out
+
+
+@click.command("report")
+@click.argument("folders", nargs=-1, required=True,
+                type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Report folder (default: the run folder for one run, ./report for several).")
+def report_command(folders, out):
+    """Write report.html (PNG plots) and summary.json for one or more run FOLDERS, side by side.
+
+    Unfinished runs (interrupted, failed, killed) are reported as far as they went, with a note.
+    """
+    try:
+        written = write_report(folders, out)
+    except IcritError as exc:
+        raise click.ClickException(str(exc))
+    click.echo(f"written {written / 'report.html'} and {written / 'summary.json'}")
+    # The statuses as the report itself states them, so that no results file is read again.
+    for run in json.loads((written / "summary.json").read_text())["runs"]:
+        if run.get("status") != "complete":
+            click.echo(f"note: {run['folder']} is an incomplete run (status {run.get('status') or '?'}): "
+                       "its figures cover the partial results")
+
+
+#: Top-level commands picked up by :mod:`icrit.cli`.
+COMMANDS = [report_command]
