@@ -21,10 +21,11 @@ Energy bookkeeping (exact, see :mod:`icrit.adapters._passes`)
 With g_n, g_{n+1} the contact forces of the two ends of the substep and
 Δu = u_{n+1} − u_n = Δt v_{n+½} on the dofs that carry them:
 
-* kinetic: ``_acc[0] += ½ Σ m v_{n+½} Δt Δa = ½ Δt v_{n+½}·g_{n+1}`` (also after a
-  re-evaluation, whose kernel pass recomputed the kinetic energy);
+* kinetic (:meth:`~icrit.adapters._passes.StepperState.add_kinetic`):
+  ``+= ½ Σ m v_{n+½} Δt Δa = ½ Δt v_{n+½}·g_{n+1}`` (also after a re-evaluation, whose
+  kernel pass recomputed the kinetic energy);
 * dissipated −= ½ (g_n + g_{n+1})·Δu, the trapezoidal work of the contact forces;
-* external (``_acc[2]``): at a loaded dof the kernel books ½ (m a_n + f_int,n)·Δu as
+* external work: at a loaded dof the kernel books ½ (m a_n + f_int,n)·Δu as
   the work of the load, and m a_n + f_int,n = f_ext,n + g_n there, so ½ g_n·Δu is
   taken back out (the external work stays that of the loads alone).
 
@@ -90,10 +91,9 @@ import math
 import numba
 import numpy as np
 
+from icrit.adapters._passes import SubstepPass
 from icrit.discrete.dofs import DOF_FREE, DOF_LOADED
 from icrit.errors import InputError, StabilityError
-
-from icrit.adapters._passes import SubstepPass
 
 #: Most projected Gauss–Seidel sweeps per substep and contact.
 MAX_SWEEPS = 200
@@ -462,7 +462,7 @@ def _solve(dt, u, v, a, mass, inv_mass, code, local_of_site, s_site, s_X, m_site
                 if loc >= 0:
                     weight[p] += p_coef[p, k] ** 2 * (free[loc, 0] * nx * nx + free[loc, 1] * ny * ny)
             weight[p] *= dt2
-        for sweep in range(max_sweeps):
+        for _sweep in range(max_sweeps):
             sweeps += 1
             worst = 0.0
             for p in range(n_pairs):
@@ -519,15 +519,15 @@ class ContactSurface:
     Read-outs describe the force added after the last substep (or re-evaluation).
     """
 
-    def __init__(self, contact, backend):
+    def __init__(self, contact, stepper):
         self.contact = contact
-        self._backend = backend
-        mesh = backend._mesh
+        self._stepper = stepper
+        mesh = stepper.problem.mesh
         contact.check_mesh(mesh)
         self._mesh = mesh
-        self._analysis = backend._analysis
-        self._thickness = float(backend.problem.thickness)
-        edges = self._off_mirrors(contact.master_edges, backend)
+        self._analysis = stepper.problem.analysis
+        self._thickness = float(stepper.problem.thickness)
+        edges = self._off_mirrors(contact.master_edges, stepper)
         master_nodes, e_loc = np.unique(edges, return_inverse=True)
         self._master_nodes = master_nodes
         self._e_loc = np.ascontiguousarray(e_loc.reshape(-1, 2), dtype=np.int64)
@@ -553,7 +553,7 @@ class ContactSurface:
         self.reset()
 
     @staticmethod
-    def _off_mirrors(edges: np.ndarray, backend) -> np.ndarray:
+    def _off_mirrors(edges: np.ndarray, stepper) -> np.ndarray:
         """The master edges without those on a symmetry plane or the axis r = 0.
 
         There the body continues across by symmetry: such an edge is no surface. Its vertices
@@ -561,8 +561,8 @@ class ContactSurface:
         judged against the edge that leaves the plane alone, and meets the vertex, pushed along
         the plane, when it projects just beyond it.
         """
-        points = backend._mesh.points
-        held = backend._node_symmetry | backend._node_axis
+        points = stepper.problem.mesh.points
+        held = stepper.held_by_symmetry
         t = points[edges[:, 1]] - points[edges[:, 0]]
         length = np.hypot(t[:, 0], t[:, 1])
         mirror = np.zeros(len(edges), dtype=bool)
@@ -640,11 +640,11 @@ class ContactSurface:
         return self._area()
 
     def _area(self) -> float:
-        backend = self._backend
+        stepper = self._stepper
         if self._active.size == 0:
             return 0.0
-        site = backend._site_of_node
-        active = np.zeros(len(backend._mass), dtype=bool)
+        site = stepper.site_of_node
+        active = np.zeros(stepper.n_sites, dtype=bool)
         active[self._s_site[self._active]] = True
         nodes = self.contact.slave_nodes
         nodes = nodes[active[site[nodes]]]
@@ -652,7 +652,7 @@ class ContactSurface:
         first_cell, count = self._node_cells_start[nodes], np.diff(self._node_cells_start)[nodes]
         offset = np.repeat(first_cell - np.cumsum(count) + count, count)
         cells = np.unique(self._node_cells[offset + np.arange(count.sum())])
-        cells = cells[self._slave_cell[cells] & backend._alive[cells]]
+        cells = cells[self._slave_cell[cells] & stepper.alive[cells]]
         if cells.size == 0:
             return 0.0
         conn = self._mesh.cells[cells]
@@ -663,7 +663,7 @@ class ContactSurface:
         outer = (counts[inverse.reshape(-1)] == 1) & active[sa] & active[sb] & (sa != sb)
         if not outer.any():
             return 0.0
-        u = backend._u.reshape(-1, 2).astype(float)
+        u = stepper.u.reshape(-1, 2).astype(float)
         xa = self._mesh.points[first[outer]] + u[sa[outer]]
         xb = self._mesh.points[second[outer]] + u[sb[outer]]
         length = np.hypot(*(xb - xa).T)
@@ -677,7 +677,8 @@ class ContactPass(SubstepPass):
 
     Parameters
     ----------
-    backend : icrit.adapters.numpy_backend.NumpyBackend
+    stepper : icrit.adapters._passes.StepperState
+        The backend's state.
     contacts : tuple of icrit.model.contact.Contact
     """
 
@@ -685,8 +686,8 @@ class ContactPass(SubstepPass):
     #: cell predicts its own position, and a push starts its cells (the backend's stray check).
     supports_dormant_cells = True
 
-    def __init__(self, backend, contacts):
-        super().__init__(backend)
+    def __init__(self, stepper, contacts):
+        super().__init__(stepper)
         from icrit.model.contact import Contact
 
         for c in contacts:
@@ -696,7 +697,7 @@ class ContactPass(SubstepPass):
         if len(set(names)) != len(names):
             raise InputError("problem.contacts", names, "contacts with distinct names")
         #: The contacts of the run, each with its read-outs.
-        self.surfaces = tuple(ContactSurface(c, backend) for c in contacts)
+        self.surfaces = tuple(ContactSurface(c, stepper) for c in contacts)
         self._local_of_site = np.zeros(0, dtype=np.int64)
         self._prev_dofs = np.zeros(0, dtype=np.int64)
         self._prev_forces = np.zeros(0)
@@ -737,26 +738,26 @@ class ContactPass(SubstepPass):
             s.reset()
 
     def rebuild(self) -> None:
-        site = self.backend._site_of_node
-        n_sites = len(self.backend._u) // 2
+        site = self.stepper.site_of_node
+        n_sites = self.stepper.n_sites
         if len(self._local_of_site) != n_sites:
             self._local_of_site = np.full(n_sites, -1, dtype=np.int64)
         for s in self.surfaces:
             s.rebuild(site)
 
     def apply(self, advanced: bool) -> None:
-        b = self.backend
-        dt = b._dt
-        v = b._v
+        stepper = self.stepper
+        dt = stepper.dt
+        v = stepper.v
         work = 0.0
         if advanced and self._prev_dofs.size:
             # First half of the trapezoid, with the forces of the previous state; at loaded dofs
             # the kernel booked it as work of the loads: take it back out of the external work.
             half = 0.5 * dt * self._prev_forces * v[self._prev_dofs].astype(float)
             work += float(half.sum())
-            loaded = b._code[self._prev_dofs] == DOF_LOADED
+            loaded = stepper.dof_code[self._prev_dofs] == DOF_LOADED
             if loaded.any():
-                b._acc[2] -= float(half[loaded].sum())
+                stepper.add_external_work(-float(half[loaded].sum()))
         all_dofs, all_forces = [], []
         kinetic = 0.0
         for surface in self.surfaces:
@@ -764,7 +765,7 @@ class ContactPass(SubstepPass):
             all_dofs.append(dofs)
             all_forces.append(forces)
             kinetic += kin
-        b._acc[0] += kinetic
+        stepper.add_kinetic(kinetic)
         if advanced:
             # Second half: ½ Δt v·g_{n+1}, the same sum as the kinetic change.
             self.dissipated -= work + kinetic
@@ -772,28 +773,29 @@ class ContactPass(SubstepPass):
         self._prev_forces = np.concatenate(all_forces) if len(all_forces) != 1 else all_forces[0]
 
     def _apply_one(self, surface: ContactSurface, advanced: bool):
-        b = self.backend
+        stepper = self.stepper
         contact = surface.contact
         status, info, p_slave, p_edge, p_xi, p_normal, p_gap, p_vertex = _search(
-            b._dt, b._u, b._v, b._a, b._mass, surface._s_site, surface._s_X, surface._m_site, surface._m_X,
-            surface._e_loc, surface._v_in, surface._v_out, surface.radius, contact.tolerance)
+            stepper.dt, stepper.u, stepper.v, stepper.a, stepper.site_mass, surface._s_site, surface._s_X,
+            surface._m_site, surface._m_X, surface._e_loc, surface._v_in, surface._v_out, surface.radius,
+            contact.tolerance)
         if status:
             k = int(info[0])
             node = int(surface._s_node[k])
             where = (f"contact {contact.name!r}: slave node {node} at ({info[1]:.6g}, {info[2]:.6g}) m lies "
                      f"{info[3]:.3g} m behind the master surface (more than {contact.tolerance:g} of the "
-                     f"{info[4]:.3g} m edge) at t = {b.time:.6g} s")
-            if b.step_index == 0 and not advanced:
+                     f"{info[4]:.3g} m edge) at t = {stepper.time:.6g} s")
+            if stepper.step_index == 0 and not advanced:
                 raise InputError(f"contact {contact.name!r}", f"slave node {node} inside the master body at t = 0",
                                  "bodies that touch at most at t = 0 (see icrit.model.contact.check_no_overlap)")
             raise StabilityError(
                 f"{where}: it passed through unnoticed (a pair that no force can separate, both sides held; "
-                f"or corrections that did not converge within {MAX_SWEEPS} sweeps at dt = {b._dt:.6g} s); "
+                f"or corrections that did not converge within {MAX_SWEEPS} sweeps at dt = {stepper.dt:.6g} s); "
                 "restore a checkpoint, free one side of the pair or use a smaller time.dt")
         dofs, forces, lam, sweeps, kinetic = _solve(
-            b._dt, b._u, b._v, b._a, b._mass, b._inv_mass, b._code, self._local_of_site, surface._s_site,
-            surface._s_X, surface._m_site, surface._m_X, surface._e_loc, p_slave, p_edge, p_xi, p_normal, p_gap,
-            p_vertex, MAX_SWEEPS, MAX_FRAMES, surface._gap_tol)
+            stepper.dt, stepper.u, stepper.v, stepper.a, stepper.site_mass, stepper.inverse_mass, stepper.dof_code,
+            self._local_of_site, surface._s_site, surface._s_X, surface._m_site, surface._m_X, surface._e_loc,
+            p_slave, p_edge, p_xi, p_normal, p_gap, p_vertex, MAX_SWEEPS, MAX_FRAMES, surface._gap_tol)
         on = lam > 0.0
         surface.normal_force = float(lam.sum())
         surface.force = (lam[:, None] * p_normal).sum(axis=0) if lam.size else np.zeros(2)
@@ -813,7 +815,7 @@ class ContactPass(SubstepPass):
     def set_state(self, state) -> None:
         self.dissipated, dofs, forces, readouts = state
         self._prev_dofs, self._prev_forces = dofs.copy(), forces.copy()
-        for s, (force, vec, active, sweeps, which, depth, ratio) in zip(self.surfaces, readouts):
+        for s, (force, vec, active, sweeps, which, depth, ratio) in zip(self.surfaces, readouts, strict=True):
             s.normal_force, s.force, s.active_nodes, s.iterations = force, vec.copy(), active, sweeps
             s._active = which.copy()
             s.penetration, s.relative_penetration = depth, ratio

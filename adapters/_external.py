@@ -300,12 +300,13 @@ class PipeChannel:
             os.mkfifo(path)
         self._ack = os.open(self.ack_path, os.O_RDONLY | os.O_NONBLOCK)
         self._ack_keepalive = os.open(self.ack_path, os.O_WRONLY | os.O_NONBLOCK)
-        self._data = self._data_keepalive = None
-        if data:
+        self._data: int | None = None
+        self._data_keepalive: int | None = None
+        if self.data_path is not None:
             self._data = os.open(self.data_path, os.O_RDONLY | os.O_NONBLOCK)
             self._data_keepalive = os.open(self.data_path, os.O_WRONLY | os.O_NONBLOCK)
             _grow_pipe(self._data, DATA_PIPE_BYTES)
-        self._cmd = None
+        self._cmd: int | None = None
         self._buffer = b""
 
     def connect(self, process: SolverProcess, timeout: float) -> None:
@@ -485,142 +486,7 @@ def read_vector(path: Path, expected: int | None = None, *, logs=(), what: str =
     return values
 
 
-# ------------------------------------------------------------------ the problem, seen from a solver
-#: Prescribed-motion kinds of :class:`LoadModel` groups.
-VELOCITY, DISPLACEMENT = 0, 1
-
-
-class LoadModel:
-    """Loads and constraints of a :class:`~icrit.model.problem.Problem` at the level of mesh-node dofs.
-
-    Node dof ``2 n + c`` is component ``c`` of node ``n``. Edge loads become consistent nodal
-    forces (:func:`icrit.discrete.fem.edge_load_weights`), one pattern per time function, exactly as the
-    numpy reference backend builds them, so that every backend is driven by the same forces.
-
-    Attributes
-    ----------
-    terms : list of TimeFunction
-        Time function of each load pattern.
-    patterns : numpy.ndarray, shape (2 n_nodes, n_terms)
-        Nodal force per unit value of each term.
-    groups : list of (kind, history)
-        Prescribed-motion groups (``VELOCITY`` or ``DISPLACEMENT``).
-    node_group : numpy.ndarray, shape (n_nodes, 2)
-        Group index of each node dof (-1: none).
-    symmetry : numpy.ndarray of bool, shape (n_nodes, 2)
-        Node dofs held by a symmetry plane (or the axis r = 0 in axisymmetric runs).
-    initial_velocity : numpy.ndarray, shape (n_nodes, 2)
-    """
-
-    def __init__(self, problem):
-        from icrit.discrete import fem
-        from icrit.model.loads import (InitialVelocity, PrescribedDisplacement, PrescribedVelocity, Pressure, Symmetry, Traction)
-
-        mesh, analysis = problem.mesh, problem.analysis
-        n = mesh.n_nodes
-        self.terms = []
-        columns = []
-        self.groups = []
-        self.node_group = np.full((n, 2), -1, dtype=np.int64)
-        self.symmetry = np.zeros((n, 2), dtype=bool)
-        self.initial_velocity = np.zeros((n, 2))
-        loaded_nodes = []
-
-        def edge_load(group, history, direction):
-            edges = mesh.edges_of(group)
-            xa, xb = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
-            weight = fem.edge_load_weights(xa, xb, analysis, problem.thickness)
-            traction = direction(fem.edge_outward_normals(xa, xb))
-            column = np.zeros(2 * n)
-            for end in range(2):
-                for comp in range(2):
-                    np.add.at(column, 2 * edges[:, end] + comp, weight[:, end] * traction[:, comp])
-            self.terms.append(history)
-            columns.append(column)
-            # Both components of every node of a loaded edge count as loaded (their work is booked).
-            loaded_nodes.append(edges.ravel())
-
-        def check_component(component):
-            if component not in (0, 1):
-                raise InputError("load.component", component, "0 (x or r) or 1 (y or z)")
-
-        for load in problem.loads:
-            if isinstance(load, Pressure):
-                edge_load(load.group, load.history, lambda nrm: -nrm)
-            elif isinstance(load, Traction):
-                if load.tx is not None:
-                    edge_load(load.group, load.tx, lambda nrm: np.column_stack([np.ones(len(nrm)), np.zeros(len(nrm))]))
-                if load.ty is not None:
-                    edge_load(load.group, load.ty, lambda nrm: np.column_stack([np.zeros(len(nrm)), np.ones(len(nrm))]))
-            elif isinstance(load, (PrescribedVelocity, PrescribedDisplacement)):
-                check_component(load.component)
-                kind = VELOCITY if isinstance(load, PrescribedVelocity) else DISPLACEMENT
-                self.node_group[mesh.nodes_of(load.group), load.component] = len(self.groups)
-                self.groups.append((kind, load.history))
-            elif isinstance(load, Symmetry):
-                check_component(load.component)
-                self.symmetry[mesh.nodes_of(load.group), load.component] = True
-            elif isinstance(load, InitialVelocity):
-                nodes = np.arange(n) if load.group is None else mesh.nodes_of(load.group)
-                self.initial_velocity[nodes] = load.evaluate(mesh.points)[nodes]
-            else:
-                raise InputError("problem.loads", type(load).__name__,
-                                 "Pressure, Traction, PrescribedVelocity, PrescribedDisplacement, Symmetry "
-                                 "or InitialVelocity")
-        if analysis == "axisymmetric" and n:
-            scale = max(1.0, float(np.abs(mesh.points).max()))
-            self.symmetry[:, 0] |= mesh.points[:, 0] <= 1e-12 * scale
-        self.patterns = np.column_stack(columns) if columns else np.zeros((2 * n, 0))
-        self.group_kind = np.array([g[0] for g in self.groups], dtype=np.int64)
-        self.loaded = np.zeros(2 * n, dtype=bool)
-        if loaded_nodes:
-            nodes = np.unique(np.concatenate(loaded_nodes))
-            self.loaded[2 * nodes] = True
-            self.loaded[2 * nodes + 1] = True
-
-    @property
-    def n_terms(self) -> int:
-        return len(self.terms)
-
-    @property
-    def n_groups(self) -> int:
-        return len(self.groups)
-
-    def term_values(self, times: np.ndarray) -> np.ndarray:
-        """Values of the load terms at ``times``, shape (len(times), n_terms)."""
-        times = np.asarray(times, dtype=float)
-        out = np.empty((len(times), self.n_terms))
-        for i, history in enumerate(self.terms):
-            out[:, i] = np.broadcast_to(np.asarray(history(times), dtype=float), times.shape)
-        return out
-
-    def group_velocities(self, half_steps: np.ndarray, dt: float) -> np.ndarray:
-        """Target velocity of each group over [t_h, t_{h+1}], shape (len(half_steps), n_groups).
-
-        A velocity group takes its history at the midpoint; a displacement group the
-        difference quotient of its history over the step.
-        """
-        t0 = np.asarray(half_steps, dtype=float) * dt
-        out = np.empty((len(t0), self.n_groups))
-        for i, (kind, history) in enumerate(self.groups):
-            if kind == VELOCITY:
-                out[:, i] = np.broadcast_to(np.asarray(history(t0 + 0.5 * dt), dtype=float), t0.shape)
-            else:
-                g0 = np.broadcast_to(np.asarray(history(t0), dtype=float), t0.shape)
-                g1 = np.broadcast_to(np.asarray(history(t0 + dt), dtype=float), t0.shape)
-                out[:, i] = (g1 - g0) / dt
-        return out
-
-    def group_displacements(self, steps: np.ndarray, dt: float) -> np.ndarray:
-        """Target displacement of each group at ``steps`` (0 for velocity groups)."""
-        t = np.asarray(steps, dtype=float) * dt
-        out = np.zeros((len(t), self.n_groups))
-        for i, (kind, history) in enumerate(self.groups):
-            if kind == DISPLACEMENT:
-                out[:, i] = np.broadcast_to(np.asarray(history(t), dtype=float), t.shape)
-        return out
-
-
+# ------------------------------------------------------------------ the mesh, seen from a solver
 def triangulate_cells(mesh):
     """Linear triangles of a mesh: triangles as they are, each quad cut along its diagonal 0-2.
 
@@ -650,8 +516,3 @@ def merge_coincident(points: np.ndarray) -> tuple:
     rank[order] = np.arange(len(order))
     return points[first[order]], rank[inverse.ravel()]
 
-
-def site_dofs(tie: np.ndarray) -> np.ndarray:
-    """Site dof of every node dof: ``2 tie[n] + c`` at ``2 n + c``."""
-    tie = np.asarray(tie, dtype=np.int64)
-    return np.column_stack([2 * tie, 2 * tie + 1]).ravel()

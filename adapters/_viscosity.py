@@ -1,8 +1,8 @@
 """Artificial bulk viscosity in the numpy backend: a :class:`~icrit.adapters._passes.SubstepPass`.
 
 The formula, its defaults and their sources are in :mod:`icrit.model.viscosity`. After
-each kernel pass (state n+1, half-step velocity v_{n+½} in ``backend._v``) this
-pass computes, for every live cell e,
+each kernel pass (state n+1, half-step velocity v_{n+½} in
+:attr:`~icrit.adapters._passes.StepperState.v`) this pass computes, for every live cell e,
 
 * the volumetric strain rate at the centroid, ε̇_e = b_e · v_{n+½}, with b_e the
   trace row of the centroid B matrix: ∂N_i/∂x on the x dofs and ∂N_i/∂y on the y
@@ -29,11 +29,12 @@ Energy bookkeeping (exact, see :mod:`icrit.adapters._passes`)
 With f_n, f_{n+1} the viscous forces of the two ends of the substep and
 Δu = u_{n+1} − u_n = Δt v_{n+½}:
 
-* kinetic: ``_acc[0] += ½ Σ m v_{n+½} Δt Δa = −½ Δt v_{n+½}·f_{n+1}`` over the free and
-  loaded dofs (also after a re-evaluation, whose kernel pass recomputed the kinetic energy);
+* kinetic (:meth:`~icrit.adapters._passes.StepperState.add_kinetic`):
+  ``+= ½ Σ m v_{n+½} Δt Δa = −½ Δt v_{n+½}·f_{n+1}`` over the free and loaded dofs (also
+  after a re-evaluation, whose kernel pass recomputed the kinetic energy);
 * dissipated += ½ (f_n + f_{n+1})·Δu over the free, loaded and prescribed dofs: the
   trapezoidal work of the viscous stresses, the form the kernel uses for the loads;
-* external (``_acc[2]``): at a loaded dof the kernel books ½ (m a_n + f_int,n)·Δu as the
+* external work: at a loaded dof the kernel books ½ (m a_n + f_int,n)·Δu as the
   work of the load, and m a_n + f_int,n = f_ext,n − f_n there, so ½ f_n·Δu is added back
   (the external work stays that of the loads alone); at a prescribed dof the reaction also
   carries the viscous force, so its work ½ (f_n + f_{n+1})·Δu is added (a piston pushing
@@ -131,12 +132,11 @@ import math
 import numba
 import numpy as np
 
-from icrit.discrete.dofs import DOF_FREE, DOF_LOADED
+from icrit.adapters._passes import SubstepPass
 from icrit.discrete import fem
+from icrit.discrete.dofs import DOF_FREE, DOF_LOADED
 from icrit.errors import InputError, StabilityError
 from icrit.model.viscosity import BulkViscosity, step_factor
-
-from icrit.adapters._passes import SubstepPass
 
 
 # ======================================================================== kernels
@@ -242,7 +242,8 @@ class ViscosityPass(SubstepPass):
 
     Parameters
     ----------
-    backend : icrit.adapters.numpy_backend.NumpyBackend
+    stepper : icrit.adapters._passes.StepperState
+        The backend's state.
     viscosity : icrit.model.viscosity.BulkViscosity
         The coefficients b1, b2.
 
@@ -265,20 +266,21 @@ class ViscosityPass(SubstepPass):
     #: Dormant cells (at rest) get no viscous force: the backend may skip them.
     supports_dormant_cells = True
 
-    def __init__(self, backend, viscosity):
-        super().__init__(backend)
+    def __init__(self, stepper, viscosity):
+        super().__init__(stepper)
         if not isinstance(viscosity, BulkViscosity):
-            raise InputError("problem.viscosity", type(viscosity).__name__, "an icrit.model.viscosity.BulkViscosity or None")
+            raise InputError("problem.viscosity", type(viscosity).__name__,
+                             "an icrit.model.viscosity.BulkViscosity or None")
         self.viscosity = viscosity
         #: Limit the quadratic term of each cell to the damping the step allows (module notes).
         self.limit_quadratic = True
         self._build_kind_tables()
         self._force = None                       # viscous force of the current state, per site dof
         self._force_next = None                  # work buffer of the next evaluation
-        self._rate = np.zeros(backend.problem.mesh.n_cells)
+        self._rate = np.zeros(stepper.problem.mesh.n_cells)
         self._out = np.zeros(3)
         self._stale = True                       # element rates, frequencies, ξ: recompute
-        self._version = None                     # backend._version they were computed for
+        self._version = None                     # stepper.version they were computed for
         self._keys = None                        # per cell: kind and free-dof pattern they hold for
         self._cap = None                         # per cell: largest quadratic s V per unit rate
         self._cap_key = None                     # (dt, limit_quadratic) the cap holds for
@@ -286,12 +288,12 @@ class ViscosityPass(SubstepPass):
     # ------------------------------------------------------------ set-up
     def _build_kind_tables(self):
         """Per element kind of the backend (same shape, material, radius): b_e, V_e, L, coefficients."""
-        backend = self.backend
-        problem = backend.problem
+        stepper = self.stepper
+        problem = stepper.problem
         mesh = problem.mesh
         analysis = problem.analysis
         # The backend numbers its kinds 0..n-1; the first cell of each stands for all of them.
-        _, representative = np.unique(backend._ke_id, return_index=True)
+        _, representative = np.unique(stepper.cell_kind, return_index=True)
         xy = mesh.points[mesh.cells[representative]]
         nen = mesh.nodes_per_cell
         n_kinds = len(representative)
@@ -330,12 +332,12 @@ class ViscosityPass(SubstepPass):
         Runs after every topology change; the eigenvalues are recomputed only when the
         pattern of held dofs or live cells changed (a split of couple sets leaves it alone).
         """
-        backend = self.backend
-        self._version = backend._version
+        stepper = self.stepper
+        self._version = stepper.version
         self._stale = False
-        n_cells = backend.problem.mesh.n_cells
+        n_cells = stepper.problem.mesh.n_cells
         keys = np.empty(n_cells, dtype=np.int64)
-        _cell_keys(backend._live, backend._cell_sites, backend._ke_id, backend._code, keys)
+        _cell_keys(stepper.live_cells, stepper.cell_sites, stepper.cell_kind, stepper.dof_code, keys)
         if self._keys is not None and np.array_equal(keys, self._keys):
             return
         self._keys = keys
@@ -343,20 +345,20 @@ class ViscosityPass(SubstepPass):
         self._omega2 = np.zeros(n_cells)
         self._b_minv_b = np.zeros(n_cells)
         self._xi = 0.0
-        cells = backend._live
+        cells = stepper.live_cells
         if cells.size == 0:
             return
-        nd = 2 * backend.problem.mesh.nodes_per_cell
+        nd = 2 * stepper.problem.mesh.nodes_per_cell
         unique, inverse = np.unique(keys[cells], return_inverse=True)
         kind_of = unique >> nd
         mask = ((unique[:, None] >> np.arange(nd)) & 1).astype(bool)        # free dofs of each combination
-        mass = np.repeat(backend._cell_mass[kind_of], 2, axis=1)
+        mass = np.repeat(stepper.kind_mass[kind_of], 2, axis=1)
         b = self._b_vector[kind_of]
         b_minv_b = np.where(mask, b * b / mass, 0.0).sum(axis=1)
         omega2 = np.zeros(len(unique))
         for lo in range(0, len(unique), 4096):
             part = slice(lo, lo + 4096)
-            ke = backend._stiffness_table[kind_of[part]].astype(float)
+            ke = stepper.kind_stiffness[kind_of[part]].astype(float)
             scale = np.where(mask[part], 1.0 / np.sqrt(mass[part]), 0.0)
             sym = scale[:, :, None] * ke * scale[:, None, :]
             omega2[part] = np.maximum(np.linalg.eigvalsh(0.5 * (sym + sym.transpose(0, 2, 1)))[:, -1], 0.0)
@@ -370,12 +372,12 @@ class ViscosityPass(SubstepPass):
 
     def _refresh_cap(self):
         """Largest quadratic s V per unit rate each cell may add at this step (module notes)."""
-        dt = self.backend._dt
-        cells = self.backend._live
-        n_cells = self.backend.problem.mesh.n_cells
+        dt = self.stepper.dt
+        cells = self.stepper.live_cells
+        n_cells = self.stepper.problem.mesh.n_cells
         self._cap = np.full(n_cells, np.inf)
         if self.limit_quadratic and cells.size:
-            kinds = self.backend._ke_id[cells]
+            kinds = self.stepper.cell_kind[cells]
             b_minv_b = self._b_minv_b[cells]
             allowed = 2.0 / dt * (1.0 - 0.25 * dt * dt * self._omega2[cells])
             total = np.divide(allowed, b_minv_b, out=np.full(len(cells), np.inf), where=b_minv_b > 0)
@@ -407,7 +409,7 @@ class ViscosityPass(SubstepPass):
         site velocity ``velocity`` (2 n_sites,) at the backend's current step (quadratic limit)."""
         velocity = self._checked_velocity(velocity)
         out = np.zeros(len(velocity))
-        self._forces(velocity, out, np.zeros(self.backend.problem.mesh.n_cells), self.backend._live)
+        self._forces(velocity, out, np.zeros(self.stepper.problem.mesh.n_cells), self.stepper.live_cells)
         return out
 
     def strain_rate(self, velocity: np.ndarray | None = None) -> np.ndarray:
@@ -416,54 +418,54 @@ class ViscosityPass(SubstepPass):
         site velocity ``velocity`` (2 n_sites,)."""
         if velocity is None:
             return self._rate.copy()
-        rate = np.zeros(self.backend.problem.mesh.n_cells)
-        self._forces(self._checked_velocity(velocity), np.zeros(len(self.backend._v)), rate, self.backend._live)
+        rate = np.zeros(self.stepper.problem.mesh.n_cells)
+        self._forces(self._checked_velocity(velocity), np.zeros(len(self.stepper.v)), rate, self.stepper.live_cells)
         return rate
 
     def _checked_velocity(self, velocity):
         self._prepare()
         velocity = np.ascontiguousarray(velocity, dtype=float)
-        if velocity.shape != self.backend._v.shape:
-            raise InputError("velocity", velocity.shape, f"one value per site dof, shape {self.backend._v.shape}")
+        if velocity.shape != self.stepper.v.shape:
+            raise InputError("velocity", velocity.shape, f"one value per site dof, shape {self.stepper.v.shape}")
         return velocity
 
     def _forces(self, velocity, out, rate_out, cells=None):
         """Forces over ``cells`` (default: the cells the kernel visits; dormant cells are at rest
         and give none, so the read-outs pass every live cell)."""
-        backend = self.backend
-        kernel = _VISCOUS_FORCES[(backend.problem.mesh.nodes_per_cell, self._axisymmetric)]
-        kernel(backend._order if cells is None else cells, backend._cell_sites, backend._ke_id, self._grad, self._hoop, self._linear,
-               self._quadratic, self._cap, velocity, out, rate_out)
+        stepper = self.stepper
+        kernel = _VISCOUS_FORCES[(stepper.problem.mesh.nodes_per_cell, self._axisymmetric)]
+        kernel(stepper.active_cells if cells is None else cells, stepper.cell_sites, stepper.cell_kind, self._grad,
+               self._hoop, self._linear, self._quadratic, self._cap, velocity, out, rate_out)
 
     def _prepare_tables(self):
         # Releases of symmetry constraints change the codes without a rebuild(): the version tells.
-        if self._stale or self._version != self.backend._version:
+        if self._stale or self._version != self.stepper.version:
             self._refresh()
 
     def _prepare(self):
         self._prepare_tables()
-        if self.backend._dt is None:               # not started: no step to limit against
-            self._cap = np.full(self.backend.problem.mesh.n_cells, np.inf)
+        if self.stepper.dt is None:               # not started: no step to limit against
+            self._cap = np.full(self.stepper.problem.mesh.n_cells, np.inf)
             self._cap_key = None
-        elif self._cap_key != (self.backend._dt, self.limit_quadratic):
+        elif self._cap_key != (self.stepper.dt, self.limit_quadratic):
             self._refresh_cap()
 
     def apply(self, advanced: bool) -> None:
-        backend = self.backend
+        stepper = self.stepper
         self._prepare()
-        n_dof = len(backend._v)
+        n_dof = len(stepper.v)
         if self._force_next is None or len(self._force_next) != n_dof:
             self._force_next = np.zeros(n_dof)
         force = self._force_next
-        self._forces(backend._v, force, self._rate)
+        self._forces(stepper.v, force, self._rate)
         force_old = self._force
         if force_old is None or len(force_old) != n_dof:
             force_old = np.zeros(n_dof)
-        _apply_forces(backend._code, backend._v, backend._a, backend._inv_mass, force, force_old,
-                      float(backend._dt), bool(advanced), self._out)
-        backend._acc[0] += self._out[0]
+        _apply_forces(stepper.dof_code, stepper.v, stepper.a, stepper.inverse_mass, force, force_old,
+                      float(stepper.dt), bool(advanced), self._out)
+        stepper.add_kinetic(self._out[0])
         if advanced:
-            backend._acc[2] += self._out[1]
+            stepper.add_external_work(self._out[1])
             self.dissipated += float(self._out[2])
             self._check_growth()
         # The current force becomes the old one; its buffer is reused for the next evaluation.
@@ -472,15 +474,15 @@ class ViscosityPass(SubstepPass):
 
     def _check_growth(self):
         """Stop a run whose dissipation grows without bound (module notes, "Stability")."""
-        backend = self.backend
-        put_in = abs(backend._initial_energy) + abs(backend._released) + abs(float(backend._acc[2]))
-        if math.isfinite(self.dissipated) and self.dissipated <= backend._growth_cap * put_in:
+        stepper = self.stepper
+        put_in = abs(stepper.initial_energy) + abs(stepper.released) + abs(stepper.external_work)
+        if math.isfinite(self.dissipated) and self.dissipated <= stepper.growth_cap * put_in:
             return
         raise StabilityError(
-            f"numpy backend: unstable time integration at substep {backend.step_index} (t = {backend.time:.6g} s): "
-            f"the energy dissipated by bulk viscosity, {self.dissipated:.3g} J, exceeds {backend._growth_cap:.3g} x "
-            f"the energy put in (initial + released + external work) {put_in:.3g} J; dt = {backend._dt:.6g} s, "
-            f"stability limit {backend.critical_dt(released=True):.6g} s (element bound, with the viscosity); "
+            f"numpy backend: unstable time integration at substep {stepper.step_index} (t = {stepper.time:.6g} s): "
+            f"the energy dissipated by bulk viscosity, {self.dissipated:.3g} J, exceeds {stepper.growth_cap:.3g} x "
+            f"the energy put in (initial + released + external work) {put_in:.3g} J; dt = {stepper.dt:.6g} s, "
+            f"stability limit {stepper.critical_dt(released=True):.6g} s (element bound, with the viscosity); "
             "restore a checkpoint or use a smaller time.dt")
 
     def state(self):

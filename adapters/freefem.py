@@ -79,35 +79,106 @@ from __future__ import annotations
 import math
 import mmap
 import os
+import re
 import shlex
 import time as wallclock
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
 
-from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED
-from icrit.discrete import fem
+from icrit.adapters._external import (
+    DEFAULT_TIMEOUT,
+    PipeChannel,
+    RunFolder,
+    SolverProcess,
+    check_timeout,
+    find_executable,
+    forget_files,
+    merge_coincident,
+    read_vector,
+    triangulate_cells,
+    write_vector,
+)
+from icrit.discrete import fem, timestep
+from icrit.discrete.dofs import DOF_FIXED, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs, site_dofs
+from icrit.discrete.loading import DISPLACEMENT, LoadModel
+from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
 from icrit.run.backend import Backend, Energies, register_backend
 from icrit.run.blockstep import Frames
-from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
 from icrit.templating import ScriptHeader, render
-
-from icrit.adapters._external import (DEFAULT_TIMEOUT, DISPLACEMENT, LoadModel, PipeChannel, RunFolder, SolverProcess, check_timeout, find_executable, forget_files, merge_coincident, read_vector, site_dofs, triangulate_cells, write_vector)
 
 #: Stress modes of the script's ``step`` command: energies only; the watched stresses of every
 #: substep; evaluated at every substep but only the last substep's sent (for benchmarks).
 _NO_STRESS, _EVERY_STRESS, _LAST_STRESS = 0, 1, 2
 #: Selection slots of the script's ``pick`` command.
 _NODE_SLOT, _FORCE_SLOT = 0, 1
+#: Views of the mapped results file for one layout of round results: the vector sizes, the
+#: mapping they view, the float64 views of the vectors, the whole mapping as int64, the
+#: position of each vector's length field.
+_MappedResults = tuple[tuple[int, ...], mmap.mmap, list[np.ndarray], np.ndarray, list[int]]
 
 #: Options this backend understands, with their defaults.
 OPTIONS = {"executable": "FreeFem++", "timeout": DEFAULT_TIMEOUT, "allow_unstable": False, "block_substeps": 8}
 
-#: Environment of every FreeFem++ process: Debian's /etc/freefem++.pref names a plugin folder
-#: that does not exist, so the plugins are found through FF_LOADPATH.
-FREEFEM_ENV = {"FF_LOADPATH": "/usr/lib/freefem++"}
+#: The plugins the generated script loads (``load "..."``); the folder that holds them is the
+#: one FreeFEM is pointed to (:func:`plugin_folder`).
+PLUGINS = ("Element_P1dc1", "bfstream", "qf11to25")
 
+
+def _holds_plugins(folder: Path) -> bool:
+    return all((folder / f"{name}.so").is_file() for name in PLUGINS)
+
+
+def _preference_folders(pref: Path) -> list:
+    """The absolute ``loadpath`` folders a FreeFEM preference file names (``loadpath += "..."``;
+    a relative one, such as ``"./"``, is relative to the script's folder, not a plugin folder)."""
+    try:
+        text = pref.read_text(errors="replace")
+    except OSError:
+        return []
+    found = [Path(m.group(1)) for m in re.finditer(r'^\s*loadpath\s*\+?=\s*"([^"]*)"', text, re.MULTILINE)]
+    return [folder for folder in found if folder.is_absolute()]
+
+
+def plugin_folder(executable: str) -> str:
+    """The folder of FreeFEM's plugins (:data:`PLUGINS`), for ``FF_LOADPATH``.
+
+    Found, in this order: the folders of an ``FF_LOADPATH`` already in the environment (kept
+    as given when one holds the plugins); the folders the preference files name
+    (``/etc/freefem++.pref``, ``<prefix>/etc/freefem++.pref``); the installed layouts
+    ``<prefix>/lib/freefem++`` (Debian's packages) and ``<prefix>/lib/ff++/<version>/lib`` (an
+    upstream build), ``<prefix>`` being the folder above the binary's ``bin``. FreeFEM needs it
+    set explicitly because Debian's ``/etc/freefem++.pref`` names a plugin folder that does
+    not exist.
+
+    Raises
+    ------
+    SolverError
+        If no such folder holds the plugins; the message lists the folders searched and says how
+        to install them or point to them.
+    """
+    given = os.environ.get("FF_LOADPATH", "").strip()
+    if given:
+        folders = [Path(part) for part in re.split(r"[;:]", given) if part.strip()]
+        if any(_holds_plugins(folder) for folder in folders):
+            return given
+        raise SolverError(f"FF_LOADPATH={given!r} names no folder with FreeFEM's plugins "
+                          f"{', '.join(PLUGINS)}; unset it or point it to that folder "
+                          "(Debian: apt-get install libfreefem++ puts them in /usr/lib/freefem++)")
+    prefix = Path(os.path.realpath(executable)).parent.parent
+    candidates = _preference_folders(Path("/etc/freefem++.pref"))
+    candidates += _preference_folders(prefix / "etc" / "freefem++.pref")
+    candidates += [prefix / "lib" / "freefem++"]
+    versions = (prefix / "lib" / "ff++").glob("*/lib")
+    candidates += sorted(versions, key=lambda p: [int(x) for x in re.findall(r"\d+", p.parent.name)], reverse=True)
+    for folder in candidates:
+        if _holds_plugins(folder):
+            return str(folder)
+    searched = ", ".join(dict.fromkeys(str(c) for c in candidates))
+    raise SolverError(f"FreeFEM's plugins {', '.join(PLUGINS)} were not found (searched: {searched}); install them "
+                      "(Debian: apt-get install libfreefem++) or set FF_LOADPATH to their folder")
 
 
 @dataclass(frozen=True)
@@ -176,43 +247,6 @@ class TimeStep:
     dt: float
 
 
-def largest_eigenvalue(A, start: np.ndarray, tol: float = 1e-10, max_iter: int = 2000) -> float:
-    """Largest eigenvalue of a symmetric positive semi-definite sparse matrix, rounded up.
-
-    Plain Lanczos (three-term recurrence, no restarts): the largest Ritz value θ converges
-    from below; iterations stop once the residual bound r = β_j |s_j| is below ``tol`` θ, and
-    θ + r is returned, which errs on the large side (a smaller, safe time step).
-
-    >>> import scipy.sparse as sp
-    >>> A = sp.diags([np.arange(1.0, 201.0)], [0]).tocsr()
-    >>> bool(abs(largest_eigenvalue(A, np.ones(200)) - 200.0) < 1e-6)
-    True
-    """
-    from scipy.linalg import eigh_tridiagonal
-
-    # einsum, not BLAS: threaded BLAS on small vectors is slow on a loaded machine.
-    q = start / math.sqrt(float(np.einsum("i,i->", start, start)))
-    q_prev = np.zeros_like(q)
-    alphas, betas = [], []
-    beta, theta, bound = 0.0, 0.0, math.inf
-    for j in range(1, max_iter + 1):
-        w = A @ q - beta * q_prev
-        alpha = float(np.einsum("i,i->", q, w))
-        w -= alpha * q
-        beta = math.sqrt(float(np.einsum("i,i->", w, w)))
-        alphas.append(alpha)
-        betas.append(beta)
-        if j % 25 == 0 or beta == 0.0 or j == max_iter:
-            values, vectors = eigh_tridiagonal(np.array(alphas), np.array(betas[:-1]), select="i",
-                                               select_range=(j - 1, j - 1))
-            theta = float(values[-1])
-            bound = beta * abs(float(vectors[-1, -1]))
-            if bound <= tol * abs(theta) or beta == 0.0:
-                break
-        q_prev, q = q, w / beta
-    return theta + bound
-
-
 @register_backend("freefem", "FreeFEM (FreeFem++): explicit central differences in a persistent process, "
                              "driven through named pipes")
 class FreeFemBackend(Backend):
@@ -244,7 +278,7 @@ class FreeFemBackend(Backend):
     ...         backend.advance_compute_only(20)
     ...         v = backend.nodal_field("velocity")
     ...         ok = (bool(np.allclose(v[[0, 14]], [[1.0, 0.0]] * 2)) and bool(np.isnan(v[1]).all())
-    ...               and backend.freefem_clocks()["substeps"] == 20)
+    ...               and backend.solver_clocks()["substeps"] == 20)
     ... else:
     ...     ok = True
     >>> ok
@@ -253,11 +287,15 @@ class FreeFemBackend(Backend):
 
     cell_fields = ("stress",)
     option_defaults = OPTIONS
+    #: A round of n substeps returns the frames of every one (block stepping).
+    records_frames = True
+    #: A FreeFem++ process kept running; one round trip per advance.
+    coupling = "session"
     #: icrit bench backends: 7.4 ms per substep at 50k cells.
     cell_steps_per_second = 6.7e6
 
-    def __init__(self, problem, workdir, options=None):
-        super().__init__(problem, workdir, options)
+    def __init__(self, problem, workdir, options=None, *, case_name: str = "", case_hash: str = ""):
+        super().__init__(problem, workdir, options, case_name=case_name, case_hash=case_hash)
         opts = self.checked_options(self.option_defaults)
         self.timeout = check_timeout(opts["timeout"])
         self.allow_unstable = bool(opts["allow_unstable"])
@@ -265,6 +303,8 @@ class FreeFemBackend(Backend):
         if self.block_substeps < 1:
             raise InputError("backend option block_substeps", opts["block_substeps"], "an integer >= 1")
         self.executable = find_executable("FreeFem++", opts["executable"] if "executable" in self.options else None)
+        #: Environment of every FreeFem++ process: where its plugins are.
+        self._solver_env = {"FF_LOADPATH": plugin_folder(self.executable)}
         mesh = problem.mesh
         self._mesh = mesh
         self._analysis = problem.analysis
@@ -272,7 +312,14 @@ class FreeFemBackend(Backend):
         self._n = mesh.n_nodes
         self._ns = 2 * mesh.n_nodes
         self._loads = LoadModel(problem)
+        if self._loads.initial_displacement is not None:
+            raise InputError("problem.loads", "InitialDisplacement", "initial velocities only with the freefem "
+                             "backend (the numpy backend takes an initial displacement)")
         self._triangles, self._owner = triangulate_cells(mesh)
+        material_of_cell = problem.material_of_cell
+        assert material_of_cell is not None       # Problem.__post_init__ always sets the array
+        #: Material index of every triangle.
+        self._tri_material = material_of_cell[self._owner]
         xy = mesh.points[self._triangles]
         self._tri_area = 0.5 * np.abs((xy[:, 1, 0] - xy[:, 0, 0]) * (xy[:, 2, 1] - xy[:, 0, 1])
                                       - (xy[:, 2, 0] - xy[:, 0, 0]) * (xy[:, 1, 1] - xy[:, 0, 1]))
@@ -285,31 +332,29 @@ class FreeFemBackend(Backend):
         self._symmetry = self._loads.symmetry.copy()
         self._dt = None
         self.step_index = 0
-        self._process = None
-        self._channel = None
-        self._folder = None
-        self._energy = (0.0, 0.0, 0.0)
+        self._process: SolverProcess | None = None
+        self._channel: PipeChannel | None = None
+        self._folder: RunFolder | None = None
+        self._energy: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._work_offset = 0.0
         self._released = 0.0
-        self._dump_cache = None
-        self._pick_cache = {}
+        self._dump_cache: dict[str, np.ndarray] | None = None
+        self._pick_cache: dict[int, dict[str, np.ndarray]] = {}
         #: Site dofs selected in each slot of the script's "pick" command.
-        self._selection = {}
-        self._watched_nodes = None
-        self._results = None                  # mmap of the results file
-        self._mapped = None                   # views of it for the last layout of round results
-        self._dt_cache = {}
+        self._selection: dict[int, np.ndarray] = {}
+        self._watched_nodes: np.ndarray | None = None
+        self._results: mmap.mmap | None = None          # mmap of the results file
+        self._mapped: _MappedResults | None = None      # views of it for the last layout of round results
+        self._dt_cache: dict[tuple[bool, bytes, bytes, bytes], float] = {}
         self.last_frames = None
-        self._round_seconds = {}          # (substeps, mode) -> wall seconds of the last such round
-        self.case_name = ""
-        self.case_hash = ""
+        self._round_seconds: dict[tuple[int, int], float] = {}  # (substeps, mode) -> wall seconds of the last one
         self.watch(None, ("xx", "yy"))
         self._stress_live = False
 
     # ================================================================ model on the Python side
     def _triangle_masses(self) -> np.ndarray:
         """Lumped nodal masses of every triangle (n_tri, 3): ρ ∫ N_i dV, as the script's row sums."""
-        rho = np.array([m.rho for m in self.problem.materials])[self.problem.material_of_cell[self._owner]]
+        rho = np.array([m.rho for m in self.problem.materials])[self._tri_material]
         xy = self._mesh.points[self._triangles]
         return fem.lumped_mass(xy, rho, "tri", self._analysis, self.problem.thickness)
 
@@ -325,24 +370,14 @@ class FreeFemBackend(Backend):
             raise InputError("tie", "index out of range", f"site indices in [0, {self._n})")
 
     def _codes(self, node_mass: np.ndarray) -> np.ndarray:
-        """Dof code of every site dof (numpy backend semantics; unused sites are held)."""
-        loads = self._loads
-        sdof = site_dofs(self._tie)
-        code = np.full(self._ns, DOF_FREE, dtype=np.int64)
-        code[sdof[loads.loaded]] = DOF_LOADED
-        fixed = self._symmetry.ravel()
-        code[sdof[fixed]] = DOF_FIXED
-        group = loads.node_group.ravel()
-        has = group >= 0
-        code[sdof[has]] = group[has]
+        """Dof code of every site dof (:func:`icrit.discrete.dofs.dof_codes`; site ids that name
+        no site have no mass and are held)."""
         site_mass = np.bincount(self._tie, weights=node_mass, minlength=self._n)
-        frozen = site_mass <= 0                  # also every id that is no site at all
-        code[0::2][frozen] = DOF_FIXED
-        code[1::2][frozen] = DOF_FIXED
-        return code
+        return dof_codes(self._tie, site_mass, loaded=self._loads.loaded, fixed=self._symmetry | self._loads.axis,
+                         group=self._loads.node_group)
 
     def _masks(self, code: np.ndarray) -> np.ndarray:
-        free = (code == DOF_FREE) | (code == DOF_LOADED)
+        free = free_dofs(code)
         work = (code == DOF_LOADED) | (code >= 0)
         presc = code >= 0
         keep = np.ones(self._ns)
@@ -367,8 +402,8 @@ class FreeFemBackend(Backend):
         """Stability limit 2/ω_max of central differences on the triangles, in s.
 
         ``released=False``: ω_max² is the largest eigenvalue of M⁻¹K of the tied sites without
-        their held dofs (scipy Lanczos, relative tolerance 1e-10, rounded to the safe side).
-        ``released=True``: the element bound max_e ω_e, valid whatever ties are released later.
+        their held dofs; ``released=True``: the element bound max_e ω_e, valid whatever ties are
+        released later. Both from :mod:`icrit.discrete.timestep`, as on every backend.
         """
         key = (bool(released), self._tie.tobytes(), self._alive.tobytes(), self._symmetry.tobytes())
         if key not in self._dt_cache:
@@ -378,72 +413,69 @@ class FreeFemBackend(Backend):
     def _element_matrices(self):
         mats = self.problem.materials
         D = np.stack([fem.elasticity_matrix(m.E, m.nu, self._analysis) for m in mats])
-        D_tri = D[self.problem.material_of_cell[self._owner]]
+        D_tri = D[self._tri_material]
         xy = self._mesh.points[self._triangles]
         return fem.element_stiffness(xy, D_tri, "tri", self._analysis, self.problem.thickness)
 
     def _element_dt(self) -> float:
-        """2 / max_e ω_e over the live triangles, each triangle's held dofs left out.
-
-        As in the numpy backend: xᵀKx <= Σ_e ω_e² x_eᵀM_e x_e for every x that vanishes on the
-        held dofs, whatever ties are released later; a strip held at u_y on every node then
-        gets its exact limit instead of the smaller bound of the unconstrained triangle.
-        """
+        """2 / max_e ω_e over the live triangles, each triangle's held dofs left out
+        (:func:`icrit.discrete.timestep.element_bound`, as every backend)."""
         alive = self._alive[self._owner]
-        if not alive.any():
-            return math.inf
         code = self._codes(self._node_masses())
-        tri = self._triangles[alive]
-        dofs = site_dofs(self._tie)[(2 * tri[:, :, None] + np.arange(2)).reshape(len(tri), -1)]
-        free = (code[dofs] == DOF_FREE) | (code[dofs] == DOF_LOADED)
-        mass = np.repeat(self._tri_mass[alive], 2, axis=1)
-        scale = np.where(free, 1.0 / np.sqrt(mass), 0.0)
-        a = scale[:, :, None] * self._element_matrices()[alive] * scale[:, None, :]
-        worst = float(np.linalg.eigvalsh(0.5 * (a + a.transpose(0, 2, 1)))[:, -1].max())
-        # Rounded to the safe side like the numpy backend's bound (eigvalsh is exact to round-off).
-        return 2.0 / math.sqrt(worst) * (1.0 - 1e-10) if worst > 0 else math.inf
+        free = cell_free_dofs(self._tie[self._triangles[alive]], code)
+        return timestep.element_bound(self._element_matrices()[alive], self._tri_mass[alive], cell_free=free)
 
     def _global_dt(self) -> float:
+        """2/ω_max of the tied triangles without their held dofs (:func:`icrit.discrete.timestep.tied_limit`)."""
         node_mass = self._node_masses()
-        code = self._codes(node_mass)
-        free = (code == DOF_FREE) | (code == DOF_LOADED)
-        if not free.any():
-            return math.inf
         ke = self._element_matrices() * self._alive[self._owner][:, None, None]
-        sdof = site_dofs(self._tie).reshape(-1, 2)
-        cell_dofs = sdof[self._triangles].reshape(len(self._triangles), 6)
-        rows = np.repeat(cell_dofs, 6, axis=1).ravel()
-        cols = np.tile(cell_dofs, (1, 6)).ravel()
-        K = sp.csr_matrix((ke.ravel(), (rows, cols)), shape=(self._ns, self._ns))
-        site_mass = np.repeat(np.bincount(self._tie, weights=node_mass, minlength=self._n), 2)
-        index = np.flatnonzero(free)
-        scale = sp.diags(1.0 / np.sqrt(site_mass[index]))
-        A = (scale @ K[index][:, index] @ scale).tocsr()
-        A = 0.5 * (A + A.T)
-        if len(index) <= 64:
-            lam = float(np.linalg.eigvalsh(A.toarray())[-1])
-        else:
-            lam = largest_eigenvalue(A, np.random.default_rng(0).standard_normal(len(index)))
-        return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
+        K = fem.assemble(ke, fem.cell_dofs(self._tie[self._triangles]), self._ns)
+        site_mass = np.bincount(self._tie, weights=node_mass, minlength=self._n)
+        return timestep.tied_limit(K, site_mass, free_dofs(self._codes(node_mass)))
 
     # ================================================================ process
-    def _parse_ack(self, words) -> None:
+    def _require_started(self) -> SolverProcess:
+        """The running FreeFem++ process; SolverError before :meth:`start` (and after :meth:`close`)."""
+        if self._process is None:
+            raise SolverError("freefem backend: call start(dt) before stepping")
+        return self._process
+
+    @property
+    def _proc(self) -> SolverProcess:
+        """The running FreeFem++ process (:meth:`_require_started`)."""
+        return self._require_started()
+
+    @property
+    def _substep(self) -> float:
+        """The substep in s; SolverError before :meth:`start`."""
+        if self._dt is None:
+            raise SolverError("freefem backend: call start(dt) before stepping")
+        return self._dt
+
+    @property
+    def _pipe(self) -> PipeChannel:
+        """The pipes to the running FreeFem++ process; SolverError before :meth:`start`."""
+        if self._channel is None:
+            raise SolverError("freefem backend: call start(dt) before stepping")
+        return self._channel
+
+    def _parse_ack(self, words: list[str]) -> None:
         try:
-            energy = tuple(float(w) for w in words[1:4])
+            energy = [float(w) for w in words[1:4]]
         except ValueError:
-            energy = ()
+            energy = []
         if len(words) != 4 or len(energy) != 3:
-            self._process.kill()
+            self._proc.kill()
             raise SolverError(f"FreeFEM answered {' '.join(words)!r}, not 'ok' and three energies",
-                              self._process.logs)
-        self._energy = energy
+                              self._proc.logs)
+        self._energy = (energy[0], energy[1], energy[2])
 
     def _send(self, line: str, expected: float = 0.0) -> list:
         """A command answered on the acknowledgement pipe (a new state: cached reads are dropped).
 
         ``expected``: the seconds the answer should take (see :meth:`PipeChannel.receive`)."""
-        self._channel.send(self._process, line, self.timeout)
-        words = self._channel.receive(self._process, self.timeout, expected=expected)
+        self._pipe.send(self._proc, line, self.timeout)
+        words = self._pipe.receive(self._proc, self.timeout, expected=expected)
         self._parse_ack(words)
         self._forget_reads()
         return words
@@ -456,12 +488,12 @@ class FreeFemBackend(Backend):
     def _query(self, line: str, n_values: int, what: str) -> np.ndarray:
         """A command that reads the state: ``n_values`` float64 from the data pipe, then the
         acknowledgement (the state, its energies and the cached reads stay as they are)."""
-        self._channel.send(self._process, line, self.timeout)
+        self._pipe.send(self._proc, line, self.timeout)
         values = self._receive_vectors((n_values,), what)[0]
-        self._channel.receive(self._process, self.timeout)
+        self._pipe.receive(self._proc, self.timeout)
         if not np.isfinite(values).all():
             bad = int(np.flatnonzero(~np.isfinite(values))[0])
-            raise SolverError(f"FreeFEM {what} holds a non-finite value at entry {bad}", self._process.logs)
+            raise SolverError(f"FreeFEM {what} holds a non-finite value at entry {bad}", self._proc.logs)
         return values
 
     def _receive_vectors(self, sizes, what: str, buffer=None) -> list:
@@ -475,19 +507,22 @@ class FreeFemBackend(Backend):
             buffer = np.empty(total)
         out, offset = [], 0
         for size in sizes:
-            self._channel.receive_into(self._process, self.timeout, buffer[offset:offset + 1])
+            self._pipe.receive_into(self._proc, self.timeout, buffer[offset:offset + 1])
             n = int(buffer[offset:offset + 1].view(np.int64)[0])
             if n != size:
-                self._process.kill()
+                self._proc.kill()
                 raise SolverError(f"FreeFEM {what}: a vector of {n} values where {size} were expected (killed)",
-                                  self._process.logs)
+                                  self._proc.logs)
             body = buffer[offset + 1:offset + 1 + size]
-            self._channel.receive_into(self._process, self.timeout, body)
+            self._pipe.receive_into(self._proc, self.timeout, body)
             out.append(body)
             offset += size + 1
         return out
 
-    def _file(self, name: str):
+    def _file(self, name: str) -> Path:
+        """A file of the run folder (made by the first launch)."""
+        if self._folder is None:
+            raise SolverError("freefem backend: call start(dt) before stepping")
         return self._folder.file(name)
 
     def _write_mesh(self, files: FreeFemFiles):
@@ -513,13 +548,13 @@ class FreeFemBackend(Backend):
                 lam.append(m.lame_lambda)
             mu.append(m.shear_modulus)
             rho.append(m.rho)
-        index = self.problem.material_of_cell[self._owner]
+        index = self._tri_material
         alive = self._alive[self._owner].astype(float)
         return np.concatenate([np.array(lam)[index], np.array(mu)[index], np.array(rho)[index], alive])
 
-    def _launch(self):
+    def _launch(self, dt: float) -> None:
         files = FreeFemFiles()
-        self._folder = RunFolder(self.workdir, "freefem")
+        folder = self._folder = RunFolder(self.workdir, "freefem")
         self._write_mesh(files)
         write_vector(self._file(files.cells), self._cell_constants())
         # Vd dof 6t + 3c + i is component c at local vertex i of triangle t (checked below).
@@ -533,30 +568,31 @@ class FreeFemBackend(Backend):
                              n_terms=self._loads.n_terms, n_groups=self._loads.n_groups, n_stress=self._n_stress)
         argv = [self.executable, "-nw", "-ns", "-v", "0", "stepper.edp"]
         header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="FreeFEM", comment="//",
-                              rerun=f"cd {shlex.quote(str(self._folder.path))} && FF_LOADPATH=/usr/lib/freefem++ "
+                              rerun=f"cd {shlex.quote(str(folder.path))} && "
+                                    f"FF_LOADPATH={shlex.quote(self._solver_env['FF_LOADPATH'])} "
                                     f"FreeFem++ -nw -ns -v 0 stepper.edp (then commands into cmd.fifo)")
-        text = render("freefem/stepper.edp.j2", {"files": files, "model": model, "step": TimeStep(self._dt)}, header)
+        text = render("freefem/stepper.edp.j2", {"files": files, "model": model, "step": TimeStep(dt)}, header)
         # A new file, not the old one truncated: views of an earlier launch's results stay valid.
         self._file(files.results).unlink(missing_ok=True)
-        self._folder.write_script("stepper.edp", text)
-        self._channel = PipeChannel(self._folder, data=True)
+        folder.write_script("stepper.edp", text)
+        channel = self._channel = PipeChannel(folder, data=True)
         note = ("The script waits for commands on cmd.fifo, answers on ack.fifo and sends results on\n"
                 "data.fifo, e.g. in a second shell:\n"
                 "  cat ack.fifo &  cat data.fifo > data.bin &  printf 'step 10 0 0\\nquit\\n' > cmd.fifo\n"
                 "It reads the data files kept beside it (the state of the last topology change).")
-        self._process = SolverProcess(argv, self._folder, "freefem", env=FREEFEM_ENV, rerun_note=note)
-        self._channel.connect(self._process, self.timeout)
+        process = self._process = SolverProcess(argv, folder, "freefem", env=self._solver_env, rerun_note=note)
+        channel.connect(process, self.timeout)
         self._files = files
         self._check_layout(files)
 
-    def _check_layout(self, files):
+    def _check_layout(self, files: FreeFemFiles) -> None:
         nvd = 6 * len(self._triangles)
         deadline = wallclock.monotonic() + self.timeout
         path = self._file(files.layout)
         # The layout file is written before the script opens its pipes: it is complete by now.
         while not path.exists() and wallclock.monotonic() < deadline:
             wallclock.sleep(0.01)
-        layout = read_vector(path, 3 * nvd, logs=self._process.logs, what="Vd layout")
+        layout = read_vector(path, 3 * nvd, logs=self._proc.logs, what="Vd layout")
         expected_xy = self._mesh.points[self._dof_node]
         scale = max(float(np.abs(self._mesh.points).max()), 1e-300)
         ok = (np.allclose(layout[:nvd], expected_xy[:, 0], rtol=0, atol=1e-9 * scale)
@@ -565,7 +601,7 @@ class FreeFemBackend(Backend):
         if not ok:
             self.close()
             raise SolverError("FreeFEM numbers the Element_P1dc1 dofs differently than expected "
-                              "(6 t + 3 c + i); this FreeFEM version is not supported", self._folder.path / "layout.bin")
+                              "(6 t + 3 c + i); this FreeFEM version is not supported", path)
 
     def _send_masks(self):
         node_mass = self._node_masses()
@@ -602,7 +638,7 @@ class FreeFemBackend(Backend):
 
     def _schedule(self, n: int) -> str:
         """Load values of the next ``n`` substeps: tv of n steps, vt of n + 1 half steps, ut of n steps."""
-        loads, m, dt = self._loads, self.step_index, self._dt
+        loads, m, dt = self._loads, self.step_index, self._substep
         if not (loads.n_terms or loads.n_groups):
             return "0"
         steps = np.arange(m + 1, m + n + 1)
@@ -614,8 +650,9 @@ class FreeFemBackend(Backend):
     def _evaluate(self):
         m = self.step_index
         loads = self._loads
-        tv = loads.term_values(np.array([m * self._dt]))[0] if loads.n_terms else [0.0]
-        vt = loads.group_velocities(np.array([m]), self._dt)[0] if loads.n_groups else [0.0]
+        dt = self._substep
+        tv = loads.term_values(np.array([m * dt]))[0] if loads.n_terms else [0.0]
+        vt = loads.group_velocities(np.array([m]), dt)[0] if loads.n_groups else [0.0]
         self._send(f"eval {self._inline((tv, vt))}")
 
     def _send_state(self, u, v, a, f, energy):
@@ -625,7 +662,7 @@ class FreeFemBackend(Backend):
 
     _DUMP_KEYS = ("u", "v", "a", "f", "fext", "m")
 
-    def _dump(self, keys=("u", "v", "a", "f", "fext", "m")) -> dict:
+    def _dump(self, keys: tuple[str, ...] = _DUMP_KEYS) -> dict[str, np.ndarray]:
         """Site-dof vectors of the current state, fetched once per state (only those asked for)."""
         if self._dump_cache is None:
             self._dump_cache = {}
@@ -638,16 +675,17 @@ class FreeFemBackend(Backend):
                 self._dump_cache[k] = d[i * ns:(i + 1) * ns]
         return self._dump_cache
 
-    def _pick(self, slot: int, dofs: np.ndarray, keys) -> dict:
+    def _pick(self, slot: int, dofs: np.ndarray, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
         """Site-dof vectors of the current state at ``dofs`` only (the selection of ``slot`` is
         sent when it changes), fetched once per state; a full dump already fetched is used as is."""
         full = self._dump_cache or {}
         if all(k in full for k in keys):
             return {k: full[k][dofs] for k in keys}
-        if not np.array_equal(self._selection.get(slot), dofs):
-            self._channel.send(self._process, f"select {slot} {len(dofs)} " + " ".join(map(str, dofs.tolist())),
-                               self.timeout)
-            self._channel.receive(self._process, self.timeout)
+        chosen = self._selection.get(slot)
+        if chosen is None or not np.array_equal(chosen, dofs):
+            self._pipe.send(self._proc, f"select {slot} {len(dofs)} " + " ".join(map(str, dofs.tolist())),
+                            self.timeout)
+            self._pipe.receive(self._proc, self.timeout)
             self._selection[slot] = dofs.copy()
             self._pick_cache.pop(slot, None)
         cache = self._pick_cache.setdefault(slot, {})
@@ -676,7 +714,7 @@ class FreeFemBackend(Backend):
         self._dt = dt
         self.step_index = 0
         self._released = 0.0
-        self._launch()
+        self._launch(dt)
         if not np.array_equal(self._tie, np.arange(self._n)):
             self._send_ties(np.arange(self._n), self._tie)
         if not self._alive.all():
@@ -706,7 +744,7 @@ class FreeFemBackend(Backend):
         self._send_state(u, v, zeros, zeros, (0.0, 0.0, 0.0))
         self._evaluate()
         state = self._dump(("a", "f"))
-        free = (code == DOF_FREE) | (code == DOF_LOADED)
+        free = free_dofs(code)
         v[free] -= 0.5 * dt * state["a"][free]
         self._send_state(u, v, state["a"], state["f"], self._energy)
         self._evaluate()
@@ -714,10 +752,6 @@ class FreeFemBackend(Backend):
         self._work_offset = -dt * dt / 8.0 * float(state["m"][free] @ state["a"][free] ** 2)
         self._stress = np.zeros((len(self._watch_cells_arr), len(self._watch_comp)))
         self._stress_step = -1
-
-    def _require_started(self):
-        if self._process is None:
-            raise SolverError("freefem backend: call start(dt) before stepping")
 
     def advance(self, n_substeps: int = 1) -> None:
         """Advance ``n_substeps`` substeps in one round; the stresses and energies of every
@@ -791,49 +825,52 @@ class FreeFemBackend(Backend):
         # energy, not the physical ½ v_nᵀMv_n: that one is not booked (NaN), see energies().
         conserved = energy[:, 0] + energy[:, 1]
         energy[:, 0] = math.nan
-        self.last_frames = Frames(steps=steps, times=steps * self._dt, stress=stress, energy=energy,
+        self.last_frames = Frames(steps=steps, times=steps * self._substep, stress=stress, energy=energy,
                                   released=self._released, conserved=conserved)
 
-    def _mapped_vectors(self, sizes) -> list:
+    def _mapped_vectors(self, sizes: Sequence[int]) -> list[np.ndarray]:
         """Read-only views of the vectors at the start of the results file (each ``int64 n,
         float64[n]``), after their lengths are checked; the mapping grows with the file, and
         the views are kept while the layout stays the same (one round after another)."""
         sizes = tuple(sizes)
         cached = self._mapped
-        if cached is None or cached[0] != sizes or cached[1] is not self._results:
+        results = self._results
+        if cached is None or cached[0] != sizes or cached[1] is not results:
             need = 8 * (sum(sizes) + len(sizes))
-            if self._results is None or len(self._results) < need:
-                self._map_results(need)
-            raw = np.frombuffer(self._results, dtype=np.float64, count=need // 8)
-            starts = np.cumsum([0] + [size + 1 for size in sizes[:-1]]).tolist()
-            vectors = [raw[start + 1:start + 1 + size] for start, size in zip(starts, sizes)]
-            cached = self._mapped = (sizes, self._results, vectors, raw.view(np.int64), starts)
+            if results is None or len(results) < need:
+                results = self._map_results(need)
+            raw = np.frombuffer(results, dtype=np.float64, count=need // 8)
+            starts: list[int] = np.cumsum([0] + [size + 1 for size in sizes[:-1]]).tolist()
+            vectors = [raw[start + 1:start + 1 + size] for start, size in zip(starts, sizes, strict=True)]
+            cached = self._mapped = (sizes, results, vectors, raw.view(np.int64), starts)
         _, _, vectors, raw_int, starts = cached
-        for start, size in zip(starts, sizes):
+        for start, size in zip(starts, sizes, strict=True):
             if raw_int[start] != size:
-                self._process.kill()
+                self._proc.kill()
                 raise SolverError(f"FreeFEM round results: a vector of {int(raw_int[start])} values where "
-                                  f"{size} were expected (killed)", self._process.logs)
+                                  f"{size} were expected (killed)", self._proc.logs)
         return vectors
 
-    def _map_results(self, need: int) -> None:
+    def _map_results(self, need: int) -> mmap.mmap:
+        """Map the results file (at least ``need`` bytes) into memory, as :attr:`_results`."""
         path = self._file(self._files.results)
         fd = os.open(path, os.O_RDONLY)
         try:
             size = os.fstat(fd).st_size
             if size < need:
-                self._process.kill()
+                self._proc.kill()
                 raise SolverError(f"FreeFEM round results: {size} bytes in {path.name} where {need} were "
-                                  "expected (killed)", self._process.logs)
+                                  "expected (killed)", self._proc.logs)
             # Views of an older, smaller mapping stay valid: it closes when they are gone.
             try:
-                self._results = mmap.mmap(fd, size, prot=mmap.PROT_READ)
+                results = self._results = mmap.mmap(fd, size, prot=mmap.PROT_READ)
             except (OSError, ValueError) as exc:
-                self._process.kill()
+                self._proc.kill()
                 raise SolverError(f"FreeFEM round results {path} could not be mapped into memory ({exc}); "
-                                  "use a run folder on a local file system", self._process.logs) from None
+                                  "use a run folder on a local file system", self._proc.logs) from None
         finally:
             os.close(fd)
+        return results
 
     def _check_energy(self, energy: np.ndarray) -> None:
         if len(energy) == 1 and math.isfinite(energy[0, 0]) and math.isfinite(energy[0, 1]):
@@ -846,7 +883,7 @@ class FreeFemBackend(Backend):
                 f"freefem backend: the energy became non-finite at substep {self.step_index} "
                 f"(t = {self.time:.6g} s, dt = {self._dt:.6g} s); restore a checkpoint or use a smaller time.dt")
 
-    def freefem_clocks(self) -> dict:
+    def solver_clocks(self) -> dict:
         """FreeFEM's own CPU time (its ``clock()``) since start, by phase, in s.
 
         Keys: ``rounds`` and ``substeps`` (counts), then the CPU time of the rounds in ``step``
@@ -856,7 +893,8 @@ class FreeFemBackend(Backend):
         """
         self._require_started()
         values = self._query("clocks", 7, "clocks")
-        return dict(zip(("rounds", "substeps", "step", "stress", "write", "read", "ack"), values.tolist()))
+        names = ("rounds", "substeps", "step", "stress", "write", "read", "ack")
+        return dict(zip(names, values.tolist(), strict=True))       # _query checked the 7 values
 
     # ================================================================ output
     def watch(self, cells, components=("xx", "yy")) -> None:
@@ -944,7 +982,7 @@ class FreeFemBackend(Backend):
         if name == "displacement":
             values = d["u"][dofs]
         elif name == "velocity":
-            values = d["v"][dofs] + 0.5 * self._dt * d["a"][dofs]
+            values = d["v"][dofs] + 0.5 * self._substep * d["a"][dofs]
         else:
             values = d["a"][dofs]
         if nodes is None:
@@ -1094,7 +1132,8 @@ class FreeFemBackend(Backend):
         return {"u": d["u"].copy(), "v": d["v"].copy(), "a": d["a"].copy(), "f": d["f"].copy(),
                 "energy": self._energy, "released": self._released, "step": self.step_index,
                 "tie": self._tie.copy(), "alive": self._alive.copy(), "symmetry": self._symmetry.copy(),
-                "stress": self._stress.copy(), "stress_step": self._stress_step, "watch": (self._watch_cells_arr.copy(), tuple(self._watch_comp))}
+                "stress": self._stress.copy(), "stress_step": self._stress_step,
+                "watch": (self._watch_cells_arr.copy(), tuple(self._watch_comp))}
 
     def restore(self, state: dict) -> None:
         """Return to a state taken by :meth:`checkpoint` (topology included)."""

@@ -77,13 +77,14 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from icrit.discrete import fem
+from icrit.adapters._external import DEFAULT_TIMEOUT, RunFolder, SolverProcess, check_timeout, find_executable
+from icrit.discrete import fem, timestep
+from icrit.discrete.dofs import cell_free_dofs, dof_codes, free_dofs
+from icrit.discrete.loading import DISPLACEMENT, LoadModel
+from icrit.errors import InputError, SolverError, UnknownNameError
 from icrit.run.backend import STRESS_COMPONENTS, Backend, Energies, register_backend
 from icrit.run.blockstep import Frames
-from icrit.errors import InputError, SolverError, UnknownNameError
 from icrit.templating import ScriptHeader, render
-
-from icrit.adapters._external import (DEFAULT_TIMEOUT, DISPLACEMENT, LoadModel, RunFolder, SolverProcess, check_timeout, find_executable)
 
 #: Options this backend understands, with their defaults.
 OPTIONS = {"executable": "getdp", "timeout": DEFAULT_TIMEOUT, "block_substeps": 200, "reuse_matrix": True,
@@ -169,6 +170,12 @@ class WatchSpec:
     components: tuple
 
 
+def _energy_triple(row: np.ndarray) -> tuple[float, float, float]:
+    """(kinetic, strain, external) of one row of an (n, 3) energy table, as floats."""
+    kinetic, strain, external = (float(x) for x in row)
+    return kinetic, strain, external
+
+
 @register_backend("getdp", "GetDP: implicit Newmark in a generated .pro, stepped in blocks by restarts")
 class GetDPBackend(Backend):
     """GetDP backend (see the module notes)."""
@@ -176,9 +183,13 @@ class GetDPBackend(Backend):
     #: icrit bench backends: 109 ms per substep at 50k cells (implicit, consistent mass).
     cell_steps_per_second = 4.6e5
     option_defaults = OPTIONS
+    #: A launch of n substeps returns the frames of every one (block stepping).
+    records_frames = True
+    #: One getdp run per advance of a block.
+    coupling = "launch"
 
-    def __init__(self, problem, workdir, options=None):
-        super().__init__(problem, workdir, options)
+    def __init__(self, problem, workdir, options=None, *, case_name: str = "", case_hash: str = ""):
+        super().__init__(problem, workdir, options, case_name=case_name, case_hash=case_hash)
         opts = self.checked_options(self.option_defaults)
         self.timeout = check_timeout(opts["timeout"])
         self.block_substeps = int(opts["block_substeps"])
@@ -197,6 +208,9 @@ class GetDPBackend(Backend):
         self._mesh = problem.mesh
         self._n = problem.mesh.n_nodes
         self._loads = LoadModel(problem)
+        if self._loads.initial_displacement is not None:
+            raise InputError("problem.loads", "InitialDisplacement", "initial velocities only with the getdp "
+                             "backend (the numpy backend takes an initial displacement)")
         # The matrix can be kept for a whole launch when nothing but one load time function
         # changes from step to step (GetDP's Update[] scales one right-hand side).
         self.reuse_matrix = bool(opts["reuse_matrix"]) and self._loads.n_groups == 0 and self._loads.n_terms <= 1
@@ -204,22 +218,33 @@ class GetDPBackend(Backend):
         self._reaction = np.zeros((problem.mesh.n_nodes, 2))
         self._work = 0.0
         self._released = 0.0
-        self._energy = (0.0, 0.0, 0.0)
-        self._rates = {"velocity": np.zeros(2 * problem.mesh.n_nodes), "acceleration": np.zeros(2 * problem.mesh.n_nodes)}
+        self._energy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._rates = {"velocity": np.zeros(2 * problem.mesh.n_nodes),
+                       "acceleration": np.zeros(2 * problem.mesh.n_nodes)}
         self._tie = np.asarray(problem.tie, dtype=np.int64).copy()
         self._alive = np.ones(problem.mesh.n_cells, dtype=bool)
-        self._symmetry = self._loads.symmetry.copy()
+        self._symmetry = self._loads.fixed
+        self._dt_cache: dict[tuple[bool, bytes, bytes, bytes], float] = {}
         self._dt = None
         self.step_index = 0
         self._folder = RunFolder(self.workdir, "getdp")
         self._launches = 0
-        self.case_name = ""
-        self.case_hash = ""
         self.last_frames = None
-        self.launch_seconds = []
+        #: Wall seconds of every getdp launch.
+        self.launch_seconds: list[float] = []
         self._edge_regions = self._split_load_edges()
+        #: The watched stresses as one sparse operator on the node dofs (built when first needed).
+        self._stress_operator: sp.csr_matrix | None = None
         self._build_matrices()
+        self._assemble()
         self.watch(None, ("xx", "yy"))
+
+    @property
+    def _substep(self) -> float:
+        """The substep in s; SolverError before :meth:`start`."""
+        if self._dt is None:
+            raise SolverError("getdp backend: call start(dt) before stepping")
+        return self._dt
 
     # ================================================================ model
     def _material(self) -> GetDPMaterial:
@@ -268,49 +293,45 @@ class GetDPBackend(Backend):
         self._me = m.rho * self.problem.thickness * np.einsum("eq,q,qi,qj->eij", det, weights, N, N)
 
     def _assemble(self):
+        """Stiffness K and consistent mass M of the live cells on the mesh-node dofs."""
         mesh = self._mesh
         nen = mesh.nodes_per_cell
-        alive = self._alive.astype(float)
-        dofs = np.stack([2 * mesh.cells, 2 * mesh.cells + 1], axis=2).reshape(mesh.n_cells, 2 * nen)
-        rows = np.repeat(dofs, 2 * nen, axis=1).ravel()
-        cols = np.tile(dofs, (1, 2 * nen)).ravel()
-        K = sp.csr_matrix(((self._ke * alive[:, None, None]).ravel(), (rows, cols)), shape=(2 * self._n,) * 2)
+        alive = self._alive.astype(float)[:, None, None]
+        dofs = fem.cell_dofs(mesh.cells)
         me = np.zeros((mesh.n_cells, 2 * nen, 2 * nen))
         me[:, 0::2, 0::2] = self._me
         me[:, 1::2, 1::2] = self._me
-        M = sp.csr_matrix(((me * alive[:, None, None]).ravel(), (rows, cols)), shape=(2 * self._n,) * 2)
-        self._K, self._M = K, M
+        self._K = fem.assemble(self._ke * alive, dofs, 2 * self._n)
+        self._M = fem.assemble(me * alive, dofs, 2 * self._n)
 
     # ================================================================ stability
     def critical_dt(self, released: bool = False) -> float:
-        """The explicit limit of the same mesh (element bound, lumped mass), in s.
+        """The stability limit of the explicit scheme on this mesh, in s, as the numpy backend
+        computes it (:mod:`icrit.discrete.timestep`: lumped mass, held dofs left out).
 
         Implicit Newmark is unconditionally stable; this value only sets the substep the
-        orchestrator chooses, so that all backends sample the criterion alike.
+        orchestrator chooses, so that every backend samples the criterion alike.
+        ``released=False``: 2/ω_max of the current tied system (Lanczos on GetDP's own assembled
+        stiffness); ``released=True``: the element bound, valid whatever ties are released later.
         """
-        mesh, m = self._mesh, self.problem.materials[0]
-        xy = mesh.points[mesh.cells]
-        mass = fem.lumped_mass(xy, m.rho, mesh.cell_type, self.problem.analysis, self.problem.thickness)
-        alive = self._alive
-        if not alive.any():
-            return math.inf
-        eig = fem.element_max_eigenvalue(self._ke[alive], mass[alive])
-        limit = 2.0 / math.sqrt(float(eig.max()))
-        if released:
-            return limit
-        # Tied meshes allow a somewhat larger explicit step; the element bound errs safe and is
-        # what the explicit backends use when they must stay stable after releases.
-        return limit * self._tied_factor()
-
-    def _tied_factor(self) -> float:
-        from icrit.run.backend import get_backend
-
-        # The tied-mesh explicit limit over the element bound, from the reference backend's Lanczos.
-        reference = get_backend("numpy")(self.problem, self.workdir)
-        try:
-            return reference.critical_dt() / reference.critical_dt(released=True)
-        finally:
-            reference.close()
+        key = (bool(released), self._tie.tobytes(), self._alive.tobytes(), self._symmetry.tobytes())
+        if key not in self._dt_cache:
+            node_mass = fem.node_masses(self.problem, self._alive)
+            site_mass = np.bincount(self._tie, weights=node_mass, minlength=self._n)
+            code = dof_codes(self._tie, site_mass, loaded=self._loads.loaded, fixed=self._symmetry,
+                             group=self._loads.node_group)
+            if released:
+                mesh, m = self._mesh, self.problem.materials[0]
+                mass = fem.lumped_mass(mesh.points[mesh.cells], m.rho, mesh.cell_type, self.problem.analysis,
+                                       self.problem.thickness)
+                live = self._alive
+                limit = timestep.element_bound(self._ke[live], mass[live],
+                                               cell_free=cell_free_dofs(self._tie[mesh.cells[live]], code))
+            else:
+                S = self._site_sum()
+                limit = timestep.tied_limit(S @ self._K @ S.T, site_mass, free_dofs(code))
+            self._dt_cache[key] = limit
+        return self._dt_cache[key]
 
     # ================================================================ files
     def _site_nodes(self):
@@ -323,7 +344,7 @@ class GetDPBackend(Backend):
         sites = self._site_nodes()
         lines = ["$MeshFormat", "2.2 0 8", "$EndMeshFormat", "$Nodes", str(len(sites))]
         pts = mesh.points[sites]
-        lines += [f"{s + 1} {x!r} {y!r} 0" for s, (x, y) in zip(sites.tolist(), pts.tolist())]
+        lines += [f"{s + 1} {x!r} {y!r} 0" for s, (x, y) in zip(sites.tolist(), pts.tolist(), strict=True)]
         lines.append("$EndNodes")
         elements = []
         gmsh_type = 3 if mesh.cell_type == "quad" else 2
@@ -376,7 +397,7 @@ class GetDPBackend(Backend):
 
     def _write_tables(self, first_step: int, last_step: int):
         """Time functions tabulated at the substeps first_step - 1 .. last_step + 1."""
-        dt = self._dt
+        dt = self._substep
         steps = np.arange(first_step - 1, last_step + 2)
         times = steps * dt
         lines = [f"block_times() = {{{', '.join(map(repr, times.tolist()))}}};"]
@@ -398,7 +419,7 @@ class GetDPBackend(Backend):
     def _group_motion(self, steps, g) -> np.ndarray:
         """Displacement of group g at ``steps``: its history, or the sum of the half-step velocities."""
         kind, history = self._loads.groups[g]
-        dt = self._dt
+        dt = self._substep
         if kind == DISPLACEMENT:
             return np.broadcast_to(np.asarray(history(steps * dt), dtype=float), steps.shape).copy()
         top = int(steps.max())
@@ -408,11 +429,6 @@ class GetDPBackend(Backend):
         for i, s in enumerate(steps.tolist()):
             out[i] = cumulative[s] if s >= 0 else -dt * float(self._loads.group_velocities(np.array([-1]), dt)[0, g])
         return out
-
-    def _write_alive(self):
-        tags = np.arange(1, self._mesh.n_cells + 1)
-        text = " ".join(f"{t} {int(a)}" for t, a in zip(tags.tolist(), self._alive.tolist()))
-        self._folder.file("alive.txt").write_text(text + "\n")
 
     def _script(self):
         regions = GetDPRegions()
@@ -426,8 +442,8 @@ class GetDPBackend(Backend):
                    "watch": WatchSpec(tuple(_COMPONENT_NAMES[c] for c in self._watch_components)
                                       if len(self._watch_cells_arr) and self.stress_source == "getdp" else ())}
         header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="GetDP", comment="//",
-                              rerun=f"cd {shlex.quote(str(self._folder.path))} && getdp newmark.pro -msh mesh.msh -restart -bin "
-                                    f"-setnumber tmax T -v 2")
+                              rerun=f"cd {shlex.quote(str(self._folder.path))} && "
+                                    "getdp newmark.pro -msh mesh.msh -restart -bin -setnumber tmax T -v 2")
         self._folder.write_script("newmark.pro", render("getdp/newmark.pro.j2", context, header))
 
     def _run(self, args, label):
@@ -559,7 +575,6 @@ class GetDPBackend(Backend):
             v0[:, c] = np.divide(momentum, total, out=np.zeros(self._n), where=total > 0)[site]
         v0[self._symmetry] = 0.0
         self._topology_ready = False
-        self._history = [None, None, None]          # u_{n-2}, u_{n-1}, u_n (node dofs)
         u0 = self._prescribed_only(0)
         um1 = self._prescribed_only(-1)
         free = self._free_mask()
@@ -572,7 +587,7 @@ class GetDPBackend(Backend):
             # acts 1.5 times over the first step.
             a0 = self._solve_sites(self._M, self._load_vector(0.0) - self._K @ u0)
             um1 = um1 + 0.5 * dt * dt * a0
-        self._history = [um1, um1, u0]
+        self._history: list[np.ndarray] = [um1, um1, u0]      # u_{n-2}, u_{n-1}, u_n (node dofs)
         self._rates = {"velocity": np.where(free, v0.ravel(), 0.0), "acceleration": a0}
         self._reaction = np.zeros((self._n, 2))
         self._stress = np.zeros((len(self._watch_cells_arr), len(self._watch_components)))
@@ -652,7 +667,7 @@ class GetDPBackend(Backend):
                                          "reaction": reaction},
                                   conserved=energy[:, 0] + energy[:, 1])
         self._stress = np.ascontiguousarray(stress[-1])
-        self._energy = tuple(float(x) for x in energy[-1])
+        self._energy = _energy_triple(energy[-1])
         self._reaction = reaction[-1]
         self._rates = {"velocity": velocity[-1], "acceleration": acceleration[-1]}
         self._block_sequence = (m, seq)
@@ -663,24 +678,27 @@ class GetDPBackend(Backend):
         The state of this backend is the displacements of three levels, all of which the block
         kept; the constraint forces of substep k used the block's u_{k+1} as a rerun would.
         """
-        if self.last_frames is None or not 0 <= int(k) < self.last_frames.n:
+        frames = self.last_frames
+        if frames is None or not 0 <= int(k) < frames.n:
+            return False
+        stress, nodal, conserved = frames.stress, frames.nodal, frames.conserved
+        if stress is None or nodal is None or conserved is None:    # advance always records them
             return False
         k = int(k)
         m, seq = self._block_sequence
         j = k + 3                                   # seq[j] = u_{m+k+1}
         self._history = [seq[j - 2], seq[j - 1], seq[j]]
         self.step_index = m + k + 1
-        frames = self.last_frames
-        self._stress = np.ascontiguousarray(frames.stress[k])
-        self._energy = tuple(float(x) for x in frames.energy[k])
+        self._stress = np.ascontiguousarray(stress[k])
+        self._energy = _energy_triple(frames.energy[k])
         self._work = self._energy[2]
-        self._reaction = frames.nodal["reaction"][k]
-        self._rates = {name: frames.nodal[name][k].ravel() for name in ("velocity", "acceleration")}
+        self._reaction = nodal["reaction"][k]
+        self._rates = {name: nodal[name][k].ravel() for name in ("velocity", "acceleration")}
         self.last_frames = Frames(steps=frames.steps[:k + 1], times=frames.times[:k + 1],
-                                  stress=frames.stress[:k + 1], energy=frames.energy[:k + 1],
+                                  stress=stress[:k + 1], energy=frames.energy[:k + 1],
                                   released=frames.released,
-                                  nodal={name: value[:k + 1] for name, value in frames.nodal.items()},
-                                  conserved=frames.conserved[:k + 1])
+                                  nodal={name: value[:k + 1] for name, value in nodal.items()},
+                                  conserved=conserved[:k + 1])
         return True
 
     # ================================================================ site-level algebra
@@ -697,7 +715,7 @@ class GetDPBackend(Backend):
         Update[]: ¼ f_{k+1} + ½ f_k + ¼ f_{k-1}, with f_{-1} = f_0 (GetDP's start; u_{-1} is
         chosen for it). Generate: the load at the end of the step, f_{k+1}.
         """
-        dt = self._dt
+        dt = self._substep
         steps = np.asarray(steps, dtype=float)
         if not self.reuse_matrix:
             return self._load_vector((steps + 1) * dt)
@@ -756,7 +774,7 @@ class GetDPBackend(Backend):
         δ = -A_ff⁻¹ [(g_{m-1} - g_m)/4 · F + A_fp (u^p_m - u^p_{m-1})] restores the
         three-level equation exactly (one sparse solve, factorised once per topology).
         """
-        dt = self._dt
+        dt = self._substep
         rhs = np.zeros(2 * self._n)
         if self.reuse_matrix and m > 0 and self._loads.n_terms:
             g = self._loads.term_values(np.array([(m - 1) * dt, m * dt]))
@@ -773,7 +791,7 @@ class GetDPBackend(Backend):
 
     def _shifted_matrix(self):
         """A = M/Δt² + K/4: how u_{m-1} enters the equation centred on m (node dofs)."""
-        return self._M / self._dt**2 + 0.25 * self._K
+        return self._M / self._substep**2 + 0.25 * self._K
 
     def _residuals(self, seq: np.ndarray, m: int) -> np.ndarray:
         """Residuals of the three-level equations centred on the substeps m+1 .. of ``seq``.
@@ -784,7 +802,7 @@ class GetDPBackend(Backend):
         levels; Generate: f_{k+1}). It vanishes at the free dofs (to the solver's precision)
         and is the constraint force at the held ones. Shape (n, n_nodes, 2), by site index.
         """
-        dt = self._dt
+        dt = self._substep
         n = len(seq) - 2
         second = (seq[2:] - 2 * seq[1:-1] + seq[:-2]) / dt**2
         mean = 0.25 * (seq[2:] + 2 * seq[1:-1] + seq[:-2])
@@ -806,7 +824,7 @@ class GetDPBackend(Backend):
         with r_k the constraint forces (no work at held dofs, which do not move).
         """
         before, after = np.atleast_2d(before), np.atleast_2d(after)
-        rate = (after - before) / self._dt
+        rate = (after - before) / self._substep
         mean = 0.5 * (after + before)
         kinetic = 0.5 * np.einsum("ij,ij->i", rate, (self._M @ rate.T).T)
         strain = 0.5 * np.einsum("ij,ij->i", mean, (self._K @ mean.T).T)
@@ -977,7 +995,7 @@ class GetDPBackend(Backend):
         return ""
 
     def checkpoint(self) -> dict:
-        return {"history": [None if h is None else h.copy() for h in self._history], "step": self.step_index,
+        return {"history": [h.copy() for h in self._history], "step": self.step_index,
                 "tie": self._tie.copy(), "alive": self._alive.copy(), "symmetry": self._symmetry.copy(),
                 "stress": self._stress.copy(), "energy": self._energy, "reaction": self._reaction.copy(),
                 "work": self._work, "released": self._released,

@@ -6,17 +6,11 @@ sites through the node→site map, so releasing a tie only gives some nodes a
 new site; nothing is reassembled. Before any release the solution equals that
 of the ordinary conforming mesh to round-off.
 
-Time stepping (central differences, lumped mass M, step Δt)::
-
-    v_{n+½} = v_{n-½} + Δt a_n,        u_{n+1} = u_n + Δt v_{n+½},
-    a_{n+1} = M⁻¹ (f_ext(t_{n+1}) − f_int(u_{n+1}))
-
-One substep is a single pass over the cells (a numba kernel): a site's
-velocity and displacement are updated when the first cell that uses it is
-reached, and its new acceleration is computed after the last cell that uses
-it has added its internal force. The pass also yields the centroid stresses of
-the watched cells and the energies, so the fracture criterion can read stresses
-every substep at no extra cost.
+Time stepping is central differences with a lumped mass M, v_{n+½} = v_{n-½} + Δt a_n,
+u_{n+1} = u_n + Δt v_{n+½}, a_{n+1} = M⁻¹ (f_ext(t_{n+1}) − f_int(u_{n+1})), one substep a
+single pass over the cells (the numba kernel of :mod:`icrit.adapters._numpy_kernel`). The
+pass also yields the centroid stresses of the watched cells and the energies, so the
+fracture criterion can read stresses every substep at no extra cost.
 
 Energies (per unit thickness in plane runs, per radian in axisymmetric runs):
 
@@ -86,53 +80,16 @@ the changes of one substep into one call.
 
 Dormant cells
 -------------
-A cell whose sites are all at rest (u = v = a = 0 exactly, no load and no
-prescribed motion on them) adds exactly zero force, strain energy and stress:
-the kernel visits only the *active* cells (``_order``, ascending; option
-``skip_dormant``). A disturbance travels at most one cell layer per substep (a
-site's new acceleration depends only on the sites of its cells), so every
-:data:`ACTIVE_MARGIN` = k substeps the active cells grow to every cell within
-k + 1 layers of a moving site, one layer more than the next k substeps can
-reach. The update is a breadth-first search from the sites that started moving
-since the last one, over the band of covered sites still at rest; a site found
-moving counts as moving for good, so the active cells only grow (a change of
-topology or a restore finds them again from the state). Loaded and prescribed
-sites count as moving from the start. Once every live cell is active the
-tracking stops and the kernel runs exactly as without it.
+A cell whose sites are all at rest adds exactly zero force, strain energy and stress: the
+kernel visits only the *active* cells, those a disturbance may have reached (option
+``skip_dormant``, :meth:`NumpyBackend.active_cells`), with the same results bit for bit;
+:mod:`icrit.adapters._numpy_dormant` describes how they grow and what that costs.
 
-The results are those of the full pass bit for bit (u, v, energies, stresses,
-constraint forces; an acceleration may read −0.0 where the full pass visited a
-site at rest and the skipping one did not, +0.0): a skipped cell would add +0
-to every sum, and a moving site has all its cells active, so it keeps its first
-and last cell and every sum meets the same non-zero terms in the same order.
-
-*Rest is exact zero*, not a threshold, because the numerical precursor leaves
-plenty to skip: it runs at one cell per substep, ahead of the physical front
-(c_d Δt per substep, Courant number C = c_d Δt / h), and never underflows to
-zero (at the extreme front it shrinks by about C² per substep down to the
-smallest subnormal, 5e-324, where C² > 1/2 rounds it back up). So the active
-front moves at exactly one cell per substep (measured: a plane wave from an edge,
-and a wave from a corner, Q4 and T3), (1 − C) cells per substep ahead of the
-wave: 10 % more cells than the wave has reached at C = 0.9, 0.1 % in a spall
-strip at C = 0.999. A relative threshold would only save that band, and give up
-bitwise equality. Measured on a 500 × 500 Q4 plate hit on an edge (criterion on,
-one substep at a time): the substeps until the P wave has crossed it take about 0.65
-of the time without skipping; ``icrit run spall --set mesh.target_cells=8000``
-0.8 (CPU time); with every cell moving (``icrit bench``) the speed is unchanged.
-
-Substep passes: a pass's force can appear away from the moving region (contact
-with a body at rest). After the passes of each substep, a site that accelerates
-deeper than the substeps since the last update allow joins the moving sites
-before the next substep. Skipping needs every pass to declare
-``supports_dormant_cells = True``: the pass computes its forces over ``_order``,
-or only where sites move, and expects ``rebuild()`` when ``_order`` grows (it is
-called then); otherwise every cell is visited. :meth:`~NumpyBackend.critical_dt`
-is taken over all live cells (the passes see ``_order`` = all of them for their
-``dt_factor()``).
-
-Cost while tracking: the updates take 2–3 % of the kernel time while the front
-moves; the site → cells lists, layers and flags hold about 30 bytes per cell,
-freed when the tracking stops.
+Substep passes
+--------------
+Forces other than K u, contact and bulk viscosity, are added after each kernel pass by the
+passes of :mod:`icrit.adapters._passes` (:meth:`NumpyBackend.passes`), which see the
+backend through a :class:`~icrit.adapters._passes.StepperState`.
 
 Options
 -------
@@ -175,14 +132,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import numba
-import scipy.linalg
 
-from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED
-from icrit.discrete import fem
-from icrit.run.backend import Backend, Energies, register_backend
+from icrit.adapters._numpy_dormant import ActiveCells, touch_masks
+
+# The stiffness product under the name the stability limit below uses.
+from icrit.adapters._numpy_kernel import SUBSTEPS
+from icrit.adapters._numpy_kernel import stiffness_matvec as _stiffness_matvec
+from icrit.adapters._passes import StepperState
+from icrit.discrete import fem, timestep
+from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs
+from icrit.discrete.loading import DISPLACEMENT, LoadModel
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
-from icrit.model.loads import (InitialDisplacement, InitialVelocity, Pressure, PrescribedDisplacement, PrescribedVelocity, Symmetry, Traction)
+from icrit.model.loads import InitialVelocity
+from icrit.run.backend import Backend, Energies, register_backend
 
 #: Safety factor callers apply to :meth:`NumpyBackend.critical_dt` when the user gives no step
 #: (dt = SAFETY × critical_dt), so that the step stays clear of the limit itself.
@@ -190,11 +152,6 @@ SAFETY = 0.9
 
 #: Options this backend understands, with their defaults.
 OPTIONS = {"allow_unstable": False, "precision": "float64", "skip_dormant": True}
-
-#: Substeps between two updates of the active cells (``skip_dormant``); the active cells reach
-#: ACTIVE_MARGIN + 1 cell layers beyond the moving sites, the farthest a disturbance travels
-#: (one layer per substep) before the next update.
-ACTIVE_MARGIN = 8
 
 #: State precisions of the ``precision`` option and their numpy types.
 PRECISIONS = {"float64": np.float64, "float32": np.float32}
@@ -208,353 +165,12 @@ GROWTH_MARGIN = 10.0
 FORCED_GROWTH_CAP = 100.0
 
 
-# Prescribed-motion kinds.
-_VELOCITY = 0
-_DISPLACEMENT = 1
-
 # Most substeps one kernel call takes (bounds the size of the load schedule).
 _MAX_BLOCK = 65536
-
-# Layer of a site beyond the reach of the active cells (see _spread).
-_UNREACHED = 255
 
 # Cells sharing a shape (node coordinates relative to node 0, on a grid of 2**-_KEY_BITS
 # of the cell size) and a material share one element matrix.
 _KEY_BITS = 40
-
-
-# ======================================================================== kernels
-def _make_substeps(nen):
-    """The stepping kernel for cells of ``nen`` nodes (a compile-time constant: unrolled loops)."""
-
-    @numba.njit(cache=True, error_model="numpy", fastmath={"contract"})
-    def _substeps(n_steps, update, dt, order, cell_sites, ke_id, table, first, last,
-                  watch_slot, watch_comp, stress_out,
-                  u, v, a, f, mass, inv_mass, code, fext,
-                  load_dof, load_term, load_coef, term_value, group_kind, v_target, u_target, acc,
-                  energy_ref, growth_cap):
-        """Advance ``n_steps`` substeps (``update``) or only evaluate forces at the current state.
-
-        Returns the index (0-based, within this call) of the first substep whose energy is
-        not finite or whose strain energy exceeds ``growth_cap`` times the energy scale
-        ``energy_ref + |external| + |kinetic + strain|``, or -1.
-        """
-        nd = 2 * nen
-        n_watch_comp = watch_comp.shape[0]
-        # Element-local work arrays in the precision of the state (float32 runs vectorise wider);
-        # the energy sums are float64 whatever the state.
-        u_loc = np.empty_like(u[:nd])
-        f_loc = np.empty_like(u[:nd])
-        strain_lanes = np.empty(nd)
-        for step in range(n_steps):
-            # Nodal loads at the time of the new state.
-            for i in range(load_dof.shape[0]):
-                fext[load_dof[i]] = 0.0
-            for i in range(load_dof.shape[0]):
-                fext[load_dof[i]] += load_coef[i] * term_value[step, load_term[i]]
-            kinetic = 0.0
-            work = 0.0
-            strain_lanes[:] = 0.0
-            for idx in range(order.shape[0]):
-                e = order[idx]
-                k = ke_id[e]
-                mask = first[e]
-                if mask != 0:
-                    # First use of these sites in this pass: move them to the new state.
-                    for node in range(nen):
-                        if (mask >> node) & 1:
-                            s = cell_sites[e, node]
-                            for c in range(2):
-                                d = 2 * s + c
-                                if update:
-                                    cd = code[d]
-                                    if cd == DOF_FREE:
-                                        vn = v[d] + dt * a[d]
-                                        v[d] = vn
-                                        u[d] += dt * vn
-                                    elif cd == DOF_LOADED:
-                                        vn = v[d] + dt * a[d]
-                                        work += (mass[s] * a[d] + f[d]) * (dt * vn)
-                                        v[d] = vn
-                                        u[d] += dt * vn
-                                    elif cd >= 0:
-                                        vn = v_target[step, cd]
-                                        work += (mass[s] * a[d] + f[d]) * (dt * vn)
-                                        v[d] = vn
-                                        if group_kind[cd] == _DISPLACEMENT:
-                                            u[d] = u_target[step, cd]
-                                        else:
-                                            u[d] += dt * vn
-                                f[d] = 0.0
-                for node in range(nen):
-                    s = cell_sites[e, node]
-                    u_loc[2 * node] = u[2 * s]
-                    u_loc[2 * node + 1] = u[2 * s + 1]
-                # f_e = K_e u_e as a sum of columns (vectorises over the rows).
-                for i in range(nd):
-                    f_loc[i] = 0.0
-                for j in range(nd):
-                    uj = u_loc[j]
-                    for i in range(nd):
-                        f_loc[i] += table[k, j, i] * uj
-                # Per-lane partial sums keep the energy sum off the critical path.
-                for i in range(nd):
-                    strain_lanes[i] += u_loc[i] * f_loc[i]
-                for node in range(nen):
-                    s = cell_sites[e, node]
-                    f[2 * s] += f_loc[2 * node]
-                    f[2 * s + 1] += f_loc[2 * node + 1]
-                slot = watch_slot[e]
-                if slot >= 0:
-                    for ci in range(n_watch_comp):
-                        column = nd + watch_comp[ci]
-                        value = 0.0
-                        for j in range(nd):
-                            value += table[k, j, column] * u_loc[j]
-                        stress_out[slot, ci] = value
-                mask = last[e]
-                if mask != 0:
-                    # Last use of these sites: their internal force is complete.
-                    for node in range(nen):
-                        if (mask >> node) & 1:
-                            s = cell_sites[e, node]
-                            for c in range(2):
-                                d = 2 * s + c
-                                cd = code[d]
-                                vh = v[d]
-                                if cd == DOF_FREE:
-                                    ad = -f[d] * inv_mass[s]
-                                elif cd == DOF_LOADED:
-                                    ad = (fext[d] - f[d]) * inv_mass[s]
-                                elif cd == DOF_FIXED:
-                                    ad = 0.0
-                                else:
-                                    ad = (v_target[step + 1, cd] - vh) / dt
-                                a[d] = ad
-                                kinetic += mass[s] * vh * (vh + dt * ad)
-                                if update and (cd == DOF_LOADED or cd >= 0):
-                                    work += (mass[s] * ad + f[d]) * (dt * vh)
-            strain = 0.0
-            for i in range(nd):
-                strain += strain_lanes[i]
-            kinetic *= 0.5
-            strain *= 0.5
-            acc[0] = kinetic
-            acc[1] = strain
-            acc[2] += 0.5 * work
-            if not (np.isfinite(kinetic) and np.isfinite(strain)):
-                return step
-            # Growth check: below the stability limit the strain energy is bounded by the
-            # shadow energy over (1 - r^2); an unstable mode breaks the bound long before overflow.
-            if strain > growth_cap * (energy_ref + abs(acc[2]) + abs(kinetic + strain)):
-                return step
-        return -1
-
-    return _substeps
-
-
-#: Stepping kernels by nodes per cell (compiled on first use, cached on disk).
-_SUBSTEPS = {4: _make_substeps(4), 3: _make_substeps(3)}
-
-
-@numba.njit(cache=True)
-def _stiffness_matvec(x, y, order, cell_sites, ke_id, table):
-    """y = K x over the cells in ``order`` (site dofs, for the eigenvalue solver)."""
-    nd = table.shape[1]
-    nen = nd // 2
-    x_loc = np.empty(nd)
-    y[:] = 0.0
-    for idx in range(order.shape[0]):
-        e = order[idx]
-        k = ke_id[e]
-        for node in range(nen):
-            s = cell_sites[e, node]
-            x_loc[2 * node] = x[2 * s]
-            x_loc[2 * node + 1] = x[2 * s + 1]
-        for i in range(nd):
-            acc = 0.0
-            for j in range(nd):
-                acc += table[k, j, i] * x_loc[j]
-            s = cell_sites[e, i // 2]
-            y[2 * s + i % 2] += acc
-
-
-@numba.njit(cache=True)
-def _touch_masks(order, cell_sites, n_sites, first, last):
-    """Bit ``node`` of first[e] / last[e]: cell e is the first / last in ``order`` to use that site."""
-    nen = cell_sites.shape[1]
-    seen = np.zeros(n_sites, dtype=np.uint8)
-    first[:] = 0
-    last[:] = 0
-    for idx in range(order.shape[0]):
-        e = order[idx]
-        for node in range(nen):
-            s = cell_sites[e, node]
-            if seen[s] == 0:
-                seen[s] = 1
-                first[e] |= np.uint8(1 << node)
-    seen[:] = 0
-    for idx in range(order.shape[0] - 1, -1, -1):
-        e = order[idx]
-        for node in range(nen - 1, -1, -1):
-            s = cell_sites[e, node]
-            if seen[s] == 0:
-                seen[s] = 1
-                last[e] |= np.uint8(1 << node)
-
-
-@numba.njit(cache=True)
-def _site_cells(live, cell_sites, ptr, cells_of_site):
-    """Compressed lists of the live cells around each site: ``cells_of_site[ptr[s]:ptr[s + 1]]``."""
-    nen = cell_sites.shape[1]
-    n_sites = ptr.shape[0] - 1
-    ptr[:] = 0
-    for i in range(live.shape[0]):
-        e = live[i]
-        for node in range(nen):
-            ptr[cell_sites[e, node] + 1] += 1
-    for s in range(n_sites):
-        ptr[s + 1] += ptr[s]
-    fill = ptr[:-1].copy()
-    for i in range(live.shape[0]):
-        e = live[i]
-        for node in range(nen):
-            s = cell_sites[e, node]
-            cells_of_site[fill[s]] = e
-            fill[s] += 1
-
-
-@numba.njit(cache=True)
-def _grow(cell_sites, ptr, cells_of_site, code, u, v, a, margin, depth, cell_on, band, n_band, new_cells):
-    """Add the cells within ``margin`` + 1 layers of the sites that started moving.
-
-    A site moves if u, v or a is non-zero, or a load or a prescribed motion acts on it
-    (``code``); once found moving it counts as moving for good (depth 0), so the active
-    cells only grow. ``depth[s]`` is the layer of site s, its distance to the moving sites:
-    L + 1 for a site of a layer-L cell (a cell with a site of depth L), :data:`_UNREACHED`
-    beyond layer ``margin``. Only the sites of ``band[:n_band]`` (depth 1 .. margin + 1) are
-    tested: the sites beyond are at rest, as the last call's margin covered every disturbance
-    since. The distances are relaxed from the new moving sites only (a multi-source
-    breadth-first search through the live cells around each site), and ``band`` is updated.
-    Writes the cells switched on to ``new_cells``; returns (n_band, number of new cells).
-    """
-    nen = cell_sites.shape[1]
-    queue = np.empty(depth.shape[0], dtype=np.int32)
-    n_queue = 0
-    kept = 0
-    for i in range(n_band):
-        s = band[i]
-        d0, d1 = 2 * s, 2 * s + 1
-        if (u[d0] != 0.0 or u[d1] != 0.0 or v[d0] != 0.0 or v[d1] != 0.0 or a[d0] != 0.0 or a[d1] != 0.0
-                or code[d0] == DOF_LOADED or code[d1] == DOF_LOADED or code[d0] >= 0 or code[d1] >= 0):
-            depth[s] = 0
-            queue[n_queue] = s
-            n_queue += 1
-        elif depth[s] != _UNREACHED:
-            band[kept] = s
-            kept += 1
-    n_band = kept
-    n_new = 0
-    begin, end = 0, n_queue
-    layer = 0
-    while layer <= margin and begin < end:
-        for i in range(begin, end):
-            s = queue[i]
-            for p in range(ptr[s], ptr[s + 1]):
-                e = cells_of_site[p]
-                if cell_on[e] == 0:
-                    cell_on[e] = 1
-                    new_cells[n_new] = e
-                    n_new += 1
-                for node in range(nen):
-                    t = cell_sites[e, node]
-                    if depth[t] > layer + 1:
-                        if depth[t] == _UNREACHED:
-                            band[n_band] = t
-                            n_band += 1
-                        depth[t] = layer + 1
-                        queue[n_queue] = t
-                        n_queue += 1
-        begin, end = end, n_queue
-        layer += 1
-    return n_band, n_new
-
-
-@numba.njit(cache=True)
-def _merge_sorted(old, new, out):
-    """``out`` = the sorted union of two sorted arrays without common entries."""
-    i = j = k = 0
-    while i < old.shape[0] and j < new.shape[0]:
-        if old[i] < new[j]:
-            out[k] = old[i]
-            i += 1
-        else:
-            out[k] = new[j]
-            j += 1
-        k += 1
-    while i < old.shape[0]:
-        out[k] = old[i]
-        i += 1
-        k += 1
-    while j < new.shape[0]:
-        out[k] = new[j]
-        j += 1
-        k += 1
-
-
-@numba.njit(cache=True)
-def _touch_masks_near(new_cells, cell_sites, ptr, cells_of_site, cell_on, first, last):
-    """Update the first/last-use bits (:func:`_touch_masks`) of the sites of ``new_cells``.
-
-    The kernel visits the active cells in ascending order, so a site's first user is its
-    active cell of smallest index (lowest node slot within it) and its last user the one of
-    largest index (highest slot); only the sites of newly active cells can change.
-    """
-    nen = cell_sites.shape[1]
-    for i in range(new_cells.shape[0]):
-        for node_of_new in range(nen):
-            s = cell_sites[new_cells[i], node_of_new]
-            lo = -1
-            hi = -1
-            for p in range(ptr[s], ptr[s + 1]):
-                e = cells_of_site[p]
-                if cell_on[e] == 0:
-                    continue
-                for node in range(nen):
-                    if cell_sites[e, node] == s:
-                        first[e] &= np.uint8(~(1 << node) & 0xFF)
-                        last[e] &= np.uint8(~(1 << node) & 0xFF)
-                if lo < 0 or e < lo:
-                    lo = e
-                if e > hi:
-                    hi = e
-            for node in range(nen):
-                if cell_sites[lo, node] == s:
-                    first[lo] |= np.uint8(1 << node)
-                    break
-            for node in range(nen - 1, -1, -1):
-                if cell_sites[hi, node] == s:
-                    last[hi] |= np.uint8(1 << node)
-                    break
-
-
-@numba.njit(cache=True)
-def _strays(a, depth, reach, band, n_band):
-    """Sites deeper than ``reach`` layers that accelerate: forces the layers did not foresee
-    (a substep pass acting away from the moving region, e.g. contact with a body at rest).
-
-    Those beyond the band are appended to it, so that the next :func:`_grow` finds them;
-    returns (their total number, the new band length).
-    """
-    count = 0
-    for s in range(depth.shape[0]):
-        if depth[s] > reach and (a[2 * s] != 0.0 or a[2 * s + 1] != 0.0):
-            count += 1
-            if depth[s] == _UNREACHED:
-                depth[s] = reach + 1
-                band[n_band] = s
-                n_band += 1
-    return count, n_band
 
 
 # ======================================================================== helpers
@@ -599,37 +215,6 @@ def _shape_keys(xy: np.ndarray, material: np.ndarray, absolute_x: bool) -> np.nd
     return np.concatenate(columns, axis=1)
 
 
-def _largest_eigenvalue(matvec, start: np.ndarray, tol: float = 1e-10, max_iter: int = 1000) -> float:
-    """Largest eigenvalue of a symmetric positive semi-definite operator (Lanczos, no restarts).
-
-    The three-term recurrence without reorthogonalisation: its largest Ritz value
-    converges to λ_max from below (lost orthogonality only repeats converged values).
-    Stops once the residual bound r = β_j |s_j| of that Ritz value is below ``tol`` × θ
-    and returns θ + r, an estimate that errs on the large side (a smaller time step).
-    """
-    q = start / np.linalg.norm(start)
-    q_prev = np.zeros_like(q)
-    alphas, betas = [], []
-    beta = 0.0
-    theta = 0.0
-    for j in range(1, max_iter + 1):
-        w = matvec(q)
-        w -= beta * q_prev
-        alpha = float(q @ w)
-        w -= alpha * q
-        beta = float(np.linalg.norm(w))
-        alphas.append(alpha)
-        betas.append(beta)
-        if j % 10 == 0 or beta == 0.0 or j == max_iter:
-            values, vectors = scipy.linalg.eigh_tridiagonal(np.array(alphas), np.array(betas[:-1]))
-            theta = float(values[-1])
-            bound = beta * abs(float(vectors[-1, -1]))
-            if bound <= tol * abs(theta) or beta == 0.0:
-                return theta + bound
-        q_prev, q = q, w / beta
-    return theta + bound
-
-
 def _unique_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """First row index of each distinct row of an int64 array, and the row → distinct map.
 
@@ -668,8 +253,8 @@ class NumpyBackend(Backend):
     #: icrit bench backends: 4.7 ms per substep at 50k cells, criterion on.
     cell_steps_per_second = 1.0e7
 
-    def __init__(self, problem, workdir, options=None):
-        super().__init__(problem, workdir, options)
+    def __init__(self, problem, workdir, options=None, *, case_name: str = "", case_hash: str = ""):
+        super().__init__(problem, workdir, options, case_name=case_name, case_hash=case_hash)
         opts = self.checked_options(self.option_defaults)
         self._allow_unstable = bool(opts["allow_unstable"])
         precision = opts["precision"]
@@ -679,9 +264,7 @@ class NumpyBackend(Backend):
         if not isinstance(opts["skip_dormant"], (bool, np.bool_)):
             raise InputError("numpy backend option skip_dormant", opts["skip_dormant"], "true or false")
         self._skip_dormant = bool(opts["skip_dormant"])
-        self._tracking = False                   # active cells tracked (skip_dormant, some cells dormant)
-        self._spread_step = 0
-        self._full_scan = True
+        self._dormant = ActiveCells()            # tracks the active cells while some are dormant
         mesh = problem.mesh
         self._mesh = mesh
         self._analysis = problem.analysis
@@ -698,7 +281,7 @@ class NumpyBackend(Backend):
         self._last_change = 0.0
         self._growth_cap = math.inf
         self._version = 0
-        self._dt_cache = {}
+        self._dt_cache: dict[tuple[bool, int], float] = {}      # (released, topology version) -> limit
         self._site_of_node = _renumber(problem.tie, mesh.n_nodes)
         n_dof = 2 * (int(self._site_of_node.max()) + 1 if mesh.n_nodes else 0)
         self._u = np.zeros(n_dof, dtype=self._dtype)
@@ -707,7 +290,7 @@ class NumpyBackend(Backend):
         self._f = np.zeros(n_dof, dtype=self._dtype)
         self._first = np.zeros(mesh.n_cells, dtype=np.uint8)
         self._last = np.zeros(mesh.n_cells, dtype=np.uint8)
-        self._passes = self._substep_passes()
+        self._passes = self._substep_passes(StepperState(self))
         self._rebuild()
         self.watch(None, ("xx", "yy"))
 
@@ -715,15 +298,16 @@ class NumpyBackend(Backend):
         """The substep passes of this run (contact, bulk viscosity), for their own read-outs."""
         return tuple(self._passes)
 
-    def _substep_passes(self) -> list:
-        """Forces other than ``K u`` that the problem asks for (see :mod:`icrit.adapters._passes`)."""
+    def _substep_passes(self, stepper: StepperState) -> list:
+        """Forces other than ``K u`` that the problem asks for (see :mod:`icrit.adapters._passes`),
+        each seeing this backend through ``stepper``."""
         passes = []
         if self.problem.contacts:
             from icrit.adapters._contact import ContactPass
-            passes.append(ContactPass(self, self.problem.contacts))
+            passes.append(ContactPass(stepper, self.problem.contacts))
         if self.problem.viscosity is not None:
             from icrit.adapters._viscosity import ViscosityPass
-            passes.append(ViscosityPass(self, self.problem.viscosity))
+            passes.append(ViscosityPass(stepper, self.problem.viscosity))
         return passes
 
     # ================================================================ set-up
@@ -755,7 +339,6 @@ class NumpyBackend(Backend):
                 xy[rep], D, mesh.cell_type, self._analysis).transpose(0, 2, 1)
             self._cell_mass[lo:lo + chunk] = fem.lumped_mass(xy[rep], rho_of_material[mat], mesh.cell_type,
                                                              self._analysis, problem.thickness)
-        self._element_eig = None                 # ω_e² per kind, computed on demand
 
     @property
     def _stiffness_table(self) -> np.ndarray:
@@ -763,45 +346,23 @@ class NumpyBackend(Backend):
         return self._table[:, :, :self._nd]
 
     def _build_loads(self):
-        """Node-level load patterns, constraints, prescribed-motion groups and initial conditions."""
-        mesh, analysis = self._mesh, self._analysis
-        n = mesh.n_nodes
-        pattern = fem.load_pattern(mesh, self.problem.loads, analysis, self.problem.thickness)
-        self._terms = list(pattern.histories)     # time functions of the nodal load terms
+        """Load patterns, constraints, prescribed-motion groups and initial conditions, from the
+        shared load schedule (:class:`~icrit.discrete.loading.LoadModel`)."""
+        loads = LoadModel(self.problem)
+        self._loads = loads
+        pattern = loads.pattern
+        self._terms = loads.terms                 # time functions of the nodal load terms
         self._load_coef = pattern.coef
         self._load_term = pattern.term
         self._load_node = pattern.node
         self._load_comp = pattern.comp
-        self._groups = []                         # (kind, history) of prescribed-motion groups
-        self._node_group = np.full((n, 2), -1, dtype=np.int32)
-        self._node_symmetry = np.zeros((n, 2), dtype=bool)
-        self._node_axis = np.zeros((n, 2), dtype=bool)
-        self._node_axis[:, 0] = fem.axis_nodes(mesh, analysis)
-        self._initial_velocity = []
-        self._initial_displacement = None
-        for load in self.problem.loads:
-            if isinstance(load, (Pressure, Traction)):
-                continue                          # in the load pattern
-            if isinstance(load, (PrescribedVelocity, PrescribedDisplacement)):
-                self._check_component(load.component, "load.component")
-                kind = _VELOCITY if isinstance(load, PrescribedVelocity) else _DISPLACEMENT
-                self._node_group[mesh.nodes_of(load.group), load.component] = len(self._groups)
-                self._groups.append((kind, load.history))
-            elif isinstance(load, Symmetry):
-                self._check_component(load.component, "load.component")
-                self._node_symmetry[mesh.nodes_of(load.group), load.component] = True
-            elif isinstance(load, InitialVelocity):
-                self._initial_velocity.append(load)
-            elif isinstance(load, InitialDisplacement):
-                if self._initial_displacement is not None:
-                    raise InputError("problem.loads", "two InitialDisplacement",
-                                     "at most one InitialDisplacement (add the fields into one)")
-                self._initial_displacement = load
-            else:
-                raise InputError("problem.loads", type(load).__name__,
-                                 "Pressure, Traction, PrescribedVelocity, PrescribedDisplacement, "
-                                 "Symmetry, InitialVelocity or InitialDisplacement")
-        self._group_kind = np.array([g[0] for g in self._groups], dtype=np.int32)
+        self._groups = loads.groups               # (kind, history) of prescribed-motion groups
+        self._node_group = loads.node_group
+        self._node_symmetry = loads.symmetry.copy()          # released by release_constraint
+        self._node_axis = loads.axis
+        self._initial_velocity = [load for load in self.problem.loads if isinstance(load, InitialVelocity)]
+        self._initial_displacement = loads.initial_displacement
+        self._group_kind = loads.group_kind
 
     @staticmethod
     def _check_component(component, name):
@@ -824,8 +385,8 @@ class NumpyBackend(Backend):
         self._rebuild_codes()
         self._version += 1
         self._dt_cache = {}
-        if self._tracking:
-            self._build_adjacency()
+        if self._dormant.tracking:
+            self._dormant.track(self._live, self._cell_sites, n_sites)
             self._refresh_active(notify_passes=False)
         else:
             self._set_order(self._live)
@@ -836,71 +397,24 @@ class NumpyBackend(Backend):
     def _set_order(self, order: np.ndarray) -> None:
         """The cells the kernel visits (ascending) and their first/last-use masks."""
         self._order = order
-        _touch_masks(order, self._cell_sites, len(self._u) // 2, self._first, self._last)
-
-    def _build_adjacency(self) -> None:
-        """Live cells around each site, and the layer, band and flag arrays of :func:`_grow`."""
-        n_sites = len(self._u) // 2
-        self._site_ptr = np.zeros(n_sites + 1, dtype=np.int64)
-        self._cells_of_site = np.empty(len(self._live) * self._mesh.nodes_per_cell, dtype=np.int32)
-        _site_cells(self._live, self._cell_sites, self._site_ptr, self._cells_of_site)
-        self._depth = np.full(n_sites, _UNREACHED, dtype=np.uint8)
-        self._band = np.empty(n_sites, dtype=np.int32)
-        self._n_band = 0
-        self._cell_on = np.zeros(self._mesh.n_cells, dtype=np.uint8)
-        self._full_scan = True
-
-    def _stop_tracking(self) -> None:
-        """Every live cell is active: visit them all from now on, with no more updates."""
-        self._tracking = False
-        self._site_ptr = self._cells_of_site = self._band = np.zeros(0, dtype=np.int32)
-        self._depth = self._cell_on = np.zeros(0, dtype=np.uint8)
+        touch_masks(order, self._cell_sites, len(self._u) // 2, self._first, self._last)
 
     def _refresh_active(self, notify_passes: bool = True) -> None:
-        """Grow the active cells to every cell within ACTIVE_MARGIN + 1 layers of a moving site,
-        valid for the next ACTIVE_MARGIN substeps (see the module notes).
-
-        After a full scan (start, a change of topology, a restore) the active cells are found
-        from scratch; otherwise only the band of covered sites at rest is tested and the cells
-        around the sites that started moving are added.
-        """
-        full = self._full_scan
-        if full:
-            self._depth[:] = _UNREACHED
-            self._cell_on[:] = 0
-            self._band[:] = np.arange(len(self._depth), dtype=np.int32)
-            self._n_band = len(self._depth)
-        new_cells = np.empty(len(self._live), dtype=np.int32)
-        self._n_band, n_new = _grow(self._cell_sites, self._site_ptr, self._cells_of_site, self._code,
-                                    self._u, self._v, self._a, ACTIVE_MARGIN, self._depth, self._cell_on,
-                                    self._band, self._n_band, new_cells)
-        self._full_scan = False
-        self._spread_step = self.step_index
-        if not full and n_new == 0:
+        """Grow the active cells from the moving sites (:meth:`ActiveCells.update
+        <icrit.adapters._numpy_dormant.ActiveCells.update>`) and tell the passes if they grew."""
+        order = self._dormant.update(self.step_index, self._live, self._cell_sites, self._code, self._u, self._v,
+                                     self._a, self._order, self._first, self._last)
+        if order is None:
             return
-        new_cells = np.sort(new_cells[:n_new])
-        if full:
-            order = new_cells
-        else:
-            order = np.empty(len(self._order) + n_new, dtype=np.int32)
-            _merge_sorted(self._order, new_cells, order)
-        if len(order) == len(self._live):
-            self._stop_tracking()
-            self._set_order(self._live)
-        elif full:
-            self._set_order(order)
-        else:
-            self._order = order
-            _touch_masks_near(new_cells, self._cell_sites, self._site_ptr, self._cells_of_site, self._cell_on,
-                              self._first, self._last)
+        self._order = order
         if notify_passes:
             for p in self._passes:
                 p.rebuild()
 
     def skips_dormant_cells(self) -> bool:
         """True if the kernel skips dormant cells in this run: option ``skip_dormant`` and every
-        substep pass declares ``supports_dormant_cells = True`` (see the module notes)."""
-        return self._skip_dormant and all(getattr(p, "supports_dormant_cells", False) for p in self._passes)
+        substep pass declares ``supports_dormant_cells = True`` (see :mod:`icrit.adapters._numpy_dormant`)."""
+        return self._skip_dormant and all(p.supports_dormant_cells for p in self._passes)
 
     def active_cells(self) -> np.ndarray:
         """The cells the next substep computes (ascending; all live cells once the waves have
@@ -908,43 +422,23 @@ class NumpyBackend(Backend):
         return self._order.copy()
 
     def _rebuild_codes(self):
-        site = self._site_of_node
-        n_dof = len(self._u)
-        code = np.full(n_dof, DOF_FREE, dtype=np.int32)
-        code[self._load_dof] = DOF_LOADED
-        fixed = self._node_symmetry | self._node_axis
-        for comp in range(2):
-            nodes = np.flatnonzero(fixed[:, comp])
-            code[2 * site[nodes] + comp] = DOF_FIXED
-            nodes = np.flatnonzero(self._node_group[:, comp] >= 0)
-            code[2 * site[nodes] + comp] = self._node_group[nodes, comp]
-        frozen = np.flatnonzero(self._mass <= 0)
-        code[2 * frozen] = DOF_FIXED
-        code[2 * frozen + 1] = DOF_FIXED
-        self._code = code
+        """The dof codes (:func:`icrit.discrete.dofs.dof_codes`) of the current sites, masses and constraints."""
+        self._code = dof_codes(self._site_of_node, self._mass, loaded=self._loads.loaded,
+                               fixed=self._node_symmetry | self._node_axis, group=self._node_group)
         # Held dofs neither move nor accelerate.
-        held = code == DOF_FIXED
+        held = self._code == DOF_FIXED
         self._v[held] = 0.0
         self._a[held] = 0.0
-        self._fext = np.zeros(n_dof, dtype=self._dtype)
+        self._fext = np.zeros(len(self._u), dtype=self._dtype)
 
     # ================================================================ stability
-    def _element_eigenvalues(self) -> np.ndarray:
-        if self._element_eig is None:
-            self._element_eig = np.concatenate([
-                fem.element_max_eigenvalue(self._stiffness_table[lo:lo + 16384].astype(float),
-                                           self._cell_mass[lo:lo + 16384])
-                for lo in range(0, len(self._table), 16384)]) if len(self._table) else np.zeros(0)
-        return self._element_eig
-
     def critical_dt(self, released: bool = False) -> float:
         """Stability limit 2/ω_max of the explicit scheme, in s (no safety factor).
 
         ``released=False``: ω_max² is the largest eigenvalue of M⁻¹K of the current tied
-        system without its held dofs (Lanczos on M^{-½} K M^{-½}, matrix-free, relative
-        accuracy 1e-10, rounded towards the safe side).
+        system without its held dofs (:func:`icrit.discrete.timestep.tied_limit`, matrix-free).
         ``released=True``: the element bound max_e ω_e, which holds whatever ties are
-        released later (never larger than the tied limit).
+        released later (never larger than the tied limit; :func:`icrit.discrete.timestep.element_bound`).
         """
         key = (bool(released), self._version)
         if key not in self._dt_cache:
@@ -969,66 +463,21 @@ class NumpyBackend(Backend):
         return self._dt_cache[key]
 
     def _element_dt(self) -> float:
-        """2 / max_e ω_e over the live cells, each cell's held dofs left out.
-
-        xᵀKx = Σ_e x_eᵀK_e x_e <= Σ_e ω_e² x_eᵀM_e x_e for any x that vanishes on the held dofs,
-        so max_e ω_e bounds the assembled system whatever ties are released, as long as the
-        cells keep their held dofs (symmetry planes, the axis, prescribed motion). Leaving the
-        held dofs out matters: a strip held at u_y on every node has the exact limit h/c.
-        """
+        """2 / max_e ω_e over the live cells, each cell's held dofs left out (cells of one kind
+        and one pattern of free dofs share one eigenproblem)."""
         cells = self._live
-        if cells.size == 0:
-            return math.inf
-        nen = self._mesh.nodes_per_cell
-        dofs = 2 * self._cell_sites[cells][:, :, None] + np.arange(2)[None, None, :]
-        codes = self._code[dofs.reshape(len(cells), -1)]
-        free = (codes == DOF_FREE) | (codes == DOF_LOADED)
-        bits = (free.astype(np.int64) << np.arange(2 * nen, dtype=np.int64)).sum(axis=1)
-        all_free = (1 << (2 * nen)) - 1
-        worst = 0.0
-        kinds = self._ke_id[cells].astype(np.int64)
-        unconstrained = bits == all_free
-        if unconstrained.any():
-            worst = float(self._element_eigenvalues()[np.unique(kinds[unconstrained])].max())
-        if not unconstrained.all():
-            keys, first = np.unique(kinds[~unconstrained] * (all_free + 1) + bits[~unconstrained], return_index=True)
-            kind_of = kinds[~unconstrained][first]
-            mask = np.array([[(b >> i) & 1 for i in range(2 * nen)] for b in bits[~unconstrained][first]], dtype=bool)
-            ke = self._stiffness_table[kind_of].astype(float)
-            mass = np.repeat(self._cell_mass[kind_of], 2, axis=1)
-            scale = np.where(mask, 1.0 / np.sqrt(mass), 0.0)
-            a = scale[:, :, None] * ke * scale[:, None, :]
-            worst = max(worst, float(np.linalg.eigvalsh(0.5 * (a + a.transpose(0, 2, 1)))[:, -1].max()))
-        # Rounded to the safe side, like the Lanczos estimate of the tied limit (eigvalsh is
-        # accurate to round-off; 1e-10 covers it with room).
-        return 2.0 / math.sqrt(worst) * (1.0 - 1e-10) if worst > 0 else math.inf
+        return timestep.element_bound(self._stiffness_table, self._cell_mass, self._ke_id[cells],
+                                      cell_free_dofs(self._cell_sites[cells], self._code))
 
     def _global_dt(self) -> float:
-        # Held dofs (fixed, prescribed, without mass) are left out: scale 0 puts them in the null space.
-        free = (self._code == DOF_FREE) | (self._code == DOF_LOADED)
-        if not free.any():
-            return math.inf
-        scale = np.where(free, np.sqrt(np.repeat(self._inv_mass, 2)), 0.0)
+        """2/ω_max of the tied system without its held dofs, K applied cell by cell (no matrix)."""
         y = np.zeros(len(self._u))
 
-        def matvec(x):
-            _stiffness_matvec(scale * x, y, self._live, self._cell_sites, self._ke_id, self._table)
-            return scale * y
+        def stiffness(x):
+            _stiffness_matvec(x, y, self._live, self._cell_sites, self._ke_id, self._table)
+            return y
 
-        n_free = int(free.sum())
-        if n_free <= 64:
-            index = np.flatnonzero(free)
-            columns = []
-            for i in index:
-                e = np.zeros(len(self._u))
-                e[i] = 1.0
-                columns.append(matvec(e)[index])
-            A = np.column_stack(columns)
-            lam = float(np.linalg.eigvalsh(0.5 * (A + A.T))[-1])
-        else:
-            start = np.random.default_rng(0).standard_normal(len(self._u)) * free
-            lam = _largest_eigenvalue(matvec, start)
-        return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
+        return timestep.tied_limit(stiffness, self._mass, free_dofs(self._code))
 
     # ================================================================ stepping
     def start(self, dt: float) -> None:
@@ -1044,7 +493,7 @@ class NumpyBackend(Backend):
         if not (math.isfinite(dt) and dt > 0):
             raise InputError("time.dt", dt, "a substep > 0 s")
         if self._order is not self._live:         # a run started before: all cells until the new start
-            self._stop_tracking()
+            self._dormant.stop()
             self._set_order(self._live)
             for p in self._passes:
                 p.rebuild()
@@ -1067,9 +516,8 @@ class NumpyBackend(Backend):
         for p in self._passes:
             p.reset()
         # Dormant cells: tracked from the initial state on (the start sets u and v anywhere).
-        self._tracking = self.skips_dormant_cells() and len(self._live) > 0
-        if self._tracking:
-            self._build_adjacency()
+        if self.skips_dormant_cells() and len(self._live) > 0:
+            self._dormant.track(self._live, self._cell_sites, len(self._u) // 2)
         n_sites = len(self._u) // 2
         has_mass = self._mass > 0
 
@@ -1107,7 +555,7 @@ class NumpyBackend(Backend):
             prescribed = np.flatnonzero(self._code >= 0)
             groups = self._code[prescribed]
             self._v[prescribed] = v_half[groups]
-            is_disp = self._group_kind[groups] == _DISPLACEMENT
+            is_disp = self._group_kind[groups] == DISPLACEMENT
             self._u[prescribed[is_disp]] = u0[groups[is_disp]]
         self._v[self._code == DOF_FIXED] = 0.0
         # v_{-½} = v_0 − ½Δt a_0 on free dofs; the second evaluation gives the kinetic energy with it.
@@ -1131,36 +579,19 @@ class NumpyBackend(Backend):
 
     def _term_values(self, steps: np.ndarray) -> np.ndarray:
         """Load-term values at the given step indices, shape (len(steps), n_terms)."""
-        t = self._times(steps)
-        out = np.empty((len(steps), len(self._terms)))
-        for i, history in enumerate(self._terms):
-            out[:, i] = np.broadcast_to(np.asarray(history(t), dtype=float), t.shape)
-        return out
+        return self._loads.term_values(self._times(steps))
 
     def _group_velocities(self, half_steps: np.ndarray) -> np.ndarray:
         """Target velocity of each group over [t_h, t_{h+1}], shape (len(half_steps), n_groups)."""
-        out = np.empty((len(half_steps), len(self._groups)))
-        t0 = self._times(half_steps)
-        for i, (kind, history) in enumerate(self._groups):
-            if kind == _VELOCITY:
-                out[:, i] = np.broadcast_to(np.asarray(history(t0 + 0.5 * self._dt), dtype=float), t0.shape)
-            else:
-                g0 = np.broadcast_to(np.asarray(history(t0), dtype=float), t0.shape)
-                g1 = np.broadcast_to(np.asarray(history(t0 + self._dt), dtype=float), t0.shape)
-                out[:, i] = (g1 - g0) / self._dt
-        return out
+        return self._loads.group_velocities(half_steps, self._dt)
 
     def _group_displacements(self, steps: np.ndarray) -> np.ndarray:
-        """Target displacement of each displacement group at the given steps (NaN for velocity groups)."""
-        out = np.full((len(steps), len(self._groups)), np.nan)
-        t = self._times(steps)
-        for i, (kind, history) in enumerate(self._groups):
-            if kind == _DISPLACEMENT:
-                out[:, i] = np.broadcast_to(np.asarray(history(t), dtype=float), t.shape)
-        return out
+        """Target displacement of each displacement group at the given steps (0 for velocity
+        groups, which the kernel does not read)."""
+        return self._loads.group_displacements(steps, self._dt)
 
     def _kernel(self, n_steps, update, term_value, v_target, u_target):
-        kernel = _SUBSTEPS[self._mesh.nodes_per_cell]
+        kernel = SUBSTEPS[self._mesh.nodes_per_cell]
         return kernel(n_steps, update, self._dt, self._order, self._cell_sites, self._ke_id, self._table,
                       self._first, self._last, self._watch_slot, self._watch_comp, self._stress_out,
                       self._u, self._v, self._a, self._f, self._mass, self._inv_mass, self._code, self._fext,
@@ -1170,7 +601,7 @@ class NumpyBackend(Backend):
 
     def _evaluate(self):
         """Forces, accelerations, stresses and energies at the current state (no step)."""
-        if self._tracking:
+        if self._dormant.tracking:
             # The state may have changed anywhere (start, a change of topology): visit every cell
             # with a displaced site, then take a fresh margin from the evaluated state.
             self._refresh_active()
@@ -1179,10 +610,10 @@ class NumpyBackend(Backend):
         self._kernel(1, False, self._term_values(np.array([m])), v_target, np.zeros((1, len(self._groups))))
         for p in self._passes:
             p.apply(advanced=False)
-        if self._tracking:
+        if self._dormant.tracking:
             if self._passes:
                 # The evaluation moves the sites one layer out; a pass may push any other.
-                _, self._n_band = _strays(self._a, self._depth, 1, self._band, self._n_band)
+                self._dormant.note_strays(self._a, 1)
             self._refresh_active()
 
     def _require_started(self):
@@ -1204,14 +635,15 @@ class NumpyBackend(Backend):
         n_substeps = int(n_substeps)
         if n_substeps < 0:
             raise InputError("n_substeps", n_substeps, "an integer >= 0")
+        dormant = self._dormant
         while n_substeps > 0:
             # A substep pass must see every substep: then the kernel takes one at a time.
             n = 1 if self._passes else min(n_substeps, _MAX_BLOCK)
-            if self._tracking:
-                if self.step_index - self._spread_step >= ACTIVE_MARGIN:
+            if dormant.tracking:
+                if dormant.due(self.step_index):
                     self._refresh_active()
-                if self._tracking:
-                    n = min(n, self._spread_step + ACTIVE_MARGIN - self.step_index)
+                if dormant.tracking:
+                    n = min(n, dormant.substeps_left(self.step_index))
             m = self.step_index
             steps = np.arange(m + 1, m + n + 1)
             failed = self._kernel(n, True, self._term_values(steps),
@@ -1237,10 +669,8 @@ class NumpyBackend(Backend):
                 p.apply(advanced=True)
             # A pass may push a site the layers did not reach (contact with a body at rest):
             # then the cells around it join the active ones before the next substep.
-            if self._tracking and self._passes:
-                count, self._n_band = _strays(self._a, self._depth, self.step_index - self._spread_step,
-                                              self._band, self._n_band)
-                if count:
+            if dormant.tracking and self._passes:
+                if dormant.note_strays(self._a, self.step_index - dormant.spread_step):
                     self._refresh_active()
 
     # ================================================================ output
@@ -1339,7 +769,8 @@ class NumpyBackend(Backend):
                self._stress_out, self._u, self._v, self._a, self._f, self._mass, self._inv_mass, self._code,
                self._fext, self._table]
         tables = [self._table, self._cell_mass]
-        total = {id(x): x.nbytes for x in vars(self).values() if isinstance(x, np.ndarray)}
+        arrays = [*vars(self).values(), *vars(self._dormant).values()]
+        total = {id(x): x.nbytes for x in arrays if isinstance(x, np.ndarray)}
         return {"hot": sum(x.nbytes for x in hot) / n, "tables": sum(x.nbytes for x in tables) / n,
                 "total": sum(total.values()) / n}
 
@@ -1458,13 +889,13 @@ class NumpyBackend(Backend):
         if topology_changed:
             self._rebuild()
         self._acc[:] = state["acc"]
-        for p, p_state in zip(self._passes, state["passes"]):
+        for p, p_state in zip(self._passes, state["passes"], strict=True):
             p.set_state(p_state)
         self._released = state["released"]
         self._last_change = state["last_change"]
         self.step_index = state["step"]
-        if self._tracking:
-            self._full_scan = True
+        if self._dormant.tracking:
+            self._dormant.rescan()
             self._refresh_active()
         if np.array_equal(state["watch"], self._watch_slot):
             self._stress_out[:] = state["stress"]

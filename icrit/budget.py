@@ -16,7 +16,8 @@ Examples
 >>> check_cells(10**12, "mesh.nx")
 Traceback (most recent call last):
 ...
-icrit.errors.InputError: mesh size (cells) = 1000000000000 is not allowed: expected a mesh that fits in memory: at most ...
+icrit.errors.InputError: mesh size (cells) = 1000000000000 is not allowed: expected a mesh that fits in memory:
+at most ...
 """
 
 from __future__ import annotations

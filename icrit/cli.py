@@ -145,8 +145,8 @@ def run_command(case, backend, out, overrides, options, overwrite, resume, quiet
     While it runs, OUT/checkpoint.npz is written every output.checkpoint_every seconds (default
     60) and when the run is interrupted (Ctrl-C, SIGTERM); --resume continues from there.
     """
-    from icrit.run.backend import get_backend
     from icrit.model.case import load_case
+    from icrit.run.backend import get_backend
     from icrit.run.checkpoint import CHECKPOINT_FILE, RunInterrupted
     from icrit.tools.run import run_case
 
@@ -211,8 +211,8 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
     """
     if ctx.invoked_subcommand is not None:
         return
-    from icrit.tools.bench import run_backend_benchmark
     from icrit.budget import check_cells
+    from icrit.tools.bench import run_backend_benchmark
 
     counts = []
     for text in sizes.split(","):
@@ -236,8 +236,8 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
 
 #: Modules that contribute commands: each defines ``COMMANDS`` (click commands for the top level)
 #: and may define ``BENCH_COMMANDS`` (sub-commands of ``icrit bench``).
-COMMAND_MODULES = ("icrit.tools.report", "icrit.tools.convergence", "icrit.tools.stress_test", "icrit.tools.bench_backends", "icrit.tools.sweep",
-                   "icrit.tools.render", "icrit.tools.ballistic")
+COMMAND_MODULES = ("icrit.tools.report", "icrit.tools.convergence", "icrit.tools.stress_test",
+                   "icrit.tools.bench_backends", "icrit.tools.sweep", "icrit.tools.render", "icrit.tools.ballistic")
 
 
 def _add_commands() -> None:

@@ -42,7 +42,8 @@ Examples
 >>> render_string("{{ dt }} {{ n }}", {"dt": 1.0}, header)
 Traceback (most recent call last):
 ...
-icrit.errors.InputError: template context = ['dt'] is not allowed: expected exactly the variables the template uses (missing: ['n'])
+icrit.errors.InputError: template context = ['dt'] is not allowed: expected exactly the variables
+the template uses (missing: ['n'])
 """
 
 from __future__ import annotations
@@ -146,12 +147,19 @@ def _check_context(env: jinja2.Environment, source: str, context: dict) -> None:
         raise InputError("template context", sorted(given),
                          f"exactly the variables the template uses ({'; '.join(parts)})")
     for key, value in context.items():
-        typed = dataclasses.is_dataclass(value) and not isinstance(value, type) and \
-            type(value).__dataclass_params__.frozen
-        if not (typed or isinstance(value, PLAIN_TYPES)):
+        if not (_is_frozen_dataclass(value) or isinstance(value, PLAIN_TYPES)):
             raise InputError(f"template context.{key}", type(value).__name__,
                              "a frozen dataclass or a plain bool/int/float/str")
         _check_strings(f"template context.{key}", value)
+
+
+def _is_frozen_dataclass(value: object) -> bool:
+    """``value`` is an instance (not a class) of a dataclass declared ``frozen=True``."""
+    if not dataclasses.is_dataclass(value) or isinstance(value, type):
+        return False
+    # Every dataclass has __dataclass_params__ (typeshed's DataclassInstance declares only the fields).
+    params = getattr(type(value), "__dataclass_params__", None)
+    return params is not None and bool(params.frozen)
 
 
 def _check_strings(where: str, value) -> None:
@@ -175,6 +183,7 @@ def _check_strings(where: str, value) -> None:
 def template_source(name: str) -> str:
     """The text of template ``name`` (e.g. ``"freefem/stepper.edp.j2"``)."""
     env = _environment()
+    assert env.loader is not None  # _environment() always gives a FileSystemLoader
     try:
         source, _, _ = env.loader.get_source(env, name)
     except jinja2.TemplateNotFound:

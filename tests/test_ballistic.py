@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from icrit.tools.ballistic import ballistic_limit
-from icrit.model.case import load_case
 from icrit.cli import main
 from icrit.errors import InputError
-from icrit.tools.run import run_case
+from icrit.model.case import load_case
 from icrit.results.files import read_results
 from icrit.setups import build_setup
+from icrit.tools.ballistic import ballistic_limit
+from icrit.tools.run import run_case
 
 #: A thin plate keeps each run to a few seconds.
 THIN = ["target.thickness=4e-3", "output.snapshots=0", "target.radius=20e-3"]

@@ -15,8 +15,8 @@ import pytest
 from click.testing import CliRunner
 from conftest import require_solver
 
-from icrit.tools.bench_backends import backends_bench_command, bench_problem, run_benchmark
 from icrit.errors import InputError
+from icrit.tools.bench_backends import backends_bench_command, bench_problem, run_benchmark
 
 
 def test_bench_problem_is_a_square_of_cells_of_size_d():
@@ -27,7 +27,7 @@ def test_bench_problem_is_a_square_of_cells_of_size_d():
 
 
 def test_numpy_figures_are_assembled_as_documented():
-    report = run_benchmark([64], ["numpy"], steps=4, getdp_block=2, echo=lambda line: None, repeats=2)
+    report = run_benchmark([64], ["numpy"], steps=4, launch_block=2, echo=lambda line: None, repeats=2)
     (run,) = report["runs"]
     assert run["backend"] == "numpy" and run["n_cells"] == 64
     assert run["overhead_s"] == 0.0 and run["overhead_fraction"] == 0.0
@@ -38,7 +38,7 @@ def test_numpy_figures_are_assembled_as_documented():
 def test_freefem_figures_are_assembled_as_documented():
     require_solver("freefem")
     lines = []
-    report = run_benchmark([64], ["freefem"], steps=6, getdp_block=2, echo=lines.append, repeats=3)
+    report = run_benchmark([64], ["freefem"], steps=6, launch_block=2, echo=lines.append, repeats=3)
     (run,) = report["runs"]
     wall, cpu = np.array(run["coupled_blocks_s"]), np.array(run["compute_blocks_s"])
     long_wall = np.array(run["compute_wall_blocks_s"])
@@ -73,6 +73,6 @@ def test_command_writes_the_json_report(tmp_path):
 
 def test_bad_arguments_are_refused():
     with pytest.raises(InputError):
-        run_benchmark([16], ["numpy"], steps=0, getdp_block=2, echo=lambda line: None)
+        run_benchmark([16], ["numpy"], steps=0, launch_block=2, echo=lambda line: None)
     result = CliRunner().invoke(backends_bench_command, ["--sizes", "many", "--backends", "numpy"])
     assert result.exit_code != 0 and "--sizes" in result.output

@@ -14,18 +14,18 @@ import h5py
 import numpy as np
 import pytest
 
-from icrit.run.backend import _REGISTRY, register_backend
-from icrit.run.blockstep import Frames, FrameView, RecordingBackend
-from icrit.model.case import load_case
 from icrit.discrete.couples import CoupleSets
+from icrit.model.case import load_case
 from icrit.model.loads import Symmetry, Traction, Trapezoid
 from icrit.model.materials import get_material
 from icrit.model.mesh import rectangle
 from icrit.model.meshing import split_nodes
-from icrit.run.orchestrator import Orchestrator, Setup
-from icrit.results.files import ResultsWriter
 from icrit.model.problem import Problem
+from icrit.results.files import ResultsWriter
 from icrit.rules.element import ElementStressRule
+from icrit.run.backend import _REGISTRY, register_backend
+from icrit.run.blockstep import Frames, FrameView, RecordingBackend
+from icrit.run.orchestrator import Orchestrator, Setup
 from icrit.setups import build_setup
 
 try:
@@ -42,7 +42,7 @@ class RecordedNumpy(NumpyBackend):
     """The numpy backend advanced in blocks of 7 substeps, every substep recorded."""
 
     block_substeps = 7
-    last_frames = None
+    records_frames = True
 
     def advance(self, n_substeps=1):
         steps, stress, energy, conserved = [], [], [], []
@@ -147,7 +147,8 @@ def test_rules_needing_nodal_fields_fall_back_to_substeps(tmp_path):
     plain_setup, blocked_setup = build_setup(case), build_setup(case)
     blocked_setup.block_substeps = 7
     plain = Orchestrator(plain_setup, "numpy", tmp_path / "plain", store=ResultsWriter, progress=False).run()
-    blocked = Orchestrator(blocked_setup, "numpy-recorded", tmp_path / "blocked", store=ResultsWriter, progress=False).run()
+    blocked = Orchestrator(blocked_setup, "numpy-recorded", tmp_path / "blocked", store=ResultsWriter,
+                           progress=False).run()
     # The crack-tip rule reads nodal fields: the first block is rolled back and the run continues
     # substep by substep, so the figures are those of plain stepping exactly.
     assert blocked["fracture_time_K"] == plain["fracture_time_K"]

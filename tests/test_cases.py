@@ -1,6 +1,6 @@
 """Verification of the closed-form cases through the whole pipeline (case file → orchestrator → results).
 
-The closed forms are derived here again, independently of icrit.criterion.window:
+The closed forms are derived here again, independently of icrit.criterion.closed_forms:
 
 * linear ramp σ = σ̇t, criterion (5): for t <= τ the window holds all of the history,
   (1/τ)∫_0^t σ̇t' dt' = σ̇t²/(2τ) = σc → t* = sqrt(2σcτ/σ̇), valid when t* <= τ, i.e.
@@ -20,8 +20,11 @@ import h5py
 import numpy as np
 import pytest
 
-from icrit.model.case import load_case
+from icrit.criterion.blocks import DEFAULT_MAX_BLOCKS
+from icrit.errors import InputError, UnknownNameError
+from icrit.model.case import OPTIONAL_KEYS, list_cases, load_case
 from icrit.model.materials import get_material
+from icrit.setups import build_setup
 from icrit.tools.run import run_case
 
 
@@ -118,3 +121,78 @@ def test_freund_error_converges(tmp_path):
     # 5 %: the h = d/4 value is 4 % short of the two-term estimate, which itself neglects the
     # O(sqrt(r)) terms of the near-tip field.
     assert stress_times[-1] == pytest.approx(two_term, rel=5e-2)
+
+
+# ------------------------------------------------------------------ names of the forms
+TIP_CASES = ("freund", "ravi-chandar-knauss", "pmma-crack-speed")
+
+
+@pytest.mark.parametrize("case", TIP_CASES)
+def test_built_in_cases_name_their_forms(case):
+    assert load_case(case).data["criterion"]["form"] in ("space-time", "stress-intensity")
+
+
+@pytest.mark.parametrize("given", ["1", 1, "space-time"])
+def test_a_form_number_means_the_same_as_its_name(tmp_path, given):
+    # A case file of one's own (checked against the built-in schema, whose default is a name)
+    # and an override may give the number, as an integer or a string.
+    path = tmp_path / "mine.toml"
+    path.write_text(f'[case]\nmodel = "freund"\n\n[criterion]\nform = {json.dumps(given)}\n')
+    from_file = build_setup(load_case(str(path))).rules[0]
+    from_override = build_setup(load_case("freund", [f"criterion.form={given!r}"])).rules[0]
+    assert from_file.release_form == from_override.release_form == "1"
+    assert build_setup(load_case("freund")).rules[0].release_form == "3"
+
+
+def test_an_unknown_form_is_refused_with_the_valid_names():
+    with pytest.raises(UnknownNameError) as info:
+        build_setup(load_case("freund", ["criterion.form=element"]))
+    assert info.value.kind == "criterion.form"
+    assert info.value.valid == ["space-time (1)", "stress-intensity (3)"]
+    with pytest.raises(UnknownNameError, match="space-time"):
+        build_setup(load_case("freund", ["criterion.form=7"]))
+
+
+# ------------------------------------------------------------------ the windows' block count
+LIGHT = {"ravi-chandar-knauss": ["mesh.generator='grid'", "mesh.cells_per_d=1"],
+         "pmma-crack-speed": ["mesh.generator='grid'", "mesh.cells_per_d=1"]}
+
+
+@pytest.mark.parametrize("case", sorted(list_cases()))
+def test_max_blocks_reaches_the_windows_of_every_setup(case):
+    setup = build_setup(load_case(case, LIGHT.get(case, []) + ["numerics.max_blocks=7"]))
+    # Wrappers (spall's first event, the crater's damage map) hold the rule with the windows.
+    held = [getattr(rule, "rule", rule) for rule in setup.rules]
+    windowed = [rule for rule in held if hasattr(rule, "max_blocks")]
+    assert windowed and all(rule.max_blocks == 7 for rule in windowed)
+
+
+@pytest.mark.parametrize("value", ["1", "1025", "2.5", "true", "'32'"])
+def test_bad_max_blocks_is_refused_with_the_range(value):
+    with pytest.raises(InputError) as info:
+        load_case("strength-rate", [f"numerics.max_blocks={value}"])
+    assert info.value.field == "numerics.max_blocks"
+
+
+def test_default_max_blocks_is_the_windows_own():
+    assert OPTIONAL_KEYS["numerics"]["max_blocks"] == DEFAULT_MAX_BLOCKS
+
+
+def test_the_summary_says_what_the_window_costs(tmp_path):
+    m = get_material("homalite-100")
+    summaries = {}
+    for blocks in (32, 64):
+        summaries[blocks], stored = run(tmp_path, "strength-rate", [f"numerics.max_blocks={blocks}"], name=f"b{blocks}")
+        assert stored["window_max_blocks"] == blocks
+    coarse, fine = summaries[32], summaries[64]
+    assert coarse["window_mode"] == fine["window_mode"] == "block"
+    # Twice the blocks, half the block: h/τ and the jump bound (4/27)(h/τ) halve.
+    assert coarse["window_block_size"] == 2 * fine["window_block_size"]
+    h = coarse["window_block_size"] * coarse["dt"]
+    assert coarse["window_error_bound_per_rate"] == pytest.approx(h**2 / (16 * m.tau), rel=1e-9)
+    assert coarse["window_error_bound_relative"] == pytest.approx(4 / 27 * h / m.tau, rel=1e-9)
+    assert coarse["window_error_bound_relative"] < 0.005            # ~0.46 % with 32 blocks
+    assert coarse["window_error_bound_stress"] == pytest.approx(coarse["window_error_bound_relative"] * m.sigma_c)
+    assert fine["window_error_bound_relative"] == pytest.approx(coarse["window_error_bound_relative"] / 2, rel=1e-9)
+    # A linear ramp is exact in block mode too (the quadratic holds it): the fracture time stays.
+    assert fine["fracture_time"] == pytest.approx(coarse["fracture_time"], rel=1e-9)

@@ -129,7 +129,8 @@ def test_every_subpackage_is_packaged():
 
     root = Path(__file__).resolve().parent.parent
     listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    found = {".".join(("icrit",) + p.parent.relative_to(root / "icrit").parts) if p.parent != root / "icrit" else "icrit"
+    found = {".".join(("icrit",) + p.parent.relative_to(root / "icrit").parts)
+             if p.parent != root / "icrit" else "icrit"
              for p in (root / "icrit").rglob("__init__.py")}
     assert found <= listed, f"not packaged: {sorted(found - listed)}"
 

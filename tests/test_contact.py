@@ -22,14 +22,14 @@ import tempfile
 import numpy as np
 import pytest
 
-from icrit.run.backend import get_backend
-from icrit.model.contact import Contact, boundary_edges, check_no_overlap, impact_contact, rigid_tie
 from icrit.errors import InputError, StabilityError
-from icrit.model.loads import Constant, InitialVelocity, Pressure, PrescribedVelocity, Symmetry
+from icrit.model.contact import Contact, boundary_edges, check_no_overlap, impact_contact, rigid_tie
+from icrit.model.loads import Constant, InitialVelocity, PrescribedVelocity, Pressure, Symmetry
 from icrit.model.materials import get_material
 from icrit.model.mesh import Mesh, rectangle
 from icrit.model.meshing import split_nodes
 from icrit.model.problem import Problem
+from icrit.run.backend import get_backend
 
 PMMA = get_material("pmma-ballistic")
 STEEL = get_material("steel")
@@ -116,7 +116,9 @@ def test_boundary_edges_are_outward_and_see_through_split_nodes():
     # A split-node copy has every inner edge twice by node index; the tie shows they are inner.
     split, tie = split_nodes(mesh)
     split_edges = boundary_edges(split, np.arange(split.n_cells), tie=tie)
-    key = lambda m, e: sorted(map(tuple, np.round(np.hstack([m.points[e[:, 0]], m.points[e[:, 1]]]), 12)))
+    def key(m, e):
+        return sorted(map(tuple, np.round(np.hstack([m.points[e[:, 0]], m.points[e[:, 1]]]), 12)))
+
     assert key(split, split_edges) == key(mesh, edges)
     assert len(boundary_edges(split, np.arange(split.n_cells))) == 4 * split.n_cells
 

@@ -33,14 +33,14 @@ def quadrant_of(mesh, nodes, point):
     """Label nodes by the quadrant of their cell's centroid around ``point``: 'BL', 'TR', ..."""
     owner = cell_of_node(mesh)
     c = mesh.centroids()[owner[nodes]] - np.asarray(point, float)
-    return ["%s%s" % ("B" if dy < 0 else "T", "L" if dx < 0 else "R") for dx, dy in c]
+    return [f"{'B' if dy < 0 else 'T'}{'L' if dx < 0 else 'R'}" for dx, dy in c]
 
 
 def groups_at(sets, point):
     """Sets (as frozensets of quadrant labels) of the nodes at ``point``."""
     mesh = sets.mesh
     at = np.flatnonzero(np.hypot(*(mesh.points - np.asarray(point, float)).T) < 1e-12)
-    labels = dict(zip(at.tolist(), quadrant_of(mesh, at, point)))
+    labels = dict(zip(at.tolist(), quadrant_of(mesh, at, point), strict=True))
     tie = sets.tie
     groups = {}
     for n in at.tolist():

@@ -28,17 +28,21 @@ import numpy as np
 import pytest
 
 from icrit.adapters._contact import GAP_TOLERANCE
-from icrit.model.case import load_case
-from icrit.rules.crack_line import (advance_speeds, crack_history, moving_average, quasi_steady_speed, universal_function_k)
-from icrit.errors import InputError
+from icrit.criterion.closed_forms import quasi_steady_speed
+from icrit.criterion.lefm import universal_function_k
 from icrit.discrete.fem import lumped_mass
+from icrit.errors import InputError
+from icrit.model.case import load_case
 from icrit.model.materials import get_material
-from icrit.run.orchestrator import Orchestrator
+from icrit.results.crack_history import crack_history, moving_average
 from icrit.results.files import ResultsWriter
-from icrit.tools.run import run_case
 from icrit.rules.base import FractureRule
+from icrit.rules.crack_line import advance_speeds
+from icrit.run.orchestrator import Orchestrator
 from icrit.setups import build_setup
-from icrit.setups.crack_growth import FACE_CONTACT, MIRROR_CELL_SIZE, moving_crack_setup
+from icrit.setups.crack_faces import FACE_CONTACT, MIRROR_CELL_SIZE
+from icrit.setups.crack_growth import moving_crack_setup
+from icrit.tools.run import run_case
 
 HOMALITE = get_material("homalite-100")
 PMMA = get_material("pmma-crack-speed")
@@ -282,8 +286,8 @@ def watched_run(case, out):
     watch = LineWatch(mesh, body, np.unique(mesh.edge_groups["line"]), setup.problem.materials[0],
                       setup.problem.analysis)
     setup.rules.append(watch)
-    summary = Orchestrator(setup, "numpy", out, store=ResultsWriter, case_name=case.name, case_hash=case.hash, parameters=case.data,
-                           progress=False).run()
+    summary = Orchestrator(setup, "numpy", out, store=ResultsWriter, case_name=case.name, case_hash=case.hash,
+                           parameters=case.data, progress=False).run()
     return summary, watch
 
 
@@ -431,7 +435,7 @@ def test_face_contact_off_leaves_the_body_alone_and_external_backends_refuse_it(
     assert backends[0].critical_dt() == pytest.approx(backends[1].critical_dt(), rel=1e-9)
     # Until a face touches the mirror the run is the one without it, bit for bit (the body's cells
     # meet the same sums in the same order; the contact adds no force).
-    for backend, setup in zip(backends, (off, on)):
+    for backend, setup in zip(backends, (off, on), strict=True):
         backend.start(0.9 * dt)
         setup.rules[0].attach(backend, setup.problem, 0.9 * dt)
         for step in range(1, 201):
@@ -572,7 +576,7 @@ def test_cli_refuses_before_running(tmp_path):
 
 def test_a_user_mesh_file_runs_like_the_generated_mesh(tmp_path):
     from icrit.model.meshing import write_mesh
-    from icrit.setups.crack_growth import crack_line_mesh
+    from icrit.setups.crack_mesh import crack_line_mesh
 
     m = HOMALITE
     h = m.d

@@ -31,19 +31,19 @@ import numpy as np
 import pytest
 
 from icrit.discrete import fem
-from icrit.run.backend import get_backend
-from icrit.model.case import load_case
 from icrit.discrete.couples import CoupleSets
 from icrit.errors import InputError
+from icrit.model.case import load_case
 from icrit.model.materials import get_material
 from icrit.model.mesh import rectangle
 from icrit.model.meshing import split_nodes
-from icrit.run.orchestrator import Orchestrator, choose_dt
 from icrit.results.files import ResultsWriter
-from icrit.tools.run import run_case
 from icrit.rules.element import ElementStressRule
+from icrit.run.backend import get_backend
+from icrit.run.orchestrator import Orchestrator, choose_dt
 from icrit.setups import build_setup
 from icrit.setups.crater import fragmented_cells
+from icrit.tools.run import run_case
 
 BASALT = get_material("basalt")
 DEFAULT = load_case("smart1-crater").data
@@ -229,7 +229,7 @@ def test_releases_happen_exactly_where_criterion_5_holds(tmp_path):
         tie = couples.tie
         sites = couples.sites()
         cells_of = {}
-        for node, cell in zip(mesh.cells.ravel(), node_cell):
+        for node, cell in zip(mesh.cells.ravel(), node_cell, strict=True):
             cells_of.setdefault(int(tie[node]), []).append(cell)
         interior = np.array([all(region[c] for c in cells_of[s]) for s in sites])
         mean = np.array([window[cells_of[s]].mean(axis=0) for s in sites])

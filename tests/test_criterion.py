@@ -11,9 +11,12 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from icrit.criterion.window import (TRAILING_EDGE_CONSTANT, CrackTipWindow, ElementStressWindow, IncubationWindow, ahead_average, pulse_threshold, ramp_fracture_time, sqrt_history_fracture_time)
+from icrit.criterion.blocks import TRAILING_EDGE_CONSTANT, VARIATION_CONSTANT
+from icrit.criterion.closed_forms import pulse_threshold, ramp_fracture_time, sqrt_history_fracture_time
+from icrit.criterion.window import CrackTipWindow, ElementStressWindow, IncubationWindow, ahead_average
 from icrit.errors import InputError
 
 
@@ -163,7 +166,10 @@ def test_pulse_threshold_is_continuous_at_T_equal_tau():
 def sqrt_closed_form(A, K_IC, tau):
     if A >= 1.5 * K_IC / math.sqrt(tau):
         return (1.5 * K_IC * tau / A) ** (2 / 3)
-    g = lambda t: 2 * A / (3 * tau) * (t**1.5 - (t - tau) ** 1.5) - K_IC
+
+    def g(t):
+        return 2 * A / (3 * tau) * (t**1.5 - (t - tau) ** 1.5) - K_IC
+
     lo, hi = tau, tau + 10 * (K_IC / A) ** 2 + 10 * tau
     for _ in range(200):
         mid = (lo + hi) / 2
@@ -292,15 +298,20 @@ def test_block_mode_error_bound_holds_and_is_not_loose():
     assert max(ratios) > 0.1
 
 
+def window_of_blocks_of_64():
+    """A window of m = 2048 substeps in 32 blocks of b = 64 (divisible by 4): (window, τ, m, Δt, b)."""
+    tau, m = 1.0, 2048
+    window = IncubationWindow(1, tau, tau / m, max_blocks=32)
+    assert window.block_size == 64
+    return window, tau, m, tau / m, window.block_size
+
+
 def test_block_mode_error_bound_is_sharp():
     # q' = +D, -D, +D on the quarters of every block (a triangle wave of
     # period h, kinks on substeps since b = 64 is divisible by 4) is the
     # extremal history for σ = 1/2: the error reaches D h²/(16τ).
-    tau, m, D = 1.0, 2048, 3.0
-    dt = tau / m
-    window = IncubationWindow(1, tau, dt, max_blocks=32)
-    b = window.block_size
-    assert b == 64
+    D = 3.0
+    window, tau, m, dt, b = window_of_blocks_of_64()
     h = b * dt
     steps = 3 * m
     phase = (np.arange(steps + 1) % b) * dt / h  # position inside the block
@@ -309,6 +320,45 @@ def test_block_mode_error_bound_is_sharp():
     bound = window.error_bound(D)
     assert err <= bound * (1 + 1e-9)  # round-off of the reference
     assert err >= 0.99 * bound
+
+
+def test_kernel_constant_of_the_variation_bound():
+    # In terms of the variation V of q within the block: |E| <= h max|k_σ| V, and the
+    # largest |k_σ(η)| is 4/27, at σ = 1/3, η = 0 and σ = 2/3, η = 1.
+    eta = np.linspace(0.0, 1.0, 3001)[None, :]
+    sigma = np.linspace(0.0, 1.0, 3001)[:, None]
+    k = np.clip(sigma - eta, 0, None) - (2 - 3 * eta) * sigma**2 - (2 * eta - 1) * sigma**3
+    assert np.abs(k).max() == pytest.approx(4 / 27, abs=1e-6)
+    assert VARIATION_CONSTANT == 4 / 27
+
+
+def test_a_jump_costs_at_most_four_27ths_of_h_over_tau():
+    # q jumps from 0 to J within the first substep of a block: the oldest block carries the
+    # whole variation J, and as the trailing edge sweeps it the error reaches (4/27)(h/τ) J
+    # (k_σ at η → 0, σ = 1/3), whatever the steepness, where D h²/(16τ) = (b/16)(h/τ) J.
+    J = 5.0
+    window, tau, m, dt, b = window_of_blocks_of_64()
+    k0 = 5 * b
+    q = np.where(np.arange(k0 + m + 3 * b) > k0, J, 0.0)
+    err = np.abs(run(window, q)[:, 0] - exact_window(q, dt, tau)).max()
+    bound = window.layout.variation_bound(J)
+    assert bound == pytest.approx(4 / 27 * b * dt / tau * J, rel=1e-12)
+    assert window.layout.jump_error == pytest.approx(bound / J, rel=1e-12)
+    assert err <= bound * (1 + 1e-9)
+    # The jump spreads over the first of b substeps (η in [0, 1/b], |dk/dη| < 1 there): sharp
+    # up to O(1/b); measured 0.961 of the bound at b = 64.
+    assert err >= (1 - 3 / b) * bound
+    assert window.error_bound(J / dt) > 2 * bound
+
+
+def test_window_cost_summary():
+    exact = IncubationWindow(1, tau=1.0, dt=0.1).layout.summary()
+    assert exact == {"window_mode": "exact", "window_block_size": 1, "window_blocks": 10, "window_max_blocks": 32,
+                     "window_error_bound_per_rate": 0.0, "window_error_bound_relative": 0.0}
+    blocked = IncubationWindow(1, tau=1.0, dt=1e-3, max_blocks=10).layout.summary()
+    assert (blocked["window_mode"], blocked["window_block_size"], blocked["window_blocks"]) == ("block", 100, 10)
+    assert blocked["window_error_bound_per_rate"] == pytest.approx(0.1**2 / 16, rel=1e-12)
+    assert blocked["window_error_bound_relative"] == pytest.approx(4 / 27 * 0.1, rel=1e-12)
 
 
 @settings(max_examples=60, deadline=None)
@@ -343,7 +393,7 @@ def test_state_round_trip_is_bitwise():
         first.append((window.value.copy(), window.previous_value.copy()))
     window.set_state(saved)
     assert window.step == 500
-    for q, (value, previous) in zip(future, first):
+    for q, (value, previous) in zip(future, first, strict=True):
         window.push(q)
         np.testing.assert_array_equal(window.value, value)
         np.testing.assert_array_equal(window.previous_value, previous)
@@ -377,7 +427,7 @@ def test_crossing_reports_once_with_fraction():
         window.push(rates * k * dt)
         idx, theta = window.crossing(threshold)
         assert np.all((theta > 0) & (theta <= 1))
-        for i, th in zip(idx, theta):
+        for i, th in zip(idx, theta, strict=True):
             assert i not in seen  # W rises monotonically: one crossing each
             seen[i] = (k - 1) * dt + th * dt
     assert sorted(seen) == [0, 1]  # compression never reaches a tensile threshold
@@ -399,7 +449,7 @@ def test_element_stress_window_per_cell_strength():
     for _ in range(8):
         window.push(sigma)
         cells, dirs, theta = window.crossing(strength)
-        found += list(zip(cells.tolist(), dirs.tolist()))
+        found += list(zip(cells.tolist(), dirs.tolist(), strict=True))
     # constant σ from t = 0+: W → σ, crossing σc when σ >= σc
     assert sorted(found) == [(0, 0), (0, 1), (1, 0)]
     np.testing.assert_allclose(window.value, sigma, rtol=1e-14)

@@ -18,8 +18,8 @@ from conftest import require_solver
 
 from icrit.model.case import load_case
 from icrit.model.materials import get_material
-from icrit.run.orchestrator import Orchestrator
 from icrit.results.files import ResultsWriter
+from icrit.run.orchestrator import Orchestrator
 from icrit.setups import build_setup
 
 BACKENDS = ("freefem", "getdp")

@@ -15,8 +15,8 @@ import math
 import numpy as np
 import pytest
 
-from icrit.discrete.couples import CoupleSets
 from icrit.criterion.window import IncubationWindow
+from icrit.discrete.couples import CoupleSets
 from icrit.errors import InputError
 from icrit.model.loads import InitialVelocity, Pressure, Step, Symmetry, Trapezoid
 from icrit.model.materials import Material
@@ -26,11 +26,13 @@ from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
 
 try:
+    from icrit.adapters._numpy_dormant import ACTIVE_MARGIN
     from icrit.adapters._passes import SubstepPass
-    from icrit.adapters.numpy_backend import ACTIVE_MARGIN, SAFETY, NumpyBackend
+    from icrit.adapters.numpy_backend import SAFETY, NumpyBackend
 except ModuleNotFoundError:       # source tree without an install: icrit.adapters is the top-level adapters/
+    from adapters._numpy_dormant import ACTIVE_MARGIN
     from adapters._passes import SubstepPass
-    from adapters.numpy_backend import ACTIVE_MARGIN, SAFETY, NumpyBackend
+    from adapters.numpy_backend import SAFETY, NumpyBackend
 
 MATERIAL = Material("test-pmma", rho=1180.0, E=3.3e9, nu=0.35, sigma_c=72e6, K_IC=1.7e6, tau=1e-6)
 H = 1e-3                                       # cell size in m
@@ -121,27 +123,28 @@ class Kick(SubstepPass):
 
     supports_dormant_cells = True
 
-    def __init__(self, backend, node, at):
-        super().__init__(backend)
+    def __init__(self, stepper, node, at):
+        super().__init__(stepper)
         self.node, self.at = node, at
         self.seen = []
 
     def apply(self, advanced):
-        b = self.backend
+        stepper = self.stepper
         # What a pass reads: the whole state, consistent whatever the kernel skipped.
-        self.seen.append((b.step_index, float(np.abs(b._v).sum()), float(np.abs(b._a).sum()), float(b._acc[0])))
-        if advanced and b.step_index == self.at:
-            s = b._site_of_node[self.node]
-            b._a[2 * s + 1] += 1e3
+        self.seen.append((stepper.step_index, float(np.abs(stepper.v).sum()), float(np.abs(stepper.a).sum()),
+                          stepper.kinetic))
+        if advanced and stepper.step_index == self.at:
+            s = stepper.site_of_node[self.node]
+            stepper.a[2 * s + 1] += 1e3
             # Energy bookkeeping of the pass: ½ m v Δt Δa, zero here (the site is at rest).
-            b._acc[0] += 0.5 * b._mass[s] * b._v[2 * s + 1] * b._dt * 1e3
+            stepper.add_kinetic(0.5 * stepper.site_mass[s] * stepper.v[2 * s + 1] * stepper.dt * 1e3)
 
 
 class KickedBackend(NumpyBackend):
-    def _substep_passes(self):
+    def _substep_passes(self, stepper):
         mesh = self.problem.mesh
         far = int(np.argmax(mesh.points[:, 0] + mesh.points[:, 1]))      # the opposite corner
-        return [Kick(self, far, at=12)]
+        return [Kick(stepper, far, at=12)]
 
 
 def test_a_pass_that_pushes_a_dormant_site_sees_and_gets_a_consistent_state(tmp_path):
@@ -172,8 +175,8 @@ def test_a_pass_that_does_not_declare_support_turns_skipping_off(tmp_path):
             pass
 
     class PlainBackend(NumpyBackend):
-        def _substep_passes(self):
-            return [Plain(self)]
+        def _substep_passes(self, stepper):
+            return [Plain(stepper)]
 
     mesh = rectangle(20 * H, 10 * H, 20, 10)
     backend = PlainBackend(Problem(mesh, (MATERIAL,), "plane_strain", (InitialVelocity(corner_kick),)), tmp_path)
@@ -201,7 +204,7 @@ def test_releases_kills_constraints_and_restore_while_cells_are_dormant(tmp_path
     bottom = mesh.nodes_of("bottom")
     far_bottom = bottom[mesh.points[bottom, 0] > 30 * H]
     states = []
-    for b, c in zip((full, skipping), couples):
+    for b, c in zip((full, skipping), couples, strict=True):
         states.append(b.checkpoint())
         sites = c.candidates("x")
         at = c.positions[sites]
@@ -224,11 +227,11 @@ def test_releases_kills_constraints_and_restore_while_cells_are_dormant(tmp_path
     assert np.array_equal(full.constraint_force(bottom, 1), skipping.constraint_force(bottom, 1))
     after = [b.checkpoint() for b in (full, skipping)]
     # Roll back to before the changes and run on: the same path again, bit for bit.
-    for b, state in zip((full, skipping), states):
+    for b, state in zip((full, skipping), states, strict=True):
         b.restore(state)
         b.advance(5)
     assert_same_state(full, skipping)
-    for b, state in zip((full, skipping), after):
+    for b, state in zip((full, skipping), after, strict=True):
         b.restore(state)
     assert_same_state(full, skipping)
 
@@ -306,7 +309,7 @@ def test_sparse_window_is_bit_for_bit_the_dense_one(dt, max_blocks):
             held = sparse.n_with_history
         if k == 140:
             # Back to fewer kept histories: the quantities admitted since lose theirs again.
-            for w, state in zip((dense, sparse), saved):
+            for w, state in zip((dense, sparse), saved, strict=True):
                 w.set_state(state)
             assert sparse.n_with_history == held
             assert np.array_equal(bits(dense.value), bits(sparse.value))

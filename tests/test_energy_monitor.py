@@ -129,9 +129,9 @@ def test_negative_physical_energy_stops_the_run():
 def test_case_limit_stops_a_real_run(tmp_path):
     """A limit far below round-off stops the numpy run at its second record; results are kept."""
     from icrit.model.case import load_case
-    from icrit.tools.run import run_case
     from icrit.results.files import read_results
     from icrit.setups import build_setup
+    from icrit.tools.run import run_case
 
     case = load_case("spall", ["mesh.target_cells=14"])
     case.data["numerics"] = {"energy_error_limit": 1e-300}
@@ -148,12 +148,12 @@ def test_spall_default_energies_are_physical_and_add_up_to_the_impact(tmp_path):
     """Kinetic ½vᵀMv (full-step velocity) and strain ½uᵀKu never negative; their sum is the impact
     energy up to the physical-energy departure the monitor bounds; the conserved series balances
     to round-off."""
+    from icrit.discrete.energy import energy_balance_error
     from icrit.model.case import load_case
     from icrit.model.materials import get_material
+    from icrit.results.files import read_results
     from icrit.run.orchestrator import ENERGY_ERROR_LIMIT
     from icrit.tools.run import run_case
-    from icrit.discrete.energy import energy_balance_error
-    from icrit.results.files import read_results
 
     case = load_case("spall")
     run_case(case, tmp_path / "run", progress=False)
@@ -195,10 +195,10 @@ def test_spall_at_the_old_default_step_is_stopped_after_the_spall(tmp_path):
     mode: their strain energy swelled to 94 J from a 2.09 J impact (the kinetic energy reported as
     the leapfrog product was -92 J) while the conserved energy balanced to 1e-14. The monitor
     stops the run at the first record whose physical energies depart by more than 10 %."""
-    from icrit.model.case import load_case
     from icrit.errors import EnergyBalanceError
-    from icrit.tools.run import run_case
+    from icrit.model.case import load_case
     from icrit.results.files import read_results
+    from icrit.tools.run import run_case
 
     with pytest.raises(EnergyBalanceError) as info:
         run_case(load_case("spall", ["time.safety=0.999"]), tmp_path / "run", progress=False)
@@ -218,11 +218,11 @@ def test_run_forced_above_the_stability_limit_is_stopped_by_the_monitor(tmp_path
     """dt = 1.05 x the limit with allow_unstable: the highest modes, which the impact front excites,
     grow by |λ| = 1.9 per substep (see the numpy backend's notes); their strain energy shows in the
     physical energies long before the backend's growth check (100 x the energy) fires."""
-    from icrit.model.case import load_case
     from icrit.errors import EnergyBalanceError
-    from icrit.tools.run import run_case
+    from icrit.model.case import load_case
     from icrit.setups import build_setup
     from icrit.setups.spall import element_step_limit
+    from icrit.tools.run import run_case
 
     limit = element_step_limit(build_setup(load_case("spall")).problem)
     case = load_case("spall", [f"time.dt={1.05 * limit!r}"])

@@ -1,4 +1,5 @@
-"""Element formulations (icrit.discrete.fem): patch tests, rigid-body modes, masses, edge loads, eigenvalue bound.
+"""Element formulations (icrit.discrete.fem): patch tests, rigid-body modes, masses, edge loads, element eigenvalues
+(:mod:`icrit.discrete.timestep`, whose limits tests/test_timestep.py checks).
 
 Every expected value is a closed form: linear displacement fields give uniform
 strains, whose stresses are D ε; rigid-body motions give no force; masses and
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from icrit.discrete import fem
+from icrit.discrete import fem, timestep
 from icrit.model.mesh import rectangle
 
 ANALYSES = ("plane_strain", "plane_stress", "axisymmetric")
@@ -168,8 +169,8 @@ def test_element_eigenvalue_matches_generalised_problem_and_bounds_the_assembly(
     D = fem.elasticity_matrix(E, NU, analysis)
     ke = fem.element_stiffness(xy, D, cell_type, analysis)
     me = fem.lumped_mass(xy, RHO, cell_type, analysis)
-    lam_e = fem.element_max_eigenvalue(ke, me)
-    for k, m, lam in zip(ke, me, lam_e):
+    lam_e = timestep.element_eigenvalues(ke, me)
+    for k, m, lam in zip(ke, me, lam_e, strict=True):
         # Same eigenvalue from the generalised problem K x = λ M x (LAPACK, independent path).
         ref = scipy.linalg.eigh(k, np.diag(np.repeat(m, 2)), eigvals_only=True)[-1]
         assert lam == pytest.approx(ref, rel=1e-10)
@@ -183,6 +184,11 @@ def test_element_eigenvalue_matches_generalised_problem_and_bounds_the_assembly(
     lam_global = np.linalg.eigvalsh(K / np.sqrt(np.outer(M, M)))[-1]
     # Element eigenvalue theorem: the assembled value never exceeds the largest element value.
     assert lam_global <= lam_e.max() * (1 + 1e-12)
+    # The tied limit of the assembly (32 free dofs: the dense path, exact to round-off) is the
+    # limit of that eigenvalue, and the element bound lies below it.
+    limit = timestep.tied_limit(fem.assemble(ke, dofs, 2 * n), M[0::2], np.ones(2 * n, dtype=bool))
+    assert limit == pytest.approx(2.0 / np.sqrt(lam_global), rel=1e-12)
+    assert timestep.element_bound(ke, me) <= limit
 
 
 def test_one_dimensional_chain_limit_of_a_square_q4():
@@ -190,15 +196,23 @@ def test_one_dimensional_chain_limit_of_a_square_q4():
     # bar mode of two lumped masses ¼ on a spring of stiffness ½ (per direction): ω² = 4 c²/h².
     xy = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
     D = fem.elasticity_matrix(1.0, 0.0, "plane_stress")
-    lam = fem.element_max_eigenvalue(fem.element_stiffness(xy, D, "quad", "plane_stress"),
-                                     fem.lumped_mass(xy, 1.0, "quad", "plane_stress"))
+    lam = timestep.element_eigenvalues(fem.element_stiffness(xy, D, "quad", "plane_stress"),
+                                       fem.lumped_mass(xy, 1.0, "quad", "plane_stress"))
     assert lam[0] == pytest.approx(4.0, rel=1e-12)
 
 
 # ------------------------------------------------------------------ static problem
 from icrit.errors import InputError  # noqa: E402
-from icrit.model.loads import (Constant, InitialVelocity, Pressure, PrescribedDisplacement,  # noqa: E402
-                               PrescribedVelocity, Ramp, Symmetry, Traction)
+from icrit.model.loads import (  # noqa: E402
+    Constant,
+    InitialVelocity,
+    PrescribedDisplacement,
+    PrescribedVelocity,
+    Pressure,
+    Ramp,
+    Symmetry,
+    Traction,
+)
 from icrit.model.materials import Material  # noqa: E402
 from icrit.model.meshing import split_nodes  # noqa: E402
 from icrit.model.problem import Problem  # noqa: E402

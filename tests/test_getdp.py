@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from conftest import require_solver
 
-from icrit.run.backend import get_backend
 from icrit.errors import SolverError
 from icrit.model.loads import InitialVelocity, Pressure, Step, Symmetry
 from icrit.model.materials import Material
 from icrit.model.mesh import rectangle
 from icrit.model.problem import Problem
+from icrit.run.backend import get_backend
 
 MATERIAL = Material("test-pmma", rho=1180.0, E=3.3e9, nu=0.35, sigma_c=72e6, K_IC=1.7e6, tau=1e-6)
 H = 1e-3
@@ -53,6 +53,44 @@ def test_blocks_of_restarts_equal_one_launch(tmp_path, cell_type):
     np.testing.assert_array_equal(one.last_frames.nodal["displacement"][-1], u1)
 
 
+@pytest.mark.parametrize("cell_type", ["quad", "tri"])
+def test_stability_limits_are_the_numpy_backends_after_kills_and_releases(tmp_path, cell_type):
+    """The substep comes from the explicit limit of the same mesh (held dofs left out), as the
+    numpy backend computes it, also after cells die and a symmetry plane is partly released."""
+    from icrit.model.meshing import split_nodes
+
+    # A strip in uniaxial strain (u_y held on every node), its nodes split into couple sets.
+    mesh, tie = split_nodes(rectangle(40 * H, H, 40, 1, cell_type=cell_type))
+    loads = (InitialVelocity((1.0, 0.0)), Pressure("right", Step(1e6)), Symmetry("top", 1), Symmetry("bottom", 1))
+    tied = Problem(mesh, (MATERIAL,), "plane_strain", loads, tie=tie)
+    reference = get_backend("numpy")(tied, tmp_path / "numpy")
+    backend = get_backend("getdp")(tied, tmp_path / "getdp")
+
+    def limits():
+        # The same element matrices and lumped masses: the element bound agrees to eigvalsh's
+        # round-off, the tied limit to the two Lanczos estimates' 1e-10 (their start vectors
+        # differ: the backends number the sites differently).
+        element, tied_limit = reference.critical_dt(released=True), reference.critical_dt()
+        assert backend.critical_dt(released=True) == pytest.approx(element, rel=1e-12)
+        assert backend.critical_dt() == pytest.approx(tied_limit, rel=1e-9)
+        return element, tied_limit
+
+    before = limits()
+    # Every copy of the bottom nodes with x <= 5 h: their sites' u_y are free from then on.
+    released = mesh.nodes_of("bottom")[mesh.points[mesh.nodes_of("bottom"), 0] <= 5.5 * H]
+    for b in (reference, backend):
+        b.release_constraint(released, 1)
+    freed = limits()
+    alive = np.ones(mesh.n_cells, dtype=bool)
+    alive[[3, 4]] = False
+    for b in (reference, backend):
+        b.set_alive(alive)
+    killed = limits()
+    # Each change moves a limit (the freed u_y the element bound, the kills the tied limit), so
+    # both backends are seen to follow the changes, not only to start alike.
+    assert freed[0] < 0.99 * before[0] and abs(killed[1] / freed[1] - 1) > 1e-3
+
+
 def test_checkpoint_restore_and_kill(tmp_path):
     backend = get_backend("getdp")(problem(), tmp_path)
     backend.start(0.9 * backend.critical_dt())
@@ -72,14 +110,14 @@ def test_checkpoint_restore_and_kill(tmp_path):
 
 def test_run_folder_keeps_script_and_command(tmp_path):
     from icrit.model.case import load_case
-    from icrit.run.orchestrator import Orchestrator
     from icrit.results.files import ResultsWriter
+    from icrit.run.orchestrator import Orchestrator
     from icrit.setups import build_setup
 
     case = load_case("strength-rate", ["load.rate=1e14"])
     setup = build_setup(case)
-    summary = Orchestrator(setup, "getdp", tmp_path / "run", store=ResultsWriter, case_name=case.name, case_hash=case.hash,
-                           progress=False).run()
+    summary = Orchestrator(setup, "getdp", tmp_path / "run", store=ResultsWriter, case_name=case.name,
+                           case_hash=case.hash, progress=False).run()
     assert summary["relative_error"] < 1e-2
     folder = tmp_path / "run" / "backend" / "getdp"
     script = (folder / "newmark.pro").read_text().splitlines()
@@ -193,11 +231,11 @@ def test_constraint_force_balances_the_load(tmp_path):
 def test_roll_back_from_frames_equals_a_rerun(tmp_path, monkeypatch):
     """An event inside a block: setting the state from the block's frames = rerunning up to it."""
     import h5py
-    import icrit.adapters.getdp as module
 
+    import icrit.adapters.getdp as module
     from icrit.model.case import load_case
-    from icrit.run.orchestrator import Orchestrator
     from icrit.results.files import ResultsWriter
+    from icrit.run.orchestrator import Orchestrator
     from icrit.setups import build_setup
 
     overrides = ["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1", "criterion.advance=true",

@@ -82,8 +82,7 @@ def contexts(tmp_path, monkeypatch):
     found = []
     for name, module, cls in (("freefem", freefem, freefem.FreeFemBackend), ("getdp", getdp, getdp.GetDPBackend)):
         require_solver(name)
-        backend = cls(_problem(), tmp_path / name)
-        backend.case_name, backend.case_hash = "demo", "0" * 64
+        backend = cls(_problem(), tmp_path / name, case_name="demo", case_hash="0" * 64)
 
         def start(backend=backend):
             backend.start(1e-9)

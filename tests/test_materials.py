@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import replace
 
@@ -61,7 +62,8 @@ def test_library_tables():
 
 @pytest.mark.parametrize("field, value, allowed", [
     ("E", 0.0, "> 0"), ("E", -1.0, "> 0"), ("rho", 0.0, "> 0"), ("tau", 0.0, "> 0"),
-    ("sigma_c", -5.0, "> 0"), ("K_IC", float("nan"), "> 0"), ("nu", 0.5, "0 <= nu < 0.5"), ("nu", -0.1, "0 <= nu < 0.5"),
+    ("sigma_c", -5.0, "> 0"), ("K_IC", float("nan"), "> 0"), ("nu", 0.5, "0 <= nu < 0.5"),
+    ("nu", -0.1, "0 <= nu < 0.5"),
 ])
 def test_out_of_range_values_name_field_and_range(field, value, allowed):
     with pytest.raises(InputError) as info:
@@ -78,7 +80,7 @@ def test_unknown_material_lists_valid_names():
 
 def test_material_is_frozen():
     m = Material("x", 1.0, 1.0, 0.2, 1e-3, 1.0, 1.0)       # sigma_c < E: a brittle solid
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         m.E = 2.0
 
 

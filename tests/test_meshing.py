@@ -17,7 +17,7 @@ def assert_edges_oriented(mesh):
     """Every group edge is an edge of a cell traversed counter-clockwise (body on its left)."""
     directed = set()
     for cell in mesh.cells.tolist():
-        directed.update(zip(cell, cell[1:] + cell[:1]))
+        directed.update(zip(cell, cell[1:] + cell[:1], strict=True))
     for name, edges in mesh.edge_groups.items():
         for a, b in edges.tolist():
             assert (a, b) in directed, (name, a, b)

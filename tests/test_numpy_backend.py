@@ -15,7 +15,18 @@ import pytest
 
 from icrit.discrete import fem
 from icrit.errors import InputError, StabilityError, UnknownNameError
-from icrit.model.loads import (Constant, InitialVelocity, Pressure, PrescribedDisplacement, PrescribedVelocity, Ramp, Step, Symmetry, Traction, Trapezoid)
+from icrit.model.loads import (
+    Constant,
+    InitialVelocity,
+    PrescribedDisplacement,
+    PrescribedVelocity,
+    Pressure,
+    Ramp,
+    Step,
+    Symmetry,
+    Traction,
+    Trapezoid,
+)
 from icrit.model.materials import Material
 from icrit.model.mesh import Mesh, rectangle
 from icrit.model.problem import Problem
@@ -429,7 +440,7 @@ def test_checkpoint_restore_reproduces_the_run_bit_for_bit(tmp_path):
     backend.restore(state)
     assert backend.step_index == 30
     second = run()
-    for a, b in zip(first[:3], second[:3]):
+    for a, b in zip(first[:3], second[:3], strict=True):
         assert np.array_equal(a, b)
     assert first[3] == second[3] and first[4] == second[4]
 

@@ -8,8 +8,8 @@ import h5py
 import numpy as np
 import pytest
 
-from icrit.model.case import load_case
 from icrit.errors import InputError, UnknownNameError
+from icrit.model.case import load_case
 from icrit.tools.run import run_case
 
 
@@ -44,7 +44,8 @@ def test_event_ledger_of_a_tip_detection(tmp_path):
 
 
 def test_overrides_are_type_checked():
-    case = load_case("strength-rate", ["load.rate=5", "mesh.nx=3", "output.fields=['stress']", "body.analysis='plane_strain'"])
+    case = load_case("strength-rate", ["load.rate=5", "mesh.nx=3", "output.fields=['stress']",
+                                       "body.analysis='plane_strain'"])
     assert case.data["load"]["rate"] == 5.0 and isinstance(case.data["load"]["rate"], float)   # int accepted as float
     assert case.data["mesh"]["nx"] == 3
     with pytest.raises(InputError):
@@ -76,11 +77,10 @@ def test_event_energies_add_up_to_the_released_energy(tmp_path):
     from icrit.model.loads import Constant, InitialVelocity, PrescribedVelocity
     from icrit.model.materials import get_material
     from icrit.model.mesh import rectangle
-    from icrit.run.orchestrator import Orchestrator, Setup
-    from icrit.results.files import ResultsWriter
     from icrit.model.problem import Problem
-    from icrit.results.files import read_results
+    from icrit.results.files import ResultsWriter, read_results
     from icrit.rules.element import ElementStressRule
+    from icrit.run.orchestrator import Orchestrator, Setup
 
     m = get_material("homalite-100")
     mesh = rectangle(6 * m.d, 2 * m.d, 6, 2)

@@ -15,19 +15,20 @@ import tomllib
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings, strategies as st
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 
-from icrit.discrete import fem
-from icrit.run.backend import available_backends
-from icrit.model.case import list_cases, load_case
-from icrit.discrete.couples import CoupleSets
 from icrit.criterion.window import IncubationWindow
+from icrit.discrete import fem
+from icrit.discrete.couples import CoupleSets
 from icrit.errors import SolverError
+from icrit.model.case import list_cases, load_case
 from icrit.model.loads import InitialVelocity, Pressure, Step, Symmetry
 from icrit.model.materials import get_material
 from icrit.model.mesh import rectangle
 from icrit.model.meshing import split_nodes
 from icrit.model.problem import Problem
+from icrit.run.backend import available_backends
 
 MATERIAL = get_material("pmma-ballistic")
 H = 1e-3
@@ -251,8 +252,8 @@ def test_overridden_case_round_trips(data, tmp_path_factory):
     keys = _float_keys(load_case(name).data)
     chosen = data.draw(st.lists(st.sampled_from(keys), min_size=1, max_size=4, unique=True))
     values = [data.draw(st.floats(allow_nan=False, allow_infinity=False)) for _ in chosen]
-    case = load_case(name, [f"{t}.{k}={v!r}" for (t, k), v in zip(chosen, values)])
-    for (t, k), v in zip(chosen, values):
+    case = load_case(name, [f"{t}.{k}={v!r}" for (t, k), v in zip(chosen, values, strict=True)])
+    for (t, k), v in zip(chosen, values, strict=True):
         assert case.data[t][k] == v and math.copysign(1.0, case.data[t][k]) == math.copysign(1.0, v)
     path = tmp_path_factory.mktemp("case") / f"{name}.toml"
     path.write_text(case.text)

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from icrit.model.case import load_case
 from icrit.cli import main
+from icrit.model.case import load_case
 from icrit.model.materials import get_material
 from icrit.model.mesh import rectangle
 from icrit.model.meshing import split_nodes
-from icrit.tools.run import run_case
-from icrit.tools.render import released_nodes, render
 from icrit.results.files import ResultsWriter
+from icrit.tools.render import released_nodes, render
+from icrit.tools.run import run_case
 
 # icrit.tools.render imports pyvista only when it draws.
 pytest.importorskip("pyvista")

@@ -8,18 +8,19 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from icrit.model.case import load_case
 from icrit.cli import main
+from icrit.model.case import load_case
 from icrit.model.materials import get_material
-from icrit.tools.run import run_case
-from icrit.tools.report import run_figures, write_report
 from icrit.results.files import ResultsWriter
+from icrit.tools.report import run_figures, write_report
+from icrit.tools.run import run_case
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-def _synthetic_growth(folder, *, step_time, pause):
-    """A results file with tip advances every ``step_time`` in two runs separated by ``pause``."""
+def _synthetic_growth(folder, *, step_time, pause, form=None):
+    """A results file with tip advances every ``step_time`` in two runs separated by ``pause``
+    (the case's ``criterion.form`` = ``form`` when given)."""
     m = get_material("homalite-100")
     d = m.d
     first = 10e-6 + step_time * np.arange(11)
@@ -27,6 +28,8 @@ def _synthetic_growth(folder, *, step_time, pause):
     times = np.concatenate([first, second])
     x = 0.03 + d * (1 + np.arange(len(times)))
     parameters = {"criterion": {"arrest_gap": 20e-6, "speed_window": 1}}
+    if form is not None:
+        parameters["criterion"]["form"] = form
     with ResultsWriter(folder, case="synthetic", case_hash="", backend="numpy", parameters=parameters,
                        materials=[m], analysis="plane_stress") as w:
         for i, t in enumerate(np.arange(0.0, 120e-6, 0.5e-6)):
@@ -34,7 +37,7 @@ def _synthetic_growth(folder, *, step_time, pause):
             w.append(time=t, step=i, energy={"kinetic": 0.0, "strain": 0.0, "external": 0.0},
                      series={"crack/tip_x": tip, "crack/length": tip, "crack/sif": 1e6 * (1 + 0.1 * np.sin(t * 1e6)),
                              "probes/pressure": 3e6})
-        for k, (t, xk) in enumerate(zip(times, x)):
+        for k, (t, xk) in enumerate(zip(times, x, strict=True)):
             w.add_event(time=float(t), step=k, x=float(xk), y=0.0, direction="tip", kind="tip-advance",
                         value=5e7, threshold=4.8e7, index=k, form="1")
     return times, d
@@ -64,6 +67,17 @@ def test_growth_figures_of_two_runs_side_by_side(tmp_path):
         png = tmp_path / "cmp" / f"{stem}.png"
         assert png.read_bytes()[:8] == PNG_MAGIC
         assert f'src="{stem}.png"' in html
+
+
+def test_the_form_of_a_run_is_read_by_name_and_by_number(tmp_path):
+    # New runs store the case's form by name, older ones by number: both read alike.
+    speeds = {}
+    for form in ("stress-intensity", "3", "space-time", "1"):
+        _synthetic_growth(tmp_path / form, step_time=1e-6, pause=40e-6, form=form)
+        speeds[form] = run_figures(tmp_path / form)["steady_speed_from_sif"]
+    assert speeds["stress-intensity"] == speeds["3"]
+    assert speeds["space-time"] == speeds["1"]
+    assert speeds["space-time"] != speeds["stress-intensity"]
 
 
 def test_closed_form_case_reports_its_errors(tmp_path):

@@ -17,12 +17,22 @@ import numpy as np
 import pytest
 
 import icrit
+from icrit.discrete.energy import energy_balance_error
 from icrit.errors import InputError
 from icrit.model.materials import get_material
 from icrit.model.mesh import rectangle
+from icrit.results.files import (
+    ENERGY_NAMES,
+    EVENT_COLUMNS,
+    RESULTS_FILE,
+    XDMF_FILE,
+    ResultsReader,
+    ResultsWriter,
+    case_text_hash,
+    read_results,
+    summary,
+)
 from icrit.run.progress import Progress
-from icrit.results.files import (ENERGY_NAMES, EVENT_COLUMNS, RESULTS_FILE, XDMF_FILE, ResultsReader, ResultsWriter, case_text_hash, read_results, summary)
-from icrit.discrete.energy import energy_balance_error
 
 CASE_TEXT = "[case]\nname = 'unit'\n"
 
@@ -250,7 +260,7 @@ def check_xdmf(xdmf_path: Path, n_snapshots: int, times, cell_type: str):
     assert len(grids) == n_snapshots
     numpy_kind = {"Float": "f", "Int": "i", "Char": "i", "UChar": "u", "UInt": "u"}
     with h5py.File(xdmf_path.parent / RESULTS_FILE, "r", locking=False) as f:
-        for grid, t in zip(grids, times):
+        for grid, t in zip(grids, times, strict=False):  # while the run goes on: fewer grids than times
             assert float(grid.find("Time").get("Value")) == t
             topology = grid.find("Topology")
             assert topology.get("TopologyType") == {"quad": "Quadrilateral", "tri": "Triangle"}[cell_type]

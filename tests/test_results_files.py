@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from icrit.model.case import load_case
 from icrit.cli import main
+from icrit.model.case import load_case
 from icrit.model.materials import get_material
 from icrit.model.mesh import rectangle
-from icrit.tools.run import run_case
 from icrit.results.files import ResultsWriter
+from icrit.tools.run import run_case
 
 COMMANDS = ("show", "report", "render")
 

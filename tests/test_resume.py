@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from icrit.run import checkpoint as ckpt
-from icrit.model.case import load_case
 from icrit.cli import main
 from icrit.errors import InputError
+from icrit.model.case import load_case
+from icrit.run import checkpoint as ckpt
 from icrit.run.orchestrator import Orchestrator
 from icrit.tools.run import run_case
 
@@ -51,7 +51,8 @@ CASES = {
     "crater": ("smart1-crater", ["mesh.fracture_radius=2.0", "mesh.fracture_depth=1.5", "time.end=3.0e-4",
                                  "output.checkpoint_every=1000", "numerics.energy_error_limit=0"]),
     "ballistic": ("pmma-ballistic", ["target.thickness=4e-3", "output.snapshots=0", "target.radius=20e-3",
-                                     "load.speed=300", "output.checkpoint_every=1000", "numerics.energy_error_limit=0"]),
+                                     "load.speed=300", "output.checkpoint_every=1000",
+                                     "numerics.energy_error_limit=0"]),
 }
 
 

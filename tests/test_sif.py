@@ -14,10 +14,11 @@ import math
 import numpy as np
 import pytest
 
+from icrit.criterion.jintegral import JIntegral
+from icrit.criterion.lefm import effective_poisson, freund_k, plane_modulus, universal_function_a_i
 from icrit.errors import InputError, UnknownNameError
 from icrit.model.materials import get_material
 from icrit.model.mesh import Mesh, rectangle
-from icrit.criterion.lefm import JIntegral, effective_poisson, freund_k, plane_modulus, universal_function_a_i
 
 MATERIAL = get_material("homalite-100")
 ANALYSES = ("plane_strain", "plane_stress")
@@ -129,7 +130,7 @@ def full_mesh_with_crack(n, size=1.0, x_tip=0.0):
     upper_faces, lower_faces = [], []
     for c in range(len(cells)):
         nodes = cells[c]
-        for a, b in zip(nodes, np.roll(nodes, -1)):
+        for a, b in zip(nodes, np.roll(nodes, -1), strict=True):
             pa, pb = points[a], points[b]
             if abs(pa[1]) < tol and abs(pb[1]) < tol and max(pa[0], pb[0]) <= x_tip + tol:
                 (lower_faces if below[c] else upper_faces).append((a, b))
@@ -284,7 +285,7 @@ def test_j_vanishes_for_a_standing_wave_without_crack():
     # u_x = A sin(k_d x) cos(ω_d t) and u_y = B sin(k_s x) cos(ω_s t) are exact solutions
     # (ω = c k); with no crack in the domain, the dynamic J must vanish. The static term
     # alone does not: the kinetic and inertia terms cancel it, with the signs derived in
-    # icrit.criterion.lefm (a W − T form would leave 2∫T q_,1 dA).
+    # icrit.criterion.jintegral (a W − T form would leave 2∫T q_,1 dA).
     analysis = "plane_strain"
     c_d, c_s = MATERIAL.c_d(analysis), MATERIAL.c_s(analysis)
     k_d, k_s = 2 * math.pi / 0.8, 2 * math.pi / 0.6

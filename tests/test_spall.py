@@ -25,13 +25,13 @@ import math
 import numpy as np
 import pytest
 
-from icrit.model.case import load_case
 from icrit.errors import InputError
+from icrit.model.case import load_case
 from icrit.model.materials import get_material
-from icrit.tools.run import run_case
 from icrit.results.files import read_results
 from icrit.setups import build_setup
 from icrit.setups.spall import element_step_limit, first_crossing, threshold_speed
+from icrit.tools.run import run_case
 
 MATERIAL = get_material("pmma-ballistic")
 

@@ -20,7 +20,19 @@ from icrit.cli import main
 from icrit.model.loads import Symmetry
 from icrit.model.mesh import rectangle
 from icrit.model.problem import Problem
-from icrit.tools.stress_test import (H, MATERIAL, QUICK, STUDIES, fracture_run, jittered_mesh, largest_stable_factor, node_masses, storm_run, white_noise_velocity, without_rigid_motion)
+from icrit.tools.stress_test import (
+    MATERIAL,
+    QUICK,
+    STUDIES,
+    H,
+    fracture_run,
+    jittered_mesh,
+    largest_stable_factor,
+    node_masses,
+    storm_run,
+    white_noise_velocity,
+    without_rigid_motion,
+)
 
 try:
     from icrit.adapters.numpy_backend import NumpyBackend

@@ -9,8 +9,8 @@ import pytest
 from click.testing import CliRunner
 
 from icrit.cli import main
-from icrit.rules.crack_line import extension_history, history_difference
 from icrit.errors import InputError
+from icrit.results.crack_history import extension_history, history_difference
 from icrit.tools.convergence import run_ladder
 
 

@@ -2,10 +2,11 @@
 
 Closed forms: zero volumetric rate of rigid motions and shears; the rate k of a uniform
 dilatation v = k x/2 (plane) and of v_r = k r/2 (axisymmetric, half of it the hoop rate);
-the viscous power s(ε̇) ε̇ V; the limit on the quadratic term; the stable step factor sqrt(1 + ξ²) − ξ with ξ = b1 for a uniaxial-strain
-strip and ξ = 2 b1 for a free square Q4 at ν = 0; the shock plateau σ = −ρ c V behind a
-piston at speed V; the dissipation b1 ρ L ∫ (t − τ) v̇_p(τ)² dτ (per unit cross-section) of
-a smooth wave driven by a piston velocity v_p, linear in the cell size L.
+the viscous power s(ε̇) ε̇ V; the limit on the quadratic term; the stable step factor
+sqrt(1 + ξ²) − ξ with ξ = b1 for a uniaxial-strain strip and ξ = 2 b1 for a free square Q4 at
+ν = 0; the shock plateau σ = −ρ c V behind a piston at speed V; the dissipation
+b1 ρ L ∫ (t − τ) v̇_p(τ)² dτ (per unit cross-section) of a smooth wave driven by a piston
+velocity v_p, linear in the cell size L.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from icrit.model.case import Case
 from icrit.errors import InputError, StabilityError
+from icrit.model.case import Case
 from icrit.model.loads import Constant, InitialVelocity, PrescribedVelocity, Pressure, Step, Symmetry, TimeFunction
 from icrit.model.materials import Material, get_material
 from icrit.model.mesh import rectangle
@@ -278,7 +279,7 @@ def test_piston_shock_plateau_and_ringing(tmp_path):
         results[name] = shock_measures(PMMA, V, x, sigma, front)
         assert worst < 1e-10                     # exact bookkeeping, round-off only
         assert backend.energies().dissipated >= 0.0
-    for name, (plateau_error, ringing, overshoot) in results.items():
+    for name, (plateau_error, _ringing, _overshoot) in results.items():
         # Jump condition σ = −ρ c V: the viscosity only shapes the front (measured 2.3e-4 without,
         # 2.5e-5 with the default; 1 % is the closed-form check asked of the plateau).
         assert abs(plateau_error) < 0.01, name

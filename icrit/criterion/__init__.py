@@ -1,5 +1,11 @@
 """The criterion layer: the incubation-time criterion and the fracture mechanics it is checked against.
 
-The incubation-time windows (:mod:`~icrit.criterion.window`), closed forms, and linear
-elastic fracture mechanics (:mod:`~icrit.criterion.lefm`). Imports the model and discrete layers.
+The incubation-time windows of the three forms (:mod:`~icrit.criterion.window`), built from
+the block layout and its error bound (:mod:`~icrit.criterion.blocks`), the history arrays
+(:mod:`~icrit.criterion.columns`) and the compiled loops (:mod:`~icrit.criterion.kernels`);
+the names of the forms (:mod:`~icrit.criterion.forms`); when a value crossed its threshold
+inside a substep (:mod:`~icrit.criterion.crossing`); the criterion's closed forms
+(:mod:`~icrit.criterion.closed_forms`); linear elastic fracture mechanics
+(:mod:`~icrit.criterion.lefm`) and the dynamic J integral (:mod:`~icrit.criterion.jintegral`).
+Imports the model and discrete layers.
 """

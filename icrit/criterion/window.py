@@ -1,37 +1,35 @@
-"""The incubation-time window of the Petrov–Morozov criterion.
+"""The incubation-time windows of the Petrov–Morozov criterion.
 
 Every form of the criterion averages a load history over the incubation time
 τ and compares the average with a quasistatic constant::
 
-    (1/τ) ∫_{t-τ}^{t} (1/d) ∫_{x}^{x+d} σ(x',t') dx' dt'  ≥  σc    form (1)
-    (1/τ) ∫_{t-τ}^{t} K_I(t') dt'                      ≥  K_IC  form (3)
-    (1/τ) ∫_{t-τ}^{t} σ_ii(t') dt'                      ≥  σc    form (5)
+    (1/τ) ∫_{t-τ}^{t} (1/d) ∫_{x}^{x+d} σ(x',t') dx' dt'  ≥  σc    form (1), "space-time"
+    (1/τ) ∫_{t-τ}^{t} K_I(t') dt'                      ≥  K_IC  form (3), "stress-intensity"
+    (1/τ) ∫_{t-τ}^{t} σ_ii(t') dt'                      ≥  σc    form (5), "element"
 
 :class:`IncubationWindow` keeps the time average W(t_n) for many quantities at
 once, one substep at a time, in fixed memory. :class:`ElementStressWindow`
 (form 5) and :class:`CrackTipWindow` (form 3) are thin wrappers that shape the
 quantities; :func:`ahead_average` is the space average of form (1), whose
 result is then fed to an :class:`IncubationWindow` with threshold σc.
-:func:`ramp_fracture_time`, :func:`pulse_threshold` and
-:func:`sqrt_history_fracture_time` are the closed forms the window reproduces.
+
+The window is built from :class:`~icrit.criterion.blocks.BlockLayout` (the blocks and the
+trailing edge, the error bound), :class:`~icrit.criterion.columns.HistoryColumns` (the
+per-quantity arrays, dense or sparse) and the compiled loops of
+:mod:`~icrit.criterion.kernels`; the closed forms it reproduces are in
+:mod:`~icrit.criterion.closed_forms`.
 
 Examples
 --------
-A linear ramp σ = σ̇ t crosses σc = 1 at t* = sqrt(2 σc τ / σ̇) when σ̇ ≥ 2σc/τ:
+A constant sample from t = 0 on (a jump from 0): W rises linearly to it over τ.
 
 >>> import numpy as np
->>> from icrit.criterion.window import IncubationWindow, ramp_fracture_time
->>> tau, dt, rate = 1.0, 1e-3, 8.0
->>> w = IncubationWindow(1, tau, dt)
->>> w.reset()
->>> while True:
-...     w.push(np.array([rate * (w.time + dt)]))
-...     idx, theta = w.crossing(1.0)
-...     if idx.size:
-...         break
->>> t_event = w.time - dt + theta[0] * dt
->>> bool(abs(t_event - ramp_fracture_time(rate, 1.0, tau)) < 1e-6)
-True
+>>> w = IncubationWindow(1, tau=1.0, dt=0.25)
+>>> w.reset(np.array([2.0]))
+>>> for _ in range(2):
+...     w.push(np.array([2.0]))
+>>> float(w.value[0]), w.time
+(1.0, 0.5)
 """
 
 from __future__ import annotations
@@ -40,8 +38,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from icrit.criterion.blocks import DEFAULT_MAX_BLOCKS, BlockLayout, positive
+from icrit.criterion.columns import HistoryColumns
+from icrit.criterion.kernels import DENSE_KERNELS, SPARSE_KERNELS, count_crossings, fill_crossings, resum
 from icrit.errors import InputError
 
 __all__ = [
@@ -50,177 +50,12 @@ __all__ = [
     "ElementStressWindow",
     "CrackTipWindow",
     "ahead_average",
-    "ramp_fracture_time",
-    "pulse_threshold",
-    "sqrt_history_fracture_time",
-    "TRAILING_EDGE_CONSTANT",
 ]
 
 #: The window sum is recomputed from the ring after (a whole number of ring
 #: wraps of) at least this many completed blocks; between two re-sums it
 #: carries at most 2·_RESUM_BLOCKS roundings, about 1e-13 relative.
 _RESUM_BLOCKS = 256
-
-#: Sharp constant C of the trailing-edge error bound |ΔW| ≤ C · max|dq/dt| · h² / τ
-#: (h the block length); derived in :class:`IncubationWindow`.
-TRAILING_EDGE_CONSTANT = 1.0 / 16.0
-
-#: Smallest growth, in quantities, of the history of a sparse window (it grows by a
-#: quarter of its size at least, so that n admissions cost O(n) copies in all).
-_GROWTH_CHUNK = 4096
-
-# The column map of a dense window (column k is quantity k): not stored.
-_NO_INDEX = np.zeros(0, dtype=np.int64)
-
-
-# --------------------------------------------------------------------- kernels
-# Three push kernels share the symbols of IncubationWindow: the open-block
-# accumulator acc = Δt q_start/2 + Δt Σ q_k (the trapezoid sum of the open
-# block without its last half sample, so no previous sample is stored), the
-# window sum total of completed blocks from the edge block on, and the ring of
-# block integrals and block-start samples. Splitting them keeps the common
-# step a branch-free streaming loop.
-#
-# Each kernel exists twice: for a dense window (column k of the state is
-# quantity k) and for a sparse one (column k is quantity index[k]; only the
-# quantities with a history have a column). ``indexed`` is a compile-time
-# constant, so the dense loops are the plain streaming loops.
-def _make_push_kernels(indexed):
-    @njit(cache=True, nogil=True)
-    def _push_plain(q, index, count, acc, total, edge_integral, edge_left, edge_right, w_out,
-                    dt, half_dt, inv_tau, has_edge, weight_integral, weight_left, weight_right):
-        """Block mode, a substep that neither closes a block nor moves the edge block."""
-        if has_edge:
-            for k in range(count):
-                i = index[k] if indexed else k
-                qi = q[i]
-                a = acc[k] + dt * qi
-                acc[k] = a
-                w_out[i] = (total[k] + a - half_dt * qi
-                            - (weight_integral * edge_integral[k] + weight_left * edge_left[k]
-                               + weight_right * edge_right[k])) * inv_tau
-        else:
-            for k in range(count):
-                i = index[k] if indexed else k
-                qi = q[i]
-                a = acc[k] + dt * qi
-                acc[k] = a
-                w_out[i] = (total[k] + a - half_dt * qi) * inv_tau
-
-    @njit(cache=True, nogil=True)
-    def _push_event(q, index, count, acc, total, block_integral, block_start, w_out,
-                    dt, half_dt, inv_tau,
-                    complete, slot_done, slot_new,
-                    leave, slot_leave,
-                    has_edge, slot_edge, slot_edge_next, weight_integral, weight_left, weight_right):
-        """Block mode, a substep that closes a block and/or moves the edge block."""
-        for k in range(count):
-            i = index[k] if indexed else k
-            qi = q[i]
-            a = acc[k] + dt * qi
-            s = total[k]
-            if complete:
-                b_int = a - half_dt * qi
-                block_integral[slot_done, k] = b_int
-                block_start[slot_new, k] = qi
-                a = half_dt * qi
-                s += b_int
-            if leave:
-                s -= block_integral[slot_leave, k]
-            acc[k] = a
-            total[k] = s
-            w = s + a - half_dt * qi
-            if has_edge:
-                w -= (weight_integral * block_integral[slot_edge, k]
-                      + weight_left * block_start[slot_edge, k]
-                      + weight_right * block_start[slot_edge_next, k])
-            w_out[i] = w * inv_tau
-
-    @njit(cache=True, nogil=True)
-    def _push_exact(q, index, count, total, samples, w_out, half_dt, inv_tau,
-                    slot_prev, slot_new, leave, slot_leave, slot_leave_next,
-                    has_edge, slot_edge, slot_edge_next, weight_left, weight_right):
-        """Exact mode (b = 1): each block is one substep, its integral is
-        Δt (q_L + q_R)/2, so only the samples are kept."""
-        for k in range(count):
-            i = index[k] if indexed else k
-            qi = q[i]
-            s = total[k] + half_dt * (samples[slot_prev, k] + qi)
-            # The leaving interval may start in the slot the new sample takes:
-            # read it before the write.
-            if leave:
-                s -= half_dt * (samples[slot_leave, k] + samples[slot_leave_next, k])
-            samples[slot_new, k] = qi
-            total[k] = s
-            if has_edge:
-                s -= weight_left * samples[slot_edge, k] + weight_right * samples[slot_edge_next, k]
-            w_out[i] = s * inv_tau
-
-    return _push_plain, _push_event, _push_exact
-
-
-#: (plain, event, exact) push kernels of dense and of sparse windows.
-_DENSE_KERNELS = _make_push_kernels(False)
-_SPARSE_KERNELS = _make_push_kernels(True)
-
-
-@njit(cache=True, nogil=True)
-def _count_new(q, has_history):
-    """Number of quantities with no history yet whose sample is not zero."""
-    count = 0
-    for i in range(q.size):
-        if q[i] != 0.0 and has_history[i] == 0:
-            count += 1
-    return count
-
-
-@njit(cache=True, nogil=True)
-def _admit_new(q, has_history, index, start):
-    """Give the quantities counted by :func:`_count_new` the columns ``start``, ``start + 1``, ..."""
-    k = start
-    for i in range(q.size):
-        if q[i] != 0.0 and has_history[i] == 0:
-            has_history[i] = 1
-            index[k] = i
-            k += 1
-
-
-@njit(cache=True, nogil=True)
-def _resum(total, rows, slot_list, weight_list, count):
-    """total = Σ_k weight_k rows[slot_k], recomputed from the ring."""
-    for i in range(total.size):
-        s = 0.0
-        for k in range(count):
-            s += weight_list[k] * rows[slot_list[k], i]
-        total[i] = s
-
-
-@njit(cache=True, nogil=True)
-def _count_crossings(prev, cur, threshold, group):
-    # threshold[k] applies to quantities k*group .. (k+1)*group - 1; the
-    # nested loop avoids an integer division per quantity.
-    count = 0
-    for k in range(threshold.size):
-        thr = threshold[k]
-        for i in range(k * group, (k + 1) * group):
-            if prev[i] < thr and thr <= cur[i]:
-                count += 1
-    return count
-
-
-@njit(cache=True, nogil=True)
-def _fill_crossings(prev, cur, threshold, group, idx, theta):
-    j = 0
-    for k in range(threshold.size):
-        thr = threshold[k]
-        for i in range(k * group, (k + 1) * group):
-            if prev[i] < thr and thr <= cur[i]:
-                idx[j] = i
-                # prev < thr <= cur, so cur - prev > 0 and the fraction lies in
-                # (0, 1] up to round-off, which the clamp removes.
-                f = (thr - prev[i]) / (cur[i] - prev[i])
-                theta[j] = min(max(f, 1e-300), 1.0)
-                j += 1
 
 
 # ----------------------------------------------------------------------- state
@@ -257,13 +92,6 @@ class WindowState:
 
 
 # ---------------------------------------------------------------------- window
-def _positive(field, value):
-    if not (isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
-            and value > 0):
-        raise InputError(field, value, "a finite number > 0")
-    return float(value)
-
-
 class IncubationWindow:
     r"""Running incubation-time average of n piecewise-linear histories.
 
@@ -285,7 +113,8 @@ class IncubationWindow:
     dt : float
         Substep Δt in s (> 0). Δt need not divide τ; m = τ/Δt may be below 1.
     max_blocks : int, optional
-        Cap on the number R of stored blocks per window (>= 2, default 32).
+        Cap on the number R of stored blocks per window (>= 2, default
+        :data:`~icrit.criterion.blocks.DEFAULT_MAX_BLOCKS`; a case's ``numerics.max_blocks``).
     sparse : bool, optional
         Keep a history only for the quantities whose samples have not all been
         exactly zero (default False: every quantity has one from the start).
@@ -295,7 +124,8 @@ class IncubationWindow:
     **Blocks.** The history is cut into blocks of b substeps, block j covering
     [j h, (j+1) h] with h = bΔt. b is the smallest block size giving
     R = ceil(m / b) <= ``max_blocks`` blocks per window, i.e.
-    b = max(1, ceil(m / max_blocks)); b = 1 whenever m <= ``max_blocks``.
+    b = max(1, ceil(m / max_blocks)); b = 1 whenever m <= ``max_blocks``
+    (:class:`~icrit.criterion.blocks.BlockLayout`, :attr:`layout`).
     A ring of R + 1 slots keeps, per block, its exact integral B_j (trapezoid
     sum of its substeps) and the sample q(j h) at its start. The open block is
     accumulated exactly, the completed blocks inside the window are summed
@@ -328,10 +158,12 @@ class IncubationWindow:
     |dq/dt| of the piecewise-linear history in that block, i.e.
     max |q_k - q_{k-1}| / Δt. In terms of the variation V of q within the
     block the same kernel gives |ΔW| <= (h/τ) · max|k| · V with
-    max|k| = 4/27 (at σ = 1/3, η = 0 and σ = 2/3, η = 1). For smooth
+    max|k| = 4/27 (at σ = 1/3, η = 0 and σ = 2/3, η = 1), whatever the rate: a
+    jump of J costs at most (4/27)(h/τ) J, 0.46 % of J with 32 blocks. For smooth
     histories the error is of higher order (O(h⁴ max|d³q/dt³|) from the
     quadratic, plus O(h Δt² max|d²q/dt²|) from the substep sampling), far
-    below the bound. See :meth:`error_bound`.
+    below the bound. See :meth:`error_bound` and
+    :meth:`~icrit.criterion.blocks.BlockLayout.variation_bound`.
 
     **Memory.** Per quantity, all float64: the R + 1 block integrals and R + 1
     block-start samples of the ring, the open-block accumulator, the window
@@ -347,11 +179,12 @@ class IncubationWindow:
     sample is pushed; from there on its arithmetic is that of a dense window,
     so W is the same to the last bit (a sample −0.0 counts as zero; the dense
     history would differ only in the sign of zeros). The columns grow in chunks
-    (:data:`_GROWTH_CHUNK` quantities, or a quarter of the kept ones); once
-    every quantity has a history the window turns dense, its columns put in
-    quantity order. Each push first scans the samples for new non-zeros (one
-    read per quantity). :attr:`nbytes` is the memory held,
-    :attr:`n_with_history` the number of quantities with a history.
+    (:data:`~icrit.criterion.columns.GROWTH_CHUNK` quantities, or a quarter of the
+    kept ones); once every quantity has a history the window turns dense, its
+    columns put in quantity order (:class:`~icrit.criterion.columns.HistoryColumns`).
+    Each push first scans the samples for new non-zeros (one read per quantity).
+    :attr:`nbytes` is the memory held, :attr:`n_with_history` the number of
+    quantities with a history.
 
     **Drift.** The window sum is updated by adding each completed block and
     subtracting each block that leaves; after every whole number of ring
@@ -379,34 +212,19 @@ class IncubationWindow:
     (1, 4, 64)
     """
 
-    def __init__(self, n: int, tau: float, dt: float, max_blocks: int = 32, sparse: bool = False):
+    def __init__(self, n: int, tau: float, dt: float, max_blocks: int = DEFAULT_MAX_BLOCKS,
+                 sparse: bool = False):
         if not (isinstance(n, (int, np.integer)) and n >= 1):
             raise InputError("window.n", n, "an integer >= 1")
-        if not (isinstance(max_blocks, (int, np.integer)) and max_blocks >= 2):
-            raise InputError("window.max_blocks", max_blocks, "an integer >= 2")
-        self._tau = _positive("window.tau", tau)
-        self._dt = _positive("window.dt", dt)
-        m = self._tau / self._dt
-        # τ/Δt that is an integer up to the rounding of the division is taken
-        # as that integer, so that the ring is not one block longer than needed.
-        if abs(m - round(m)) <= 1e-12 * m:
-            m = float(round(m))
-        if not (m <= 1e9):
-            raise InputError("window.tau/dt", m, "at most 1e9 substeps per window")
-        self._m = m
-        self._m_whole = math.floor(m)
-        self._m_frac = m - self._m_whole  # exact in floating point
+        #: How the history is cut into blocks (and what that costs in accuracy).
+        self.layout = BlockLayout(tau, dt, max_blocks)
+        self._tau = self.layout.tau
+        self._dt = self.layout.dt
         self._n = int(n)
-        self._b = max(1, math.ceil(m / max_blocks))
-        self._R = math.ceil(m / self._b)
-        self._slots = self._R + 1
-        self._h = self._b * self._dt
-        self._sparse_wanted = bool(sparse)
-        self._sparse = False
-        self._index = _NO_INDEX
-        self._n_live = self._n
-        self._has_history = None
-        self._allocate(0 if self._sparse_wanted else self._n)
+        self._b = self.layout.block_size
+        self._slots = self.layout.slots
+        self._h = self.layout.h
+        self._columns = HistoryColumns(self._n, self._slots, self.layout.exact, sparse)
         self._w = np.zeros((2, self._n))
         self._cur = 0
         self._resum_slots = np.zeros(self._slots, dtype=np.int64)
@@ -435,7 +253,7 @@ class IncubationWindow:
     @property
     def substeps_per_window(self) -> float:
         """m = τ/Δt (not necessarily an integer)."""
-        return self._m
+        return self.layout.m
 
     @property
     def block_size(self) -> int:
@@ -445,7 +263,7 @@ class IncubationWindow:
     @property
     def n_blocks(self) -> int:
         """Blocks per window R = ceil(m/b) (<= max_blocks)."""
-        return self._R
+        return self.layout.n_blocks
 
     @property
     def nbytes_per_quantity(self) -> int:
@@ -456,19 +274,17 @@ class IncubationWindow:
     @property
     def nbytes(self) -> int:
         """Bytes of state held now (all quantities; a sparse window holds less)."""
-        arrays = (self._block_integral, self._block_start, self._acc, self._total, self._w, self._index,
-                  self._has_history if self._has_history is not None else _NO_INDEX)
-        return int(sum(a.nbytes for a in arrays))
+        return self._columns.nbytes + int(self._w.nbytes)
 
     @property
     def n_with_history(self) -> int:
         """Number of quantities that hold a history (n for a dense window)."""
-        return self._n_live
+        return self._columns.n_live
 
     @property
     def sparse(self) -> bool:
         """True while some quantities hold no history (a sparse window before all have one)."""
-        return self._sparse
+        return self._columns.sparse
 
     @property
     def step(self) -> int:
@@ -495,18 +311,8 @@ class IncubationWindow:
         return v
 
     def error_bound(self, qdot_max: float) -> float:
-        """Bound on |W_computed - W_exact| from the trailing-edge interpolation.
-
-        Parameters
-        ----------
-        qdot_max : float
-            Largest |dq/dt| of the history (>= 0), in units of q per second.
-
-        Returns
-        -------
-        float
-            qdot_max · h² / (16 τ) in units of q for b > 1; 0 for b = 1, where
-            W is exact up to round-off.
+        """Bound on |W_computed - W_exact| for a history whose |dq/dt| never exceeds ``qdot_max``:
+        qdot_max · h² / (16 τ), 0 in exact mode (:meth:`~icrit.criterion.blocks.BlockLayout.error_bound`).
 
         Examples
         --------
@@ -514,30 +320,9 @@ class IncubationWindow:
         >>> w.block_size, round(w.error_bound(2.0), 12)
         (100, 0.00125)
         """
-        if not (isinstance(qdot_max, (int, float, np.integer, np.floating))
-                and math.isfinite(qdot_max) and qdot_max >= 0):
-            raise InputError("qdot_max", qdot_max, "a finite number >= 0")
-        if self._b == 1:
-            return 0.0
-        return TRAILING_EDGE_CONSTANT * float(qdot_max) * self._h ** 2 / self._tau
+        return self.layout.error_bound(qdot_max)
 
     # ------------------------------------------------------------ operations
-    def _edge_at(self, step: int):
-        """Block j holding the trailing edge t_step - τ, and the edge's position
-        σ in [0, 1) inside it.
-
-        m = p + f with p integer: step - m = (step - p) - f is split so that
-        only small integers meet f, which keeps σ exact to round-off however
-        large step grows (step - m in floating point would lose digits).
-        """
-        r, b, f = step - self._m_whole, self._b, self._m_frac
-        if f == 0.0:
-            edge = r // b
-            return edge, (r - edge * b) / b
-        # r - f lies in (r - 1, r), and floor((r - f)/b) = (r - 1) // b
-        edge = (r - 1) // b
-        return edge, ((r - edge * b) - f) / b
-
     def reset(self, q0=None) -> None:
         """Start a new history at t = 0 with sample ``q0`` (default zeros).
 
@@ -546,102 +331,20 @@ class IncubationWindow:
         q0 : array_like, shape (n,), optional
             The sample q(0). The history before t = 0 is zero.
         """
-        if self._sparse_wanted:
-            self._make_sparse()
-        else:
-            self._block_integral.fill(0.0)
-            self._block_start.fill(0.0)
-            self._total.fill(0.0)
-            self._acc.fill(0.0)
+        store = self._columns
+        store.clear()
         self._w.fill(0.0)
         self._cur = 0
         self._step = 0
-        self._edge_block = self._edge_at(0)[0]
+        self._edge_block = self.layout.edge_at(0)[0]
         if q0 is not None:
             q0 = self._as_sample(q0, "q0")
-            if self._sparse:
-                self._admit(q0)
-            if self._sparse:
-                columns, q0 = slice(0, self._n_live), q0[self._index[:self._n_live]]
-            else:
-                columns = slice(None)
-            self._block_start[0, columns] = q0
-            if self._acc.size:
-                self._acc[columns] = 0.5 * self._dt * q0
-
-    # ------------------------------------------------------------ sparse storage
-    def _allocate(self, columns: int) -> None:
-        """Zeroed history arrays with ``columns`` columns."""
-        # In exact mode (b = 1) a block integral is Δt (q_L + q_R)/2 and the
-        # open block is always empty: neither integrals nor accumulator are kept.
-        exact = self._b == 1
-        self._block_integral = np.zeros((0 if exact else self._slots, columns))
-        self._block_start = np.zeros((self._slots, columns))
-        self._acc = np.zeros(0 if exact else columns)
-        self._total = np.zeros(columns)
-
-    def _make_sparse(self) -> None:
-        """No quantity has a history (a sparse window at its reset)."""
-        if not self._sparse or self._total.size > _GROWTH_CHUNK:
-            self._allocate(0)
-            self._index = np.zeros(0, dtype=np.int64)
-        else:
-            for a in (self._block_integral, self._block_start, self._acc, self._total):
-                a.fill(0.0)
-        self._sparse = True
-        self._n_live = 0
-        self._has_history = np.zeros(self._n, dtype=np.uint8)
-
-    def _admit(self, q: np.ndarray) -> None:
-        """Columns for the quantities whose first non-zero sample is ``q``."""
-        new = _count_new(q, self._has_history)
-        if new == 0:
-            return
-        need = self._n_live + new
-        if need > self._total.size:
-            self._grow(need)
-        _admit_new(q, self._has_history, self._index, self._n_live)
-        self._n_live = need
-        if need == self._n:
-            self._make_dense()
-
-    def _grow(self, need: int) -> None:
-        size = self._total.size
-        columns = min(self._n, max(need, size + max(_GROWTH_CHUNK, size // 4)))
-        old = (self._block_integral, self._block_start, self._acc, self._total)
-        self._allocate(columns)
-        live = self._n_live
-        self._block_integral[:, :live] = old[0][:, :live]
-        self._block_start[:, :live] = old[1][:, :live]
-        self._acc[:live] = old[2][:live]
-        self._total[:live] = old[3][:live]
-        index = np.empty(columns, dtype=np.int64)
-        index[:live] = self._index[:live]
-        self._index = index
-
-    def _make_dense(self) -> None:
-        """Every quantity has a history: columns in quantity order, the dense kernels from now on."""
-        quantities = self._index[:self._n]
-        old = (self._block_integral, self._block_start, self._acc, self._total)
-        self._allocate(self._n)
-        self._block_integral[:, quantities] = old[0][:, :self._n]
-        self._block_start[:, quantities] = old[1][:, :self._n]
-        if self._acc.size:
-            self._acc[quantities] = old[2][:self._n]
-        self._total[quantities] = old[3][:self._n]
-        self._sparse = False
-        self._index = _NO_INDEX
-        self._n_live = self._n
-        self._has_history = None
-
-    def _columns_of(self, quantities: np.ndarray) -> np.ndarray:
-        """Columns of those ``quantities`` that have a history."""
-        if not self._sparse:
-            return quantities
-        column = np.full(self._n, -1, dtype=np.int64)
-        column[self._index[:self._n_live]] = np.arange(self._n_live)
-        found = column[quantities]
-        return found[found >= 0]
+            if store.sparse:
+                store.admit(q0)
+            columns, q0 = store.live(q0)
+            store.block_start[0, columns] = q0
+            if store.acc.size:
+                store.acc[columns] = 0.5 * self._dt * q0
 
     def _as_sample(self, q, field):
         q = np.asarray(q, dtype=np.float64)
@@ -658,19 +361,20 @@ class IncubationWindow:
             q(t_{n+1}). float64 avoids a conversion copy.
         """
         q = self._as_sample(q, "q")
-        if self._sparse:
-            self._admit(q)
-        push_plain, push_event, push_exact = _SPARSE_KERNELS if self._sparse else _DENSE_KERNELS
-        index, count = self._index, self._n_live
+        store = self._columns
+        if store.sparse:
+            store.admit(q)
+        push_plain, push_event, push_exact = SPARSE_KERNELS if store.sparse else DENSE_KERNELS
+        index, count = store.index, store.n_live
         n = self._step + 1
         b, slots = self._b, self._slots
         open_block = (n - 1) // b
         complete = n % b == 0
         edge_old = self._edge_block
-        edge, sigma = self._edge_at(n)
+        edge, sigma = self.layout.edge_at(n)
         # The edge moves by one substep, so it enters at most one new block.
         leave = edge > edge_old and edge_old >= 0
-        resum = complete and (open_block + 1) % self._resum_period == 0
+        resum_now = complete and (open_block + 1) % self._resum_period == 0
         has_edge = edge >= 0
         if not has_edge:
             sigma = 0.0
@@ -679,7 +383,7 @@ class IncubationWindow:
         w_out = self._w[self._cur]
         if b == 1:
             # ∫_0^{σΔt} of the linear piece: Δt (σ - σ²/2) q_L + Δt σ²/2 q_R.
-            push_exact(q, index, count, self._total, self._block_start, w_out, 0.5 * self._dt, 1.0 / self._tau,
+            push_exact(q, index, count, store.total, store.block_start, w_out, 0.5 * self._dt, 1.0 / self._tau,
                         open_block % slots, n % slots, leave, edge_old % slots, edge % slots,
                         has_edge, slot_edge, slot_edge_next,
                         self._dt * (sigma - 0.5 * sigma * sigma), 0.5 * self._dt * sigma * sigma)
@@ -689,18 +393,18 @@ class IncubationWindow:
             weight_left = self._h * (sigma - 2.0 * s2 + s3)
             weight_right = self._h * (s3 - s2)
             if complete or leave:
-                push_event(q, index, count, self._acc, self._total, self._block_integral, self._block_start,
+                push_event(q, index, count, store.acc, store.total, store.block_integral, store.block_start,
                             w_out, self._dt, 0.5 * self._dt, 1.0 / self._tau,
                             complete, open_block % slots, (open_block + 1) % slots,
                             leave, edge_old % slots,
                             has_edge, slot_edge, slot_edge_next,
                             weight_integral, weight_left, weight_right)
             else:
-                push_plain(q, index, count, self._acc, self._total, self._block_integral[slot_edge],
-                            self._block_start[slot_edge], self._block_start[slot_edge_next],
+                push_plain(q, index, count, store.acc, store.total, store.block_integral[slot_edge],
+                            store.block_start[slot_edge], store.block_start[slot_edge_next],
                             w_out, self._dt, 0.5 * self._dt, 1.0 / self._tau,
                             has_edge, weight_integral, weight_left, weight_right)
-        if resum:
+        if resum_now:
             self._resum_total(max(edge, 0), open_block + 1)
         self._step = n
         self._edge_block = edge
@@ -715,14 +419,14 @@ class IncubationWindow:
                 self._resum_slots[count] = j % slots
                 self._resum_weights[count] = (0.5 if j in (first, stop) else 1.0) * self._dt
                 count += 1
-            rows = self._block_start
+            rows = self._columns.block_start
         else:
             for j in range(first, stop):
                 self._resum_slots[count] = j % slots
                 self._resum_weights[count] = 1.0
                 count += 1
-            rows = self._block_integral
-        _resum(self._total, rows, self._resum_slots, self._resum_weights, count)
+            rows = self._columns.block_integral
+        resum(self._columns.total, rows, self._resum_slots, self._resum_weights, count)
 
     def crossing(self, threshold):
         """Quantities whose W reached ``threshold`` at the last substep.
@@ -741,7 +445,9 @@ class IncubationWindow:
         theta : ndarray of float64
             For each, the fraction θ in (0, 1] of the last substep at which
             the linear interpolation of W between the two substeps reaches the
-            threshold; the event time is ``time - dt + theta * dt``.
+            threshold (:func:`~icrit.criterion.crossing.crossing_fraction`); the event
+            time is ``substep_time(time, dt, theta)``
+            (:func:`~icrit.criterion.crossing.substep_time`).
         """
         thr = np.asarray(threshold, dtype=np.float64).reshape(-1)
         if thr.size == 0 or self._n % thr.size != 0:
@@ -749,11 +455,11 @@ class IncubationWindow:
                              f"a scalar or an array whose length divides n = {self._n}")
         group = self._n // thr.size
         prev, cur = self._w[1 - self._cur], self._w[self._cur]
-        count = _count_crossings(prev, cur, thr, group)
+        count = count_crossings(prev, cur, thr, group)
         idx = np.empty(count, dtype=np.int64)
         theta = np.empty(count)
         if count:
-            _fill_crossings(prev, cur, thr, group, idx, theta)
+            fill_crossings(prev, cur, thr, group, idx, theta)
         return idx, theta
 
     def reset_quantities(self, idx) -> None:
@@ -777,12 +483,7 @@ class IncubationWindow:
                            or idx.min() < -self._n or idx.max() >= self._n):
             raise InputError("idx", idx, f"integer indices in [0, {self._n})")
         quantities = np.flatnonzero(idx) if idx.dtype == bool else idx.astype(np.int64).reshape(-1) % self._n
-        columns = self._columns_of(quantities)
-        self._block_integral[:, columns] = 0.0
-        self._block_start[:, columns] = 0.0
-        if self._acc.size:
-            self._acc[columns] = 0.0
-        self._total[columns] = 0.0
+        self._columns.zero(quantities)
         self._w[:, quantities] = 0.0
 
     def _config(self):
@@ -791,20 +492,15 @@ class IncubationWindow:
     def state(self) -> WindowState:
         """A full copy of the window, for :meth:`set_state` (of the kept histories only, for a
         sparse window)."""
-        if not self._sparse:
-            return WindowState(
-                config=self._config(), step=self._step, edge_block=self._edge_block,
-                block_integral=self._block_integral.copy(), block_start=self._block_start.copy(),
-                acc=self._acc.copy(), total=self._total.copy(),
-                value=self._w[self._cur].copy(), previous_value=self._w[1 - self._cur].copy())
-        live = self._n_live
-        quantities = self._index[:live].copy()
-        return WindowState(
-            config=self._config(), step=self._step, edge_block=self._edge_block,
-            block_integral=self._block_integral[:, :live].copy(), block_start=self._block_start[:, :live].copy(),
-            acc=self._acc[:live].copy(), total=self._total[:live].copy(),
-            value=self._w[self._cur][quantities], previous_value=self._w[1 - self._cur][quantities],
-            quantities=quantities)
+        block_integral, block_start, acc, total, quantities = self._columns.copy()
+        value, previous = self._w[self._cur], self._w[1 - self._cur]
+        if quantities is None:
+            value, previous = value.copy(), previous.copy()
+        else:
+            value, previous = value[quantities], previous[quantities]
+        return WindowState(config=self._config(), step=self._step, edge_block=self._edge_block,
+                           block_integral=block_integral, block_start=block_start, acc=acc, total=total,
+                           value=value, previous_value=previous, quantities=quantities)
 
     def set_state(self, s: WindowState) -> None:
         """Restore a copy made by :meth:`state` (a dense window does not reallocate)."""
@@ -814,49 +510,14 @@ class IncubationWindow:
                              f"a WindowState of a window with (n, tau, dt, b, slots) = {self._config()}")
         self._step = s.step
         self._edge_block = s.edge_block
+        self._columns.restore(s.block_integral, s.block_start, s.acc, s.total, s.quantities)
         if s.quantities is None:
-            if self._sparse:
-                self._allocate(self._n)
-                self._sparse = False
-                self._index = _NO_INDEX
-                self._n_live = self._n
-                self._has_history = None
-            np.copyto(self._block_integral, s.block_integral)
-            np.copyto(self._block_start, s.block_start)
-            np.copyto(self._acc, s.acc)
-            np.copyto(self._total, s.total)
             np.copyto(self._w[self._cur], s.value)
             np.copyto(self._w[1 - self._cur], s.previous_value)
             return
-        quantities = s.quantities
-        live = len(quantities)
-        if self._sparse_wanted:
-            # Back to the kept histories of that instant; the columns beyond stay zero for
-            # quantities admitted later.
-            if not self._sparse or self._total.size < live:
-                self._allocate(live)
-                self._index = np.empty(live, dtype=np.int64)
-            else:
-                for a in (self._block_integral, self._block_start, self._acc, self._total):
-                    a[..., live:] = 0.0
-            self._sparse = True
-            self._n_live = live
-            self._index[:live] = quantities
-            self._has_history = np.zeros(self._n, dtype=np.uint8)
-            self._has_history[quantities] = 1
-            columns = slice(0, live)
-        else:
-            for a in (self._block_integral, self._block_start, self._acc, self._total):
-                a.fill(0.0)
-            columns = quantities
-        self._block_integral[:, columns] = s.block_integral
-        self._block_start[:, columns] = s.block_start
-        if self._acc.size:
-            self._acc[columns] = s.acc
-        self._total[columns] = s.total
         self._w.fill(0.0)
-        self._w[self._cur][quantities] = s.value
-        self._w[1 - self._cur][quantities] = s.previous_value
+        self._w[self._cur][s.quantities] = s.value
+        self._w[1 - self._cur][s.quantities] = s.previous_value
 
 
 # ------------------------------------------------------------------ the forms
@@ -889,7 +550,7 @@ class ElementStressWindow:
     ([0, 2], [0, 1])
     """
 
-    def __init__(self, n_cells: int, n_dirs: int, tau: float, dt: float, max_blocks: int = 32):
+    def __init__(self, n_cells: int, n_dirs: int, tau: float, dt: float, max_blocks: int = DEFAULT_MAX_BLOCKS):
         for key, value in (("n_cells", n_cells), ("n_dirs", n_dirs)):
             if not (isinstance(value, (int, np.integer)) and value >= 1):
                 raise InputError(f"window.{key}", value, "an integer >= 1")
@@ -960,7 +621,7 @@ class CrackTipWindow:
     ([0], 1.125, 0.833)
     """
 
-    def __init__(self, tau: float, dt: float, n_tips: int = 1, max_blocks: int = 32):
+    def __init__(self, tau: float, dt: float, n_tips: int = 1, max_blocks: int = DEFAULT_MAX_BLOCKS):
         #: The underlying window, one quantity per tip.
         self.window = IncubationWindow(n_tips, tau, dt, max_blocks)
         self._sample = np.zeros(self.window.n)
@@ -1021,7 +682,7 @@ def ahead_average(x0, x1, values, x_tip: float, d: float) -> float:
     >>> ahead_average([0.0, 1.0, 2.0], [1.0, 2.0, 3.0], [1.0, 2.0, 4.0], 0.5, 2.0)
     2.25
     """
-    d = _positive("d", d)
+    d = positive("d", d)
     if not (isinstance(x_tip, (int, float, np.integer, np.floating)) and math.isfinite(x_tip)):
         raise InputError("x_tip", x_tip, "a finite number")
     x0 = np.asarray(x0, dtype=np.float64).reshape(-1)
@@ -1050,90 +711,3 @@ def ahead_average(x0, x1, values, x_tip: float, d: float) -> float:
                              "cells that do not overlap")
     overlap = np.minimum(b, hi) - np.maximum(a, lo)
     return float(np.dot(v, overlap) / d)
-
-
-# ---------------------------------------------------------------- closed forms
-def ramp_fracture_time(rate: float, sigma_c: float, tau: float) -> float:
-    """Fracture time under a linear ramp σ = σ̇ t (σ = 0 before t = 0).
-
-    For t <= τ the window holds the whole history:
-    W = (1/τ) ∫_0^t σ̇ t' dt' = σ̇ t² / (2τ), which reaches σc at
-    t* = sqrt(2 σc τ / σ̇); that is <= τ exactly when σ̇ >= 2σc/τ.
-    For t >= τ, W = (1/τ) ∫_{t-τ}^t σ̇ t' dt' = σ̇ (t - τ/2), giving
-    t* = σc/σ̇ + τ/2 (>= τ exactly when σ̇ <= 2σc/τ). The dynamic strength is
-    σ̇ t*.
-
-    Examples
-    --------
-    >>> ramp_fracture_time(8.0, 1.0, 1.0), ramp_fracture_time(0.5, 1.0, 1.0)
-    (0.5, 2.5)
-    """
-    rate = _positive("rate", rate)
-    sigma_c = _positive("sigma_c", sigma_c)
-    tau = _positive("tau", tau)
-    if rate >= 2.0 * sigma_c / tau:
-        return math.sqrt(2.0 * sigma_c * tau / rate)
-    return sigma_c / rate + 0.5 * tau
-
-
-def pulse_threshold(duration: float, sigma_c: float, tau: float) -> float:
-    """Smallest amplitude of a rectangular pulse of length T that fractures.
-
-    A pulse A on [0, T] gives W(t) = (A/τ) · |[t-τ, t] ∩ [0, T]|, largest when
-    the window holds as much of the pulse as it can: max W = A min(T, τ)/τ.
-    Setting it to σc gives A = σc for T >= τ and A = σc τ / T for T < τ.
-
-    Examples
-    --------
-    >>> pulse_threshold(2.0, 1.0, 1.0), pulse_threshold(0.25, 1.0, 1.0)
-    (1.0, 4.0)
-    """
-    duration = _positive("duration", duration)
-    sigma_c = _positive("sigma_c", sigma_c)
-    tau = _positive("tau", tau)
-    return sigma_c * tau / min(duration, tau)
-
-
-def sqrt_history_fracture_time(A: float, K_IC: float, tau: float) -> float:
-    """Fracture time under K_I = A sqrt(t) (e.g. Freund's suddenly loaded crack).
-
-    For t <= τ: (1/τ) ∫_0^t A sqrt(t') dt' = 2 A t^{3/2} / (3τ) = K_IC gives
-    t* = (3 K_IC τ / (2A))^{2/3}, which is <= τ exactly when
-    A >= 3 K_IC / (2 sqrt(τ)). Otherwise t* > τ solves
-    g(t) = (2A/(3τ)) (t^{3/2} - (t-τ)^{3/2}) = K_IC. g increases
-    (g' = (A/τ)(sqrt(t) - sqrt(t-τ)) > 0) and A sqrt(t-τ) <= g(t) <= A sqrt(t)
-    (the mean of sqrt over [t-τ, t] lies between its end values), so the root
-    is bracketed by max(τ, (K_IC/A)²) and τ + (K_IC/A)²; it is found by
-    bisection, with g written as τ(3t² - 3tτ + τ²)/(t^{3/2} + (t-τ)^{3/2})
-    to avoid the cancellation of the difference of powers for t >> τ.
-
-    Examples
-    --------
-    >>> sqrt_history_fracture_time(1.5, 1.0, 1.0)
-    1.0
-    >>> round(sqrt_history_fracture_time(0.1, 1.0, 1.0), 6)
-    100.500208
-    """
-    A = _positive("A", A)
-    K_IC = _positive("K_IC", K_IC)
-    tau = _positive("tau", tau)
-    if A >= 1.5 * K_IC / math.sqrt(tau):
-        return (1.5 * K_IC * tau / A) ** (2.0 / 3.0)
-
-    def excess(t):
-        s = t - tau
-        g = (2.0 * A / (3.0 * tau)) * tau * (3.0 * t * t - 3.0 * t * tau + tau * tau) / (
-            t ** 1.5 + s ** 1.5)
-        return g - K_IC
-
-    lo = max(tau, (K_IC / A) ** 2)
-    hi = tau + (K_IC / A) ** 2
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if mid <= lo or mid >= hi:
-            break
-        if excess(mid) < 0.0:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)

@@ -201,7 +201,7 @@ class CoupleSets:
         self.history: list[ReleaseRecord] = []
         self._version = 0
         self._cache: dict = {}                 # keyed by (what, ..., version)
-        self._incidence = None                 # live node-cell incidence (for set_means)
+        self._incidence: sp.csr_matrix | None = None   # live node-cell incidence (for set_means)
 
     @classmethod
     def from_mesh(cls, mesh: Mesh, tie=None, *, tolerance: float = 1e-6) -> CoupleSets:
@@ -282,7 +282,7 @@ class CoupleSets:
         new_list = new_p.tolist()
         positions = self.mesh.points[old_p[starts]].tolist()
         return [ReleaseRecord(site, tuple(new_list[a:b]), direction, tuple(p))
-                for site, a, b, p in zip(old_p[starts].tolist(), bounds[:-1], bounds[1:], positions)]
+                for site, a, b, p in zip(old_p[starts].tolist(), bounds[:-1], bounds[1:], positions, strict=True)]
 
     def _changed(self, records: list[ReleaseRecord]) -> list[ReleaseRecord]:
         if records:

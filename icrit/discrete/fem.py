@@ -308,28 +308,55 @@ def edge_load_weights(xa: np.ndarray, xb: np.ndarray, analysis: str, thickness: 
     return np.column_stack([half, half])
 
 
-# ----------------------------------------------------------------- stability
-def element_max_eigenvalue(ke: np.ndarray, mass: np.ndarray) -> np.ndarray:
-    """Largest eigenvalue ω_e² of M_e⁻¹ K_e per element, shape (n_cells,).
+# ----------------------------------------------------------------- masses and assembly
+def node_masses(problem, alive: np.ndarray | None = None) -> np.ndarray:
+    """Lumped mass of every mesh node of a problem, shape (n_nodes,).
 
-    ``mass`` holds the lumped nodal masses (n_cells, nen); both components of a
-    node carry its mass. By the element eigenvalue theorem, the largest ω² of an
-    assembled lumped-mass system never exceeds the largest element value, with
-    or without ties between elements.
+    The row-sum masses of :func:`lumped_mass` of every cell (with its material's density),
+    summed per node: kg for the problem's thickness in plane runs, kg per radian in
+    axisymmetric runs. Cells with ``alive[e] == False`` carry no mass. A site's mass is the
+    sum over its nodes (``np.bincount(site_of_node, weights=node_masses(...))``).
 
     Examples
     --------
-    >>> xy = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
-    >>> D = elasticity_matrix(1.0, 0.0, "plane_stress")
-    >>> k = element_stiffness(xy, D, "quad", "plane_stress")
-    >>> m = lumped_mass(xy, 1.0, "quad", "plane_stress")
-    >>> float(np.round(element_max_eigenvalue(k, m)[0], 12))   # 4 c² / h² of a bar element
-    4.0
+    >>> from icrit.model.mesh import rectangle
+    >>> from icrit.model.materials import get_material
+    >>> from icrit.model.problem import Problem
+    >>> basalt = get_material("basalt")
+    >>> m = node_masses(Problem(rectangle(2.0, 1.0, 2, 1), (basalt,), "plane_strain"))
+    >>> np.round(m / basalt.rho, 12).tolist()          # two unit squares: ρ/4 per cell and node
+    [0.25, 0.25, 0.5, 0.5, 0.25, 0.25]
     """
-    dof_mass = np.repeat(np.asarray(mass, float), 2, axis=1)
-    scale = 1.0 / np.sqrt(dof_mass)
-    A = ke * scale[:, :, None] * scale[:, None, :]
-    return np.linalg.eigvalsh(A)[:, -1]
+    mesh = problem.mesh
+    rho = np.array([m.rho for m in problem.materials])[problem.material_of_cell]
+    cell_mass = lumped_mass(mesh.points[mesh.cells], rho, mesh.cell_type, problem.analysis, problem.thickness)
+    if alive is not None:
+        cell_mass = cell_mass * np.asarray(alive, dtype=bool)[:, None]
+    return np.bincount(mesh.cells.ravel(), weights=cell_mass.ravel(), minlength=mesh.n_nodes)
+
+
+def cell_dofs(cell_nodes: np.ndarray) -> np.ndarray:
+    """Dofs ``2 n + c`` of the nodes (or sites) of each cell, (n_cells, 2 nen), interleaved as
+    the element matrices.
+
+    Examples
+    --------
+    >>> cell_dofs(np.array([[0, 2, 1]])).tolist()
+    [[0, 1, 4, 5, 2, 3]]
+    """
+    cell_nodes = np.asarray(cell_nodes, dtype=np.int64)
+    return (2 * cell_nodes[:, :, None] + np.arange(2)).reshape(len(cell_nodes), -1)
+
+
+def assemble(element_matrices: np.ndarray, dofs: np.ndarray, n_dofs: int):
+    """The global matrix Σ_e of the element matrices (n_cells, k, k) at ``dofs`` (n_cells, k),
+    scipy CSR of shape (n_dofs, n_dofs); entries at one place are summed."""
+    import scipy.sparse as sp
+
+    k = dofs.shape[1]
+    rows = np.repeat(dofs, k, axis=1).ravel()
+    cols = np.tile(dofs, (1, k)).ravel()
+    return sp.csr_matrix((np.asarray(element_matrices).ravel(), (rows, cols)), shape=(n_dofs, n_dofs))
 
 
 # ----------------------------------------------------------------- loads and the static problem
@@ -377,11 +404,12 @@ def load_pattern(mesh, loads, analysis: str, thickness: float = 1.0) -> LoadPatt
     >>> pattern.forces(0.0, 6)[[4, 5]].tolist()      # the two right nodes: -3 × (edge length 1)/2 in x
     [[-1.5, 0.0], [-1.5, 0.0]]
     """
-    from icrit.model.loads import Pressure, Traction
+    from icrit.model.loads import Pressure, TimeFunction, Traction
 
     n = mesh.n_nodes
-    histories = []
-    entries = []
+    histories: list[TimeFunction] = []
+    # (node, component, term, coefficient) of every edge end's contribution
+    entries: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
     def add_edge_load(group, vectors):
         edges = mesh.edges_of(group)
@@ -456,7 +484,7 @@ def assemble_stiffness(problem, site: np.ndarray | None = None):
     site = compact_sites(problem.tie) if site is None else np.asarray(site, dtype=np.int64)
     n_dof = 2 * (int(site.max()) + 1 if site.size else 0)
     nen = mesh.nodes_per_cell
-    cell_dofs = (2 * site[mesh.cells][:, :, None] + np.arange(2)).reshape(mesh.n_cells, 2 * nen)
+    dofs_of_cell = cell_dofs(site[mesh.cells])
     D_of = np.stack([elasticity_matrix(m.E, m.nu, problem.analysis) for m in problem.materials])
     rows, cols, vals = [], [], []
     for lo in range(0, mesh.n_cells, 16384):
@@ -464,7 +492,7 @@ def assemble_stiffness(problem, site: np.ndarray | None = None):
         ke = element_stiffness(mesh.points[mesh.cells[part]], D_of[problem.material_of_cell[part]],
                                mesh.cell_type, problem.analysis, problem.thickness)
         ke = 0.5 * (ke + ke.transpose(0, 2, 1))
-        d = cell_dofs[part]
+        d = dofs_of_cell[part]
         rows.append(np.repeat(d, 2 * nen, axis=1).ravel())
         cols.append(np.tile(d, (1, 2 * nen)).ravel())
         vals.append(ke.ravel())

@@ -32,6 +32,7 @@ import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
 import tomli_w
@@ -42,11 +43,26 @@ from icrit.errors import InputError, UnknownNameError
 #: of a value is that of its default). ``numerics.energy_error_limit`` is read by the run
 #: (:func:`icrit.run.orchestrator.run_case`), ``numerics.bulk_viscosity`` by
 #: :func:`icrit.model.viscosity.viscosity_from`, ``numerics.max_hours`` by the run-size check
-#: (:mod:`icrit.budget`), ``output.checkpoint_every`` by the run's checkpoints.
-OPTIONAL_KEYS = {
-    "numerics": {"energy_error_limit": 0.1, "bulk_viscosity": [0.0], "max_hours": 4.0},
+#: (:mod:`icrit.budget`), ``output.checkpoint_every`` by the run's checkpoints,
+#: ``numerics.max_blocks`` by every set-up for its incubation-time windows (the blocks a window
+#: keeps, :class:`icrit.criterion.blocks.BlockLayout`; its default is the windows' own).
+OPTIONAL_KEYS: dict[str, dict[str, object]] = {
+    "numerics": {"energy_error_limit": 0.1, "bulk_viscosity": [0.0], "max_hours": 4.0, "max_blocks": 32},
     "output": {"checkpoint_every": 60.0},
 }
+
+#: Allowed (lowest, highest) value of the optional keys that have a range, with what the range
+#: means; checked when a case is loaded (:func:`load_case`) and when the key is read
+#: (:func:`optional`). More blocks make a window more exact (block mode's error bound falls as
+#: 1/R²) and larger: 8 (2R + 6) bytes per quantity, 8.2 kB at R = 512.
+OPTIONAL_RANGES = {
+    "numerics.max_blocks": (2, 1024, "blocks kept per incubation-time window"),
+}
+
+#: Keys whose value is a name that may also be given by its number: ``criterion.form = 1`` (an
+#: integer) means ``"1"``, which the set-up reads as a form of the criterion
+#: (:func:`icrit.criterion.forms.form_number`).
+NUMBERED_NAMES = frozenset({"criterion.form"})
 
 #: Longest case file read (bytes): a case is a page of parameters, not data.
 MAX_CASE_BYTES = 1 << 20
@@ -78,7 +94,7 @@ class Case:
         return self.data["case"]["model"]
 
 
-def _case_files() -> dict[str, Path]:
+def _case_files() -> dict[str, Traversable]:
     root = resources.files("icrit.cases")
     return {p.name[:-5]: p for p in root.iterdir() if p.name.endswith(".toml")}
 
@@ -127,6 +143,8 @@ def load_case(name_or_path: str, overrides=()) -> Case:
     for item in overrides:
         apply_override(data, item)
     check_finite(data)
+    for dotted in OPTIONAL_RANGES:
+        optional(data, dotted)
     return Case(name=name, source=source, data=data)
 
 
@@ -206,7 +224,10 @@ def _with_schema(data: dict, source: str) -> dict:
 
 
 def _checked_value(dotted: str, default, value):
-    """``value`` if it has the type of ``default`` (ints promoted to float), else InputError."""
+    """``value`` if it has the type of ``default`` (ints promoted to float; the number of a
+    :data:`NUMBERED_NAMES` key made a string), else InputError."""
+    if dotted in NUMBERED_NAMES and isinstance(value, int) and not isinstance(value, bool):
+        value = str(value)
     if isinstance(default, dict) or isinstance(value, dict):
         if not (isinstance(default, dict) and isinstance(value, dict)):
             raise InputError(dotted, _short(value), f"a value of type {type(default).__name__} "
@@ -324,4 +345,35 @@ def get(data: dict, dotted: str, kind=None, *, low=None, high=None, low_open=Fal
         raise InputError(dotted, value, f"a value {rng}")
     if high is not None and value > high:
         raise InputError(dotted, value, f"a value <= {high}")
+    return value
+
+
+def optional(data: dict, dotted: str):
+    """An optional key (:data:`OPTIONAL_KEYS`): the case's value, or the default when it gives none.
+
+    The value must have the type of the default, and lie in its :data:`OPTIONAL_RANGES` range
+    if it has one; else :class:`InputError` naming the key and the range.
+
+    Examples
+    --------
+    >>> optional({"numerics": {}}, "numerics.max_blocks")
+    32
+    >>> optional({"numerics": {"max_blocks": 64}}, "numerics.max_blocks")
+    64
+    >>> optional({"numerics": {"max_blocks": 1}}, "numerics.max_blocks")
+    Traceback (most recent call last):
+    ...
+    icrit.errors.InputError: numerics.max_blocks = 1 is not allowed: expected an integer from 2 to 1024 ...
+    """
+    table, _, key = dotted.partition(".")
+    default = OPTIONAL_KEYS[table][key]
+    values = data.get(table)
+    value = values.get(key, default) if isinstance(values, dict) else default
+    if dotted not in OPTIONAL_RANGES:
+        return _checked_value(dotted, default, value)
+    low, high, meaning = OPTIONAL_RANGES[dotted]
+    kind = "an integer" if isinstance(default, int) else "a number"
+    # _same_type admits only numbers for a numeric default; isinstance says so to the type checker.
+    if not _same_type(default, value) or not isinstance(value, (int, float)) or not low <= value <= high:
+        raise InputError(dotted, _short(value), f"{kind} from {low} to {high} ({meaning})")
     return value

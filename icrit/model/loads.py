@@ -15,8 +15,8 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Union
 
 import numpy as np
 
@@ -160,8 +160,8 @@ class Traction:
     """A traction vector (tx, ty) in Pa on an edge group; ``None`` components are zero."""
 
     group: str
-    tx: Union[TimeFunction, None] = None
-    ty: Union[TimeFunction, None] = None
+    tx: TimeFunction | None = None
+    ty: TimeFunction | None = None
 
 
 @dataclass(frozen=True)
@@ -198,8 +198,8 @@ class InitialVelocity:
     limits it to the nodes of one group (``None``: every node).
     """
 
-    value: Union[tuple, Callable]
-    group: Union[str, None] = None
+    value: tuple | Callable
+    group: str | None = None
 
     def evaluate(self, points: np.ndarray) -> np.ndarray:
         if callable(self.value):
@@ -219,7 +219,7 @@ class InitialDisplacement:
     starts from it at rest unless an :class:`InitialVelocity` is given too.
     """
 
-    value: Union[np.ndarray, Callable]
+    value: np.ndarray | Callable
 
     def evaluate(self, points: np.ndarray) -> np.ndarray:
         v = self.value(points) if callable(self.value) else self.value

@@ -120,10 +120,6 @@ class Material:
         check_analysis(analysis)
         return math.sqrt(self.shear_modulus / self.rho)
 
-    def c_bar(self) -> float:
-        """Bar wave speed sqrt(E/ρ) in m/s (1D stress)."""
-        return math.sqrt(self.E / self.rho)
-
     def c_R(self, analysis: str = "plane_strain") -> float:
         """Rayleigh wave speed in m/s, the root of the Rayleigh equation.
 

@@ -161,9 +161,9 @@ def rectangle(width: float, height: float, nx: int, ny: int, *, x0: float = 0.0,
     def nid(i, j):
         return i * (ny + 1) + j
 
-    I, J = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-    I, J = I.ravel(), J.ravel()
-    quads = np.column_stack([nid(I, J), nid(I + 1, J), nid(I + 1, J + 1), nid(I, J + 1)])
+    grid_i, grid_j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    ci, cj = grid_i.ravel(), grid_j.ravel()  # the lower-left node of each cell, cell by cell
+    quads = np.column_stack([nid(ci, cj), nid(ci + 1, cj), nid(ci + 1, cj + 1), nid(ci, cj + 1)])
     if cell_type == "quad":
         cells = quads
     elif cell_type == "tri":

@@ -503,7 +503,7 @@ def gmsh_rectangle(width: float, height: float, size_fine: float, size_coarse: f
     # Side geometry: fixed coordinate, varying axis, counter-clockwise direction.
     side_fixed = {"bottom": (1, y0), "right": (0, x1), "top": (1, y1), "left": (0, x0)}
     side_range = {"bottom": (x0, x1), "right": (y0, y1), "top": (x0, x1), "left": (y0, y1)}
-    breaks = {side: [] for side in SIDES}
+    breaks: dict[str, list[float]] = {side: [] for side in SIDES}
 
     def on_side(p):
         return [s for s in SIDES if abs(p[side_fixed[s][0]] - side_fixed[s][1]) <= tol]
@@ -601,9 +601,9 @@ def gmsh_rectangle(width: float, height: float, size_fine: float, size_coarse: f
             size_fields = []
             if refine_box is not None:
                 box = field.add("Box")
-                for key, value in dict(VIn=scale * size_fine, VOut=scale * size_coarse, XMin=bx0, XMax=bx1,
-                                       YMin=by0, YMax=by1, ZMin=-1.0, ZMax=1.0, Thickness=grading).items():
-                    field.setNumber(box, key, value)
+                for option, value in dict(VIn=scale * size_fine, VOut=scale * size_coarse, XMin=bx0, XMax=bx1,
+                                          YMin=by0, YMax=by1, ZMin=-1.0, ZMax=1.0, Thickness=grading).items():
+                    field.setNumber(box, option, value)
                 size_fields.append(box)
             if refine_curves:
                 distance = field.add("Distance")
@@ -611,9 +611,9 @@ def gmsh_rectangle(width: float, height: float, size_fine: float, size_coarse: f
                 length = float(np.hypot(*(pb - pa)))
                 field.setNumber(distance, "Sampling", int(min(1e5, max(20, 4 * length / size_fine))))
                 threshold = field.add("Threshold")
-                for key, value in dict(InField=distance, SizeMin=scale * size_fine, SizeMax=scale * size_coarse,
-                                       DistMin=refine_width, DistMax=refine_width + grading).items():
-                    field.setNumber(threshold, key, value)
+                for option, value in dict(InField=distance, SizeMin=scale * size_fine, SizeMax=scale * size_coarse,
+                                          DistMin=refine_width, DistMax=refine_width + grading).items():
+                    field.setNumber(threshold, option, value)
                 size_fields.append(threshold)
             if not size_fields:
                 constant = field.add("MathEval")
@@ -648,14 +648,14 @@ def gmsh_rectangle(width: float, height: float, size_fine: float, size_coarse: f
             index_of_tag[node_tags.astype(np.int64)] = np.arange(len(node_tags))
             points = coords.reshape(-1, 3)[:, :2].copy()
             cell_blocks = {}
-            for etype, _, enodes in zip(*gmsh.model.mesh.getElements(2, surface)):
+            for etype, _, enodes in zip(*gmsh.model.mesh.getElements(2, surface), strict=True):
                 name, _, _, n_nodes_element, *_ = gmsh.model.mesh.getElementProperties(etype)
                 cell_blocks[int(n_nodes_element)] = index_of_tag[enodes.astype(np.int64)].reshape(
                     -1, int(n_nodes_element))
             line_edges = {}
             for tag, *_ in line_info:
                 edges = [index_of_tag[en.astype(np.int64)].reshape(-1, 2)
-                         for et, _, en in zip(*gmsh.model.mesh.getElements(1, tag)) if et == 1]
+                         for et, _, en in zip(*gmsh.model.mesh.getElements(1, tag), strict=True) if et == 1]
                 line_edges[tag] = np.concatenate(edges) if edges else np.empty((0, 2), np.int64)
             line_nodes = np.empty(0, np.int64)
             for tag in refine_curves:
@@ -772,7 +772,7 @@ def read_mesh(path, file_format: str | None = None, *, field: str = "mesh file")
 
     # Group memberships per block: name -> list of (block index, indices within the block).
     named_sets = {k: v for k, v in raw.cell_sets.items() if not k.startswith("gmsh:")}
-    memberships = {}
+    memberships: dict[str, list[tuple[int, np.ndarray]]] = {}
     if named_sets:
         for name, per_block in named_sets.items():
             for b, idx in enumerate(per_block):
@@ -786,7 +786,7 @@ def read_mesh(path, file_format: str | None = None, *, field: str = "mesh file")
             for tag in np.unique(tags):
                 if tag == 0:                                  # 0: in no physical group
                     continue
-                name = names.get((int(tag), dim), str(int(tag)))
+                name = names.get((int(tag), dim), str(int(tag))) if dim is not None else str(int(tag))
                 memberships.setdefault(name, []).append((b, np.flatnonzero(tags == tag)))
 
     blocks = [b for b, block in enumerate(raw.cells) if block.type == meshio_type]
@@ -864,7 +864,7 @@ def write_mesh(mesh: Mesh, path, file_format: str | None = None) -> None:
         cells = [meshio.CellBlock(cell_block_type, mesh.cells)]
         cell_sets = {}
         if path.suffix not in _FORMATS_WITHOUT_GROUPS and file_format not in ("vtu", "vtk", "xdmf"):
-            for k, v in mesh.edge_groups.items():
+            for v in mesh.edge_groups.values():
                 cells.append(meshio.CellBlock("line", v))
             n_blocks = len(cells)
             for i, (k, v) in enumerate(mesh.edge_groups.items()):

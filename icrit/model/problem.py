@@ -71,4 +71,5 @@ class Problem:
             raise InputError("mesh.points", "negative radius", "r = x >= 0 in axisymmetric runs")
 
     def material_of(self, cell: int) -> Material:
+        assert self.material_of_cell is not None  # __post_init__ always sets the array
         return self.materials[int(self.material_of_cell[cell])]

@@ -87,8 +87,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from icrit.model.case import get
 from icrit.errors import InputError
+from icrit.model.case import get
 
 #: Default linear coefficient b1 (Abaqus/Explicit).
 DEFAULT_LINEAR = 0.06

@@ -139,19 +139,20 @@ import stat
 import time as wallclock
 import xml.etree.ElementTree as ET
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 import h5py
 import numpy as np
 
 from icrit import __version__
-from icrit.run.backend import STRESS_COMPONENTS
+from icrit.discrete.energy import energy_balance_error
 from icrit.errors import IcritError, InputError, ResultsFileError
 from icrit.model.materials import Material, check_analysis
+from icrit.run.backend import STRESS_COMPONENTS
 from icrit.run.outfolder import check_entry
-from icrit.discrete.energy import energy_balance_error
 
 #: Version of the layout described in the module docstring.
 LAYOUT_VERSION = 1
@@ -321,7 +322,9 @@ _TEXT_ATTRS = ("case", "case_hash", "backend", "icrit_version", "status", "start
 _JSON_ATTRS = ("parameters", "summary")
 #: What each dtype kind code of the layout accepts: float columns also take integers
 #: (their values are exact as floats); integer columns take no floats.
-_KINDS = {"f": ("fiu", "numbers"), "i": ("iu", "integers"), "s": (None, "strings"), "n": ("fiub", "numbers")}
+_KINDS = {"f": ("fiu", "numbers"), "i": ("iu", "integers"), "s": ("", "strings"), "n": ("fiub", "numbers")}
+#: How the layout checks report a problem: raise with the file's name (``ResultsReader._fail``).
+_Fail = Callable[[str], NoReturn]
 _JSON_TYPES = {list: "an array", str: "a string", bool: "a boolean", int: "a number", float: "a number",
                type(None): "null"}
 # Errors h5py raises when the HDF5 library meets damaged metadata or data.
@@ -335,7 +338,7 @@ def _kind_of(value) -> str:
     return f"a {type(value).__name__}"
 
 
-def _dataset(f, name: str, fail) -> h5py.Dataset:
+def _dataset(f, name: str, fail: _Fail) -> h5py.Dataset:
     """The dataset ``name``; ``fail`` when it is missing or a group."""
     obj = f.get(name)
     if obj is None:
@@ -345,7 +348,7 @@ def _dataset(f, name: str, fail) -> h5py.Dataset:
     return obj
 
 
-def _check_dtype(ds: h5py.Dataset, name: str, kind: str, fail) -> None:
+def _check_dtype(ds: h5py.Dataset, name: str, kind: str, fail: _Fail) -> None:
     """``fail`` unless the values of ``ds`` are of ``kind`` (a key of :data:`_KINDS`)."""
     codes, what = _KINDS[kind]
     is_string = h5py.check_string_dtype(ds.dtype) is not None
@@ -355,7 +358,7 @@ def _check_dtype(ds: h5py.Dataset, name: str, kind: str, fail) -> None:
         fail(f"dataset {name} has dtype {ds.dtype}, expected {what}")
 
 
-def _check_rows(ds: h5py.Dataset, name: str, ndim: tuple, fail) -> int:
+def _check_rows(ds: h5py.Dataset, name: str, ndim: tuple, fail: _Fail) -> int:
     """Number of rows of ``ds``; ``fail`` unless its number of dimensions is in ``ndim``."""
     if ds.ndim not in ndim:
         expected = " or ".join({1: "(n,)", 2: "(n, c)", 3: "(n, c, d)"}[d] for d in ndim)
@@ -363,7 +366,7 @@ def _check_rows(ds: h5py.Dataset, name: str, ndim: tuple, fail) -> int:
     return ds.shape[0]
 
 
-def _material_from(group, name: str, fail) -> Material:
+def _material_from(group, name: str, fail: _Fail) -> Material:
     """The material stored in group ``material/<name>``; ``fail`` when it is incomplete or out of range."""
     where = f"material/{name}"
     if not isinstance(group, h5py.Group):
@@ -384,7 +387,7 @@ def _material_from(group, name: str, fail) -> Material:
         fail(f"group {where} holds a material icrit refuses: {exc}")
 
 
-def _check_layout(f: h5py.File, fail) -> None:
+def _check_layout(f: h5py.File, fail: _Fail) -> None:
     """Check an open results file against the layout of the module notes, reading metadata only.
 
     Root attributes, the presence, dtype and shape of every dataset, the lengths on the time
@@ -480,7 +483,7 @@ def _check_layout(f: h5py.File, fail) -> None:
         _check_fields(f, fail)
 
 
-def _check_fields(f: h5py.File, fail) -> None:
+def _check_fields(f: h5py.File, fail: _Fail) -> None:
     """The ``fields`` part of :func:`_check_layout`: mesh, snapshot times and field shapes."""
     fields = f["fields"]
     if not isinstance(fields, h5py.Group):
@@ -513,6 +516,7 @@ def _check_fields(f: h5py.File, fail) -> None:
         where = f"fields/{name}"
         _check_dtype(ds, where, "n", fail)
         center = _attr_value(ds.attrs.get("center", ""))
+        sizes: tuple[int, ...]
         if name in NODE_FIELDS or center == "node":
             sizes, on = (n_nodes,), f"on the {n_nodes} nodes"
         elif name in CELL_FIELDS or center == "cell":
@@ -634,7 +638,8 @@ def _material_entries(materials) -> dict[str, Material]:
     out: dict[str, Material] = {}
     for name, material in items:
         if not isinstance(material, Material):
-            raise InputError("materials", repr(material)[:80], "Material objects (a sequence or a name -> Material map)")
+            raise InputError("materials", repr(material)[:80],
+                             "Material objects (a sequence or a name -> Material map)")
         if not name or "/" in str(name):
             raise InputError("materials", name, "material names without '/'")
         if name in out and out[name] != material:
@@ -693,6 +698,9 @@ class ResultsWriter:
     'complete'
     """
 
+    #: Whether :meth:`close` has run (set by ``_start_buffering`` for a new or a reopened file).
+    _closed: bool
+
     def __init__(self, path, *, case: str, case_hash: str, backend: str, parameters: Mapping | None,
                  materials, analysis: str, overwrite: bool = False, flush_rows: int = 1000,
                  flush_seconds: float = 2.0, clock=wallclock.monotonic):
@@ -722,7 +730,8 @@ class ResultsWriter:
             # inspected (summary, ParaView) while it writes; "w-" still keeps a second writer out.
             self._file = h5py.File(self.path, "w" if overwrite else "w-", locking=False)
         except FileExistsError:
-            raise InputError("out", str(self.folder), f"a folder without {self.path.name} (or overwrite=True)") from None
+            raise InputError("out", str(self.folder),
+                             f"a folder without {self.path.name} (or overwrite=True)") from None
         if overwrite and self.xdmf_path.exists():
             self.xdmf_path.unlink()  # it described the replaced file
 
@@ -863,7 +872,8 @@ class ResultsWriter:
         t = _as_float("time", time)
         if not math.isfinite(t):
             raise InputError("time", time, "a finite time in s")
-        record = {"time": t, "step": _as_int("step", step)}
+        step_number = _as_int("step", step)
+        record = {"time": t, "step": step_number}
         for name in ENERGY_NAMES:
             record[f"energy/{name}"] = _as_float(f"energy.{name}", energies[name])
         for name, value in series.items():
@@ -877,7 +887,7 @@ class ResultsWriter:
         for name, (_, _, fill_row) in self._columns.items():
             self._buffers[name].append(record.get(name, fill_row))
         self._n_buffered += 1
-        self._last_step = record["step"]
+        self._last_step = step_number
 
     def _append_block(self, time, step, energies: dict, series: Mapping) -> None:
         t = np.asarray(time, dtype=np.float64)
@@ -963,7 +973,7 @@ class ResultsWriter:
         if all(isinstance(value, str) or np.ndim(value) == 0 for value in data.values()):
             # One event from scalars: the common case, kept free of array work. Every column is
             # checked before any is buffered, so that a refused event leaves the columns aligned.
-            row = {}
+            row: dict[str, str | int | float] = {}
             for name, kind in EVENT_COLUMNS.items():
                 value = data[name]
                 if kind == "s":
@@ -1101,7 +1111,8 @@ class ResultsWriter:
                                 boolean=int(spec["boolean"]))
             self._field_specs = specs
         elif set(arrays) != set(self._field_specs):
-            raise InputError("fields", sorted(arrays), "the fields of the first snapshot: " + ", ".join(self._field_specs))
+            raise InputError("fields", sorted(arrays),
+                             "the fields of the first snapshot: " + ", ".join(self._field_specs))
         for name, array in arrays.items():
             spec = self._field_specs[name]
             if array.shape != spec["shape"]:
@@ -1123,6 +1134,7 @@ class ResultsWriter:
     def _field_spec(self, name: str, array: np.ndarray, components) -> dict:
         if not (isinstance(name, str) and _FIELD_NAME.match(name)) or name in ("mesh", "time"):
             raise InputError("fields", name, "a name of letters, digits, '_', '-', '.' other than mesh, time")
+        assert self._mesh_sizes is not None  # snapshot() refuses fields before write_mesh()
         n_nodes, n_cells = self._mesh_sizes
         if array.ndim not in (1, 2) or array.size == 0:
             raise InputError(f"fields.{name}", array.shape, "(n, c) or (n,) with n = nodes or cells")
@@ -1213,7 +1225,7 @@ class ResultsWriter:
     def __enter__(self) -> ResultsWriter:
         return self
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
             self.close("complete")
         elif issubclass(exc_type, KeyboardInterrupt):
@@ -1221,7 +1233,7 @@ class ResultsWriter:
         else:
             message = f"{exc_type.__name__}: {exc}" if str(exc) else exc_type.__name__
             self.close(f"failed: {message}")
-        return False  # the exception, if any, propagates
+        # None: the exception, if any, propagates
 
     # ------------------------------------------------------------------ resuming
     @classmethod
@@ -1603,7 +1615,7 @@ class ResultsReader:
             self._file.close()
             raise
 
-    def _fail(self, problem: str):
+    def _fail(self, problem: str) -> NoReturn:
         raise ResultsFileError(self.label, problem)
 
     @contextlib.contextmanager
@@ -1732,9 +1744,8 @@ class ResultsReader:
     def __enter__(self) -> ResultsReader:
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc) -> None:
         self.close()
-        return False
 
 
 def read_results(path, *, fields: bool = True) -> RunResults:

@@ -24,6 +24,12 @@ Rules
 from __future__ import annotations
 
 import abc
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from icrit.discrete.couples import CoupleSets
 
 
 class FractureRule(abc.ABC):
@@ -53,6 +59,17 @@ class FractureRule(abc.ABC):
 
     def snapshot_field(self, name: str):
         """The field ``name`` of :attr:`snapshot_fields` (an array), ``None`` for any other name."""
+        return None
+
+    def alive_cells(self) -> np.ndarray | None:
+        """Which cells are alive (bool per cell) when the rule kills cells; ``None`` when it keeps none.
+
+        Snapshots of the ``alive`` field read it.
+        """
+        return None
+
+    def couple_sets(self) -> CoupleSets | None:
+        """The couple sets the rule releases, ``None`` when it releases none (snapshots of ``tie``)."""
         return None
 
     @abc.abstractmethod

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
-import abc
 import math
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from icrit.criterion.blocks import DEFAULT_MAX_BLOCKS
+from icrit.criterion.crossing import crossing_time, substep_time
 from icrit.criterion.window import IncubationWindow
 from icrit.errors import InputError
 from icrit.rules.base import FractureRule
 from icrit.rules.events import Event
+
+if TYPE_CHECKING:
+    from icrit.discrete.couples import CoupleSets
 
 #: Stress component evaluated for each release direction.
 DIRECTION_COMPONENT = {"x": "xx", "y": "yy", "t": "tt"}
@@ -54,7 +59,8 @@ class ElementStressRule(FractureRule):
         of the cells around it (the window is linear, so this is the window of the mean
         stress; see :meth:`icrit.discrete.couples.CoupleSets.averaging_operator`).
     max_blocks : int
-        History memory cap of the windows (see :class:`~icrit.criterion.window.IncubationWindow`).
+        History memory cap of the windows (see :class:`~icrit.criterion.window.IncubationWindow`;
+        a case's ``numerics.max_blocks``).
     track_peak : bool
         Keep the largest window value reached (costs one pass over the values per substep).
     sparse : bool
@@ -73,8 +79,8 @@ class ElementStressRule(FractureRule):
     (('ties', 'ties', 'erode'), True)
     """
 
-    def __init__(self, directions=("x", "y"), action="none", cells=None, couples=None, max_blocks=32,
-                 track_peak=False, sparse=True):
+    def __init__(self, directions=("x", "y"), action="none", cells=None, couples=None,
+                 max_blocks=DEFAULT_MAX_BLOCKS, track_peak=False, sparse=True):
         directions = tuple(directions)
         for d in directions:
             if d not in DIRECTION_COMPONENT:
@@ -93,7 +99,7 @@ class ElementStressRule(FractureRule):
             actions = (action,) * len(directions)
         if "ties" in actions and couples is None:
             raise InputError("criterion.action", "ties", "a split-node mesh (couple sets) for 'ties'")
-        if any(d == "t" and a == "ties" for d, a in zip(directions, actions)):
+        if any(d == "t" and a == "ties" for d, a in zip(directions, actions, strict=True)):
             raise InputError("criterion.directions", "t", "'x'/'y' with action 'ties' "
                              "(hoop tension cannot split a 2D couple set: use action 'erode')")
         self.directions = directions
@@ -189,11 +195,12 @@ class ElementStressRule(FractureRule):
         self.fired[rows, cols] = True
         centroids = self.problem.mesh.centroids()
         erode = np.array(self.actions)[cols] == "erode"
-        times = backend.time - (1.0 - thetas) * self.dt
+        times = substep_time(backend.time, self.dt, thetas)
         events = [Event(time=float(t), step=step, x=float(centroids[c, 0]), y=float(centroids[c, 1]),
                         direction=self.directions[col], kind="kill" if kill else "detected", value=float(v),
                         threshold=float(th), index=int(c), form="5")
-                  for t, c, col, v, th, kill in zip(times, self.cells[rows], cols, values, thresholds, erode)]
+                  for t, c, col, v, th, kill in zip(times, self.cells[rows], cols, values, thresholds, erode,
+                                                    strict=True)]
         if erode.any():
             killed = np.unique(self.cells[rows[erode]])
             self.alive[killed] = False
@@ -202,9 +209,10 @@ class ElementStressRule(FractureRule):
                 self.couples.kill(killed)
                 backend.set_tie(self.couples.tie)
             backend.set_alive(self.alive)
-            kills = _share_energy([e for e, kill in zip(events, erode) if kill], backend.energies().released - before)
+            kills = _share_energy([e for e, kill in zip(events, erode, strict=True) if kill],
+                                  backend.energies().released - before)
             found = iter(kills)
-            events = [next(found) if kill else e for e, kill in zip(events, erode)]
+            events = [next(found) if kill else e for e, kill in zip(events, erode, strict=True)]
         return events
 
     def _tie_hits(self, columns):
@@ -235,7 +243,7 @@ class ElementStressRule(FractureRule):
             hit = np.flatnonzero(value >= strength)
             if hit.size:
                 prev = op[hit] @ full_prev[:, c]
-                for i, p_i in zip(hit, prev):
+                for i, p_i in zip(hit, prev, strict=True):
                     hits.setdefault(int(sites[i]), []).append((direction, float(value[i]), float(p_i),
                                                                float(strength[i])))
         return hits
@@ -244,11 +252,13 @@ class ElementStressRule(FractureRule):
         events = []
         for site, found in hits.items():
             direction = "both" if len(found) > 1 else found[0][0]
-            value = max(f[1] for f in found)
-            prev = max(f[2] for f in found)
-            threshold = found[0][3]
-            theta = (threshold - prev) / (value - prev) if value > prev else 1.0
-            t = backend.time - (1.0 - min(max(theta, 0.0), 1.0)) * self.dt
+            # Met in two directions in one substep, the set opens at the earlier crossing: each
+            # direction's crossing is placed by its own previous value, value and strength.
+            times = [crossing_time(backend.time, self.dt, prev, value, strength)
+                     for _, value, prev, strength in found]
+            first = int(np.argmin(times))
+            t = times[first]
+            _, value, _, threshold = found[first]
             for rec in self.couples.release([site], direction):
                 events.append(Event(time=float(t), step=step, x=float(rec.position[0]), y=float(rec.position[1]),
                                     direction=rec.direction, kind="release", value=value, threshold=threshold,
@@ -260,7 +270,28 @@ class ElementStressRule(FractureRule):
         return events
 
     def summary(self):
-        return {"peak_criterion": self.peak} if self.track_peak else {}
+        out = {"peak_criterion": self.peak} if self.track_peak else {}
+        out.update(self.window_summary())
+        return out
+
+    def window_summary(self) -> dict:
+        """What the windows cost in accuracy (:meth:`icrit.criterion.blocks.BlockLayout.summary`),
+        with ``window_error_bound_stress``: the bound in Pa for a stress that jumps by σc.
+
+        With several materials (several τ) the coarsest layout is reported and the bound is the
+        largest; empty before :meth:`attach`.
+        """
+        if not getattr(self, "groups", None):
+            return {}
+        coarsest = max((window.layout for _, _, window in self.groups), key=lambda layout: layout.jump_error)
+        bound = max(window.layout.jump_error * material.sigma_c for material, _, window in self.groups)
+        return {**coarsest.summary(), "window_error_bound_stress": bound}
+
+    def alive_cells(self) -> np.ndarray:
+        return self.alive
+
+    def couple_sets(self) -> CoupleSets | None:
+        return self.couples
 
     def state(self):
         return {"windows": [w.state() for _, _, w in self.groups], "alive": self.alive.copy(),
@@ -268,7 +299,7 @@ class ElementStressRule(FractureRule):
                 "couples": None if self.couples is None else self.couples.state()}
 
     def set_state(self, state):
-        for (_, _, w), s in zip(self.groups, state["windows"]):
+        for (_, _, w), s in zip(self.groups, state["windows"], strict=True):
             w.set_state(s)
         self.alive = state["alive"].copy()
         self.fired = state["fired"].copy()

@@ -31,7 +31,8 @@ class Event:
     threshold: float
     #: Site, cell or tip-node index the event refers to.
     index: int
-    #: Which criterion form fired: "5" (element stress), "3" (K_I), "1" (stress over d ahead of a tip).
+    #: Which criterion form fired, by number: "5" ("element", element stress), "3" ("stress-intensity",
+    #: K_I), "1" ("space-time", stress over d ahead of a tip); see :mod:`icrit.criterion.forms`.
     form: str = "5"
     #: Energy the backend booked as released for this event in J (NaN: not measured). A
     #: substep's batch of events shares the batch's energy equally.

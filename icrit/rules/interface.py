@@ -80,10 +80,11 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
+from icrit.criterion.crossing import crossing_time
 from icrit.discrete import fem
 from icrit.errors import InputError
-from icrit.rules.events import Event
 from icrit.rules.base import FractureRule
+from icrit.rules.events import Event
 
 #: Normal of the interface line for each direction ("x": a line x = const, normal +x).
 _AXIS = {"x": 0, "y": 1}
@@ -288,8 +289,7 @@ class UnilateralContactRule(FractureRule):
                 i = by_site[rec.site]
                 level = -self.pressure_tolerance * float(self.peak_pressure[i])
                 before, after = float(previous[i]), float(stress[i])
-                theta = (level - before) / (after - before) if after > before else 1.0
-                t = t_now - (1.0 - min(max(theta, 0.0), 1.0)) * self.dt
+                t = crossing_time(t_now, self.dt, before, after, level)
                 events.append(Event(time=float(t), step=step, x=float(rec.position[0]), y=float(rec.position[1]),
                                     direction=rec.direction, kind="separation", value=after, threshold=level,
                                     index=int(rec.site), form="contact"))
@@ -315,6 +315,9 @@ class UnilateralContactRule(FractureRule):
                 f"{self.name}_open_time": self.open_time if math.isfinite(self.open_time) else None,
                 f"{self.name}_min_gap": self.min_gap if math.isfinite(self.min_gap) else None,
                 f"{self.name}_peak_pressure": float(self.peak_pressure.max())}
+
+    def couple_sets(self):
+        return self.couples
 
     def state(self):
         return {"closed": self.closed.copy(), "armed": self.armed.copy(), "stress": self.stress.copy(),

@@ -28,11 +28,15 @@ import abc
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from icrit.errors import InputError, UnknownNameError
+
+if TYPE_CHECKING:
+    from icrit.model.problem import Problem
+    from icrit.run.blockstep import Frames
 
 #: Stress component names, in the column order of :meth:`Backend.element_stress`.
 STRESS_COMPONENTS = ("xx", "yy", "xy", "tt")
@@ -96,6 +100,8 @@ class Backend(abc.ABC):
         A folder the backend may write into (generated scripts, logs).
     options : dict, optional
         Backend-specific options (documented by each adapter).
+    case_name, case_hash : str, optional
+        The case being run, named in the header of every generated solver script.
     """
 
     #: The registry name (set by :func:`register_backend`).
@@ -113,13 +119,29 @@ class Backend(abc.ABC):
     cell_steps_per_second: float = 1e6
     #: Typical cost of one substep besides its cells (rules, records, calls), in s; same use.
     substep_overhead_s: float = 1e-4
+    #: How the solver is driven, which sets how ``icrit bench backends`` measures it:
+    #: ``"in-process"`` (calls into this process), ``"session"`` (a solver process kept running,
+    #: one round trip per :meth:`advance`, with its own clocks: :meth:`solver_clocks`) or
+    #: ``"launch"`` (one solver run per :meth:`advance` of a block).
+    coupling: str = "in-process"
+    #: Whether :meth:`advance` of n substeps keeps what the rules read after each of them in
+    #: :attr:`last_frames` (block stepping with roll-back, :mod:`icrit.run.blockstep`).
+    records_frames: bool = False
+    #: Substeps per :meth:`advance` call when the set-up does not choose (1: one at a time);
+    #: larger only for a backend that :attr:`records_frames`.
+    block_substeps: int = 1
+    #: The per-substep results of the last :meth:`advance` (``None`` before one, or when the
+    #: backend does not :attr:`records_frames`).
+    last_frames: Frames | None = None
 
-    def __init__(self, problem, workdir: Path, options: dict | None = None):
+    def __init__(self, problem: Problem, workdir: Path, options: dict | None = None, *, case_name: str = "",
+                 case_hash: str = ""):
         self.problem = problem
         self.workdir = Path(workdir)
         self.options = dict(options or {})
-        needed = {"contact": bool(getattr(problem, "contacts", ())),
-                  "bulk_viscosity": getattr(problem, "viscosity", None) is not None}
+        self.case_name = case_name
+        self.case_hash = case_hash
+        needed = {"contact": bool(problem.contacts), "bulk_viscosity": problem.viscosity is not None}
         for feature, used in needed.items():
             if used and feature not in self.features:
                 able = sorted(n for n, info in _REGISTRY.items() if feature in info.cls.features)
@@ -285,8 +307,25 @@ class Backend(abc.ABC):
         """
         return False
 
-    def close(self) -> None:
-        """Release resources (processes, files). Safe to call twice."""
+    # --- measurement (``"session"`` backends) -----------------------------
+    def solver_clocks(self) -> dict[str, float]:
+        """The solver's own CPU time since :meth:`start`, by phase, in s, and its counts of rounds
+        and substeps (keys ``rounds``, ``substeps``, ``step``, ``stress``, ``write``, ``read``,
+        ``ack``). Offered by ``"session"`` backends, whose benchmark splits a substep's wall time
+        into the solver's compute and the coupling's overhead with it."""
+        raise NotImplementedError(f"backend {self.name!r} keeps no solver clocks (coupling {self.coupling!r})")
+
+    def advance_compute_only(self, n_substeps: int) -> None:
+        """Advance ``n_substeps`` in one round that evaluates the watched stresses at every substep,
+        as coupled rounds do, but hands back only the last substep's (``"session"`` backends):
+        its wall time per substep is the solver's work with the coupling spread thin."""
+        raise NotImplementedError(f"backend {self.name!r} has no compute-only rounds (coupling {self.coupling!r})")
+
+    def close(self) -> None:  # noqa: B027 - an optional hook, doing nothing by default
+        """Release resources (processes, files). Safe to call twice.
+
+        An optional hook: the default does nothing; a backend that runs a solver process or
+        keeps files open overrides it."""
 
     def __enter__(self):
         return self
@@ -299,7 +338,7 @@ class Backend(abc.ABC):
 @dataclass(frozen=True)
 class BackendInfo:
     name: str
-    cls: type
+    cls: type[Backend]
     description: str
 
 
@@ -332,7 +371,7 @@ def available_backends() -> dict[str, BackendInfo]:
     return dict(_REGISTRY)
 
 
-def get_backend(name: str) -> type:
+def get_backend(name: str) -> type[Backend]:
     """The backend class registered as ``name``; unknown names list the valid ones."""
     backends = available_backends()
     if name not in backends:

@@ -49,6 +49,8 @@ class Frames:
     energy: np.ndarray
     #: Released energy (constant within a block without topology changes).
     released: float = 0.0
+    #: Energy dissipated by artificial viscosity since t = 0, shape (n,) (``None``: none dissipated).
+    dissipated: np.ndarray | None = None
     #: Optional nodal fields by name, each of shape (n, n_nodes, 2).
     nodal: dict | None = None
     #: The conserved energy (:attr:`icrit.run.backend.Energies.conserved`), shape (n,) (``None``: not booked).
@@ -82,7 +84,7 @@ class FrameView:
         self._frames = frames
         self.k = 0
         #: Topology changes requested while replaying: (method name, args), in order.
-        self.changes = []
+        self.changes: list[tuple[str, tuple]] = []
 
     def select(self, k: int) -> None:
         self.k = int(k)
@@ -107,7 +109,9 @@ class FrameView:
     def energies(self) -> Energies:
         kinetic, strain, external = (float(x) for x in self._frames.energy[self.k])
         conserved = self._frames.conserved
+        dissipated = self._frames.dissipated
         return Energies(kinetic=kinetic, strain=strain, external=external, released=self._frames.released,
+                        dissipated=0.0 if dissipated is None else float(dissipated[self.k]),
                         conserved=float("nan") if conserved is None else float(conserved[self.k]))
 
     def nodal_field(self, name: str) -> np.ndarray:
@@ -144,8 +148,10 @@ class FrameView:
 
     def apply_changes(self, backend) -> None:
         """Apply the recorded topology changes to ``backend``, in order."""
+        apply = {"set_tie": backend.set_tie, "set_alive": backend.set_alive,
+                 "release_constraint": backend.release_constraint}
         for method, args in self.changes:
-            getattr(backend, method)(*args)
+            apply[method](*args)
         self.changes = []
 
 
@@ -170,27 +176,30 @@ class RecordingBackend:
     (5, (5, 8, 2))
     """
 
+    records_frames = True
+
     def __init__(self, backend, block_substeps: int = 16, record=()):
         self._inner = backend
         self.block_substeps = int(block_substeps)
         self.record = tuple(record)
-        self.last_frames = None
+        self.last_frames: Frames | None = None
 
     def __getattr__(self, name):
         return getattr(self._inner, name)
 
     def advance(self, n_substeps: int = 1) -> None:
         inner = self._inner
-        steps, times, stress, energy, conserved = [], [], [], [], []
-        nodal = {name: [] for name in self.record}
+        steps, times, stress, energy, conserved, dissipated = [], [], [], [], [], []
+        nodal: dict[str, list] = {name: [] for name in self.record}
         for _ in range(int(n_substeps)):
             inner.advance(1)
-            steps.append(getattr(inner, "step_index", len(steps) + 1))
+            steps.append(inner.step_index)
             times.append(inner.time)
             stress.append(np.array(inner.element_stress(), copy=True))
             e = inner.energies()
             energy.append((e.kinetic, e.strain, e.external))
             conserved.append(e.conserved)
+            dissipated.append(e.dissipated)
             for name in self.record:
                 nodal[name].append(np.array(inner.nodal_field(name), copy=True))
         self.last_frames = Frames(steps=np.array(steps), times=np.array(times),
@@ -198,7 +207,8 @@ class RecordingBackend:
                                   energy=np.array(energy).reshape(-1, 3),
                                   released=inner.energies().released,
                                   nodal={k: np.array(v) for k, v in nodal.items()} or None,
-                                  conserved=np.array(conserved, dtype=float))
+                                  conserved=np.array(conserved, dtype=float),
+                                  dissipated=np.array(dissipated, dtype=float))
 
     def __enter__(self):
         return self

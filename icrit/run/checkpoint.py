@@ -59,6 +59,7 @@ import signal
 import time as wallclock
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -275,7 +276,7 @@ def _open_archive(folder) -> np.lib.npyio.NpzFile:
         raise CheckpointError(f"{path} cannot be read ({exc}): the run cannot be resumed from it") from None
 
 
-def _entry(archive, name: str, path) -> object:
+def _entry(archive, name: str, path) -> Any:
     try:
         return json.loads(bytes(archive[name]).decode("utf-8"))
     except (KeyError, ValueError, OSError, zipfile.BadZipFile) as exc:
@@ -291,7 +292,7 @@ def checkpoint_info(folder) -> dict:
         return _entry(archive, "__meta__", Path(folder) / CHECKPOINT_FILE)
 
 
-def read_checkpoint(folder) -> tuple[dict, object]:
+def read_checkpoint(folder) -> tuple[dict, Any]:
     """``(meta, state)`` of the checkpoint in ``folder``."""
     path = Path(folder) / CHECKPOINT_FILE
     with _open_archive(folder) as archive:

@@ -56,9 +56,9 @@ class EnergyMonitor:
         self.limit = limit
         #: Supply at t = 0 (:func:`icrit.discrete.energy.initial_energy`) and the physical energies'
         #: departure from the conserved one then; the terms booked at t = 0 (plain data, for checkpoints).
-        self.initial = None
-        self.initial_gap = None
-        self.booked = None
+        self.initial: float | None = None
+        self.initial_gap: float | None = None
+        self.booked: list[str] = []
         #: Whether a record's physical energies have been within the limit yet (rule 2 starts then).
         self.armed = False
         #: Largest balance error and largest physical-energy gap seen so far.
@@ -85,7 +85,8 @@ class EnergyMonitor:
             self.worst = max(self.worst, error)
             if error > self.limit:
                 self._stop(f"energy balance error {error:.3g} of the conserved energy exceeds "
-                           f"numerics.energy_error_limit = {self.limit:g} {_where(record)}", record, e, backend, "velocity",
+                           f"numerics.energy_error_limit = {self.limit:g} {_where(record)}", record, e, backend,
+                           "velocity",
                            "a sound run balances it to round-off, so the bookkeeping or the solver is wrong")
         for name in ("kinetic", "strain"):
             if e.get(name, math.nan) < -self.limit * scale:

@@ -31,20 +31,30 @@ import signal
 import threading
 import time as wallclock
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
+from icrit.budget import MAX_HOURS, check_run_time
+from icrit.errors import InputError, UnknownNameError
+from icrit.model.problem import Problem
+from icrit.rules.base import FractureRule
+from icrit.rules.events import Event
 from icrit.run import checkpoint as ckpt
 from icrit.run.backend import get_backend
 from icrit.run.blockstep import FrameMiss, FrameView
-from icrit.budget import MAX_HOURS, check_run_time
-from icrit.errors import EnergyBalanceError, IcritError, InputError, UnknownNameError
-from icrit.run.progress import Progress
 from icrit.run.energy_monitor import EnergyMonitor
+from icrit.run.progress import Progress
+
+#: Records a run keeps by default (:attr:`Setup.record_every` = 0): enough for smooth plots, a few MB.
+DEFAULT_RECORDS = 2000
+#: Relative slack when counting substeps to a time (t/Δt that is an integer up to round-off is that integer).
+STEP_COUNT_SLACK = 1e-9
+#: A snapshot is due at the first substep within this fraction of Δt of its time (round-off of n·Δt).
+SNAPSHOT_TIME_SLACK = 1e-12
 
 #: Default of :attr:`Setup.energy_error_limit`: relative energy-balance error at which a run stops.
 ENERGY_ERROR_LIMIT = 0.10
@@ -55,9 +65,9 @@ class Setup:
     """What a set-up builder (:mod:`icrit.setups`) hands to the orchestrator."""
 
     #: The problem for the backend.
-    problem: object
-    #: Fracture rules (:mod:`icrit.rules.element`).
-    rules: list
+    problem: Problem
+    #: Fracture rules (:mod:`icrit.rules`).
+    rules: list[FractureRule]
     #: End time in s.
     t_end: float
     #: Requested substep in s (``None``: safety factor × stability limit).
@@ -66,7 +76,7 @@ class Setup:
     dt_max: float | None = None
     #: Safety factor on the stability limit when ``dt`` is not given.
     safety: float = 0.9
-    #: Record the time series every this many substeps (``0``: choose ~2000 records).
+    #: Record the time series every this many substeps (``0``: about :data:`DEFAULT_RECORDS` records).
     record_every: int = 0
     #: Snapshot times in s (fields written at the first substep at or after each).
     snapshot_times: tuple = ()
@@ -128,30 +138,38 @@ class ResultsStore(Protocol):
     The run layer names only what it calls; the results layer, above it, provides the class.
     """
 
-    n_rows: int
-    n_events: int
-    n_snapshots: int
-    path: Path
+    @property
+    def path(self) -> Path: ...
 
-    def __init__(self, path: Path, *, case: str, case_hash: str, backend: str, parameters: dict, materials,
-                 analysis: str, overwrite: bool) -> None: ...
+    @property
+    def n_rows(self) -> int: ...
+
+    @property
+    def n_events(self) -> int: ...
+
+    @property
+    def n_snapshots(self) -> int: ...
+
+    def __init__(self, path: Path, *, case: str, case_hash: str, backend: str, parameters: Mapping | None,
+                 materials: Any, analysis: str, overwrite: bool = False) -> None: ...
 
     @classmethod
     def reopen(cls, path: Path, *, n_rows: int, n_events: int, n_snapshots: int) -> ResultsStore: ...
 
     def __enter__(self) -> ResultsStore: ...
 
-    def __exit__(self, *exc) -> None: ...
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> Any: ...
 
-    def append(self, *, time: float, step: int, energy: dict, series: dict) -> None: ...
+    def append(self, *, time: float, step: int, energy: Mapping | None = None,
+               series: Mapping | None = None) -> None: ...
 
-    def add_event(self, event) -> None: ...
+    def add_event(self, event: Any = None, /, **columns: Any) -> None: ...
 
-    def snapshot(self, time: float, fields: dict) -> None: ...
+    def snapshot(self, time: float, fields: Mapping, components: Mapping | None = None) -> None: ...
 
-    def write_mesh(self, mesh) -> None: ...
+    def write_mesh(self, mesh: Any) -> None: ...
 
-    def set_attr(self, name: str, value) -> None: ...
+    def set_attr(self, key: str, value: Any) -> None: ...
 
     def flush(self) -> None: ...
 
@@ -197,10 +215,8 @@ class Orchestrator:
         every = ckpt.checkpoint_every(self.parameters)
         self.out.mkdir(parents=True, exist_ok=True)
         backend_cls = get_backend(self.backend_name)
-        backend = backend_cls(problem, self.out / "backend", setup.backend_options)
-        # What generated solver scripts name in their header (plain attributes, read if a backend cares).
-        backend.case_name = self.case_name
-        backend.case_hash = self.case_hash
+        backend = backend_cls(problem, self.out / "backend", setup.backend_options, case_name=self.case_name,
+                              case_hash=self.case_hash)
         with backend:
             refusal = backend.resume_refusal()
             saved_meta = None
@@ -212,8 +228,8 @@ class Orchestrator:
                 saved_meta = ckpt.open_for_resume(self.out, case=self.case_name, case_hash=self.case_hash,
                                                   backend=self.backend_name, backend_options=setup.backend_options)
             dt = choose_dt(setup, backend)
-            n_steps = max(1, int(math.ceil(setup.t_end / dt - 1e-9)))
-            record_every = setup.record_every or max(1, n_steps // 2000)
+            n_steps = max(1, int(math.ceil(setup.t_end / dt - STEP_COUNT_SLACK)))
+            record_every = setup.record_every or max(1, n_steps // DEFAULT_RECORDS)
             if saved_meta is not None:
                 ckpt.check_same_setup(saved_meta, dt=dt, n_steps=n_steps, record_every=record_every)
             backend.start(dt)
@@ -277,7 +293,7 @@ class Orchestrator:
         return summary
 
     def _block_size(self, backend) -> int:
-        requested = int(self.setup.block_substeps or getattr(backend, "block_substeps", 1) or 1)
+        requested = int(self.setup.block_substeps or backend.block_substeps)
         if requested < 1:
             raise InputError("block_substeps", requested, "an integer >= 1")
         return requested
@@ -303,10 +319,11 @@ class Orchestrator:
             elif name in ("alive", "tie"):
                 rule_state = None
                 for rule in self.setup.rules:
-                    if name == "alive" and hasattr(rule, "alive"):
-                        rule_state = rule.alive.astype(np.int8)
-                    if name == "tie" and getattr(rule, "couples", None) is not None:
-                        rule_state = rule.couples.tie
+                    alive, couples = rule.alive_cells(), rule.couple_sets()
+                    if name == "alive" and alive is not None:
+                        rule_state = alive.astype(np.int8)
+                    if name == "tie" and couples is not None:
+                        rule_state = couples.tie
                 if rule_state is not None:
                     fields[name] = rule_state
             else:
@@ -328,7 +345,7 @@ class _Loop:
     substep in progress before it stops (:class:`~icrit.run.checkpoint.RunInterrupted`).
     """
 
-    def __init__(self, orchestrator, backend, writer, dt, n_steps, record_every, checkpoints=None):
+    def __init__(self, orchestrator, backend, writer, dt, n_steps, record_every, checkpoints=None) -> None:
         self.o = orchestrator
         self.setup = orchestrator.setup
         self.backend = backend
@@ -338,14 +355,14 @@ class _Loop:
         self.record_every = record_every
         self.step = 0
         self.n_events = 0
-        self.first_event = None
+        self.first_event: Event | None = None
         self.stop = False
         self.blocks = 0
         self.rollbacks = 0
         self.snapshot_times = sorted(self.setup.snapshot_times)
         self.next_snapshot = 0
         self.monitor = EnergyMonitor(self.setup.energy_error_limit)
-        self.checkpoints = checkpoints
+        self.checkpoints: ckpt.Checkpoints | None = checkpoints
         #: Substeps per backend call (falls to 1 for good once the rules need more than frames).
         self.block = 1
         #: Wall time of the sessions before this one (a resumed run), in s.
@@ -353,7 +370,7 @@ class _Loop:
         #: Substeps at which the run was resumed.
         self.resumes: list = []
         self._started = wallclock.perf_counter()
-        self._interrupt = None            # the signal that asks the loop to stop, once one came
+        self._interrupt: int | None = None   # the signal that asks the loop to stop, once one came
 
     # ------------------------------------------------------------------ checkpoints
     def state(self) -> dict:
@@ -375,16 +392,20 @@ class _Loop:
         self._started = wallclock.perf_counter()
 
     def _checkpoint(self) -> None:
-        """Write a checkpoint of the run as it stands after a whole substep (or block)."""
+        """Write a checkpoint of the run as it stands after a whole substep (or block), if the
+        run keeps them."""
+        checkpoints = self.checkpoints
+        if checkpoints is None:
+            return
         # The results must hold every record the checkpoint counts before it replaces the last one.
         self.writer.flush()
         rules = self.setup.rules
         state = {"loop": self.state(), "backend": self.backend.checkpoint(), "rules": [rule.state() for rule in rules],
                  "probe_state": dict(self.setup.probe_state)}
         try:
-            self.checkpoints.write(state, sync=(self.writer.path,), step=self.step, time=self.backend.time,
-                                   n_rows=self.writer.n_rows, n_events=self.writer.n_events,
-                                   n_snapshots=self.writer.n_snapshots)
+            checkpoints.write(state, sync=(self.writer.path,), step=self.step, time=self.backend.time,
+                              n_rows=self.writer.n_rows, n_events=self.writer.n_events,
+                              n_snapshots=self.writer.n_snapshots)
         except (ckpt.CheckpointError, OSError) as exc:
             # The run matters more than being able to resume it: it goes on without checkpoints.
             warnings.warn(f"checkpoint not written ({exc}); the run goes on without checkpoints", RuntimeWarning,
@@ -419,10 +440,10 @@ class _Loop:
                 # None: a handler not set from Python; the default is the closest one can put back.
                 signal.signal(sig, old if old is not None else signal.SIG_DFL)
 
-    def _stop_on_signal(self) -> None:
+    def _stop_on_signal(self, signum: int) -> None:
         if self.checkpoints is not None:
             self._checkpoint()
-        raise ckpt.RunInterrupted(self._interrupt, self.step)
+        raise ckpt.RunInterrupted(signum, self.step)
 
     # ------------------------------------------------------------------ shared
     def _add_events(self, events) -> None:
@@ -450,7 +471,7 @@ class _Loop:
     def _snapshots(self) -> None:
         backend = self.backend
         while self.next_snapshot < len(self.snapshot_times) and \
-                backend.time >= self.snapshot_times[self.next_snapshot] - 1e-12 * self.dt:
+                backend.time >= self.snapshot_times[self.next_snapshot] - SNAPSHOT_TIME_SLACK * self.dt:
             self.o._snapshot(self.writer, backend)
             self.next_snapshot += 1
 
@@ -458,7 +479,8 @@ class _Loop:
         """Substeps until the next snapshot is due (a block ends there)."""
         if self.next_snapshot >= len(self.snapshot_times):
             return self.n_steps
-        due = math.ceil((self.snapshot_times[self.next_snapshot] - 1e-12 * self.dt) / self.dt - 1e-9)
+        due = math.ceil((self.snapshot_times[self.next_snapshot] - SNAPSHOT_TIME_SLACK * self.dt) / self.dt
+                        - STEP_COUNT_SLACK)
         return max(1, due - self.step)
 
     def run(self, block: int, resumed: bool = False) -> None:
@@ -474,14 +496,14 @@ class _Loop:
         try:
             with self._graceful_signals():
                 while self.step < self.n_steps and not self.stop:
-                    if self.block > 1 and getattr(self.backend, "last_frames", False) is not False:
+                    if self.block > 1 and self.backend.records_frames:
                         if not self._block(min(self.block, self.n_steps - self.step, self._steps_to_snapshot())):
                             self.block = 1          # the rules need more than the frames hold
                     else:
                         self._substep()
                     bar.update(self.step)
                     if self._interrupt is not None:
-                        self._stop_on_signal()
+                        self._stop_on_signal(self._interrupt)
         finally:
             bar.close()
 
@@ -532,7 +554,7 @@ class _Loop:
                     records.append(self.o._record_values(view, step))
         except FrameMiss:
             backend.restore(checkpoint)
-            for rule, state in zip(rules, rule_states):
+            for rule, state in zip(rules, rule_states, strict=True):
                 rule.set_state(state)
             return False
         self.blocks += 1

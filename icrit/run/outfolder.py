@@ -20,7 +20,8 @@ Examples
 ...     claim(out)
 Traceback (most recent call last):
 ...
-icrit.errors.InputError: --out = '...' is not allowed: expected a folder no other run is writing to (the run with PID ... holds ...)
+icrit.errors.InputError: --out = '...' is not allowed: expected a folder no other run is writing to
+(the run with PID ... holds ...)
 """
 
 from __future__ import annotations
@@ -53,6 +54,11 @@ def _kind(mode: int) -> str:
     return "a special file"
 
 
+def _reason(exc: OSError) -> str:
+    """The system's words for an OSError (its text when it carries no error number)."""
+    return os.strerror(exc.errno) if exc.errno is not None else str(exc)
+
+
 def check_folder(out, create: bool = True) -> Path:
     """``out`` as a Path if a run may write into it (created if missing and ``create``); else InputError.
 
@@ -75,7 +81,7 @@ def check_folder(out, create: bool = True) -> Path:
     except FileNotFoundError:
         mode = None
     except OSError as exc:
-        raise InputError("--out", text, f"a folder path that can be used ({os.strerror(exc.errno)})") from None
+        raise InputError("--out", text, f"a folder path that can be used ({_reason(exc)})") from None
     if mode is not None and not stat.S_ISDIR(mode):
         raise InputError("--out", text, f"a folder (it is {_kind(mode)})")
     if mode is None and not create:
@@ -87,8 +93,8 @@ def check_folder(out, create: bool = True) -> Path:
                errno.EACCES: "a folder you may write to (permission denied)",
                errno.EROFS: "a folder on a writable file system (this one is read-only)",
                errno.ENOTDIR: "a path whose parents are folders",
-               errno.EEXIST: "a folder (a file of that name exists)"}.get(exc.errno)
-        raise InputError("--out", text, why or f"a folder that can be created ({os.strerror(exc.errno)})") from None
+               errno.EEXIST: "a folder (a file of that name exists)"}.get(exc.errno or 0)
+        raise InputError("--out", text, why or f"a folder that can be created ({_reason(exc)})") from None
     if not os.access(out, os.W_OK | os.X_OK):
         raise InputError("--out", text, "a folder you may write to (permission denied)")
     for name, kind in ENTRIES.items():
@@ -118,7 +124,7 @@ class FolderLock:
 
     def __init__(self, folder: Path):
         self.path = Path(folder) / LOCK_NAME
-        self._fd = None
+        self._fd: int | None = None
 
     def acquire(self) -> FolderLock:
         flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
@@ -126,7 +132,7 @@ class FolderLock:
             fd = os.open(self.path, flags, 0o644)
         except OSError as exc:
             raise InputError("--out", str(self.path.parent),
-                             f"a folder where {LOCK_NAME} can be created ({os.strerror(exc.errno)})") from None
+                             f"a folder where {LOCK_NAME} can be created ({_reason(exc)})") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -150,9 +156,8 @@ class FolderLock:
     def __enter__(self) -> FolderLock:
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc) -> None:
         self.release()
-        return False
 
 
 def claim(out) -> FolderLock:

@@ -30,11 +30,6 @@ def _load() -> None:
             importlib.import_module(f"{__name__}.{mod.name}")
 
 
-def available_models() -> list:
-    _load()
-    return sorted(_MODELS)
-
-
 def build_setup(case):
     """The :class:`~icrit.run.orchestrator.Setup` of a resolved case."""
     _load()

@@ -32,15 +32,15 @@ import math
 
 import numpy as np
 
-from icrit.model.case import get
 from icrit.errors import InputError
+from icrit.model.case import get, optional
 from icrit.model.loads import InitialVelocity, PrescribedDisplacement
 from icrit.model.materials import get_material
 from icrit.model.mesh import Mesh, rectangle
 from icrit.model.meshing import graded_coords
-from icrit.run.orchestrator import Setup
 from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
+from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
 from icrit.setups.common import material_from, node_masses, user_dt
 
@@ -159,7 +159,8 @@ def ballistic(case):
                                   f"{impactor_material.name} cylinder at {speed:g} m/s onto a "
                                   f"{geometry['thickness'] * 1e3:g} mm {target_material.name} plate")
     directions = tuple(get(data, "criterion.directions", list))
-    rule = ElementStressRule(directions=directions, action="erode", cells=fracture)
+    rule = ElementStressRule(directions=directions, action="erode", cells=fracture,
+                             max_blocks=optional(data, "numerics.max_blocks"))
 
     # Read-outs: the impactor's mean velocity along z and its nose (lowest node) position.
     node_mass = node_masses(problem)
@@ -181,8 +182,8 @@ def ballistic(case):
         return value
 
     def contact_force(backend):
-        # Total normal force of the contact (N per radian), from the backend's contact pass.
-        return float(sum(p.normal_force for p in backend.passes() if hasattr(p, "surfaces")))
+        # Total normal force of the contact (N per radian); passes without contact give 0.
+        return float(sum(p.normal_force for p in backend.passes()))
 
     t_end = get(data, "time.t_end", float, low=0.0)
     if t_end <= 0:
@@ -194,7 +195,7 @@ def ballistic(case):
     def post(summary):
         out = dict(geometry)
         out.update(impact_speed=speed, impactor_mass=impactor_mass * 2 * math.pi, warnings=warnings,
-                   eroded_cells=int((~rule.alive).sum()) if hasattr(rule, "alive") else None)
+                   eroded_cells=int((~rule.alive_cells()).sum()))
         if record["velocity"]:
             v_end = -record["velocity"][-1]
             nose_end = record["nose"][-1] if record["nose"] else 0.0

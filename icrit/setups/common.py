@@ -1,12 +1,11 @@
-"""Pieces shared by the set-up builders: materials from case tables, time steps."""
+"""Pieces shared by the set-up builders: materials from case tables, time steps, node masses."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 
-import numpy as np
-
-from icrit.discrete import fem
+# The set-up builders take the lumped node masses of the discrete layer from here.
+from icrit.discrete.fem import node_masses  # noqa: F401
 from icrit.model.case import get
 from icrit.model.materials import get_material
 
@@ -35,11 +34,3 @@ def user_dt(data: dict):
     dt = get(data, "time.dt", float, low=0.0)
     return dt if dt > 0 else None
 
-
-def node_masses(problem) -> np.ndarray:
-    """Lumped mass of every mesh node, shape (n_nodes,): kg per radian in axisymmetric runs,
-    kg for the problem's thickness in plane runs (the backend's masses)."""
-    mesh = problem.mesh
-    rho = np.array([m.rho for m in problem.materials])[problem.material_of_cell]
-    cell_mass = fem.lumped_mass(mesh.points[mesh.cells], rho, mesh.cell_type, problem.analysis, problem.thickness)
-    return np.bincount(mesh.cells.ravel(), weights=cell_mass.ravel(), minlength=mesh.n_nodes)

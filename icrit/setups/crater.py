@@ -110,30 +110,40 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 
-from icrit.model.case import get
 from icrit.discrete.couples import CoupleSets
 from icrit.errors import InputError
-from icrit.rules.interface import UnilateralContactRule, sites_between
+from icrit.model.case import get, optional
+from icrit.model.contact import boundary_edges
 from icrit.model.loads import InitialVelocity, Symmetry
 from icrit.model.materials import Material
 from icrit.model.mesh import Mesh, rectangle
 from icrit.model.meshing import graded_coords, split_nodes
-from icrit.run.orchestrator import Setup
 from icrit.model.problem import Problem
 from icrit.rules.base import FractureRule
 from icrit.rules.element import ElementStressRule
+from icrit.rules.interface import UnilateralContactRule, sites_between
+from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
 from icrit.setups.common import material_from, node_masses, user_dt
-from icrit.setups.crack_growth import boundary_edges
 
 #: The idealisation: x = r >= 0, y = z; masses, momenta and energies of the backend are per radian.
 ANALYSIS = "axisymmetric"
 
+class PaperZones(TypedDict):
+    """Sizes of the zones (m); the fragmented diameter is the range the paper gives."""
+
+    damaged_diameter: float
+    damaged_depth: float
+    fragmented_diameter: tuple[float, float]
+    fragmented_depth: float
+
+
 #: The seed paper's result (section 9, Fig. 9), in m: damaged zone, complete fragmentation.
-PAPER = {"damaged_diameter": 10.0, "damaged_depth": 3.0, "fragmented_diameter": (7.0, 10.0),
+PAPER: PaperZones = {"damaged_diameter": 10.0, "damaged_depth": 3.0, "fragmented_diameter": (7.0, 10.0),
          "fragmented_depth": 3.0}
 
 #: Strength constants that complete the impactor's Material (σc in Pa, K_IC in Pa√m, τ in s):
@@ -287,7 +297,7 @@ class CraterGeometry:
         points = box.points[used]
         cells = new_index[box.cells[keep]]
         centre = centre[keep]
-        edges = boundary_edges(Mesh(points, cells, "quad"))
+        edges = boundary_edges(Mesh(points, cells, "quad"), np.arange(len(cells)))
         a, b = points[edges[:, 0]], points[edges[:, 1]]
 
         def on(axis, value):
@@ -377,13 +387,14 @@ class CraterDamage(FractureRule):
         #: substep that changed the damage, in s and m.
         self.history: list[tuple] = []
         # The zone figures change only with events: kept until the next one (series read them every record).
-        self._figures = None
-        self._volume = None
+        self._figures: dict | None = None
+        self._volume: np.ndarray | None = None
 
-    @property
-    def alive(self) -> np.ndarray:
-        """The live-cell mask (read by the orchestrator for ``alive`` snapshots)."""
-        return self.rule.alive
+    def alive_cells(self) -> np.ndarray:
+        return self.rule.alive_cells()
+
+    def couple_sets(self):
+        return self.rule.couple_sets()
 
     def attach(self, backend, problem, dt):
         self.rule.attach(backend, problem, dt)
@@ -421,10 +432,6 @@ class CraterDamage(FractureRule):
         hit_cells = np.flatnonzero(self.cell_hit)
         return np.concatenate([mesh.points[np.flatnonzero(self.site_hit)],
                                mesh.points[mesh.cells[hit_cells]].reshape(-1, 2)])
-
-    def _fragment_points(self) -> np.ndarray:
-        mesh = self.couples.mesh
-        return mesh.points[mesh.cells[self.cells[fragmented_cells(self.couples, self.cells)]]].reshape(-1, 2)
 
     snapshot_fields = ("damage",)
 
@@ -568,10 +575,11 @@ def _paper_comparison(history: dict) -> dict:
     """
     out = {}
     t = history["time"]
-    for zone, diameter in (("damaged", PAPER["damaged_diameter"]), ("fragmented", PAPER["fragmented_diameter"][0])):
+    for zone, diameter, depth in (("damaged", PAPER["damaged_diameter"], PAPER["damaged_depth"]),
+                                  ("fragmented", PAPER["fragmented_diameter"][0], PAPER["fragmented_depth"])):
         widths, depths = history[f"{zone}_diameter"], history[f"{zone}_depth"]
         wide = np.flatnonzero(widths >= diameter)
-        deep = np.flatnonzero(depths >= PAPER[f"{zone}_depth"])
+        deep = np.flatnonzero(depths >= depth)
         out[f"{zone}_time_at_paper_diameter"] = float(t[wide[0]]) if wide.size else None
         out[f"{zone}_depth_at_paper_diameter"] = float(depths[wide[0]]) if wide.size else None
         out[f"{zone}_time_at_paper_depth"] = float(t[deep[0]]) if deep.size else None
@@ -657,7 +665,7 @@ def normal_impact(case):
             # Hoop tension opens radial planes, which a 2D couple set cannot: the cell is eroded.
             rule_action = {"x": "ties", "y": "ties", "t": "erode"}
     criterion = ElementStressRule(directions=directions, action=rule_action, cells=fracture_cells,
-                                  couples=couples, track_peak=True)
+                                  couples=couples, track_peak=True, max_blocks=optional(data, "numerics.max_blocks"))
     damage = CraterDamage(criterion, couples, fracture_cells, h, (r_f, d_f))
 
     masses = node_masses(problem)

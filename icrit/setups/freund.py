@@ -9,7 +9,7 @@ reflected from the top, right and left edges reach the tip at t = L / c_d;
 the run stops before that (``time.fraction_of_reflection``).
 
 K_I(t) is extracted by the dynamic J domain integral over a disc of fixed
-physical radius around the tip (:class:`icrit.criterion.lefm.JIntegral`) and compared with
+physical radius around the tip (:class:`icrit.criterion.jintegral.JIntegral`) and compared with
 Freund's closed form K_I = 2p sqrt(c_d t (1-2ν)/π)/(1-ν) (plane strain; plane
 stress with ν → ν/(1+ν)). The criterion is evaluated at the tip in form (3)
 (window of K_I) and in form (1) (window of σyy averaged over d ahead of the
@@ -31,16 +31,17 @@ import math
 
 import numpy as np
 
-from icrit.model.case import get
-from icrit.criterion.window import sqrt_history_fracture_time
+from icrit.criterion.closed_forms import sqrt_history_fracture_time
+from icrit.criterion.lefm import effective_poisson, freund_k
+from icrit.model.case import get, optional
 from icrit.model.loads import Pressure, Step, Symmetry
 from icrit.model.mesh import Mesh, rectangle
-from icrit.run.orchestrator import Setup
 from icrit.model.problem import Problem
 from icrit.rules.crack_line import CrackLineRule
-from icrit.criterion.lefm import effective_poisson, freund_k
+from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
 from icrit.setups.common import material_from, user_dt
+from icrit.setups.crack_growth import criterion_form
 
 
 def freund_amplitude(p: float, material, analysis: str) -> float:
@@ -80,11 +81,11 @@ def freund(case):
     c_d = material.c_d(analysis)
     t_reflection = size / c_d
     t_end = get(data, "time.fraction_of_reflection", float, low=0.1, high=1.0) * t_reflection
-    form = get(data, "criterion.form", str, choices=("3", "1"))
+    form = criterion_form(data)
     radius = get(data, "criterion.j_radius", float, low=0.0, low_open=True, high=0.45) * size
     line_nodes = np.flatnonzero((np.abs(mesh.points[:, 1]) < 1e-12 * size) & (mesh.points[:, 0] >= -1e-12 * size))
     rule = CrackLineRule(line_nodes, faces, history, x_tip=0.0, j_radius=radius, release_form=form,
-                         advance=get(data, "criterion.advance", bool))
+                         advance=get(data, "criterion.advance", bool), max_blocks=optional(data, "numerics.max_blocks"))
     A = freund_amplitude(p, material, analysis)
     closed = sqrt_history_fracture_time(A, material.K_IC, material.tau)
     if closed > t_end:

@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from icrit.model.case import get
-from icrit.criterion.window import pulse_threshold, ramp_fracture_time
+from icrit.criterion.closed_forms import pulse_threshold, ramp_fracture_time
+from icrit.model.case import get, optional
 from icrit.model.loads import Constant, InitialVelocity, PrescribedVelocity, Symmetry, Traction, Trapezoid
 from icrit.model.mesh import rectangle
-from icrit.run.orchestrator import Setup
 from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
+from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
 from icrit.setups.common import material_from, user_dt
 
@@ -71,7 +71,7 @@ def homogeneous_tension(case):
     load_time = min(material.tau, material.sigma_c / rate)
     # The ramp's fracture time is at most sigma_c/rate + tau/2 (criterion average lags the ramp by <= tau/2).
     t_end = 1.5 * (material.sigma_c / rate + material.tau)
-    rule = ElementStressRule(directions=("x",), action="none")
+    rule = ElementStressRule(directions=("x",), action="none", max_blocks=optional(data, "numerics.max_blocks"))
 
     def post(summary):
         t_star = summary.get("first_event_time")
@@ -110,7 +110,8 @@ def pulse_strip(case):
                       description=f"strip of {nx} cells in uniaxial strain, pulse {amplitude:g} Pa for {duration:g} s")
     t_end = min(travel, 0.95 * 2 * nx * h / c)
     resolution = get(data, "time.resolution", int, low=10)
-    rule = ElementStressRule(directions=("x",), action="none", track_peak=True)
+    rule = ElementStressRule(directions=("x",), action="none", track_peak=True,
+                             max_blocks=optional(data, "numerics.max_blocks"))
 
     def post(summary):
         peak = summary["peak_criterion"]
@@ -120,5 +121,6 @@ def pulse_strip(case):
                 "relative_error": abs(threshold - exact) / exact, "fractured": peak >= material.sigma_c}
 
     return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
-                 dt_max=min(material.tau, duration) / resolution, safety=get(data, "time.safety", float, low=0.1, high=1.0),
+                 dt_max=min(material.tau, duration) / resolution,
+                 safety=get(data, "time.safety", float, low=0.1, high=1.0),
                  post=post, snapshot_fields=tuple(get(data, "output.fields", list)))

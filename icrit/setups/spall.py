@@ -85,18 +85,20 @@ import math
 
 import numpy as np
 
-from icrit.discrete import fem
-from icrit.model.case import get
+from icrit.discrete import fem, timestep
 from icrit.discrete.couples import CoupleSets
+from icrit.discrete.dofs import cell_free_dofs, dof_codes
+from icrit.discrete.loading import LoadModel
 from icrit.errors import InputError
-from icrit.rules.interface import UnilateralContactRule, sites_between
+from icrit.model.case import get, optional
 from icrit.model.loads import InitialVelocity, Symmetry
 from icrit.model.mesh import Mesh, rectangle
 from icrit.model.meshing import split_nodes
-from icrit.run.orchestrator import Setup
 from icrit.model.problem import Problem
 from icrit.rules.base import FractureRule
 from icrit.rules.element import ElementStressRule
+from icrit.rules.interface import UnilateralContactRule, sites_between
+from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
 from icrit.setups.common import material_from, user_dt
 
@@ -249,21 +251,17 @@ def first_crossing(material, flyer_thickness: float, target_thickness: float, sp
             "band": (float(band.min()), float(band.max())), "peak": peak}
 
 
-def node_masses(mesh: Mesh, material, analysis: str = ANALYSIS) -> np.ndarray:
-    """Lumped mass of every mesh node (ρ∫N_i dV per cell, summed), shape (n_nodes,), kg per m thickness."""
-    cell_mass = fem.lumped_mass(mesh.points[mesh.cells], material.rho, mesh.cell_type, analysis)
-    return np.bincount(mesh.cells.ravel(), weights=cell_mass.ravel(), minlength=mesh.n_nodes)
-
-
 def element_step_limit(problem, constrained: bool = True) -> float:
     """Largest stable substep 2/max_e ω_e of the fully released mesh, in s.
 
     ω_e² is the largest eigenvalue of M_e⁻¹K_e of each cell alone (lumped mass), which
-    bounds the assembled system whatever ties are later released. With ``constrained``
-    the degrees of freedom that :class:`~icrit.model.loads.Symmetry` planes hold are removed
-    from each cell first: in a strip one cell high (u_y held at every node) a bilinear
-    quad then has ω_e = 2c/h, so the limit is exactly h/c, the step at which central
-    differences with lumped mass carry 1D waves without dispersion.
+    bounds the assembled system whatever ties are later released: the backends' element
+    bound (:func:`icrit.discrete.timestep.element_bound`), here without its rounding to the
+    safe side, as a closed form. With ``constrained`` the degrees of freedom the problem
+    holds (the :class:`~icrit.model.loads.Symmetry` planes) are removed from each cell
+    first: in a strip one cell high (u_y held at every node) a bilinear quad then has
+    ω_e = 2c/h, so the limit is exactly h/c, the step at which central differences with
+    lumped mass carry 1D waves without dispersion.
 
     Examples
     --------
@@ -276,24 +274,19 @@ def element_step_limit(problem, constrained: bool = True) -> float:
     1.0
     """
     mesh = problem.mesh
-    held = np.zeros((mesh.n_nodes, 2), dtype=bool)
-    if constrained:
-        for load in problem.loads:
-            if isinstance(load, Symmetry):
-                held[mesh.nodes_of(load.group), load.component] = True
+    D = np.stack([fem.elasticity_matrix(m.E, m.nu, problem.analysis) for m in problem.materials])
     xy = mesh.points[mesh.cells]
-    worst = 0.0
-    for m_index in np.unique(problem.material_of_cell):
-        material = problem.materials[int(m_index)]
-        cells = np.flatnonzero(problem.material_of_cell == m_index)
-        D = fem.elasticity_matrix(material.E, material.nu, problem.analysis)
-        K = fem.element_stiffness(xy[cells], D, mesh.cell_type, problem.analysis)
-        mass = np.repeat(fem.lumped_mass(xy[cells], material.rho, mesh.cell_type, problem.analysis), 2, axis=1)
-        free = ~held[mesh.cells[cells]].reshape(len(cells), -1)
-        scale = np.where(free, 1.0 / np.sqrt(mass), 0.0)          # held dofs drop out
-        A = scale[:, :, None] * K * scale[:, None, :]
-        worst = max(worst, float(np.linalg.eigvalsh(0.5 * (A + A.transpose(0, 2, 1)))[:, -1].max()))
-    return 2.0 / math.sqrt(worst) if worst > 0 else math.inf
+    stiffness = fem.element_stiffness(xy, D[problem.material_of_cell], mesh.cell_type, problem.analysis,
+                                      problem.thickness)
+    rho = np.array([m.rho for m in problem.materials])[problem.material_of_cell]
+    mass = fem.lumped_mass(xy, rho, mesh.cell_type, problem.analysis, problem.thickness)
+    free = None
+    if constrained:
+        loads = LoadModel(problem)
+        site_mass = np.bincount(problem.tie, weights=fem.node_masses(problem), minlength=mesh.n_nodes)
+        code = dof_codes(problem.tie, site_mass, loaded=loads.loaded, fixed=loads.fixed, group=loads.node_group)
+        free = cell_free_dofs(problem.tie[mesh.cells], code)
+    return timestep.element_bound(stiffness, mass, cell_free=free, margin=0.0)
 
 
 class _FirstEvent(FractureRule):
@@ -306,11 +299,11 @@ class _FirstEvent(FractureRule):
         self.first = None
         self.set_peak = -math.inf
 
-    def __getattr__(self, name):
-        # The orchestrator reads ``alive`` and ``couples`` of its rules for snapshots.
-        if name == "rule":
-            raise AttributeError(name)
-        return getattr(self.rule, name)
+    def alive_cells(self):
+        return self.rule.alive_cells()
+
+    def couple_sets(self):
+        return self.rule.couple_sets()
 
     def attach(self, backend, problem, dt):
         self.rule.attach(backend, problem, dt)
@@ -377,7 +370,7 @@ def flyer_plate(case):
     contact = UnilateralContactRule(couples, sites_between(couples, flyer, target), "x")
     # With action "none" the couple sets are only read (the set criterion's peak); nothing is released.
     fracture = _FirstEvent(ElementStressRule(directions=("x",), action=action, cells=target, couples=couples,
-                                             track_peak=True))
+                                             track_peak=True, max_blocks=optional(data, "numerics.max_blocks")))
 
     c = wave_speed(material)
     T = 2.0 * h_f / c
@@ -389,7 +382,7 @@ def flyer_plate(case):
     t_end = min((h_t + h_f) / c + T + 2.0 * tau, 3.0 * h_t / c)
     x_free = h_f + h_t
 
-    masses = node_masses(mesh, material)
+    masses = fem.node_masses(problem)
     flyer_nodes = np.unique(mesh.cells[flyer])
     flyer_mass = float(masses[flyer_nodes].sum())
     initial_momentum = flyer_mass * speed

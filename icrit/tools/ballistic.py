@@ -152,9 +152,10 @@ def run_study(case_name: str, thicknesses, speeds, out, *, tol: float = 0.02, se
                                        sets=tuple(sets), backend=backend, known=known))
         for future in futures:
             limits.append(future.result())
-    result = {"case": case_name, "tolerance": tol, "curves": rows,
-              "limits": [{k: v for k, v in lim.items() if k != "runs"} for lim in limits],
-              "bisection_runs": [r for lim in limits for r in lim["runs"]]}
+    limit_rows = [{k: v for k, v in lim.items() if k != "runs"} for lim in limits]
+    bisection_runs = [r for lim in limits for r in lim["runs"]]
+    result = {"case": case_name, "tolerance": tol, "curves": rows, "limits": limit_rows,
+              "bisection_runs": bisection_runs}
     out.mkdir(parents=True, exist_ok=True)
     (out / "ballistic.json").write_text(json.dumps(result, indent=2) + "\n")
     with open(out / "ballistic.csv", "w", newline="") as f:
@@ -162,9 +163,9 @@ def run_study(case_name: str, thicknesses, speeds, out, *, tol: float = 0.02, se
         writer.writerow(["thickness_m", "impact_speed_m_s", "perforated", "residual_velocity_m_s", "source"])
         for r in rows:
             writer.writerow([r["thickness"], r["speed"], r["perforated"], r["residual_velocity"], "curve"])
-        for r in result["bisection_runs"]:
+        for r in bisection_runs:
             writer.writerow([r["thickness"], r["speed"], r["perforated"], r["residual_velocity"], "bisection"])
-        for lim in result["limits"]:
+        for lim in limit_rows:
             writer.writerow([lim["thickness"], lim["limit"], "", "", f"ballistic limit ± {tol / 2:.3g}"])
     plot_study(out / "ballistic.png", result)
     result["patterns"] = render_patterns(out, limits)
@@ -205,7 +206,8 @@ def plot_study(path, result: dict) -> Path:
     everything = result["curves"] + result["bisection_runs"]
     for k, lim in enumerate(result["limits"]):
         t = lim["thickness"]
-        mine = sorted((r["speed"], r["residual_velocity"] or 0.0) for r in everything if math.isclose(r["thickness"], t))
+        mine = sorted((r["speed"], r["residual_velocity"] or 0.0) for r in everything
+                      if math.isclose(r["thickness"], t))
         colour = f"C{k}"
         ax.plot([s for s, _ in mine], [v for _, v in mine], "o-", color=colour, label=f"H = {t * 1e3:g} mm")
         ax.axvline(lim["limit"], color=colour, ls="--", lw=0.8)
@@ -227,7 +229,7 @@ def _floats(ctx, param, value):
     try:
         return [float(v) for v in value.split(",") if v.strip()]
     except ValueError:
-        raise click.BadParameter(f"comma-separated numbers expected, got {value!r}")
+        raise click.BadParameter(f"comma-separated numbers expected, got {value!r}") from None
 
 
 @click.command("ballistic")
@@ -249,7 +251,7 @@ def ballistic_command(case_name, thickness, speeds, tol, out, sets, backend, wor
         result = run_study(case_name, thickness, speeds, out, tol=tol, sets=sets, backend=backend,
                            workers=workers, scheduler=scheduler)
     except IcritError as exc:
-        raise click.ClickException(str(exc))
+        raise click.ClickException(str(exc)) from None
     for lim in result["limits"]:
         click.echo(f"H = {lim['thickness'] * 1e3:g} mm: ballistic limit {lim['limit']:.4g} m/s "
                    f"(bracket {lim['bracket'][0]:.4g}..{lim['bracket'][1]:.4g})")

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from icrit import __version__
-from icrit.run.backend import get_backend
 from icrit.model.loads import InitialVelocity
 from icrit.model.materials import get_material
 from icrit.model.mesh import rectangle
 from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
+from icrit.run.backend import get_backend
 
 
 def _array_bytes(obj, seen=None) -> int:

@@ -14,11 +14,11 @@ for: two float64 per cell and substep). Three figures per backend and size, in s
     The rule's own work on the stresses it got (the incubation-time windows); the same for
     every backend, neither solver compute nor coupling.
 
-How each is measured:
+How each is measured, by the backend's declared ``coupling``:
 
-* numpy (in process, no coupling): *compute* is ``advance(1)``; *criterion* the rule's
+* in process, e.g. numpy (no coupling): *compute* is ``advance(1)``; *criterion* the rule's
   ``after_substep``.
-* FreeFEM: *coupled* is the wall time of one round per substep with the watched stresses
+* a solver session, e.g. FreeFEM: *coupled* is the wall time of one round per substep with the watched stresses
   transferred and read, as the orchestrator steps (the rule runs between the rounds, outside
   the clock). *compute* is FreeFEM's own clock (``clock()``, CPU time) around the substeps
   and the stress evaluation *in those same rounds*; *overhead* = coupled − compute. Taking
@@ -33,7 +33,7 @@ How each is measured:
   (``repeats`` pairs); figures are medians over them, ratios medians of the blocks' ratios.
   The load average before and after is recorded: on a machine whose cores are busy with
   other work every wake-up waits for a time slice, and the overhead grows with the load.
-* GetDP: *compute* per substep is the slope of launch time against substeps per launch;
+* a launch per block, e.g. GetDP: *compute* per substep is the slope of launch time against substeps per launch;
   the rest of a launch (start-up, mesh, matrices, factorisation, .res) is the relaunch
   overhead; block stepping is compared with one straight launch of the same substeps.
 
@@ -54,13 +54,13 @@ import click
 import numpy as np
 
 from icrit import __version__
-from icrit.run.backend import get_backend
 from icrit.errors import IcritError, InputError
 from icrit.model.loads import InitialVelocity
 from icrit.model.materials import get_material
 from icrit.model.mesh import rectangle
 from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
+from icrit.run.backend import get_backend
 
 
 def bench_problem(n_cells: int) -> Problem:
@@ -96,10 +96,10 @@ def _coupled_steps(backend, rule, first_step: int, n: int) -> tuple:
     return advancing / n, judging / n
 
 
-def measure_numpy(problem, steps: int, repeats: int = 3) -> dict:
-    """Figures of the numpy backend (medians over ``repeats`` blocks of ``steps`` substeps)."""
+def measure_in_process(name: str, problem, steps: int, repeats: int = 3) -> dict:
+    """Figures of an in-process backend, e.g. numpy (medians over ``repeats`` blocks of ``steps`` substeps)."""
     with tempfile.TemporaryDirectory() as work:
-        backend = get_backend("numpy")(problem, Path(work))
+        backend = get_backend(name)(problem, Path(work))
         dt = 0.9 * backend.critical_dt(released=True)
         backend.start(dt)
         rule = _attach_rule(backend, problem, dt)
@@ -138,13 +138,14 @@ def _coupled_blocks(backend, rule, first_step: int, n: int, block: int) -> tuple
     return advancing / done, judging / done
 
 
-def measure_freefem(problem, steps: int, repeats: int = 5, block: int | None = None) -> dict:
-    """Figures of the FreeFEM backend: ``repeats`` alternating triples of a compute-only block (one
-    round of ``steps`` substeps), a coupled block (``steps`` rounds of one substep) and a coupled
-    block in rounds of ``block`` substeps (default: the backend's own ``block_substeps``)."""
+def measure_session(name: str, problem, steps: int, repeats: int = 5, block: int | None = None) -> dict:
+    """Figures of a backend in a solver session, e.g. FreeFEM: ``repeats`` alternating triples of a
+    compute-only block (one round of ``steps`` substeps), a coupled block (``steps`` rounds of one
+    substep) and a coupled block in rounds of ``block`` substeps (default: the backend's own
+    ``block_substeps``)."""
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as work:
-        backend = get_backend("freefem")(problem, Path(work))
+        backend = get_backend(name)(problem, Path(work))
         block = max(1, min(int(block or backend.block_substeps), steps))
         with backend:
             dt = 0.9 * backend.critical_dt(released=True)
@@ -160,16 +161,16 @@ def measure_freefem(problem, steps: int, repeats: int = 5, block: int | None = N
             phases = {"rounds": 0.0, "substeps": 0.0, "step": 0.0, "stress": 0.0, "write": 0.0, "read": 0.0,
                       "ack": 0.0}
             for _ in range(repeats):
-                c0 = backend.freefem_clocks()
+                c0 = backend.solver_clocks()
                 started = time.perf_counter()
                 backend.advance_compute_only(steps)
                 wall_long.append((time.perf_counter() - started) / steps)
-                c1 = backend.freefem_clocks()
+                c1 = backend.solver_clocks()
                 cpu_long.append(_cpu_compute(c0, c1) / steps)
                 # The rule's windows skip the substeps of the compute block: they only time pushes.
                 step += steps
                 advancing, judging = _coupled_steps(backend, rule, step, steps)
-                c2 = backend.freefem_clocks()
+                c2 = backend.solver_clocks()
                 step += steps
                 wall_rounds.append(advancing)
                 cpu_rounds.append(_cpu_compute(c1, c2) / steps)
@@ -177,7 +178,7 @@ def measure_freefem(problem, steps: int, repeats: int = 5, block: int | None = N
                 for key in phases:
                     phases[key] += c2[key] - c1[key]
                 advancing, _ = _coupled_blocks(backend, rule, step, steps, block)
-                c3 = backend.freefem_clocks()
+                c3 = backend.solver_clocks()
                 step += (steps // block) * block
                 wall_blocked.append(advancing)
                 cpu_blocked.append(_cpu_compute(c2, c3) / ((steps // block) * block))
@@ -201,9 +202,11 @@ def measure_freefem(problem, steps: int, repeats: int = 5, block: int | None = N
             "load_average": {"before": list(load_before), "after": list(load_after), "cores": os.cpu_count()}}
 
 
-def measure_getdp(problem, steps: int, block: int) -> dict:
+def measure_launches(name: str, problem, steps: int, block: int) -> dict:
+    """Figures of a backend that launches its solver per block, e.g. GetDP: compute per substep
+    from the slope of launch time against substeps, the rest of a launch as relaunch overhead."""
     with tempfile.TemporaryDirectory() as work:
-        backend = get_backend("getdp")(problem, Path(work), {"block_substeps": block})
+        backend = get_backend(name)(problem, Path(work), {"block_substeps": block})
         dt = 0.9 * backend.critical_dt(released=True)
         backend.start(dt)
         backend.watch(None, ("xx", "yy"))
@@ -237,31 +240,34 @@ def measure_getdp(problem, steps: int, block: int) -> dict:
             "blocked_over_straight": blocked / straight, "substeps": steps, "block_substeps": block}
 
 
-def run_benchmark(sizes, backends, steps, getdp_block, echo=print, repeats: int = 5) -> dict:
-    """Measure every backend at every size; ``echo`` gets one table line per measurement."""
+def run_benchmark(sizes, backends, steps, launch_block, echo=print, repeats: int = 5) -> dict:
+    """Measure every backend at every size (``launch_block``: substeps per launch of a ``"launch"``
+    backend); ``echo`` gets one table line per measurement."""
     if steps < 1 or repeats < 1:
         raise InputError("bench backends steps / repeats", (steps, repeats), "integers >= 1")
-    report = {"icrit_version": __version__, "machine": platform.platform(), "runs": [],
+    report: dict = {"icrit_version": __version__, "machine": platform.platform(), "runs": [],
               "definitions": {"compute": "solver work per substep, the stresses the criterion reads included",
                               "overhead": "what the coupling adds per substep: command, wake-ups, transfer, parsing",
                               "criterion": "the rule's work on the stresses (same for every backend)"}}
     for n_cells in sizes:
         problem = bench_problem(n_cells)
         for name in backends:
-            if name == "numpy":
-                figures = measure_numpy(problem, steps, repeats)
-            elif name == "freefem":
-                figures = measure_freefem(problem, steps, repeats)
-            elif name == "getdp":
-                figures = measure_getdp(problem, max(getdp_block, 2 * getdp_block), getdp_block)
+            coupling = get_backend(name).coupling
+            if coupling == "in-process":
+                figures = measure_in_process(name, problem, steps, repeats)
+            elif coupling == "session":
+                figures = measure_session(name, problem, steps, repeats)
+            elif coupling == "launch":
+                figures = measure_launches(name, problem, max(launch_block, 2 * launch_block), launch_block)
             else:
-                raise IcritError(f"unknown backend {name!r} for the benchmark (numpy, freefem, getdp)")
-            figures.update(backend=name, n_cells=problem.mesh.n_cells)
+                raise IcritError(f"backend {name!r} declares coupling {coupling!r}, which the benchmark cannot "
+                                 "measure (in-process, session, launch)")
+            figures.update(backend=name, coupling=coupling, n_cells=problem.mesh.n_cells)
             report["runs"].append(figures)
             extra = ""
             if "criterion_s" in figures:
                 extra += f"  criterion {1e3 * figures['criterion_s']:7.3f}"
-            if name != "getdp":
+            if coupling != "launch":
                 extra += f"  overhead/compute {figures['overhead_fraction']:6.1%}"
             if "blocked_overhead_fraction" in figures:
                 extra += f"  in rounds of {figures['block_substeps']}: {figures['blocked_overhead_fraction']:.1%}"
@@ -284,15 +290,16 @@ def run_benchmark(sizes, backends, steps, getdp_block, echo=print, repeats: int 
 @click.option("--steps", default=100, show_default=True, help="Substeps per measured block (numpy, FreeFEM).")
 @click.option("--repeats", default=5, show_default=True,
               help="Measured blocks (FreeFEM: compute/coupled pairs); the figures are medians over them.")
-@click.option("--getdp-block", default=200, show_default=True, help="Substeps per GetDP launch.")
-def backends_bench_command(out, sizes, names, steps, repeats, getdp_block):
+@click.option("--launch-block", default=200, show_default=True,
+              help="Substeps per launch of a backend that launches its solver per block (GetDP).")
+def backends_bench_command(out, sizes, names, steps, repeats, launch_block):
     """Wall time per substep of each backend: solver compute, coupling overhead, criterion."""
     try:
         counts = [int(float(s)) for s in sizes.split(",") if s.strip()]
     except ValueError:
         raise click.ClickException(f"--sizes {sizes!r}: expected comma-separated cell counts") from None
     try:
-        report = run_benchmark(counts, [n.strip() for n in names.split(",") if n.strip()], steps, getdp_block,
+        report = run_benchmark(counts, [n.strip() for n in names.split(",") if n.strip()], steps, launch_block,
                                echo=click.echo, repeats=repeats)
     except IcritError as exc:
         raise click.ClickException(str(exc)) from None

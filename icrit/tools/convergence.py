@@ -17,7 +17,7 @@ The error of a rung is taken against the closed form where the case has one (the
 ``relative_error*`` figure the case stores, e.g. the time to fracture of
 ``freund``), and otherwise against the finest run (finest mesh, first safety).
 For a growing crack the difference of two runs is
-:func:`icrit.rules.crack_line.history_difference`, the relative L1 difference of their
+:func:`icrit.results.crack_history.history_difference`, the relative L1 difference of their
 crack-extension histories over the whole run. The *change* of a mesh rung is its
 difference from the next finer mesh, that of a time-step rung its difference from
 the same mesh at the first safety: the convergence criteria (e.g. ≤ 2 %) read
@@ -42,7 +42,7 @@ LADDER_KEYS = ("mesh.cells_per_d", "time.safety")
 
 def _extension(folder):
     """The crack-extension staircase and end time of a run folder (None without a growing crack)."""
-    from icrit.rules.crack_line import extension_history
+    from icrit.results.crack_history import extension_history
     from icrit.results.files import read_results
 
     r = read_results(folder, fields=False)
@@ -68,7 +68,7 @@ def run_ladder(case_name: str, out, *, levels=(1, 2, 4), safeties=(0.9, 0.45), d
     Returns the study as a dict (also written to ``convergence.json``).
     """
     from icrit.model.case import get, load_case
-    from icrit.rules.crack_line import history_difference
+    from icrit.results.crack_history import history_difference
     from icrit.tools.run import run_case
 
     out = Path(out)
@@ -242,7 +242,7 @@ def convergence_command(case, out, levels, safeties, dt_level, overrides, backen
                            safeties=_numbers(safeties, float, "--safeties"), dt_level=dt_level,
                            overrides=overrides, backend=backend, overwrite=overwrite, echo=click.echo)
     except IcritError as exc:
-        raise click.ClickException(str(exc))
+        raise click.ClickException(str(exc)) from None
     click.echo(markdown_table(study))
     click.echo(f"written {out / 'convergence.md'}, {out / 'convergence.json'}, {out / 'convergence.png'}")
 

@@ -153,7 +153,7 @@ def render(folder, *, time: float | None = None, field: str = "displacement", ou
         run = reader.read(fields=False)
         names = reader.field_names
         times = reader.snapshot_times
-        if run.mesh_points is None or not len(times):
+        if run.mesh_points is None or run.mesh_cells is None or not len(times):
             raise ResultsFileError(reader.label, "holds no field snapshots (set output.fields and "
                                                  "output.snapshots in the case)")
         index = len(times) - 1 if time is None else int(np.argmin(np.abs(times - float(time))))
@@ -335,7 +335,7 @@ def render_command(folder, time, field, out, scale, size):
     try:
         info = render(folder, time=time, field=field, out=out, scale=scale, size=size)
     except IcritError as exc:
-        raise click.ClickException(str(exc))
+        raise click.ClickException(str(exc)) from None
     click.echo(f"written {info.path} ({info.field} at t = {info.time:.6g} s, snapshot {info.index}; "
                f"range {info.value_range[0]:.4g} .. {info.value_range[1]:.4g}; "
                f"{info.n_released_nodes} released nodes, {info.n_eroded_cells} eroded cells)")

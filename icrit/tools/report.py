@@ -35,7 +35,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from icrit.errors import IcritError, InputError
+from icrit.errors import IcritError, InputError, UnknownNameError
 
 #: Plots of a report: file stem → title.
 PLOTS = {
@@ -104,7 +104,7 @@ def closed_form_sif_error(results) -> dict:
     history is resolved by a few cells only): ``max`` = max |K − K_cf| / max |K_cf| and
     ``mean`` = mean |K − K_cf| / |K_cf|.
     """
-    out = {}
+    out: dict[str, dict[str, float]] = {}
     k = results.series.get("crack/sif")
     if k is None:
         return out
@@ -124,7 +124,9 @@ def closed_form_sif_error(results) -> dict:
 
 def run_figures(folder) -> dict:
     """The figures of one run folder (see the module notes)."""
-    from icrit.rules.crack_line import growth_figures
+    from icrit.criterion.forms import form_number
+    from icrit.results.crack_history import growth_figures
+    from icrit.rules.crack_line import TIP_FORMS
 
     results, stored = load_run(folder)
     parameters = results.parameters
@@ -153,10 +155,14 @@ def run_figures(folder) -> dict:
         criterion = _criterion(parameters)
         gap = criterion.get("arrest_gap", 3 * material.tau)
         window = criterion.get("speed_window", 3)
-        form = str(criterion.get("form", "1"))
+        # A run names its form as its case file did: by name, or (older files) by number.
+        try:
+            form = form_number(criterion.get("form", "1"), allowed=TIP_FORMS)
+        except UnknownNameError:
+            form = "1"
         k = results.series.get("crack/sif", np.zeros(0))
         figures.update(growth_figures(t_adv, x_adv, results.time[:len(k)], k, material, analysis, gap, window,
-                                      form if form in ("1", "3") else "1"))
+                                      form))
     elif "crack/sif" in results.series:
         k = results.series["crack/sif"]
         figures["peak_sif"] = float(np.nanmax(k)) if len(k) else None
@@ -186,7 +192,8 @@ def _plot_runs(runs, out: Path) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from icrit.rules.crack_line import advance_speeds, moving_average
+    from icrit.results.crack_history import moving_average
+    from icrit.rules.crack_line import advance_speeds
 
     made = []
 
@@ -269,7 +276,7 @@ def _plot_runs(runs, out: Path) -> list:
 
     if any(s["k"] is not None for s in series):
         fig, ax = figure("sif")
-        for i, s in enumerate(series):
+        for s in series:
             if s["k"] is None:
                 continue
             t = s["results"].time[:len(s["k"])] * 1e6
@@ -352,7 +359,8 @@ def _pictures(runs, out: Path) -> tuple:
             file = f"picture-{number}-{field}.png"
             info = render(folder, field=field, out=out / file, size=(900, 600))
             title = (f"{_label(Path(folder), {'case': results.case, 'backend': results.backend})}: {field} at "
-                     f"t = {info.time:.4g} s ({info.n_released_nodes} released nodes, {info.n_eroded_cells} eroded cells)")
+                     f"t = {info.time:.4g} s ({info.n_released_nodes} released nodes, "
+                     f"{info.n_eroded_cells} eroded cells)")
             pictures.append((file, title))
     return pictures, ""
 
@@ -421,7 +429,7 @@ def report_command(folders, out):
     try:
         written = write_report(folders, out)
     except IcritError as exc:
-        raise click.ClickException(str(exc))
+        raise click.ClickException(str(exc)) from None
     click.echo(f"written {written / 'report.html'} and {written / 'summary.json'}")
     # The statuses as the report itself states them, so that no results file is read again.
     for run in json.loads((written / "summary.json").read_text())["runs"]:

@@ -70,13 +70,13 @@ from pathlib import Path
 import click
 import numpy as np
 
-from icrit.discrete import fem
-from icrit.run.backend import get_backend
+from icrit.discrete.fem import node_masses
 from icrit.errors import IcritError, InputError, StabilityError
 from icrit.model.loads import Constant, InitialVelocity, PrescribedVelocity
 from icrit.model.materials import Material, get_material
 from icrit.model.mesh import Mesh, rectangle
 from icrit.model.problem import Problem
+from icrit.run.backend import get_backend
 
 #: Machine epsilon of float64 (unit round-off × 2).
 EPS = float(np.finfo(np.float64).eps)
@@ -177,14 +177,6 @@ def jittered_mesh(mesh: Mesh, fraction: float, seed: int) -> Mesh:
     raise InputError("jitter", fraction, "a jitter that leaves the cells unfolded (< 0.5)")
 
 
-def node_masses(problem) -> np.ndarray:
-    """Lumped mass of every node (n_nodes,) in kg (per thickness or per radian)."""
-    mesh = problem.mesh
-    rho = np.array([m.rho for m in problem.materials])[problem.material_of_cell]
-    m = fem.lumped_mass(mesh.points[mesh.cells], rho, mesh.cell_type, problem.analysis, problem.thickness)
-    return np.bincount(mesh.cells.ravel(), weights=m.ravel(), minlength=mesh.n_nodes)
-
-
 def without_rigid_motion(v: np.ndarray, masses: np.ndarray, points: np.ndarray, analysis: str) -> np.ndarray:
     """Nodal velocities ``v`` minus their rigid-body part (mass-weighted projection).
 
@@ -278,7 +270,7 @@ def _forced_run(problem, dt: float, max_substeps: int = 20_000):
     backend = _numpy_backend(problem, allow_unstable=True)
     backend.start(dt)
     e0 = abs(backend.initial_energy())
-    strain = []
+    history: list[float] = []
     caught, message = None, ""
     for step in range(1, max_substeps + 1):
         try:
@@ -286,8 +278,8 @@ def _forced_run(problem, dt: float, max_substeps: int = 20_000):
         except StabilityError as exc:
             caught, message = step, str(exc)
             break
-        strain.append(backend.energies().strain)
-    strain = np.array(strain)
+        history.append(backend.energies().strain)
+    strain = np.array(history)
     above = np.flatnonzero(strain > 10.0 * e0)
     onset = int(above[0]) + 1 if above.size else caught
     e = backend.energies()
@@ -329,11 +321,12 @@ def dt_limit_study(sizes: Sizes, echo=None) -> dict:
                         error = str(exc)
                     # Bound of a stable run: S <= H / (1 - r²); at r = 1 the growth check's own cap.
                     bound = 1.0 / (1.0 - factor**2) if factor < 1 else 1e12
-                    run = {"max_strain_over_E0": float(strain.max() / e0),
+                    max_strain = float(strain.max() / e0)
+                    run = {"max_strain_over_E0": max_strain,
                            "bound_over_E0": bound,
                            "energy_drift": float(np.abs(total / e0 - 1.0).max()),
                            "substeps": sizes.dt_substeps, "error": error}
-                    run["stable"] = bool(not error and run["max_strain_over_E0"] <= bound)
+                    run["stable"] = bool(not error and max_strain <= bound)
                     row["runs"][str(factor)] = run
                     if cell_type == "quad" and analysis == "plane_strain" and distorted:
                         curves[str(factor)] = (steps, strain / e0)
@@ -401,7 +394,11 @@ def long_run_study(sizes: Sizes, echo=None) -> dict:
         size = float(np.ptp(mesh.points, axis=0).max())
         samples = 100
         chunk = n // samples
-        steps, shadow, physical, p_drift, l_drift = [], [], [], [], []
+        steps: list[int] = []
+        shadow_samples: list[float] = []
+        physical_samples: list[float] = []
+        p_drift: list[float] = []
+        l_drift: list[float] = []
         t0 = wallclock.perf_counter()
         for i in range(samples):
             backend.advance(chunk)
@@ -410,36 +407,38 @@ def long_run_study(sizes: Sizes, echo=None) -> dict:
             full_kinetic = 0.5 * float(masses @ (v**2).sum(axis=1))
             p, angular, _ = _momenta(problem, masses, backend)
             steps.append((i + 1) * chunk)
-            shadow.append(e.conserved / e0 - 1.0)
-            physical.append((full_kinetic + e.strain) / e0 - 1.0)
+            shadow_samples.append(e.conserved / e0 - 1.0)
+            physical_samples.append((full_kinetic + e.strain) / e0 - 1.0)
             p_drift.append(float(np.abs(p - p0).max()) / scale0)
             l_drift.append(abs(angular - l0) / (scale0 * size))
         wall = wallclock.perf_counter() - t0
-        shadow, physical = np.array(shadow), np.array(physical)
+        shadow, physical = np.array(shadow_samples), np.array(physical_samples)
         bound = 10.0 * EPS * n
         tail = physical[len(physical) // 2:]
         head = physical[: len(physical) // 2]
+        shadow_drift = float(np.abs(shadow).max())
+        oscillation_first, oscillation_second = float(np.abs(head).max()), float(np.abs(tail).max())
+        momentum_drift, angular_drift = float(max(p_drift)), float(max(l_drift))
         row = {"cell": cell_type, "cells": mesh.n_cells, "substeps": n, "dt_factor": 0.9,
-               "shadow_energy_drift": float(np.abs(shadow).max()), "shadow_energy_final": float(shadow[-1]),
+               "shadow_energy_drift": shadow_drift, "shadow_energy_final": float(shadow[-1]),
                "drift_bound": bound,
                "physical_energy_oscillation": float(np.abs(physical).max()),
-               "physical_energy_oscillation_first_half": float(np.abs(head).max()),
-               "physical_energy_oscillation_second_half": float(np.abs(tail).max()),
-               "momentum_drift": float(max(p_drift)), "angular_momentum_drift": float(max(l_drift)),
+               "physical_energy_oscillation_first_half": oscillation_first,
+               "physical_energy_oscillation_second_half": oscillation_second,
+               "momentum_drift": momentum_drift, "angular_momentum_drift": angular_drift,
                "wall_time_s": wall}
         rows.append(row)
         curves[cell_type] = (np.array(steps), shadow, physical, np.array(p_drift))
-        checks.append((f"long-run {cell_type}: shadow energy drift <= 10 eps N", row["shadow_energy_drift"] <= bound))
-        checks.append((f"long-run {cell_type}: momentum drift <= 10 eps N", row["momentum_drift"] <= bound
-                       and row["angular_momentum_drift"] <= bound))
+        checks.append((f"long-run {cell_type}: shadow energy drift <= 10 eps N", shadow_drift <= bound))
+        checks.append((f"long-run {cell_type}: momentum drift <= 10 eps N", momentum_drift <= bound
+                       and angular_drift <= bound))
         # The full-step energy ½v_nᵀMv_n + ½uᵀKu differs from the shadow energy by an O((ωΔt)²)
         # oscillation; no secular growth means the second half is no worse than twice the first.
         checks.append((f"long-run {cell_type}: full-step energy oscillation bounded",
-                       row["physical_energy_oscillation_second_half"]
-                       <= 2.0 * row["physical_energy_oscillation_first_half"] + bound))
+                       oscillation_second <= 2.0 * oscillation_first + bound))
         if echo:
-            echo(f"  long-run {cell_type}: {n} substeps, shadow-energy drift {row['shadow_energy_drift']:.2e} "
-                 f"(bound {bound:.1e}), momentum drift {row['momentum_drift']:.1e}")
+            echo(f"  long-run {cell_type}: {n} substeps, shadow-energy drift {shadow_drift:.2e} "
+                 f"(bound {bound:.1e}), momentum drift {momentum_drift:.1e}")
     return {"rows": rows, "checks": checks, "curves": curves}
 
 
@@ -496,7 +495,8 @@ def fracture_run(action: str, sizes: Sizes, rate: float = 4.0e12, t_end_over_tau
     rule.attach(backend, problem, dt)
     n_steps = int(math.ceil(t_end_over_tau * PLATE_MATERIAL.tau / dt))
     worst, booked_kill, n_events = 0.0, 0.0, {"release": 0, "kill": 0}
-    times, series = [], {k: [] for k in ("kinetic", "strain", "released", "external", "imbalance")}
+    times: list[float] = []
+    series: dict[str, list[float]] = {k: [] for k in ("kinetic", "strain", "released", "external", "imbalance")}
     event_energy = []
     for step in range(1, n_steps + 1):
         backend.advance(1)
@@ -609,10 +609,10 @@ def tau_ratio_run(ratio: float, branch: str, out: Path, tau: float = 1.0e-9,
                   material_name: str = "homalite-100") -> dict:
     """strength-rate through the pipeline with Δt = τ/``ratio``, on the fast (t* <= τ) or slow branch,
     run into folder ``out``."""
+    from icrit.criterion.closed_forms import ramp_fracture_time
     from icrit.model.case import load_case
-    from icrit.criterion.window import ramp_fracture_time
-    from icrit.run.orchestrator import Orchestrator
     from icrit.results.files import ResultsWriter
+    from icrit.run.orchestrator import Orchestrator
     from icrit.setups import build_setup
 
     m = get_material(material_name)
@@ -622,8 +622,8 @@ def tau_ratio_run(ratio: float, branch: str, out: Path, tau: float = 1.0e-9,
     case = load_case("strength-rate", [f"material.name='{material_name}'", f"material.tau={tau!r}",
                                        f"load.rate={rate!r}", f"time.dt={dt!r}"])
     setup = build_setup(case)
-    summary = Orchestrator(setup, "numpy", out, store=ResultsWriter, case_name=case.name, case_hash=case.hash, parameters=case.data,
-                           progress=False).run(overwrite=True)
+    summary = Orchestrator(setup, "numpy", out, store=ResultsWriter, case_name=case.name, case_hash=case.hash,
+                           parameters=case.data, progress=False).run(overwrite=True)
     window = setup.rules[0].groups[0][2]
     exact = ramp_fracture_time(rate, m.sigma_c, tau)
     t_event = summary["fracture_time"]
@@ -678,8 +678,8 @@ def _stability_row(problem, sizes: Sizes, label: str, factor: float = 1.0) -> di
 
 def extreme_study(sizes: Sizes, runs_dir: Path, echo=None) -> dict:
     """τ/Δt sweep, E contrast across a tied interface, ν up to 0.49, a three-decade graded mesh."""
-    from icrit.model.meshing import graded_coords
     from icrit.model.loads import Symmetry
+    from icrit.model.meshing import graded_coords
 
     checks = []
     # --- τ/Δt from 0.5 to 1e4 through strength-rate.
@@ -780,8 +780,8 @@ def _run_case(name: str, overrides, precision: str, out: Path) -> dict:
     import h5py
 
     from icrit.model.case import load_case
-    from icrit.run.orchestrator import Orchestrator
     from icrit.results.files import ResultsWriter
+    from icrit.run.orchestrator import Orchestrator
     from icrit.setups import build_setup
 
     case = load_case(name, list(overrides))
@@ -835,7 +835,7 @@ def precision_study(sizes: Sizes, runs_dir: Path, echo=None) -> dict:
         f64 = _advance_speed(sizes.speed_cells, "float64", with_criterion, sizes.speed_element_steps)
         f32 = _advance_speed(sizes.speed_cells, "float32", with_criterion, sizes.speed_element_steps)
         speed[label] = {"float64": f64, "float32": f32, "speed_up": f32 / f64}
-    cases = []
+    cases: list[dict] = []
     for name, overrides in (("strength-rate", ()), ("strength-rate", sizes.slow_ramp_overrides),
                             ("freund", sizes.freund_overrides)):
         runs = {p: _run_case(name, overrides, p, runs_dir / f"{name}-{len(cases)}-{p}") for p in ("float64", "float32")}
@@ -1100,7 +1100,7 @@ def _plots(results: dict, out: Path) -> list:
         written.append("dt_limit.png")
     if "long_run" in results:
         fig, ax = plt.subplots(figsize=(7, 4.5))
-        for cell, (steps, shadow, physical, momentum) in results["long_run"]["curves"].items():
+        for cell, (steps, shadow, _physical, momentum) in results["long_run"]["curves"].items():
             ax.loglog(steps, np.maximum(np.abs(shadow), 1e-17), label=f"{cell}: shadow energy drift")
             ax.loglog(steps, np.maximum(momentum, 1e-17), "--", label=f"{cell}: momentum drift")
         steps = np.array(results["long_run"]["curves"]["quad"][0], dtype=float)
@@ -1115,7 +1115,7 @@ def _plots(results: dict, out: Path) -> list:
         written.append("long_run.png")
     if "releases" in results:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
-        for ax, run in zip(axes, results["releases"]["runs"]):
+        for ax, run in zip(axes, results["releases"]["runs"], strict=True):
             s = run["series"]
             t = s["time"] * 1e6
             for key in ("kinetic", "strain", "released", "external"):

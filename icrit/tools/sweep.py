@@ -50,8 +50,8 @@ from pathlib import Path
 
 import click
 
-from icrit.model.case import Case, load_case, parse_value
 from icrit.errors import IcritError, InputError
+from icrit.model.case import Case, load_case, parse_value
 from icrit.run.progress import Progress
 
 #: Summary figures plotted by default: the first one the runs report is used.
@@ -71,7 +71,9 @@ RESULTS = "results.h5"
 # ----------------------------------------------------------------- the grid
 def _split_values(text: str) -> list[str]:
     """Split ``v1,v2,...`` at the commas that are outside brackets and quotes."""
-    parts, depth, quote, current = [], 0, "", []
+    parts: list[str] = []
+    current: list[str] = []
+    depth, quote = 0, ""
     for ch in text:
         if quote:
             if ch == quote:
@@ -119,7 +121,7 @@ def parse_vary(items) -> dict:
 def grid_points(grid: dict) -> list[dict]:
     """The Cartesian product of a grid, in order (the last key varies fastest)."""
     keys = list(grid)
-    return [dict(zip(keys, combo)) for combo in itertools.product(*(grid[k] for k in keys))]
+    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(grid[k] for k in keys))]
 
 
 def _format_value(value) -> str:
@@ -176,7 +178,8 @@ def plan_sweep(case_name: str, grid: dict, out, sets=()) -> list[SweepPoint]:
         On an unknown key or a value of the wrong type, naming the key.
     """
     out = Path(out)
-    points, names = [], set()
+    points: list[SweepPoint] = []
+    names: set[str] = set()
     for values in grid_points(grid):
         overrides = list(sets) + [f"{key}={_toml_literal(value)}" for key, value in values.items()]
         case = load_case(case_name, overrides)
@@ -550,7 +553,7 @@ def sweep_command(case, vary, out, sets, backend, workers, scheduler, plot_y, qu
         report = run_sweep(case, grid, out, sets=sets, backend=backend, workers=workers, scheduler=scheduler,
                            progress=not quiet, plot_y=plot_y)
     except IcritError as exc:
-        raise click.ClickException(str(exc))
+        raise click.ClickException(str(exc)) from None
     click.echo(f"{len(report.points)} points: {len(report.ran)} run, {len(report.reused)} reused, "
                f"{len(report.failed)} failed")
     for name, message in report.failed.items():

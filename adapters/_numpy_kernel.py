@@ -1,0 +1,195 @@
+"""The numba kernels of the numpy backend (:mod:`icrit.adapters.numpy_backend`): a substep as
+one pass over the cells, and the matrix-free stiffness product of the stability limit.
+
+Degrees of freedom live on *sites*, two per site, interleaved (x0, y0, x1, ...). A cell
+gathers the displacements of its sites (``cell_sites[e]``) and scatters its forces to them;
+the cells of one kind (``ke_id``: same shape, material and, in axisymmetric runs, radius) share
+one row of ``table``, whose ``table[k, j, :nd]`` is column j of the element stiffness and
+``table[k, j, nd + c]`` entry (c, j) of the centroid stress operator.
+
+Time stepping (central differences, lumped mass M, step Δt)::
+
+    v_{n+½} = v_{n-½} + Δt a_n,        u_{n+1} = u_n + Δt v_{n+½},
+    a_{n+1} = M⁻¹ (f_ext(t_{n+1}) − f_int(u_{n+1}))
+
+One substep is a single pass over the cells of ``order`` (ascending): a site's velocity and
+displacement are updated when the first cell that uses it is reached (bit ``node`` of
+``first[e]``), and its new acceleration is computed after the last cell that uses it has
+added its internal force (bit ``node`` of ``last[e]``; both masks from
+:func:`icrit.adapters._numpy_dormant.touch_masks`). The pass also yields the centroid
+stresses of the watched cells and the energies, so the fracture criterion can read stresses
+every substep at no extra cost.
+
+Each dof carries a code (:mod:`icrit.discrete.dofs`): free, loaded (its load's work is
+booked), fixed, or the number (>= 0) of the prescribed-motion group that drives it, whose
+kind (``group_kind``) is :data:`icrit.discrete.loading.VELOCITY` or
+:data:`~icrit.discrete.loading.DISPLACEMENT`. The energies of the new state go to ``acc``:
+the leapfrog kinetic energy and the strain energy of the substep, and the external work
+summed over the substeps (their definitions are in the notes of
+:mod:`icrit.adapters.numpy_backend`). The same pass checks the growth of the strain energy
+against ``growth_cap`` (the notes' "Stability check"), at no extra cost.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED
+from icrit.discrete.loading import DISPLACEMENT
+
+
+# ======================================================================== kernels
+def _make_substeps(nen):
+    """The stepping kernel for cells of ``nen`` nodes (a compile-time constant: unrolled loops)."""
+
+    @numba.njit(cache=True, error_model="numpy", fastmath={"contract"})
+    def _substeps(n_steps, update, dt, order, cell_sites, ke_id, table, first, last,
+                  watch_slot, watch_comp, stress_out,
+                  u, v, a, f, mass, inv_mass, code, fext,
+                  load_dof, load_term, load_coef, term_value, group_kind, v_target, u_target, acc,
+                  energy_ref, growth_cap):
+        """Advance ``n_steps`` substeps (``update``) or only evaluate forces at the current state.
+
+        Returns the index (0-based, within this call) of the first substep whose energy is
+        not finite or whose strain energy exceeds ``growth_cap`` times the energy scale
+        ``energy_ref + |external| + |kinetic + strain|``, or -1.
+        """
+        nd = 2 * nen
+        n_watch_comp = watch_comp.shape[0]
+        # Element-local work arrays in the precision of the state (float32 runs vectorise wider);
+        # the energy sums are float64 whatever the state.
+        u_loc = np.empty_like(u[:nd])
+        f_loc = np.empty_like(u[:nd])
+        strain_lanes = np.empty(nd)
+        for step in range(n_steps):
+            # Nodal loads at the time of the new state.
+            for i in range(load_dof.shape[0]):
+                fext[load_dof[i]] = 0.0
+            for i in range(load_dof.shape[0]):
+                fext[load_dof[i]] += load_coef[i] * term_value[step, load_term[i]]
+            kinetic = 0.0
+            work = 0.0
+            strain_lanes[:] = 0.0
+            for idx in range(order.shape[0]):
+                e = order[idx]
+                k = ke_id[e]
+                mask = first[e]
+                if mask != 0:
+                    # First use of these sites in this pass: move them to the new state.
+                    for node in range(nen):
+                        if (mask >> node) & 1:
+                            s = cell_sites[e, node]
+                            for c in range(2):
+                                d = 2 * s + c
+                                if update:
+                                    cd = code[d]
+                                    if cd == DOF_FREE:
+                                        vn = v[d] + dt * a[d]
+                                        v[d] = vn
+                                        u[d] += dt * vn
+                                    elif cd == DOF_LOADED:
+                                        vn = v[d] + dt * a[d]
+                                        work += (mass[s] * a[d] + f[d]) * (dt * vn)
+                                        v[d] = vn
+                                        u[d] += dt * vn
+                                    elif cd >= 0:
+                                        vn = v_target[step, cd]
+                                        work += (mass[s] * a[d] + f[d]) * (dt * vn)
+                                        v[d] = vn
+                                        if group_kind[cd] == DISPLACEMENT:
+                                            u[d] = u_target[step, cd]
+                                        else:
+                                            u[d] += dt * vn
+                                f[d] = 0.0
+                for node in range(nen):
+                    s = cell_sites[e, node]
+                    u_loc[2 * node] = u[2 * s]
+                    u_loc[2 * node + 1] = u[2 * s + 1]
+                # f_e = K_e u_e as a sum of columns (vectorises over the rows).
+                for i in range(nd):
+                    f_loc[i] = 0.0
+                for j in range(nd):
+                    uj = u_loc[j]
+                    for i in range(nd):
+                        f_loc[i] += table[k, j, i] * uj
+                # Per-lane partial sums keep the energy sum off the critical path.
+                for i in range(nd):
+                    strain_lanes[i] += u_loc[i] * f_loc[i]
+                for node in range(nen):
+                    s = cell_sites[e, node]
+                    f[2 * s] += f_loc[2 * node]
+                    f[2 * s + 1] += f_loc[2 * node + 1]
+                slot = watch_slot[e]
+                if slot >= 0:
+                    for ci in range(n_watch_comp):
+                        column = nd + watch_comp[ci]
+                        value = 0.0
+                        for j in range(nd):
+                            value += table[k, j, column] * u_loc[j]
+                        stress_out[slot, ci] = value
+                mask = last[e]
+                if mask != 0:
+                    # Last use of these sites: their internal force is complete.
+                    for node in range(nen):
+                        if (mask >> node) & 1:
+                            s = cell_sites[e, node]
+                            for c in range(2):
+                                d = 2 * s + c
+                                cd = code[d]
+                                vh = v[d]
+                                if cd == DOF_FREE:
+                                    ad = -f[d] * inv_mass[s]
+                                elif cd == DOF_LOADED:
+                                    ad = (fext[d] - f[d]) * inv_mass[s]
+                                elif cd == DOF_FIXED:
+                                    ad = 0.0
+                                else:
+                                    ad = (v_target[step + 1, cd] - vh) / dt
+                                a[d] = ad
+                                kinetic += mass[s] * vh * (vh + dt * ad)
+                                if update and (cd == DOF_LOADED or cd >= 0):
+                                    work += (mass[s] * ad + f[d]) * (dt * vh)
+            strain = 0.0
+            for i in range(nd):
+                strain += strain_lanes[i]
+            kinetic *= 0.5
+            strain *= 0.5
+            acc[0] = kinetic
+            acc[1] = strain
+            acc[2] += 0.5 * work
+            if not (np.isfinite(kinetic) and np.isfinite(strain)):
+                return step
+            # Growth check: below the stability limit the strain energy is bounded by the
+            # shadow energy over (1 - r^2); an unstable mode breaks the bound long before overflow.
+            if strain > growth_cap * (energy_ref + abs(acc[2]) + abs(kinetic + strain)):
+                return step
+        return -1
+
+    return _substeps
+
+
+#: Stepping kernels by nodes per cell (compiled on first use, cached on disk).
+SUBSTEPS = {4: _make_substeps(4), 3: _make_substeps(3)}
+
+
+@numba.njit(cache=True)
+def stiffness_matvec(x, y, order, cell_sites, ke_id, table):
+    """y = K x over the cells in ``order`` (site dofs, for the eigenvalue solver)."""
+    nd = table.shape[1]
+    nen = nd // 2
+    x_loc = np.empty(nd)
+    y[:] = 0.0
+    for idx in range(order.shape[0]):
+        e = order[idx]
+        k = ke_id[e]
+        for node in range(nen):
+            s = cell_sites[e, node]
+            x_loc[2 * node] = x[2 * s]
+            x_loc[2 * node + 1] = x[2 * s + 1]
+        for i in range(nd):
+            acc = 0.0
+            for j in range(nd):
+                acc += table[k, j, i] * x_loc[j]
+            s = cell_sites[e, i // 2]
+            y[2 * s + i % 2] += acc

@@ -1,0 +1,188 @@
+"""The load schedule of a problem at the level of mesh-node dofs, for every backend.
+
+Node dof ``2 n + c`` is component ``c`` of node ``n``. Edge loads become consistent nodal
+forces (:func:`icrit.discrete.fem.load_pattern`), one pattern per time function; kinematic
+constraints become masks and prescribed-motion groups. The schedule gives, per substep, the
+load values and the motion of the groups that the explicit central-difference scheme takes:
+the loads at the full steps, a prescribed velocity at the half steps (the midpoint of its
+history), a prescribed displacement as its difference quotient over the step. Every backend
+drives its solver with these same numbers.
+
+Examples
+--------
+>>> import numpy as np
+>>> from icrit.model.mesh import rectangle
+>>> from icrit.model.materials import get_material
+>>> from icrit.model.problem import Problem
+>>> from icrit.model.loads import Constant, PrescribedVelocity, Pressure, Symmetry
+>>> problem = Problem(rectangle(2.0, 1.0, 2, 1), (get_material("basalt"),), "plane_strain",
+...                   (Pressure("right", Constant(3.0)), Symmetry("bottom", 1),
+...                    PrescribedVelocity("left", 0, Constant(0.5))))
+>>> loads = LoadModel(problem)
+>>> loads.n_terms, loads.n_groups, int(loads.fixed[:, 1].sum()), int(loads.loaded.sum())
+(1, 1, 3, 4)
+>>> loads.group_velocities(np.array([0, 1]), 1e-3).tolist()
+[[0.5], [0.5]]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from icrit.discrete import fem
+from icrit.errors import InputError
+
+#: Prescribed-motion kinds of :class:`LoadModel` groups.
+VELOCITY, DISPLACEMENT = 0, 1
+
+
+def _check_component(component) -> None:
+    if component not in (0, 1):
+        raise InputError("load.component", component, "0 (x or r) or 1 (y or z)")
+
+
+def _values(history, times: np.ndarray) -> np.ndarray:
+    """A history at ``times``, broadcast to their shape (a constant history may give a scalar)."""
+    return np.broadcast_to(np.asarray(history(times), dtype=float), times.shape)
+
+
+class LoadModel:
+    """Loads, constraints and initial conditions of a :class:`~icrit.model.problem.Problem`.
+
+    Attributes
+    ----------
+    pattern : icrit.discrete.fem.LoadPattern
+        The nodal load entries (node, component, term, coefficient), adjacent edges summed.
+    terms : list of TimeFunction
+        Time function of each load pattern.
+    groups : list of (kind, history)
+        Prescribed-motion groups (:data:`VELOCITY` or :data:`DISPLACEMENT`).
+    group_kind : numpy.ndarray of int
+        The kind of each group.
+    node_group : numpy.ndarray of int32, shape (n_nodes, 2)
+        Group index of each node dof (-1: none).
+    symmetry : numpy.ndarray of bool, shape (n_nodes, 2)
+        Node dofs held by a symmetry plane (the constraints a crack may release).
+    axis : numpy.ndarray of bool, shape (n_nodes, 2)
+        u_r of the nodes on the axis r = 0 in axisymmetric runs (always held).
+    loaded : numpy.ndarray of bool, shape (n_nodes, 2)
+        Node dofs with a nodal load entry: both components of every node of a loaded edge
+        (their work is booked).
+    initial_velocity : numpy.ndarray, shape (n_nodes, 2)
+        The initial velocity of every node (a later :class:`~icrit.model.loads.InitialVelocity`
+        overrides an earlier one on its nodes).
+    initial_displacement : icrit.model.loads.InitialDisplacement or None
+        At most one.
+
+    Raises
+    ------
+    InputError
+        For a load of an unknown kind, a component other than 0 or 1, or two
+        :class:`~icrit.model.loads.InitialDisplacement`.
+    """
+
+    def __init__(self, problem):
+        from icrit.model.loads import (
+            InitialDisplacement,
+            InitialVelocity,
+            PrescribedDisplacement,
+            PrescribedVelocity,
+            Pressure,
+            Symmetry,
+            Traction,
+        )
+
+        mesh = problem.mesh
+        n = mesh.n_nodes
+        self.pattern = fem.load_pattern(mesh, problem.loads, problem.analysis, problem.thickness)
+        self.terms = list(self.pattern.histories)
+        self.groups = []
+        self.node_group = np.full((n, 2), -1, dtype=np.int32)
+        self.symmetry = np.zeros((n, 2), dtype=bool)
+        self.axis = np.zeros((n, 2), dtype=bool)
+        self.axis[:, 0] = fem.axis_nodes(mesh, problem.analysis)
+        self.initial_velocity = np.zeros((n, 2))
+        self.initial_displacement = None
+        for load in problem.loads:
+            if isinstance(load, (Pressure, Traction)):
+                continue                          # in the load pattern
+            if isinstance(load, (PrescribedVelocity, PrescribedDisplacement)):
+                _check_component(load.component)
+                kind = VELOCITY if isinstance(load, PrescribedVelocity) else DISPLACEMENT
+                self.node_group[mesh.nodes_of(load.group), load.component] = len(self.groups)
+                self.groups.append((kind, load.history))
+            elif isinstance(load, Symmetry):
+                _check_component(load.component)
+                self.symmetry[mesh.nodes_of(load.group), load.component] = True
+            elif isinstance(load, InitialVelocity):
+                nodes = np.arange(n) if load.group is None else mesh.nodes_of(load.group)
+                self.initial_velocity[nodes] = load.evaluate(mesh.points)[nodes]
+            elif isinstance(load, InitialDisplacement):
+                if self.initial_displacement is not None:
+                    raise InputError("problem.loads", "two InitialDisplacement",
+                                     "at most one InitialDisplacement (add the fields into one)")
+                self.initial_displacement = load
+            else:
+                raise InputError("problem.loads", type(load).__name__,
+                                 "Pressure, Traction, PrescribedVelocity, PrescribedDisplacement, "
+                                 "Symmetry, InitialVelocity or InitialDisplacement")
+        self.group_kind = np.array([g[0] for g in self.groups], dtype=np.int32)
+        self.loaded = np.zeros((n, 2), dtype=bool)
+        self.loaded[self.pattern.node, self.pattern.comp] = True
+        self._patterns = None
+
+    @property
+    def n_terms(self) -> int:
+        return len(self.terms)
+
+    @property
+    def n_groups(self) -> int:
+        return len(self.groups)
+
+    @property
+    def fixed(self) -> np.ndarray:
+        """Node dofs held by a symmetry plane or the axis, (n_nodes, 2) bool (a new array)."""
+        return self.symmetry | self.axis
+
+    @property
+    def patterns(self) -> np.ndarray:
+        """Nodal force per unit value of each term, dense, shape (2 n_nodes, n_terms)."""
+        if self._patterns is None:
+            n_dofs = 2 * len(self.symmetry)
+            dense = np.zeros((n_dofs, self.n_terms))
+            dense[2 * self.pattern.node + self.pattern.comp, self.pattern.term] = self.pattern.coef
+            self._patterns = dense
+        return self._patterns
+
+    def term_values(self, times: np.ndarray) -> np.ndarray:
+        """Values of the load terms at ``times``, shape (len(times), n_terms)."""
+        times = np.asarray(times, dtype=float)
+        out = np.empty((len(times), self.n_terms))
+        for i, history in enumerate(self.terms):
+            out[:, i] = _values(history, times)
+        return out
+
+    def group_velocities(self, half_steps: np.ndarray, dt: float) -> np.ndarray:
+        """Target velocity of each group over [t_h, t_{h+1}], shape (len(half_steps), n_groups).
+
+        A velocity group takes its history at the midpoint; a displacement group the
+        difference quotient of its history over the step.
+        """
+        t0 = np.asarray(half_steps, dtype=float) * dt
+        out = np.empty((len(t0), self.n_groups))
+        for i, (kind, history) in enumerate(self.groups):
+            if kind == VELOCITY:
+                out[:, i] = _values(history, t0 + 0.5 * dt)
+            else:
+                out[:, i] = (_values(history, t0 + dt) - _values(history, t0)) / dt
+        return out
+
+    def group_displacements(self, steps: np.ndarray, dt: float) -> np.ndarray:
+        """Target displacement of each group at ``steps`` (0 for velocity groups, which
+        integrate their velocity instead)."""
+        t = np.asarray(steps, dtype=float) * dt
+        out = np.zeros((len(t), self.n_groups))
+        for i, (kind, history) in enumerate(self.groups):
+            if kind == DISPLACEMENT:
+                out[:, i] = _values(history, t)
+        return out

@@ -1,0 +1,278 @@
+"""Crack histories of a run: initiation, runs of propagation, arrests, speeds and K_I.
+
+From the tip-advance ledger of a crack run (times and positions of the advances, the
+events of kind ``"tip-advance"``) and its K_I(t) series: :func:`crack_history` splits
+the advances into runs of propagation separated by arrests (:class:`CrackHistory`,
+:class:`PropagationRun`), :func:`steady_phase` finds the stretch of a run at
+near-constant speed, :func:`moving_average` averages K_I(t) over τ, and
+:func:`growth_figures` gives the figures of a crack-growth run's summary and report.
+:func:`extension_history` and :func:`history_difference` compare the crack-extension
+histories of two runs (convergence studies). The speed at each advance is the rule's
+own estimate (:func:`icrit.rules.crack_line.advance_speeds`).
+
+Examples
+--------
+>>> h = crack_history([1, 2, 3, 10, 11], [1, 2, 3, 4, 5], arrest_gap=5.0, window=1)
+>>> len(h.runs), h.arrest_times
+(2, [3.0])
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from icrit.criterion.closed_forms import quasi_steady_speed
+from icrit.errors import InputError
+from icrit.rules.crack_line import advance_speeds
+
+__all__ = ["PropagationRun", "CrackHistory", "crack_history", "extension_history", "history_difference",
+           "moving_average", "steady_phase", "growth_figures"]
+
+
+@dataclass(frozen=True)
+class PropagationRun:
+    """One run of crack propagation: from an initiation to the next arrest."""
+
+    #: Time of the first advance of the run (initiation or reinitiation), in s.
+    start: float
+    #: Time of the last advance of the run, in s.
+    end: float
+    #: Tip position at the start and at the end (m).
+    x_start: float
+    x_end: float
+    #: Number of advances in the run.
+    n_advances: int
+    #: Mean speed (x_end − x_start)/(end − start) in m/s (NaN for a single advance).
+    mean_speed: float
+    #: Speed at each advance of the run (:func:`advance_speeds`; NaN for the first).
+    speeds: np.ndarray = field(repr=False)
+    #: Times of those advances.
+    times: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True)
+class CrackHistory:
+    """The tip-advance ledger of a run split into runs of propagation.
+
+    A gap longer than ``arrest_gap`` between two advances is an arrest: the run before it
+    ends at its last advance (the arrest time) and the next advance is a reinitiation.
+    """
+
+    #: The runs of propagation, in time order.
+    runs: tuple
+    #: The gap (s) that separates two runs.
+    arrest_gap: float
+
+    @property
+    def initiation_time(self) -> float:
+        """First advance, in s (NaN without one)."""
+        return self.runs[0].start if self.runs else math.nan
+
+    @property
+    def arrest_times(self) -> list:
+        """End of every run followed by another one (s)."""
+        return [r.end for r in self.runs[:-1]]
+
+    @property
+    def reinitiation_times(self) -> list:
+        """Start of every run after the first (s)."""
+        return [r.start for r in self.runs[1:]]
+
+    def as_dict(self) -> dict:
+        """Plain figures for a summary (times in s, speeds in m/s)."""
+        return {"initiation_time": self.initiation_time,
+                "arrest_times": self.arrest_times, "reinitiation_times": self.reinitiation_times,
+                "run_mean_speeds": [r.mean_speed for r in self.runs],
+                "run_advances": [r.n_advances for r in self.runs],
+                "run_starts": [r.start for r in self.runs], "run_ends": [r.end for r in self.runs]}
+
+
+def crack_history(times, positions, arrest_gap: float, window: int = 3) -> CrackHistory:
+    """Split tip advances (times, positions) into runs of propagation separated by arrests.
+
+    Parameters
+    ----------
+    times, positions : array_like
+        The tip-advance events of a run, in time order.
+    arrest_gap : float
+        A pause longer than this (s) between two advances is an arrest (> 0).
+    window : int
+        Steps per speed estimate (:func:`advance_speeds`).
+
+    Examples
+    --------
+    >>> h = crack_history([1, 2, 3, 10, 11], [1, 2, 3, 4, 5], arrest_gap=5.0, window=1)
+    >>> h.initiation_time, h.arrest_times, h.reinitiation_times
+    (1.0, [3.0], [10.0])
+    >>> [r.mean_speed for r in h.runs]
+    [1.0, 1.0]
+    """
+    t = np.asarray(times, dtype=float)
+    x = np.asarray(positions, dtype=float)
+    if not (math.isfinite(arrest_gap) and arrest_gap > 0):
+        raise InputError("arrest_gap", arrest_gap, "a time > 0 s")
+    if len(t) == 0:
+        return CrackHistory((), float(arrest_gap))
+    breaks = np.flatnonzero(np.diff(t) > arrest_gap) + 1
+    runs = []
+    for part_t, part_x in zip(np.split(t, breaks), np.split(x, breaks), strict=True):
+        span = part_t[-1] - part_t[0]
+        mean = (part_x[-1] - part_x[0]) / span if span > 0 else math.nan
+        runs.append(PropagationRun(start=float(part_t[0]), end=float(part_t[-1]), x_start=float(part_x[0]),
+                                   x_end=float(part_x[-1]), n_advances=len(part_t), mean_speed=float(mean),
+                                   speeds=advance_speeds(part_t, part_x, window), times=part_t.copy()))
+    return CrackHistory(tuple(runs), float(arrest_gap))
+
+
+# ------------------------------------------------------------------ comparing histories
+def extension_history(times, positions, x_start: float):
+    """The crack extension as a staircase: breakpoints (times) and the extension after each.
+
+    Returns ``(t, a)`` with ``a[i]`` the extension (m) from ``t[i]`` until ``t[i + 1]``;
+    before ``t[0]`` the extension is 0.
+    """
+    t = np.asarray(times, dtype=float)
+    x = np.asarray(positions, dtype=float)
+    order = np.argsort(t, kind="stable")
+    return t[order], x[order] - float(x_start)
+
+
+def history_difference(run, reference, t_end: float) -> float:
+    """Relative L1 difference of two crack-extension histories over [0, t_end].
+
+    ``run`` and ``reference`` are ``(times, extensions)`` staircases
+    (:func:`extension_history`). The result is ``∫|a − a_ref| dt / ∫|a_ref| dt``, both
+    integrals exact for the staircases: the area between the two extension-vs-time
+    curves over the area under the reference. Two runs whose advances are all shifted
+    by δ in time differ by about δ·(final extension)/(mean extension · t_end).
+
+    Examples
+    --------
+    >>> ref = ([1.0, 2.0], [1.0, 2.0])
+    >>> history_difference(([1.5, 2.0], [1.0, 2.0]), ref, 4.0)    # half a unit late on a 5-unit area
+    0.1
+    """
+    t_run, a_run = (np.asarray(v, dtype=float) for v in run)
+    t_ref, a_ref = (np.asarray(v, dtype=float) for v in reference)
+    if not (math.isfinite(t_end) and t_end > 0):
+        raise InputError("t_end", t_end, "a time > 0 s")
+    grid = np.unique(np.concatenate([[0.0, t_end], t_run[t_run < t_end], t_ref[t_ref < t_end]]))
+    grid = grid[(grid >= 0) & (grid <= t_end)]
+
+    def value(t_break, a, at):
+        # Extension in force at each time: the last breakpoint at or before it (0 before the first).
+        if len(a) == 0:
+            return np.zeros(len(at))
+        idx = np.searchsorted(t_break, at, side="right") - 1
+        return np.where(idx >= 0, a[np.clip(idx, 0, len(a) - 1)], 0.0)
+
+    left = grid[:-1]
+    widths = np.diff(grid)
+    a1 = value(t_run, a_run, left)
+    a2 = value(t_ref, a_ref, left)
+    area = float(np.sum(np.abs(a2) * widths))
+    if area <= 0:
+        return 0.0 if float(np.sum(np.abs(a1) * widths)) == 0 else math.inf
+    return float(np.sum(np.abs(a1 - a2) * widths)) / area
+
+
+def moving_average(t, values, width: float) -> np.ndarray:
+    """Centred moving average of a sampled series over a window of ``width`` (s), by trapezoids.
+
+    Used for K_I(t) of a growing crack, whose J-integral value swings with every node
+    release: averaged over τ it is the quantity form (3) compares with K_IC.
+    """
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(values, dtype=float)
+    if len(t) < 2 or width <= 0:
+        return v.copy()
+    good = np.isfinite(v)
+    t, vv = t[good], v[good]
+    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (vv[1:] + vv[:-1]) * np.diff(t))])
+    lo = np.clip(t - 0.5 * width, t[0], t[-1])
+    hi = np.clip(t + 0.5 * width, t[0], t[-1])
+    span = hi - lo
+    integral = np.interp(hi, t, cumulative) - np.interp(lo, t, cumulative)
+    mean = np.where(span > 0, integral / np.where(span > 0, span, 1.0), vv)
+    out = np.full(len(good), np.nan)
+    out[good] = mean
+    return out
+
+
+def steady_phase(run: PropagationRun, fraction: float = 0.9):
+    """The stretch of a run at near-constant speed: the advances from the first to the last
+    whose speed is at least ``fraction`` × the run's peak speed.
+
+    Returns ``(start, end, speeds)`` (times in s, the speeds of those advances), or ``None``
+    for a run with fewer than three speeds.
+    """
+    speeds = run.speeds
+    good = np.flatnonzero(np.isfinite(speeds))
+    if good.size < 3:
+        return None
+    peak = float(np.max(speeds[good]))
+    fast = good[speeds[good] >= fraction * peak]
+    first, last = int(fast[0]), int(fast[-1])
+    return float(run.times[first]), float(run.times[last]), speeds[first:last + 1]
+
+
+def growth_figures(advance_times, advance_x, k_times, k_values, material, analysis: str, arrest_gap: float,
+                   window: int = 3, form: str = "1") -> dict:
+    """The figures of a crack-growth run, from its tip advances and its K_I(t) series.
+
+    Keys: ``initiation_time``, ``arrest_times``, ``reinitiation_times`` (s);
+    ``run_mean_speeds`` (m/s) and ``run_mean_speeds_over_c_R``; ``max_advance_speed``
+    (and ``_over_c_R``, the largest speed estimate at any advance); ``peak_sif`` (largest
+    K_I sample) and ``peak_sif_mean`` (largest K_I averaged over τ, :func:`moving_average`);
+    and per run the steady phase (:func:`steady_phase`): ``steady_start``, ``steady_end``,
+    ``steady_mean_speed``, ``steady_speed_variation`` (max − min over the mean) and the τ-averaged
+    K_I over it (``steady_sif_min``, ``steady_sif_max``), plus ``steady_speed_from_sif``: the
+    quasi-steady speed of the criterion ``form`` at the mean K̄ of the steady phase,
+    (d/τ)(K̄/K_IC)² for (1), (d/τ)(K̄/K_IC) for (3) (:func:`quasi_steady_speed`).
+    """
+    history = crack_history(advance_times, advance_x, arrest_gap, window)
+    c_R = material.c_R(analysis)
+    out = history.as_dict()
+    out["c_R"] = c_R
+    out["run_mean_speeds_over_c_R"] = [s / c_R for s in out["run_mean_speeds"]]
+    speeds = np.concatenate([r.speeds for r in history.runs]) if history.runs else np.zeros(0)
+    speeds = speeds[np.isfinite(speeds)]
+    out["max_advance_speed"] = float(speeds.max()) if speeds.size else None
+    out["max_advance_speed_over_c_R"] = float(speeds.max()) / c_R if speeds.size else None
+    k_t = np.asarray(k_times, dtype=float)
+    k_v = np.asarray(k_values, dtype=float)
+    k_mean = moving_average(k_t, k_v, material.tau) if len(k_t) else np.zeros(0)
+    out["peak_sif"] = float(np.nanmax(k_v)) if len(k_v) else None
+    out["peak_sif_mean"] = float(np.nanmax(k_mean)) if len(k_mean) else None
+    keys = ("steady_start", "steady_end", "steady_mean_speed", "steady_speed_variation", "steady_sif_min",
+            "steady_sif_max", "steady_speed_from_sif", "run_sif_mean_min", "run_sif_mean_max")
+    per_run: dict[str, list[float | None]] = {key: [] for key in keys}
+    for run in history.runs:
+        phase = steady_phase(run)
+        inside_run = (k_t >= run.start) & (k_t <= run.end)
+        if inside_run.any():
+            per_run["run_sif_mean_min"].append(float(np.nanmin(k_mean[inside_run])))
+            per_run["run_sif_mean_max"].append(float(np.nanmax(k_mean[inside_run])))
+        else:
+            per_run["run_sif_mean_min"].append(None)
+            per_run["run_sif_mean_max"].append(None)
+        if phase is None:
+            for key in keys[:7]:
+                per_run[key].append(None)
+            continue
+        start, end, steady = phase
+        mean = float(np.mean(steady))
+        inside = (k_t >= start) & (k_t <= end)
+        k_steady = k_mean[inside] if inside.any() else np.array([np.nan])
+        per_run["steady_start"].append(start)
+        per_run["steady_end"].append(end)
+        per_run["steady_mean_speed"].append(mean)
+        per_run["steady_speed_variation"].append(float((np.max(steady) - np.min(steady)) / mean))
+        per_run["steady_sif_min"].append(float(np.nanmin(k_steady)))
+        per_run["steady_sif_max"].append(float(np.nanmax(k_steady)))
+        per_run["steady_speed_from_sif"].append(quasi_steady_speed(float(np.nanmean(k_steady)), material, form))
+    out.update(per_run)
+    return out
