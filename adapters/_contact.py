@@ -110,6 +110,51 @@ _XI_SLACK = 1e-9
 
 
 # ======================================================================== kernels
+@numba.njit(inline="always")
+def _grid_cells(x0, y0, x1, y1, bx0, by0, h, gx, gy):
+    """Cells ``(ix0, ix1, iy0, iy1)`` (inclusive ranges) of the search grid (origin (bx0, by0),
+    cell size h, gx × gy cells) that the box [x0, x1] × [y0, y1] overlaps, clipped to the grid."""
+    ix0, ix1 = max(0, int((x0 - bx0) / h)), min(gx - 1, int((x1 - bx0) / h))
+    iy0, iy1 = max(0, int((y0 - by0) / h)), min(gy - 1, int((y1 - by0) / h))
+    return ix0, ix1, iy0, iy1
+
+
+@numba.njit(inline="always")
+def _project(px, py, x, i, j):
+    """The point (px, py) against the master edge from ``x[i]`` to ``x[j]`` (node positions ``x``).
+
+    Returns ``(tx, ty, length, xi, h, xi_clip, dist)``: the edge vector and its length, the
+    segment coordinate of the foot of the perpendicular, the signed distance (> 0 on the side of
+    the normal (ty, −tx)/length, outside the master body), that coordinate clipped to [0, 1] and
+    the distance to the closest point of the edge.
+    """
+    tx, ty = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1]
+    length = math.sqrt(tx * tx + ty * ty)
+    rx, ry = px - x[i, 0], py - x[i, 1]
+    xi = (rx * tx + ry * ty) / (length * length)
+    h = (rx * ty - ry * tx) / length
+    xi_clip = min(1.0, max(0.0, xi))
+    dx, dy = rx - xi_clip * tx, ry - xi_clip * ty
+    return tx, ty, length, xi, h, xi_clip, math.sqrt(dx * dx + dy * dy)
+
+
+@numba.njit(inline="always")
+def _vertex_normal(x, vert, v_in, v_out, live, e_loc):
+    """Pseudo-normal of master vertex ``vert`` (node positions ``x``): the sum of the unit normals
+    of its live edges, and the length of the longer of them; ``(nx, ny, length)``."""
+    nx, ny = 0.0, 0.0
+    length = 0.0
+    for e2 in (v_in[vert], v_out[vert]):
+        if e2 >= 0 and live[e2]:
+            i2, j2 = e_loc[e2, 0], e_loc[e2, 1]
+            tx, ty = x[j2, 0] - x[i2, 0], x[j2, 1] - x[i2, 1]
+            l2 = math.sqrt(tx * tx + ty * ty)
+            nx += ty / l2
+            ny -= tx / l2
+            length = max(length, l2)
+    return nx, ny, length
+
+
 @numba.njit(cache=True)
 def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, e_loc, v_in, v_out, radius, tolerance):
     """Pairs (slave, edge) whose predicted gap is negative, and the tunnelling check.
@@ -169,8 +214,7 @@ def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, e_loc, v_in, v_out, rad
     start = np.zeros(gx * gy + 1, dtype=np.int64)
     for e in range(ne):
         if live[e]:
-            ix0, ix1 = int((ebox[e, 0] - bx0) / h), min(gx - 1, int((ebox[e, 2] - bx0) / h))
-            iy0, iy1 = int((ebox[e, 1] - by0) / h), min(gy - 1, int((ebox[e, 3] - by0) / h))
+            ix0, ix1, iy0, iy1 = _grid_cells(ebox[e, 0], ebox[e, 1], ebox[e, 2], ebox[e, 3], bx0, by0, h, gx, gy)
             for ix in range(ix0, ix1 + 1):
                 for iy in range(iy0, iy1 + 1):
                     start[ix * gy + iy + 1] += 1
@@ -180,8 +224,7 @@ def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, e_loc, v_in, v_out, rad
     bucket = np.empty(start[-1], dtype=np.int64)
     for e in range(ne):
         if live[e]:
-            ix0, ix1 = int((ebox[e, 0] - bx0) / h), min(gx - 1, int((ebox[e, 2] - bx0) / h))
-            iy0, iy1 = int((ebox[e, 1] - by0) / h), min(gy - 1, int((ebox[e, 3] - by0) / h))
+            ix0, ix1, iy0, iy1 = _grid_cells(ebox[e, 0], ebox[e, 1], ebox[e, 2], ebox[e, 3], bx0, by0, h, gx, gy)
             for ix in range(ix0, ix1 + 1):
                 for iy in range(iy0, iy1 + 1):
                     bucket[fill[ix * gy + iy]] = e
@@ -207,8 +250,7 @@ def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, e_loc, v_in, v_out, rad
         sy0, sy1 = min(pcy, ppy), max(pcy, ppy)
         if sx1 < bx0 or sx0 > bx1 or sy1 < by0 or sy0 > by1:
             continue
-        ix0, ix1 = max(0, int((sx0 - bx0) / h)), min(gx - 1, int((sx1 - bx0) / h))
-        iy0, iy1 = max(0, int((sy0 - by0) / h)), min(gy - 1, int((sy1 - by0) / h))
+        ix0, ix1, iy0, iy1 = _grid_cells(sx0, sy0, sx1, sy1, bx0, by0, h, gx, gy)
         best_d = np.inf
         best_e = -1
         best_xi = 0.0
@@ -235,25 +277,11 @@ def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, e_loc, v_in, v_out, rad
                         continue
                     i, j = e_loc[e, 0], e_loc[e, 1]
                     # Current configuration: closest point (tunnelling check) and signed distance.
-                    tx, ty = xc[j, 0] - xc[i, 0], xc[j, 1] - xc[i, 1]
-                    length = math.sqrt(tx * tx + ty * ty)
-                    rx, ry = pcx - xc[i, 0], pcy - xc[i, 1]
-                    xi = (rx * tx + ry * ty) / (length * length)
-                    h_now = (rx * ty - ry * tx) / length
-                    xi_clip = min(1.0, max(0.0, xi))
-                    dx, dy = rx - xi_clip * tx, ry - xi_clip * ty
-                    dist = math.sqrt(dx * dx + dy * dy)
+                    _, _, length, _, h_now, xi_clip, dist = _project(pcx, pcy, xc, i, j)
                     if dist < best_d:
                         best_d, best_e, best_xi = dist, e, xi_clip
                     # Predicted configuration.
-                    tx, ty = xp[j, 0] - xp[i, 0], xp[j, 1] - xp[i, 1]
-                    length_p = math.sqrt(tx * tx + ty * ty)
-                    rx, ry = ppx - xp[i, 0], ppy - xp[i, 1]
-                    xi_p = (rx * tx + ry * ty) / (length_p * length_p)
-                    h_next = (rx * ty - ry * tx) / length_p
-                    xi_clip = min(1.0, max(0.0, xi_p))
-                    dx, dy = rx - xi_clip * tx, ry - xi_clip * ty
-                    dist = math.sqrt(dx * dx + dy * dy)
+                    tx, ty, length_p, xi_p, h_next, xi_clip, dist = _project(ppx, ppy, xp, i, j)
                     if dist < near_d and h_now >= -tolerance * length:
                         near_d, near_e, near_xi = dist, e, xi_clip
                     if h_next >= 0.0 or h_now < -tolerance * length or xi_p < -_XI_SLACK or xi_p > 1.0 + _XI_SLACK:
@@ -265,7 +293,7 @@ def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, e_loc, v_in, v_out, rad
                         h_now > face_h or (h_now == face_h and -h_next < face_depth)))
                     if better:
                         face, face_t, face_h, face_depth = e, t_cross, h_now, -h_next
-                        face_xi = min(1.0, max(0.0, xi_p))
+                        face_xi = xi_clip
                         face_nx, face_ny = ty / length_p, -tx / length_p
         if best_e >= 0 and best_d <= radius:
             # Inside or outside by the closest feature: an edge's normal or a vertex's pseudo-normal.
@@ -276,16 +304,7 @@ def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, e_loc, v_in, v_out, rad
                 length = math.sqrt(tx * tx + ty * ty)
             else:
                 vert = i if best_xi <= 0.0 else j
-                nx, ny = 0.0, 0.0
-                length = 0.0
-                for e2 in (v_in[vert], v_out[vert]):
-                    if e2 >= 0 and live[e2]:
-                        i2, j2 = e_loc[e2, 0], e_loc[e2, 1]
-                        tx, ty = xc[j2, 0] - xc[i2, 0], xc[j2, 1] - xc[i2, 1]
-                        l2 = math.sqrt(tx * tx + ty * ty)
-                        nx += ty / l2
-                        ny -= tx / l2
-                        length = max(length, l2)
+                nx, ny, length = _vertex_normal(xc, vert, v_in, v_out, live, e_loc)
                 side = (pcx - xc[vert, 0]) * nx + (pcy - xc[vert, 1]) * ny
             if side < 0.0 and best_d > info[5]:
                 info[5] = best_d
@@ -302,14 +321,7 @@ def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, e_loc, v_in, v_out, rad
             # tilts away from it (both on the plane: the push is along the plane).
             i, j = e_loc[near_e, 0], e_loc[near_e, 1]
             vert = i if near_xi == 0.0 else j
-            nx, ny = 0.0, 0.0
-            for e2 in (v_in[vert], v_out[vert]):
-                if e2 >= 0 and live[e2]:
-                    i2, j2 = e_loc[e2, 0], e_loc[e2, 1]
-                    tx, ty = xp[j2, 0] - xp[i2, 0], xp[j2, 1] - xp[i2, 1]
-                    l2 = math.sqrt(tx * tx + ty * ty)
-                    nx += ty / l2
-                    ny -= tx / l2
+            nx, ny, _ = _vertex_normal(xp, vert, v_in, v_out, live, e_loc)
             dx, dy = ppx - xp[vert, 0], ppy - xp[vert, 1]
             if dx * nx + dy * ny < 0.0 and near_d > 0.0:
                 face, face_xi, face_depth = near_e, near_xi, near_d

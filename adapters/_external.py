@@ -47,6 +47,7 @@ import subprocess
 import time
 import weakref
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -58,6 +59,7 @@ DEFAULT_TIMEOUT = 60.0
 POLL_INTERVAL = 0.1
 
 _LIVE: weakref.WeakSet[SolverProcess] = weakref.WeakSet()
+_T = TypeVar("_T")
 
 
 def _kill_all_at_exit() -> None:
@@ -83,6 +85,13 @@ def find_executable(name: str, override: str | None = None, *, option: str = "ex
                           f"(Debian: apt-get install freefem++ libfreefem++ getdp) or pass the backend "
                           f"option {option}=/path/to/{name}")
     return found
+
+
+def require_started(value: _T | None, backend: str) -> _T:
+    """``value``, a part of the state a backend's ``start`` makes; SolverError while it is None."""
+    if value is None:
+        raise SolverError(f"{backend} backend: call start(dt) before stepping")
+    return value
 
 
 def check_timeout(value) -> float:
@@ -487,6 +496,14 @@ def read_vector(path: Path, expected: int | None = None, *, logs=(), what: str =
 
 
 # ------------------------------------------------------------------ the mesh, seen from a solver
+def alive_flags(alive, n_cells: int) -> np.ndarray:
+    """The argument of ``set_alive`` as one bool per cell; InputError for any other shape."""
+    alive = np.asarray(alive, dtype=bool)
+    if alive.shape != (n_cells,):
+        raise InputError("alive", alive.shape, f"one flag per cell, shape ({n_cells},)")
+    return alive
+
+
 def triangulate_cells(mesh):
     """Linear triangles of a mesh: triangles as they are, each quad cut along its diagonal 0-2.
 

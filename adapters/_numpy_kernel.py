@@ -40,6 +40,60 @@ from icrit.discrete.loading import DISPLACEMENT
 
 
 # ======================================================================== kernels
+# The two ends of a site's part in a pass, inlined into the kernel (compiled with its flags).
+@numba.njit(inline="always")
+def _move_site(s, update, step, dt, u, v, a, f, mass, code, group_kind, v_target, u_target, work):
+    """First use of site ``s`` in a pass: its dofs move to the new state (when ``update``) and
+    their internal force is cleared; returns ``work`` plus the work booked at loaded and
+    prescribed dofs."""
+    for c in range(2):
+        d = 2 * s + c
+        if update:
+            cd = code[d]
+            if cd == DOF_FREE:
+                vn = v[d] + dt * a[d]
+                v[d] = vn
+                u[d] += dt * vn
+            elif cd == DOF_LOADED:
+                vn = v[d] + dt * a[d]
+                work += (mass[s] * a[d] + f[d]) * (dt * vn)
+                v[d] = vn
+                u[d] += dt * vn
+            elif cd >= 0:
+                vn = v_target[step, cd]
+                work += (mass[s] * a[d] + f[d]) * (dt * vn)
+                v[d] = vn
+                if group_kind[cd] == DISPLACEMENT:
+                    u[d] = u_target[step, cd]
+                else:
+                    u[d] += dt * vn
+        f[d] = 0.0
+    return work
+
+
+@numba.njit(inline="always")
+def _finish_site(s, update, step, dt, v, a, f, fext, mass, inv_mass, code, v_target, kinetic, work):
+    """Last use of site ``s`` in a pass (its internal force is complete): the new accelerations of
+    its dofs; returns ``kinetic`` and ``work`` with the site's terms added."""
+    for c in range(2):
+        d = 2 * s + c
+        cd = code[d]
+        vh = v[d]
+        if cd == DOF_FREE:
+            ad = -f[d] * inv_mass[s]
+        elif cd == DOF_LOADED:
+            ad = (fext[d] - f[d]) * inv_mass[s]
+        elif cd == DOF_FIXED:
+            ad = 0.0
+        else:
+            ad = (v_target[step + 1, cd] - vh) / dt
+        a[d] = ad
+        kinetic += mass[s] * vh * (vh + dt * ad)
+        if update and (cd == DOF_LOADED or cd >= 0):
+            work += (mass[s] * ad + f[d]) * (dt * vh)
+    return kinetic, work
+
+
 def _make_substeps(nen):
     """The stepping kernel for cells of ``nen`` nodes (a compile-time constant: unrolled loops)."""
 
@@ -79,29 +133,8 @@ def _make_substeps(nen):
                     # First use of these sites in this pass: move them to the new state.
                     for node in range(nen):
                         if (mask >> node) & 1:
-                            s = cell_sites[e, node]
-                            for c in range(2):
-                                d = 2 * s + c
-                                if update:
-                                    cd = code[d]
-                                    if cd == DOF_FREE:
-                                        vn = v[d] + dt * a[d]
-                                        v[d] = vn
-                                        u[d] += dt * vn
-                                    elif cd == DOF_LOADED:
-                                        vn = v[d] + dt * a[d]
-                                        work += (mass[s] * a[d] + f[d]) * (dt * vn)
-                                        v[d] = vn
-                                        u[d] += dt * vn
-                                    elif cd >= 0:
-                                        vn = v_target[step, cd]
-                                        work += (mass[s] * a[d] + f[d]) * (dt * vn)
-                                        v[d] = vn
-                                        if group_kind[cd] == DISPLACEMENT:
-                                            u[d] = u_target[step, cd]
-                                        else:
-                                            u[d] += dt * vn
-                                f[d] = 0.0
+                            work = _move_site(cell_sites[e, node], update, step, dt, u, v, a, f, mass, code,
+                                              group_kind, v_target, u_target, work)
                 for node in range(nen):
                     s = cell_sites[e, node]
                     u_loc[2 * node] = u[2 * s]
@@ -133,23 +166,8 @@ def _make_substeps(nen):
                     # Last use of these sites: their internal force is complete.
                     for node in range(nen):
                         if (mask >> node) & 1:
-                            s = cell_sites[e, node]
-                            for c in range(2):
-                                d = 2 * s + c
-                                cd = code[d]
-                                vh = v[d]
-                                if cd == DOF_FREE:
-                                    ad = -f[d] * inv_mass[s]
-                                elif cd == DOF_LOADED:
-                                    ad = (fext[d] - f[d]) * inv_mass[s]
-                                elif cd == DOF_FIXED:
-                                    ad = 0.0
-                                else:
-                                    ad = (v_target[step + 1, cd] - vh) / dt
-                                a[d] = ad
-                                kinetic += mass[s] * vh * (vh + dt * ad)
-                                if update and (cd == DOF_LOADED or cd >= 0):
-                                    work += (mass[s] * ad + f[d]) * (dt * vh)
+                            kinetic, work = _finish_site(cell_sites[e, node], update, step, dt, v, a, f, fext, mass,
+                                                         inv_mass, code, v_target, kinetic, work)
             strain = 0.0
             for i in range(nd):
                 strain += strain_lanes[i]

@@ -105,17 +105,23 @@ released constraints) costs the element eigenvalues again.
 
 Examples
 --------
+A strip in uniaxial strain (held at top and bottom) whose right end is pushed in: the pass's
+damping fraction is that of the 1D element, and its dissipation closes the energy balance.
+
 >>> import tempfile
 >>> from icrit.model.mesh import rectangle
 >>> from icrit.model.materials import get_material
 >>> from icrit.model.problem import Problem
->>> from icrit.model.loads import InitialVelocity
+>>> from icrit.model.loads import InitialVelocity, Symmetry
 >>> from icrit.model.viscosity import BulkViscosity
 >>> from icrit.adapters.numpy_backend import NumpyBackend, SAFETY
->>> squeeze = InitialVelocity(lambda xy: -100.0 * (xy - 0.5))           # uniform compression
->>> problem = Problem(rectangle(1.0, 1.0, 4, 4), (get_material("basalt"),), "plane_strain",
-...                   (squeeze,), viscosity=BulkViscosity())
->>> backend = NumpyBackend(problem, tempfile.mkdtemp())
+>>> strip = Problem(rectangle(0.01, 0.001, 10, 1), (get_material("basalt"),), "plane_strain",
+...                 (Symmetry("top", 1), Symmetry("bottom", 1), InitialVelocity((-10.0, 0.0), group="right")),
+...                 viscosity=BulkViscosity())
+>>> backend = NumpyBackend(strip, tempfile.mkdtemp())
+>>> viscous = backend.passes()[0]
+>>> round(viscous.damping_fraction, 12), round(viscous.dt_factor(), 6)   # the 1D element: ξ = b1
+(0.06, 0.941798)
 >>> backend.start(SAFETY * backend.critical_dt())
 >>> backend.advance(20)
 >>> e = backend.energies()
@@ -247,20 +253,8 @@ class ViscosityPass(SubstepPass):
     viscosity : icrit.model.viscosity.BulkViscosity
         The coefficients b1, b2.
 
-    Examples
-    --------
-    >>> import tempfile
-    >>> from icrit.model.mesh import rectangle
-    >>> from icrit.model.materials import get_material
-    >>> from icrit.model.problem import Problem
-    >>> from icrit.model.loads import Symmetry
-    >>> from icrit.model.viscosity import BulkViscosity
-    >>> from icrit.adapters.numpy_backend import NumpyBackend
-    >>> strip = Problem(rectangle(0.01, 0.001, 10, 1), (get_material("basalt"),), "plane_strain",
-    ...                 (Symmetry("top", 1), Symmetry("bottom", 1)), viscosity=BulkViscosity())
-    >>> viscous = NumpyBackend(strip, tempfile.mkdtemp()).passes()[0]
-    >>> round(viscous.damping_fraction, 12), round(viscous.dt_factor(), 6)   # the 1D element: ξ = b1
-    (0.06, 0.941798)
+    The module's example reads :attr:`damping_fraction` and :meth:`dt_factor` of a strip and
+    runs it.
     """
 
     #: Dormant cells (at rest) get no viscous force: the backend may skip them.

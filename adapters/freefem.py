@@ -54,6 +54,9 @@ Options
 
 Examples
 --------
+A body in uniform motion keeps its kinetic energy; nodal transfers restricted to a few nodes
+(the other rows come back NaN), and FreeFEM's own clock:
+
 >>> import tempfile, shutil
 >>> from icrit.model.mesh import rectangle
 >>> from icrit.model.materials import get_material
@@ -67,7 +70,12 @@ Examples
 ...         backend.start(0.9 * backend.critical_dt())
 ...         backend.advance(10)
 ...         e = backend.energies()
-...         ok = abs(e.conserved - 0.5 * 1180.0 * 0.5) < 1e-9
+...         backend.watch_nodes([0, 14])
+...         backend.advance_compute_only(20)
+...         v = backend.nodal_field("velocity")
+...         ok = (abs(e.conserved - 0.5 * 1180.0 * 0.5) < 1e-9
+...               and bool(np.allclose(v[[0, 14]], [[1.0, 0.0]] * 2)) and bool(np.isnan(v[1]).all())
+...               and backend.solver_clocks()["substeps"] == 30)
 ... else:
 ...     ok = True
 >>> ok
@@ -93,14 +101,17 @@ from icrit.adapters._external import (
     PipeChannel,
     RunFolder,
     SolverProcess,
+    alive_flags,
     check_timeout,
     find_executable,
     forget_files,
     merge_coincident,
     read_vector,
+    require_started,
     triangulate_cells,
     write_vector,
 )
+from icrit.adapters.numpy_backend import check_stability_limit
 from icrit.discrete import fem, timestep
 from icrit.discrete.dofs import DOF_FIXED, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs, site_dofs
 from icrit.discrete.loading import DISPLACEMENT, LoadModel
@@ -262,27 +273,7 @@ class FreeFemBackend(Backend):
 
     Examples
     --------
-    Nodal transfers restricted to a few nodes, and FreeFEM's own clock:
-
-    >>> import tempfile, shutil
-    >>> from icrit.model.mesh import rectangle
-    >>> from icrit.model.materials import get_material
-    >>> from icrit.model.problem import Problem
-    >>> from icrit.model.loads import InitialVelocity
-    >>> problem = Problem(rectangle(1.0, 0.5, 4, 2, cell_type="tri"), (get_material("basalt"),),
-    ...                   "plane_strain", (InitialVelocity((1.0, 0.0)),))
-    >>> if shutil.which("FreeFem++"):
-    ...     with FreeFemBackend(problem, tempfile.mkdtemp()) as backend:
-    ...         backend.start(0.5 * backend.critical_dt())
-    ...         backend.watch_nodes([0, 14])
-    ...         backend.advance_compute_only(20)
-    ...         v = backend.nodal_field("velocity")
-    ...         ok = (bool(np.allclose(v[[0, 14]], [[1.0, 0.0]] * 2)) and bool(np.isnan(v[1]).all())
-    ...               and backend.solver_clocks()["substeps"] == 20)
-    ... else:
-    ...     ok = True
-    >>> ok
-    True
+    See the module's example.
     """
 
     cell_fields = ("stress",)
@@ -436,9 +427,7 @@ class FreeFemBackend(Backend):
     # ================================================================ process
     def _require_started(self) -> SolverProcess:
         """The running FreeFem++ process; SolverError before :meth:`start` (and after :meth:`close`)."""
-        if self._process is None:
-            raise SolverError("freefem backend: call start(dt) before stepping")
-        return self._process
+        return require_started(self._process, "freefem")
 
     @property
     def _proc(self) -> SolverProcess:
@@ -448,16 +437,12 @@ class FreeFemBackend(Backend):
     @property
     def _substep(self) -> float:
         """The substep in s; SolverError before :meth:`start`."""
-        if self._dt is None:
-            raise SolverError("freefem backend: call start(dt) before stepping")
-        return self._dt
+        return require_started(self._dt, "freefem")
 
     @property
     def _pipe(self) -> PipeChannel:
         """The pipes to the running FreeFem++ process; SolverError before :meth:`start`."""
-        if self._channel is None:
-            raise SolverError("freefem backend: call start(dt) before stepping")
-        return self._channel
+        return require_started(self._channel, "freefem")
 
     def _parse_ack(self, words: list[str]) -> None:
         try:
@@ -521,9 +506,7 @@ class FreeFemBackend(Backend):
 
     def _file(self, name: str) -> Path:
         """A file of the run folder (made by the first launch)."""
-        if self._folder is None:
-            raise SolverError("freefem backend: call start(dt) before stepping")
-        return self._folder.file(name)
+        return require_started(self._folder, "freefem").file(name)
 
     def _write_mesh(self, files: FreeFemFiles):
         vertices, vertex_of_node = merge_coincident(self._mesh.points)
@@ -704,12 +687,7 @@ class FreeFemBackend(Backend):
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
             raise InputError("time.dt", dt, "a substep > 0 s")
-        limit = self.critical_dt(released=True)
-        if dt > limit:
-            limit = self.critical_dt()
-        if dt > limit and not self.allow_unstable:
-            raise InputError("time.dt", dt, f"0 < dt <= {limit:.6g} s, the stability limit of this mesh "
-                             "(backend option allow_unstable=True overrides)")
+        check_stability_limit(self, dt, self.allow_unstable)
         self.close()
         self._dt = dt
         self.step_index = 0
@@ -1095,9 +1073,7 @@ class FreeFemBackend(Backend):
 
     def set_alive(self, alive) -> None:
         """Cells with ``alive[e] == False`` carry no stiffness or mass (P0 mask, one reassembly)."""
-        alive = np.asarray(alive, dtype=bool)
-        if alive.shape != (self._mesh.n_cells,):
-            raise InputError("alive", alive.shape, f"one flag per cell, shape ({self._mesh.n_cells},)")
+        alive = alive_flags(alive, self._mesh.n_cells)
         if np.array_equal(alive, self._alive):
             return
 

@@ -77,7 +77,15 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from icrit.adapters._external import DEFAULT_TIMEOUT, RunFolder, SolverProcess, check_timeout, find_executable
+from icrit.adapters._external import (
+    DEFAULT_TIMEOUT,
+    RunFolder,
+    SolverProcess,
+    alive_flags,
+    check_timeout,
+    find_executable,
+    require_started,
+)
 from icrit.discrete import fem, timestep
 from icrit.discrete.dofs import cell_free_dofs, dof_codes, free_dofs
 from icrit.discrete.loading import DISPLACEMENT, LoadModel
@@ -109,13 +117,21 @@ class GetDPFiles:
 
 @dataclass(frozen=True)
 class GetDPRegions:
-    """Physical region numbers of the mesh file."""
+    """Physical region numbers of the mesh file (the .pro and the mesh writer both read them)."""
 
     watched: int = 1
     others: int = 2
     dead: int = 5
     fix_x: int = 3
     fix_y: int = 4
+    #: Loaded boundary region r is ``first_load + r``.
+    first_load: int = 10
+    #: The nodes of prescribed-motion group g are region ``first_group + g``.
+    first_group: int = 100
+
+
+#: The region numbers of every mesh file and .pro this backend writes.
+REGIONS = GetDPRegions()
 
 
 @dataclass(frozen=True)
@@ -155,13 +171,10 @@ class GetDPMaterial:
 class NewmarkScheme:
     beta: float
     gamma: float
+    #: The substep in s.
+    dt: float
     #: Assemble and factorise once per launch (GenerateSeparate + Update + SolveAgain).
     reuse_matrix: bool
-
-
-@dataclass(frozen=True)
-class TimeStep:
-    dt: float
 
 
 @dataclass(frozen=True)
@@ -242,9 +255,7 @@ class GetDPBackend(Backend):
     @property
     def _substep(self) -> float:
         """The substep in s; SolverError before :meth:`start`."""
-        if self._dt is None:
-            raise SolverError("getdp backend: call start(dt) before stepping")
-        return self._dt
+        return require_started(self._dt, "getdp")
 
     # ================================================================ model
     def _material(self) -> GetDPMaterial:
@@ -352,11 +363,11 @@ class GetDPBackend(Backend):
         watched[self._watch_cells_arr] = True
         conn = site[mesh.cells] + 1
         for e in range(mesh.n_cells):
-            region = (1 if watched[e] else 2) if self._alive[e] else 5
+            region = (REGIONS.watched if watched[e] else REGIONS.others) if self._alive[e] else REGIONS.dead
             elements.append(f"{e + 1} {gmsh_type} 2 {region} {region} " + " ".join(map(str, conn[e])))
         tag = mesh.n_cells
         for r, (_, edges, _, _) in enumerate(self._edge_regions):
-            region = 10 + r
+            region = REGIONS.first_load + r
             for a, b in (site[edges] + 1).tolist():
                 tag += 1
                 elements.append(f"{tag} 1 2 {region} {region} {a} {b}")
@@ -381,12 +392,12 @@ class GetDPBackend(Backend):
         site = self._tie
         orphans = self._orphans()
         out = []
-        for comp, region in ((0, 3), (1, 4)):
+        for comp, region in ((0, REGIONS.fix_x), (1, REGIONS.fix_y)):
             fixed = np.unique(np.concatenate([site[np.flatnonzero(self._symmetry[:, comp])], orphans]))
             out.append((region, fixed))
         for g in range(self._loads.n_groups):
             nodes = np.nonzero(self._loads.node_group == g)[0]
-            out.append((100 + g, np.unique(site[nodes])))
+            out.append((REGIONS.first_group + g, np.unique(site[nodes])))
         return out
 
     def _group_component(self, g) -> int:
@@ -414,7 +425,7 @@ class GetDPBackend(Backend):
             motion = self._group_motion(steps, g)
             lines.append(f"motion{g}_values() = {{{', '.join(map(repr, motion.tolist()))}}};")
             lines.append(f"Motion{g}[] = InterpolationLinear[$Time]{{ListAlt[block_times(), motion{g}_values()]}};")
-        self._folder.file("tables.pro").write_text("Function {\n" + "\n".join(lines) + "\n}\n")
+        self._folder.file(GetDPFiles().tables).write_text("Function {\n" + "\n".join(lines) + "\n}\n")
 
     def _group_motion(self, steps, g) -> np.ndarray:
         """Displacement of group g at ``steps``: its history, or the sum of the half-step velocities."""
@@ -431,14 +442,13 @@ class GetDPBackend(Backend):
         return out
 
     def _script(self):
-        regions = GetDPRegions()
-        terms = tuple(LoadTerm(index=r, region=10 + r, fx=fx, fy=fy)
+        terms = tuple(LoadTerm(index=r, region=REGIONS.first_load + r, fx=fx, fy=fy)
                       for r, (_, _, fx, fy) in enumerate(self._edge_regions))
-        groups = tuple(PrescribedGroup(index=g, region=100 + g, component=self._group_component(g))
+        groups = tuple(PrescribedGroup(index=g, region=REGIONS.first_group + g, component=self._group_component(g))
                        for g in range(self._loads.n_groups))
-        context = {"regions": regions, "loads": GetDPLoads(terms=terms, groups=groups),
-                   "material": self._material(), "step": TimeStep(self._dt), "files": GetDPFiles(),
-                   "scheme": NewmarkScheme(BETA, GAMMA, self.reuse_matrix),
+        context = {"regions": REGIONS, "loads": GetDPLoads(terms=terms, groups=groups),
+                   "material": self._material(), "files": GetDPFiles(),
+                   "scheme": NewmarkScheme(BETA, GAMMA, self._dt, self.reuse_matrix),
                    "watch": WatchSpec(tuple(_COMPONENT_NAMES[c] for c in self._watch_components)
                                       if len(self._watch_cells_arr) and self.stress_source == "getdp" else ())}
         header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="GetDP", comment="//",
@@ -618,8 +628,7 @@ class GetDPBackend(Backend):
         The launch runs one substep further (a look-ahead, not kept): the constraint forces at
         substep k are those of the three-level equation centred on k, which needs u_{k+1}.
         """
-        if self._dt is None:
-            raise SolverError("getdp backend: call start(dt) before stepping")
+        dt = require_started(self._dt, "getdp")
         n = int(n_substeps)
         if n < 0:
             raise InputError("n_substeps", n_substeps, "an integer >= 0")
@@ -627,7 +636,7 @@ class GetDPBackend(Backend):
             return
         if not self._topology_ready:
             self._prepare()
-        m, dt = self.step_index, self._dt
+        m = self.step_index
         for comp in self._watch_components:
             path = self._folder.file(f"{_COMPONENT_NAMES[comp]}.txt")
             if path.exists():
@@ -971,9 +980,7 @@ class GetDPBackend(Backend):
         self._topology_ready = False
 
     def set_alive(self, alive) -> None:
-        alive = np.asarray(alive, dtype=bool)
-        if alive.shape != (self._mesh.n_cells,):
-            raise InputError("alive", alive.shape, f"one flag per cell, shape ({self._mesh.n_cells},)")
+        alive = alive_flags(alive, self._mesh.n_cells)
         if np.array_equal(alive, self._alive):
             return
         before = sum(self._energy[:2])

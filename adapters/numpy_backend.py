@@ -199,6 +199,24 @@ def _growth_cap(ratio: float) -> float:
     return GROWTH_MARGIN / max(1.0 - ratio * ratio, 1e-12)
 
 
+def check_stability_limit(backend: Backend, dt: float, allow_unstable: bool) -> float:
+    """The stability limit of ``backend`` that the substep ``dt`` is checked against at a start.
+
+    That is the element bound ``critical_dt(released=True)`` when ``dt`` is within it, else the
+    tied limit ``critical_dt()``: the element bound never exceeds the tied limit, so below it
+    the (costlier) tied limit is not needed. A ``dt`` above the limit is refused
+    (:class:`~icrit.errors.InputError`) unless ``allow_unstable``. The explicit backends
+    (this one and :mod:`icrit.adapters.freefem`) share this check.
+    """
+    limit = backend.critical_dt(released=True)
+    if dt > limit:
+        limit = backend.critical_dt()
+    if dt > limit and not allow_unstable:
+        raise InputError("time.dt", dt, f"0 < dt <= {limit:.6g} s, the stability limit 2/omega_max of "
+                         "this mesh (backend option allow_unstable=True overrides)")
+    return limit
+
+
 def _shape_keys(xy: np.ndarray, material: np.ndarray, absolute_x: bool) -> np.ndarray:
     """Integer keys (n_cells, m): equal keys mean the same element matrices."""
     rel = xy - xy[:, :1, :]
@@ -497,13 +515,7 @@ class NumpyBackend(Backend):
             self._set_order(self._live)
             for p in self._passes:
                 p.rebuild()
-        # The element bound never exceeds the tied limit: below it the (costlier) tied limit is not needed.
-        limit = self.critical_dt(released=True)
-        if dt > limit:
-            limit = self.critical_dt()
-        if dt > limit and not self._allow_unstable:
-            raise InputError("time.dt", dt, f"0 < dt <= {limit:.6g} s, the stability limit 2/omega_max of "
-                             "this mesh (backend option allow_unstable=True overrides)")
+        limit = check_stability_limit(self, dt, self._allow_unstable)
         self._growth_cap = _growth_cap(dt / limit)
         self._dt = dt
         self.step_index = 0

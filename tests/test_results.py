@@ -32,6 +32,7 @@ from icrit.results.files import (
     read_results,
     summary,
 )
+from icrit.rules.events import Event
 from icrit.run.progress import Progress
 
 CASE_TEXT = "[case]\nname = 'unit'\n"
@@ -178,18 +179,7 @@ def test_wall_time_triggers_a_flush(tmp_path):
 
 # --------------------------------------------------------------------------- events
 @dataclass(frozen=True)
-class LedgerEvent:
-    time: float
-    step: int
-    x: float
-    y: float
-    direction: str
-    kind: str
-    value: float
-    threshold: float
-    index: int
-    form: str = "5"
-    energy: float = float("nan")
+class LedgerEvent(Event):
     note: str = "not a column"               # attributes that are not columns are ignored
 
 

@@ -58,6 +58,15 @@ def positive(field: str, value) -> float:
     return float(value)
 
 
+def positives(**values) -> tuple[float, ...]:
+    """:func:`positive` of each keyword argument, in order: the checked values as floats.
+
+    >>> positives(rate=8, tau=1.5)
+    (8.0, 1.5)
+    """
+    return tuple(positive(field, value) for field, value in values.items())
+
+
 class BlockLayout:
     """The blocks of a window of ``tau`` sampled every ``dt``.
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 
-from icrit.criterion.blocks import positive
+from icrit.criterion.blocks import positives
 from icrit.criterion.forms import form_number
 
 __all__ = ["ramp_fracture_time", "pulse_threshold", "sqrt_history_fracture_time", "quasi_steady_speed"]
@@ -50,9 +50,7 @@ def ramp_fracture_time(rate: float, sigma_c: float, tau: float) -> float:
     >>> ramp_fracture_time(8.0, 1.0, 1.0), ramp_fracture_time(0.5, 1.0, 1.0)
     (0.5, 2.5)
     """
-    rate = positive("rate", rate)
-    sigma_c = positive("sigma_c", sigma_c)
-    tau = positive("tau", tau)
+    rate, sigma_c, tau = positives(rate=rate, sigma_c=sigma_c, tau=tau)
     if rate >= 2.0 * sigma_c / tau:
         return math.sqrt(2.0 * sigma_c * tau / rate)
     return sigma_c / rate + 0.5 * tau
@@ -70,9 +68,7 @@ def pulse_threshold(duration: float, sigma_c: float, tau: float) -> float:
     >>> pulse_threshold(2.0, 1.0, 1.0), pulse_threshold(0.25, 1.0, 1.0)
     (1.0, 4.0)
     """
-    duration = positive("duration", duration)
-    sigma_c = positive("sigma_c", sigma_c)
-    tau = positive("tau", tau)
+    duration, sigma_c, tau = positives(duration=duration, sigma_c=sigma_c, tau=tau)
     return sigma_c * tau / min(duration, tau)
 
 
@@ -96,9 +92,7 @@ def sqrt_history_fracture_time(A: float, K_IC: float, tau: float) -> float:
     >>> round(sqrt_history_fracture_time(0.1, 1.0, 1.0), 6)
     100.500208
     """
-    A = positive("A", A)
-    K_IC = positive("K_IC", K_IC)
-    tau = positive("tau", tau)
+    A, K_IC, tau = positives(A=A, K_IC=K_IC, tau=tau)
     if A >= 1.5 * K_IC / math.sqrt(tau):
         return (1.5 * K_IC * tau / A) ** (2.0 / 3.0)
 

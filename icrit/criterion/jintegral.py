@@ -80,6 +80,7 @@ import numba
 import numpy as np
 
 from icrit.criterion.lefm import check_plane, plane_modulus, universal_function_a_i
+from icrit.discrete.fem import quadrature, shape_functions, strain_displacement
 from icrit.errors import InputError
 from icrit.model.materials import Material
 from icrit.model.mesh import Mesh
@@ -88,33 +89,9 @@ __all__ = ["JIntegral", "JParts", "gauss_data"]
 
 
 # ------------------------------------------------------------------ element routines
-_G = 1.0 / math.sqrt(3.0)
-#: Q4 2×2 Gauss points (ξ, η) and weights.
-_Q4_POINTS = np.array([[-_G, -_G], [_G, -_G], [_G, _G], [-_G, _G]])
-_Q4_WEIGHTS = np.ones(4)
-#: T3 one-point rule at the centroid (reference triangle of area 1/2).
-_T3_POINTS = np.array([[1.0 / 3.0, 1.0 / 3.0]])
-_T3_WEIGHTS = np.array([0.5])
-
-
-def _reference_shape(cell_type: str):
-    """Shape functions N (n_gauss, nen), their natural derivatives (n_gauss, nen, 2) and weights."""
-    if cell_type == "quad":
-        xi, eta = _Q4_POINTS[:, 0], _Q4_POINTS[:, 1]
-        sx = np.array([-1.0, 1.0, 1.0, -1.0])
-        sy = np.array([-1.0, -1.0, 1.0, 1.0])
-        n = 0.25 * (1 + np.outer(xi, sx)) * (1 + np.outer(eta, sy))
-        dn = np.stack([0.25 * sx[None, :] * (1 + np.outer(eta, sy)),
-                       0.25 * sy[None, :] * (1 + np.outer(xi, sx))], axis=2)
-        return n, dn, _Q4_WEIGHTS
-    xi, eta = _T3_POINTS[:, 0], _T3_POINTS[:, 1]
-    n = np.column_stack([1 - xi - eta, xi, eta])
-    dn = np.broadcast_to(np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]]), (len(xi), 3, 2)).copy()
-    return n, dn, _T3_WEIGHTS
-
-
 def gauss_data(points: np.ndarray, cells: np.ndarray, cell_type: str):
-    """Isoparametric quadrature data of the given cells.
+    """Isoparametric quadrature data of the given cells: the element routines of the FEM
+    (:func:`~icrit.discrete.fem.strain_displacement`), so that J sees the fields as the FEM made them.
 
     Parameters
     ----------
@@ -140,17 +117,12 @@ def gauss_data(points: np.ndarray, cells: np.ndarray, cell_type: str):
     >>> float(wdet.sum())
     2.0
     """
-    n, dn, w = _reference_shape(cell_type)
-    xy = points[cells]                                     # (nc, nen, 2)
-    jac = np.einsum("gak,caj->cgkj", dn, xy)               # J_kj = ∂x_j/∂ξ_k
-    det = jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
-    inv = np.empty_like(jac)
-    inv[..., 0, 0] = jac[..., 1, 1] / det
-    inv[..., 1, 1] = jac[..., 0, 0] / det
-    inv[..., 0, 1] = -jac[..., 0, 1] / det
-    inv[..., 1, 0] = -jac[..., 1, 0] / det
-    dndx = np.einsum("cgjk,gak->cgaj", inv, dn)            # ∂N_a/∂x_j = (J⁻¹)_jk ∂N_a/∂ξ_k
-    return n, dndx, w[None, :] * det
+    rule, weights = quadrature(cell_type, "plane_strain")     # the Gauss rule of both plane idealisations
+    n, _ = shape_functions(cell_type, rule)
+    B, det = strain_displacement(points[cells], "plane_strain", rule)
+    # Rows ε_xx = Σ ∂N_a/∂x u_ax and ε_yy = Σ ∂N_a/∂y u_ay of B hold the shape-function gradients.
+    dndx = np.stack([B[..., 0, 0::2], B[..., 1, 1::2]], axis=-1)
+    return n, dndx, weights[None, :] * det
 
 
 # ------------------------------------------------------------------ the domain kernel

@@ -187,10 +187,8 @@ def universal_function_k(crack_speed, material, analysis: str = "plane_strain"):
     --------
     >>> from icrit.model.materials import get_material
     >>> m = get_material("homalite-100")
-    >>> universal_function_k(0.0, m)
-    1.0
-    >>> round(universal_function_k(m.c_R(), m), 12)
-    0.0
+    >>> universal_function_k(0.0, m), round(universal_function_k(m.c_R(), m), 12)   # k(0) = 1, k(c_R) = 0
+    (1.0, 0.0)
     """
     from scipy.integrate import quad
 

@@ -10,7 +10,6 @@ drives its solver with these same numbers.
 
 Examples
 --------
->>> import numpy as np
 >>> from icrit.model.mesh import rectangle
 >>> from icrit.model.materials import get_material
 >>> from icrit.model.problem import Problem

@@ -288,7 +288,6 @@ def impact_contact(mesh, impactor_cells, target_cells, name: str = "impactor", *
 
     Examples
     --------
-    >>> import numpy as np
     >>> from icrit.model.mesh import rectangle, Mesh
     >>> a, b = rectangle(1.0, 1.0, 1, 1, y0=1.0), rectangle(1.0, 1.0, 1, 1)
     >>> mesh = Mesh(np.vstack([a.points, b.points]), np.vstack([a.cells, b.cells + 4]), "quad")
@@ -369,7 +368,6 @@ def check_no_overlap(mesh, impactor_cells, target_cells) -> None:
 
     Examples
     --------
-    >>> import numpy as np
     >>> from icrit.model.mesh import rectangle, Mesh
     >>> a, b = rectangle(1.0, 1.0, 1, 1, y0=0.5), rectangle(1.0, 1.0, 1, 1)
     >>> mesh = Mesh(np.vstack([a.points, b.points]), np.vstack([a.cells, b.cells + 4]), "quad")

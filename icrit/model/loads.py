@@ -165,8 +165,8 @@ class Traction:
 
 
 @dataclass(frozen=True)
-class PrescribedVelocity:
-    """Velocity of one component (0 = x/r, 1 = y/z) of the nodes of a group, in m/s."""
+class PrescribedMotion:
+    """A history prescribed to one component (0 = x/r, 1 = y/z) of the nodes of a group."""
 
     group: str
     component: int
@@ -174,12 +174,13 @@ class PrescribedVelocity:
 
 
 @dataclass(frozen=True)
-class PrescribedDisplacement:
-    """Displacement of one component of the nodes of a group, in m."""
+class PrescribedVelocity(PrescribedMotion):
+    """Velocity of one component of the nodes of a group, in m/s."""
 
-    group: str
-    component: int
-    history: TimeFunction
+
+@dataclass(frozen=True)
+class PrescribedDisplacement(PrescribedMotion):
+    """Displacement of one component of the nodes of a group, in m."""
 
 
 @dataclass(frozen=True)

@@ -152,31 +152,26 @@ _MPa = 1.0e6
 _GPa = 1.0e9
 _us = 1.0e-6
 
+#: The library's constants, one row per material: ρ, E, ν, σc, K_IC, τ and where they come from.
+_LIBRARY_ROWS = {
+    # Paper, Table 1 (Ravi-Chandar-Knauss; Homalite-100 datasheet values; tau from the paper's ref. [52]).
+    "homalite-100": (1230.0, 3900 * _MPa, 0.35, 48 * _MPa, 0.48 * _MPa, 9 * _us, "seed paper Table 1"),
+    # Paper, Table 2 (PMMA of the crack speed vs extension study; tau from the paper's ref. [53]).
+    "pmma-crack-speed": (1200.0, 3500 * _MPa, 0.32, 60 * _MPa, 1.1 * _MPa, 1.5 * _us, "seed paper Table 2"),
+    # Paper, Table 3 (SMART-1 lunar impact: earth basalt standing in for the lunar surface; tau from ref. [49]).
+    "basalt": (2850.0, 60 * _GPa, 0.25, 10.5 * _MPa, 2.94 * _MPa, 80 * _us, "seed paper Table 3"),
+    # Paper, Table 4 (ballistic impact of PMMA plates; tau from ref. [24]).
+    "pmma-ballistic": (1180.0, 3300 * _MPa, 0.35, 72 * _MPa, 1.7 * _MPa, 1 * _us, "seed paper Table 4"),
+    # Impactor steel: handbook elastic constants of a structural steel (rho, E, nu). The impactor
+    # is never checked for fracture; its strength constants are those of a high-strength steel
+    # (sigma_c ~ 1 GPa, K_IC ~ 50 MPa*sqrt(m), tau ~ 1 us) only so that the material is complete.
+    "steel": (7850.0, 210 * _GPa, 0.30, 1000 * _MPa, 50 * _MPa, 1 * _us, "handbook steel, nominal fracture constants"),
+}
+
 #: The material library. Keys are the names used in case files.
 LIBRARY: dict[str, Material] = {
-    # Paper, Table 1 (Homalite-100 datasheet values; tau measured in the paper's ref. [52]).
-    "homalite-100": Material("homalite-100", rho=1230.0, E=3900 * _MPa, nu=0.35,
-                             sigma_c=48 * _MPa, K_IC=0.48 * _MPa, tau=9 * _us,
-                             source="seed paper Table 1 (Ravi-Chandar-Knauss simulations)"),
-    # Paper, Table 2 (PMMA of the crack-speed study; tau from the paper's ref. [53]).
-    "pmma-crack-speed": Material("pmma-crack-speed", rho=1200.0, E=3500 * _MPa, nu=0.32,
-                                 sigma_c=60 * _MPa, K_IC=1.1 * _MPa, tau=1.5 * _us,
-                                 source="seed paper Table 2 (crack speed vs extension)"),
-    # Paper, Table 3 (earth basalt standing in for the lunar surface; tau from ref. [49]).
-    "basalt": Material("basalt", rho=2850.0, E=60 * _GPa, nu=0.25,
-                       sigma_c=10.5 * _MPa, K_IC=2.94 * _MPa, tau=80 * _us,
-                       source="seed paper Table 3 (SMART-1 lunar impact)"),
-    # Paper, Table 4 (PMMA of the ballistic study; tau from ref. [24]).
-    "pmma-ballistic": Material("pmma-ballistic", rho=1180.0, E=3300 * _MPa, nu=0.35,
-                               sigma_c=72 * _MPa, K_IC=1.7 * _MPa, tau=1 * _us,
-                               source="seed paper Table 4 (ballistic impact of PMMA plates)"),
-    # Impactor steel: handbook elastic constants of a structural steel (rho, E, nu).
-    # The impactor is never checked for fracture; its strength constants are those of a
-    # high-strength steel (sigma_c ~ 1 GPa, K_IC ~ 50 MPa*sqrt(m), tau ~ 1 us) only so
-    # that the material is complete.
-    "steel": Material("steel", rho=7850.0, E=210 * _GPa, nu=0.30,
-                      sigma_c=1000 * _MPa, K_IC=50 * _MPa, tau=1 * _us,
-                      source="handbook structural steel; fracture constants nominal (impactor)"),
+    name: Material(name, rho=rho, E=E, nu=nu, sigma_c=sigma_c, K_IC=K_IC, tau=tau, source=source)
+    for name, (rho, E, nu, sigma_c, K_IC, tau, source) in _LIBRARY_ROWS.items()
 }
 
 

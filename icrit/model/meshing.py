@@ -728,13 +728,19 @@ def read_mesh(path, file_format: str | None = None, *, field: str = "mesh file")
 
     Examples
     --------
+    A gmsh file keeps the groups, a VTU file the geometry only (:func:`write_mesh`):
+
     >>> import tempfile, pathlib
     >>> from icrit.model.mesh import rectangle
-    >>> path = pathlib.Path(tempfile.mkdtemp()) / "plate.msh"
-    >>> write_mesh(rectangle(1.0, 1.0, 2, 2), path)
-    >>> m = read_mesh(path)
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> for name in ("plate.msh", "plate.vtu"):
+    ...     write_mesh(rectangle(1.0, 1.0, 2, 2), folder / name)
+    >>> m = read_mesh(folder / "plate.msh")
     >>> m.n_cells, sorted(m.edge_groups)
     (4, ['bottom', 'left', 'right', 'top'])
+    >>> v = read_mesh(folder / "plate.vtu")
+    >>> v.n_nodes, v.edge_groups
+    (9, {})
     """
     import meshio
 
@@ -845,14 +851,9 @@ def write_mesh(mesh: Mesh, path, file_format: str | None = None) -> None:
     file_format : str, optional
         A meshio format name, when the suffix does not tell (``"gmsh22"`` for gmsh).
 
-    Examples
+    See Also
     --------
-    >>> import tempfile, pathlib
-    >>> from icrit.model.mesh import rectangle
-    >>> path = pathlib.Path(tempfile.mkdtemp()) / "plate.vtu"
-    >>> write_mesh(rectangle(1.0, 1.0, 2, 2), path)
-    >>> read_mesh(path).n_nodes
-    9
+    read_mesh : its example writes a mesh to a gmsh and a VTU file and reads both back.
     """
     import meshio
 

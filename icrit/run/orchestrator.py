@@ -12,15 +12,9 @@ run inside a block rolls the backend back to the block's start and re-advances i
 to that substep (:mod:`icrit.run.blockstep`), so that the events and their substeps are
 those of substep-by-substep control.
 
-Examples
---------
->>> import tempfile, pathlib
->>> from icrit.model.case import load_case
->>> from icrit.tools.run import run_case
->>> out = pathlib.Path(tempfile.mkdtemp()) / "run"
->>> summary = run_case(load_case("strength-rate", ["mesh.nx=2"]), out, progress=False)
->>> summary["status"], summary["n_events"] > 0
-('complete', True)
+:func:`icrit.tools.run.run_case` builds a case's :class:`Setup` and runs it through an
+:class:`Orchestrator` with :class:`icrit.results.files.ResultsWriter` as the store; its
+module shows a run from a case to a results folder.
 """
 
 from __future__ import annotations

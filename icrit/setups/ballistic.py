@@ -32,6 +32,7 @@ import math
 
 import numpy as np
 
+from icrit.discrete.fem import node_masses
 from icrit.errors import InputError
 from icrit.model.case import get, optional
 from icrit.model.loads import InitialVelocity, PrescribedDisplacement
@@ -42,7 +43,7 @@ from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
 from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
-from icrit.setups.common import material_from, node_masses, user_dt
+from icrit.setups.common import material_from, user_dt
 
 ANALYSIS = "axisymmetric"
 

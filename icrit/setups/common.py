@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-# The set-up builders take the lumped node masses of the discrete layer from here.
-from icrit.discrete.fem import node_masses  # noqa: F401
+from icrit.criterion.lefm import PLANE_ANALYSES
 from icrit.model.case import get
 from icrit.model.materials import get_material
 
@@ -27,6 +26,12 @@ def material_from(data: dict, table: str = "material"):
         # Material.__post_init__ range-checks the new values and names the field.
         base = replace(base, name=f"{base.name} (modified)", source=base.source + "; modified by the case", **changes)
     return base
+
+
+def plane_body(data: dict) -> tuple:
+    """The material of a plane case (:func:`material_from`) and its idealisation ``body.analysis``
+    (``plane_strain`` or ``plane_stress``): ``(material, analysis)``."""
+    return material_from(data), get(data, "body.analysis", str, choices=PLANE_ANALYSES)
 
 
 def user_dt(data: dict):

@@ -51,7 +51,7 @@ from icrit.results.crack_history import growth_figures
 from icrit.rules.crack_line import TIP_FORMS, CrackLineRule
 from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
-from icrit.setups.common import material_from, user_dt
+from icrit.setups.common import plane_body, user_dt
 from icrit.setups.crack_faces import face_contact, line_min_uy
 from icrit.setups.crack_mesh import case_mesh, check_candidate_line, fine_end, line_groups
 
@@ -136,14 +136,41 @@ def criterion_form(data: dict) -> str:
 def _cracked_body(data: dict):
     """Material, idealisation and half-model size of a cracked sheet: (material, analysis, width, height,
     crack length), the crack length checked against the width."""
-    material = material_from(data)
-    analysis = get(data, "body.analysis", str, choices=("plane_stress", "plane_strain"))
+    material, analysis = plane_body(data)
     width = get(data, "body.width", float, low=0.0, low_open=True)
     height = get(data, "body.height", float, low=0.0, low_open=True)
     a0 = get(data, "body.crack_length", float, low=0.0, low_open=True)
     if a0 >= width:
         raise InputError("body.crack_length", a0, f"a crack shorter than the body width {width:g} m")
     return material, analysis, width, height, a0
+
+
+def _candidate_line(data: dict, mesh, a0: float, d: float, h: float, fine_to: float):
+    """Where and how the crack may grow from the tip at ``a0``: (J radius, end of the fine zone,
+    x_stop = that end − d, the candidate line nodes (checked), the criterion form)."""
+    radius = get(data, "criterion.j_radius", float, low=0.0, low_open=True)
+    fine_to = fine_end(data, mesh, a0, h, fine_to)
+    line_nodes = check_candidate_line(mesh, a0, d, fine_to)
+    return radius, fine_to, fine_to - d, line_nodes, criterion_form(data)
+
+
+def _growth_rule(data: dict, rule_class, rule_extra: dict, line_nodes, loaded_faces, history, a0: float,
+                 radius: float, form: str, x_stop: float, **options):
+    """The rule that grows the crack from the tip at ``a0`` by steps of d up to ``x_stop``, released by
+    (and sampling K_I in) ``form``; ``loaded_faces`` carry the pressure ``history`` in the face term of J.
+    ``rule_class`` and ``rule_extra`` come from :func:`~icrit.setups.crack_faces.face_contact`."""
+    return rule_class(line_nodes, loaded_faces, history, x_tip=a0, j_radius=radius,
+                      release_form=form, advance=True, initial_length=a0, forms=(form,),
+                      speed_window=get(data, "criterion.speed_window", int, low=1), x_stop=x_stop,
+                      max_blocks=optional(data, "numerics.max_blocks"), **options, **rule_extra)
+
+
+def _growth_setup(data: dict, problem, rule, t_end: float, probes: dict, post, **options) -> Setup:
+    """The set-up of a crack-growth case: its time step, snapshots and the given probes and figures."""
+    snapshot_times, fields = _snapshots(data, t_end)
+    return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
+                 safety=get(data, "time.safety", float, low=0.05, high=1.0), probes=probes, post=post,
+                 snapshot_times=snapshot_times, snapshot_fields=fields, **options)
 
 
 # ------------------------------------------------------------------ Ravi-Chandar & Knauss
@@ -157,11 +184,7 @@ def ravi_chandar_knauss(case):
     mesh, h = case_mesh(data, material, a0, width, height, fine_to)
     mesh = line_groups(mesh, a0)
     d = material.d
-    radius = get(data, "criterion.j_radius", float, low=0.0, low_open=True)
-    fine_to = fine_end(data, mesh, a0, h, fine_to)
-    x_stop = fine_to - d
-    line_nodes = check_candidate_line(mesh, a0, d, fine_to)
-    form = criterion_form(data)
+    radius, fine_to, x_stop, line_nodes, form = _candidate_line(data, mesh, a0, d, h, fine_to)
     all_line_nodes = np.unique(mesh.edge_groups["line"])
     n_body_cells = mesh.n_cells
     mesh, mirror, contacts, rule_class, rule_extra = face_contact(data, mesh, h, fine_to)
@@ -170,10 +193,8 @@ def ravi_chandar_knauss(case):
                       description=f"Ravi-Chandar-Knauss half model {width:g} x {height:g} m, crack {a0:g} m, "
                                   f"h = d/{get(data, 'mesh.cells_per_d', int)}"
                                   + (", faces in contact with their mirror" if contacts else ""))
-    rule = rule_class(line_nodes, mesh.edge_groups["face"], history, x_tip=a0, j_radius=radius,
-                      release_form=form, advance=True, initial_length=a0, forms=(form,),
-                      speed_window=get(data, "criterion.speed_window", int, low=1), x_stop=x_stop,
-                      max_blocks=optional(data, "numerics.max_blocks"), **rule_extra)
+    rule = _growth_rule(data, rule_class, rule_extra, line_nodes, mesh.edge_groups["face"], history, a0, radius,
+                        form, x_stop)
     t_end = get(data, "time.end", float, low=0.0, low_open=True)
     arrest_gap = get(data, "criterion.arrest_gap", float, low=0.0, low_open=True)
 
@@ -185,12 +206,8 @@ def ravi_chandar_knauss(case):
         out["face_contact"] = bool(contacts)
         return out
 
-    snapshot_times, fields = _snapshots(data, t_end)
-    return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
-                 safety=get(data, "time.safety", float, low=0.05, high=1.0),
-                 probes={"pressure": lambda backend: float(history(backend.time)),
-                         "line_min_uy": line_min_uy(all_line_nodes)}, post=post,
-                 snapshot_times=snapshot_times, snapshot_fields=fields)
+    return _growth_setup(data, problem, rule, t_end, {"pressure": lambda backend: float(history(backend.time)),
+                                                      "line_min_uy": line_min_uy(all_line_nodes)}, post)
 
 
 # ------------------------------------------------------------------ a crack run at a prescribed speed
@@ -307,11 +324,7 @@ def pmma_crack_speed(case):
     mesh = Mesh(mesh.points, mesh.cells, mesh.cell_type, edge_groups=mesh.edge_groups,
                 cell_groups=mesh.cell_groups, node_groups={**mesh.node_groups, "anchor": np.array([corner])})
     d = material.d
-    radius = get(data, "criterion.j_radius", float, low=0.0, low_open=True)
-    fine_to = fine_end(data, mesh, a0, h, fine_to)
-    x_stop = fine_to - d
-    line_nodes = check_candidate_line(mesh, a0, d, fine_to)
-    form = criterion_form(data)
+    radius, fine_to, x_stop, line_nodes, form = _candidate_line(data, mesh, a0, d, h, fine_to)
     span = x_load[1] - x_load[0]
 
     # The critical load of the static problem: unit load (1 N per m of thickness), then scale.
@@ -360,10 +373,8 @@ def pmma_crack_speed(case):
                                   f"x = {x_load[0]:g}..{x_load[1]:g} m, h = d/{get(data, 'mesh.cells_per_d', int)}"
                                   + (", faces in contact with their mirror" if contacts else ""))
     # The face term of J: only the loaded stretch carries the pressure.
-    rule = rule_class(line_nodes, mesh.edge_groups["load"], history, x_tip=a0, j_radius=radius,
-                      release_form=form, advance=True, initial_length=a0, forms=(form,),
-                      speed_window=get(data, "criterion.speed_window", int, low=1), x_stop=x_stop,
-                      prefill=preload == "static", max_blocks=optional(data, "numerics.max_blocks"), **rule_extra)
+    rule = _growth_rule(data, rule_class, rule_extra, line_nodes, mesh.edge_groups["load"], history, a0, radius,
+                        form, x_stop, prefill=preload == "static")
     n_max = int(math.floor((x_stop - a0) / d + 1e-9))
     t_end = get(data, "time.end", float, low=0.0, low_open=True)
 
@@ -375,9 +386,6 @@ def pmma_crack_speed(case):
                    face_contact=bool(contacts))
         return out
 
-    snapshot_times, fields = _snapshots(data, t_end)
-    return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
-                 safety=get(data, "time.safety", float, low=0.05, high=1.0),
-                 probes={"load": lambda backend: float(history(backend.time)) * span,
-                         "line_min_uy": line_min_uy(all_line_nodes)}, post=post,
-                 stop_after_events=n_max, snapshot_times=snapshot_times, snapshot_fields=fields)
+    return _growth_setup(data, problem, rule, t_end, {"load": lambda backend: float(history(backend.time)) * span,
+                                                      "line_min_uy": line_min_uy(all_line_nodes)}, post,
+                         stop_after_events=n_max)

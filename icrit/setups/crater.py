@@ -115,6 +115,7 @@ from typing import TypedDict
 import numpy as np
 
 from icrit.discrete.couples import CoupleSets
+from icrit.discrete.fem import node_masses
 from icrit.errors import InputError
 from icrit.model.case import get, optional
 from icrit.model.contact import boundary_edges
@@ -128,7 +129,7 @@ from icrit.rules.element import ElementStressRule
 from icrit.rules.interface import UnilateralContactRule, sites_between
 from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
-from icrit.setups.common import material_from, node_masses, user_dt
+from icrit.setups.common import material_from, user_dt
 
 #: The idealisation: x = r >= 0, y = z; masses, momenta and energies of the backend are per radian.
 ANALYSIS = "axisymmetric"

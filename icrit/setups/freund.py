@@ -40,7 +40,7 @@ from icrit.model.problem import Problem
 from icrit.rules.crack_line import CrackLineRule
 from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
-from icrit.setups.common import material_from, user_dt
+from icrit.setups.common import plane_body, user_dt
 from icrit.setups.crack_growth import criterion_form
 
 
@@ -60,8 +60,7 @@ def crack_groups(mesh: Mesh, x_tip: float):
 @register_model("freund")
 def freund(case):
     data = case.data
-    material = material_from(data)
-    analysis = get(data, "body.analysis", str, choices=("plane_strain", "plane_stress"))
+    material, analysis = plane_body(data)
     p = get(data, "load.pressure", float, low=0.0, low_open=True)
     size = get(data, "mesh.size", float, low=0.0, low_open=True)
     per_d = get(data, "mesh.cells_per_d", int, low=1)

@@ -27,7 +27,7 @@ from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
 from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
-from icrit.setups.common import material_from, user_dt
+from icrit.setups.common import material_from, plane_body, user_dt
 
 
 def _bar_mesh(data, material, cells_along):
@@ -40,8 +40,7 @@ def _bar_mesh(data, material, cells_along):
 @register_model("homogeneous-tension")
 def homogeneous_tension(case):
     data = case.data
-    material = material_from(data)
-    analysis = get(data, "body.analysis", str, choices=("plane_stress", "plane_strain"))
+    material, analysis = plane_body(data)
     rate = get(data, "load.rate", float, low=0.0, low_open=True)
     nx = get(data, "mesh.nx", int, low=1)
     mesh = _bar_mesh(data, material, nx)

@@ -7,7 +7,6 @@ Examples
 --------
 >>> import tempfile, pathlib
 >>> from icrit.model.case import load_case
->>> from icrit.tools.run import run_case
 >>> out = pathlib.Path(tempfile.mkdtemp()) / "run"
 >>> summary = run_case(load_case("strength-rate", ["mesh.nx=2"]), out, progress=False)
 >>> summary["status"], summary["n_events"] > 0

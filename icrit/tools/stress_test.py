@@ -1084,6 +1084,13 @@ def _plots(results: dict, out: Path) -> list:
     import matplotlib.pyplot as plt
 
     written = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        written.append(name)
+
     if "dt_limit" in results:
         fig, ax = plt.subplots(figsize=(7, 4.5))
         for label, (steps, ratio) in results["dt_limit"]["curves"].items():
@@ -1094,10 +1101,7 @@ def _plots(results: dict, out: Path) -> list:
         ax.set_ylabel("strain energy / initial energy")
         ax.set_title("Q4, plane strain, distorted mesh, white-noise start")
         ax.legend()
-        fig.tight_layout()
-        fig.savefig(out / "dt_limit.png", dpi=110)
-        plt.close(fig)
-        written.append("dt_limit.png")
+        save(fig, "dt_limit.png")
     if "long_run" in results:
         fig, ax = plt.subplots(figsize=(7, 4.5))
         for cell, (steps, shadow, _physical, momentum) in results["long_run"]["curves"].items():
@@ -1109,10 +1113,7 @@ def _plots(results: dict, out: Path) -> list:
         ax.set_xlabel("substep")
         ax.set_ylabel("relative drift")
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / "long_run.png", dpi=110)
-        plt.close(fig)
-        written.append("long_run.png")
+        save(fig, "long_run.png")
     if "releases" in results:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
         for ax, run in zip(axes, results["releases"]["runs"], strict=True):
@@ -1125,10 +1126,7 @@ def _plots(results: dict, out: Path) -> list:
             ax.set_ylabel("energy (J/m)")
             ax.set_title(f"action = {run['action']}: max imbalance {run['max_relative_imbalance']:.1e}")
             ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / "releases.png", dpi=110)
-        plt.close(fig)
-        written.append("releases.png")
+        save(fig, "releases.png")
     if "precision" in results:
         curves = [row["sif_curves"] for row in results["precision"]["cases"] if "sif_curves" in row]
         if curves:
@@ -1144,10 +1142,7 @@ def _plots(results: dict, out: Path) -> list:
             axes[1].set_xlabel("t (µs)")
             axes[1].set_ylabel("|K32 − K64| / K64")
             fig.suptitle("freund: float32 against float64")
-            fig.tight_layout()
-            fig.savefig(out / "precision.png", dpi=110)
-            plt.close(fig)
-            written.append("precision.png")
+            save(fig, "precision.png")
     return written
 
 
