@@ -379,14 +379,14 @@ class FreeFemBackend(Backend):
 
     def _site_patterns(self) -> np.ndarray:
         sdof = site_dofs(self._tie)
-        out = np.zeros((self._loads.n_terms, self._ns))
-        for j in range(self._loads.n_terms):
+        out = np.zeros((self._loads.schedule.n_terms, self._ns))
+        for j in range(self._loads.schedule.n_terms):
             out[j] = np.bincount(sdof, weights=self._loads.patterns[:, j], minlength=self._ns)
         return out
 
     def _group_indicators(self, code: np.ndarray) -> np.ndarray:
-        return np.array([(code == g).astype(float) for g in range(self._loads.n_groups)]).reshape(
-            self._loads.n_groups, self._ns)
+        return np.array([(code == g).astype(float) for g in range(self._loads.schedule.n_groups)]).reshape(
+            self._loads.schedule.n_groups, self._ns)
 
     # ================================================================ stability
     def critical_dt(self, released: bool = False) -> float:
@@ -548,7 +548,8 @@ class FreeFemBackend(Backend):
         write_vector(self._file(files.node_of_dof), 2 * self._dof_node + c)
         model = FreeFemModel(analysis=self._analysis, axisymmetric=self._analysis == "axisymmetric",
                              thickness=float(self.problem.thickness), n_node_dofs=self._ns, n_triangles=ntri,
-                             n_terms=self._loads.n_terms, n_groups=self._loads.n_groups, n_stress=self._n_stress)
+                             n_terms=self._loads.schedule.n_terms, n_groups=self._loads.schedule.n_groups,
+                             n_stress=self._n_stress)
         argv = [self.executable, "-nw", "-ns", "-v", "0", "stepper.edp"]
         header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="FreeFEM", comment="//",
                               rerun=f"cd {shlex.quote(str(folder.path))} && "
@@ -591,9 +592,9 @@ class FreeFemBackend(Backend):
         self._code = self._codes(node_mass)
         files = self._files
         write_vector(self._file(files.masks), self._masks(self._code))
-        if self._loads.n_terms:
+        if self._loads.schedule.n_terms:
             write_vector(self._file(files.loads), self._site_patterns())
-        if self._loads.n_groups:
+        if self._loads.schedule.n_groups:
             write_vector(self._file(files.groups), self._group_indicators(self._code))
         self._send("masks")
 
@@ -612,7 +613,7 @@ class FreeFemBackend(Backend):
         Python's ``repr`` of a float reads back to the same double, so nothing is lost in text.
         """
         loads = self._loads
-        if not (loads.n_terms or loads.n_groups):
+        if not (loads.schedule.n_terms or loads.schedule.n_groups):
             return "0"
         values = np.concatenate([np.asarray(p, dtype=float).ravel() for p in parts])
         if not np.all(np.isfinite(values)):
@@ -621,21 +622,21 @@ class FreeFemBackend(Backend):
 
     def _schedule(self, n: int) -> str:
         """Load values of the next ``n`` substeps: tv of n steps, vt of n + 1 half steps, ut of n steps."""
-        loads, m, dt = self._loads, self.step_index, self._substep
-        if not (loads.n_terms or loads.n_groups):
+        schedule, m, dt = self._loads.schedule, self.step_index, self._substep
+        if not (schedule.n_terms or schedule.n_groups):
             return "0"
         steps = np.arange(m + 1, m + n + 1)
-        tv = loads.term_values(steps * dt) if loads.n_terms else np.zeros((n, 1))
-        vt = loads.group_velocities(np.arange(m, m + n + 1), dt) if loads.n_groups else np.zeros((n + 1, 1))
-        ut = loads.group_displacements(steps, dt) if loads.n_groups else np.zeros((n, 1))
+        tv = schedule.term_values(steps * dt) if schedule.n_terms else np.zeros((n, 1))
+        vt = schedule.group_velocities(np.arange(m, m + n + 1), dt) if schedule.n_groups else np.zeros((n + 1, 1))
+        ut = schedule.group_displacements(steps, dt) if schedule.n_groups else np.zeros((n, 1))
         return self._inline((tv, vt, ut))
 
     def _evaluate(self):
         m = self.step_index
         loads = self._loads
         dt = self._substep
-        tv = loads.term_values(np.array([m * dt]))[0] if loads.n_terms else [0.0]
-        vt = loads.group_velocities(np.array([m]), dt)[0] if loads.n_groups else [0.0]
+        tv = loads.schedule.term_values(np.array([m * dt]))[0] if loads.schedule.n_terms else [0.0]
+        vt = loads.schedule.group_velocities(np.array([m]), dt)[0] if loads.schedule.n_groups else [0.0]
         self._send(f"eval {self._inline((tv, vt))}")
 
     def _send_state(self, u, v, a, f, energy):
@@ -710,10 +711,10 @@ class FreeFemBackend(Backend):
         mass = np.bincount(sdof, weights=weights, minlength=self._ns)
         v = np.divide(momentum, mass, out=np.zeros(self._ns), where=mass > 0)
         u = np.zeros(self._ns)
-        if self._loads.n_groups:
+        if self._loads.schedule.n_groups:
             presc = np.flatnonzero(code >= 0)
-            v_half = self._loads.group_velocities(np.array([-1]), dt)[0]
-            u0 = self._loads.group_displacements(np.array([0]), dt)[0]
+            v_half = self._loads.schedule.group_velocities(np.array([-1]), dt)[0]
+            u0 = self._loads.schedule.group_displacements(np.array([0]), dt)[0]
             v[presc] = v_half[code[presc]]
             disp = presc[self._loads.group_kind[code[presc]] == DISPLACEMENT]
             u[disp] = u0[code[disp]]

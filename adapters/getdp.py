@@ -226,7 +226,8 @@ class GetDPBackend(Backend):
                              "backend (the numpy backend takes an initial displacement)")
         # The matrix can be kept for a whole launch when nothing but one load time function
         # changes from step to step (GetDP's Update[] scales one right-hand side).
-        self.reuse_matrix = bool(opts["reuse_matrix"]) and self._loads.n_groups == 0 and self._loads.n_terms <= 1
+        schedule = self._loads.schedule
+        self.reuse_matrix = bool(opts["reuse_matrix"]) and schedule.n_groups == 0 and schedule.n_terms <= 1
         self._shifted_solver = None
         self._reaction = np.zeros((problem.mesh.n_nodes, 2))
         self._work = 0.0
@@ -395,7 +396,7 @@ class GetDPBackend(Backend):
         for comp, region in ((0, REGIONS.fix_x), (1, REGIONS.fix_y)):
             fixed = np.unique(np.concatenate([site[np.flatnonzero(self._symmetry[:, comp])], orphans]))
             out.append((region, fixed))
-        for g in range(self._loads.n_groups):
+        for g in range(self._loads.schedule.n_groups):
             nodes = np.nonzero(self._loads.node_group == g)[0]
             out.append((REGIONS.first_group + g, np.unique(site[nodes])))
         return out
@@ -412,16 +413,16 @@ class GetDPBackend(Backend):
         steps = np.arange(first_step - 1, last_step + 2)
         times = steps * dt
         lines = [f"block_times() = {{{', '.join(map(repr, times.tolist()))}}};"]
-        tv = self._loads.term_values(times)
+        tv = self._loads.schedule.term_values(times)
         term_of_region = [r[0] for r in self._edge_regions]
         for r, term in enumerate(term_of_region):
             lines.append(f"term{r}_values() = {{{', '.join(map(repr, tv[:, term].tolist()))}}};")
             lines.append(f"Term{r}[] = InterpolationLinear[$Time]{{ListAlt[block_times(), term{r}_values()]}};")
         if self.reuse_matrix:
-            factor = tv[:, 0] if self._loads.n_terms else np.zeros(len(times))
+            factor = tv[:, 0] if self._loads.schedule.n_terms else np.zeros(len(times))
             lines.append(f"load_values() = {{{', '.join(map(repr, factor.tolist()))}}};")
             lines.append("LoadFactor[] = InterpolationLinear[$Time]{ListAlt[block_times(), load_values()]};")
-        for g in range(self._loads.n_groups):
+        for g in range(self._loads.schedule.n_groups):
             motion = self._group_motion(steps, g)
             lines.append(f"motion{g}_values() = {{{', '.join(map(repr, motion.tolist()))}}};")
             lines.append(f"Motion{g}[] = InterpolationLinear[$Time]{{ListAlt[block_times(), motion{g}_values()]}};")
@@ -434,18 +435,20 @@ class GetDPBackend(Backend):
         if kind == DISPLACEMENT:
             return np.broadcast_to(np.asarray(history(steps * dt), dtype=float), steps.shape).copy()
         top = int(steps.max())
-        v = self._loads.group_velocities(np.arange(0, max(top, 0) + 1), dt)[:, g]
+        v = self._loads.schedule.group_velocities(np.arange(0, max(top, 0) + 1), dt)[:, g]
         cumulative = np.concatenate([[0.0], np.cumsum(v * dt)])
         out = np.empty(len(steps))
+        # Before the first substep the group moves back along its velocity of the half step -1.
+        before = -dt * float(self._loads.schedule.group_velocities(np.array([-1]), dt)[0, g])
         for i, s in enumerate(steps.tolist()):
-            out[i] = cumulative[s] if s >= 0 else -dt * float(self._loads.group_velocities(np.array([-1]), dt)[0, g])
+            out[i] = cumulative[s] if s >= 0 else before
         return out
 
     def _script(self):
         terms = tuple(LoadTerm(index=r, region=REGIONS.first_load + r, fx=fx, fy=fy)
                       for r, (_, _, fx, fy) in enumerate(self._edge_regions))
         groups = tuple(PrescribedGroup(index=g, region=REGIONS.first_group + g, component=self._group_component(g))
-                       for g in range(self._loads.n_groups))
+                       for g in range(self._loads.schedule.n_groups))
         context = {"regions": REGIONS, "loads": GetDPLoads(terms=terms, groups=groups),
                    "material": self._material(), "files": GetDPFiles(),
                    "scheme": NewmarkScheme(BETA, GAMMA, self._dt, self.reuse_matrix),
@@ -559,7 +562,7 @@ class GetDPBackend(Backend):
         site_u = np.zeros((self._n, 2))
         known = self._unknown >= 0
         site_u[known] = values[self._unknown[known]]
-        for g in range(self._loads.n_groups):
+        for g in range(self._loads.schedule.n_groups):
             comp = self._group_component(g)
             nodes = np.flatnonzero(self._loads.node_group[:, comp] == g)
             site_u[self._tie[nodes], comp] = self._group_motion(np.array([step]), g)[0]
@@ -607,7 +610,7 @@ class GetDPBackend(Backend):
 
     def _prescribed_only(self, step) -> np.ndarray:
         u = np.zeros((self._n, 2))
-        for g in range(self._loads.n_groups):
+        for g in range(self._loads.schedule.n_groups):
             comp = self._group_component(g)
             nodes = np.flatnonzero(self._loads.node_group[:, comp] == g)
             u[nodes, comp] = self._group_motion(np.array([step]), g)[0]
@@ -714,7 +717,7 @@ class GetDPBackend(Backend):
     def _load_vector(self, t) -> np.ndarray:
         """External nodal force at time(s) ``t`` (node dofs; shape (2n,) or (len(t), 2n))."""
         times = np.atleast_1d(np.asarray(t, dtype=float))
-        values = self._loads.term_values(times) @ self._loads.patterns.T if self._loads.n_terms \
+        values = self._loads.schedule.term_values(times) @ self._loads.patterns.T if self._loads.schedule.n_terms \
             else np.zeros((len(times), 2 * self._n))
         return values[0] if np.ndim(t) == 0 else values
 
@@ -785,10 +788,10 @@ class GetDPBackend(Backend):
         """
         dt = self._substep
         rhs = np.zeros(2 * self._n)
-        if self.reuse_matrix and m > 0 and self._loads.n_terms:
-            g = self._loads.term_values(np.array([(m - 1) * dt, m * dt]))
+        if self.reuse_matrix and m > 0 and self._loads.schedule.n_terms:
+            g = self._loads.schedule.term_values(np.array([(m - 1) * dt, m * dt]))
             rhs += (g[0, 0] - g[1, 0]) / 4.0 * self._loads.patterns[:, 0]
-        if self._loads.n_groups:
+        if self._loads.schedule.n_groups:
             shift = self._prescribed_only(m) - self._prescribed_only(m - 1)
             if np.any(shift):
                 rhs += self._shifted_matrix() @ shift

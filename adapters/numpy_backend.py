@@ -367,7 +367,9 @@ class NumpyBackend(Backend):
         """Load patterns, constraints, prescribed-motion groups and initial conditions, from the
         shared load schedule (:class:`~icrit.discrete.loading.LoadModel`)."""
         loads = LoadModel(self.problem)
-        self._loads = loads
+        # The schedule is kept; the per-node arrays only as far as they are needed here.
+        self._schedule = loads.schedule
+        self._node_loaded = loads.loaded
         pattern = loads.pattern
         self._terms = loads.terms                 # time functions of the nodal load terms
         self._load_coef = pattern.coef
@@ -441,7 +443,7 @@ class NumpyBackend(Backend):
 
     def _rebuild_codes(self):
         """The dof codes (:func:`icrit.discrete.dofs.dof_codes`) of the current sites, masses and constraints."""
-        self._code = dof_codes(self._site_of_node, self._mass, loaded=self._loads.loaded,
+        self._code = dof_codes(self._site_of_node, self._mass, loaded=self._node_loaded,
                                fixed=self._node_symmetry | self._node_axis, group=self._node_group)
         # Held dofs neither move nor accelerate.
         held = self._code == DOF_FIXED
@@ -591,16 +593,16 @@ class NumpyBackend(Backend):
 
     def _term_values(self, steps: np.ndarray) -> np.ndarray:
         """Load-term values at the given step indices, shape (len(steps), n_terms)."""
-        return self._loads.term_values(self._times(steps))
+        return self._schedule.term_values(self._times(steps))
 
     def _group_velocities(self, half_steps: np.ndarray) -> np.ndarray:
         """Target velocity of each group over [t_h, t_{h+1}], shape (len(half_steps), n_groups)."""
-        return self._loads.group_velocities(half_steps, self._dt)
+        return self._schedule.group_velocities(half_steps, self._dt)
 
     def _group_displacements(self, steps: np.ndarray) -> np.ndarray:
         """Target displacement of each displacement group at the given steps (0 for velocity
         groups, which the kernel does not read)."""
-        return self._loads.group_displacements(steps, self._dt)
+        return self._schedule.group_displacements(steps, self._dt)
 
     def _kernel(self, n_steps, update, term_value, v_target, u_target):
         kernel = SUBSTEPS[self._mesh.nodes_per_cell]

@@ -309,3 +309,29 @@ def test_read_fixes_clockwise_cells(tmp_path):
     mesh = read_mesh(tmp_path / "cw.vtu")
     assert np.all(mesh.cell_areas() > 0)
     assert np.allclose(mesh.cell_areas(), base.cell_areas(), rtol=1e-15, atol=0)
+
+
+def test_a_gmsh_mesh_leaves_a_broken_pipe_an_error_not_a_silent_death(tmp_path):
+    # gmsh's initialisation resets SIGPIPE to "end the process" behind Python's back; after a gmsh
+    # mesh, a write to a solver that has died must still raise BrokenPipeError (which the external
+    # backends report with their logs), not end the run with status 141. In a fresh process, so
+    # that no earlier test has set the disposition either way.
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent("""
+        import os
+        from icrit.model.meshing import gmsh_rectangle
+        gmsh_rectangle(1.0, 0.5, 0.25)
+        read_end, write_end = os.pipe()
+        os.close(read_end)
+        try:
+            os.write(write_end, b"x")
+        except BrokenPipeError:
+            print("broken pipe raised")
+    """)
+    # cwd: the installed package, not a source tree that happens to be the working folder.
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert "broken pipe raised" in done.stdout

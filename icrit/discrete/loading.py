@@ -18,9 +18,9 @@ Examples
 ...                   (Pressure("right", Constant(3.0)), Symmetry("bottom", 1),
 ...                    PrescribedVelocity("left", 0, Constant(0.5))))
 >>> loads = LoadModel(problem)
->>> loads.n_terms, loads.n_groups, int(loads.fixed[:, 1].sum()), int(loads.loaded.sum())
+>>> loads.schedule.n_terms, loads.schedule.n_groups, int(loads.fixed[:, 1].sum()), int(loads.loaded.sum())
 (1, 1, 3, 4)
->>> loads.group_velocities(np.array([0, 1]), 1e-3).tolist()
+>>> loads.schedule.group_velocities(np.array([0, 1]), 1e-3).tolist()
 [[0.5], [0.5]]
 """
 
@@ -43,6 +43,67 @@ def _check_component(component) -> None:
 def _values(history, times: np.ndarray) -> np.ndarray:
     """A history at ``times``, broadcast to their shape (a constant history may give a scalar)."""
     return np.broadcast_to(np.asarray(history(times), dtype=float), times.shape)
+
+
+class LoadSchedule:
+    """The time functions of a problem's loads and prescribed motions, evaluated at substeps.
+
+    What a backend reads every substep (or block): the values of the nodal load terms and the
+    targets of the prescribed-motion groups. Kept apart from the per-node arrays of
+    :class:`LoadModel` so that a backend can keep the schedule without them.
+
+    Parameters
+    ----------
+    terms : list of TimeFunction
+        Time function of each load term.
+    groups : list of (kind, history)
+        Prescribed-motion groups (:data:`VELOCITY` or :data:`DISPLACEMENT`).
+    """
+
+    def __init__(self, terms: list, groups: list):
+        self.terms = list(terms)
+        self.groups = list(groups)
+
+    @property
+    def n_terms(self) -> int:
+        return len(self.terms)
+
+    @property
+    def n_groups(self) -> int:
+        return len(self.groups)
+
+    def term_values(self, times: np.ndarray) -> np.ndarray:
+        """Values of the load terms at ``times``, shape (len(times), n_terms)."""
+        times = np.asarray(times, dtype=float)
+        out = np.empty((len(times), self.n_terms))
+        for i, history in enumerate(self.terms):
+            out[:, i] = _values(history, times)
+        return out
+
+    def group_velocities(self, half_steps: np.ndarray, dt: float) -> np.ndarray:
+        """Target velocity of each group over [t_h, t_{h+1}], shape (len(half_steps), n_groups).
+
+        A velocity group takes its history at the midpoint; a displacement group the
+        difference quotient of its history over the step.
+        """
+        t0 = np.asarray(half_steps, dtype=float) * dt
+        out = np.empty((len(t0), self.n_groups))
+        for i, (kind, history) in enumerate(self.groups):
+            if kind == VELOCITY:
+                out[:, i] = _values(history, t0 + 0.5 * dt)
+            else:
+                out[:, i] = (_values(history, t0 + dt) - _values(history, t0)) / dt
+        return out
+
+    def group_displacements(self, steps: np.ndarray, dt: float) -> np.ndarray:
+        """Target displacement of each group at ``steps`` (0 for velocity groups, which
+        integrate their velocity instead)."""
+        t = np.asarray(steps, dtype=float) * dt
+        out = np.zeros((len(t), self.n_groups))
+        for i, (kind, history) in enumerate(self.groups):
+            if kind == DISPLACEMENT:
+                out[:, i] = _values(history, t)
+        return out
 
 
 class LoadModel:
@@ -128,15 +189,9 @@ class LoadModel:
         self.group_kind = np.array([g[0] for g in self.groups], dtype=np.int32)
         self.loaded = np.zeros((n, 2), dtype=bool)
         self.loaded[self.pattern.node, self.pattern.comp] = True
+        #: The time functions of the terms and groups, evaluated at substeps.
+        self.schedule = LoadSchedule(self.terms, self.groups)
         self._patterns = None
-
-    @property
-    def n_terms(self) -> int:
-        return len(self.terms)
-
-    @property
-    def n_groups(self) -> int:
-        return len(self.groups)
 
     @property
     def fixed(self) -> np.ndarray:
@@ -148,40 +203,7 @@ class LoadModel:
         """Nodal force per unit value of each term, dense, shape (2 n_nodes, n_terms)."""
         if self._patterns is None:
             n_dofs = 2 * len(self.symmetry)
-            dense = np.zeros((n_dofs, self.n_terms))
+            dense = np.zeros((n_dofs, self.schedule.n_terms))
             dense[2 * self.pattern.node + self.pattern.comp, self.pattern.term] = self.pattern.coef
             self._patterns = dense
         return self._patterns
-
-    def term_values(self, times: np.ndarray) -> np.ndarray:
-        """Values of the load terms at ``times``, shape (len(times), n_terms)."""
-        times = np.asarray(times, dtype=float)
-        out = np.empty((len(times), self.n_terms))
-        for i, history in enumerate(self.terms):
-            out[:, i] = _values(history, times)
-        return out
-
-    def group_velocities(self, half_steps: np.ndarray, dt: float) -> np.ndarray:
-        """Target velocity of each group over [t_h, t_{h+1}], shape (len(half_steps), n_groups).
-
-        A velocity group takes its history at the midpoint; a displacement group the
-        difference quotient of its history over the step.
-        """
-        t0 = np.asarray(half_steps, dtype=float) * dt
-        out = np.empty((len(t0), self.n_groups))
-        for i, (kind, history) in enumerate(self.groups):
-            if kind == VELOCITY:
-                out[:, i] = _values(history, t0 + 0.5 * dt)
-            else:
-                out[:, i] = (_values(history, t0 + dt) - _values(history, t0)) / dt
-        return out
-
-    def group_displacements(self, steps: np.ndarray, dt: float) -> np.ndarray:
-        """Target displacement of each group at ``steps`` (0 for velocity groups, which
-        integrate their velocity instead)."""
-        t = np.asarray(steps, dtype=float) * dt
-        out = np.zeros((len(t), self.n_groups))
-        for i, (kind, history) in enumerate(self.groups):
-            if kind == DISPLACEMENT:
-                out[:, i] = _values(history, t)
-        return out

@@ -28,6 +28,8 @@ import contextlib
 import io
 import math
 import os
+import signal
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -327,6 +329,21 @@ def graded_coords(x_start: float, x_end: float, h_fine: float, h_coarse: float, 
 
 
 # ------------------------------------------------------------------ gmsh
+def initialize_gmsh(gmsh) -> None:
+    """``gmsh.initialize`` for icrit: no config files, no signal handlers, SIGPIPE left ignored.
+
+    gmsh's initialisation puts SIGPIPE back to its default action (end the process) at the C
+    level, behind Python's back. A process that then writes to a solver that has died would end
+    silently with status 141 instead of getting the ``BrokenPipeError`` that the external
+    backends turn into an error naming their logs. Python's own setting (ignore) is put back;
+    off the main thread, where Python cannot set it, it stays as gmsh left it.
+    """
+    # interruptible=False: gmsh must not install signal handlers (fails off the main thread).
+    gmsh.initialize([], readConfigFiles=False, interruptible=False)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+
+
 class _GmshSession:
     """Context manager: a private gmsh model, quiet, always cleaned up.
 
@@ -344,8 +361,7 @@ class _GmshSession:
         self.previous_model = None
         self.model_name = None
         if self.owner:
-            # interruptible=False: gmsh must not install signal handlers (fails off the main thread).
-            gmsh.initialize([], readConfigFiles=False, interruptible=False)
+            initialize_gmsh(gmsh)
         else:
             self.previous_model = gmsh.model.getCurrent()
         try:

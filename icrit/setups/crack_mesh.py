@@ -132,12 +132,11 @@ _QUAD_STRATEGIES = ((6, 1, False), (8, 3, False), (8, 1, True))
 def _gmsh_strip_mesh(width, height, s0, a, s1, h, n_behind, n_ahead, n_up, coarse, growth, breaks, cell_type):
     import gmsh
 
-    from icrit.model.meshing import read_mesh
+    from icrit.model.meshing import initialize_gmsh, read_mesh
 
     own = not gmsh.isInitialized()
     if own:
-        # interruptible=False: gmsh must not install signal handlers (fails off the main thread).
-        gmsh.initialize([], readConfigFiles=False, interruptible=False)
+        initialize_gmsh(gmsh)
     previous = None if own else gmsh.model.getCurrent()
     folder = tempfile.mkdtemp(prefix="icrit_mesh_")
     path = os.path.join(folder, "crack_line.msh")
