@@ -167,6 +167,8 @@ FORCED_GROWTH_CAP = 100.0
 
 # Most substeps one kernel call takes (bounds the size of the load schedule).
 _MAX_BLOCK = 65536
+#: Cells whose stresses are evaluated at once outside the kernel (bounds the gathered arrays).
+STRESS_BATCH = 65536
 
 # Cells sharing a shape (node coordinates relative to node 0, on a grid of 2**-_KEY_BITS
 # of the cell size) and a material share one element matrix.
@@ -346,7 +348,7 @@ class NumpyBackend(Backend):
         # is S_e[c, j], S_e the centroid stress operator.
         self._table = np.empty((n_kinds, nd, nd + self._n_stress), dtype=self._dtype)
         self._cell_mass = np.empty((n_kinds, nen))
-        chunk = 16384
+        chunk = fem.CELL_BATCH
         for lo in range(0, n_kinds, chunk):
             rep = representative[lo:lo + chunk]
             mat = problem.material_of_cell[rep]
@@ -706,11 +708,11 @@ class NumpyBackend(Backend):
         """Centroid stresses of ``cells`` (killed cells: 0), shape (len(cells), len(components))."""
         out = np.zeros((len(cells), len(components)))
         u = self._u.reshape(-1, 2)
-        for lo in range(0, len(cells), 65536):
-            part = cells[lo:lo + 65536]
+        for lo in range(0, len(cells), STRESS_BATCH):
+            part = cells[lo:lo + STRESS_BATCH]
             u_loc = u[self._cell_sites[part]].reshape(len(part), -1)
             table = self._table[self._ke_id[part]][:, :, self._nd + components]
-            out[lo:lo + 65536] = np.einsum("ejc,ej->ec", table, u_loc) * self._alive[part, None]
+            out[lo:lo + STRESS_BATCH] = np.einsum("ejc,ej->ec", table, u_loc) * self._alive[part, None]
         return out
 
     def element_stress(self) -> np.ndarray:

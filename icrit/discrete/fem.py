@@ -48,6 +48,9 @@ from icrit.errors import InputError
 from icrit.model.materials import check_analysis
 
 #: Number of stress components per analysis (``xx, yy, xy`` [, ``tt``]).
+#: Cells whose element matrices are built at once (bounds the memory of the batched matrices).
+CELL_BATCH = 16384
+
 N_STRESS = {"plane_strain": 3, "plane_stress": 3, "axisymmetric": 4}
 
 _ROOT3 = 1.0 / np.sqrt(3.0)
@@ -487,8 +490,8 @@ def assemble_stiffness(problem, site: np.ndarray | None = None):
     dofs_of_cell = cell_dofs(site[mesh.cells])
     D_of = np.stack([elasticity_matrix(m.E, m.nu, problem.analysis) for m in problem.materials])
     rows, cols, vals = [], [], []
-    for lo in range(0, mesh.n_cells, 16384):
-        part = slice(lo, lo + 16384)
+    for lo in range(0, mesh.n_cells, CELL_BATCH):
+        part = slice(lo, lo + CELL_BATCH)
         ke = element_stiffness(mesh.points[mesh.cells[part]], D_of[problem.material_of_cell[part]],
                                mesh.cell_type, problem.analysis, problem.thickness)
         ke = 0.5 * (ke + ke.transpose(0, 2, 1))

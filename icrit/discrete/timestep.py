@@ -46,14 +46,14 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from icrit.discrete import fem
+
 #: Relative amount by which :func:`element_bound` lowers the limit (eigvalsh's round-off, with room).
 SAFE_MARGIN = 1e-10
 #: Relative accuracy of the Lanczos estimate of the largest eigenvalue of the tied system.
 LANCZOS_TOL = 1e-10
 #: Tied systems with at most this many free dofs are solved densely.
 DENSE_LIMIT = 64
-#: Element eigenproblems solved per batch (bounds the memory of the batched matrices).
-_BATCH = 16384
 
 
 def step_limit(omega_squared: float, margin: float = 0.0) -> float:
@@ -120,8 +120,8 @@ def largest_element_eigenvalue(kind_stiffness: np.ndarray, kind_mass: np.ndarray
         bits = (np.asarray(cell_free, dtype=np.int64) << np.arange(nd, dtype=np.int64)).sum(axis=1)
     keys = np.unique(kinds * (1 << nd) + bits)
     worst = 0.0
-    for lo in range(0, len(keys), _BATCH):
-        part = keys[lo:lo + _BATCH]
+    for lo in range(0, len(keys), fem.CELL_BATCH):
+        part = keys[lo:lo + fem.CELL_BATCH]
         kind_of = part >> nd
         free = ((part[:, None] >> np.arange(nd)) & 1).astype(bool)
         values = element_eigenvalues(np.asarray(kind_stiffness)[kind_of], np.asarray(kind_mass)[kind_of], free)
