@@ -111,7 +111,6 @@ from icrit.adapters._external import (
     triangulate_cells,
     write_vector,
 )
-from icrit.adapters.numpy_backend import check_stability_limit
 from icrit.discrete import fem, timestep
 from icrit.discrete.dofs import DOF_FIXED, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs, site_dofs
 from icrit.discrete.loading import DISPLACEMENT, LoadModel
@@ -688,7 +687,7 @@ class FreeFemBackend(Backend):
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
             raise InputError("time.dt", dt, "a substep > 0 s")
-        check_stability_limit(self, dt, self.allow_unstable)
+        self.checked_stability_limit(dt, self.allow_unstable)
         self.close()
         self._dt = dt
         self.step_index = 0

@@ -136,8 +136,7 @@ import numpy as np
 from icrit.adapters._numpy_dormant import ActiveCells, touch_masks
 
 # The stiffness product under the name the stability limit below uses.
-from icrit.adapters._numpy_kernel import SUBSTEPS
-from icrit.adapters._numpy_kernel import stiffness_matvec as _stiffness_matvec
+from icrit.adapters._numpy_kernel import SUBSTEPS, stiffness_matvec
 from icrit.adapters._passes import StepperState
 from icrit.discrete import fem, timestep
 from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs
@@ -199,24 +198,6 @@ def _growth_cap(ratio: float) -> float:
     if ratio > 1.0:
         return FORCED_GROWTH_CAP
     return GROWTH_MARGIN / max(1.0 - ratio * ratio, 1e-12)
-
-
-def check_stability_limit(backend: Backend, dt: float, allow_unstable: bool) -> float:
-    """The stability limit of ``backend`` that the substep ``dt`` is checked against at a start.
-
-    That is the element bound ``critical_dt(released=True)`` when ``dt`` is within it, else the
-    tied limit ``critical_dt()``: the element bound never exceeds the tied limit, so below it
-    the (costlier) tied limit is not needed. A ``dt`` above the limit is refused
-    (:class:`~icrit.errors.InputError`) unless ``allow_unstable``. The explicit backends
-    (this one and :mod:`icrit.adapters.freefem`) share this check.
-    """
-    limit = backend.critical_dt(released=True)
-    if dt > limit:
-        limit = backend.critical_dt()
-    if dt > limit and not allow_unstable:
-        raise InputError("time.dt", dt, f"0 < dt <= {limit:.6g} s, the stability limit 2/omega_max of "
-                         "this mesh (backend option allow_unstable=True overrides)")
-    return limit
 
 
 def _shape_keys(xy: np.ndarray, material: np.ndarray, absolute_x: bool) -> np.ndarray:
@@ -496,7 +477,7 @@ class NumpyBackend(Backend):
         y = np.zeros(len(self._u))
 
         def stiffness(x):
-            _stiffness_matvec(x, y, self._live, self._cell_sites, self._ke_id, self._table)
+            stiffness_matvec(x, y, self._live, self._cell_sites, self._ke_id, self._table)
             return y
 
         return timestep.tied_limit(stiffness, self._mass, free_dofs(self._code))
@@ -519,7 +500,7 @@ class NumpyBackend(Backend):
             self._set_order(self._live)
             for p in self._passes:
                 p.rebuild()
-        limit = check_stability_limit(self, dt, self._allow_unstable)
+        limit = self.checked_stability_limit(dt, self._allow_unstable)
         self._growth_cap = _growth_cap(dt / limit)
         self._dt = dt
         self.step_index = 0

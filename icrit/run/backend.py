@@ -183,6 +183,22 @@ class Backend(abc.ABC):
         (element-level bound), for runs in which couple sets can split.
         """
 
+    def checked_stability_limit(self, dt: float, allow_unstable: bool) -> float:
+        """The stability limit an explicit backend checks the substep ``dt`` against at a start.
+
+        That is the element bound ``critical_dt(released=True)`` when ``dt`` is within it, else the
+        tied limit ``critical_dt()``: the element bound never exceeds the tied limit, so below it
+        the (costlier) tied limit is not needed. A ``dt`` above the limit is refused
+        (:class:`~icrit.errors.InputError`) unless ``allow_unstable``.
+        """
+        limit = self.critical_dt(released=True)
+        if dt > limit:
+            limit = self.critical_dt()
+        if dt > limit and not allow_unstable:
+            raise InputError("time.dt", dt, f"0 < dt <= {limit:.6g} s, the stability limit 2/omega_max of "
+                             "this mesh (backend option allow_unstable=True overrides)")
+        return limit
+
     @abc.abstractmethod
     def start(self, dt: float) -> None:
         """Apply initial conditions and get ready to step with substep ``dt``."""
