@@ -277,6 +277,8 @@ class FreeFemBackend(Backend):
 
     cell_fields = ("stress",)
     option_defaults = OPTIONS
+    #: Several materials per mesh, axisymmetric runs; no contact, bulk viscosity or initial displacement yet.
+    features = frozenset({"axisymmetric", "several_materials"})
     #: A round of n substeps returns the frames of every one (block stepping).
     records_frames = True
     #: A FreeFem++ process kept running; one round trip per advance.
@@ -302,9 +304,6 @@ class FreeFemBackend(Backend):
         self._n = mesh.n_nodes
         self._ns = 2 * mesh.n_nodes
         self._loads = LoadModel(problem)
-        if self._loads.initial_displacement is not None:
-            raise InputError("problem.loads", "InitialDisplacement", "initial velocities only with the freefem "
-                             "backend (the numpy backend takes an initial displacement)")
         self._triangles, self._owner = triangulate_cells(mesh)
         material_of_cell = problem.material_of_cell
         assert material_of_cell is not None       # Problem.__post_init__ always sets the array

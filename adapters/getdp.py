@@ -214,16 +214,9 @@ class GetDPBackend(Backend):
         if opts["stresses"] not in STRESS_SOURCES:
             raise UnknownNameError("backend option stresses", opts["stresses"], STRESS_SOURCES)
         self.stress_source = opts["stresses"]
-        if problem.analysis not in ("plane_strain", "plane_stress"):
-            raise InputError("body.analysis", problem.analysis, "plane_strain or plane_stress with the getdp backend")
-        if len(problem.materials) != 1:
-            raise InputError("problem.materials", len(problem.materials), "one material with the getdp backend")
         self._mesh = problem.mesh
         self._n = problem.mesh.n_nodes
         self._loads = LoadModel(problem)
-        if self._loads.initial_displacement is not None:
-            raise InputError("problem.loads", "InitialDisplacement", "initial velocities only with the getdp "
-                             "backend (the numpy backend takes an initial displacement)")
         # The matrix can be kept for a whole launch when nothing but one load time function
         # changes from step to step (GetDP's Update[] scales one right-hand side).
         schedule = self._loads.schedule

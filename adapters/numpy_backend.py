@@ -248,7 +248,7 @@ class NumpyBackend(Backend):
         See :data:`OPTIONS`.
     """
 
-    features = frozenset({"contact", "bulk_viscosity"})
+    features = frozenset({"contact", "bulk_viscosity", "initial_displacement", "axisymmetric", "several_materials"})
     cell_fields = ("stress",)
     option_defaults = OPTIONS
     #: icrit bench backends: 4.7 ms per substep at 50k cells, criterion on.

@@ -125,6 +125,37 @@ def backends_command():
         click.echo(f"{name:10s} {info.description}")
 
 
+#: The columns of ``icrit materials``: key (as in case files), unit shown, factor from SI to that unit.
+MATERIAL_COLUMNS = (("rho", "kg/m³", 1.0), ("E", "GPa", 1e-9), ("nu", "-", 1.0), ("sigma_c", "MPa", 1e-6),
+                    ("K_IC", "MPa·√m", 1e-6), ("tau", "µs", 1e6), ("d", "mm", 1e3), ("c_d", "m/s", 1.0))
+
+
+@main.command("materials")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print JSON instead, in SI units: {\"units\": {key: unit}, \"materials\": {name: {key: value}}}.")
+def materials_command(as_json):
+    """List the material library: the six constants, the process-zone size d = (2/pi) K_IC^2/sigma_c^2,
+    the dilatational wave speed c_d (plane strain) and where the values come from."""
+    import json
+
+    from icrit.model.materials import LIBRARY
+    from icrit.setups.common import MATERIAL_KEYS
+
+    rows = {name: {**{key: getattr(m, key) for key in MATERIAL_KEYS}, "d": m.d, "c_d": m.c_d("plane_strain"),
+                   "source": m.source}
+            for name, m in LIBRARY.items()}
+    if as_json:
+        units = {**MATERIAL_KEYS, "d": "m", "c_d": "m/s (plane strain)"}
+        click.echo(json.dumps({"units": units, "materials": rows}, indent=2))
+        return
+    width = max(len(name) for name in rows)
+    click.echo(f"{'name':{width}s} " + " ".join(f"{key:>9s}" for key, _, _ in MATERIAL_COLUMNS) + "  source")
+    click.echo(f"{'':{width}s} " + " ".join(f"{'[' + unit + ']':>9s}" for _, unit, _ in MATERIAL_COLUMNS))
+    for name, row in rows.items():
+        values = " ".join(f"{row[key] * factor:9.6g}" for key, _, factor in MATERIAL_COLUMNS)
+        click.echo(f"{name:{width}s} {values}  {row['source']}")
+
+
 @main.command("run")
 @click.argument("case")
 @click.option("--backend", "backend", default="numpy", show_default=True, help="Solver backend (see icrit backends).")
@@ -237,7 +268,8 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
 #: Modules that contribute commands: each defines ``COMMANDS`` (click commands for the top level)
 #: and may define ``BENCH_COMMANDS`` (sub-commands of ``icrit bench``).
 COMMAND_MODULES = ("icrit.tools.report", "icrit.tools.convergence", "icrit.tools.stress_test",
-                   "icrit.tools.bench_backends", "icrit.tools.sweep", "icrit.tools.render", "icrit.tools.ballistic")
+                   "icrit.tools.bench_backends", "icrit.tools.sweep", "icrit.tools.render", "icrit.tools.ballistic",
+                   "icrit.tools.check")
 
 
 def _add_commands() -> None:

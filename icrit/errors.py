@@ -7,6 +7,8 @@ on without reading the source.
 
 from __future__ import annotations
 
+import difflib
+
 
 class IcritError(Exception):
     """Base class of every error icrit raises on purpose."""
@@ -77,20 +79,53 @@ class ResultsFileError(InputError):
 class UnknownNameError(IcritError, KeyError):
     """A name (case, backend, key, material, ...) that is not known.
 
-    The message lists the valid names.
+    The message names the closest valid names first (a typo is the usual cause), then lists
+    all of them.
+
+    Examples
+    --------
+    >>> str(UnknownNameError("key", "load.sped", ["load.speed", "load.angle"]))
+    "unknown key 'load.sped' (did you mean 'load.speed'?); valid: load.angle, load.speed"
     """
 
     def __init__(self, kind: str, name: str, valid):
         self.kind = kind
         self.name = name
         self.valid = sorted(valid)
-        super().__init__(f"unknown {kind} {name!r}; valid: {', '.join(self.valid) or '(none)'}")
+        #: The valid names closest to ``name`` (at most three, best first; may be empty).
+        self.suggestions = closest_names(str(name), self.valid)
+        hint = ""
+        if self.suggestions:
+            hint = " (did you mean " + " or ".join(repr(s) for s in self.suggestions) + "?)"
+        super().__init__(f"unknown {kind} {name!r}{hint}; valid: {', '.join(self.valid) or '(none)'}")
 
     def __reduce__(self):
         return (type(self), (self.kind, self.name, self.valid))
 
     def __str__(self) -> str:  # KeyError would add quotes around the message
         return self.args[0]
+
+
+def closest_names(name: str, valid, n: int = 3) -> list[str]:
+    """The names of ``valid`` closest to ``name`` (difflib's ratio >= 0.6), best first.
+
+    Dotted names are compared by their last part (``load.sped`` against ``load.angle`` would
+    look alike by their common ``load.``), so ``output.feilds`` finds ``output.fields``.
+
+    >>> closest_names("speeed", ["speed", "spread", "rate"])
+    ['speed', 'spread']
+    >>> closest_names("load.sped", ["load.speed", "load.angle"])
+    ['load.speed']
+    """
+    valid = [str(v) for v in valid]
+    if "." not in name:
+        return difflib.get_close_matches(name, valid, n=n, cutoff=0.6)
+    tail = name.rsplit(".", 1)[1]
+    by_tail: dict[str, list[str]] = {}
+    for v in valid:
+        by_tail.setdefault(v.rsplit(".", 1)[-1], []).append(v)
+    found = [v for t in difflib.get_close_matches(tail, list(by_tail), n=n, cutoff=0.6) for v in by_tail[t]]
+    return found[:n]
 
 
 class StabilityError(IcritError):

@@ -73,7 +73,9 @@ MALFORMED = [
     Row(run("{tmp}/bad-toml.toml"), "valid TOML"),
     Row(run("{tmp}/unknown-model.toml"), "unknown case.model"),
     Row(run("no-such-case"), "unknown case"),
-    Row(run("strength-rate", "--set", "material.E=1e300"), "numerics.max_hours"),
+    # E = 1e300 Pa is outside every brittle solid's range: refused as implausible, before its
+    # vanishing substep would reach the run-time limit (numerics.max_hours: the SIZES rows).
+    Row(run("strength-rate", "--set", "material.E=1e300"), "material.E = 1e+300"),
     Row(run("strength-rate", "--set", "material.sigma_c=1e300"), "material.K_IC/sigma_c"),
     Row(run("strength-rate", "--set", "material.K_IC=1e-300"), "material.K_IC/sigma_c"),
     Row(run("strength-rate", "--set", "material.rho=1e-320"), "material.E/rho"),

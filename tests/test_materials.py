@@ -1,4 +1,4 @@
-"""Materials: derived quantities against closed forms, the library, and range checks."""
+"""Materials: derived quantities against closed forms, the library, range checks and plausible ranges."""
 
 from __future__ import annotations
 
@@ -9,7 +9,16 @@ from dataclasses import replace
 import pytest
 
 from icrit.errors import InputError, UnknownNameError
-from icrit.model.materials import LIBRARY, Material, get_material
+from icrit.model.materials import (
+    LIBRARY,
+    PLAUSIBLE_RANGES,
+    WRONG_UNITS,
+    Material,
+    check_plausible,
+    get_material,
+    wrong_unit_hint,
+)
+from icrit.setups.common import MATERIAL_KEYS, material_from
 
 
 def test_process_zone_size():
@@ -112,3 +121,104 @@ def test_constants_whose_derived_quantities_break_are_refused(changes, field):
     with pytest.raises(InputError) as info:
         replace(get_material("pmma-ballistic"), **changes)
     assert info.value.field == field
+
+
+# ------------------------------------------------------------------ plausible ranges
+
+
+def test_plausible_ranges_cover_the_six_constants_in_their_units():
+    assert list(PLAUSIBLE_RANGES) == list(MATERIAL_KEYS)
+    for key, bounds in PLAUSIBLE_RANGES.items():
+        assert 0 <= bounds.low < bounds.high, key
+        assert bounds.unit == MATERIAL_KEYS[key]
+        assert bounds.covers
+
+
+@pytest.mark.parametrize("name", sorted(LIBRARY))
+def test_library_materials_are_plausible(name):
+    assert check_plausible(LIBRARY[name], "material") is LIBRARY[name]
+
+
+@pytest.mark.parametrize("name", sorted(LIBRARY))
+def test_library_values_in_a_wrong_unit_fall_outside_and_are_recognised(name):
+    # The bounds sit where each usual wrong unit cannot reach them, for every library material.
+    m = LIBRARY[name]
+    for key, units in WRONG_UNITS.items():
+        bounds = PLAUSIBLE_RANGES[key]
+        for unit, factor in units:
+            typed = getattr(m, key) / factor
+            assert not bounds.low <= typed <= bounds.high, (key, unit)
+            assert f"{unit}: {typed:g} {unit}" in wrong_unit_hint(key, typed), (key, unit)
+
+
+@pytest.mark.parametrize("key, value, unit, si", [
+    ("sigma_c", 100.0, "MPa", "1e+08 Pa"),           # the case of the brief: sigma_c = 100 meaning MPa
+    ("E", 3.3, "GPa", "3.3e+09 Pa"),
+    ("E", 3300.0, "MPa", "3.3e+09 Pa"),
+    ("tau", 9.0, "us", "9e-06 s"),
+    ("rho", 2.85, "g/cm^3", "2850 kg/m^3"),
+    ("K_IC", 1.7, "MPa*sqrt(m)", "1.7e+06 Pa*sqrt(m)"),
+])
+def test_wrong_unit_is_refused_with_a_hint(key, value, unit, si):
+    # Through a case table: the field is named after the table, the message gives the range and the fix.
+    data = {"target": {"name": "pmma-ballistic", key: value}}
+    if key == "E":
+        # sigma_c < E (Material's own check); E comes before sigma_c in the check and is the one named.
+        data["target"]["sigma_c"] = value * 1e-3
+    with pytest.raises(InputError) as info:
+        material_from(data, "target")
+    bounds = PLAUSIBLE_RANGES[key]
+    assert info.value.field == f"target.{key}"
+    assert info.value.value == value
+    message = str(info.value)
+    assert f"{bounds.low:g} .. {bounds.high:g} {bounds.unit}" in message
+    assert f"looks like {unit}" in message and si in message
+
+
+def test_implausible_value_without_a_usual_wrong_unit_has_no_hint():
+    with pytest.raises(InputError) as info:
+        material_from({"material": {"name": "steel", "E": 1e13}})
+    assert info.value.field == "material.E"
+    assert "looks like" not in str(info.value)
+
+
+def test_bounds_are_inclusive_and_library_values_are_kept():
+    for key in ("rho", "E", "sigma_c", "K_IC", "tau"):
+        bounds = PLAUSIBLE_RANGES[key]
+        for value in (bounds.low, bounds.high):
+            m = replace(get_material("steel"), **{key: value}, **({"sigma_c": 1e4} if key == "E" else {}))
+            assert check_plausible(m, "material") is m
+    # 0 keeps the library value, which passes.
+    data = {"material": {"name": "basalt", "rho": 0.0, "E": 0.0, "nu": 0.0, "sigma_c": 0.0, "K_IC": 0.0, "tau": 0.0}}
+    assert material_from(data) == get_material("basalt")
+
+
+def test_overrides_within_the_ranges_pass():
+    m = material_from({"material": {"name": "homalite-100", "sigma_c": 30e6, "tau": 20e-6}})
+    assert (m.sigma_c, m.tau) == (30e6, 20e-6)
+
+
+def test_unit_materials_are_still_built_on_purpose():
+    # The check belongs to case files, not to Material: closed-form tests build E = 1 materials.
+    m = Material("unit", rho=1.0, E=1.0, nu=0.25, sigma_c=1e-3, K_IC=1.0, tau=1.0)
+    with pytest.raises(InputError) as info:
+        check_plausible(m, "material")
+    assert info.value.field == "material.rho"
+
+
+def test_built_in_cases_pass_the_check():
+    from icrit.model.case import list_cases, load_case
+
+    for name in list_cases():
+        data = load_case(name).data
+        if "material" in data:
+            material_from(data)
+
+
+def test_a_run_with_a_strength_in_mpa_is_refused_before_anything_runs():
+    from icrit.model.case import load_case
+    from icrit.setups import build_setup
+
+    with pytest.raises(InputError) as info:
+        build_setup(load_case("strength-rate", ["material.sigma_c=48.0"]))
+    assert info.value.field == "material.sigma_c" and "looks like MPa" in str(info.value)

@@ -38,17 +38,20 @@ from pathlib import Path
 import tomli_w
 
 from icrit.errors import InputError, UnknownNameError
+from icrit.model.description import MODEL as PROBLEM_MODEL
+from icrit.model.description import SCHEMA, check_problem
 
 #: Keys every case may give although its built-in file does not, with their defaults (the type
-#: of a value is that of its default). ``numerics.energy_error_limit`` is read by the run
-#: (:func:`icrit.run.orchestrator.run_case`), ``numerics.bulk_viscosity`` by
+#: of a value is that of its default); one copy, the problem description's
+#: (:data:`icrit.model.description.SCHEMA`). ``numerics.energy_error_limit`` is read by the run
+#: (:func:`icrit.tools.run.run_case`), ``numerics.bulk_viscosity`` by
 #: :func:`icrit.model.viscosity.viscosity_from`, ``numerics.max_hours`` by the run-size check
 #: (:mod:`icrit.budget`), ``output.checkpoint_every`` by the run's checkpoints,
 #: ``numerics.max_blocks`` by every set-up for its incubation-time windows (the blocks a window
 #: keeps, :class:`icrit.criterion.blocks.BlockLayout`; its default is the windows' own).
 OPTIONAL_KEYS: dict[str, dict[str, object]] = {
-    "numerics": {"energy_error_limit": 0.1, "bulk_viscosity": [0.0], "max_hours": 4.0, "max_blocks": 32},
-    "output": {"checkpoint_every": 60.0},
+    "numerics": {key: spec.default for key, spec in SCHEMA["numerics"].keys.items()},
+    "output": {"checkpoint_every": SCHEMA["output"].keys["checkpoint_every"].default},
 }
 
 #: Allowed (lowest, highest) value of the optional keys that have a range, with what the range
@@ -56,7 +59,8 @@ OPTIONAL_KEYS: dict[str, dict[str, object]] = {
 #: (:func:`optional`). More blocks make a window more exact (block mode's error bound falls as
 #: 1/R²) and larger: 8 (2R + 6) bytes per quantity, 8.2 kB at R = 512.
 OPTIONAL_RANGES = {
-    "numerics.max_blocks": (2, 1024, "blocks kept per incubation-time window"),
+    "numerics.max_blocks": (SCHEMA["numerics"].keys["max_blocks"].low, SCHEMA["numerics"].keys["max_blocks"].high,
+                            SCHEMA["numerics"].keys["max_blocks"].doc),
 }
 
 #: Keys whose value is a name that may also be given by its number: ``criterion.form = 1`` (an
@@ -66,6 +70,10 @@ NUMBERED_NAMES = frozenset({"criterion.form"})
 
 #: Longest case file read (bytes): a case is a page of parameters, not data.
 MAX_CASE_BYTES = 1 << 20
+
+
+#: Longest chain of ``extends`` (a file extending a file extending ...): deeper is a loop or a mistake.
+MAX_EXTENDS_DEPTH = 8
 
 
 @dataclass(frozen=True)
@@ -78,6 +86,9 @@ class Case:
     source: str
     #: The parameters after overrides, as nested dicts.
     data: dict
+    #: Files the case reads besides itself (a problem's mesh or .geo), as (path, SHA-256) pairs:
+    #: part of :attr:`hash`, so that an edited mesh file is a different case.
+    inputs: tuple = ()
 
     @property
     def text(self) -> str:
@@ -86,8 +97,11 @@ class Case:
 
     @property
     def hash(self) -> str:
-        """SHA-256 of :attr:`text`: two runs with the same hash ran the same case."""
-        return hashlib.sha256(self.text.encode()).hexdigest()
+        """SHA-256 of :attr:`text` and of the input files: two runs with the same hash ran the same case."""
+        digest = hashlib.sha256(self.text.encode())
+        for path, sha in self.inputs:
+            digest.update(f"\n{path} {sha}".encode())
+        return digest.hexdigest()
 
     @property
     def model(self) -> str:
@@ -111,6 +125,13 @@ def list_cases() -> dict[str, str]:
 def load_case(name_or_path: str, overrides=()) -> Case:
     """Read a built-in case by name, or a case file by path, and apply overrides.
 
+    A file may build on another case: ``extends = "spall"`` (a built-in case) or
+    ``extends = "base.toml"`` (a file, relative to this one) at its top takes that case and
+    changes only what this file states (tables merged key by key; a list is replaced whole).
+    A file with ``[case] model = "problem"`` is a problem description
+    (:mod:`icrit.model.description`); any other model names a built-in set-up, whose
+    built-in case is the schema of the file.
+
     Parameters
     ----------
     name_or_path : str
@@ -125,27 +146,107 @@ def load_case(name_or_path: str, overrides=()) -> Case:
         For a file that is not UTF-8 TOML, tables of the wrong shape, values of the wrong
         type, non-finite numbers, or a bad override (each names the key).
     UnknownNameError
-        For an unknown case, model, table or key (the valid ones are listed).
+        For an unknown case, model, table or key (the valid ones are listed, the closest first).
     """
     files = _case_files()
-    path = Path(name_or_path)
     if name_or_path in files:
-        text = files[name_or_path].read_text()
         name, source = name_or_path, f"built-in case {name_or_path}"
-        data = _parse_case_text(text, source)
-    elif path.suffix == ".toml" and path.is_file():
-        source = str(path.resolve())
-        name = path.stem
-        data = _parse_case_text(_read_case_file(path, source), source)
-        data = _with_schema(data, source)
+    elif Path(name_or_path).suffix == ".toml" and Path(name_or_path).is_file():
+        source, name = str(Path(name_or_path).resolve()), Path(name_or_path).stem
     else:
         raise UnknownNameError("case", name_or_path, list(files) + ["<path to a .toml file>"])
+    data, built_in = _resolved_data(name_or_path, None, ())
+    is_problem = data["case"]["model"] == PROBLEM_MODEL
+    if is_problem:
+        data = check_problem(data)
+    elif built_in != name_or_path:
+        # A file: its keys are those of the built-in case it extends, or of its model's.
+        schema = tomllib.loads(files[built_in].read_text()) if built_in else _schema(data["case"]["model"])
+        data = _with_schema(data, schema)
     for item in overrides:
         apply_override(data, item)
+    if is_problem:
+        data = check_problem(data)          # an override is type-checked; this checks its range too
     check_finite(data)
     for dotted in OPTIONAL_RANGES:
         optional(data, dotted)
-    return Case(name=name, source=source, data=data)
+    inputs = _input_files(data) if is_problem else ()
+    return Case(name=name, source=source, data=data, inputs=inputs)
+
+
+def _resolved_data(name_or_path: str, relative_to: Path | None, chain: tuple) -> tuple[dict, str | None]:
+    """The raw document of a case with its ``extends`` chain merged in (the base first), and the
+    built-in case at the bottom of the chain (``None`` when the chain holds files only).
+
+    ``extends`` names a built-in case, or a ``.toml`` file relative to the file that says it;
+    paths in a file (``mesh.file`` of a problem) are relative to that file.
+    """
+    files = _case_files()
+    as_path = Path(name_or_path).expanduser()
+    if relative_to is not None and not as_path.is_absolute():
+        as_path = relative_to / as_path
+    if name_or_path in files and not (relative_to is None and as_path.suffix == ".toml"):
+        source, folder = f"built-in case {name_or_path}", None
+        text = files[name_or_path].read_text()
+    elif as_path.suffix == ".toml" and as_path.is_file():
+        source, folder = str(as_path.resolve()), as_path.resolve().parent
+        text = _read_case_file(as_path, source)
+    else:
+        raise UnknownNameError("case to extend", name_or_path, list(files) + ["<path to a .toml file>"])
+    if source in chain:
+        raise InputError("extends", name_or_path, "a chain of cases without a loop (" +
+                         " -> ".join([*chain, source]) + ")")
+    if len(chain) >= MAX_EXTENDS_DEPTH:
+        raise InputError("extends", name_or_path, f"a chain of at most {MAX_EXTENDS_DEPTH} cases")
+    data = _parse_case_text(text, source, needs_model=False)
+    base_name = data.pop("extends", None)
+    if folder is not None:
+        _resolve_paths(data, folder)
+    if base_name is None:
+        _require_model(data)
+        return data, (name_or_path if folder is None else None)
+    if not isinstance(base_name, str) or not base_name:
+        raise InputError("extends", _short(base_name), "the name of a built-in case or the path of a .toml file")
+    base, built_in = _resolved_data(base_name, folder, (*chain, source))
+    model = data.get("case", {}).get("model", base["case"]["model"])
+    if model != base["case"]["model"]:
+        raise InputError("case.model", model, f"the model of the case it extends, {base['case']['model']!r} "
+                         "(or no model key)")
+    merged = _merged(base, data)
+    _require_model(merged)
+    return merged, built_in
+
+
+def _merged(base: dict, changes: dict) -> dict:
+    """``base`` with ``changes`` laid over it: tables merged key by key, other values replaced."""
+    out = dict(base)
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _resolve_paths(data: dict, folder: Path) -> None:
+    """A problem's ``mesh.file`` made absolute against the folder of the file that gives it."""
+    if data.get("case", {}).get("model", PROBLEM_MODEL) != PROBLEM_MODEL:
+        return
+    mesh = data.get("mesh")
+    if isinstance(mesh, dict) and isinstance(mesh.get("file"), str) and mesh["file"]:
+        path = Path(mesh["file"]).expanduser()
+        mesh["file"] = str(path if path.is_absolute() else (folder / path).resolve())
+
+
+def _input_files(data: dict) -> tuple:
+    """(path, SHA-256) of a problem's mesh file (an empty digest when it cannot be read yet:
+    the set-up then says why)."""
+    path = Path(data["mesh"]["file"])
+    try:
+        sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else ""
+    except OSError:
+        sha = ""
+    return ((str(path), sha),)
 
 
 def _read_case_file(path: Path, source: str) -> str:
@@ -165,8 +266,10 @@ def _read_case_file(path: Path, source: str) -> str:
     return text
 
 
-def _parse_case_text(text: str, source: str) -> dict:
-    """The TOML document of a case, with the shape every case has: tables of values, a model name."""
+def _parse_case_text(text: str, source: str, needs_model: bool = True) -> dict:
+    """The TOML document of a case, with the shape every case has: tables of values (and the
+    top-level ``extends``), a model name (unless ``needs_model`` is false: a file that extends
+    another takes its model)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -174,14 +277,23 @@ def _parse_case_text(text: str, source: str) -> dict:
     except RecursionError:
         raise InputError("case file", source, "TOML nested at most a few levels deep") from None
     for table, value in data.items():
+        if table == "extends":
+            continue
         if not isinstance(value, dict):
             raise InputError(table, _short(value), f"a table [{table}] of keys (not a {_kind(value)})")
+    if needs_model or "extends" not in data:
+        _require_model(data)
+    elif "case" in data and "model" in data["case"] and not isinstance(data["case"]["model"], str):
+        raise InputError("case.model", _short(data["case"]["model"]), "a model name (a string)")
+    return data
+
+
+def _require_model(data: dict) -> None:
     case = data.get("case")
-    if case is None or "model" not in case:
-        raise InputError("case.model", None, "a [case] table with a 'model' key")
+    if not isinstance(case, dict) or "model" not in case:
+        raise InputError("case.model", None, "a [case] table with a 'model' key (or extends = a case)")
     if not isinstance(case["model"], str):
         raise InputError("case.model", _short(case["model"]), "a model name (a string)")
-    return data
 
 
 def _kind(value) -> str:
@@ -205,9 +317,8 @@ def _schema(model: str) -> dict:
     raise UnknownNameError("case.model", model, models)
 
 
-def _with_schema(data: dict, source: str) -> dict:
-    """A user's case data checked against the built-in case of its model, missing keys filled in."""
-    schema = _schema(data["case"]["model"])
+def _with_schema(data: dict, schema: dict) -> dict:
+    """A user's case data checked against a built-in case's (``schema``), missing keys filled in."""
     resolved = {table: dict(values) for table, values in schema.items()}
     for table, values in data.items():
         known = {**OPTIONAL_KEYS.get(table, {}), **schema.get(table, {})}

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from icrit.errors import InputError, UnknownNameError
 
@@ -187,3 +188,122 @@ def get_material(name: str) -> Material:
         return LIBRARY[name]
     except KeyError:
         raise UnknownNameError("material", name, LIBRARY) from None
+
+
+# ------------------------------------------------------------------ plausibility
+class PlausibleRange(NamedTuple):
+    """Bounds (inclusive) of one constant over the brittle solids this field studies."""
+
+    #: Smallest plausible value, in ``unit``.
+    low: float
+    #: Largest plausible value, in ``unit``.
+    high: float
+    #: The SI unit the constant is given in.
+    unit: str
+    #: What the range covers, from its low end to its high end (for messages).
+    covers: str
+
+
+#: Plausible values of the six constants (SI units) over every brittle solid this field studies:
+#: polymers, glasses, ceramics, rocks, ice and snow, concrete, and the metals used as impactors.
+#: A value outside is almost always a wrong unit (σc = 100 typed for 100 MPa gives a time step
+#: of days); :func:`check_plausible` refuses it. The bounds are an order of magnitude or so
+#: beyond the extreme real materials named, and each sits where a value in the usual wrong unit
+#: of the constant cannot reach it (the hints of :data:`WRONG_UNITS`).
+PLAUSIBLE_RANGES: dict[str, PlausibleRange] = {
+    # Low: snow, balsa and rigid foams, the lightest solids treated as continua (~100-500 kg/m^3);
+    # aerogels and ultralight foams below are cellular structures. High: above osmium and iridium
+    # (22 590, 22 560 kg/m^3, the densest elements); tungsten alloys, uranium, gold are 17 000-19 300.
+    # A density in g/cm^3 (0.1 .. 22.6) is always below the low bound.
+    "rho": PlausibleRange(100.0, 25_000.0, "kg/m^3",
+                          "snow and rigid foams ~100 kg/m^3 up to tungsten alloys and osmium, 22 590 kg/m^3"),
+    # Low: 10 MPa, soft snow and polymer foams (tens of MPa); ice ~9 GPa, polymers >= 0.2 GPa.
+    # Hydrogels (1e4-1e6 Pa) are left out. High: diamond, 1050-1220 GPa, the stiffest bulk solid.
+    # A modulus in GPa (<= 1220) or in MPa (<= 1.22e6) is always below the low bound.
+    "E": PlausibleRange(1.0e7, 1.5e12, "Pa", "soft snow and foams ~1e7 Pa up to diamond, 1.2e12 Pa"),
+    # Poisson's ratio has no unit to get wrong; Material itself refuses values outside 0 <= nu < 0.5
+    # (cork ~0, beryllium 0.03, ceramics 0.2, polymers 0.35-0.4, near-incompressible rubbers -> 0.5).
+    "nu": PlausibleRange(0.0, 0.5, "-", "cork ~0 up to the incompressible limit 0.5"),
+    # Low: 10 kPa, weak snow (tens of kPa); chalk and weak rocks 0.1-1 MPa, ice 0.7-3 MPa,
+    # concrete 2-5 MPa. High: 30 GPa, above pristine silica fibres (~14 GPa) and whiskers
+    # (~20 GPa). A strength in MPa (<= 1e4) or GPa is always below the low bound.
+    "sigma_c": PlausibleRange(1.0e4, 3.0e10, "Pa",
+                              "weak snow ~1e4 Pa up to pristine glass fibres and whiskers, 1-2e10 Pa"),
+    # Low: 1 kPa*sqrt(m), snow (of that order); ice ~0.1 MPa*sqrt(m), concrete 0.2-1.5, glass 0.7,
+    # rocks 0.5-3, ceramics 3-10. High: 300 MPa*sqrt(m), the toughest steels; beyond that a metal
+    # tears in a ductile way and has no K_IC. A toughness in MPa*sqrt(m) (<= 300) is always below.
+    "K_IC": PlausibleRange(1.0e3, 3.0e8, "Pa*sqrt(m)",
+                           "snow ~1e3 Pa*sqrt(m) up to the toughest steels, 3e8 Pa*sqrt(m)"),
+    # Low: 0.1 ns, an order below the nanosecond windows of spall in metals (and the 1 ns of
+    # icrit.tools.stress_test's extreme-parameter study). High: 0.1 s; polymers and ceramics
+    # 1-10 us, rocks 10-100 us (basalt 80 us), concrete and ice up to ms; a window of 0.1 s is
+    # quasistatic for any specimen. An incubation time in us (>= 0.1 us) is always above.
+    "tau": PlausibleRange(1.0e-10, 1.0e-1, "s", "nanosecond windows of metals up to ms for concrete and ice"),
+}
+
+#: The usual wrong units of each constant: (unit, factor to SI). A value outside
+#: :data:`PLAUSIBLE_RANGES` that lands inside once multiplied by the factor is reported as such.
+WRONG_UNITS: dict[str, tuple[tuple[str, float], ...]] = {
+    "rho": (("g/cm^3", 1.0e3),),
+    "E": (("GPa", 1.0e9), ("MPa", 1.0e6)),
+    "sigma_c": (("MPa", 1.0e6), ("GPa", 1.0e9)),
+    "K_IC": (("MPa*sqrt(m)", 1.0e6),),
+    "tau": (("us", 1.0e-6),),
+}
+
+
+def wrong_unit_hint(key: str, value: float) -> str:
+    """What ``value`` of constant ``key`` would be in SI had it been given in a usual wrong unit
+    (those of :data:`WRONG_UNITS` that bring it into :data:`PLAUSIBLE_RANGES`); ``""`` if none does.
+
+    Examples
+    --------
+    >>> wrong_unit_hint("sigma_c", 100.0)
+    'sigma_c = 100 looks like MPa: 100 MPa = 1e+08 Pa'
+    >>> wrong_unit_hint("sigma_c", 100e6)
+    ''
+    """
+    bounds = PLAUSIBLE_RANGES[key]
+    guesses = [f"{unit}: {value:g} {unit} = {value * factor:g} {bounds.unit}"
+               for unit, factor in WRONG_UNITS.get(key, ())
+               if bounds.low <= value * factor <= bounds.high]
+    return f"{key} = {value:g} looks like " + "; or ".join(guesses) if guesses else ""
+
+
+def check_plausible(material: Material, table: str = "material") -> Material:
+    """Refuse a material whose constants lie outside :data:`PLAUSIBLE_RANGES`; return it otherwise.
+
+    Not part of :class:`Material` itself (unit materials, E = 1, are built on purpose in tests and
+    closed-form checks): the set-ups call it on the materials of case files
+    (:func:`icrit.setups.common.material_from`).
+
+    Parameters
+    ----------
+    material : Material
+        The material to check.
+    table : str
+        The case table it comes from: errors name ``f"{table}.{key}"``.
+
+    Raises
+    ------
+    InputError
+        For the first constant outside its range: the field, the value, the range with its unit,
+        and, when the value is that of a usual wrong unit, what it would be in SI.
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> check_plausible(replace(get_material("basalt"), sigma_c=10.5), "material")
+    Traceback (most recent call last):
+    ...
+    icrit.errors.InputError: material.sigma_c = 10.5 is not allowed: ... looks like MPa: 10.5 MPa = 1.05e+07 Pa; ...
+    """
+    for key, bounds in PLAUSIBLE_RANGES.items():
+        value = getattr(material, key)
+        if bounds.low <= value <= bounds.high:
+            continue
+        allowed = (f"{bounds.low:g} .. {bounds.high:g} {bounds.unit}, the plausible range ({bounds.covers}; "
+                   "the constants are in SI units)")
+        hint = wrong_unit_hint(key, value)
+        raise InputError(f"{table}.{key}", value, f"{allowed}; {hint}" if hint else allowed)
+    return material

@@ -182,3 +182,100 @@ def rectangle(width: float, height: float, nx: int, ny: int, *, x0: float = 0.0,
     }
     return Mesh(points, cells, cell_type, edge_groups=edge_groups,
                 cell_groups={"all": np.arange(len(cells))})
+
+
+#: Relative deviation of a fracture-region cell's size from d above which a warning is given ...
+REGION_CELL_WARN = 0.10
+#: ... and the factor (either way) beyond which it is refused.
+REGION_CELL_REFUSE = 2.0
+
+
+def region_cell_sizes(mesh: Mesh, cells, d: float, field: str | tuple[str, str], *,
+                      cells_per_d: int = 1) -> dict:
+    """Sizes of the cells of a region that can fracture, against the size criterion (5) needs.
+
+    Criterion (5) stands for criterion (1) only in cells of size d (the process-zone size):
+    a cell more than :data:`REGION_CELL_WARN` (10 %) off is warned about, one more than a factor
+    :data:`REGION_CELL_REFUSE` (2) off either way is refused.
+
+    A cell's size is its extent along x and along y (the width and the height of its bounding
+    box), both checked: the stress averaged over the cell stands for the average over d in either
+    direction of opening. For quads of a structured grid these are the cell's sides; for the two
+    triangles of a split quad they are the quad's sides too (each triangle spans the square),
+    so a grid of size-d squares cut into triangles reads as size d, as the equal leg
+    ``sqrt(2 * area)`` would also say; for other triangles the extents are their spans, which
+    ``sqrt(2 * area)`` would understate for a sliver.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The mesh.
+    cells : array_like of int
+        The cells of the region (at least one).
+    d : float
+        The process-zone size of the region's material, in m.
+    field : str or (str, str)
+        The case key named in a refusal and in the warnings; a pair names the key that sets the
+        cells' widths (x) and the one that sets their heights (y) apart.
+    cells_per_d : int
+        The region is meant to hold cells of size d / ``cells_per_d`` (a deliberate refinement):
+        the sizes are compared with that.
+
+    Returns
+    -------
+    dict
+        ``cell_size_min`` and ``cell_size_max`` (m, over both directions), ``cell_size_deviation``
+        (the largest relative deviation from d / ``cells_per_d``) and ``warnings``, a list of texts,
+        one per field whose cells are more than 10 % off (empty when none is).
+
+    Raises
+    ------
+    InputError
+        Naming the field when cells are more than a factor 2 off, or when there are none.
+
+    Examples
+    --------
+    >>> m = rectangle(1.0, 0.5, nx=10, ny=5)
+    >>> figures = region_cell_sizes(m, np.arange(m.n_cells), 0.1, "mesh.cell_size")
+    >>> round(figures["cell_size_deviation"], 12), figures["warnings"]
+    (0.0, [])
+    >>> t = rectangle(1.0, 0.5, nx=10, ny=5, cell_type="tri")      # the same squares, cut in two
+    >>> round(region_cell_sizes(t, np.arange(t.n_cells), 0.1, "mesh.cell_size")["cell_size_min"], 12)
+    0.1
+    >>> for text in region_cell_sizes(m, np.arange(m.n_cells), 0.08, ("x.key", "y.key"))["warnings"]:
+    ...     print(text)
+    x.key: cell widths in the region that can fracture are 0.1 .. 0.1 m, up to 25.0 % away from d = 0.08 m: ...
+    y.key: cell heights in the region that can fracture are 0.1 .. 0.1 m, up to 25.0 % away from d = 0.08 m: ...
+    >>> region_cell_sizes(m, np.arange(m.n_cells), 0.3, "mesh.cell_size")
+    Traceback (most recent call last):
+    ...
+    icrit.errors.InputError: mesh.cell_size = 'cells of 0.1 .. 0.1 m in the region that can fracture' is not ...
+    """
+    fields = (field, field) if isinstance(field, str) else tuple(field)
+    cells = np.asarray(cells, dtype=np.int64)
+    if cells.size == 0:
+        raise InputError(fields[0], "no cells", "a region that can fracture of at least one cell")
+    xy = mesh.points[mesh.cells[cells]]
+    extents = {"widths": np.ptp(xy[..., 0], axis=1), "heights": np.ptp(xy[..., 1], axis=1)}
+    target = d / cells_per_d
+    reference = f"d = {d:.4g} m" if cells_per_d == 1 else f"d/{cells_per_d} = {target:.4g} m"
+    # One group per field: a single field checks widths and heights together.
+    groups: dict[str, list[tuple[str, np.ndarray]]] = {}
+    for name, (kind, sizes) in zip(fields, extents.items(), strict=True):
+        groups.setdefault(name, []).append((kind, sizes))
+    texts = []
+    for name, members in groups.items():
+        sizes = np.concatenate([s for _, s in members])
+        kind = f"cell {members[0][0]}" if len(members) == 1 else "cells"
+        smallest, largest = float(sizes.min()), float(sizes.max())
+        if largest > REGION_CELL_REFUSE * target or smallest < target / REGION_CELL_REFUSE:
+            raise InputError(name, f"{kind} of {smallest:.4g} .. {largest:.4g} m in the region that can fracture",
+                             f"cells within a factor {REGION_CELL_REFUSE:g} of {reference} "
+                             "(criterion (5) stands for (1) only in cells of size d)")
+        worst = float(np.max(np.abs(sizes / target - 1.0)))
+        if worst > REGION_CELL_WARN:
+            texts.append(f"{name}: {kind} in the region that can fracture are {smallest:.4g} .. {largest:.4g} m, "
+                         f"up to {100 * worst:.1f} % away from {reference}: criterion (5) assumes cells of size d")
+    sizes = np.concatenate(list(extents.values()))
+    return {"cell_size_min": float(sizes.min()), "cell_size_max": float(sizes.max()),
+            "cell_size_deviation": float(np.max(np.abs(sizes / target - 1.0))), "warnings": texts}

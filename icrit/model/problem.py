@@ -70,6 +70,24 @@ class Problem:
                 1.0, float(np.abs(self.mesh.points).max())):
             raise InputError("mesh.points", "negative radius", "r = x >= 0 in axisymmetric runs")
 
+    def features(self) -> dict[str, str]:
+        """The optional parts of a backend (:attr:`icrit.run.backend.Backend.features`) this problem
+        needs, each with what in the problem needs it (for the refusal of a backend that lacks it)."""
+        from icrit.model.loads import InitialDisplacement
+
+        needed = {}
+        if self.contacts:
+            needed["contact"] = "the contacts " + ", ".join(c.name for c in self.contacts)
+        if self.viscosity is not None:
+            needed["bulk_viscosity"] = "an artificial bulk viscosity"
+        if any(isinstance(load, InitialDisplacement) for load in self.loads):
+            needed["initial_displacement"] = "an initial displacement (a static preload)"
+        if self.analysis == "axisymmetric":
+            needed["axisymmetric"] = "an axisymmetric analysis"
+        if len(self.materials) > 1:
+            needed["several_materials"] = f"{len(self.materials)} materials"
+        return needed
+
     def material_of(self, cell: int) -> Material:
         assert self.material_of_cell is not None  # __post_init__ always sets the array
         return self.materials[int(self.material_of_cell[cell])]

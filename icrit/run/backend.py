@@ -106,8 +106,10 @@ class Backend(abc.ABC):
 
     #: The registry name (set by :func:`register_backend`).
     name: str = ""
-    #: Optional parts of a problem this backend can solve: ``"contact"`` (``problem.contacts``),
-    #: ``"bulk_viscosity"`` (``problem.viscosity``). A problem that needs one it lacks is refused.
+    #: Optional parts of a problem this backend can solve (:meth:`icrit.model.problem.Problem.features`):
+    #: ``"contact"`` (``problem.contacts``), ``"bulk_viscosity"`` (``problem.viscosity``),
+    #: ``"initial_displacement"`` (a static preload), ``"axisymmetric"``, ``"several_materials"``.
+    #: A problem that needs one it lacks is refused (:meth:`refuse_unsupported`).
     features: frozenset = frozenset()
     #: The backend's options and their defaults (:meth:`check_options`); ``None``: not declared,
     #: the options are then checked only when the backend is built.
@@ -141,15 +143,23 @@ class Backend(abc.ABC):
         self.options = dict(options or {})
         self.case_name = case_name
         self.case_hash = case_hash
-        needed = {"contact": bool(problem.contacts), "bulk_viscosity": problem.viscosity is not None}
-        for feature, used in needed.items():
-            if used and feature not in self.features:
-                able = sorted(n for n, info in _REGISTRY.items() if feature in info.cls.features)
-                what = ""
-                if feature == "contact":
-                    what = " (the problem's contacts: " + ", ".join(c.name for c in problem.contacts) + ")"
-                raise InputError(f"problem ({feature})", f"backend {self.name!r}",
-                                 f"a backend with {feature}: {', '.join(able) or 'none registered'}{what}")
+        self.refuse_unsupported(problem)
+
+    @classmethod
+    def refuse_unsupported(cls, problem: Problem, keys: dict | None = None) -> None:
+        """Refuse a problem that needs a feature this backend lacks, before anything is built.
+
+        The message names the feature, what in the problem needs it, the case key that asks for
+        it (``keys``: feature -> key, from the set-up) and the backends that have it.
+        """
+        for feature, what in problem.features().items():
+            if feature in cls.features:
+                continue
+            able = sorted(n for n, info in _REGISTRY.items() if feature in info.cls.features)
+            key = f" ({(keys or {}).get(feature)})" if (keys or {}).get(feature) else ""
+            raise InputError(f"problem ({feature}){key}", f"backend {cls.name or cls.__name__!r}",
+                             f"a backend with {feature.replace('_', ' ')}, which {what} needs: "
+                             f"{', '.join(able) or 'none registered'}")
 
     def checked_options(self, defaults: dict) -> dict:
         """``defaults`` updated with :attr:`options`; an unknown option lists the valid ones.

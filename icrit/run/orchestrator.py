@@ -87,6 +87,10 @@ class Setup:
     probe_state: dict = field(default_factory=dict)
     #: Backend options.
     backend_options: dict = field(default_factory=dict)
+    #: The case key that asks for each optional backend feature the problem needs (feature ->
+    #: key, e.g. ``{"contact": "contacts.impact"}``), named when a backend lacks it
+    #: (:meth:`icrit.run.backend.Backend.refuse_unsupported`).
+    feature_keys: dict = field(default_factory=dict)
     #: Figures computed from the finished run: ``f(summary) -> dict`` (added to the summary).
     post: Callable | None = None
     #: Substeps per backend call (``0``: the backend's ``block_substeps``, 1 for most backends).

@@ -37,7 +37,7 @@ from icrit.errors import InputError
 from icrit.model.case import get, optional
 from icrit.model.loads import InitialVelocity, PrescribedDisplacement
 from icrit.model.materials import get_material
-from icrit.model.mesh import Mesh, rectangle
+from icrit.model.mesh import Mesh, rectangle, region_cell_sizes
 from icrit.model.meshing import graded_coords
 from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
@@ -47,29 +47,12 @@ from icrit.setups.common import material_from, user_dt
 
 ANALYSIS = "axisymmetric"
 
-#: Cell size in the fracture region relative to d: a warning above this deviation ...
-SIZE_WARN = 0.10
-#: ... and a refusal above this factor (either way).
-SIZE_REFUSE = 2.0
-
 
 def dilatational_speed(material) -> float:
     """c_d = sqrt((λ + 2μ)/ρ) of a 3D (axisymmetric) body."""
     lam = material.E * material.nu / ((1 + material.nu) * (1 - 2 * material.nu))
     mu = material.E / (2 * (1 + material.nu))
     return math.sqrt((lam + 2 * mu) / material.rho)
-
-
-def check_cell_size(size: float, d: float, field: str) -> list:
-    """Warnings for a fracture-region cell ``size`` off d by > 10 %; InputError beyond 2x."""
-    ratio = size / d
-    if ratio > SIZE_REFUSE or ratio < 1 / SIZE_REFUSE:
-        raise InputError(field, f"cell size {size:.4g} m = {ratio:.3g} d",
-                         f"a fracture-region cell size within a factor {SIZE_REFUSE:g} of d = {d:.4g} m "
-                         "(criterion (5) stands for (1) only in cells of size d)")
-    if abs(ratio - 1) > SIZE_WARN:
-        return [f"{field}: cell size {size:.4g} m is {ratio:.3g} d (more than {SIZE_WARN:.0%} off d = {d:.4g} m)"]
-    return []
 
 
 def _join(a: Mesh, b: Mesh, names: tuple) -> Mesh:
@@ -100,7 +83,6 @@ def plate_and_impactor(data: dict, target_material, impactor_material):
     growth = get(data, "mesh.growth", float, low=1.0, low_open=True, high=2.0)
     h = d / per_d
     n_z = max(1, round(H / h))
-    warnings = check_cell_size(H / n_z * per_d, d, "target.thickness")
     z_lines = np.linspace(-H, 0.0, n_z + 1)
     r_lines = graded_coords(0.0, R_p, h, max(h, R_p / 8), 0.0, R_f, ratio=growth)
     plate = rectangle(0, 0, 1, 1, x_coords=r_lines, y_coords=z_lines)
@@ -114,6 +96,10 @@ def plate_and_impactor(data: dict, target_material, impactor_material):
     centres = mesh.centroids()
     target = mesh.cell_groups["target"]
     fracture = target[centres[target, 0] < R_f]
+    # Cells of size d / cells_per_d: their widths follow from R_f, their heights from H (warnings
+    # beyond 10 % off, refused beyond a factor 2).
+    warnings = region_cell_sizes(mesh, fracture, d, ("target.fracture_radius", "target.thickness"),
+                                 cells_per_d=per_d)["warnings"]
     geometry = {"thickness": H, "plate_radius": R_p, "fracture_radius": R_f, "impactor_radius": R_i,
                 "impactor_length": L_i, "cell_size": h, "impactor_cell_size": max(R_i / n_r, L_i / n_l)}
     return mesh, fracture, geometry, warnings

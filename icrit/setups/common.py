@@ -6,7 +6,7 @@ from dataclasses import replace
 
 from icrit.criterion.lefm import PLANE_ANALYSES
 from icrit.model.case import get
-from icrit.model.materials import get_material
+from icrit.model.materials import check_plausible, get_material
 
 #: The six constants a case may override, with their units (for messages and docs).
 MATERIAL_KEYS = {"rho": "kg/m^3", "E": "Pa", "nu": "-", "sigma_c": "Pa", "K_IC": "Pa*sqrt(m)", "tau": "s"}
@@ -14,7 +14,11 @@ MATERIAL_KEYS = {"rho": "kg/m^3", "E": "Pa", "nu": "-", "sigma_c": "Pa", "K_IC":
 
 def material_from(data: dict, table: str = "material"):
     """The material of a case table: a library ``name``, with any of the six constants
-    overridden where the table gives a non-zero value (0 = keep the library value)."""
+    overridden where the table gives a non-zero value (0 = keep the library value).
+
+    The result is checked against :data:`icrit.model.materials.PLAUSIBLE_RANGES`
+    (:func:`~icrit.model.materials.check_plausible`): a constant in a wrong unit (σc = 100
+    for 100 MPa) is refused, naming ``f"{table}.{key}"`` and what the value would be in SI."""
     base = get_material(get(data, f"{table}.name", str))
     changes = {}
     for key in MATERIAL_KEYS:
@@ -25,7 +29,8 @@ def material_from(data: dict, table: str = "material"):
     if changes:
         # Material.__post_init__ range-checks the new values and names the field.
         base = replace(base, name=f"{base.name} (modified)", source=base.source + "; modified by the case", **changes)
-    return base
+    # After Material's own checks (finite, > 0, derived quantities), the physical ranges.
+    return check_plausible(base, table)
 
 
 def plane_body(data: dict) -> tuple:

@@ -121,7 +121,7 @@ from icrit.model.case import get, optional
 from icrit.model.contact import boundary_edges
 from icrit.model.loads import InitialVelocity, Symmetry
 from icrit.model.materials import Material
-from icrit.model.mesh import Mesh, rectangle
+from icrit.model.mesh import REGION_CELL_REFUSE, Mesh, rectangle, region_cell_sizes
 from icrit.model.meshing import graded_coords, split_nodes
 from icrit.model.problem import Problem
 from icrit.rules.base import FractureRule
@@ -153,11 +153,6 @@ IMPACTOR_STRENGTH = {"sigma_c": 300.0e6, "K_IC": 30.0e6, "tau": 1.0e-6}
 
 #: Snapshot fields a case may ask for (those the orchestrator writes for this set-up).
 SNAPSHOT_FIELDS = ("displacement", "velocity", "acceleration", "stress", "alive", "tie", "damage")
-
-#: Relative deviation of the cell size from d above which a warning is given.
-CELL_SIZE_WARN = 0.10
-#: Largest ratio between the cell size and d (either way) that is accepted.
-CELL_SIZE_REFUSE = 2.0
 
 
 # ------------------------------------------------------------------ closed forms
@@ -543,28 +538,20 @@ def _cell_size(data, material) -> float:
     if h == 0.0:
         return material.d
     ratio = h / material.d
-    if ratio > CELL_SIZE_REFUSE or ratio < 1.0 / CELL_SIZE_REFUSE:
-        raise InputError("mesh.cell_size", h, f"a cell size within a factor {CELL_SIZE_REFUSE:g} of d = "
+    if ratio > REGION_CELL_REFUSE or ratio < 1.0 / REGION_CELL_REFUSE:
+        raise InputError("mesh.cell_size", h, f"a cell size within a factor {REGION_CELL_REFUSE:g} of d = "
                          f"{material.d:.6g} m (criterion (5) needs cells of size d; 0 = d)")
     return h
 
 
 def _check_region_cells(mesh: Mesh, cells: np.ndarray, d: float) -> dict:
-    """Sizes of the region's cells against d: warn beyond 10 %, refuse beyond 2x. Returns the figures."""
-    xy = mesh.points[mesh.cells[cells]]
-    widths = np.ptp(xy[..., 0], axis=1)
-    heights = np.ptp(xy[..., 1], axis=1)
-    sizes = np.concatenate([widths, heights])
-    worst = float(np.max(np.abs(sizes / d - 1.0)))
-    largest, smallest = float(sizes.max()), float(sizes.min())
-    if largest > CELL_SIZE_REFUSE * d or smallest < d / CELL_SIZE_REFUSE:
-        raise InputError("mesh.cell_size", f"cells of {smallest:.4g} .. {largest:.4g} m in the region",
-                         f"cells within a factor {CELL_SIZE_REFUSE:g} of d = {d:.6g} m")
-    if worst > CELL_SIZE_WARN:
-        warnings.warn(f"cells of the region that can fracture are {smallest:.4g} .. {largest:.4g} m, up to "
-                      f"{100 * worst:.1f} % away from d = {d:.4g} m: criterion (5) assumes cells of size d",
-                      stacklevel=3)
-    return {"cell_size_min": smallest, "cell_size_max": largest, "cell_size_deviation": worst}
+    """Sizes of the region's cells against d (:func:`icrit.model.mesh.region_cell_sizes`): warned
+    about beyond 10 %, refused beyond 2x. Returns the figures ``cell_size_min``, ``cell_size_max``,
+    ``cell_size_deviation``."""
+    figures = region_cell_sizes(mesh, cells, d, "mesh.cell_size")
+    for text in figures.pop("warnings"):
+        warnings.warn(text, stacklevel=3)
+    return figures
 
 
 def _paper_comparison(history: dict) -> dict:

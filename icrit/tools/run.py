@@ -48,6 +48,7 @@ def run_case(case, out, *, backend: str = "numpy", progress: bool = True, overwr
         setup.max_hours = get(case.data, "numerics.max_hours", float, low=0.0, low_open=True)
     backend_cls = get_backend(backend)
     backend_cls.check_options(setup.backend_options)       # before the folder is made
+    backend_cls.refuse_unsupported(setup.problem, setup.feature_keys)
     check_snapshot_fields(setup, backend_cls)
     orchestrator = Orchestrator(setup, backend, out, store=ResultsWriter, case_name=case.name, case_hash=case.hash,
                                 parameters=case.data, progress=progress)

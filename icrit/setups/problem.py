@@ -1,0 +1,410 @@
+"""A user's own problem: from a problem description (``model = "problem"``) to a run.
+
+The description (:mod:`icrit.model.description`, reference in ``cases/README.md``) names a
+mesh and attaches materials, loads, supports, fracture regions, contacts and probes to its
+named groups. This builder reads or meshes the mesh, checks that every group a table names
+exists and has the right kind (cells for materials and fracture regions, boundary edges for
+pressures and tractions), gives the cells of split-node regions nodes of their own, and builds
+the :class:`~icrit.model.problem.Problem`, the fracture rule and the probes.
+
+All fracture regions feed one :class:`~icrit.rules.element.ElementStressRule` (the backend
+gathers the stresses of one set of cells), so the regions of a problem share their
+directions and actions; regions that differ are refused with the keys that differ.
+
+Mesh sizes
+    A ``.geo`` is meshed with cells of d / ``mesh.cells_per_d`` in the fracture regions (d of
+    each region's material) and ``mesh.size`` elsewhere. Cells of a read mesh are taken as
+    they are. Either way the fracture regions' cells are checked against d: a warning beyond
+    10 %, a refusal beyond a factor 2 (criterion (5) stands for (1) only in cells of size d).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from icrit.discrete.couples import CoupleSets
+from icrit.errors import InputError, UnknownNameError
+from icrit.model.loads import (
+    Constant,
+    InitialDisplacement,
+    InitialVelocity,
+    PrescribedDisplacement,
+    PrescribedVelocity,
+    Pressure,
+    Pulses,
+    Ramp,
+    Step,
+    Symmetry,
+    Tabulated,
+    Traction,
+    Trapezoid,
+)
+from icrit.model.materials import Material, check_plausible, get_material
+from icrit.model.mesh import Mesh, region_cell_sizes
+from icrit.model.problem import Problem
+from icrit.rules.base import FractureRule
+from icrit.rules.element import ElementStressRule
+from icrit.run.orchestrator import Setup
+from icrit.setups import register_model
+from icrit.setups.common import MATERIAL_KEYS
+
+#: Component names of the description and their indices.
+COMPONENTS = {"x": 0, "y": 1}
+
+#: Coarse cell size of a .geo (``mesh.size = 0``) in units of the fracture cell size: coarse
+#: enough to save cells, fine enough that waves of the fracture region's length cross it.
+COARSE_FACTOR = 4.0
+
+
+@register_model("problem")
+def problem_setup(case) -> Setup:
+    """The :class:`~icrit.run.orchestrator.Setup` of a problem description."""
+    data = case.data
+    materials = materials_of(data)
+    fracture = data["fracture"]
+    mesh = mesh_of(data, materials)
+    material_of_cell = _material_of_cell(data, mesh, materials)
+    region_cells, directions, actions, entries = _fracture_region(data, mesh)
+    tie = None
+    couples = None
+    if any(data["fracture"][e]["kind"] == "split-node" for e in entries):
+        from icrit.model.meshing import split_nodes
+
+        split = np.unique(np.concatenate([_cells_of(mesh, g, f"fracture.{e}.groups")
+                                          for e in entries if fracture[e]["kind"] == "split-node"
+                                          for g in fracture[e]["groups"]]))
+        mesh, tie = split_nodes(mesh, split)
+        couples = CoupleSets(mesh, tie)
+    size_figures = _check_region_sizes(mesh, region_cells, material_of_cell, list(materials.values()), entries,
+                                        data["mesh"]["cells_per_d"])
+    analysis = data["body"]["analysis"]
+    if "t" in directions and analysis != "axisymmetric":
+        raise InputError(f"fracture.{entries[0]}.directions", "t", "'x' and 'y' (the hoop stress 't' only with "
+                         "body.analysis = \"axisymmetric\")")
+    loads = tuple(_loads(data, mesh)) + tuple(_supports(data, mesh))
+    contacts = tuple(_contacts(data, mesh, tie))
+    from icrit.model.viscosity import viscosity_from
+
+    problem = Problem(mesh, tuple(materials.values()), analysis, loads, material_of_cell=material_of_cell,
+                      thickness=data["body"]["thickness"] if analysis != "axisymmetric" else 1.0, tie=tie,
+                      contacts=contacts, viscosity=viscosity_from(case),
+                      description=data["case"]["description"] or f"problem on {Path(data['mesh']['file']).name}")
+    if data["initial"]["state"] == "static":
+        from icrit.discrete.fem import static_solution
+
+        problem = replace(problem, loads=problem.loads + (InitialDisplacement(static_solution(problem)),))
+    rules: list[FractureRule] = []
+    rule = None
+    if entries:
+        rule = ElementStressRule(directions=directions, action=dict(zip(directions, actions, strict=True)),
+                                 cells=region_cells, couples=couples, max_blocks=data["numerics"]["max_blocks"])
+        rules.append(rule)
+    t_end = data["time"]["end"]
+    snapshots = data["output"]["snapshots"]
+    tau_min = min(m.tau for m in materials.values())
+
+    def post(summary):
+        out = {"cells": mesh.n_cells, "nodes": mesh.n_nodes, **size_figures}
+        if rule is not None:
+            alive = rule.alive_cells()
+            out["eroded_cells"] = int((~alive).sum())
+            if couples is not None:
+                out["couple_sets_released"] = int(summary.get("n_events", 0))
+        return out
+
+    stop = data["time"]["stop_after_events"]
+    feature_keys = {"contact": "contacts." + ", contacts.".join(data["contacts"]), "initial_displacement":
+                    "initial.state", "axisymmetric": "body.analysis", "several_materials": "materials",
+                    "bulk_viscosity": "numerics.bulk_viscosity"}
+    return Setup(problem=problem, rules=rules, t_end=t_end, dt=data["time"]["dt"] or None,
+                 dt_max=tau_min / data["time"]["resolution"], safety=data["time"]["safety"],
+                 snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
+                 snapshot_fields=tuple(data["output"]["fields"]), stop_after_events=stop or None,
+                 probes=_probes(data, mesh), post=post, feature_keys=feature_keys)
+
+
+# ------------------------------------------------------------------ materials
+def materials_of(data: dict) -> dict[str, Material]:
+    """The materials of a description by name, each checked for plausible constants."""
+    out = {}
+    for name, table in data["materials"].items():
+        where = f"materials.{name}"
+        given = {k: table[k] for k in MATERIAL_KEYS if table[k] != 0.0}
+        if table["name"]:
+            base = get_material(table["name"])
+            material = replace(base, name=name, source=base.source + ("; modified by the case" if given else ""),
+                               **given) if given or base.name != name else base
+        else:
+            missing = [f"{where}.{k}" for k in MATERIAL_KEYS if k not in given]
+            if missing:
+                raise InputError(where, "no library name", "a library material (name = ...; see `icrit materials`) "
+                                 "or all six constants: missing " + ", ".join(missing))
+            material = Material(name, source="given in the case", **given)
+        check_plausible(material, where)
+        out[name] = material
+    return out
+
+
+# ------------------------------------------------------------------ mesh
+def mesh_of(data: dict, materials: dict) -> Mesh:
+    """The mesh of a description: a .geo meshed at the sizes the fracture regions need, or a
+    mesh file read (coordinates scaled by ``mesh.unit``)."""
+    spec = data["mesh"]
+    path = Path(spec["file"])
+    if not path.is_file():
+        raise InputError("mesh.file", str(path), "an existing mesh file (.geo or a format meshio reads)")
+    if path.suffix == ".geo":
+        from icrit.model.geo import mesh_geo
+
+        fine = _region_sizes(data, materials)
+        smallest = min(fine.values()) if fine else min(m.d for m in materials.values()) / spec["cells_per_d"]
+        size = spec["size"] or COARSE_FACTOR * smallest
+        return mesh_geo(path, size=size, region_sizes=fine, cell_type=spec["cell"], unit=spec["unit"],
+                        field="mesh.file")
+    from icrit.model.meshing import read_mesh
+
+    mesh = read_mesh(path, field="mesh.file")
+    if spec["unit"] != 1.0:
+        mesh = replace(mesh, points=mesh.points * spec["unit"])
+    return mesh
+
+
+def _region_sizes(data: dict, materials: dict) -> dict[str, float]:
+    """Cell size of each fracture-region group: d of the group's material / cells_per_d."""
+    material_of_group = {}
+    for name, table in data["materials"].items():
+        for group in table["groups"] or ["*"]:
+            material_of_group[group] = materials[name]
+    sizes: dict[str, float] = {}
+    for table in data["fracture"].values():
+        for group in table["groups"]:
+            material = material_of_group.get(group, material_of_group.get("*"))
+            if material is None:
+                # The group lies inside a material's groups only geometrically: the smallest d is safe.
+                material = min(materials.values(), key=lambda m: m.d)
+            sizes[group] = min(sizes.get(group, math.inf), material.d / data["mesh"]["cells_per_d"])
+    return sizes
+
+
+def _groups_text(mesh: Mesh, kind: str) -> list[str]:
+    groups = {"cell": mesh.cell_groups, "edge": mesh.edge_groups}.get(kind)
+    if groups is None:
+        return sorted(set(mesh.cell_groups) | set(mesh.edge_groups) | set(mesh.node_groups))
+    return sorted(groups)
+
+
+def _cells_of(mesh: Mesh, group: str, key: str) -> np.ndarray:
+    if group not in mesh.cell_groups:
+        raise UnknownNameError(f"cell group ({key})", group, _groups_text(mesh, "cell"))
+    return np.asarray(mesh.cell_groups[group], dtype=np.int64)
+
+
+def _edge_group(mesh: Mesh, group: str, key: str) -> str:
+    if group not in mesh.edge_groups:
+        raise UnknownNameError(f"boundary group ({key})", group, _groups_text(mesh, "edge"))
+    return group
+
+
+def _any_group(mesh: Mesh, group: str, key: str) -> str:
+    if group not in mesh.cell_groups and group not in mesh.edge_groups and group not in mesh.node_groups:
+        raise UnknownNameError(f"group ({key})", group, _groups_text(mesh, "any"))
+    return group
+
+
+def _material_of_cell(data: dict, mesh: Mesh, materials: dict) -> np.ndarray:
+    names = list(materials)
+    index = np.full(mesh.n_cells, -1, dtype=np.int64)
+    for i, name in enumerate(names):
+        groups = data["materials"][name]["groups"]
+        if not groups:
+            if len(names) > 1:
+                raise InputError(f"materials.{name}.groups", [], "the cell groups of this material (with more "
+                                 "than one material each names its groups)")
+            index[:] = i
+            continue
+        for group in groups:
+            _claim(index, i, _cells_of(mesh, group, f"materials.{name}.groups"), f"materials.{name}.groups", group,
+                   [f"materials.{n}" for n in names])
+    if np.any(index < 0):
+        raise InputError("materials", f"{int((index < 0).sum())} of {mesh.n_cells} cells without a material",
+                         "materials whose groups cover every cell (cell groups: " +
+                         ", ".join(_groups_text(mesh, "cell")) + ")")
+    return index
+
+
+def _claim(owner: np.ndarray, k: int, cells: np.ndarray, key: str, group: str, labels: list) -> None:
+    """Give ``cells`` to entry ``k`` of ``owner`` (-1: nobody's); refuse cells another entry has."""
+    taken = cells[(owner[cells] >= 0) & (owner[cells] != k)]
+    if len(taken):
+        raise InputError(key, group, f"a group whose cells belong to no other entry: {len(taken)} of its cells "
+                         f"are {labels[owner[taken[0]]]}'s")
+    owner[cells] = k
+
+
+# ------------------------------------------------------------------ fracture
+def _fracture_region(data: dict, mesh: Mesh):
+    """The cells of all fracture regions, their common directions and actions, and the entries."""
+    entries = list(data["fracture"])
+    if not entries:
+        return None, ("x", "y"), ("none", "none"), entries
+    setting = {}
+    owner = np.full(mesh.n_cells, -1, dtype=np.int64)
+    for k, entry in enumerate(entries):
+        table = data["fracture"][entry]
+        default = "ties" if table["kind"] == "split-node" else "erode"
+        directions = tuple(table["directions"])
+        if not directions or len(set(directions)) != len(directions):
+            raise InputError(f"fracture.{entry}.directions", list(directions), "distinct directions of 'x', 'y', 't'")
+        unknown = sorted(set(table["actions"]) - set(directions))
+        if unknown:
+            raise InputError(f"fracture.{entry}.actions", unknown, f"actions for the directions {list(directions)}")
+        actions = tuple(table["actions"].get(d, table["action"] or default) for d in directions)
+        for d, a in zip(directions, actions, strict=True):
+            if a == "ties" and table["kind"] != "split-node":
+                raise InputError(f"fracture.{entry}.action", "ties", "'erode' or 'off' in an element-death region "
+                                 "(ties exist only in split-node regions)")
+            if a == "ties" and d == "t":
+                raise InputError(f"fracture.{entry}.actions.t", "ties", "'erode' or 'off' (hoop tension cannot "
+                                 "split a 2D couple set)")
+        setting[entry] = (directions, actions)
+        for group in table["groups"]:
+            _claim(owner, k, _cells_of(mesh, group, f"fracture.{entry}.groups"), f"fracture.{entry}.groups", group,
+                   [f"fracture.{e}" for e in entries])
+    first = setting[entries[0]]
+    for entry in entries[1:]:
+        if setting[entry] != first:
+            raise InputError(f"fracture.{entry}", f"directions/actions {setting[entry]}",
+                             f"those of fracture.{entries[0]}, {first}: the fracture regions of a problem share "
+                             "one criterion (one set of watched stresses)")
+    directions, actions = first
+    rule_actions = tuple("none" if a == "off" else a for a in actions)
+    return np.flatnonzero(owner >= 0), directions, rule_actions, entries
+
+
+def _check_region_sizes(mesh, cells, material_of_cell, materials, entries, cells_per_d: int) -> dict:
+    if cells is None or not len(cells):
+        return {}
+    figures: dict = {}
+    for i, material in enumerate(materials):
+        own = cells[material_of_cell[cells] == i]
+        if not len(own):
+            continue
+        found = region_cell_sizes(mesh, own, material.d, f"fracture.{entries[0]} cells ({material.name})",
+                                  cells_per_d=cells_per_d)
+        for text in found.pop("warnings", []):
+            warnings.warn(text, stacklevel=3)
+        figures.update({f"{key}_{material.name}": value for key, value in found.items()})
+    return figures
+
+
+# ------------------------------------------------------------------ loads and supports
+def history_of(spec: dict, scale: float = 1.0):
+    """The :class:`~icrit.model.loads.TimeFunction` of a checked history table, times ``scale``."""
+    kind = spec["kind"]
+    if kind == "constant":
+        return Constant(scale * spec["value"])
+    if kind == "step":
+        return Step(scale * spec["amplitude"], start=spec["start"])
+    if kind == "ramp":
+        return Ramp(scale * spec["rate"], start=spec["start"])
+    if kind == "trapezoid":
+        return Trapezoid(scale * spec["amplitude"], rise=spec["rise"], plateau=spec["plateau"], decay=spec["decay"],
+                         start=spec["start"])
+    if kind == "pulses":
+        return Pulses(tuple(Trapezoid(scale * p["amplitude"], rise=p["rise"], plateau=p["plateau"],
+                                      decay=p["decay"], start=p["start"]) for p in spec["pulses"]))
+    return Tabulated(tuple(spec["times"]), tuple(scale * v for v in spec["values"]))
+
+
+def _loads(data: dict, mesh: Mesh):
+    for name, spec in data["loads"].items():
+        where = f"loads.{name}"
+        kind = spec["kind"]
+        if kind == "pressure":
+            yield Pressure(_edge_group(mesh, spec["group"], f"{where}.group"), history_of(spec["history"]))
+        elif kind == "traction":
+            direction = spec["direction"]
+            if len(direction) != 2 or not any(direction):
+                raise InputError(f"{where}.direction", direction, "a non-zero vector [dx, dy]")
+            group = _edge_group(mesh, spec["group"], f"{where}.group")
+            yield Traction(group, tx=history_of(spec["history"], direction[0]) if direction[0] else None,
+                           ty=history_of(spec["history"], direction[1]) if direction[1] else None)
+        elif kind in ("velocity", "displacement"):
+            cls = PrescribedVelocity if kind == "velocity" else PrescribedDisplacement
+            yield cls(_any_group(mesh, spec["group"], f"{where}.group"), COMPONENTS[spec["component"]],
+                      history_of(spec["history"]))
+        else:
+            value = spec["value"]
+            if len(value) != 2:
+                raise InputError(f"{where}.value", value, "a velocity [vx, vy] in m/s")
+            yield InitialVelocity((float(value[0]), float(value[1])),
+                                  group=_any_group(mesh, spec["group"], f"{where}.group"))
+
+
+def _supports(data: dict, mesh: Mesh):
+    for name, spec in data["supports"].items():
+        where = f"supports.{name}"
+        group = _any_group(mesh, spec["group"], f"{where}.group")
+        if spec["kind"] == "fixed":
+            yield Symmetry(group, 0)
+            yield Symmetry(group, 1)
+        elif spec["kind"] == "roller":
+            yield Symmetry(group, COMPONENTS[spec["component"]])
+        else:
+            yield Symmetry(group, _normal_component(mesh, group, f"{where}.group"))
+
+
+def _normal_component(mesh: Mesh, group: str, key: str) -> int:
+    """0 for a group on a line x = const, 1 for y = const (the component a symmetry plane holds)."""
+    points = mesh.points[mesh.nodes_of(group)]
+    extent = max(float(np.ptp(mesh.points, axis=0).max()), 1e-300)
+    spread = np.ptp(points, axis=0)
+    straight = spread <= 1e-9 * extent
+    if straight[0] and not straight[1]:
+        return 0
+    if straight[1] and not straight[0]:
+        return 1
+    raise InputError(key, group, "a symmetry plane: a straight group on x = const or y = const "
+                     f"(this one spans {spread[0]:.3g} m in x and {spread[1]:.3g} m in y; use kind = \"roller\")")
+
+
+def _contacts(data: dict, mesh: Mesh, tie):
+    from icrit.model.contact import check_no_overlap, impact_contact
+
+    for name, spec in data["contacts"].items():
+        where = f"contacts.{name}"
+        impactor = _cells_of(mesh, spec["impactor"], f"{where}.impactor")
+        target = _cells_of(mesh, spec["target"], f"{where}.target")
+        shared = np.intersect1d(np.unique(mesh.cells[impactor]), np.unique(mesh.cells[target]))
+        if len(shared):
+            raise InputError(where, f"{len(shared)} nodes shared by {spec['impactor']} and {spec['target']}",
+                             "bodies that share no node (mesh them as separate surfaces)")
+        check_no_overlap(mesh, impactor, target)
+        yield impact_contact(mesh, impactor, target, name=name, tie=tie)
+
+
+# ------------------------------------------------------------------ probes
+_PROBE_FIELDS = {"u": "displacement", "v": "velocity"}
+
+
+def _probes(data: dict, mesh: Mesh) -> dict:
+    probes = {}
+    for name, spec in data["probes"].items():
+        at = spec["at"]
+        if len(at) != 2:
+            raise InputError(f"probes.{name}.at", at, "a point [x, y] in m")
+        distance = np.hypot(mesh.points[:, 0] - at[0], mesh.points[:, 1] - at[1])
+        node = int(np.argmin(distance))
+        field_name = _PROBE_FIELDS[spec["quantity"][0]]
+        component = COMPONENTS[spec["quantity"][2]]
+
+        def probe(backend, node=node, field_name=field_name, component=component):
+            return float(backend.nodal_field(field_name)[node, component])
+
+        probes[name] = probe
+    return probes
