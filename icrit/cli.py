@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import click
@@ -105,6 +106,13 @@ def _message(exc: Exception) -> str:
 def main(ctx, debug):
     """icrit: dynamic brittle fracture with the incubation-time criterion."""
     ctx.meta["icrit.debug"] = debug
+    if not debug:
+        # A warning is for the user: its message on stderr, without the source line that raised it.
+        warnings.showwarning = _show_warning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    click.echo(f"warning: {message}", err=True)
 
 
 @main.command("cases")

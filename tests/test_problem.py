@@ -28,16 +28,18 @@ def _write(folder, name, text):
     return path
 
 
-def _strip_mesh(folder, nx=40, ny=1, name="strip.msh"):
+def _strip_mesh(folder, nx=40, ny=1, name="strip.msh", cell="quad"):
     """The pulse-threshold strip: nx x ny cells of size d, its groups written as gmsh physical groups."""
     h = HOMALITE.d
-    mesh = rectangle(nx * h, ny * h, nx, ny)
+    mesh = rectangle(nx * h, ny * h, nx, ny, cell_type=cell)
     write_mesh(mesh, folder / name)
     return folder / name
 
 
-def _strip_problem(folder, amplitude, duration, dt, t_end, nx):
-    _strip_mesh(folder, nx=nx)
+def _strip_problem(folder, amplitude, duration, dt, t_end, nx, cell="quad", fracture=None):
+    _strip_mesh(folder, nx=nx, cell=cell)
+    fracture = fracture or 'kind = "element-death"\ngroups = ["all"]\ndirections = ["x"]\naction = "off"'
+    fracture = textwrap.indent(fracture, " " * 8).lstrip()
     return _write(folder, "strip.toml", f"""
         [case]
         model = "problem"
@@ -65,10 +67,7 @@ def _strip_problem(folder, amplitude, duration, dt, t_end, nx):
         component = "y"
 
         [fracture.strip]
-        kind = "element-death"
-        groups = ["all"]
-        directions = ["x"]
-        action = "off"
+        {fracture}
 
         [time]
         end = {t_end!r}
@@ -263,3 +262,106 @@ def test_check_reports_the_run_without_running(tmp_path):
     assert slow["cell_steps_per_second"] == 1.0 and str(bench) in slow["throughput_source"]
     result = CliRunner().invoke(main, ["check", "spall", "--bench", str(bench)])
     assert result.exit_code == 0 and "substep" in result.output and "memory" in result.output
+
+
+@pytest.mark.parametrize("backend", ["freefem", "getdp"])
+def test_problem_runs_on_the_external_backends(tmp_path, backend):
+    """The same problem description on FreeFEM and GetDP as on numpy: a split-node strip whose
+    couple sets release under a tensile pulse (criterion (5), action ties).
+
+    On triangles FreeFEM solves the same discrete system as numpy (explicit central differences,
+    lumped mass): the same substeps and releases, the first at the same time to round-off. GetDP
+    integrates with implicit Newmark and consistent mass: its front arrives a fraction of a cell
+    transit later (the spall case measures 0.75 %), so its first release is compared to 2 %.
+    """
+    from conftest import require_solver
+
+    require_solver(backend)
+    split = 'kind = "split-node"\ngroups = ["all"]\ndirections = ["x"]'
+    runs = {}
+    for name in ("numpy", backend):
+        folder = tmp_path / name
+        folder.mkdir()
+        path = _strip_problem(folder, 150.0e6, 9.0e-6, 0.0, 3.5e-6, nx=30, cell="tri", fracture=split)
+        runs[name] = run_case(load_case(str(path)), folder / "run", backend=name, progress=False)
+    assert runs["numpy"]["n_events"] > 0
+    assert runs[backend]["n_events"] > 0
+    if backend == "freefem":
+        assert runs[backend]["n_substeps"] == runs["numpy"]["n_substeps"]
+        assert runs[backend]["first_event_time"] == pytest.approx(runs["numpy"]["first_event_time"], rel=1e-9)
+    else:
+        assert runs[backend]["first_event_time"] == pytest.approx(runs["numpy"]["first_event_time"], rel=2e-2)
+
+
+def test_backend_without_a_feature_refuses_before_the_run(tmp_path):
+    """A static preload on GetDP (which has no initial displacement): refused before any folder is
+    made, naming the feature and the key that asks for it."""
+    path = _strip_problem(tmp_path, 1e6, 1e-6, 0.0, 1e-6, nx=4)
+    held = '[supports.right]\nkind = "roller"\ngroup = "right"\ncomponent = "x"\n\n'
+    path.write_text(path.read_text().replace("[time]", held + '[initial]\nstate = "static"\n\n[time]'))
+    with pytest.raises(InputError, match=r"initial_displacement\) \(initial.state\)"):
+        run_case(load_case(str(path)), tmp_path / "run", backend="getdp", progress=False)
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_freund_as_a_problem_gives_the_built_in_run(tmp_path, mirror):
+    """A crack line (criterion (1) and (3) at the tip) posed as a problem: Freund's half model,
+    its mesh written with the groups face and ligament, gives the built-in freund run.
+
+    rtol 1e-9 on K_I(t) and the two fracture times: the same discrete system; only the order
+    of the crack-face edges (a mesh file stores them sorted) changes the round-off of J's face term.
+    With ``mirror = true`` the faces rest on a rigid mirror when they close; under a step
+    pressure they never do, so the mirror (held cells, an idle contact) must change nothing.
+    """
+    from icrit.model.mesh import Mesh
+    from icrit.results.files import read_results
+    from icrit.setups.freund import crack_groups
+
+    overrides = ["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1"]
+    built_in = load_case("freund", overrides)
+    setup = build_setup(built_in)
+    reference = run_case(built_in, tmp_path / "built-in", progress=False)
+    mesh = setup.problem.mesh
+    size = float(np.ptp(mesh.points[:, 0]))
+    faces, ligament = crack_groups(mesh, 0.0)
+    write_mesh(Mesh(mesh.points, mesh.cells, mesh.cell_type,
+                    edge_groups={"left": mesh.edge_groups["left"], "faces": faces, "ligament": ligament},
+                    cell_groups={"sheet": np.arange(mesh.n_cells)}), tmp_path / "freund.msh")
+    path = _write(tmp_path, "freund.toml", f"""
+        [case]
+        model = "problem"
+        [mesh]
+        file = "freund.msh"
+        [materials.homalite]
+        name = "homalite-100"
+        [loads.faces]
+        kind = "pressure"
+        group = "faces"
+        history = {{ kind = "step", amplitude = 70e6 }}
+        [supports.left]
+        kind = "symmetry"
+        group = "left"
+        [fracture.crack]
+        kind = "crack-line"
+        line = "ligament"
+        faces = "faces"
+        tip = [0.0, 0.0]
+        form = "stress-intensity"
+        advance = false
+        j_radius = {0.2 * size!r}
+        mirror = {"true" if mirror else "false"}
+        [time]
+        end = {setup.t_end!r}
+        dt = {reference["dt"]!r}
+        """)
+    own_case = load_case(str(path))
+    assert len(build_setup(own_case).problem.contacts) == int(mirror)
+    own = run_case(own_case, tmp_path / "own", progress=False)
+    assert own["n_substeps"] == reference["n_substeps"]
+    for key in ("fracture_time_K", "fracture_time_stress"):
+        assert reference[key] is not None
+        assert own[key] == pytest.approx(reference[key], rel=1e-9)
+    k_ref = np.asarray(read_results(tmp_path / "built-in").series["crack/sif"])
+    k_own = np.asarray(read_results(tmp_path / "own").series["crack/sif"])
+    np.testing.assert_allclose(k_own, k_ref, rtol=1e-9, atol=1e-9 * np.abs(k_ref).max())

@@ -241,6 +241,8 @@ def _resolve_paths(data: dict, folder: Path) -> None:
 def _input_files(data: dict) -> tuple:
     """(path, SHA-256) of a problem's mesh file (an empty digest when it cannot be read yet:
     the set-up then says why)."""
+    if not data["mesh"]["file"]:
+        return ()
     path = Path(data["mesh"]["file"])
     try:
         sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else ""

@@ -149,8 +149,11 @@ SCHEMA: dict[str, Table] = {
         "description": Key("str", "", "one line for listings and reports"),
     }, required=True),
     "mesh": Table("The mesh and its named groups (gmsh physical groups, meshio cell sets).", {
-        "file": Key("str", REQUIRED, "a gmsh .geo (meshed by icrit) or any mesh file meshio reads "
-                    "(.msh, .vtu, .med, ...); relative to the case file", example="plate.geo"),
+        "file": Key("str", "", "a gmsh .geo (meshed by icrit) or any mesh file meshio reads "
+                    "(.msh, .vtu, .med, ...); relative to the case file (give file or generator)",
+                    example="plate.geo"),
+        "generator": Key("str", "", "a mesh generator of icrit instead of a file (its keys join [mesh]; see "
+                         "'Mesh generators' below)", example="rectangle"),
         "size": Key("float", 0.0, "cell size outside the fracture regions of a .geo; 0 = 4 x the smallest "
                     "fracture-region cell size (d / cells_per_d)", unit="m", low=0.0, example=1.5e-3),
         "cells_per_d": Key("int", 1, "cells per process-zone size d in the fracture regions of a .geo "
@@ -159,6 +162,12 @@ SCHEMA: dict[str, Table] = {
         "unit": Key("float", 1.0, "metres per unit of the file's coordinates (1e-3 for a file in mm)",
                     unit="m", low=0.0, low_open=True),
     }, required=True),
+    "groups": Table("Groups made from other groups: the members of group `of` (cells by centroid, edges by "
+                    "midpoint, nodes by position) inside the limits x and y.", {
+        "of": Key("str", REQUIRED, "the group to select from (all: every cell)", example="bottom"),
+        "x": Key("list[float]", [], "[lowest, highest] x; [] = no limit", unit="m", example=[-1.0, 0.0]),
+        "y": Key("list[float]", [], "[lowest, highest] y; [] = no limit", unit="m", example=[0.0, 0.001]),
+    }, named=True),
     "body": Table("The idealisation of the 2D body.", {
         "analysis": Key("str", "plane_strain", "plane strain, plane stress, or axisymmetric about x = 0 "
                         "(x = r >= 0, y = z)", choices=("plane_strain", "plane_stress", "axisymmetric")),
@@ -204,10 +213,12 @@ SCHEMA: dict[str, Table] = {
         "state": Key("str", "rest", "rest (undeformed, at rest but for initial velocities) or static (at rest "
                      "in the static equilibrium of the loads at t = 0: a preload)", choices=("rest", "static")),
     }),
-    "fracture": Table("Where and how the body fractures, by criterion (5) on cells of size d.", {
+    "fracture": Table("Where and how the body fractures: by criterion (5) on cells of size d (split-node, "
+                      "element-death), or a crack along a line by criterion (1) or (3) (crack-line).", {
         "kind": Key("str", REQUIRED, "split-node (cells get nodes of their own, tied until the criterion "
-                    "releases them) or element-death (a cell is removed when the criterion holds)",
-                    choices=("split-node", "element-death")),
+                    "releases them), element-death (a cell is removed when the criterion holds) or crack-line "
+                    "(a crack of a half model grows along its symmetry line y = const)",
+                    choices=("split-node", "element-death", "crack-line")),
         "groups": Key("list[str]", REQUIRED, "the cell groups that can fracture", example=["zone"]),
         "directions": Key("list[str]", ["x", "y"], "the normal stresses checked (t: hoop stress, axisymmetric)",
                           choices=DIRECTIONS),
@@ -215,8 +226,23 @@ SCHEMA: dict[str, Table] = {
                       "ties for split-node, erode for element-death", choices=("",) + ACTIONS),
         "actions": Key("actions", {}, "per-direction actions, e.g. {x = \"ties\", y = \"ties\", t = \"erode\"} "
                        "(overrides action)", example={"x": "ties", "y": "off"}),
+        "line": Key("str", REQUIRED, "the boundary group ahead of the tip on y = const (the ligament): held "
+                    "(u_y = 0) until the crack passes", example="ligament"),
+        "faces": Key("str", "", "the boundary group of the loaded crack faces (their pressure enters J); "
+                     "empty = unloaded faces", example="faces"),
+        "tip": Key("list[float]", REQUIRED, "the initial crack tip [x, y], a node of the line", unit="m",
+                   example=[0.0, 0.0]),
+        "form": Key("str", "space-time", "the form that advances the tip: space-time (1, the stress over d "
+                    "ahead) or stress-intensity (3, K_I from J)", choices=("space-time", "stress-intensity")),
+        "advance": Key("bool", True, "grow the crack by d each time the form is met (false: record the first "
+                       "time each form is met)"),
+        "j_radius": Key("float", REQUIRED, "radius of the J-integral domain around the tip (K_I for crack/sif)",
+                        unit="m", low=0.0, low_open=True, example=1e-3),
+        "mirror": Key("bool", False, "a rigid frictionless mirror under the line keeps closing crack faces on "
+                      "their side (contact: numpy backend)"),
     }, named=True, kinds={"split-node": ("groups", "directions", "action", "actions"),
-                          "element-death": ("groups", "directions", "action", "actions")}),
+                          "element-death": ("groups", "directions", "action", "actions"),
+                          "crack-line": ("line", "faces", "tip", "form", "advance", "j_radius", "mirror")}),
     "contacts": Table("Contacts between bodies that share no nodes (node-to-segment, no friction).", {
         "impactor": Key("str", REQUIRED, "the cell group whose boundary is the master surface", example="striker"),
         "target": Key("str", REQUIRED, "the cell group whose nodes are kept out of it", example="beam"),
@@ -294,9 +320,29 @@ def check_problem(data: dict) -> dict:
             if table.required and not entries:
                 raise InputError(f"[{name}]", "empty", f"at least one [{name}.NAME] table ({table.doc})")
             out[name] = entries
+        elif name == "mesh":
+            out[name] = _check_mesh(table, given)
         else:
             out[name] = _check_table(name, table, given)
     return out
+
+
+def _check_mesh(table: Table, values: dict) -> dict:
+    """``[mesh]``: a file or a generator, whose own keys (:mod:`icrit.model.generators`) join the table."""
+    from icrit.model.generators import get_generator
+
+    name = values.get("generator", "")
+    generator = None
+    if name:
+        if not isinstance(name, str):
+            raise InputError("mesh.generator", _short(name), "the name of a mesh generator")
+        generator = get_generator(name)
+        table = Table(table.doc, {**table.keys, **generator.keys})
+    checked = _check_table("mesh", table, values)
+    if bool(checked["file"]) == bool(checked["generator"]):
+        raise InputError("mesh", "both file and generator" if checked["file"] else "neither file nor generator",
+                         "a mesh file (mesh.file) or a mesh generator (mesh.generator)")
+    return checked
 
 
 def _check_table(where: str, table: Table, values: dict) -> dict:
@@ -426,6 +472,12 @@ def reference_markdown() -> str:
         lines += _key_table(table)
     lines += ["### Time histories (`history = {kind = ..., ...}`)", "", HISTORY.doc, ""]
     lines += _key_table(HISTORY)
+    from icrit.model.generators import GENERATORS
+
+    lines += ["### Mesh generators (`[mesh] generator = ...`)", ""]
+    for name, generator in GENERATORS.items():
+        lines += [f"`{name}`: {generator.doc}.", ""]
+        lines += _key_table(Table(generator.doc, generator.keys))
     return "\n".join(lines)
 
 

@@ -38,7 +38,12 @@ is missing: gmsh runs only the first statement of a last line without one), so t
 what was scanned, and anything a file could still write relative to itself lands there.
 
 What the scan does not bound is running time: a ``For`` loop of 10⁹ turns runs for as long as it
-takes. Files from untrusted sources need a time limit around the whole process.
+takes, and so does gmsh's 2D meshing of some broken geometry. A surface whose curves cross or touch
+each other (corners of a curve loop in the wrong order, a hole through the outline) made gmsh 4.15
+loop for over ten minutes with every 2D algorithm; :func:`mesh_geo` refuses such surfaces from their
+1D mesh before meshing them, but nothing in this process can interrupt gmsh once it loops (not even
+Ctrl-C: it runs without its signal handlers). Files from untrusted sources need a time limit around
+the whole process.
 """
 
 from __future__ import annotations
@@ -123,7 +128,7 @@ _TOKEN = re.compile(r"""
   | (?P<block>/\*)
   | (?P<line>//)
   | (?P<quote>["'])
-  | (?P<number>\d+\.\d*(?:[Ee][-+]?\d+)?|\d*\.\d+(?:[Ee][-+]?\d+)?|\d+[Ee][-+]?\d+|\d+)
+  | (?P<number>[0-9]+\.[0-9]*(?:[Ee][-+]?[0-9]+)?|[0-9]*\.[0-9]+(?:[Ee][-+]?[0-9]+)?|[0-9]+[Ee][-+]?[0-9]+|[0-9]+)
   | (?P<name>[A-Za-z_][A-Za-z0-9_]*)
   | (?P<op>.)
 """, re.VERBOSE | re.DOTALL)
@@ -213,17 +218,15 @@ def _is_op(token: _Token | None, char: str) -> bool:
     return token is not None and token.kind == "op" and token.text == char
 
 
-def _closing_paren(tokens: list[_Token], opening: int) -> int:
-    """Index of the ``)`` matching the ``(`` at ``opening`` (-1 when it is never closed)."""
-    depth = 0
-    for i in range(opening, len(tokens)):
-        if _is_op(tokens[i], "("):
-            depth += 1
-        elif _is_op(tokens[i], ")"):
-            depth -= 1
-            if depth == 0:
-                return i
-    return -1
+def _closing_parens(tokens: list[_Token]) -> dict[int, int]:
+    """Index of the matching ``)`` of each ``(`` that is closed, by the index of the ``(``."""
+    closing, open_ = {}, []
+    for i, token in enumerate(tokens):
+        if _is_op(token, "("):
+            open_.append(i)
+        elif _is_op(token, ")") and open_:
+            closing[open_.pop()] = i
+    return closing
 
 
 def scan_geo(path, *, field: str = "mesh.file") -> GeoScan:
@@ -282,12 +285,12 @@ def _scan_file(path: Path, field: str, top: Path, files: dict[str, bytes], optio
                f"(in {chain[-1]})")
     if path.suffix.lower() != ".geo":
         refuse("a gmsh .geo file (the name ends in .geo)")
-    size = path.stat().st_size
-    total = size + sum(len(b) for b in files.values())
-    if total > MAX_GEO_BYTES:
+    room = MAX_GEO_BYTES - sum(len(b) for b in files.values())
+    with open(path, "rb") as stream:
+        raw = stream.read(room + 1)         # no more than that: the file could be huge or growing
+    if len(raw) > room:
         refuse(f"a .geo file of at most {MAX_GEO_BYTES} bytes, its included files counted in "
-               f"({path.name} makes {total})")
-    raw = path.read_bytes()
+               f"({path.name} makes more)")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -300,6 +303,7 @@ def _scan_file(path: Path, field: str, top: Path, files: dict[str, bytes], optio
                f"{where} {_line(text, pos)} has {what}")
 
     tokens = _tokens(text, refuse_at)
+    closing_paren = _closing_parens(tokens)
     for i, token in enumerate(tokens):
         if token.kind != "name":
             continue
@@ -317,8 +321,8 @@ def _scan_file(path: Path, field: str, top: Path, files: dict[str, bytes], optio
         if word in ("Mesh", "Geometry") and _is_op(after, ".") and i + 2 < len(tokens):
             options.add(f"{word}.{tokens[i + 2].text}")
         if word == "Printf" and _is_op(after, "("):
-            closing = _closing_paren(tokens, i + 1)
-            if 0 <= closing < len(tokens) - 1 and _is_op(tokens[closing + 1], ">"):
+            closing = closing_paren.get(i + 1, len(tokens))
+            if closing + 1 < len(tokens) and _is_op(tokens[closing + 1], ">"):
                 refuse_at(tokens[closing + 1].pos, "Printf(...) > file (writes a file)")
         if word == "Include":
             name = after.text if after is not None and after.kind == "string" else None
@@ -331,7 +335,7 @@ def _scan_file(path: Path, field: str, top: Path, files: dict[str, bytes], optio
                                      "is allowed (no folder, no leading dot)")
             included = path.parent / name
             if included.is_symlink() or (included.exists() and included.resolve().parent != path.parent.resolve()):
-                refuse_at(token.pos, f"Include {name!r}: a link out of the folder")
+                refuse_at(token.pos, f"Include {name!r}: a symbolic link (only plain files in the same folder)")
             if name in files or name in chain or name == path.name:
                 refuse_at(token.pos, f"Include {name!r} a second time (a cycle, or the same file twice)")
             if len(chain) + 1 > MAX_INCLUDE_DEPTH:
@@ -381,6 +385,99 @@ def _surface_problems(gmsh, cell_type: str) -> str:
     return ""
 
 
+def _first_crossing(xy: np.ndarray, ends: np.ndarray) -> int | None:
+    """A segment ``xy[ends[i]]`` that crosses or touches another one they share no node with (or
+    None): each passes strictly between the ends of the other, or an end of one lies on the other
+    (two distinct nodes at one place included).
+
+    Segments are hashed into a grid of cells about two median segment lengths wide and only the
+    segments of one cell are compared; the few much longer segments are compared with all.
+    """
+    n = len(ends)
+    if n < 2:
+        return None
+    a, b = xy[ends[:, 0]], xy[ends[:, 1]]
+    length = np.linalg.norm(b - a, axis=1)
+    cell = 2.0 * max(float(np.median(length)), 1e-300)
+    lo = np.floor(np.minimum(a, b) / cell)
+    span = np.floor(np.maximum(a, b) / cell) - lo + 1
+    short = np.flatnonzero(span.prod(axis=1) <= 16)
+    long_ = np.setdiff1d(np.arange(n), short)
+    # One entry per (grid cell, short segment), sorted by cell.
+    counts = span[short].prod(axis=1).astype(np.int64)
+    owner = np.repeat(short, counts)
+    k = np.arange(len(owner)) - np.repeat(np.cumsum(counts) - counts, counts)
+    nx = span[owner, 0].astype(np.int64)
+    ix = lo[owner, 0] + k % nx
+    iy = lo[owner, 1] + k // nx
+    order = np.lexsort((iy, ix))
+    owner, ix, iy = owner[order], ix[order], iy[order]
+    pairs_i, pairs_j = [], []
+    for step in range(1, len(owner)):
+        same = (ix[step:] == ix[:-step]) & (iy[step:] == iy[:-step])
+        if not same.any():
+            break                                # sorted by cell: no cell holds step + 1 entries
+        pairs_i.append(owner[:-step][same])
+        pairs_j.append(owner[step:][same])
+    for i in long_:
+        pairs_i.append(np.full(n, i))
+        pairs_j.append(np.arange(n))
+    if not pairs_i:
+        return None
+    i, j = np.concatenate(pairs_i), np.concatenate(pairs_j)
+    # Neighbours along a curve meet at their shared node: that is no defect.
+    share = (ends[i, 0] == ends[j, 0]) | (ends[i, 0] == ends[j, 1]) | \
+            (ends[i, 1] == ends[j, 0]) | (ends[i, 1] == ends[j, 1]) | (i == j)
+    i, j = i[~share], j[~share]
+    tol = 1e-9 * cell
+
+    def side(p, q, r):
+        """Signed distance of r from the line p -> q."""
+        d = q - p
+        return (d[:, 0] * (r[:, 1] - p[:, 1]) - d[:, 1] * (r[:, 0] - p[:, 0])) / np.maximum(
+            np.hypot(d[:, 0], d[:, 1]), 1e-300)
+
+    def on(p, q, r, distance):
+        """r lies on the segment p-q (within tol)."""
+        d = q - p
+        t = ((r - p) * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-300)
+        slack = tol / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-300)
+        return (abs(distance) <= tol) & (t >= -slack) & (t <= 1 + slack)
+
+    ai, bi, aj, bj = a[i], b[i], a[j], b[j]
+    s1, s2, s3, s4 = side(ai, bi, aj), side(ai, bi, bj), side(aj, bj, ai), side(aj, bj, bi)
+    bad = ((s1 * s2 < 0) & (s3 * s4 < 0)) | on(ai, bi, aj, s1) | on(ai, bi, bj, s2) | \
+        on(aj, bj, ai, s3) | on(aj, bj, bi, s4)
+    hits = np.flatnonzero(bad)
+    return int(i[hits[0]]) if len(hits) else None
+
+
+def _boundary_crossing(gmsh, surfaces: list[int]) -> tuple[int, np.ndarray] | None:
+    """A surface whose boundary and embedded curves cross or touch each other, and where (from the
+    1D mesh)."""
+    node_tags, coords, _ = gmsh.model.mesh.getNodes()
+    if not len(node_tags):
+        return None
+    index = np.zeros(int(node_tags.max()) + 1, dtype=np.int64)
+    index[node_tags.astype(np.int64)] = np.arange(len(node_tags))
+    xy = coords.reshape(-1, 3)[:, :2]
+    for s in surfaces:
+        curves = {abs(t) for d, t in gmsh.model.getBoundary([(2, s)], combined=False, oriented=False) if d == 1}
+        curves |= {t for d, t in gmsh.model.mesh.getEmbedded(2, s) if d == 1}
+        segments = []
+        for c in sorted(curves):
+            for etype, _, nodes in zip(*gmsh.model.mesh.getElements(1, c), strict=True):
+                if int(etype) == 1:              # 2-node lines
+                    segments.append(index[nodes.astype(np.int64)].reshape(-1, 2))
+        if not segments:
+            continue
+        ends = np.concatenate(segments)
+        hit = _first_crossing(xy, ends)
+        if hit is not None:
+            return s, xy[ends[hit]].mean(axis=0)
+    return None
+
+
 def mesh_geo(path, *, size: float, region_sizes: dict | None = None, cell_type: str = "quad",
              unit: float = 1.0, field: str = "mesh.file") -> Mesh:
     """Mesh a gmsh ``.geo`` file; the groups of the mesh are its physical groups.
@@ -427,11 +524,24 @@ def mesh_geo(path, *, size: float, region_sizes: dict | None = None, cell_type: 
     ------
     InputError
         Refused by :func:`scan_geo`; gmsh errors reading or meshing the file (its error lines are in
-        the message); no physical surface; a 3D or non-planar geometry; a mesh too large for the
+        the message); no physical surface; a 3D or non-planar geometry; a surface whose curves cross
+        or touch each other (gmsh would loop for ever on it); a mesh too large for the
         memory (see :func:`icrit.budget.check_cells`, estimated from the surfaces' bounding boxes);
         a bad ``size``, ``region_sizes``, ``cell_type`` or ``unit``.
     UnknownNameError
         A name of ``region_sizes`` that is no physical surface of the file.
+
+    Notes
+    -----
+    The cells are estimated before meshing from the bounding box of each surface over its cell
+    size squared (point sizes of the file are not counted) and refused by
+    :func:`icrit.budget.check_cells` when they could not fit in memory.
+
+    gmsh runs in a session of its own (:class:`icrit.model.meshing._GmshSession`), finalised even
+    on error. Called inside a gmsh session of the caller, it meshes in a model of its own and puts
+    back the current model, the options it or the file set, and removes the file's new parser
+    variables (a ``SetFactory`` of the file stays in effect for the caller's next ``.geo``, and gmsh's
+    logger, which it reads, is stopped afterwards).
 
     Examples
     --------
@@ -508,6 +618,12 @@ def _mesh_in_gmsh(geo: Path, mesh_file: Path, original: Path, scan: GeoScan, *, 
         try:
             _merge_and_mesh(session, geo, mesh_file, original, size=size, regions=regions,
                             cell_type=cell_type, field=field, shown=shown, unit=unit)
+        except Exception as exc:
+            if type(exc) is not Exception:      # gmsh raises plain Exceptions; anything else is ours
+                raise
+            errors, _ = _gmsh_errors(gmsh, 0, geo.parent, original)
+            detail = "; ".join(errors[-5:]) or str(exc)
+            raise InputError(field, shown, f"a .geo file gmsh can mesh (gmsh: {detail})") from None
         finally:
             gmsh.logger.stop()
             if not session.owner:
@@ -545,15 +661,19 @@ def _merge_and_mesh(session, geo: Path, mesh_file: Path, original: Path, *, size
     model = gmsh.model
     volumes = model.getEntities(3)
     if volumes:
-        raise InputError(field, shown, f"a 2D geometry (the file makes {len(volumes)} volumes)")
+        raise InputError(field, shown, f"a 2D geometry (the file makes {len(volumes)} "
+                                       f"volume{'s' if len(volumes) > 1 else ''})")
     surfaces = [tag for _, tag in model.getEntities(2)]
     if not model.getPhysicalGroups(2):
         raise InputError(field, shown, 'define Physical Surface("name") = {...}: icrit fractures, loads and '
                                        'supports attach to named groups')
-    xmin, ymin, zmin, xmax, ymax, zmax = model.getBoundingBox(-1, -1)
-    extent = max(xmax - xmin, ymax - ymin, 1e-300)
-    if zmax - zmin > 1e-9 * extent:
-        raise InputError(field, shown, f"a plane geometry in z = const (z spans {zmin:.6g} to {zmax:.6g})")
+    # Planar: the points of the geometry, not its bounding box (OpenCASCADE's adds a tolerance).
+    corners = np.array([model.getValue(0, tag, []) for _, tag in model.getEntities(0)]).reshape(-1, 3)
+    if len(corners):
+        extent = max(float(np.ptp(corners[:, :2], axis=0).max()), 1e-300)
+        z_span = float(np.ptp(corners[:, 2]))
+        if z_span > 1e-9 * extent:
+            raise InputError(field, shown, f"a plane geometry in z = const (the points' z spans {z_span:.6g})")
 
     # Unnamed physical groups are named by their number, so that every group reaches the Mesh.
     for dim in (0, 1, 2):
@@ -619,6 +739,17 @@ def _merge_and_mesh(session, geo: Path, mesh_file: Path, original: Path, *, size
         if cell_type == "tri" and 3 in list(model.mesh.getElementTypes(2)):
             model.mesh.splitQuadrangles(1.0)     # quads of a file's own Recombine: split them all
         return _surface_problems(gmsh, cell_type)
+
+    # gmsh's 2D algorithms can loop for ever on a surface whose curves cross (a curve loop with
+    # its points in the wrong order, a hole through the outline), and nothing interrupts them in
+    # this process: such surfaces are refused from their 1D mesh first.
+    model.mesh.generate(1)
+    crossing = _boundary_crossing(gmsh, surfaces)
+    if crossing is not None:
+        s, (x, y) = crossing
+        raise InputError(field, shown, f"surfaces whose curves do not cross: the curves of surface {s} cross or "
+                                       f"touch near ({x:.6g}, {y:.6g}) in the file's coordinates (gmsh cannot "
+                                       "mesh it)")
 
     problem = generate()
     if problem and cell_type == "quad":

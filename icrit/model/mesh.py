@@ -191,7 +191,7 @@ REGION_CELL_REFUSE = 2.0
 
 
 def region_cell_sizes(mesh: Mesh, cells, d: float, field: str | tuple[str, str], *,
-                      cells_per_d: int = 1) -> dict:
+                      cells_per_d: int = 1, measure: str = "extents") -> dict:
     """Sizes of the cells of a region that can fracture, against the size criterion (5) needs.
 
     Criterion (5) stands for criterion (1) only in cells of size d (the process-zone size):
@@ -220,6 +220,12 @@ def region_cell_sizes(mesh: Mesh, cells, d: float, field: str | tuple[str, str],
     cells_per_d : int
         The region is meant to hold cells of size d / ``cells_per_d`` (a deliberate refinement):
         the sizes are compared with that.
+    measure : {"extents", "area"}
+        ``"extents"``: the widths and heights above (structured, axis-aligned grids, where they
+        are the cells' sides). ``"area"``: the side of the square of the cell's area, for a
+        triangle of twice its area (the square it is half of) — a measure that does not depend
+        on how an unstructured cell is turned: the extents of a square of side d turned by 45°
+        are 1.41 d. ``field`` must then be one key.
 
     Returns
     -------
@@ -256,7 +262,14 @@ def region_cell_sizes(mesh: Mesh, cells, d: float, field: str | tuple[str, str],
     if cells.size == 0:
         raise InputError(fields[0], "no cells", "a region that can fracture of at least one cell")
     xy = mesh.points[mesh.cells[cells]]
-    extents = {"widths": np.ptp(xy[..., 0], axis=1), "heights": np.ptp(xy[..., 1], axis=1)}
+    if measure == "area":
+        factor = 2.0 if mesh.cell_type == "tri" else 1.0
+        extents = {"sizes": np.sqrt(factor * np.abs(mesh.cell_areas()[cells]))}
+        fields = fields[:1]
+    elif measure == "extents":
+        extents = {"widths": np.ptp(xy[..., 0], axis=1), "heights": np.ptp(xy[..., 1], axis=1)}
+    else:
+        raise InputError("measure", measure, "'extents' or 'area'")
     target = d / cells_per_d
     reference = f"d = {d:.4g} m" if cells_per_d == 1 else f"d/{cells_per_d} = {target:.4g} m"
     # One group per field: a single field checks widths and heights together.

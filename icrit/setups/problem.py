@@ -69,7 +69,11 @@ def problem_setup(case) -> Setup:
     fracture = data["fracture"]
     mesh = mesh_of(data, materials)
     material_of_cell = _material_of_cell(data, mesh, materials)
-    region_cells, directions, actions, entries = _fracture_region(data, mesh)
+    cracks = [e for e in fracture if fracture[e]["kind"] == "crack-line"]
+    if cracks and len(fracture) > 1:
+        raise InputError(f"fracture.{cracks[0]}", "with other fracture entries", "a crack line as the only "
+                         "[fracture] entry (its rule and a cell criterion would both ask the backend for stresses)")
+    region_cells, directions, actions, entries = _fracture_region(data, mesh, exclude=cracks)
     tie = None
     couples = None
     if any(data["fracture"][e]["kind"] == "split-node" for e in entries):
@@ -88,6 +92,11 @@ def problem_setup(case) -> Setup:
                          "body.analysis = \"axisymmetric\")")
     loads = tuple(_loads(data, mesh)) + tuple(_supports(data, mesh))
     contacts = tuple(_contacts(data, mesh, tie))
+    crack = None
+    if cracks:
+        crack, held, mesh, material_of_cell, mirror = _crack_line(data, cracks[0], mesh, loads, material_of_cell)
+        loads = loads + held
+        contacts = contacts + mirror
     from icrit.model.viscosity import viscosity_from
 
     problem = Problem(mesh, tuple(materials.values()), analysis, loads, material_of_cell=material_of_cell,
@@ -100,7 +109,9 @@ def problem_setup(case) -> Setup:
         problem = replace(problem, loads=problem.loads + (InitialDisplacement(static_solution(problem)),))
     rules: list[FractureRule] = []
     rule = None
-    if entries:
+    if crack is not None:
+        rules.append(crack)
+    elif entries:
         rule = ElementStressRule(directions=directions, action=dict(zip(directions, actions, strict=True)),
                                  cells=region_cells, couples=couples, max_blocks=data["numerics"]["max_blocks"])
         rules.append(rule)
@@ -118,7 +129,9 @@ def problem_setup(case) -> Setup:
         return out
 
     stop = data["time"]["stop_after_events"]
-    feature_keys = {"contact": "contacts." + ", contacts.".join(data["contacts"]), "initial_displacement":
+    contact_keys = [f"contacts.{name}" for name in data["contacts"]]
+    contact_keys += [f"fracture.{name}.mirror" for name in cracks if fracture[name]["mirror"]]
+    feature_keys = {"contact": ", ".join(contact_keys), "initial_displacement":
                     "initial.state", "axisymmetric": "body.analysis", "several_materials": "materials",
                     "bulk_viscosity": "numerics.bulk_viscosity"}
     return Setup(problem=problem, rules=rules, t_end=t_end, dt=data["time"]["dt"] or None,
@@ -155,6 +168,16 @@ def mesh_of(data: dict, materials: dict) -> Mesh:
     """The mesh of a description: a .geo meshed at the sizes the fracture regions need, or a
     mesh file read (coordinates scaled by ``mesh.unit``)."""
     spec = data["mesh"]
+    if spec["generator"]:
+        from icrit.model.generators import get_generator
+
+        h = min(m.d for m in materials.values()) / spec["cells_per_d"]
+        return with_groups(get_generator(spec["generator"]).build(spec, h), data["groups"])
+    return with_groups(_mesh_from_file(data, materials), data["groups"])
+
+
+def _mesh_from_file(data: dict, materials: dict) -> Mesh:
+    spec = data["mesh"]
     path = Path(spec["file"])
     if not path.is_file():
         raise InputError("mesh.file", str(path), "an existing mesh file (.geo or a format meshio reads)")
@@ -171,6 +194,58 @@ def mesh_of(data: dict, materials: dict) -> Mesh:
     mesh = read_mesh(path, field="mesh.file")
     if spec["unit"] != 1.0:
         mesh = replace(mesh, points=mesh.points * spec["unit"])
+    return mesh
+
+
+def with_groups(mesh: Mesh, groups: dict) -> Mesh:
+    """``mesh`` with the groups of ``[groups.NAME]`` added: members of group ``of`` inside limits.
+
+    Cells are selected by their centroid, edges by their midpoint, nodes by position; limits are
+    inclusive (to 1e-9 of the mesh's extent, so a limit on a grid line takes the line).
+    """
+    if not groups:
+        return mesh
+    cell_groups, edge_groups, node_groups = dict(mesh.cell_groups), dict(mesh.edge_groups), dict(mesh.node_groups)
+    tol = 1e-9 * max(float(np.ptp(mesh.points, axis=0).max()), 1e-300)
+    for name, spec in groups.items():
+        where = f"groups.{name}"
+        if name in cell_groups or name in edge_groups or name in node_groups:
+            raise InputError(where, name, "a name no group of the mesh has yet")
+        limits = []
+        for axis, key in enumerate(("x", "y")):
+            bounds = spec[key]
+            if bounds and (len(bounds) != 2 or bounds[0] > bounds[1]):
+                raise InputError(f"{where}.{key}", bounds, "[lowest, highest] or [] (no limit)")
+            limits.append((axis, bounds))
+
+        def inside(points, limits=tuple(limits)):
+            keep = np.ones(len(points), dtype=bool)
+            for axis, bounds in limits:
+                if bounds:
+                    keep &= (points[:, axis] >= bounds[0] - tol) & (points[:, axis] <= bounds[1] + tol)
+            return keep
+
+        source = spec["of"]
+        if source == "all" and source not in cell_groups:
+            cells = np.arange(mesh.n_cells)
+            cell_groups[name] = cells[inside(mesh.centroids())]
+        elif source in cell_groups:
+            cells = cell_groups[source]
+            cell_groups[name] = cells[inside(mesh.centroids()[cells])]
+        elif source in edge_groups:
+            edges = edge_groups[source]
+            edge_groups[name] = edges[inside(mesh.points[edges].mean(axis=1))]
+        elif source in node_groups:
+            nodes = node_groups[source]
+            node_groups[name] = nodes[inside(mesh.points[nodes])]
+        else:
+            raise UnknownNameError(f"group ({where}.of)", source, _groups_text(mesh, "any"))
+        chosen = {**cell_groups, **edge_groups, **node_groups}[name]
+        if not len(chosen):
+            raise InputError(where, f"no member of {source} inside x {spec['x']}, y {spec['y']}",
+                             "limits that hold at least one member")
+        mesh = Mesh(mesh.points, mesh.cells, mesh.cell_type, edge_groups=edge_groups, cell_groups=cell_groups,
+                    node_groups=node_groups)
     return mesh
 
 
@@ -247,9 +322,9 @@ def _claim(owner: np.ndarray, k: int, cells: np.ndarray, key: str, group: str, l
 
 
 # ------------------------------------------------------------------ fracture
-def _fracture_region(data: dict, mesh: Mesh):
+def _fracture_region(data: dict, mesh: Mesh, exclude=()):
     """The cells of all fracture regions, their common directions and actions, and the entries."""
-    entries = list(data["fracture"])
+    entries = [e for e in data["fracture"] if e not in exclude]
     if not entries:
         return None, ("x", "y"), ("none", "none"), entries
     setting = {}
@@ -295,11 +370,72 @@ def _check_region_sizes(mesh, cells, material_of_cell, materials, entries, cells
         if not len(own):
             continue
         found = region_cell_sizes(mesh, own, material.d, f"fracture.{entries[0]} cells ({material.name})",
-                                  cells_per_d=cells_per_d)
+                                  cells_per_d=cells_per_d, measure="area")
         for text in found.pop("warnings", []):
             warnings.warn(text, stacklevel=3)
         figures.update({f"{key}_{material.name}": value for key, value in found.items()})
     return figures
+
+
+def _crack_line(data: dict, entry: str, mesh: Mesh, loads: tuple, material_of_cell: np.ndarray):
+    """The :class:`~icrit.rules.crack_line.CrackLineRule` of a crack-line entry, the supports that
+    hold its ligament (u_y = 0 on the line; the rule releases it as the crack passes), and with
+    ``mirror`` the mesh with a rigid mirror under the line (:mod:`icrit.setups.crack_faces`), its
+    materials and its contact: ``(rule, supports, mesh, material_of_cell, contacts)``."""
+    from icrit.criterion.forms import form_number
+    from icrit.rules.crack_line import TIP_FORMS, CrackLineRule
+
+    spec = data["fracture"][entry]
+    where = f"fracture.{entry}"
+    line = _edge_group(mesh, spec["line"], f"{where}.line")
+    nodes = mesh.nodes_of(line)
+    extent = max(float(np.ptp(mesh.points, axis=0).max()), 1e-300)
+    ys = mesh.points[nodes, 1]
+    if float(np.ptp(ys)) > 1e-9 * extent:
+        raise InputError(f"{where}.line", line, f"a group on a line y = const (this one spans {np.ptp(ys):.3g} m in y)")
+    y_line = float(ys.mean())
+    tip = spec["tip"]
+    if len(tip) != 2:
+        raise InputError(f"{where}.tip", tip, "a point [x, y] in m")
+    distance = np.hypot(mesh.points[nodes, 0] - tip[0], ys - tip[1])
+    if float(distance.min()) > 1e-6 * extent:
+        raise InputError(f"{where}.tip", tip, f"a node of {line} (the nearest is {distance.min():.3g} m away)")
+    x_tip = float(mesh.points[nodes[int(np.argmin(distance))], 0])
+    line_nodes = nodes[mesh.points[nodes, 0] >= x_tip - 1e-9 * extent]
+    faces = spec["faces"]
+    face_edges = np.zeros((0, 2), dtype=np.int64)
+    pressures = []
+    if faces:
+        face_edges = mesh.edges_of(_edge_group(mesh, faces, f"{where}.faces"))
+        pressures = [load.history for load in loads if isinstance(load, Pressure) and load.group == faces]
+
+    def face_pressure(t):
+        return sum((p(t) for p in pressures), 0.0 * np.asarray(t, dtype=float))
+
+    if len(pressures) == 1:
+        face_pressure = pressures[0]          # noqa: F811 - one pressure: its own history, not a sum
+    options = dict(y_line=y_line, release_form=form_number(spec["form"], f"{where}.form", allowed=TIP_FORMS),
+                   advance=spec["advance"], max_blocks=data["numerics"]["max_blocks"])
+    held: tuple = (Symmetry(line, 1),)
+    if not spec["mirror"]:
+        rule = CrackLineRule(line_nodes, face_edges, face_pressure, x_tip, spec["j_radius"], **options)
+        return rule, held, mesh, material_of_cell, ()
+    from icrit.setups.crack_faces import MIRROR_CELL_SIZE, BodyCrackLineRule, add_face_mirror, mirror_loads
+
+    if abs(y_line) > 1e-9 * extent:
+        raise InputError(f"{where}.mirror", True, "a crack line on y = 0 (the mirror is the plane y = 0)")
+    # The mirror lies under the faces and the ligament: add_face_mirror takes them as the group "line".
+    whole_line = np.vstack([face_edges, mesh.edges_of(line)])
+    lined = Mesh(mesh.points, mesh.cells, mesh.cell_type, edge_groups={**mesh.edge_groups, "line": whole_line},
+                 cell_groups=mesh.cell_groups, node_groups=mesh.node_groups)
+    h = float(np.median(np.hypot(*(mesh.points[whole_line[:, 1]] - mesh.points[whole_line[:, 0]]).T)))
+    mirrored, contact = add_face_mirror(lined, MIRROR_CELL_SIZE * h, float(mesh.points[line_nodes, 0].max()))
+    body = np.arange(mesh.n_cells)
+    # The mirror's cells are held on every node: their material adds nothing; the body's first is taken.
+    materials = np.concatenate([material_of_cell, np.full(mirrored.n_cells - mesh.n_cells, material_of_cell[0])])
+    rule = BodyCrackLineRule(line_nodes, face_edges, face_pressure, x_tip, spec["j_radius"], body_cells=body,
+                             **options)
+    return rule, held + mirror_loads(), mirrored, materials, (contact,)
 
 
 # ------------------------------------------------------------------ loads and supports

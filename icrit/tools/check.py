@@ -118,7 +118,8 @@ def _duration(seconds: float) -> str:
 
 # ------------------------------------------------------------------ starting files
 #: Values of a starting file that differ from the defaults: a material and its group to begin with.
-STARTER_VALUES = {("materials", "name"): "homalite-100", ("materials", "groups"): ["plate"]}
+STARTER_VALUES = {("materials", "name"): "homalite-100", ("materials", "groups"): ["plate"],
+                  ("mesh", "file"): "plate.geo"}
 
 def starting_file(name: str, base: str | None = None) -> str:
     """The text of a commented starting case file.
