@@ -365,3 +365,47 @@ def test_freund_as_a_problem_gives_the_built_in_run(tmp_path, mirror):
     k_ref = np.asarray(read_results(tmp_path / "built-in").series["crack/sif"])
     k_own = np.asarray(read_results(tmp_path / "own").series["crack/sif"])
     np.testing.assert_allclose(k_own, k_ref, rtol=1e-9, atol=1e-9 * np.abs(k_ref).max())
+
+
+# Each row: text of the strip problem -> replacement, and what the error must name. Every one is
+# an InputError or UnknownNameError (the CLI prints its message), none another exception.
+BAD_PROBLEMS = [
+    ('group = "left"', 'group = "all"', "boundary group"),                  # a pressure on cells
+    ('groups = ["all"]', 'groups = ["left"]', "cell group"),                # fracture on edges
+    ('groups = ["all"]', "groups = []", "fracture.strip.groups"),
+    ('group = "top"', 'group = "nowhere"', "supports.top.group"),
+    ('kind = "symmetry"\ngroup = "top"', 'kind = "symmetry"\ngroup = "all"', "supports.top.group"),  # not straight
+    ('direction = [-1.0, 0.0]', "direction = [0.0, 0.0]", "loads.pull.direction"),
+    ('direction = [-1.0, 0.0]', "direction = [1.0]", "loads.pull.direction"),
+    ('name = "homalite-100"', 'name = "homalite-100"\nsigma_c = 48.0', "materials.homalite.sigma_c"),
+    ('name = "homalite-100"', 'name = "glass"', "unknown material"),
+    ('name = "homalite-100"', 'name = ""\nE = 3e9', "all six constants"),
+    ('file = "strip.msh"', 'file = "missing.msh"', "mesh.file"),
+    ('file = "strip.msh"', 'file = "strip.msh"\ngenerator = "rectangle"', "mesh"),
+    ('file = "strip.msh"', 'generator = "rectangel"', "did you mean 'rectangle'"),
+    ('action = "off"', 'action = "ties"', "fracture.strip.action"),
+    ('directions = ["x"]', 'directions = ["t"]', "hoop stress"),
+    ('directions = ["x"]', 'directions = ["x", "x"]', "distinct directions"),
+    ("[time]", '[probes.p]\nat = [1.0]\nquantity = "u_x"\n\n[time]', "probes.p.at"),
+    ("[time]", '[probes.p]\nat = [0.0, 0.0]\nquantity = "sigma_xx"\n\n[time]', "probes.p.quantity"),
+    ("[time]", '[groups.g]\nof = "left"\nx = [1.0, 0.0]\n\n[time]', "groups.g.x"),
+    ("[time]", '[groups.g]\nof = "left"\nx = [5.0, 6.0]\n\n[time]', "groups.g"),
+    ("[time]", '[groups.left]\nof = "all"\n\n[time]', "groups.left"),
+    ("[time]", '[contacts.c]\nimpactor = "all"\ntarget = "all"\n\n[time]', "contacts.c"),
+    ("[time]", "[initial]\nstate = \"static\"\n\n[time]", "rigid-body motion"),
+    ("[time]", "[numerics]\nmax_blocks = 1\n\n[time]", "numerics.max_blocks"),
+    ("end = 1e-06", "end = 1e3", "numerics.max_hours"),
+    ("dt = 0.0", "dt = 1.0", "time.dt"),
+]
+
+
+@pytest.mark.parametrize("old, new, field", BAD_PROBLEMS, ids=[row[2] for row in BAD_PROBLEMS])
+def test_bad_problems_get_errors_naming_the_key(tmp_path, old, new, field):
+    path = _strip_problem(tmp_path, 1e6, 1e-6, 0.0, 1e-6, nx=4)
+    text = path.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new, 1))
+    with pytest.raises((InputError, UnknownNameError)) as caught:
+        run_case(load_case(str(path)), tmp_path / "run", progress=False)
+    assert field in str(caught.value)
+    assert not (tmp_path / "run" / "results.h5").exists()

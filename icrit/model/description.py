@@ -260,6 +260,8 @@ SCHEMA: dict[str, Table] = {
         "fields": Key("list[str]", ["displacement"], "fields of the snapshots",
                       choices=("displacement", "velocity", "acceleration", "stress", "alive", "tie")),
         "snapshots": Key("int", 0, "number of field snapshots, evenly spaced in time", low=0, high=100000),
+        "record_every": Key("int", 0, "record the time series (energies, probes, crack) every this many "
+                            "substeps; 0 = about 2000 records per run", low=0),
         "checkpoint_every": Key("float", 60.0, "seconds of run time between checkpoints (0 = none)", unit="s",
                                 low=0.0),
     }),

@@ -138,6 +138,7 @@ def problem_setup(case) -> Setup:
                  dt_max=tau_min / data["time"]["resolution"], safety=data["time"]["safety"],
                  snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
                  snapshot_fields=tuple(data["output"]["fields"]), stop_after_events=stop or None,
+                 record_every=data["output"]["record_every"],
                  probes=_probes(data, mesh), post=post, feature_keys=feature_keys)
 
 
@@ -332,6 +333,8 @@ def _fracture_region(data: dict, mesh: Mesh, exclude=()):
     for k, entry in enumerate(entries):
         table = data["fracture"][entry]
         default = "ties" if table["kind"] == "split-node" else "erode"
+        if not table["groups"]:
+            raise InputError(f"fracture.{entry}.groups", [], "at least one cell group that can fracture")
         directions = tuple(table["directions"])
         if not directions or len(set(directions)) != len(directions):
             raise InputError(f"fracture.{entry}.directions", list(directions), "distinct directions of 'x', 'y', 't'")
