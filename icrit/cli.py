@@ -131,6 +131,9 @@ def backends_command():
 
     for name, info in sorted(available_backends().items()):
         click.echo(f"{name:10s} {info.description}")
+        # What a problem may need beyond the common core (Backend.features): the rest is refused.
+        features = ", ".join(sorted(info.cls.features)).replace("_", " ") or "none"
+        click.echo(f"{'':10s} optional features: {features}")
 
 
 #: The columns of ``icrit materials``: key (as in case files), unit shown, factor from SI to that unit.
