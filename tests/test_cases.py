@@ -60,7 +60,7 @@ def test_strength_rate_four_decades(tmp_path, material):
 def test_pulse_threshold_both_branches(tmp_path, duration_over_tau):
     m = get_material("homalite-100")
     T = duration_over_tau * m.tau
-    summary, _ = run(tmp_path, "pulse-threshold", [f"load.duration={T!r}"])
+    summary, _ = run(tmp_path, "pulse-threshold", [f"loads.pull.history.plateau={T!r}"])
     exact = m.sigma_c * max(1.0, m.tau / T)
     # 1 %: the accuracy asked; the remaining error is the dispersion overshoot of the discrete
     # pulse front at 0.9 x the stability limit (measured ≈ 0.4-0.5 %).

@@ -78,7 +78,8 @@ def _strip_problem(folder, amplitude, duration, dt, t_end, nx, cell="quad", frac
 def test_pulse_strip_as_a_problem_gives_the_built_in_run(tmp_path):
     """Same mesh, loads, supports, criterion and substep: the same events, to round-off.
 
-    The built-in pulse-threshold set-up and its description differ only in how they are
+    The built-in pulse-threshold case (a generated strip, the study's derived sizes) and a
+    description of the same strip read from a mesh file differ only in how they are
     written down, so the first fracture times per cell must agree to the last bits
     (rtol 1e-12: the two runs do the same floating-point operations in the same order,
     except the traction's direction factor -1 applied to the history instead of the amplitude).
@@ -86,8 +87,8 @@ def test_pulse_strip_as_a_problem_gives_the_built_in_run(tmp_path):
     # T = tau: the closed-form threshold is sigma_c = 48 MPa; 150 MPa crosses it within the run
     # (which ends before the wave reflected at the far end returns: 6.5 us for 120 cells).
     amplitude, duration = 150.0e6, 9.0e-6
-    built_in = load_case("pulse-threshold", [f"load.amplitude={amplitude}", f"load.duration={duration}",
-                                             "mesh.nx=120"])
+    built_in = load_case("pulse-threshold", [f"loads.pull.history.amplitude={amplitude}",
+                                             f"loads.pull.history.plateau={duration}", "mesh.nx=120"])
     reference = run_case(built_in, tmp_path / "built-in", progress=False)
     setup = build_setup(built_in)
     folder = tmp_path / "own"
@@ -205,11 +206,12 @@ def test_split_node_region_and_static_preload(tmp_path):
 
 
 def test_reference_page_is_the_schema():
-    """cases/README.md's table-by-table part is written from the schema: regenerate it with
-    ``python -c "from icrit.model.description import reference_markdown; print(reference_markdown())"``."""
+    """cases/README.md's table-by-table part is written from the schema (and the studies'
+    parameters): regenerate it with
+    ``python -c "from icrit.setups.studies import reference_markdown; print(reference_markdown())"``."""
     from pathlib import Path
 
-    from icrit.model.description import reference_markdown
+    from icrit.setups.studies import reference_markdown
 
     page = (Path(__file__).parents[1] / "cases" / "README.md").read_text()
     start = page.index("<!-- generated from icrit.model.description.SCHEMA")

@@ -147,6 +147,9 @@ SCHEMA: dict[str, Table] = {
     "case": Table("What the file is.", {
         "model": Key("str", REQUIRED, "always \"problem\" for a problem description", choices=(MODEL,)),
         "description": Key("str", "", "one line for listings and reports"),
+        "study": Key("str", "", "a study of icrit that derives sizes and times left at 0 and adds its figures "
+                     "(closed forms, ...) to the summary; its parameters are the [study] table (see 'Studies' below)",
+                     example="pulse-threshold"),
     }, required=True),
     "mesh": Table("The mesh and its named groups (gmsh physical groups, meshio cell sets).", {
         "file": Key("str", "", "a gmsh .geo (meshed by icrit) or any mesh file meshio reads "
@@ -226,6 +229,8 @@ SCHEMA: dict[str, Table] = {
                       "ties for split-node, erode for element-death", choices=("",) + ACTIONS),
         "actions": Key("actions", {}, "per-direction actions, e.g. {x = \"ties\", y = \"ties\", t = \"erode\"} "
                        "(overrides action)", example={"x": "ties", "y": "off"}),
+        "track_peak": Key("bool", False, "record the largest criterion value reached (peak_criterion in the "
+                          "summary; one more pass over the values per substep)"),
         "line": Key("str", REQUIRED, "the boundary group ahead of the tip on y = const (the ligament): held "
                     "(u_y = 0) until the crack passes", example="ligament"),
         "faces": Key("str", "", "the boundary group of the loaded crack faces (their pressure enters J); "
@@ -240,19 +245,22 @@ SCHEMA: dict[str, Table] = {
                         unit="m", low=0.0, low_open=True, example=1e-3),
         "mirror": Key("bool", False, "a rigid frictionless mirror under the line keeps closing crack faces on "
                       "their side (contact: numpy backend)"),
-    }, named=True, kinds={"split-node": ("groups", "directions", "action", "actions"),
-                          "element-death": ("groups", "directions", "action", "actions"),
+    }, named=True, kinds={"split-node": ("groups", "directions", "action", "actions", "track_peak"),
+                          "element-death": ("groups", "directions", "action", "actions", "track_peak"),
                           "crack-line": ("line", "faces", "tip", "form", "advance", "j_radius", "mirror")}),
     "contacts": Table("Contacts between bodies that share no nodes (node-to-segment, no friction).", {
         "impactor": Key("str", REQUIRED, "the cell group whose boundary is the master surface", example="striker"),
         "target": Key("str", REQUIRED, "the cell group whose nodes are kept out of it", example="beam"),
     }, named=True),
     "time": Table("The time span and the substep.", {
-        "end": Key("float", REQUIRED, "end time of the run", unit="s", low=0.0, low_open=True, example=2e-5),
+        "end": Key("float", REQUIRED, "end time of the run (0: the case's study derives it)", unit="s", low=0.0,
+                   example=2e-5),
         "dt": Key("float", 0.0, "the substep; 0 = safety x the stability limit", unit="s", low=0.0),
         "safety": Key("float", 0.9, "fraction of the stability limit when dt = 0", low=0.05, high=1.0),
         "resolution": Key("int", 20, "substeps per incubation time tau at least (caps the substep)", low=4,
                           high=100000),
+        "dt_max": Key("float", 0.0, "the largest substep accuracy allows; 0 = the smallest tau / resolution",
+                      unit="s", low=0.0),
         "stop_after_events": Key("int", 0, "stop once this many fracture events happened; 0 = run to the end",
                                  low=0),
     }, required=True),
@@ -284,6 +292,10 @@ SCHEMA: dict[str, Table] = {
 #: Top-level keys besides the tables: ``extends`` names the case this file builds on.
 TOP_LEVEL_KEYS = ("extends",)
 
+#: The table of a study's parameters: its keys are the study's (:mod:`icrit.setups.studies`),
+#: checked when the set-up is built; here only its shape (a table of values).
+STUDY_TABLE = "study"
+
 
 # ------------------------------------------------------------------ checking
 def check_problem(data: dict) -> dict:
@@ -300,8 +312,8 @@ def check_problem(data: dict) -> dict:
     for name, value in data.items():
         if name in TOP_LEVEL_KEYS:
             continue
-        if name not in SCHEMA:
-            raise UnknownNameError("table of a problem", name, list(SCHEMA) + list(TOP_LEVEL_KEYS))
+        if name not in SCHEMA and name != STUDY_TABLE:
+            raise UnknownNameError("table of a problem", name, list(SCHEMA) + [STUDY_TABLE, *TOP_LEVEL_KEYS])
         if not isinstance(value, dict):
             raise InputError(name, _short(value), f"a table [{name}] of keys")
     out: dict = {}
@@ -326,6 +338,10 @@ def check_problem(data: dict) -> dict:
             out[name] = _check_mesh(table, given)
         else:
             out[name] = _check_table(name, table, given)
+    study = data.get(STUDY_TABLE, {})
+    if study and not out["case"]["study"]:
+        raise InputError(STUDY_TABLE, sorted(study), "a [study] table only with case.study naming the study")
+    out[STUDY_TABLE] = {key: _copy(value) for key, value in study.items()}
     return out
 
 
@@ -471,19 +487,20 @@ def reference_markdown() -> str:
     for name, table in SCHEMA.items():
         header = f"[{name}.NAME]" if table.named else f"[{name}]"
         lines += [f"### `{header}`{' (required)' if table.required else ''}", "", table.doc, ""]
-        lines += _key_table(table)
+        lines += key_table(table)
     lines += ["### Time histories (`history = {kind = ..., ...}`)", "", HISTORY.doc, ""]
-    lines += _key_table(HISTORY)
+    lines += key_table(HISTORY)
     from icrit.model.generators import GENERATORS
 
     lines += ["### Mesh generators (`[mesh] generator = ...`)", ""]
     for name, generator in GENERATORS.items():
         lines += [f"`{name}`: {generator.doc}.", ""]
-        lines += _key_table(Table(generator.doc, generator.keys))
+        lines += key_table(Table(generator.doc, generator.keys))
     return "\n".join(lines)
 
 
-def _key_table(table: Table) -> list[str]:
+def key_table(table: Table) -> list[str]:
+    """The Markdown lines of a table's keys: type, unit, default, range, example, meaning."""
     lines = []
     if table.kinds:
         lines += ["Kinds and the keys each takes: " + "; ".join(

@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from icrit.errors import UnknownNameError
+from icrit.errors import InputError, UnknownNameError
 from icrit.model.description import Key
 from icrit.model.mesh import Mesh, rectangle
 
@@ -57,6 +57,10 @@ def get_generator(name: str) -> Generator:
 
 
 def _rectangle(params: dict, h: float) -> Mesh:
+    for key in ("nx", "ny"):
+        if params[key] < 1:
+            raise InputError(f"mesh.{key}", params[key], "a number of cells >= 1 (0 only when the case's study "
+                             "derives it)")
     return rectangle(params["nx"] * h, params["ny"] * h, params["nx"], params["ny"], x0=params["x0"],
                      y0=params["y0"], cell_type=params["cell"])
 
@@ -66,7 +70,7 @@ register_generator(Generator(
     "a structured grid of nx x ny cells of the fracture cell size h = d / cells_per_d, lower-left corner "
     "at [x0, y0]; groups: left, right, bottom, top (edges), all (cells)",
     {
-        "nx": Key("int", 1, "cells along x", low=1, high=10**8, example=40),
+        "nx": Key("int", 1, "cells along x (0: the case's study derives it)", low=0, high=10**8, example=40),
         "ny": Key("int", 1, "cells along y", low=1, high=10**8, example=1),
         "x0": Key("float", 0.0, "x of the lower-left corner", unit="m"),
         "y0": Key("float", 0.0, "y of the lower-left corner", unit="m"),

@@ -1,4 +1,4 @@
-"""Closed-form checks of criterion (5): a homogeneous stress ramp and a rectangular pulse.
+"""Closed-form check of criterion (5): a homogeneous stress ramp.
 
 ``homogeneous-tension`` (case ``strength-rate``)
     A bar of cells of size d in uniaxial stress, driven by prescribed end
@@ -7,27 +7,23 @@
     cell. The first fracture event gives the fracture time t* and the dynamic
     strength rate·t*, compared with the closed form of the linear ramp.
 
-``pulse-strip`` (case ``pulse-threshold``)
-    A strip in uniaxial strain (symmetry planes on both long sides) whose end
-    is pulled by a rectangular traction pulse of amplitude A and duration T.
-    The run records the peak of the criterion over all cells; until the first
-    release the problem is linear, so the threshold amplitude is A·σc / peak,
-    compared with the closed form σc·max(1, τ/T).
+The rectangular pulse of case ``pulse-threshold`` is a problem description with the study
+``pulse-threshold`` (:mod:`icrit.setups.studies`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from icrit.criterion.closed_forms import pulse_threshold, ramp_fracture_time
+from icrit.criterion.closed_forms import ramp_fracture_time
 from icrit.model.case import get, optional
-from icrit.model.loads import Constant, InitialVelocity, PrescribedVelocity, Symmetry, Traction, Trapezoid
+from icrit.model.loads import Constant, InitialVelocity, PrescribedVelocity
 from icrit.model.mesh import rectangle
 from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
 from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
-from icrit.setups.common import material_from, plane_body, user_dt
+from icrit.setups.common import plane_body, user_dt
 
 
 def _bar_mesh(data, material, cells_along):
@@ -85,41 +81,3 @@ def homogeneous_tension(case):
     return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
                  dt_max=load_time / resolution, stop_after_events=1, post=post,
                  snapshot_fields=tuple(get(data, "output.fields", list)))
-
-
-@register_model("pulse-strip")
-def pulse_strip(case):
-    data = case.data
-    material = material_from(data)
-    amplitude = get(data, "load.amplitude", float, low=0.0, low_open=True)
-    duration = get(data, "load.duration", float, low=0.0, low_open=True)
-    c = material.c_d("plane_strain")
-    h = material.d
-    # Long enough that the reflection from the far (free) end returns to the loaded end only
-    # after the loaded cells have seen the whole pulse and a full window after it.
-    travel = duration + 2.0 * material.tau
-    nx = get(data, "mesh.nx", int, low=0)
-    if nx == 0:
-        nx = int(np.ceil(0.5 * c * travel / h)) + 10
-    mesh = _bar_mesh(data, material, nx)
-    # Outward normal of the left end is -x: a pull is the traction tx = -A.
-    pull = Trapezoid(-amplitude, rise=0.0, plateau=duration, decay=0.0)
-    loads = (Traction("left", tx=pull), Symmetry("top", 1), Symmetry("bottom", 1))
-    problem = Problem(mesh, (material,), "plane_strain", loads,
-                      description=f"strip of {nx} cells in uniaxial strain, pulse {amplitude:g} Pa for {duration:g} s")
-    t_end = min(travel, 0.95 * 2 * nx * h / c)
-    resolution = get(data, "time.resolution", int, low=10)
-    rule = ElementStressRule(directions=("x",), action="none", track_peak=True,
-                             max_blocks=optional(data, "numerics.max_blocks"))
-
-    def post(summary):
-        peak = summary["peak_criterion"]
-        exact = pulse_threshold(duration, material.sigma_c, material.tau)
-        threshold = amplitude * material.sigma_c / peak
-        return {"threshold_amplitude": threshold, "closed_form_threshold": exact,
-                "relative_error": abs(threshold - exact) / exact, "fractured": peak >= material.sigma_c}
-
-    return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
-                 dt_max=min(material.tau, duration) / resolution,
-                 safety=get(data, "time.safety", float, low=0.1, high=1.0),
-                 post=post, snapshot_fields=tuple(get(data, "output.fields", list)))

@@ -66,6 +66,14 @@ def problem_setup(case) -> Setup:
     """The :class:`~icrit.run.orchestrator.Setup` of a problem description."""
     data = case.data
     materials = materials_of(data)
+    study = None
+    if data["case"]["study"]:
+        from icrit.setups.studies import get_study
+
+        study = get_study(data["case"]["study"])
+        data = study.prepare({**data, "study": study.checked_parameters(data["study"])}, materials)
+    elif data["time"]["end"] == 0.0:
+        raise InputError("time.end", 0.0, "an end time > 0 s (0 only when the case's study derives it)")
     fracture = data["fracture"]
     mesh = mesh_of(data, materials)
     material_of_cell = _material_of_cell(data, mesh, materials)
@@ -113,7 +121,8 @@ def problem_setup(case) -> Setup:
         rules.append(crack)
     elif entries:
         rule = ElementStressRule(directions=directions, action=dict(zip(directions, actions, strict=True)),
-                                 cells=region_cells, couples=couples, max_blocks=data["numerics"]["max_blocks"])
+                                 cells=region_cells, couples=couples, max_blocks=data["numerics"]["max_blocks"],
+                                 track_peak=any(fracture[e]["track_peak"] for e in entries))
         rules.append(rule)
     t_end = data["time"]["end"]
     snapshots = data["output"]["snapshots"]
@@ -126,6 +135,8 @@ def problem_setup(case) -> Setup:
             out["eroded_cells"] = int((~alive).sum())
             if couples is not None:
                 out["couple_sets_released"] = int(summary.get("n_events", 0))
+        if study is not None:
+            out.update(study.figures(summary, data, materials))
         return out
 
     stop = data["time"]["stop_after_events"]
@@ -135,7 +146,7 @@ def problem_setup(case) -> Setup:
                     "initial.state", "axisymmetric": "body.analysis", "several_materials": "materials",
                     "bulk_viscosity": "numerics.bulk_viscosity"}
     return Setup(problem=problem, rules=rules, t_end=t_end, dt=data["time"]["dt"] or None,
-                 dt_max=tau_min / data["time"]["resolution"], safety=data["time"]["safety"],
+                 dt_max=data["time"]["dt_max"] or tau_min / data["time"]["resolution"], safety=data["time"]["safety"],
                  snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
                  snapshot_fields=tuple(data["output"]["fields"]), stop_after_events=stop or None,
                  record_every=data["output"]["record_every"],

@@ -1,0 +1,165 @@
+"""Studies: what a problem description adds by name (``[case] study``) besides its physics.
+
+The physics of a problem — mesh, materials, loads, supports, fracture — is the description's
+and is built by :mod:`icrit.setups.problem` alone. A study adds two things around it:
+
+- ``prepare(data, materials) -> data``: the sizes and times the description leaves at 0, derived
+  from the physics (e.g. a strip long enough that no reflection returns within the run, and the
+  end time before it would); values the file gives are kept;
+- ``figures(summary, data, materials) -> dict``: the study's figures for the summary (closed
+  forms and the errors against them).
+
+Its parameters are the ``[study]`` table, declared as :class:`~icrit.model.description.Key`
+objects and checked like every other key. Studies register by name, as backends do; an unknown
+name is refused with the closest valid one.
+
+Examples
+--------
+>>> sorted(STUDIES)
+['pulse-threshold']
+>>> get_study("pulse-treshold")
+Traceback (most recent call last):
+...
+icrit.errors.UnknownNameError: unknown case.study 'pulse-treshold' (did you mean 'pulse-threshold'?); ...
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from icrit.criterion.closed_forms import pulse_threshold
+from icrit.errors import InputError, UnknownNameError
+from icrit.model.description import Key, Table, check_value
+
+
+@dataclass(frozen=True)
+class Study:
+    """A named study: its parameters, what it derives, and its figures."""
+
+    #: The name a description gives in ``[case] study``.
+    name: str
+    #: What it derives and reports.
+    doc: str
+    #: The keys of its ``[study]`` table.
+    keys: dict
+    #: ``prepare(data, materials) -> data``: the description with the derived values filled in.
+    prepare: Callable[[dict, dict], dict]
+    #: ``figures(summary, data, materials) -> dict``: added to the run's summary.
+    figures: Callable[[dict, dict, dict], dict]
+
+    def checked_parameters(self, given: dict) -> dict:
+        """The ``[study]`` table checked against :attr:`keys`, defaults filled in."""
+        for key in given:
+            if key not in self.keys:
+                raise UnknownNameError(f"key of study {self.name!r}", f"study.{key}",
+                                       [f"study.{k}" for k in self.keys])
+        return {key: check_value(f"study.{key}", spec, given[key]) if key in given else copy.deepcopy(spec.default)
+                for key, spec in self.keys.items()}
+
+
+#: The registered studies by name.
+STUDIES: dict[str, Study] = {}
+
+
+def register_study(study: Study) -> Study:
+    """Add ``study`` to :data:`STUDIES` (its name must be new)."""
+    if study.name in STUDIES:
+        raise ValueError(f"study {study.name!r} registered twice")
+    STUDIES[study.name] = study
+    return study
+
+
+def get_study(name: str) -> Study:
+    """The study called ``name``; an unknown name lists the valid ones (closest first)."""
+    if name not in STUDIES:
+        raise UnknownNameError("case.study", name, STUDIES)
+    return STUDIES[name]
+
+
+def reference_markdown() -> str:
+    """The generated part of ``cases/README.md``: the description's reference
+    (:func:`icrit.model.description.reference_markdown`) and every study with its parameters."""
+    from icrit.model import description
+
+    lines = [description.reference_markdown(), "### Studies (`[case] study = ...`, parameters in `[study]`)", ""]
+    for name, study in STUDIES.items():
+        lines += [f"`{name}`: {study.doc}.", ""]
+        lines += description.key_table(Table(study.doc, study.keys))
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ pulse-threshold
+def _entry(data: dict, table: str, name: str, kind: str, study: str) -> dict:
+    """Entry ``name`` of ``[table.NAME]``, which a study reads; refused when missing or of another kind."""
+    entry = data[table].get(name)
+    if entry is None or entry.get("kind") != kind:
+        raise InputError(f"{table}.{name}", "missing" if entry is None else entry.get("kind"),
+                         f"a [{table}.{name}] entry of kind {kind!r}: the study {study!r} reads it")
+    return entry
+
+
+def _pulse(data: dict) -> tuple[float, float]:
+    """Amplitude and duration of the pulse-threshold study's rectangular pulse ``loads.pull``."""
+    history = _entry(data, "loads", "pull", "traction", "pulse-threshold")["history"]
+    if history["kind"] != "trapezoid" or history["rise"] != 0.0 or history["decay"] != 0.0 or history["start"]:
+        raise InputError("loads.pull.history", history, "a rectangular pulse {kind = \"trapezoid\", amplitude, "
+                         "plateau} starting at t = 0 (the closed form is of a rectangular pulse)")
+    amplitude, duration = history["amplitude"], history["plateau"]
+    if not amplitude > 0:
+        raise InputError("loads.pull.history.amplitude", amplitude, "a pulse amplitude > 0 Pa (a pull)")
+    if not duration > 0:
+        raise InputError("loads.pull.history.plateau", duration, "a pulse duration > 0 s")
+    return amplitude, duration
+
+
+def _strip_material(materials: dict):
+    if len(materials) != 1:
+        raise InputError("materials", sorted(materials), "one material (the strip's)")
+    return next(iter(materials.values()))
+
+
+def _prepare_pulse_threshold(data: dict, materials: dict) -> dict:
+    material = _strip_material(materials)
+    _, duration = _pulse(data)
+    c = material.c_d("plane_strain")
+    h = material.d / data["mesh"]["cells_per_d"]
+    # Long enough that the reflection from the far (free) end returns to the loaded end only
+    # after the loaded cells have seen the whole pulse and a full window after it.
+    travel = duration + 2.0 * material.tau
+    out = copy.deepcopy(data)
+    if out["mesh"]["nx"] == 0:
+        out["mesh"]["nx"] = int(np.ceil(0.5 * c * travel / h)) + 10
+    if out["time"]["end"] == 0.0:
+        out["time"]["end"] = min(travel, 0.95 * 2 * out["mesh"]["nx"] * h / c)
+    if out["time"]["dt_max"] == 0.0:
+        out["time"]["dt_max"] = min(material.tau, duration) / out["study"]["resolution"]
+    return out
+
+
+def _pulse_threshold_figures(summary: dict, data: dict, materials: dict) -> dict:
+    material = _strip_material(materials)
+    amplitude, duration = _pulse(data)
+    peak = summary["peak_criterion"]
+    exact = pulse_threshold(duration, material.sigma_c, material.tau)
+    # Until the first release the problem is linear in the amplitude: the threshold scales the peak.
+    threshold = amplitude * material.sigma_c / peak if peak > 0 else math.inf
+    return {"threshold_amplitude": threshold, "closed_form_threshold": exact,
+            "relative_error": abs(threshold - exact) / exact, "fractured": peak >= material.sigma_c}
+
+
+register_study(Study(
+    "pulse-threshold",
+    "a strip in uniaxial strain pulled by a rectangular pulse (loads.pull, a traction whose history is a "
+    "trapezoid without rise and decay) and a fracture entry with track_peak: the threshold amplitude "
+    "A sigma_c / peak against the closed form sigma_c max(1, tau/T); mesh.nx = 0 makes the strip long enough "
+    "that no reflection returns in time (T + 2 tau), time.end = 0 ends the run then, time.dt_max = 0 takes "
+    "min(tau, T) / study.resolution",
+    {"resolution": Key("int", 200, "substeps per min(tau, T) at least", low=10, high=10**9)},
+    _prepare_pulse_threshold,
+    _pulse_threshold_figures,
+))
