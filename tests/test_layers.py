@@ -2,7 +2,7 @@
 
 Lowest first: model → discrete → criterion → rules → run → results → setups → tools → cli.
 A module may import its own layer and the layers below it, never one above. The base
-modules (errors, budget, templating) sit below everything. The adapters sit beside the
+modules (errors, budget, templating, registry) sit below everything. The adapters sit beside the
 run layer: they map the discrete layer onto a solver, the core finds them through the
 registry only (never by import), and no adapter module imports another's private names.
 Nothing but the CLI and the tools themselves imports a tool.
@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RANKS = {"base": 0, "model": 1, "discrete": 2, "criterion": 3, "rules": 4, "run": 5, "adapters": 5,
          "results": 6, "setups": 7, "tools": 8, "cli": 9}
 #: Modules at the top of the package that belong to the base layer.
-BASE = {"errors", "budget", "templating", "__init__"}
+BASE = {"errors", "budget", "templating", "registry", "__init__"}
 
 
 def _layer(module: str) -> str:

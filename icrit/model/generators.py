@@ -18,9 +18,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from icrit.errors import InputError, UnknownNameError
+from icrit.errors import InputError
 from icrit.model.description import Key
 from icrit.model.mesh import Mesh, rectangle
+from icrit.registry import Registry
 
 
 @dataclass(frozen=True)
@@ -38,22 +39,17 @@ class Generator:
 
 
 #: The registered generators by name.
-GENERATORS: dict[str, Generator] = {}
+GENERATORS: Registry[Generator] = Registry("mesh.generator")
 
 
 def register_generator(generator: Generator) -> Generator:
     """Add ``generator`` to :data:`GENERATORS` (its name must be new)."""
-    if generator.name in GENERATORS:
-        raise ValueError(f"mesh generator {generator.name!r} registered twice")
-    GENERATORS[generator.name] = generator
-    return generator
+    return GENERATORS.add(generator.name, generator)
 
 
 def get_generator(name: str) -> Generator:
     """The generator called ``name``; an unknown name lists the valid ones (closest first)."""
-    if name not in GENERATORS:
-        raise UnknownNameError("mesh.generator", name, GENERATORS)
-    return GENERATORS[name]
+    return GENERATORS.named(name)
 
 
 def _rectangle(params: dict, h: float) -> Mesh:

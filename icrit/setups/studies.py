@@ -35,6 +35,7 @@ import numpy as np
 from icrit.criterion.closed_forms import pulse_threshold
 from icrit.errors import InputError, UnknownNameError
 from icrit.model.description import Key, Table, check_value
+from icrit.registry import Registry
 
 
 @dataclass(frozen=True)
@@ -63,22 +64,17 @@ class Study:
 
 
 #: The registered studies by name.
-STUDIES: dict[str, Study] = {}
+STUDIES: Registry[Study] = Registry("case.study")
 
 
 def register_study(study: Study) -> Study:
     """Add ``study`` to :data:`STUDIES` (its name must be new)."""
-    if study.name in STUDIES:
-        raise ValueError(f"study {study.name!r} registered twice")
-    STUDIES[study.name] = study
-    return study
+    return STUDIES.add(study.name, study)
 
 
 def get_study(name: str) -> Study:
     """The study called ``name``; an unknown name lists the valid ones (closest first)."""
-    if name not in STUDIES:
-        raise UnknownNameError("case.study", name, STUDIES)
-    return STUDIES[name]
+    return STUDIES.named(name)
 
 
 def reference_markdown() -> str:
