@@ -5,7 +5,7 @@ Examples
 ::
 
     icrit cases
-    icrit run strength-rate --out runs/sr --set load.rate=1e12
+    icrit run strength-rate --out runs/sr --set study.rate=1e12
     icrit show runs/sr
     icrit bench --out bench.json
 """

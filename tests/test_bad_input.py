@@ -43,7 +43,7 @@ def run(*args):
 
 #: NaN and infinities in every kind of number of a case: each refused with its key's name.
 NON_FINITE = [
-    Row(run("strength-rate", "--set", "load.rate=nan"), "load.rate"),
+    Row(run("strength-rate", "--set", "study.rate=nan"), "study.rate"),
     Row(run("strength-rate", "--set", "time.dt=nan"), "time.dt"),
     Row(run("spall", "--set", "time.safety=inf"), "time.safety"),
     Row(run("pulse-threshold", "--set", "loads.pull.history.plateau=nan"), "loads.pull.history.plateau"),
@@ -56,9 +56,9 @@ NON_FINITE = [
     Row(run("smart1-crater", "--set", "impactor.standoff=nan"), "impactor.standoff"),
     Row(run("smart1-crater", "--set", "impactor.mass=inf"), "impactor.mass"),
     Row(run("pmma-ballistic", "--set", "impactor.mass=nan"), "impactor.mass"),
-    Row(run("strength-rate", "--set", "material.E=nan"), "material.E"),
-    Row(run("strength-rate", "--set", "material.tau=inf"), "material.tau"),
-    Row(run("{tmp}/nan.toml"), "load.rate"),
+    Row(run("strength-rate", "--set", "materials.bar.E=nan"), "materials.bar.E"),
+    Row(run("strength-rate", "--set", "materials.bar.tau=inf"), "materials.bar.tau"),
+    Row(run("{tmp}/nan.toml"), "study.rate"),
 ]
 
 #: Files and TOML of the wrong shape, values that overflow, broken meshes: errors, not tracebacks.
@@ -75,12 +75,12 @@ MALFORMED = [
     Row(run("no-such-case"), "unknown case"),
     # E = 1e300 Pa is outside every brittle solid's range: refused as implausible, before its
     # vanishing substep would reach the run-time limit (numerics.max_hours: the SIZES rows).
-    Row(run("strength-rate", "--set", "material.E=1e300"), "material.E = 1e+300"),
-    Row(run("strength-rate", "--set", "material.sigma_c=1e300"), "material.K_IC/sigma_c"),
-    Row(run("strength-rate", "--set", "material.K_IC=1e-300"), "material.K_IC/sigma_c"),
-    Row(run("strength-rate", "--set", "material.rho=1e-320"), "material.E/rho"),
-    Row(run("strength-rate", "--set", "material.E=1e-300"), "material.sigma_c/E"),
-    Row(run("strength-rate", "--set", "material.tau=1e-320"), "material.tau"),
+    Row(run("strength-rate", "--set", "materials.bar.E=1e300"), "materials.bar.E = 1e+300"),
+    Row(run("strength-rate", "--set", "materials.bar.sigma_c=1e300"), "materials.bar.K_IC/sigma_c"),
+    Row(run("strength-rate", "--set", "materials.bar.K_IC=1e-300"), "materials.bar.K_IC/sigma_c"),
+    Row(run("strength-rate", "--set", "materials.bar.rho=1e-320"), "materials.bar.E/rho"),
+    Row(run("strength-rate", "--set", "materials.bar.E=1e-300"), "materials.bar.sigma_c/E"),
+    Row(run("strength-rate", "--set", "materials.bar.tau=1e-320"), "materials.bar.tau"),
     Row(run("ravi-chandar-knauss", "--set", "mesh.file='{tmp}/garbage.msh'"), "mesh.file"),
     Row(run("ravi-chandar-knauss", "--set", "mesh.file='{tmp}/truncated.msh'"), "mesh.file"),
     Row(run("ravi-chandar-knauss", "--set", "mesh.file='{tmp}/missing.msh'"), "mesh.file"),
@@ -122,11 +122,11 @@ SIZES = [
 #: Nonsense that used to be accepted in silence.
 SILENT = [
     Row(run("{tmp}/unknown-table.toml"), "unknown table"),
-    Row(run("{tmp}/unknown-key.toml"), "load.bogus"),
-    Row(run("{tmp}/wrong-type.toml"), "load.rate"),
+    Row(run("{tmp}/unknown-key.toml"), "study.bogus"),
+    Row(run("{tmp}/wrong-type.toml"), "study.rate"),
     Row(run("strength-rate", "--set", "output.fields=['bogus']"), "output.fields entry 'bogus'"),
     Row(run("strength-rate", "--set", "output.fields=3"), "output.fields"),
-    Row(run("strength-rate", "--set", "load.rate=1e12\n[evil]\nx = 1"), "one TOML value"),
+    Row(run("strength-rate", "--set", "study.rate=1e12\n[evil]\nx = 1"), "one TOML value"),
     Row(run("strength-rate", "--set", "mesh.nx=2.5"), "mesh.nx"),
     Row(run("strength-rate", "--set", "mesh.nx=true"), "mesh.nx"),
     Row(run("strength-rate", "--backend", "freefem", "--option", "block_substeps=1.5"), "block_substeps"),
@@ -143,7 +143,7 @@ ALL = (_rows("non-finite", NON_FINITE) + _rows("malformed", MALFORMED) + _rows("
 
 #: What the case files and folders of the table hold.
 FILES = {
-    "nan.toml": b'[case]\nmodel = "homogeneous-tension"\n[load]\nrate = nan\n',
+    "nan.toml": b'extends = "strength-rate"\n[study]\nrate = nan\n',
     "binary.toml": b"\xff\xfe[case\x00\x01",
     "nul.toml": b'[case]\nmodel = "freund"\x00\n',
     "case-string.toml": b'case = "x"\n',
@@ -154,8 +154,8 @@ FILES = {
     "bad-toml.toml": b"[case\nmodel = \n",
     "unknown-model.toml": b'[case]\nmodel = "no-such-model"\n',
     "unknown-table.toml": b'[case]\nmodel = "freund"\n[lode]\npressure = 1e6\n',
-    "unknown-key.toml": b'[case]\nmodel = "homogeneous-tension"\n[load]\nrate = 1e12\nbogus = 1\n',
-    "wrong-type.toml": b'[case]\nmodel = "homogeneous-tension"\n[load]\nrate = "fast"\n',
+    "unknown-key.toml": b'extends = "strength-rate"\n[study]\nrate = 1e12\nbogus = 1\n',
+    "wrong-type.toml": b'extends = "strength-rate"\n[study]\nrate = "fast"\n',
     "garbage.msh": bytes(range(256)) * 40,
     "truncated.msh": b"$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Nodes\n1 20 1 20\n2 1 0 20\n1\n2\n",
     "a-file": b"not a folder\n",
@@ -219,10 +219,10 @@ def test_scheduler_without_dask_names_the_extra(sandbox, monkeypatch):
 
 
 def test_debug_shows_the_traceback(sandbox):
-    result = CliRunner().invoke(main, ["--debug", "run", "strength-rate", "--set", "load.rate=nan",
+    result = CliRunner().invoke(main, ["--debug", "run", "strength-rate", "--set", "study.rate=nan",
                                        "--out", str(sandbox / "o")])
     assert result.exit_code == 1 and not isinstance(result.exception, SystemExit)
-    assert "load.rate" in str(result.exception)
+    assert "study.rate" in str(result.exception)
 
 
 # ------------------------------------------------------------------ processes
@@ -235,7 +235,7 @@ def _icrit():
 def _long_run(out: Path) -> subprocess.Popen:
     """A run of a minute or more (interrupted by the tests), with results on disk within seconds."""
     proc = subprocess.Popen([*_icrit(), "run", "strength-rate", "--out", str(out), "--quiet",
-                             "--set", "load.rate=1e9", "--set", "time.resolution=20000",
+                             "--set", "study.rate=1e9", "--set", "study.resolution=20000",
                              "--set", "numerics.max_hours=1000"],
                             cwd=out.parent, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))

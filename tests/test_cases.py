@@ -47,7 +47,7 @@ def test_strength_rate_four_decades(tmp_path, material):
     critical_rate = 2 * m.sigma_c / m.tau            # where the two branches of t* meet
     rates = critical_rate * np.logspace(-2, 2, 5)    # four decades, both branches
     for i, rate in enumerate(rates):
-        summary, _ = run(tmp_path, "strength-rate", [f"material.name='{material}'", f"load.rate={float(rate)!r}"],
+        summary, _ = run(tmp_path, "strength-rate", [f"materials.bar.name='{material}'", f"study.rate={float(rate)!r}"],
                          name=f"r{i}")
         exact = ramp_time(rate, m.sigma_c, m.tau)
         # 1 %: the accuracy asked of the fracture time; the homogeneous state is exact and the

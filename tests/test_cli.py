@@ -35,7 +35,7 @@ def test_backends_lists_numpy():
 
 def test_run_and_show(tmp_path):
     out = tmp_path / "sr"
-    result = invoke("run", "strength-rate", "--out", out, "--quiet", "--set", "load.rate=1e12")
+    result = invoke("run", "strength-rate", "--out", out, "--quiet", "--set", "study.rate=1e12")
     assert result.exit_code == 0, result.output
     assert (out / "results.h5").exists()
     with h5py.File(out / "results.h5", "r") as f:
@@ -48,7 +48,7 @@ def test_existing_results_refused_without_overwrite(tmp_path):
     out = tmp_path / "sr"
     assert invoke("run", "strength-rate", "--out", out, "--quiet").exit_code == 0
     before = (out / "results.h5").read_bytes()
-    again = invoke("run", "strength-rate", "--out", out, "--quiet", "--set", "load.rate=1e12")
+    again = invoke("run", "strength-rate", "--out", out, "--quiet", "--set", "study.rate=1e12")
     assert again.exit_code != 0 and "--overwrite" in again.output
     assert (out / "results.h5").read_bytes() == before          # earlier results untouched
     assert invoke("run", "strength-rate", "--out", out, "--quiet", "--overwrite").exit_code == 0
@@ -57,12 +57,12 @@ def test_existing_results_refused_without_overwrite(tmp_path):
 @pytest.mark.parametrize("args, expected", [
     (("run", "no-such-case"), "valid: "),
     (("run", "strength-rate", "--backend", "nope"), "numpy"),
-    (("run", "strength-rate", "--set", "load.nope=1"), "load.rate"),
-    (("run", "strength-rate", "--set", "nope.rate=1"), "load"),
-    (("run", "strength-rate", "--set", "load.rate='fast'"), "float"),
-    (("run", "strength-rate", "--set", "load.rate=-1"), "load.rate"),
-    (("run", "strength-rate", "--set", "material.nu=0.7"), "0 <= nu < 0.5"),
-    (("run", "strength-rate", "--set", "material.name='unobtainium'"), "homalite-100"),
+    (("run", "strength-rate", "--set", "study.nope=1"), "study.rate"),
+    (("run", "strength-rate", "--set", "nope.rate=1"), "study"),
+    (("run", "strength-rate", "--set", "study.rate='fast'"), "float"),
+    (("run", "strength-rate", "--set", "study.rate=-1"), "study.rate"),
+    (("run", "strength-rate", "--set", "materials.bar.nu=0.7"), "materials.bar.nu"),
+    (("run", "strength-rate", "--set", "materials.bar.name='unobtainium'"), "homalite-100"),
 ])
 def test_bad_input_names_field_and_valid_values(tmp_path, args, expected):
     out = tmp_path / "bad"
@@ -101,7 +101,7 @@ def test_interrupt_leaves_readable_incomplete_results(tmp_path):
     out = tmp_path / "long"
     command = _icrit_command()
     proc = subprocess.Popen([command, "run", "strength-rate", "--out", str(out), "--quiet",
-                             "--set", "load.rate=1e9", "--set", "time.resolution=20000",
+                             "--set", "study.rate=1e9", "--set", "study.resolution=20000",
                              # hours of substeps on purpose: lift the run-size limit
                              "--set", "numerics.max_hours=1000"],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

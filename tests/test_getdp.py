@@ -114,7 +114,7 @@ def test_run_folder_keeps_script_and_command(tmp_path):
     from icrit.run.orchestrator import Orchestrator
     from icrit.setups import build_setup
 
-    case = load_case("strength-rate", ["load.rate=1e14"])
+    case = load_case("strength-rate", ["study.rate=1e14"])
     setup = build_setup(case)
     summary = Orchestrator(setup, "getdp", tmp_path / "run", store=ResultsWriter, case_name=case.name,
                            case_hash=case.hash, progress=False).run()

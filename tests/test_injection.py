@@ -186,7 +186,7 @@ def test_hostile_case_name_and_output_path_run_nothing(tmp_path, monkeypatch, ba
     case_dir.mkdir()
     case_file = case_dir / f"{evil}.toml"
     shutil.copy(Path(str(resources.files("icrit.cases"))) / "strength-rate.toml", case_file)
-    case = load_case(str(case_file), ["mesh.nx=2", "load.rate=1e14"])
+    case = load_case(str(case_file), ["mesh.nx=2", "study.rate=1e14"])
     assert "\n" in case.name
     out = tmp_path / f"out{evil}"
     summary = run_case(case, out, backend=backend, progress=False)

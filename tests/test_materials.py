@@ -99,7 +99,7 @@ def test_errors_survive_pickling():
 
     from icrit.errors import SolverError
 
-    for error in (InputError("load.rate", -1.0, "a value > 0"), UnknownNameError("case", "x", ["a", "b"]),
+    for error in (InputError("study.rate", -1.0, "a value > 0"), UnknownNameError("case", "x", ["a", "b"]),
                   SolverError("solver died", ["run/stderr.txt"])):
         again = pickle.loads(pickle.dumps(error))
         assert type(again) is type(error) and str(again) == str(error)
@@ -220,5 +220,5 @@ def test_a_run_with_a_strength_in_mpa_is_refused_before_anything_runs():
     from icrit.setups import build_setup
 
     with pytest.raises(InputError) as info:
-        build_setup(load_case("strength-rate", ["material.sigma_c=48.0"]))
-    assert info.value.field == "material.sigma_c" and "looks like MPa" in str(info.value)
+        build_setup(load_case("strength-rate", ["materials.bar.sigma_c=48.0"]))
+    assert info.value.field == "materials.bar.sigma_c" and "looks like MPa" in str(info.value)

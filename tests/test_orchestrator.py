@@ -44,9 +44,9 @@ def test_event_ledger_of_a_tip_detection(tmp_path):
 
 
 def test_overrides_are_type_checked():
-    case = load_case("strength-rate", ["load.rate=5", "mesh.nx=3", "output.fields=['stress']",
+    case = load_case("strength-rate", ["study.rate=5", "mesh.nx=3", "output.fields=['stress']",
                                        "body.analysis='plane_strain'"])
-    assert case.data["load"]["rate"] == 5.0 and isinstance(case.data["load"]["rate"], float)   # int accepted as float
+    assert case.data["study"]["rate"] == 5.0 and isinstance(case.data["study"]["rate"], float)   # int accepted as float
     assert case.data["mesh"]["nx"] == 3
     with pytest.raises(InputError):
         load_case("strength-rate", ["mesh.nx=2.5"])                   # float where an int is expected
@@ -54,12 +54,12 @@ def test_overrides_are_type_checked():
         load_case("strength-rate", ["mesh.nz=2"])
     assert "mesh.nx" in str(info.value)
     with pytest.raises(InputError):
-        load_case("strength-rate", ["load.rate"])                      # no value
+        load_case("strength-rate", ["study.rate"])                      # no value
 
 
 def test_case_hash_changes_with_parameters():
     a = load_case("strength-rate")
-    b = load_case("strength-rate", ["load.rate=2e13"])
+    b = load_case("strength-rate", ["study.rate=2e13"])
     assert a.hash != b.hash and a.hash == load_case("strength-rate").hash
 
 
@@ -67,8 +67,8 @@ def test_case_file_from_path(tmp_path):
     text = load_case("strength-rate").text
     path = tmp_path / "mine.toml"
     path.write_text(text)
-    case = load_case(str(path), ["load.rate=1e12"])
-    assert case.name == "mine" and case.data["load"]["rate"] == 1e12
+    case = load_case(str(path), ["study.rate=1e12"])
+    assert case.name == "mine" and case.data["study"]["rate"] == 1e12
 
 
 def test_event_energies_add_up_to_the_released_energy(tmp_path):

@@ -237,9 +237,15 @@ def test_new_writes_a_file_that_checks(tmp_path):
     assert case.data["case"]["description"] == 'my "plate" \\ [evil]'      # escaped, not a table
     again = runner.invoke(main, ["new", "x", "--out", str(out)])
     assert again.exit_code != 0 and "never overwrites" in again.output
-    based = tmp_path / "fast-spall.toml"
-    assert runner.invoke(main, ["new", "fast", "--from", "spall", "--out", str(based)]).exit_code == 0
-    assert load_case(str(based)).data == load_case("spall").data
+    for base in ("spall", "strength-rate"):          # a built-in set-up's keys, a problem description's
+        based = tmp_path / f"from-{base}.toml"
+        assert runner.invoke(main, ["new", "fast", "--from", base, "--out", str(based)]).exit_code == 0
+        assert load_case(str(based)).data == load_case(base).data
+        # Every key of the base is there, commented out: uncommented, the file is the base again.
+        lines = based.read_text().splitlines()[2:]           # past the two header lines
+        uncommented = tmp_path / f"all-{base}.toml"
+        uncommented.write_text("\n".join(line[2:] if line.startswith("# ") else line for line in lines))
+        assert load_case(str(uncommented)).data == load_case(base).data
 
 
 def test_check_reports_the_run_without_running(tmp_path):

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from icrit.criterion.window import IncubationWindow
 from icrit.discrete import fem
 from icrit.discrete.couples import CoupleSets
-from icrit.errors import SolverError
+from icrit.errors import InputError, SolverError
 from icrit.model.case import list_cases, load_case
 from icrit.model.loads import InitialVelocity, Pressure, Step, Symmetry
 from icrit.model.materials import get_material
@@ -252,7 +252,17 @@ def test_overridden_case_round_trips(data, tmp_path_factory):
     keys = _float_keys(load_case(name).data)
     chosen = data.draw(st.lists(st.sampled_from(keys), min_size=1, max_size=4, unique=True))
     values = [data.draw(st.floats(allow_nan=False, allow_infinity=False)) for _ in chosen]
-    case = load_case(name, [f"{t}.{k}={v!r}" for (t, k), v in zip(chosen, values, strict=True)])
+    overrides = [f"{t}.{k}={v!r}" for (t, k), v in zip(chosen, values, strict=True)]
+    if load_case(name).model == "problem":
+        # A problem description checks ranges when it is loaded (a built-in set-up's when it is
+        # built): a value out of range is refused, naming one of the keys given.
+        try:
+            case = load_case(name, overrides)
+        except InputError as exc:
+            assert any(exc.field == f"{t}.{k}" for t, k in chosen), (exc.field, chosen)
+            return
+    else:
+        case = load_case(name, overrides)
     for (t, k), v in zip(chosen, values, strict=True):
         assert case.data[t][k] == v and math.copysign(1.0, case.data[t][k]) == math.copysign(1.0, v)
     path = tmp_path_factory.mktemp("case") / f"{name}.toml"

@@ -40,7 +40,7 @@ CLOCK_ATTRS = {"started", "finished", "wall_time_s", "summary", "resumed_at_step
 #: by a cylinder (contact, kills). The monitor is off but for the first: its limit is not what
 #: these tests are about. ``output.checkpoint_every = 0``: a checkpoint at every record.
 CASES = {
-    "strength-rate": ("strength-rate", ["time.resolution=60", "output.checkpoint_every=0"]),
+    "strength-rate": ("strength-rate", ["study.resolution=60", "output.checkpoint_every=0"]),
     "spall": ("spall", ["mesh.target_cells=60", "mesh.flyer_cells=20", "mesh.ny=2", "output.checkpoint_every=0",
                         "numerics.energy_error_limit=0"]),
     "freund": ("freund", ["criterion.advance=true", "mesh.size=0.004", "load.pressure=250e6", "output.snapshots=3",
@@ -273,7 +273,7 @@ def interrupted(tmp_path, monkeypatch):
 
 def test_resume_of_another_case_or_backend_is_refused(interrupted):
     before = (interrupted / "results.h5").read_bytes()
-    other = _resume(interrupted, "strength-rate", "load.rate=2e13")
+    other = _resume(interrupted, "strength-rate", "study.rate=2e13")
     assert other.exit_code != 0 and "of another run" in other.output and "hash" in other.output
     case, overrides = CASES["strength-rate"]
     options = CliRunner().invoke(main, ["run", case, "--out", str(interrupted), "--quiet", "--resume",

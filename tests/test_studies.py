@@ -73,7 +73,7 @@ def test_ladder_on_a_growing_crack_uses_the_finest_run(tmp_path):
 
 def test_ladder_needs_the_mesh_and_step_keys(tmp_path):
     with pytest.raises(InputError) as info:
-        run_ladder("strength-rate", tmp_path / "s")
+        run_ladder("smart1-crater", tmp_path / "s")          # sized by mesh.cell_size, not cells per d
     assert "mesh.cells_per_d" in str(info.value)
 
 

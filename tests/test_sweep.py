@@ -41,37 +41,38 @@ def check_ramp_rows(rows):
     m = get_material("homalite-100")
     for row in rows:
         assert row["status"] == "complete"
-        exact = ramp_time(row["load.rate"], m.sigma_c, m.tau)
+        exact = ramp_time(row["study.rate"], m.sigma_c, m.tau)
         # 1 %: the accuracy asked of the fracture time (the homogeneous ramp is exact, see test_cases).
         assert row["fracture_time"] == pytest.approx(exact, rel=1e-2)
 
 
 # ----------------------------------------------------------------- the grid
 def test_grid_is_the_cartesian_product_in_order():
-    grid = parse_vary(["load.rate=1e12,2e12,3e12", "mesh.cell=quad,'tri'"])
+    grid = parse_vary(["study.rate=1e12,2e12,3e12", "mesh.cell=quad,'tri'"])
     points = grid_points(grid)
     assert len(points) == 6
-    assert points[0] == {"load.rate": 1e12, "mesh.cell": "quad"}
-    assert points[1] == {"load.rate": 1e12, "mesh.cell": "tri"}          # last key fastest
+    assert points[0] == {"study.rate": 1e12, "mesh.cell": "quad"}
+    assert points[1] == {"study.rate": 1e12, "mesh.cell": "tri"}          # last key fastest
     names = [point_name(p) for p in points]
     assert len(set(names)) == 6
     assert all(set(n) <= set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._=+-") for n in names)
 
 
 def test_bad_values_are_refused_before_anything_runs(tmp_path):
-    with pytest.raises(UnknownNameError, match="load.rate"):
-        plan_sweep("strength-rate", parse_vary(["load.nope=1,2"]), tmp_path / "s")
+    with pytest.raises(UnknownNameError, match="study.rate"):
+        plan_sweep("strength-rate", parse_vary(["study.nope=1,2"]), tmp_path / "s")
     with pytest.raises(InputError, match="mesh.nx"):
         plan_sweep("strength-rate", parse_vary(["mesh.nx=2,'many'"]), tmp_path / "s")
-    result = CliRunner().invoke(main, ["sweep", "strength-rate", "--vary", "load.nope=1", "--out", str(tmp_path / "s")])
-    assert result.exit_code != 0 and "load.rate" in result.output
+    result = CliRunner().invoke(main, ["sweep", "strength-rate", "--vary", "study.nope=1", "--out",
+                                       str(tmp_path / "s")])
+    assert result.exit_code != 0 and "study.rate" in result.output
     assert not (tmp_path / "s").exists()                               # nothing written
 
 
 # ----------------------------------------------------------------- local pool + resumption
 def test_pool_sweep_table_plot_and_resume(tmp_path):
     out = tmp_path / "sweep"
-    args = ("sweep", "strength-rate", "--vary", "load.rate=1e12,1e13", "--vary", "mesh.cell=quad,tri",
+    args = ("sweep", "strength-rate", "--vary", "study.rate=1e12,1e13", "--vary", "mesh.cell=quad,tri",
             "--set", "mesh.nx=2", "--out", out, "--workers", 2, "--quiet")
     first = invoke(*args)
     assert first.exit_code == 0, first.output
@@ -82,12 +83,12 @@ def test_pool_sweep_table_plot_and_resume(tmp_path):
         with h5py.File(folder / "results.h5", "r") as f:
             assert bool(f.attrs["complete"])
     rows = json.loads((out / "sweep.json").read_text())["points"]
-    assert [(r["load.rate"], r["mesh.cell"]) for r in rows] == [(1e12, "quad"), (1e12, "tri"),
+    assert [(r["study.rate"], r["mesh.cell"]) for r in rows] == [(1e12, "quad"), (1e12, "tri"),
                                                                  (1e13, "quad"), (1e13, "tri")]
     check_ramp_rows(rows)
     with open(out / "sweep.csv") as f:
         table = list(csv.DictReader(f))
-    assert len(table) == 4 and list(table[0])[:4] == ["point", "load.rate", "mesh.cell", "status"]
+    assert len(table) == 4 and list(table[0])[:4] == ["point", "study.rate", "mesh.cell", "status"]
     assert float(table[2]["fracture_time"]) == pytest.approx(rows[2]["fracture_time"], rel=1e-12)
     assert png_size(out / "sweep.png") == (640, 440)                 # 6.4 x 4.4 in at 100 dpi
 
@@ -113,7 +114,7 @@ def test_dask_local_cluster(tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster:
-        report = run_sweep("strength-rate", parse_vary(["load.rate=1e11,1e12,1e13"]), tmp_path / "dask",
+        report = run_sweep("strength-rate", parse_vary(["study.rate=1e11,1e12,1e13"]), tmp_path / "dask",
                            sets=["mesh.nx=2"], scheduler=cluster.scheduler_address, progress=False)
     assert sorted(report.ran) == sorted(p.name for p in report.points) and not report.failed
     check_ramp_rows(report.rows)

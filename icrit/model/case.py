@@ -20,8 +20,8 @@ catch it).
 Examples
 --------
 >>> from icrit.model.case import load_case
->>> case = load_case("strength-rate", overrides=["load.rate=1e12"])
->>> case.data["load"]["rate"]
+>>> case = load_case("strength-rate", overrides=["study.rate=1e12"])
+>>> case.data["study"]["rate"]
 1000000000000.0
 """
 
@@ -410,7 +410,7 @@ def apply_override(data: dict, item: str) -> None:
     key, _, raw = item.partition("=")
     parts = key.strip().split(".")
     if len(parts) < 2:
-        raise InputError("--set", item, "a dotted key table.key=value (e.g. load.rate=1e12)")
+        raise InputError("--set", item, "a dotted key table.key=value (e.g. study.rate=1e12)")
     if len(parts) == 2 and parts[1] in OPTIONAL_KEYS.get(parts[0], {}):
         # An optional key the case does not give yet (e.g. numerics.energy_error_limit).
         table = data.setdefault(parts[0], {})

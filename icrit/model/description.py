@@ -198,13 +198,17 @@ SCHEMA: dict[str, Table] = {
                      "displacement, initial_velocity: its nodes)", example="right"),
         "component": Key("str", REQUIRED, "the component prescribed", choices=("x", "y")),
         "direction": Key("list[float]", REQUIRED, "traction = history(t) * [dx, dy]", example=[1.0, 0.0]),
-        "value": Key("list[float]", REQUIRED, "the initial velocity [vx, vy]", unit="m/s", example=[0.0, -100.0]),
+        "value": Key("list[float]", REQUIRED, "the initial velocity [vx, vy] (at the point about)", unit="m/s",
+                     example=[0.0, -100.0]),
+        "gradient": Key("list[float]", [], "a linear field v = value + G (x - about), G = [dvx/dx, dvx/dy, dvy/dx, "
+                        "dvy/dy]; [] = uniform", unit="1/s", example=[1.0, 0.0, 0.0, -0.3]),
+        "about": Key("list[float]", [0.0, 0.0], "the point where the velocity is value (with a gradient)", unit="m"),
         "history": Key("history", REQUIRED, "the time history (Pa, m/s or m; see the history table)",
                        example={"kind": "step", "amplitude": 1e6}),
     }, named=True, kinds={"pressure": ("group", "history"), "traction": ("group", "direction", "history"),
                           "velocity": ("group", "component", "history"),
                           "displacement": ("group", "component", "history"),
-                          "initial_velocity": ("group", "value")}),
+                          "initial_velocity": ("group", "value", "gradient", "about")}),
     "supports": Table("Supports on named groups (zero displacement components).", {
         "kind": Key("str", REQUIRED, "fixed (both components), roller (one component), symmetry (the "
                     "component normal to a straight group x = const or y = const)",
@@ -265,8 +269,11 @@ SCHEMA: dict[str, Table] = {
                                  low=0),
     }, required=True),
     "output": Table("What the run writes besides the time series, energies and the event ledger.", {
-        "fields": Key("list[str]", ["displacement"], "fields of the snapshots",
-                      choices=("displacement", "velocity", "acceleration", "stress", "alive", "tie")),
+        # No choices here: the fields a run can write depend on its backend and rules, and the run
+        # checks them before it starts (icrit.run.orchestrator.check_snapshot_fields).
+        "fields": Key("list[str]", ["displacement"], "fields of the snapshots: displacement, velocity, "
+                      "acceleration, alive, tie, and what the backend gives (stress on numpy and FreeFEM)",
+                      example=["displacement", "stress"]),
         "snapshots": Key("int", 0, "number of field snapshots, evenly spaced in time", low=0, high=100000),
         "record_every": Key("int", 0, "record the time series (energies, probes, crack) every this many "
                             "substeps; 0 = about 2000 records per run", low=0),

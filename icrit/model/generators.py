@@ -66,8 +66,8 @@ register_generator(Generator(
     "a structured grid of nx x ny cells of the fracture cell size h = d / cells_per_d, lower-left corner "
     "at [x0, y0]; groups: left, right, bottom, top (edges), all (cells)",
     {
-        "nx": Key("int", 1, "cells along x (0: the case's study derives it)", low=0, high=10**8, example=40),
-        "ny": Key("int", 1, "cells along y", low=1, high=10**8, example=1),
+        "nx": Key("int", 1, "cells along x (0: the case's study derives it)", low=0, example=40),
+        "ny": Key("int", 1, "cells along y", low=1, example=1),
         "x0": Key("float", 0.0, "x of the lower-left corner", unit="m"),
         "y0": Key("float", 0.0, "y of the lower-left corner", unit="m"),
     },

@@ -162,17 +162,28 @@ def materials_of(data: dict) -> dict[str, Material]:
         given = {k: table[k] for k in MATERIAL_KEYS if table[k] != 0.0}
         if table["name"]:
             base = get_material(table["name"])
-            material = replace(base, name=name, source=base.source + ("; modified by the case" if given else ""),
-                               **given) if given or base.name != name else base
+            # The library's name stays (reports name the material), marked when the case changes it.
+            material = base if not given else _material(
+                where, replace, base, name=f"{base.name} (modified)", source=base.source + "; modified by the case",
+                **given)
         else:
             missing = [f"{where}.{k}" for k in MATERIAL_KEYS if k not in given]
             if missing:
                 raise InputError(where, "no library name", "a library material (name = ...; see `icrit materials`) "
                                  "or all six constants: missing " + ", ".join(missing))
-            material = Material(name, source="given in the case", **given)
+            material = _material(where, Material, name, source="given in the case", **given)
         check_plausible(material, where)
         out[name] = material
     return out
+
+
+def _material(where: str, build, *args, **kwargs) -> Material:
+    """``build(*args, **kwargs)`` (a :class:`Material`), its errors naming the case's key
+    (``materials.NAME.E``, where :class:`Material` says ``material.E``)."""
+    try:
+        return build(*args, **kwargs)
+    except InputError as exc:
+        raise InputError(exc.field.replace("material.", f"{where}.", 1), exc.value, exc.allowed) from None
 
 
 # ------------------------------------------------------------------ mesh
@@ -492,8 +503,25 @@ def _loads(data: dict, mesh: Mesh):
             value = spec["value"]
             if len(value) != 2:
                 raise InputError(f"{where}.value", value, "a velocity [vx, vy] in m/s")
-            yield InitialVelocity((float(value[0]), float(value[1])),
-                                  group=_any_group(mesh, spec["group"], f"{where}.group"))
+            group = _any_group(mesh, spec["group"], f"{where}.group")
+            if not spec["gradient"]:
+                yield InitialVelocity((float(value[0]), float(value[1])), group=group)
+                continue
+            if len(spec["gradient"]) != 4 or len(spec["about"]) != 2:
+                raise InputError(f"{where}.gradient", spec["gradient"], "[dvx/dx, dvx/dy, dvy/dx, dvy/dy] with "
+                                 "about = [x, y]")
+            yield InitialVelocity(_linear_field(value, spec["gradient"], spec["about"]), group=group)
+
+
+def _linear_field(value, gradient, about):
+    """v(x) = value + G (x - about) for the points x: a field of uniform strain rate G."""
+    (gxx, gxy, gyx, gyy), (x0, y0), (vx, vy) = gradient, about, value
+
+    def field(points):
+        dx, dy = points[:, 0] - x0, points[:, 1] - y0
+        return np.column_stack([vx + gxx * dx + gxy * dy, vy + gyx * dx + gyy * dy])
+
+    return field
 
 
 def _supports(data: dict, mesh: Mesh):

@@ -16,7 +16,7 @@ name is refused with the closest valid one.
 Examples
 --------
 >>> sorted(STUDIES)
-['pulse-threshold']
+['pulse-threshold', 'strength-rate']
 >>> get_study("pulse-treshold")
 Traceback (most recent call last):
 ...
@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from icrit.criterion.closed_forms import pulse_threshold
+from icrit.criterion.closed_forms import pulse_threshold, ramp_fracture_time
 from icrit.errors import InputError, UnknownNameError
 from icrit.model.description import Key, Table, check_value
 from icrit.registry import Registry
@@ -158,4 +158,67 @@ register_study(Study(
     {"resolution": Key("int", 200, "substeps per min(tau, T) at least", low=10, high=10**9)},
     _prepare_pulse_threshold,
     _pulse_threshold_figures,
+))
+
+
+# ------------------------------------------------------------------ strength-rate
+def _prepare_strength_rate(data: dict, materials: dict) -> dict:
+    """The wave-free homogeneous ramp: end velocities and the matching initial velocity field."""
+    material = _strip_material(materials)
+    rate = data["study"]["rate"]
+    initial = _entry(data, "loads", "initial", "initial_velocity", "strength-rate")
+    left = _entry(data, "loads", "left", "velocity", "strength-rate")
+    right = _entry(data, "loads", "right", "velocity", "strength-rate")
+    nx, ny = data["mesh"]["nx"], data["mesh"]["ny"]
+    h = material.d / data["mesh"]["cells_per_d"]
+    length, height = nx * h, ny * h
+    # Effective uniaxial modulus: plane stress E; plane strain with free sides E/(1-nu^2).
+    if data["body"]["analysis"] == "plane_stress":
+        modulus, lateral = material.E, material.nu
+    else:
+        modulus, lateral = material.E / (1 - material.nu**2), material.nu / (1 - material.nu)
+    strain_rate = rate / modulus
+    x_mid, y_mid = data["mesh"]["x0"] + 0.5 * length, data["mesh"]["y0"] + 0.5 * height
+    out = copy.deepcopy(data)
+    loads = out["loads"]
+    # u = eps(t) (x - x_mid), v_y = -lateral eps(t) (y - y_mid): zero acceleration everywhere.
+    loads["initial"].update(value=[0.0, 0.0], gradient=[strain_rate, 0.0, 0.0, -lateral * strain_rate],
+                            about=[x_mid, y_mid])
+    loads["left"]["history"] = {"kind": "constant", "value": -strain_rate * x_mid}
+    loads["right"]["history"] = {"kind": "constant", "value": strain_rate * (length - x_mid)}
+    for entry, spec in (("initial", initial), ("left", left), ("right", right)):
+        if entry != "initial" and spec["component"] != "x":
+            raise InputError(f"loads.{entry}.component", spec["component"], "'x' (the bar is pulled along x)")
+    # The ramp's fracture time is at most sigma_c/rate + tau/2 (the criterion lags the ramp by <= tau/2).
+    if out["time"]["end"] == 0.0:
+        out["time"]["end"] = 1.5 * (material.sigma_c / rate + material.tau)
+    if out["time"]["dt_max"] == 0.0:
+        # Resolve the shorter of the incubation time and the time to reach sigma_c.
+        out["time"]["dt_max"] = min(material.tau, material.sigma_c / rate) / out["study"]["resolution"]
+    return out
+
+
+def _strength_rate_figures(summary: dict, data: dict, materials: dict) -> dict:
+    material = _strip_material(materials)
+    rate = data["study"]["rate"]
+    t_star = summary.get("first_event_time")
+    exact = ramp_fracture_time(rate, material.sigma_c, material.tau)
+    out = {"closed_form_fracture_time": exact, "rate": rate}
+    if t_star is not None:
+        out.update(fracture_time=t_star, dynamic_strength=rate * t_star, closed_form_dynamic_strength=rate * exact,
+                   relative_error=abs(t_star - exact) / exact)
+    return out
+
+
+register_study(Study(
+    "strength-rate",
+    "a bar of rectangle cells of size d in uniaxial stress sigma_xx = rate t, free of waves: the study writes the "
+    "end velocities (loads.left, loads.right: velocity along x) and the matching initial velocity field "
+    "(loads.initial) from study.rate; the first fracture time and the dynamic strength rate t* against the "
+    "closed form of the linear ramp; time.end = 0 ends the run at 1.5 (sigma_c/rate + tau), time.dt_max = 0 "
+    "takes min(tau, sigma_c/rate) / study.resolution",
+    {"rate": Key("float", 1.0e13, "the stress rate", unit="Pa/s", low=0.0, low_open=True),
+     "resolution": Key("int", 400, "substeps per min(tau, sigma_c / rate) at least", low=10, high=10**9)},
+    _prepare_strength_rate,
+    _strength_rate_figures,
 ))

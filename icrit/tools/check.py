@@ -191,14 +191,22 @@ def _extending_file(name: str, base: str) -> str:
             continue
         if table == "case":
             values = {k: v for k, v in values.items() if k != "model"}     # the base's model stays
-        lines.append(f"# [{table}]")
-        for key, value in values.items():
-            if isinstance(value, dict):
-                lines.append(f"# [{table}.{key}] = {description.toml_value(value)}")
-            else:
-                lines.append(f"# {key} = {description.toml_value(value)}")
-        lines.append("")
+        spec = description.SCHEMA.get(table) if case.model == description.MODEL else None
+        if spec is not None and spec.named:
+            # [loads.NAME] and the like: one table per named entry.
+            for entry, keys in values.items():
+                _commented_table(lines, f"{table}.{entry}", keys)
+        else:
+            _commented_table(lines, table, values)
     return "\n".join(lines)
+
+
+def _commented_table(lines: list, path: str, values: dict) -> None:
+    """``[path]`` and its keys (an inline table as one TOML value), all as comments."""
+    lines.append(f"# [{path}]")
+    for key, value in values.items():
+        lines.append(f"# {key} = {description.toml_value(value)}")
+    lines.append("")
 
 
 def _version() -> str:

@@ -126,14 +126,14 @@ QUICK = Sizes(dt_cells=6, dt_substeps=10_000, bisect_substeps=4_000, bisect_reso
               tau_ratios=(0.5, 1.0, 3.7, 32.0, 100.0, 1000.0),
               freund_overrides=("load.pressure=70.0e6", "mesh.size=0.005"),
               speed_cells=20_000, speed_element_steps=3_000_000,
-              slow_ramp_overrides=("load.rate=1e12", "time.resolution=2000"))
+              slow_ramp_overrides=("study.rate=1e12", "study.resolution=2000"))
 
 #: The documented full run (about two minutes on two cores).
 FULL = Sizes(dt_cells=10, dt_substeps=100_000, bisect_substeps=20_000, bisect_resolution=1e-6,
              long_substeps=1_000_000, long_cells=8, plate_cells=(40, 20), extreme_substeps=100_000,
              tau_ratios=(0.5, 1.0, 3.7, 10.0, 32.0, 33.0, 100.0, 1000.0, 10000.0), freund_overrides=(),
              speed_cells=250_000, speed_element_steps=20_000_000,
-             slow_ramp_overrides=("load.rate=1e11", "time.resolution=4000"))
+             slow_ramp_overrides=("study.rate=1e11", "study.resolution=4000"))
 
 #: Δt factors of the time-step study that must be stable, and the one that must not.
 STABLE_FACTORS = (0.5, 0.9, 0.99, 1.0)
@@ -619,8 +619,8 @@ def tau_ratio_run(ratio: float, branch: str, out: Path, tau: float = 1.0e-9,
     critical_rate = 2.0 * m.sigma_c / tau
     rate = 4.0 * critical_rate if branch == "fast" else 0.25 * critical_rate
     dt = tau / ratio
-    case = load_case("strength-rate", [f"material.name='{material_name}'", f"material.tau={tau!r}",
-                                       f"load.rate={rate!r}", f"time.dt={dt!r}"])
+    case = load_case("strength-rate", [f"materials.bar.name='{material_name}'", f"materials.bar.tau={tau!r}",
+                                       f"study.rate={rate!r}", f"time.dt={dt!r}"])
     setup = build_setup(case)
     summary = Orchestrator(setup, "numpy", out, store=ResultsWriter, case_name=case.name, case_hash=case.hash,
                            parameters=case.data, progress=False).run(overwrite=True)

@@ -29,13 +29,13 @@ What it writes
 
 Examples
 --------
->>> grid = parse_vary(["load.rate=1e12,1e13", "mesh.cell=quad,tri"])
+>>> grid = parse_vary(["study.rate=1e12,1e13", "mesh.cell=quad,tri"])
 >>> for point in grid_points(grid):
 ...     print(point_name(point))
-load.rate=1e+12_mesh.cell=quad
-load.rate=1e+12_mesh.cell=tri
-load.rate=1e+13_mesh.cell=quad
-load.rate=1e+13_mesh.cell=tri
+study.rate=1e+12_mesh.cell=quad
+study.rate=1e+12_mesh.cell=tri
+study.rate=1e+13_mesh.cell=quad
+study.rate=1e+13_mesh.cell=tri
 """
 
 from __future__ import annotations
