@@ -54,8 +54,11 @@ def test_ladder_on_a_closed_form_case(tmp_path):
     assert table.count("\n| mesh ") == 2 and table.count("\n| dt ") == 1
 
 
+@pytest.mark.slow
 def test_ladder_on_a_growing_crack_uses_the_finest_run(tmp_path):
     # A short, coarse ladder of the Ravi-Chandar-Knauss case (initiation and the first ~30 d).
+    # About 20-35 s: slow, run by .ci/run after the default suite; the default suite keeps the
+    # ladder's fast tests (freund above, the command below).
     overrides = ["mesh.coarse_size=0.01", "mesh.growth=1.3", "mesh.fine_length=0.004", "time.end=6e-5"]
     study = run_ladder("ravi-chandar-knauss", tmp_path / "study", levels=(1, 2), safeties=(0.9, 0.45),
                        dt_level=1, overrides=overrides)
