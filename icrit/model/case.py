@@ -185,7 +185,7 @@ def _resolved_data(name_or_path: str, relative_to: Path | None, chain: tuple) ->
     as_path = Path(name_or_path).expanduser()
     if relative_to is not None and not as_path.is_absolute():
         as_path = relative_to / as_path
-    if name_or_path in files and not (relative_to is None and as_path.suffix == ".toml"):
+    if name_or_path in files:
         source, folder = f"built-in case {name_or_path}", None
         text = files[name_or_path].read_text()
     elif as_path.suffix == ".toml" and as_path.is_file():

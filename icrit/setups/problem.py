@@ -434,11 +434,7 @@ def _crack_line(data: dict, entry: str, mesh: Mesh, loads: tuple, material_of_ce
         face_edges = mesh.edges_of(_edge_group(mesh, faces, f"{where}.faces"))
         pressures = [load.history for load in loads if isinstance(load, Pressure) and load.group == faces]
 
-    def face_pressure(t):
-        return sum((p(t) for p in pressures), 0.0 * np.asarray(t, dtype=float))
-
-    if len(pressures) == 1:
-        face_pressure = pressures[0]          # noqa: F811 - one pressure: its own history, not a sum
+    face_pressure = pressures[0] if len(pressures) == 1 else _summed(pressures)
     options = dict(y_line=y_line, release_form=form_number(spec["form"], f"{where}.form", allowed=TIP_FORMS),
                    advance=spec["advance"], max_blocks=data["numerics"]["max_blocks"])
     held: tuple = (Symmetry(line, 1),)
@@ -461,6 +457,14 @@ def _crack_line(data: dict, entry: str, mesh: Mesh, loads: tuple, material_of_ce
     rule = BodyCrackLineRule(line_nodes, face_edges, face_pressure, x_tip, spec["j_radius"], body_cells=body,
                              **options)
     return rule, held + mirror_loads(), mirrored, materials, (contact,)
+
+
+def _summed(histories):
+    """The sum of time histories (zero for none), vectorised over t."""
+    def total(t):
+        return sum((h(t) for h in histories), 0.0 * np.asarray(t, dtype=float))
+
+    return total
 
 
 # ------------------------------------------------------------------ loads and supports

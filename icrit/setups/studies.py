@@ -166,7 +166,7 @@ def _prepare_strength_rate(data: dict, materials: dict) -> dict:
     """The wave-free homogeneous ramp: end velocities and the matching initial velocity field."""
     material = _strip_material(materials)
     rate = data["study"]["rate"]
-    initial = _entry(data, "loads", "initial", "initial_velocity", "strength-rate")
+    _entry(data, "loads", "initial", "initial_velocity", "strength-rate")     # present, of the right kind
     left = _entry(data, "loads", "left", "velocity", "strength-rate")
     right = _entry(data, "loads", "right", "velocity", "strength-rate")
     nx, ny = data["mesh"]["nx"], data["mesh"]["ny"]
@@ -186,8 +186,8 @@ def _prepare_strength_rate(data: dict, materials: dict) -> dict:
                             about=[x_mid, y_mid])
     loads["left"]["history"] = {"kind": "constant", "value": -strain_rate * x_mid}
     loads["right"]["history"] = {"kind": "constant", "value": strain_rate * (length - x_mid)}
-    for entry, spec in (("initial", initial), ("left", left), ("right", right)):
-        if entry != "initial" and spec["component"] != "x":
+    for entry, spec in (("left", left), ("right", right)):
+        if spec["component"] != "x":
             raise InputError(f"loads.{entry}.component", spec["component"], "'x' (the bar is pulled along x)")
     # The ramp's fracture time is at most sigma_c/rate + tau/2 (the criterion lags the ramp by <= tau/2).
     if out["time"]["end"] == 0.0:

@@ -138,19 +138,16 @@ def starting_file(name: str, base: str | None = None) -> str:
         if table.named:
             entry = {"materials": "glass", "loads": "pull", "supports": "bottom", "fracture": "zone",
                      "contacts": "impact", "probes": "tip"}.get(table_name, "one")
-            keys = list(table.keys)
+            keys = ["kind", *next(iter(table.kinds.values()))] if table.kinds else list(table.keys)
+            kind = next(iter(table.kinds)) if table.kinds else None
+            block = [f"[{table_name}.{entry}]"]
+            block += [_commented_key(table_name, key, table.keys[key], kind) for key in keys]
             if table.kinds:
-                first = next(iter(table.kinds))
-                keys = ["kind", *table.kinds[first]]
-            lines.append(f"[{table_name}.{entry}]")
-            for key in keys:
-                lines.append(_commented_key(table_name, key, table.keys[key], first if table.kinds else None))
-            if table.kinds:
-                lines.append("#   other kinds: " + "; ".join(f"{k} ({', '.join(v)})" for k, v in table.kinds.items()))
+                block.append("#   other kinds: " + "; ".join(f"{k} ({', '.join(v)})" for k, v in table.kinds.items()))
             if table_name in ("contacts", "probes"):
                 # Optional tables: shown commented out, so the file checks without the groups they name.
-                lines[-len(keys) - 1 - (1 if table.kinds else 0):] = [
-                    "# " + line for line in lines[-len(keys) - 1 - (1 if table.kinds else 0):]]
+                block = ["# " + line for line in block]
+            lines += block
         else:
             lines.append(f"[{table_name}]")
             for key, spec in table.keys.items():
