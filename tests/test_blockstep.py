@@ -143,7 +143,7 @@ def test_freefem_native_blocks_match_its_substeps_and_numpy(tmp_path):
 
 
 def test_rules_needing_nodal_fields_fall_back_to_substeps(tmp_path):
-    case = load_case("freund", ["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1"])
+    case = load_case("freund", ["loads.face.history.amplitude=70e6", "study.size=0.005", "mesh.cells_per_d=1"])
     plain_setup, blocked_setup = build_setup(case), build_setup(case)
     blocked_setup.block_substeps = 7
     plain = Orchestrator(plain_setup, "numpy", tmp_path / "plain", store=ResultsWriter, progress=False).run()

@@ -75,7 +75,7 @@ def freund_amplitude(p, m):
 def test_freund_sif_history_and_fracture_time(tmp_path):
     m = get_material("homalite-100")
     p = 25.0e6
-    summary, _ = run(tmp_path, "freund", [f"load.pressure={p!r}"])
+    summary, _ = run(tmp_path, "freund", [f"loads.face.history.amplitude={p!r}"])
     with h5py.File(tmp_path / "run" / "results.h5", "r") as f:
         t = f["time"][:]
         k = f["crack/sif"][:]
@@ -101,8 +101,8 @@ def test_freund_error_converges(tmp_path):
     t_star = (3 * m.K_IC * m.tau / (2 * A)) ** (2 / 3)
     errors, sizes, stress_times = [], [], []
     for n in (1, 2, 4):
-        summary, _ = run(tmp_path, "freund", [f"load.pressure={p!r}", "mesh.size=0.005", f"mesh.cells_per_d={n}"],
-                         name=f"n{n}")
+        summary, _ = run(tmp_path, "freund", [f"loads.face.history.amplitude={p!r}", "study.size=0.005",
+                                              f"mesh.cells_per_d={n}"], name=f"n{n}")
         errors.append(abs(summary["fracture_time_K"] - t_star) / t_star)
         sizes.append(m.d / n)
         stress_times.append(summary["fracture_time_stress"])
@@ -129,28 +129,34 @@ TIP_CASES = ("freund", "ravi-chandar-knauss", "pmma-crack-speed")
 
 @pytest.mark.parametrize("case", TIP_CASES)
 def test_built_in_cases_name_their_forms(case):
-    assert load_case(case).data["criterion"]["form"] in ("space-time", "stress-intensity")
+    data = load_case(case).data
+    form = data["fracture"]["tip"]["form"] if "fracture" in data else data["criterion"]["form"]
+    assert form in ("space-time", "stress-intensity")
 
 
 @pytest.mark.parametrize("given", ["1", 1, "space-time"])
 def test_a_form_number_means_the_same_as_its_name(tmp_path, given):
     # A case file of one's own (checked against the built-in schema, whose default is a name)
     # and an override may give the number, as an integer or a string.
+    light = ["mesh.generator='grid'", "mesh.cells_per_d=1"]
     path = tmp_path / "mine.toml"
-    path.write_text(f'[case]\nmodel = "freund"\n\n[criterion]\nform = {json.dumps(given)}\n')
-    from_file = build_setup(load_case(str(path))).rules[0]
-    from_override = build_setup(load_case("freund", [f"criterion.form={given!r}"])).rules[0]
+    path.write_text(f'[case]\nmodel = "ravi-chandar-knauss"\n\n[criterion]\nform = {json.dumps(given)}\n')
+    from_file = build_setup(load_case(str(path), light)).rules[0]
+    from_override = build_setup(load_case("ravi-chandar-knauss", [*light, f"criterion.form={given!r}"])).rules[0]
     assert from_file.release_form == from_override.release_form == "1"
     assert build_setup(load_case("freund")).rules[0].release_form == "3"
 
 
 def test_an_unknown_form_is_refused_with_the_valid_names():
     with pytest.raises(UnknownNameError) as info:
-        build_setup(load_case("freund", ["criterion.form=element"]))
+        build_setup(load_case("ravi-chandar-knauss", ["criterion.form=element"]))
     assert info.value.kind == "criterion.form"
     assert info.value.valid == ["space-time (1)", "stress-intensity (3)"]
     with pytest.raises(UnknownNameError, match="space-time"):
-        build_setup(load_case("freund", ["criterion.form=7"]))
+        build_setup(load_case("ravi-chandar-knauss", ["criterion.form=7"]))
+    # A problem description names the forms (its reference page lists them).
+    with pytest.raises(UnknownNameError, match="fracture.tip.form.*stress-intensity"):
+        load_case("freund", ["fracture.tip.form=element"])
 
 
 # ------------------------------------------------------------------ the windows' block count

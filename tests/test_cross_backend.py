@@ -48,7 +48,7 @@ def reference(tmp_path_factory):
 
 # A smaller Freund model (3k cells, h = d) keeps the GetDP launches short; the pressure is
 # raised so that (3) is met before the first reflection.
-FREUND = ["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1"]
+FREUND = ["loads.face.history.amplitude=70e6", "study.size=0.005", "mesh.cells_per_d=1"]
 OPTIONS = {"freefem": None, "getdp": {"block_substeps": 200}}
 
 
@@ -99,7 +99,7 @@ def test_freund_fracture_time_and_sif(tmp_path, reference, backend):
     else:
         # Implicit Newmark trails the front with a dispersive tail; once the front is 1.5 J-domain
         # radii past the tip the tail has left the domain (measured 1.25 % after, 2.1 % at 1 radius).
-        radius = 0.2 * 0.005                                 # case j_radius x mesh.size
+        radius = 0.2 * 0.005                                 # study.j_radius x study.size
         late = t > 1.5 * radius / m.c_d("plane_strain")
     k_other = np.interp(t[late], series["time"], series["crack/sif"])
     assert late.sum() > 0.3 * len(t)

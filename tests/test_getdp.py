@@ -238,8 +238,8 @@ def test_roll_back_from_frames_equals_a_rerun(tmp_path, monkeypatch):
     from icrit.run.orchestrator import Orchestrator
     from icrit.setups import build_setup
 
-    overrides = ["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1", "criterion.advance=true",
-                 "criterion.form='1'"]
+    overrides = ["loads.face.history.amplitude=70e6", "study.size=0.005", "mesh.cells_per_d=1",
+                 "fracture.tip.advance=true", "fracture.tip.form='space-time'"]
 
     def run(name):
         setup = build_setup(load_case("freund", overrides))

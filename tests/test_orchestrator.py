@@ -14,23 +14,24 @@ from icrit.tools.run import run_case
 
 
 def test_snapshots_hold_only_the_requested_fields(tmp_path):
-    case = load_case("freund", ["output.snapshots=2", "output.fields=['displacement']", "mesh.size=0.004",
-                                "load.pressure=90e6"])
+    case = load_case("freund", ["output.snapshots=2", "output.fields=['displacement']", "study.size=0.004",
+                                "loads.face.history.amplitude=90e6"])
     run_case(case, tmp_path / "run", progress=False)
     with h5py.File(tmp_path / "run" / "results.h5", "r") as f:
         names = sorted(k for k in f["fields"].keys() if k not in ("mesh", "time"))
         assert names == ["displacement"]
         n_nodes = f["fields/mesh/points"].shape[0]
-        assert f["fields/displacement"].shape == (2, n_nodes, 2)
+        # output.snapshots = 2: two evenly spaced up to the end, plus the state at t = 0.
+        assert f["fields/displacement"].shape == (3, n_nodes, 2)
         times = f["fields/time"][:]
-        assert np.all(np.diff(times) > 0) and times[-1] <= f["time"][-1]
+        assert times[0] == 0.0 and np.all(np.diff(times) > 0) and times[-1] <= f["time"][-1]
         assert f.attrs["case_hash"] == case.hash
-        assert json.loads(f.attrs["parameters"])["load"]["pressure"] == 90e6
+        assert json.loads(f.attrs["parameters"])["loads"]["face"]["history"]["amplitude"] == 90e6
     assert (tmp_path / "run" / "fields.xdmf").exists()
 
 
 def test_event_ledger_of_a_tip_detection(tmp_path):
-    summary = run_case(load_case("freund", ["mesh.size=0.004", "load.pressure=90e6"]), tmp_path / "r",
+    summary = run_case(load_case("freund", ["study.size=0.004", "loads.face.history.amplitude=90e6"]), tmp_path / "r",
                        progress=False)
     with h5py.File(tmp_path / "r" / "results.h5", "r") as f:
         kinds = [k.decode() if isinstance(k, bytes) else k for k in f["events/kind"][:]]

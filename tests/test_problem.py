@@ -313,9 +313,10 @@ def test_backend_without_a_feature_refuses_before_the_run(tmp_path):
 
 
 @pytest.mark.parametrize("mirror", [False, True])
-def test_freund_as_a_problem_gives_the_built_in_run(tmp_path, mirror):
-    """A crack line (criterion (1) and (3) at the tip) posed as a problem: Freund's half model,
-    its mesh written with the groups face and ligament, gives the built-in freund run.
+def test_freund_from_a_mesh_file_gives_the_built_in_run(tmp_path, mirror):
+    """A crack line (criterion (1) and (3) at the tip) on a mesh read from a file: Freund's half
+    model (the built-in case meshes it with the rectangle generator), written with the groups
+    faces and ligament and posed without the study, gives the built-in freund run.
 
     rtol 1e-9 on K_I(t) and the two fracture times: the same discrete system; only the order
     of the crack-face edges (a mesh file stores them sorted) changes the round-off of J's face term.
@@ -324,15 +325,14 @@ def test_freund_as_a_problem_gives_the_built_in_run(tmp_path, mirror):
     """
     from icrit.model.mesh import Mesh
     from icrit.results.files import read_results
-    from icrit.setups.freund import crack_groups
 
-    overrides = ["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1"]
+    overrides = ["loads.face.history.amplitude=70e6", "study.size=0.005", "mesh.cells_per_d=1"]
     built_in = load_case("freund", overrides)
     setup = build_setup(built_in)
     reference = run_case(built_in, tmp_path / "built-in", progress=False)
     mesh = setup.problem.mesh
     size = float(np.ptp(mesh.points[:, 0]))
-    faces, ligament = crack_groups(mesh, 0.0)
+    faces, ligament = mesh.edge_groups["face"], mesh.edge_groups["ligament"]
     write_mesh(Mesh(mesh.points, mesh.cells, mesh.cell_type,
                     edge_groups={"left": mesh.edge_groups["left"], "faces": faces, "ligament": ligament},
                     cell_groups={"sheet": np.arange(mesh.n_cells)}), tmp_path / "freund.msh")

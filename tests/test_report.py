@@ -82,7 +82,7 @@ def test_the_form_of_a_run_is_read_by_name_and_by_number(tmp_path):
 
 def test_closed_form_case_reports_its_errors(tmp_path):
     out = tmp_path / "freund"
-    run_case(load_case("freund", ["mesh.size=0.005", "load.pressure=70e6", "mesh.cells_per_d=1"]), out,
+    run_case(load_case("freund", ["study.size=0.005", "loads.face.history.amplitude=70e6", "mesh.cells_per_d=1"]), out,
              progress=False)
     written = write_report([out])
     assert written == out

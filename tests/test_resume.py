@@ -43,7 +43,8 @@ CASES = {
     "strength-rate": ("strength-rate", ["study.resolution=60", "output.checkpoint_every=0"]),
     "spall": ("spall", ["mesh.target_cells=60", "mesh.flyer_cells=20", "mesh.ny=2", "output.checkpoint_every=0",
                         "numerics.energy_error_limit=0"]),
-    "freund": ("freund", ["criterion.advance=true", "mesh.size=0.004", "load.pressure=250e6", "output.snapshots=3",
+    "freund": ("freund", ["fracture.tip.advance=true", "study.size=0.004", "loads.face.history.amplitude=250e6",
+                          "output.snapshots=3",
                           "output.fields=['displacement', 'velocity']", "output.checkpoint_every=0",
                           "numerics.energy_error_limit=0"]),
     # Contact pass, element kills and couple-set releases; probes that keep data for the figures.

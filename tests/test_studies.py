@@ -37,7 +37,7 @@ def test_history_difference_of_a_delayed_staircase():
 # ------------------------------------------------------------------ ladders
 def test_ladder_on_a_closed_form_case(tmp_path):
     study = run_ladder("freund", tmp_path / "study", levels=(1, 2), safeties=(0.9, 0.45),
-                       overrides=["mesh.size=0.005", "load.pressure=70e6"])
+                       overrides=["study.size=0.005", "loads.face.history.amplitude=70e6"])
     rows = study["rows"]
     assert [(r["kind"], r["cells_per_d"], r["safety"]) for r in rows] == [("mesh", 1, 0.9), ("mesh", 2, 0.9),
                                                                           ("dt", 1, 0.45)]
@@ -82,8 +82,8 @@ def test_ladder_needs_the_mesh_and_step_keys(tmp_path):
 
 def test_cli_convergence(tmp_path):
     result = CliRunner().invoke(main, ["bench", "convergence", "freund", "--out", str(tmp_path / "c"), "--levels",
-                                       "1", "--safeties", "0.9", "--set", "mesh.size=0.005",
-                                       "--set", "load.pressure=70e6"])
+                                       "1", "--safeties", "0.9", "--set", "study.size=0.005",
+                                       "--set", "loads.face.history.amplitude=70e6"])
     assert result.exit_code == 0, result.output
     assert "| mesh | 1 | 0.9 |" in result.output
     assert (tmp_path / "c" / "convergence.png").exists()

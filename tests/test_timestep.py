@@ -98,7 +98,8 @@ def test_tied_limit_matrix_free_equals_assembled():
 #: Every built-in case: overrides that make its mesh small (a second or two per backend), and
 #: the backends it runs on.
 SMALL = {
-    "freund": (["load.pressure=70e6", "mesh.size=0.005", "mesh.cells_per_d=1"], ("numpy", "getdp", "freefem")),
+    "freund": (["loads.face.history.amplitude=70e6", "study.size=0.005", "mesh.cells_per_d=1"],
+               ("numpy", "getdp", "freefem")),
     "pmma-ballistic": (["mesh.cells_per_d=1"], ("numpy",)),                 # contact
     "pmma-crack-speed": (["mesh.cells_per_d=1", "mesh.coarse_size=0.01", "mesh.fine_length=0.005",
                           "mesh.growth=1.5", "mesh.face_contact=false"], ("numpy",)),   # a static preload

@@ -167,7 +167,8 @@ def load_case(name_or_path: str, overrides=()) -> Case:
         apply_override(data, item)
     if is_problem:
         data = check_problem(data)          # an override is type-checked; this checks its range too
-    check_finite(data)
+    # Group limits may be open (-inf, inf); check_problem has checked them, NaN refused.
+    check_finite({key: value for key, value in data.items() if not (is_problem and key == "groups")})
     for dotted in OPTIONAL_RANGES:
         optional(data, dotted)
     inputs = _input_files(data) if is_problem else ()

@@ -77,6 +77,8 @@ class Key:
     choices: tuple = ()
     #: An example value for the reference page (``None``: the default).
     example: object = None
+    #: Whether -inf and inf are allowed (a limit open on one side); NaN never is.
+    infinite: bool = False
 
     def describe_range(self) -> str:
         """The allowed values, as the reference page and the error messages say them."""
@@ -168,8 +170,10 @@ SCHEMA: dict[str, Table] = {
     "groups": Table("Groups made from other groups: the members of group `of` (cells by centroid, edges by "
                     "midpoint, nodes by position) inside the limits x and y.", {
         "of": Key("str", REQUIRED, "the group to select from (all: every cell)", example="bottom"),
-        "x": Key("list[float]", [], "[lowest, highest] x; [] = no limit", unit="m", example=[-1.0, 0.0]),
-        "y": Key("list[float]", [], "[lowest, highest] y; [] = no limit", unit="m", example=[0.0, 0.001]),
+        "x": Key("list[float]", [], "[lowest, highest] x (-inf, inf: open on that side); [] = no limit", unit="m",
+                 example=[-1.0, 0.0], infinite=True),
+        "y": Key("list[float]", [], "[lowest, highest] y (-inf, inf: open on that side); [] = no limit", unit="m",
+                 example=[0.0, 0.001], infinite=True),
     }, named=True),
     "body": Table("The idealisation of the 2D body.", {
         "analysis": Key("str", "plane_strain", "plane strain, plane stress, or axisymmetric about x = 0 "
@@ -245,8 +249,8 @@ SCHEMA: dict[str, Table] = {
                     "ahead) or stress-intensity (3, K_I from J)", choices=("space-time", "stress-intensity")),
         "advance": Key("bool", True, "grow the crack by d each time the form is met (false: record the first "
                        "time each form is met)"),
-        "j_radius": Key("float", REQUIRED, "radius of the J-integral domain around the tip (K_I for crack/sif)",
-                        unit="m", low=0.0, low_open=True, example=1e-3),
+        "j_radius": Key("float", REQUIRED, "radius of the J-integral domain around the tip (K_I for crack/sif); "
+                        "0 only when the case's study derives it", unit="m", low=0.0, example=1e-3),
         "mirror": Key("bool", False, "a rigid frictionless mirror under the line keeps closing crack faces on "
                       "their side (contact: numpy backend)"),
     }, named=True, kinds={"split-node": ("groups", "directions", "action", "actions", "track_peak"),
@@ -436,7 +440,7 @@ def check_value(dotted: str, spec: Key, value):
         if not isinstance(value, list):
             raise InputError(dotted, _short(value), f"a list of {kind[5:-1]} ({spec.doc})")
         item = Key(kind[5:-1], None, spec.doc, low=spec.low, high=spec.high, choices=spec.choices,
-                   low_open=spec.low_open)
+                   low_open=spec.low_open, infinite=spec.infinite)
         return [check_value(f"{dotted}[{i}]", item, v) for i, v in enumerate(value)]
     if kind == "bool":
         if not isinstance(value, bool):
@@ -457,8 +461,9 @@ def check_value(dotted: str, spec: Key, value):
             raise InputError(dotted, value, f"an integer ({spec.describe_range()})")
     else:
         value = float(value)
-        if not math.isfinite(value):
-            raise InputError(dotted, value, "a finite number (NaN and infinities are not allowed)")
+        if math.isnan(value) or (math.isinf(value) and not spec.infinite):
+            raise InputError(dotted, value, "a finite number (NaN and infinities are not allowed)"
+                             if not spec.infinite else "a number or -inf/inf (NaN is not allowed)")
     below = spec.low is not None and (value < spec.low or (spec.low_open and value == spec.low))
     above = spec.high is not None and value > spec.high
     if below or above:

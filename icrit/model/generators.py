@@ -67,7 +67,7 @@ register_generator(Generator(
     "at [x0, y0]; groups: left, right, bottom, top (edges), all (cells)",
     {
         "nx": Key("int", 1, "cells along x (0: the case's study derives it)", low=0, example=40),
-        "ny": Key("int", 1, "cells along y", low=1, example=1),
+        "ny": Key("int", 1, "cells along y (0: the case's study derives it)", low=0, example=1),
         "x0": Key("float", 0.0, "x of the lower-left corner", unit="m"),
         "y0": Key("float", 0.0, "y of the lower-left corner", unit="m"),
     },

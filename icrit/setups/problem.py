@@ -139,6 +139,14 @@ def problem_setup(case) -> Setup:
             out.update(study.figures(summary, data, materials))
         return out
 
+    probes = _probes(data, mesh)
+    if study is not None:
+        extra = study.probes(data, materials)
+        clash = sorted(set(extra) & set(probes))
+        if clash:
+            raise InputError(f"probes.{clash[0]}", clash[0], f"a name the study {study.name!r} does not record "
+                             f"(it records {', '.join(sorted(extra))})")
+        probes.update(extra)
     stop = data["time"]["stop_after_events"]
     contact_keys = [f"contacts.{name}" for name in data["contacts"]]
     contact_keys += [f"fracture.{name}.mirror" for name in cracks if fracture[name]["mirror"]]
@@ -150,7 +158,7 @@ def problem_setup(case) -> Setup:
                  snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
                  snapshot_fields=tuple(data["output"]["fields"]), stop_after_events=stop or None,
                  record_every=data["output"]["record_every"],
-                 probes=_probes(data, mesh), post=post, feature_keys=feature_keys)
+                 probes=probes, post=post, feature_keys=feature_keys)
 
 
 # ------------------------------------------------------------------ materials
@@ -412,6 +420,9 @@ def _crack_line(data: dict, entry: str, mesh: Mesh, loads: tuple, material_of_ce
 
     spec = data["fracture"][entry]
     where = f"fracture.{entry}"
+    if not spec["j_radius"] > 0:
+        raise InputError(f"{where}.j_radius", spec["j_radius"], "a radius > 0 m (0 only when the case's study "
+                         "derives it)")
     line = _edge_group(mesh, spec["line"], f"{where}.line")
     nodes = mesh.nodes_of(line)
     extent = max(float(np.ptp(mesh.points, axis=0).max()), 1e-300)

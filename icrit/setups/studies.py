@@ -7,7 +7,10 @@ and is built by :mod:`icrit.setups.problem` alone. A study adds two things aroun
   from the physics (e.g. a strip long enough that no reflection returns within the run, and the
   end time before it would); values the file gives are kept;
 - ``figures(summary, data, materials) -> dict``: the study's figures for the summary (closed
-  forms and the errors against them).
+  forms and the errors against them);
+- ``probes(data, materials) -> dict``: time series recorded next to the description's probes
+  (``probes/NAME`` in the results), each a function of the backend (e.g. a closed form at the
+  backend's time); none by default.
 
 Its parameters are the ``[study]`` table, declared as :class:`~icrit.model.description.Key`
 objects and checked like every other key. Studies register by name, as backends do; an unknown
@@ -15,8 +18,8 @@ name is refused with the closest valid one.
 
 Examples
 --------
->>> sorted(STUDIES)
-['pulse-threshold', 'strength-rate']
+>>> study_names()
+['freund', 'pulse-threshold', 'strength-rate']
 >>> get_study("pulse-treshold")
 Traceback (most recent call last):
 ...
@@ -52,6 +55,8 @@ class Study:
     prepare: Callable[[dict, dict], dict]
     #: ``figures(summary, data, materials) -> dict``: added to the run's summary.
     figures: Callable[[dict, dict, dict], dict]
+    #: ``probes(data, materials) -> {name: probe(backend) -> float}``: recorded with the run's probes.
+    probes: Callable[[dict, dict], dict] = lambda data, materials: {}
 
     def checked_parameters(self, given: dict) -> dict:
         """The ``[study]`` table checked against :attr:`keys`, defaults filled in."""
@@ -72,9 +77,23 @@ def register_study(study: Study) -> Study:
     return STUDIES.add(study.name, study)
 
 
+def _load() -> None:
+    """Import the set-up modules, which register the studies of the built-in cases."""
+    from icrit.setups import _load as load_setups
+
+    load_setups()
+
+
 def get_study(name: str) -> Study:
     """The study called ``name``; an unknown name lists the valid ones (closest first)."""
+    _load()
     return STUDIES.named(name)
+
+
+def study_names() -> list[str]:
+    """The names of every registered study, sorted."""
+    _load()
+    return sorted(STUDIES)
 
 
 def reference_markdown() -> str:
@@ -82,15 +101,17 @@ def reference_markdown() -> str:
     (:func:`icrit.model.description.reference_markdown`) and every study with its parameters."""
     from icrit.model import description
 
+    _load()
     lines = [description.reference_markdown(), "### Studies (`[case] study = ...`, parameters in `[study]`)", ""]
-    for name, study in STUDIES.items():
+    for name in study_names():
+        study = STUDIES[name]
         lines += [f"`{name}`: {study.doc}.", ""]
         lines += description.key_table(Table(study.doc, study.keys))
     return "\n".join(lines)
 
 
 # ------------------------------------------------------------------ pulse-threshold
-def _entry(data: dict, table: str, name: str, kind: str, study: str) -> dict:
+def entry_of(data: dict, table: str, name: str, kind: str, study: str) -> dict:
     """Entry ``name`` of ``[table.NAME]``, which a study reads; refused when missing or of another kind."""
     entry = data[table].get(name)
     if entry is None or entry.get("kind") != kind:
@@ -101,7 +122,7 @@ def _entry(data: dict, table: str, name: str, kind: str, study: str) -> dict:
 
 def _pulse(data: dict) -> tuple[float, float]:
     """Amplitude and duration of the pulse-threshold study's rectangular pulse ``loads.pull``."""
-    history = _entry(data, "loads", "pull", "traction", "pulse-threshold")["history"]
+    history = entry_of(data, "loads", "pull", "traction", "pulse-threshold")["history"]
     if history["kind"] != "trapezoid" or history["rise"] != 0.0 or history["decay"] != 0.0 or history["start"]:
         raise InputError("loads.pull.history", history, "a rectangular pulse {kind = \"trapezoid\", amplitude, "
                          "plateau} starting at t = 0 (the closed form is of a rectangular pulse)")
@@ -113,14 +134,15 @@ def _pulse(data: dict) -> tuple[float, float]:
     return amplitude, duration
 
 
-def _strip_material(materials: dict):
+def single_material(materials: dict, study: str):
+    """The one material of a study's problem; refused when there are several."""
     if len(materials) != 1:
-        raise InputError("materials", sorted(materials), "one material (the strip's)")
+        raise InputError("materials", sorted(materials), f"one material (the study {study!r} is of one body)")
     return next(iter(materials.values()))
 
 
 def _prepare_pulse_threshold(data: dict, materials: dict) -> dict:
-    material = _strip_material(materials)
+    material = single_material(materials, "pulse-threshold")
     _, duration = _pulse(data)
     c = material.c_d("plane_strain")
     h = material.d / data["mesh"]["cells_per_d"]
@@ -138,7 +160,7 @@ def _prepare_pulse_threshold(data: dict, materials: dict) -> dict:
 
 
 def _pulse_threshold_figures(summary: dict, data: dict, materials: dict) -> dict:
-    material = _strip_material(materials)
+    material = single_material(materials, "pulse-threshold")
     amplitude, duration = _pulse(data)
     peak = summary["peak_criterion"]
     exact = pulse_threshold(duration, material.sigma_c, material.tau)
@@ -164,11 +186,11 @@ register_study(Study(
 # ------------------------------------------------------------------ strength-rate
 def _prepare_strength_rate(data: dict, materials: dict) -> dict:
     """The wave-free homogeneous ramp: end velocities and the matching initial velocity field."""
-    material = _strip_material(materials)
+    material = single_material(materials, "strength-rate")
     rate = data["study"]["rate"]
-    _entry(data, "loads", "initial", "initial_velocity", "strength-rate")     # present, of the right kind
-    left = _entry(data, "loads", "left", "velocity", "strength-rate")
-    right = _entry(data, "loads", "right", "velocity", "strength-rate")
+    entry_of(data, "loads", "initial", "initial_velocity", "strength-rate")     # present, of the right kind
+    left = entry_of(data, "loads", "left", "velocity", "strength-rate")
+    right = entry_of(data, "loads", "right", "velocity", "strength-rate")
     nx, ny = data["mesh"]["nx"], data["mesh"]["ny"]
     h = material.d / data["mesh"]["cells_per_d"]
     length, height = nx * h, ny * h
@@ -199,7 +221,7 @@ def _prepare_strength_rate(data: dict, materials: dict) -> dict:
 
 
 def _strength_rate_figures(summary: dict, data: dict, materials: dict) -> dict:
-    material = _strip_material(materials)
+    material = single_material(materials, "strength-rate")
     rate = data["study"]["rate"]
     t_star = summary.get("first_event_time")
     exact = ramp_fracture_time(rate, material.sigma_c, material.tau)

@@ -124,7 +124,7 @@ class Sizes:
 QUICK = Sizes(dt_cells=6, dt_substeps=10_000, bisect_substeps=4_000, bisect_resolution=1e-4,
               long_substeps=100_000, long_cells=4, plate_cells=(24, 12), extreme_substeps=5_000,
               tau_ratios=(0.5, 1.0, 3.7, 32.0, 100.0, 1000.0),
-              freund_overrides=("load.pressure=70.0e6", "mesh.size=0.005"),
+              freund_overrides=("loads.face.history.amplitude=70.0e6", "study.size=0.005"),
               speed_cells=20_000, speed_element_steps=3_000_000,
               slow_ramp_overrides=("study.rate=1e12", "study.resolution=2000"))
 
