@@ -31,6 +31,7 @@ def fast(tmp_path_factory):
     return _run(tmp_path_factory.mktemp("fast"), "run", 600.0)
 
 
+@pytest.mark.long
 def test_fast_impact_perforates_and_slows_down(fast):
     summary, results = fast
     assert summary["perforated"] is True
@@ -44,6 +45,7 @@ def test_fast_impact_perforates_and_slows_down(fast):
     assert results.energy["dissipated"][-1] > 0
 
 
+@pytest.mark.long
 def test_impactor_velocity_history_is_recorded_and_decreasing_on_the_whole(fast):
     _, results = fast
     v = -results.series["probes/impactor_velocity"]

@@ -307,6 +307,7 @@ def rck(tmp_path_factory):
     return case.data["load"], summary, data
 
 
+@pytest.mark.long
 def test_rck_initiation_run_arrest_reinitiation(rck):
     load, summary, data = rck
     end_1 = load["pulse1_start"] + load["pulse1_rise"] + load["pulse1_plateau"] + load["pulse1_decay"]
@@ -329,6 +330,7 @@ def test_rck_initiation_run_arrest_reinitiation(rck):
     assert all(n >= 20 for n in summary["run_advances"])
 
 
+@pytest.mark.long
 def test_rck_near_constant_speed_and_the_speed_sif_relation(rck):
     _, summary, _ = rck
     m = HOMALITE
@@ -348,6 +350,7 @@ def test_rck_near_constant_speed_and_the_speed_sif_relation(rck):
         assert summary["steady_sif_max"][i] / summary["steady_sif_min"][i] < 1.3
 
 
+@pytest.mark.long
 def test_rck_speed_below_rayleigh_at_every_advance(rck):
     _, summary, data = rck
     c_R = HOMALITE.c_R(STRESS)
@@ -360,6 +363,7 @@ def test_rck_speed_below_rayleigh_at_every_advance(rck):
 
 
 # ------------------------------------------------------------------ contact of the crack faces (coarse RCK)
+@pytest.mark.long
 def test_rck_faces_never_cross_the_symmetry_line(rck):
     _, summary, data = rck
     watch = data["watch"]
@@ -377,6 +381,7 @@ def test_rck_faces_never_cross_the_symmetry_line(rck):
     assert summary["face_contact"] is True
 
 
+@pytest.mark.long
 def test_rck_face_contact_books_its_energy_and_keeps_momentum(rck):
     _, summary, data = rck
     energy, watch = data["energy"], data["watch"]
@@ -469,6 +474,7 @@ def pmma(tmp_path_factory):
     return case.data, summary, data
 
 
+@pytest.mark.long
 def test_pmma_preload_is_static_and_wave_free(pmma):
     _, summary, data = pmma
     before = data["t"] < summary["initiation_time"]
@@ -482,6 +488,7 @@ def test_pmma_preload_is_static_and_wave_free(pmma):
     assert data["k"][0] == pytest.approx(0.99 * summary["static_sif_at_critical_load"][0], rel=1e-9)
 
 
+@pytest.mark.long
 def test_pmma_geometry_and_speed_growing_with_extension(pmma):
     _, summary, data = pmma
     m = PMMA
@@ -508,6 +515,7 @@ def test_pmma_geometry_and_speed_growing_with_extension(pmma):
     assert np.nanmax(advance_speeds(data["t_adv"], data["x_adv"], window=1)) < m.c_R(STRESS)
 
 
+@pytest.mark.long
 def test_pmma_faces_stay_on_their_side(pmma):
     _, summary, data = pmma
     # The load near the mouth keeps the crack open: no face reaches the mirror (measured: the
@@ -593,6 +601,7 @@ def test_a_user_mesh_file_runs_like_the_generated_mesh(tmp_path):
     assert from_file["initiation_time"] == pytest.approx(generated["initiation_time"], rel=1e-9)
 
 
+@pytest.mark.long
 def test_rck_with_criterion_3(tmp_path):
     # Form (3) restarts its window at each new tip: the crack runs, below c_R, at the speed
     # (d/τ)(K̄/K_IC) that this implies (measured within 0.4 % on the steady stretch).
