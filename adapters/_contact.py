@@ -3,7 +3,9 @@
 The algorithm, its assumptions and what is exact are described in
 :mod:`icrit.model.contact`; this module is its implementation after each kernel pass
 of :class:`~icrit.adapters.numpy_backend.NumpyBackend` (state u_{n+1}, v_{n+½},
-a_{n+1}).
+a_{n+1}). A backend whose state lives in a solver process runs the same pass on a
+:class:`ContactSites` view, the state of only the sites its contacts touch, and sends
+the changed accelerations back (the FreeFEM backend, :mod:`icrit.adapters.freefem`).
 
 Per substep and contact: one numba loop over the master nodes and edges (their
 current and predicted positions, a uniform grid of the edges' swept boxes), one
@@ -832,3 +834,139 @@ class ContactPass(SubstepPass):
             s._active = which.copy()
             s.penetration, s.relative_penetration = depth, ratio
             s._pressure = None
+
+
+# ======================================================================== other backends
+class ContactSites:
+    """The state of only the sites the contacts touch, as a :class:`ContactPass` reads it.
+
+    A backend whose state lives in a solver process (FreeFEM) runs the same pass as the numpy
+    backend on this view instead of its whole state: the sites of the contacts' nodes (slaves
+    and master surfaces) numbered 0..k-1, their u, v, a, masses and dof codes copied in by
+    :meth:`load` after each kernel pass; the pass then changes :attr:`a` in place, and
+    :meth:`corrections` gives the backend's dofs whose acceleration changed and their new
+    values, to be sent back before the next substep. The pass reads and writes nothing else
+    (its search, forces and read-outs touch only the sites of its contacts), so the forces,
+    read-outs and energy terms are those the numpy backend would compute from the same state.
+
+    Energy bookkeeping: the pass's kinetic change (½ Δt v·g) and its correction of the external
+    work at loaded dofs (see the module notes) are summed in :attr:`kinetic_added` and
+    :attr:`external_added` for the backend to book as it books its energies (a backend that
+    recomputes its leapfrog kinetic energy from the corrected a ignores the first).
+
+    Parameters
+    ----------
+    problem : icrit.model.problem.Problem
+        The problem of the run (its mesh, analysis, thickness and ``contacts``).
+    held_by_symmetry : numpy.ndarray of bool, shape (n_nodes, 2)
+        Node dofs held by a symmetry plane or the axis r = 0 (the master edges on them are no surface).
+
+    Examples
+    --------
+    Every node its own site; the top of the lower square moves up into the upper one at
+    1 m/s and gets pushed back, given as the backend's dofs and their new accelerations:
+
+    >>> import numpy as np
+    >>> from icrit.model.mesh import rectangle, Mesh
+    >>> from icrit.model.contact import impact_contact
+    >>> from icrit.model.problem import Problem
+    >>> from icrit.model.materials import get_material
+    >>> upper, lower = rectangle(1.0, 1.0, 1, 1, y0=1.0), rectangle(1.0, 1.0, 1, 1)
+    >>> mesh = Mesh(np.vstack([upper.points, lower.points]), np.vstack([upper.cells, lower.cells + 4]), "quad")
+    >>> problem = Problem(mesh, (get_material("steel"),), "plane_strain", contacts=(impact_contact(mesh, [0], [1]),))
+    >>> sites = ContactSites(problem, np.zeros((8, 2), dtype=bool))
+    >>> sites.renumber(np.arange(8))
+    True
+    >>> contact = ContactPass(sites, problem.contacts)
+    >>> zero, up = np.zeros(16), np.zeros(16)
+    >>> up[[11, 15]] = 1.0                               # u_y of nodes 5 and 7, the lower square's top
+    >>> sites.load(1e-3, 1, 1e-3, zero[sites.dofs], up[sites.dofs], zero[sites.dofs], np.ones(sites.n_sites),
+    ...            np.full(len(sites.dofs), -1, dtype=np.int32), np.ones(2, dtype=bool))
+    >>> contact.apply(advanced=True)
+    >>> dofs, a = sites.corrections()
+    >>> dofs.tolist(), np.sign(a).tolist()            # u_y of the upper square's bottom up, the lower's top down
+    ([1, 5, 11, 15], [1.0, 1.0, -1.0, -1.0])
+    """
+
+    def __init__(self, problem, held_by_symmetry) -> None:
+        contacts = problem.contacts
+        if not contacts:
+            raise InputError("problem.contacts", "none", "at least one contact for ContactSites")
+        self._problem = problem
+        self._held = np.asarray(held_by_symmetry, dtype=bool).copy()
+        #: Mesh nodes of the contacts: slaves and the nodes of the master surfaces.
+        self.nodes = np.unique(np.concatenate([np.concatenate([c.slave_nodes, np.asarray(c.master_edges).ravel()])
+                                               for c in contacts]))
+        self._tie: np.ndarray | None = None
+        #: The backend's site of each local site, (k,) int64.
+        self.sites = np.zeros(0, dtype=np.int64)
+        #: The backend's site dofs of the local dofs, (2k,) int64 (2 site + component).
+        self.dofs = np.zeros(0, dtype=np.int64)
+        #: Local site of each mesh node, (n_nodes,) int64; -1 for a node whose site holds no contact node.
+        self.site_of_node = np.full(problem.mesh.n_nodes, -1, dtype=np.int64)
+        self.dt: float | None = None
+        self.step_index = 0
+        self.time = 0.0
+        self.u = self.v = self.a = self._a_in = np.zeros(0)
+        self.site_mass = self.inverse_mass = np.zeros(0)
+        self.dof_code = np.zeros(0, dtype=np.int32)
+        self.alive = np.ones(problem.mesh.n_cells, dtype=bool)
+        #: Sums of what the pass booked through :meth:`add_kinetic` and :meth:`add_external_work`.
+        self.kinetic_added = 0.0
+        self.external_added = 0.0
+
+    @property
+    def problem(self):
+        return self._problem
+
+    @property
+    def held_by_symmetry(self) -> np.ndarray:
+        return self._held
+
+    @property
+    def n_sites(self) -> int:
+        return len(self.sites)
+
+    def renumber(self, site_of_node) -> bool:
+        """Number the sites of the contact nodes for the backend's node → site map ``site_of_node``;
+        True if the numbering changed (then call the pass's ``rebuild()``)."""
+        tie = np.asarray(site_of_node, dtype=np.int64)
+        if self._tie is not None and np.array_equal(tie, self._tie):
+            return False
+        self._tie = tie.copy()
+        self.sites = np.unique(tie[self.nodes])
+        k = len(self.sites)
+        where = np.minimum(np.searchsorted(self.sites, tie), max(k - 1, 0))
+        hit = self.sites[where] == tie
+        # A new array (never changed in place): the surfaces recognise a change of the ties by it.
+        self.site_of_node = np.where(hit, where, -1).astype(np.int64)
+        self.dofs = (2 * self.sites[:, None] + np.arange(2)).ravel()
+        return True
+
+    def load(self, dt, step_index, time, u, v, a, mass, code, alive) -> None:
+        """The backend's state at the local sites: u, v, a and dof codes at :attr:`dofs` (2k,),
+        the site masses at :attr:`sites` (k,), the alive flags of the mesh cells."""
+        self.dt, self.step_index, self.time = float(dt), int(step_index), float(time)
+        self.u = np.array(u, dtype=np.float64)
+        self.v = np.array(v, dtype=np.float64)
+        self._a_in = np.array(a, dtype=np.float64)
+        self.a = self._a_in.copy()
+        self.site_mass = np.array(mass, dtype=np.float64)
+        self.inverse_mass = np.divide(1.0, self.site_mass, out=np.zeros(len(self.site_mass)),
+                                      where=self.site_mass > 0)
+        self.dof_code = np.asarray(code, dtype=np.int32)
+        self.alive = np.asarray(alive, dtype=bool)
+        self.kinetic_added = 0.0
+        self.external_added = 0.0
+
+    def corrections(self) -> tuple[np.ndarray, np.ndarray]:
+        """The backend's dofs whose acceleration the pass changed since :meth:`load`, and their new
+        values (not the increments: the backend then holds exactly the a the pass computed)."""
+        changed = np.flatnonzero(self.a != self._a_in)
+        return self.dofs[changed], self.a[changed]
+
+    def add_kinetic(self, delta: float) -> None:
+        self.kinetic_added += delta
+
+    def add_external_work(self, delta: float) -> None:
+        self.external_added += delta

@@ -533,3 +533,50 @@ def merge_coincident(points: np.ndarray) -> tuple:
     rank[order] = np.arange(len(order))
     return points[first[order]], rank[inverse.ravel()]
 
+
+
+def hanging_nodes(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Vertices that lie inside a boundary edge of the mesh once coincident nodes are merged.
+
+    A solver that merges coincident nodes into one vertex (FreeFEM's mesh of split nodes) needs a
+    conforming triangulation: two bodies that touch along a line with different node spacings
+    (a rigid mirror under a crack line, coarser than the line) leave the nodes of one side inside
+    the edges of the other, which FreeFEM's mesh reader refuses (Bamg error 1100). Returns the
+    indices into the merged vertices of those nodes (empty for a conforming mesh).
+
+    Examples
+    --------
+    >>> pts = np.array([[0., 0.], [2., 0.], [2., 1.], [0., 1.],            # a 2 x 1 quad
+    ...                 [0., 1.], [1., 1.], [1., 2.], [0., 2.],            # a 1 x 1 quad on top
+    ...                 [1., 1.], [2., 1.], [2., 2.], [1., 2.]])           # and its neighbour
+    >>> cells = np.array([[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 11]])
+    >>> hanging_nodes(pts, cells).tolist()                                 # (1, 1) splits the edge below it
+    [4]
+    """
+    vertices, vertex_of_node = merge_coincident(np.asarray(points, dtype=float))
+    cell_v = vertex_of_node[np.asarray(cells)]
+    k = cell_v.shape[1]
+    edges = np.concatenate([cell_v[:, [i, (i + 1) % k]] for i in range(k)])
+    key = np.sort(edges, axis=1)
+    unique, counts = np.unique(key, axis=0, return_counts=True)
+    boundary = unique[counts == 1]
+    if not len(boundary):
+        return np.zeros(0, dtype=np.int64)
+    from scipy.spatial import cKDTree
+
+    on_boundary = np.unique(boundary)
+    tree = cKDTree(vertices[on_boundary])
+    a, b = vertices[boundary[:, 0]], vertices[boundary[:, 1]]
+    length = np.hypot(*(b - a).T)
+    found = set()
+    for i, near in enumerate(tree.query_ball_point(0.5 * (a + b), 0.5 * length * (1 + 1e-9))):
+        for j in near:
+            v = int(on_boundary[j])
+            if v in boundary[i]:
+                continue
+            along = np.dot(vertices[v] - a[i], b[i] - a[i]) / length[i] ** 2
+            (ex, ey), (px, py) = b[i] - a[i], vertices[v] - a[i]
+            off = abs(ex * py - ey * px) / length[i]
+            if 1e-9 < along < 1 - 1e-9 and off <= 1e-9 * length[i]:
+                found.add(v)
+    return np.array(sorted(found), dtype=np.int64)

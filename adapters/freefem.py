@@ -31,6 +31,18 @@ numbers to round-off; the loads are applied as the same consistent nodal forces.
 difference: the script sums the leapfrog kinetic product of the conserved energy, not the
 physical kinetic energy ½ v_nᵀMv_n, which is therefore NaN here (``energy/kinetic``).
 
+Contact (``problem.contacts``) is the numpy backend's :class:`~icrit.adapters._contact.ContactPass`,
+run in Python on a :class:`~icrit.adapters._contact.ContactSites` view of the contact sites (the
+slaves' and the master surfaces' sites, renumbered when the ties change): after every substep
+(rounds of one substep then; a block of n is n rounds, with the frames of each) and every
+re-evaluation, ``pick`` fetches u, v, a of those sites (their masses after a change of the
+sites), the pass solves the forces, and ``accel`` sets the changed accelerations in the script,
+which recomputes its leapfrog kinetic energy with them. Energies as in the numpy backend: the
+contact's work is ``dissipated``, the part of it the script books as work of the loads at
+loaded dofs is taken back out of ``external``; a roll-back restores the pass's state and the
+accelerations with the contact forces. Costs about two more pipe round trips per substep
+(1.4 s for the 600 substeps of ``three-point-bend`` on triangles, against 0.5 s on numpy).
+
 Files in ``<workdir>/freefem/``: ``stepper.edp`` (the script, with a header naming the
 icrit version, case and case hash), ``mesh.msh``, the input data files, the pipes,
 ``command.txt`` (the exact command), ``freefem.stdout.log`` / ``freefem.stderr.log``,
@@ -105,6 +117,7 @@ from icrit.adapters._external import (
     check_timeout,
     find_executable,
     forget_files,
+    hanging_nodes,
     merge_coincident,
     read_vector,
     require_started,
@@ -122,8 +135,8 @@ from icrit.templating import ScriptHeader, render
 #: Stress modes of the script's ``step`` command: energies only; the watched stresses of every
 #: substep; evaluated at every substep but only the last substep's sent (for benchmarks).
 _NO_STRESS, _EVERY_STRESS, _LAST_STRESS = 0, 1, 2
-#: Selection slots of the script's ``pick`` command.
-_NODE_SLOT, _FORCE_SLOT = 0, 1
+#: Selection slots of the script's ``pick`` command: watched nodes, constraint-force dofs, contact sites.
+_NODE_SLOT, _FORCE_SLOT, _CONTACT_SLOT = 0, 1, 2
 #: Views of the mapped results file for one layout of round results: the vector sizes, the
 #: mapping they view, the float64 views of the vectors, the whole mapping as int64, the
 #: position of each vector's length field.
@@ -277,14 +290,38 @@ class FreeFemBackend(Backend):
 
     cell_fields = ("stress",)
     option_defaults = OPTIONS
-    #: Several materials per mesh, axisymmetric runs; no contact, bulk viscosity or initial displacement yet.
-    features = frozenset({"axisymmetric", "several_materials"})
+    #: Several materials per mesh, axisymmetric runs, contact (the numpy backend's pass on the contact
+    #: sites, see the module notes); no bulk viscosity or initial displacement yet.
+    features = frozenset({"axisymmetric", "several_materials", "contact"})
     #: A round of n substeps returns the frames of every one (block stepping).
     records_frames = True
+
     #: A FreeFem++ process kept running; one round trip per advance.
     coupling = "session"
     #: icrit bench backends: 7.4 ms per substep at 50k cells.
     cell_steps_per_second = 6.7e6
+
+    @classmethod
+    def refuse_unsupported(cls, problem, keys: dict | None = None) -> None:
+        """The features (:meth:`Backend.refuse_unsupported`), and two meshes FreeFEM cannot take:
+        contacts on quads, and bodies whose nodes do not match where they touch."""
+        super().refuse_unsupported(problem, keys)
+        contact_key = (keys or {}).get("contact") or "the problem's contacts"
+        if problem.contacts and problem.mesh.cell_type == "quad":
+            # FreeFEM solves quads on their two-triangle split; at a striker's convex corner the
+            # split puts a target node next to two faces of the impactor, and the node-to-segment
+            # pass pushes it from the wrong one (measured on three-point-bend: energy created,
+            # dissipated -1529 J, and 403 releases where the quad mesh on numpy has a few).
+            raise InputError("mesh.cell", "quad", f"'tri' for a problem with contacts ({contact_key}) on FreeFEM, "
+                             "which solves quads on their two-triangle split; or run the quads on numpy")
+        hanging = hanging_nodes(problem.mesh.points, problem.mesh.cells)
+        if len(hanging):
+            raise InputError("mesh", f"{len(hanging)} nodes inside other cells' edges once coincident nodes are "
+                             "merged (bodies that touch along a line with different node spacings"
+                             f"{': ' + contact_key if problem.contacts else ''})",
+                             "a conforming mesh on FreeFEM (touching bodies share the nodes of the "
+                             "line they touch along); the crack cases' mirror needs mesh.face_contact = false "
+                             "there, or the numpy backend")
 
     def __init__(self, problem, workdir, options=None, *, case_name: str = "", case_hash: str = ""):
         super().__init__(problem, workdir, options, case_name=case_name, case_hash=case_hash)
@@ -339,6 +376,26 @@ class FreeFemBackend(Backend):
         self._round_seconds: dict[tuple[int, int], float] = {}  # (substeps, mode) -> wall seconds of the last one
         self.watch(None, ("xx", "yy"))
         self._stress_live = False
+        #: Counts the changes of the site masses and codes (ties, cells, constraints): the contact
+        #: sites' masses are fetched again after one.
+        self._masks_version = 0
+        self._contact_mass: tuple[int, np.ndarray] | None = None
+        #: Work of the contact forces the script booked as work of the loads at loaded dofs, taken
+        #: back out of the external work (see :mod:`icrit.adapters._contact`).
+        self._contact_work = 0.0
+        self._contact_sites = None
+        self._contact_pass = None
+        if problem.contacts:
+            from icrit.adapters._contact import ContactPass, ContactSites
+
+            self._contact_sites = ContactSites(problem, self._symmetry | self._loads.axis)
+            self._contact_sites.renumber(self._tie)
+            self._contact_pass = ContactPass(self._contact_sites, problem.contacts)
+
+    def passes(self) -> tuple:
+        """The substep passes of this run (the contact's, with its read-outs), as
+        :meth:`NumpyBackend.passes <icrit.adapters.numpy_backend.NumpyBackend.passes>`."""
+        return () if self._contact_pass is None else (self._contact_pass,)
 
     # ================================================================ model on the Python side
     def _triangle_masses(self) -> np.ndarray:
@@ -595,6 +652,7 @@ class FreeFemBackend(Backend):
         if self._loads.schedule.n_groups:
             write_vector(self._file(files.groups), self._group_indicators(self._code))
         self._send("masks")
+        self._masks_version += 1
 
     def _send_watch(self):
         slots = self._watch_slot_of_cell[self._owner]
@@ -629,13 +687,46 @@ class FreeFemBackend(Backend):
         ut = schedule.group_displacements(steps, dt) if schedule.n_groups else np.zeros((n, 1))
         return self._inline((tv, vt, ut))
 
-    def _evaluate(self):
+    def _evaluate(self, contact: bool = True):
+        """Forces, accelerations and energies of the current state; then, with ``contact``, the
+        contact forces of that state (re-evaluated, no work booked), as the numpy backend's
+        evaluation runs its passes."""
         m = self.step_index
         loads = self._loads
         dt = self._substep
         tv = loads.schedule.term_values(np.array([m * dt]))[0] if loads.schedule.n_terms else [0.0]
         vt = loads.schedule.group_velocities(np.array([m]), dt)[0] if loads.schedule.n_groups else [0.0]
         self._send(f"eval {self._inline((tv, vt))}")
+        if contact and self._contact_pass is not None:
+            self._apply_contact(advanced=False)
+
+    def _apply_contact(self, advanced: bool) -> None:
+        """The contact pass (:class:`~icrit.adapters._contact.ContactPass`) on the state of the contact
+        sites: their u, v, a (and masses, after a change of them) fetched, the forces solved in
+        Python, the changed accelerations sent back ("accel"), whose answer carries the leapfrog
+        kinetic energy recomputed with them. ``advanced``: after a substep (its work is booked),
+        else a re-evaluation of the same state."""
+        sites, contact = self._contact_sites, self._contact_pass
+        assert sites is not None and contact is not None
+        if sites.renumber(self._tie):
+            contact.rebuild()
+            self._contact_mass = None
+        dofs = sites.dofs
+        fresh = self._contact_mass is None or self._contact_mass[0] != self._masks_version
+        d = self._pick(_CONTACT_SLOT, dofs, ("u", "v", "a", "m") if fresh else ("u", "v", "a"))
+        if fresh:
+            # The script's m is per dof, the same for both components of a site.
+            self._contact_mass = (self._masks_version, d["m"][0::2].copy())
+        assert self._contact_mass is not None
+        sites.load(self._substep, self.step_index, self.time, d["u"], d["v"], d["a"], self._contact_mass[1],
+                   self._code[dofs], self._alive)
+        contact.apply(advanced)
+        # The script books the loads' work with m a_n, which holds the contact force at loaded dofs.
+        self._contact_work += sites.external_added
+        changed, values = sites.corrections()
+        if len(changed):
+            self._send(f"accel {len(changed)} " + " ".join(map(str, changed.tolist())) + " "
+                       + " ".join(map(repr, values.tolist())))
 
     def _send_state(self, u, v, a, f, energy):
         write_vector(self._file(self._files.state), np.concatenate([u, v, a, f]))
@@ -692,6 +783,10 @@ class FreeFemBackend(Backend):
         self.step_index = 0
         self._released = 0.0
         self._launch(dt)
+        self._contact_work = 0.0
+        self._contact_mass = None
+        if self._contact_pass is not None:
+            self._contact_pass.reset()
         if not np.array_equal(self._tie, np.arange(self._n)):
             self._send_ties(np.arange(self._n), self._tie)
         if not self._alive.all():
@@ -726,7 +821,10 @@ class FreeFemBackend(Backend):
         self._send_state(u, v, state["a"], state["f"], self._energy)
         self._evaluate()
         state = self._dump(("a", "m"))
-        self._work_offset = -dt * dt / 8.0 * float(state["m"][free] @ state["a"][free] ** 2)
+        # As the numpy backend: the leapfrog offset -dt^2/8 m a_0^2 of the loaded dofs is work of the
+        # loads acting from t = 0; that of the other free dofs (a contact force at t = 0) is initial energy.
+        loaded = code == DOF_LOADED
+        self._work_offset = -dt * dt / 8.0 * float(state["m"][loaded] @ state["a"][loaded] ** 2)
         self._stress = np.zeros((len(self._watch_cells_arr), len(self._watch_comp)))
         self._stress_step = -1
 
@@ -748,7 +846,36 @@ class FreeFemBackend(Backend):
         if n == 0:
             return
         want = self._stress_live and len(self._watch_cells_arr) * len(self._watch_comp) > 0
-        self._round(n, _EVERY_STRESS if want else _NO_STRESS)
+        mode = _EVERY_STRESS if want else _NO_STRESS
+        if self._contact_pass is None:
+            self._round(n, mode)
+        else:
+            self._contact_rounds(n, mode)
+
+    def _contact_rounds(self, n: int, mode: int) -> None:
+        """``n`` rounds of one substep, each followed by the contact pass (its forces act on the next
+        substep); :attr:`last_frames` holds the frames of all ``n``, with the energies after the
+        contact forces."""
+        contact = self._contact_pass
+        assert contact is not None
+        m = self.step_index
+        energy = np.empty((n, 3))
+        conserved, dissipated = np.empty(n), np.empty(n)
+        stress = []
+        for k in range(n):
+            self._round(1, mode)
+            frames = self.last_frames
+            assert frames is not None                      # _round sets them
+            if frames.stress is not None:
+                stress.append(frames.stress[0].copy())     # a view of the results file: the next round rewrites it
+            self._apply_contact(advanced=True)
+            leapfrog, strain, _ = self._energy
+            e = self.energies()
+            energy[k] = (math.nan, strain, e.external)
+            conserved[k], dissipated[k] = leapfrog + strain, contact.dissipated
+        steps = np.arange(m + 1, m + n + 1)
+        self.last_frames = Frames(steps=steps, times=steps * self._substep, stress=np.array(stress) if stress else None,
+                                  energy=energy, released=self._released, dissipated=dissipated, conserved=conserved)
 
     def advance_compute_only(self, n_substeps: int) -> None:
         """Advance ``n_substeps`` substeps in one round that evaluates the watched stresses at every
@@ -937,8 +1064,9 @@ class FreeFemBackend(Backend):
         script does not sum (a fourth number per substep in its round results would give it).
         """
         leapfrog, strain, work = self._energy
-        return Energies(kinetic=math.nan, strain=strain, external=work + self._work_offset,
-                        released=self._released, dissipated=0.0, conserved=leapfrog + strain)
+        dissipated = 0.0 if self._contact_pass is None else float(self._contact_pass.dissipated)
+        return Energies(kinetic=math.nan, strain=strain, external=work + self._work_offset + self._contact_work,
+                        released=self._released, dissipated=dissipated, conserved=leapfrog + strain)
 
     def nodal_field(self, name: str) -> np.ndarray:
         """``"displacement"``, ``"velocity"`` (full step) or ``"acceleration"`` per mesh node."""
@@ -1108,7 +1236,8 @@ class FreeFemBackend(Backend):
                 "energy": self._energy, "released": self._released, "step": self.step_index,
                 "tie": self._tie.copy(), "alive": self._alive.copy(), "symmetry": self._symmetry.copy(),
                 "stress": self._stress.copy(), "stress_step": self._stress_step,
-                "watch": (self._watch_cells_arr.copy(), tuple(self._watch_comp))}
+                "watch": (self._watch_cells_arr.copy(), tuple(self._watch_comp)),
+                "contact": None if self._contact_pass is None else (self._contact_pass.state(), self._contact_work)}
 
     def restore(self, state: dict) -> None:
         """Return to a state taken by :meth:`checkpoint` (topology included)."""
@@ -1124,7 +1253,12 @@ class FreeFemBackend(Backend):
         self._send_masks()
         self.step_index = state["step"]
         self._send_state(state["u"], state["v"], state["a"], state["f"], state["energy"])
-        self._evaluate()
+        self._evaluate(contact=False)
+        if self._contact_pass is not None:
+            # The evaluation recomputed a without the contact forces: the checkpoint's a has them.
+            self._send_state(state["u"], state["v"], state["a"], state["f"], state["energy"])
+            pass_state, self._contact_work = state["contact"]
+            self._contact_pass.set_state(pass_state)
         self._energy = state["energy"]
         self._released = state["released"]
         cells, comps = state["watch"]

@@ -395,9 +395,10 @@ def test_dormant_cells_do_not_change_the_contact_run():
 
 
 # ------------------------------------------------------------------ backends without contact
-@pytest.mark.parametrize("name", ["freefem", "getdp"])
-def test_external_backends_refuse_contacts(name):
+@pytest.mark.parametrize("name, reason", [("getdp", r"contact\)"), ("freefem", r"mesh.cell = 'quad'.*contacts")])
+def test_external_backends_refuse_contacts(name, reason):
+    # GetDP has no contact; FreeFEM has, on triangles only (it solves quads on their split).
     mesh = two_body_strip(1e-3, 2e-3, 0.2e-3, 4, 8, 1)
     problem = strip_problem(mesh, [InitialVelocity((1.0, 0.0), group="flyer")])
-    with pytest.raises(InputError, match="contact"):
+    with pytest.raises(InputError, match=reason):
         get_backend(name)(problem, tempfile.mkdtemp())

@@ -452,7 +452,8 @@ def test_face_contact_off_leaves_the_body_alone_and_external_backends_refuse_it(
     line = off.rules[0].line_nodes
     assert np.array_equal(backends[1].constraint_force(line, 1), backends[0].constraint_force(line, 1))
     assert on.rules[0].series()["crack/sif"] == off.rules[0].series()["crack/sif"] > 0
-    # A backend without contact refuses the problem, naming what it lacks.
+    # A backend without contact (GetDP) refuses the problem, naming what it lacks; FreeFEM refuses
+    # the mirror's contact on quads.
     for name in ("freefem", "getdp"):
         with pytest.raises(InputError) as info:
             get_backend(name)(on.problem, tmp_path / name, {})

@@ -134,8 +134,8 @@ def test_spall(tmp_path, reference, backend):
 
 
 # A coarse Ravi-Chandar–Knauss run (h = d, a coarser far field) on a triangle mesh, which
-# FreeFEM solves as it is: the same discrete system as the numpy backend. No face contact
-# (only the numpy backend enforces contacts).
+# FreeFEM solves as it is: the same discrete system as the numpy backend. No face contact:
+# GetDP has no contact, and the mirror's coarser nodes under the line make a mesh FreeFEM refuses.
 RCK_COARSE_TRI = ["mesh.cell='tri'", "mesh.cells_per_d=1", "mesh.coarse_size=0.01", "mesh.growth=1.3",
                   "mesh.fine_length=0.01", "mesh.face_contact=false"]
 

@@ -98,11 +98,37 @@ def test_three_point_bend_cracks_from_the_notch(tmp_path):
     assert np.max(np.abs(run.energy_balance_error())) < 1e-9
 
 
-@pytest.mark.parametrize("backend", ["freefem", "getdp"])
-def test_three_point_bend_is_refused_where_contact_is_missing(tmp_path, backend):
-    """FreeFEM and GetDP have no contact: refused before the run, naming the feature and the key."""
+def test_three_point_bend_on_freefem_equals_numpy(tmp_path):
+    """FreeFEM runs the contact with the numpy backend's pass on its contact sites: on triangles
+    the same releases at the same times, the same striker velocity and energies. Tolerances
+    1e-9: round-off of two solvers on the same matrices (measured over the whole run: event
+    times 8e-14, striker velocity 4e-12 of 20 m/s, energies 5e-13 of the conserved energy)."""
+    require_solver("freefem")
+    runs = {}
+    for backend in ("numpy", "freefem"):
+        case = load_case(str(EXAMPLES / "three-point-bend.toml"), ['mesh.cell="tri"'])
+        with pytest.warns(UserWarning):
+            runs[backend] = run_case(case, tmp_path / backend, backend=backend, progress=False)
+    assert runs["numpy"]["n_events"] > 0
+    assert abs(runs["numpy"]["first_event_y"] - 3.0e-3) < WITHIN          # at the notch tip
+    assert runs["freefem"]["n_events"] == runs["numpy"]["n_events"]
+    assert runs["freefem"]["first_event_time"] == pytest.approx(runs["numpy"]["first_event_time"], rel=1e-9)
+    _, _, t_numpy = _events(tmp_path / "numpy")
+    _, _, t_freefem = _events(tmp_path / "freefem")
+    np.testing.assert_allclose(np.sort(t_freefem), np.sort(t_numpy), rtol=1e-9)
+    a, b = read_results(tmp_path / "numpy"), read_results(tmp_path / "freefem")
+    np.testing.assert_allclose(b.series["probes/striker"], a.series["probes/striker"], rtol=0, atol=1e-9 * 20.0)
+    scale = np.abs(a.energy["conserved"]).max()
+    for term in ("strain", "released", "dissipated", "conserved"):
+        np.testing.assert_allclose(b.energy[term], a.energy[term], rtol=0, atol=1e-9 * scale, err_msg=term)
+    # The contact's work is in dissipated: the balance holds to round-off (measured 3e-13).
+    assert np.nanmax(np.abs(b.energy_balance_error())) < 1e-9
+
+
+def test_three_point_bend_is_refused_where_contact_is_missing(tmp_path):
+    """GetDP has no contact: refused before the run, naming the feature and the key."""
     with pytest.raises(InputError, match=r"contact\) \(contacts.impact\)"), pytest.warns(UserWarning):
-        run_case(load_case(str(EXAMPLES / "three-point-bend.toml")), tmp_path / "run", backend=backend,
+        run_case(load_case(str(EXAMPLES / "three-point-bend.toml")), tmp_path / "run", backend="getdp",
                  progress=False)
     assert not (tmp_path / "run").exists()
 

@@ -252,7 +252,7 @@ SCHEMA: dict[str, Table] = {
         "j_radius": Key("float", REQUIRED, "radius of the J-integral domain around the tip (K_I for crack/sif); "
                         "0 only when the case's study derives it", unit="m", low=0.0, example=1e-3),
         "mirror": Key("bool", False, "a rigid frictionless mirror under the line keeps closing crack faces on "
-                      "their side (contact: numpy backend)"),
+                      "their side (contact: numpy; FreeFEM on a mesh whose mirror matches the line's nodes)"),
     }, named=True, kinds={"split-node": ("groups", "directions", "action", "actions", "track_peak"),
                           "element-death": ("groups", "directions", "action", "actions", "track_peak"),
                           "crack-line": ("line", "faces", "tip", "form", "advance", "j_radius", "mirror")}),

@@ -13,7 +13,8 @@ lose is booked as ``dissipated``; the mirror adds nothing to the body's stabilit
 limit, energies or momentum. The rule sees only the body's cells
 (:class:`BodyCrackLineRule`); criterion (1) still reads the constraint forces of the
 held ligament, which the contact never touches. Only backends with the ``"contact"``
-feature (numpy) take such a problem; ``face_contact = false`` runs the body alone.
+feature take such a problem (numpy; FreeFEM refuses this mirror, whose nodes do not match the
+line's); ``face_contact = false`` runs the body alone.
 
 :func:`face_contact` gives a crack-growth case what ``mesh.face_contact`` asks for;
 :func:`line_min_uy` is the probe that shows a face crossing the line.

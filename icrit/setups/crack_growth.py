@@ -170,7 +170,8 @@ def _growth_setup(data: dict, problem, rule, t_end: float, probes: dict, post, *
     snapshot_times, fields = _snapshots(data, t_end)
     return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
                  safety=get(data, "time.safety", float, low=0.05, high=1.0), probes=probes, post=post,
-                 snapshot_times=snapshot_times, snapshot_fields=fields, **options)
+                 snapshot_times=snapshot_times, snapshot_fields=fields,
+                 feature_keys={"contact": "mesh.face_contact", "initial_displacement": "initial.state"}, **options)
 
 
 # ------------------------------------------------------------------ Ravi-Chandar & Knauss
