@@ -40,7 +40,7 @@ from icrit.criterion.closed_forms import sqrt_history_fracture_time
 from icrit.criterion.lefm import effective_poisson, freund_k
 from icrit.errors import InputError
 from icrit.model.description import Key
-from icrit.setups.studies import Study, entry_of, register_study, single_material
+from icrit.setups.studies import Built, Study, Watch, entry_of, register_study, single_material
 
 
 def freund_amplitude(p: float, material, analysis: str) -> float:
@@ -90,7 +90,7 @@ def _prepare(data: dict, materials: dict) -> dict:
     return out
 
 
-def _figures(summary: dict, data: dict, materials: dict) -> dict:
+def _figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
     material = single_material(materials, "freund")
     p = _face_pressure(data)
     analysis = data["body"]["analysis"]
@@ -116,14 +116,14 @@ def two_term_stress_time(A: float, p: float, material, closed: float) -> float:
     return brentq(g, 1e-3 * closed, hi) if g(hi) > 0 else float("nan")
 
 
-def _probes(data: dict, materials: dict) -> dict:
+def _watch(data: dict, materials: dict, built: Built) -> Watch:
     material = single_material(materials, "freund")
     p, analysis = _face_pressure(data), data["body"]["analysis"]
 
     def sif_freund(backend) -> float:
         return float(freund_k(p, backend.time, material, analysis))
 
-    return {"sif_freund": sif_freund}
+    return Watch(probes={"sif_freund": sif_freund})
 
 
 register_study(Study(
@@ -141,5 +141,5 @@ register_study(Study(
                      low=0.0, low_open=True, high=0.45)},
     _prepare,
     _figures,
-    _probes,
+    _watch,
 ))

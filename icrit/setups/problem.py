@@ -127,6 +127,19 @@ def problem_setup(case) -> Setup:
     t_end = data["time"]["end"]
     snapshots = data["output"]["snapshots"]
     tau_min = min(m.tau for m in materials.values())
+    probes = _probes(data, mesh)
+    watch = None
+    if study is not None:
+        from icrit.setups.studies import Built
+
+        watch = study.watch(data, materials, Built(problem, tuple(rules), couples))
+        clash = sorted(set(watch.probes) & set(probes))
+        if clash:
+            raise InputError(f"probes.{clash[0]}", clash[0], f"a name the study {study.name!r} does not record "
+                             f"(it records {', '.join(sorted(watch.probes))})")
+        probes.update(watch.probes)
+        if watch.rules is not None:
+            rules = list(watch.rules)
 
     def post(summary):
         out = {"cells": mesh.n_cells, "nodes": mesh.n_nodes, **size_figures}
@@ -136,17 +149,8 @@ def problem_setup(case) -> Setup:
             if couples is not None:
                 out["couple_sets_released"] = int(summary.get("n_events", 0))
         if study is not None:
-            out.update(study.figures(summary, data, materials))
+            out.update(study.figures(summary, data, materials, watch.record))
         return out
-
-    probes = _probes(data, mesh)
-    if study is not None:
-        extra = study.probes(data, materials)
-        clash = sorted(set(extra) & set(probes))
-        if clash:
-            raise InputError(f"probes.{clash[0]}", clash[0], f"a name the study {study.name!r} does not record "
-                             f"(it records {', '.join(sorted(extra))})")
-        probes.update(extra)
     stop = data["time"]["stop_after_events"]
     contact_keys = [f"contacts.{name}" for name in data["contacts"]]
     contact_keys += [f"fracture.{name}.mirror" for name in cracks if fracture[name]["mirror"]]
@@ -158,7 +162,8 @@ def problem_setup(case) -> Setup:
                  snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
                  snapshot_fields=tuple(data["output"]["fields"]), stop_after_events=stop or None,
                  record_every=data["output"]["record_every"],
-                 probes=probes, post=post, feature_keys=feature_keys)
+                 probes=probes, probe_state=dict(watch.record) if watch is not None else {}, post=post,
+                 feature_keys=feature_keys)
 
 
 # ------------------------------------------------------------------ materials

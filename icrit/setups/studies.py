@@ -6,11 +6,14 @@ and is built by :mod:`icrit.setups.problem` alone. A study adds two things aroun
 - ``prepare(data, materials) -> data``: the sizes and times the description leaves at 0, derived
   from the physics (e.g. a strip long enough that no reflection returns within the run, and the
   end time before it would); values the file gives are kept;
-- ``figures(summary, data, materials) -> dict``: the study's figures for the summary (closed
-  forms and the errors against them);
-- ``probes(data, materials) -> dict``: time series recorded next to the description's probes
-  (``probes/NAME`` in the results), each a function of the backend (e.g. a closed form at the
-  backend's time); none by default.
+- ``figures(summary, data, materials, record) -> dict``: the study's figures for the summary
+  (closed forms and the errors against them; ``record`` is what its watch kept);
+- ``watch(data, materials, built) -> Watch``: what the study records while the run goes, from
+  the problem and rules the description built (:class:`Built`): time series next to the
+  description's probes (``probes/NAME`` in the results, each a function of the backend, e.g. a
+  closed form at the backend's time), the containers they fill (saved in checkpoints, handed to
+  ``figures``), and observers of the fracture rules (:class:`~icrit.rules.observer.RuleObserver`:
+  they read the events, never change them); nothing by default.
 
 Its parameters are the ``[study]`` table, declared as :class:`~icrit.model.description.Key`
 objects and checked like every other key. Studies register by name, as backends do; an unknown
@@ -31,7 +34,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,6 +42,37 @@ from icrit.criterion.closed_forms import pulse_threshold, ramp_fracture_time
 from icrit.errors import InputError, UnknownNameError
 from icrit.model.description import Key, Table, check_value
 from icrit.registry import Registry
+
+
+@dataclass(frozen=True)
+class Built:
+    """What a problem description built, for a study's watch."""
+
+    #: The problem.
+    problem: object
+    #: The fracture rules, in the order the run calls them.
+    rules: tuple
+    #: The couple sets of the split-node regions (``None`` without).
+    couples: object = None
+
+
+@dataclass(frozen=True)
+class Watch:
+    """What a study records during a run."""
+
+    #: ``{name: probe(backend) -> float}``, recorded as ``probes/NAME``.
+    probes: dict = field(default_factory=dict)
+    #: The plain containers (dicts, lists) the probes fill, by name: saved in checkpoints and
+    #: refilled when a run resumes; handed to the study's ``figures`` as ``record``.
+    record: dict = field(default_factory=dict)
+    #: The rules the run calls instead of :attr:`Built.rules` (``None``: those): the same rules,
+    #: some wrapped in a :class:`~icrit.rules.observer.RuleObserver`.
+    rules: tuple | None = None
+
+
+def no_watch(data: dict, materials: dict, built: Built) -> Watch:
+    """The default watch: nothing recorded."""
+    return Watch()
 
 
 @dataclass(frozen=True)
@@ -53,10 +87,10 @@ class Study:
     keys: dict
     #: ``prepare(data, materials) -> data``: the description with the derived values filled in.
     prepare: Callable[[dict, dict], dict]
-    #: ``figures(summary, data, materials) -> dict``: added to the run's summary.
-    figures: Callable[[dict, dict, dict], dict]
-    #: ``probes(data, materials) -> {name: probe(backend) -> float}``: recorded with the run's probes.
-    probes: Callable[[dict, dict], dict] = lambda data, materials: {}
+    #: ``figures(summary, data, materials, record) -> dict``: added to the run's summary.
+    figures: Callable[[dict, dict, dict, dict], dict]
+    #: ``watch(data, materials, built) -> Watch``: what the study records during the run.
+    watch: Callable[[dict, dict, Built], Watch] = no_watch
 
     def checked_parameters(self, given: dict) -> dict:
         """The ``[study]`` table checked against :attr:`keys`, defaults filled in."""
@@ -159,7 +193,7 @@ def _prepare_pulse_threshold(data: dict, materials: dict) -> dict:
     return out
 
 
-def _pulse_threshold_figures(summary: dict, data: dict, materials: dict) -> dict:
+def _pulse_threshold_figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
     material = single_material(materials, "pulse-threshold")
     amplitude, duration = _pulse(data)
     peak = summary["peak_criterion"]
@@ -220,7 +254,7 @@ def _prepare_strength_rate(data: dict, materials: dict) -> dict:
     return out
 
 
-def _strength_rate_figures(summary: dict, data: dict, materials: dict) -> dict:
+def _strength_rate_figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
     material = single_material(materials, "strength-rate")
     rate = data["study"]["rate"]
     t_star = summary.get("first_event_time")
