@@ -72,6 +72,8 @@ def problem_setup(case) -> Setup:
 
         study = get_study(data["case"]["study"])
         data = study.prepare({**data, "study": study.checked_parameters(data["study"])}, materials)
+        # A study may derive constants (e.g. an impactor's density from its mass): read them again.
+        materials = materials_of(data)
     elif data["time"]["end"] == 0.0:
         raise InputError("time.end", 0.0, "an end time > 0 s (0 only when the case's study derives it)")
     fracture = data["fracture"]
