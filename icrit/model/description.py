@@ -502,10 +502,10 @@ def reference_markdown() -> str:
         lines += key_table(table)
     lines += ["### Time histories (`history = {kind = ..., ...}`)", "", HISTORY.doc, ""]
     lines += key_table(HISTORY)
-    from icrit.model.generators import GENERATORS
+    from icrit.model.generators import all_generators
 
     lines += ["### Mesh generators (`[mesh] generator = ...`)", ""]
-    for name, generator in GENERATORS.items():
+    for name, generator in all_generators().items():
         lines += [f"`{name}`: {generator.doc}.", ""]
         lines += key_table(Table(generator.doc, generator.keys))
     return "\n".join(lines)

@@ -15,6 +15,8 @@ Examples
 
 from __future__ import annotations
 
+import importlib
+import pkgutil
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -47,9 +49,24 @@ def register_generator(generator: Generator) -> Generator:
     return GENERATORS.add(generator.name, generator)
 
 
+def _load() -> None:
+    """Import the modules of :mod:`icrit.model.mesh_generators`, which register their generators."""
+    import icrit.model.mesh_generators as package
+
+    for module in pkgutil.iter_modules(package.__path__):
+        importlib.import_module(f"{package.__name__}.{module.name}")
+
+
 def get_generator(name: str) -> Generator:
     """The generator called ``name``; an unknown name lists the valid ones (closest first)."""
+    _load()
     return GENERATORS.named(name)
+
+
+def all_generators() -> dict[str, Generator]:
+    """Every registered generator by name, sorted (the rectangle and those of :mod:`icrit.model.mesh_generators`)."""
+    _load()
+    return dict(sorted(GENERATORS.items()))
 
 
 def _rectangle(params: dict, h: float) -> Mesh:
