@@ -48,7 +48,7 @@ NON_FINITE = [
     Row(run("spall", "--set", "time.safety=inf"), "time.safety"),
     Row(run("pulse-threshold", "--set", "loads.pull.history.plateau=nan"), "loads.pull.history.plateau"),
     Row(run("pulse-threshold", "--set", "loads.pull.history.amplitude=-inf"), "loads.pull.history.amplitude"),
-    Row(run("spall", "--set", "load.speed=inf"), "load.speed"),
+    Row(run("spall", "--set", "loads.flyer.value=[inf, 0.0]"), "loads.flyer.value"),
     Row(run("freund", "--set", "study.size=nan"), "study.size"),
     Row(run("ravi-chandar-knauss", "--set", "load.pulse1_start=nan"), "load.pulse1_start"),
     Row(run("ravi-chandar-knauss", "--set", "load.table_values=[1e6, nan]"), "load.table_values[1]"),
@@ -108,15 +108,15 @@ OUTPUT_PATHS = [
 #: Sizes that cannot run: refused at once with the estimate and the key to change.
 SIZES = [
     Row(run("strength-rate", "--set", "mesh.nx=1000000000"), "fits in memory"),
-    Row(run("spall", "--set", "mesh.target_cells=100000000000"), "fits in memory"),
+    Row(run("spall", "--set", "mesh.columns.target=100000000000"), "fits in memory"),
     Row(run("ravi-chandar-knauss", "--set", "mesh.cells_per_d=100000"), "fits in memory"),
-    Row(run("spall", "--set", "time.resolution=1000000000"), "numerics.max_hours"),
+    Row(run("spall", "--set", "time.dt_max=1e-18"), "numerics.max_hours"),
     Row(run("pulse-threshold", "--set", "study.resolution=1000000000"), "numerics.max_hours"),
     Row(run("smart1-crater", "--set", "time.end=1e3"), "fits in memory"),
     Row(run("pmma-crack-speed", "--set", "time.end=1e3"), "numerics.max_hours"),
     Row(("bench", "--sizes", "1e30", "--out", "{out}/bench.json"), "fits in memory"),
-    Row(("sweep", "spall", "--vary", "load.speed=" + ",".join(str(v) for v in range(1, 1001)),
-         "--vary", "mesh.flyer_cells=" + ",".join(str(v) for v in range(1, 1001)), "--out", "{out}"), "points"),
+    Row(("sweep", "spall", "--vary", "mesh.columns.target=" + ",".join(str(v) for v in range(1, 1001)),
+         "--vary", "mesh.columns.flyer=" + ",".join(str(v) for v in range(1, 1001)), "--out", "{out}"), "points"),
 ]
 
 #: Nonsense that used to be accepted in silence.
@@ -211,7 +211,7 @@ def test_bad_input_gets_a_clear_error(row, sandbox, monkeypatch):
 def test_scheduler_without_dask_names_the_extra(sandbox, monkeypatch):
     # dask is part of the test extra; a user without it must be told which extra brings it.
     monkeypatch.setitem(sys.modules, "dask.distributed", None)
-    result = CliRunner().invoke(main, ["sweep", "spall", "--vary", "load.speed=40,70", "--out",
+    result = CliRunner().invoke(main, ["sweep", "spall", "--vary", "loads.flyer.value=[40.0, 0.0],[70.0, 0.0]", "--out",
                                        str(sandbox / "sweep"), "--scheduler", "tcp://127.0.0.1:1"])
     assert result.exit_code == 1 and isinstance(result.exception, SystemExit), result.output
     assert "icrit[distributed]" in result.output

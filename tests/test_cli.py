@@ -137,8 +137,8 @@ def test_every_subpackage_is_packaged():
 
 def test_run_passes_backend_options_and_refuses_unknown_ones(tmp_path):
     runner = CliRunner()
-    ok = runner.invoke(main, ["run", "spall", "--out", str(tmp_path / "a"), "--quiet", "--set", "mesh.target_cells=14",
-                              "--option", "skip_dormant=false"])
+    ok = runner.invoke(main, ["run", "spall", "--out", str(tmp_path / "a"), "--quiet", "--set",
+                              "mesh.columns.target=14", "--option", "skip_dormant=false"])
     assert ok.exit_code == 0, ok.output
     bad = runner.invoke(main, ["run", "spall", "--out", str(tmp_path / "b"), "--quiet", "--option", "no_such=1"])
     assert bad.exit_code != 0 and "no_such" in bad.output and "skip_dormant" in bad.output

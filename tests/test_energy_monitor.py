@@ -133,8 +133,8 @@ def test_case_limit_stops_a_real_run(tmp_path):
     from icrit.setups import build_setup
     from icrit.tools.run import run_case
 
-    case = load_case("spall", ["mesh.target_cells=14"])
-    case.data["numerics"] = {"energy_error_limit": 1e-300}
+    case = load_case("spall", ["mesh.columns.target=14"])
+    case.data["numerics"]["energy_error_limit"] = 1e-300
     setup = build_setup(case)
     assert setup.energy_error_limit == 0.1          # the default, before the case's numerics table is read
     with pytest.raises(EnergyBalanceError, match="substep"):
@@ -160,8 +160,9 @@ def test_spall_default_energies_are_physical_and_add_up_to_the_impact(tmp_path):
     r = read_results(tmp_path / "run", fields=False)
     assert r.complete
     e = r.energy
-    m = get_material(case.data["material"]["name"])
-    n_f, ny, V = case.data["mesh"]["flyer_cells"], case.data["mesh"]["ny"], case.data["load"]["speed"]
+    m = get_material(case.data["materials"]["plate"]["name"])
+    n_f, ny = case.data["mesh"]["columns"]["flyer"], case.data["mesh"]["ny"]
+    V = case.data["loads"]["flyer"]["value"][0]
     impact = 0.5 * m.rho * (n_f * m.d) * (ny * m.d) * V**2            # ½ m V², per unit thickness
     # The flyer and the target share the interface sites at t = 0, which start at the mass-weighted
     # mean V/2: of the flyer's lumped mass M, M/(2 n_f) sits there with as much target mass, so the

@@ -144,8 +144,8 @@ def test_extends_overrides_only_what_it_states(tmp_path):
     assert case.data["mesh"] == parent.data["mesh"]          # the path stays the parent's file
     assert case.hash != parent.hash
     # A built-in case extended by a partial file.
-    spall = _write(tmp_path, "fast-spall.toml", 'extends = "spall"\n[load]\nspeed = 90.0\n')
-    assert load_case(str(spall)).data["load"]["speed"] == 90.0
+    spall = _write(tmp_path, "fast-spall.toml", 'extends = "spall"\n[loads.flyer]\nvalue = [90.0, 0.0]\n')
+    assert load_case(str(spall)).data["loads"]["flyer"]["value"] == [90.0, 0.0]
     assert load_case(str(spall)).data["mesh"] == load_case("spall").data["mesh"]
     # A loop is refused, naming the chain.
     _write(tmp_path, "a.toml", 'extends = "b.toml"\n')

@@ -28,7 +28,7 @@ def read_png(path):
 
 def spall_run(tmp_path, cell):
     out = tmp_path / cell
-    run_case(load_case("spall", [f"mesh.cell='{cell}'", "load.speed=150.0",
+    run_case(load_case("spall", [f"mesh.cell='{cell}'", "loads.flyer.value=[150.0, 0.0]",
                                  "output.fields=['displacement', 'stress', 'tie', 'alive']", "output.snapshots=2"]),
              out, progress=False)
     return out

@@ -107,7 +107,7 @@ def test_report_embeds_pictures_of_runs_with_snapshots(tmp_path):
     """A run with field snapshots gets its last snapshot rendered into the report (off-screen)."""
     pytest.importorskip("pyvista")
     out = tmp_path / "spall"
-    run_case(load_case("spall", ["mesh.target_cells=14", "output.fields=['displacement', 'tie']",
+    run_case(load_case("spall", ["mesh.columns.target=14", "output.fields=['displacement', 'tie']",
                                  "output.snapshots=2"]), out, progress=False)
     write_report([out])
     html = (out / "report.html").read_text()
@@ -123,7 +123,7 @@ def test_backends_side_by_side(tmp_path):
     folders = []
     for backend in ("numpy", "getdp"):
         folder = tmp_path / backend
-        run_case(load_case("spall", ["mesh.target_cells=400"]), folder, backend=backend, progress=False)
+        run_case(load_case("spall", ["mesh.columns.target=400"]), folder, backend=backend, progress=False)
         folders.append(folder)
     write_report(folders, tmp_path / "cmp")
     runs = json.loads((tmp_path / "cmp" / "summary.json").read_text())["runs"]

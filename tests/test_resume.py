@@ -41,7 +41,7 @@ CLOCK_ATTRS = {"started", "finished", "wall_time_s", "summary", "resumed_at_step
 #: these tests are about. ``output.checkpoint_every = 0``: a checkpoint at every record.
 CASES = {
     "strength-rate": ("strength-rate", ["study.resolution=60", "output.checkpoint_every=0"]),
-    "spall": ("spall", ["mesh.target_cells=60", "mesh.flyer_cells=20", "mesh.ny=2", "output.checkpoint_every=0",
+    "spall": ("spall", ["mesh.columns.target=60", "mesh.columns.flyer=20", "mesh.ny=2", "output.checkpoint_every=0",
                         "numerics.energy_error_limit=0"]),
     "freund": ("freund", ["fracture.tip.advance=true", "study.size=0.004", "loads.face.history.amplitude=250e6",
                           "output.snapshots=3",

@@ -64,7 +64,7 @@ def run(tmp_path, overrides=(), name="run", monitor=True):
     """Run the case; ``monitor=False`` turns the energy monitor off (numerics.energy_error_limit = 0)."""
     case = load_case("spall", list(overrides))
     if not monitor:
-        case.data["numerics"] = {"energy_error_limit": 0.0}
+        case.data["numerics"]["energy_error_limit"] = 0.0
     summary = run_case(case, tmp_path / name, progress=False)
     return case, summary, read_results(tmp_path / name, fields=False)
 
@@ -114,8 +114,8 @@ def test_spall_plane_time_momentum_and_separation(tmp_path):
     # target from T on, before any release), or is the momentum, which releases carry over exactly.
     case, summary, results = run(tmp_path, ["output.record_every=1", DISPERSION_FREE], monitor=False)
     d, c = m.d, wave_speed(m)
-    n_f, n_t = case.data["mesh"]["flyer_cells"], case.data["mesh"]["target_cells"]
-    h_f, h_t, V = n_f * d, n_t * d, case.data["load"]["speed"]
+    n_f, n_t = case.data["mesh"]["columns"]["flyer"], case.data["mesh"]["columns"]["target"]
+    h_f, h_t, V = n_f * d, n_t * d, case.data["loads"]["flyer"]["value"][0]
     assert V > closed_threshold(m, h_f)                        # the default spalls
     assert summary["spalled"]
     # The spall plane: one d, the accuracy asked (the continuum band is +-0.53 d here).
@@ -171,8 +171,8 @@ def test_threshold_speed_from_linearity(tmp_path, flyer_cells, target_cells):
         # No fracture, but at the dispersion-free step the sharp fronts of a 2-cell flyer hold up to
         # 11 % of the energy in motion the grid does not resolve (m Δv²/8 per front node; 3 % with
         # 6 cells, measured), beyond the monitor's 10 %: the energies are not what is tested here.
-        _, summary, _ = run(tmp_path, [f"load.speed={V!r}", f"mesh.flyer_cells={flyer_cells}",
-                                       f"mesh.target_cells={target_cells}", DISPERSION_FREE],
+        _, summary, _ = run(tmp_path, [f"loads.flyer.value=[{V!r}, 0.0]", f"mesh.columns.flyer={flyer_cells}",
+                                       f"mesh.columns.target={target_cells}", DISPERSION_FREE],
                             name=f"v{i}", monitor=False)
         assert not summary["spalled"]
         thresholds.append(summary["threshold_speed"])
@@ -201,7 +201,8 @@ def test_threshold_near_t_equal_tau_follows_the_cell_averaged_closed_form(tmp_pa
     s = 0.5 * (m.tau - p_len)
     assert T >= m.tau and 0 < s <= r
     v_set = closed_threshold(m, h_f) * m.tau / (m.tau - s * s / r)
-    _, summary, _ = run(tmp_path, ["load.speed=30.0", "mesh.flyer_cells=3", "mesh.target_cells=20", DISPERSION_FREE])
+    _, summary, _ = run(tmp_path, ["loads.flyer.value=[30.0, 0.0]", "mesh.columns.flyer=3", "mesh.columns.target=20",
+                                   DISPERSION_FREE])
     # The averaged closed form of the module: same formula by a midpoint rule over 64 points of
     # the 2d (ramps as 64-step staircases): 1e-3.
     assert summary["closed_form_threshold_speed_set"] == pytest.approx(v_set, rel=1e-3)
@@ -214,7 +215,7 @@ def test_threshold_near_t_equal_tau_follows_the_cell_averaged_closed_form(tmp_pa
 def test_triangle_strip_spalls_at_the_flyer_thickness(tmp_path):
     m = MATERIAL
     case, summary, _ = run(tmp_path, ["mesh.cell='tri'"])
-    h_f = case.data["mesh"]["flyer_cells"] * m.d
+    h_f = case.data["mesh"]["columns"]["flyer"] * m.d
     assert summary["spalled"]
     assert abs(summary["spall_plane"] - h_f) <= m.d            # one d, the accuracy asked
     p_drift = summary["momentum_relative_drift"]
@@ -222,8 +223,8 @@ def test_triangle_strip_spalls_at_the_flyer_thickness(tmp_path):
 
 
 def test_thin_target_is_refused():
-    with pytest.raises(InputError, match="mesh.target_cells"):
-        build_setup(load_case("spall", ["mesh.flyer_cells=4", "mesh.target_cells=8"]))
+    with pytest.raises(InputError, match="mesh.columns.target"):
+        build_setup(load_case("spall", ["mesh.columns.flyer=4", "mesh.columns.target=8"]))
 
 
 def test_contact_stress_is_the_mean_of_the_adjacent_cells():
@@ -232,7 +233,7 @@ def test_contact_stress_is_the_mean_of_the_adjacent_cells():
 
     from icrit.run.backend import get_backend
 
-    setup = build_setup(load_case("spall", ["load.speed=30.0"]))
+    setup = build_setup(load_case("spall", ["loads.flyer.value=[30.0, 0.0]"]))
     contact = setup.rules[0]
     problem = setup.problem
     from icrit.run.orchestrator import choose_dt
@@ -258,13 +259,13 @@ def test_threshold_by_bisection_matches_linearity(tmp_path):
     m = MATERIAL
     # The dispersion-free step, as for the linearity tests; the runs that spall go on after it,
     # where the monitor would stop them (see test_spall_plane_time_momentum_and_separation).
-    _, summary, _ = run(tmp_path, ["load.speed=30.0", DISPERSION_FREE], name="linear", monitor=False)
+    _, summary, _ = run(tmp_path, ["loads.flyer.value=[30.0, 0.0]", DISPERSION_FREE], name="linear", monitor=False)
     v_lin = summary["threshold_speed"]
     # An off-centre bracket, so that no probe lands on v_lin itself (where the peak is sigma_c).
     lo, hi = 0.95 * v_lin, 1.07 * v_lin
     for i in range(5):                                          # 12 % -> 0.4 % bracket
         mid = 0.5 * (lo + hi)
-        _, s, _ = run(tmp_path, [f"load.speed={mid!r}", DISPERSION_FREE], name=f"b{i}", monitor=False)
+        _, s, _ = run(tmp_path, [f"loads.flyer.value=[{mid!r}, 0.0]", DISPERSION_FREE], name=f"b{i}", monitor=False)
         if s["spalled"]:
             hi = mid
         else:
@@ -273,3 +274,35 @@ def test_threshold_by_bisection_matches_linearity(tmp_path):
     assert lo * (1 - 1e-9) <= v_lin <= hi * (1 + 1e-9)
     # 2 %: the accuracy asked, against the closed form.
     assert 0.5 * (lo + hi) == pytest.approx(closed_threshold(m, 6 * m.d), rel=2e-2)
+
+
+def test_interface_and_columns_are_refused_where_they_cannot_hold():
+    """The interface entry needs couple sets between two groups that touch, and the column
+    blocks of the rectangle must not take its own group names: each refusal names the key."""
+    from icrit.model.case import load_case
+
+    def build(*sets, drop=None, columns=None):
+        case = load_case("spall", list(sets))
+        if columns:
+            case.data["mesh"]["columns"] = columns         # a new block (--set changes a block's count only)
+        if drop:
+            # The description alone (the study would refuse the missing entry first).
+            del case.data["fracture"][drop]
+            case.data["case"]["study"] = ""
+            case.data["time"]["end"] = 1e-6
+        return build_setup(case)
+
+    # Without the split-node target no couple set joins flyer and target.
+    with pytest.raises(InputError, match=r"fracture.interface.between.*split-node"):
+        build(drop="target")
+    # The flyer and the interface's own group twice, or a group that touches nothing: refused.
+    with pytest.raises(InputError, match=r"fracture.interface.between.*two different"):
+        build("fracture.interface.between=['flyer', 'flyer']")
+    with pytest.raises(InputError, match=r"fracture.interface.between.*touch"):
+        build("fracture.target.groups=['target', 'gap']", columns={"flyer": 2, "gap": 1, "target": 8})
+    with pytest.raises(InputError, match=r"mesh.columns.all"):
+        build(columns={"flyer": 2, "all": 1, "target": 8})
+    with pytest.raises(InputError, match=r"mesh.nx.*sum of mesh.columns"):
+        build("mesh.nx=5")
+    with pytest.raises(InputError, match=r"loads.flyer.value"):
+        build("loads.flyer.value=[70.0, 1.0]")

@@ -125,10 +125,10 @@ def test_dask_local_cluster(tmp_path):
 def test_a_failing_point_is_reported_and_the_others_run(tmp_path):
     out = tmp_path / "fail"
     # 8 target cells with 4 flyer cells breaks h_t > 2 h_f: refused when that point's set-up is built.
-    result = CliRunner().invoke(main, ["sweep", "spall", "--vary", "mesh.target_cells=8,16", "--set",
-                                       "mesh.flyer_cells=4", "--out", str(out), "--workers", "1", "--quiet"])
+    result = CliRunner().invoke(main, ["sweep", "spall", "--vary", "mesh.columns.target=8,16", "--set",
+                                       "mesh.columns.flyer=4", "--out", str(out), "--workers", "1", "--quiet"])
     assert result.exit_code == 1
     assert "1 run, 0 reused, 1 failed" in result.output
-    rows = {r["mesh.target_cells"]: r for r in json.loads((out / "sweep.json").read_text())["points"]}
-    assert rows[8]["status"].startswith("failed: InputError: mesh.target_cells")
+    rows = {r["mesh.columns.target"]: r for r in json.loads((out / "sweep.json").read_text())["points"]}
+    assert rows[8]["status"].startswith("failed: InputError: mesh.columns.target")
     assert rows[16]["status"] == "complete" and rows[16]["spalled"] is True

@@ -58,8 +58,9 @@ class Key:
     """One key of a table: its type, unit, default, range and meaning."""
 
     #: ``"float"``, ``"int"``, ``"str"``, ``"bool"``, ``"list[str]"``, ``"list[float]"``,
-    #: ``"history"`` (a time-history sub-table), ``"actions"`` (direction -> action sub-table)
-    #: or ``"pulses"`` (a list of pulse sub-tables).
+    #: ``"history"`` (a time-history sub-table), ``"actions"`` (direction -> action sub-table),
+    #: ``"pulses"`` (a list of pulse sub-tables) or ``"counts"`` (a sub-table of name = integer,
+    #: each in the key's range, in the order given).
     kind: str
     #: The default (:data:`REQUIRED`: none).
     default: object
@@ -227,9 +228,10 @@ SCHEMA: dict[str, Table] = {
     "fracture": Table("Where and how the body fractures: by criterion (5) on cells of size d (split-node, "
                       "element-death), or a crack along a line by criterion (1) or (3) (crack-line).", {
         "kind": Key("str", REQUIRED, "split-node (cells get nodes of their own, tied until the criterion "
-                    "releases them), element-death (a cell is removed when the criterion holds) or crack-line "
-                    "(a crack of a half model grows along its symmetry line y = const)",
-                    choices=("split-node", "element-death", "crack-line")),
+                    "releases them), element-death (a cell is removed when the criterion holds), crack-line "
+                    "(a crack of a half model grows along its symmetry line y = const) or interface (two bodies "
+                    "that touch at t = 0 part without adhesion)",
+                    choices=("split-node", "element-death", "crack-line", "interface")),
         "groups": Key("list[str]", REQUIRED, "the cell groups that can fracture", example=["zone"]),
         "directions": Key("list[str]", ["x", "y"], "the normal stresses checked (t: hoop stress, axisymmetric)",
                           choices=DIRECTIONS),
@@ -253,9 +255,15 @@ SCHEMA: dict[str, Table] = {
                         "0 only when the case's study derives it", unit="m", low=0.0, example=1e-3),
         "mirror": Key("bool", False, "a rigid frictionless mirror under the line keeps closing crack faces on "
                       "their side (contact: numpy; FreeFEM on a mesh whose mirror matches the line's nodes)"),
+        "between": Key("list[str]", REQUIRED, "the two cell groups that touch, at least one in a split-node region: "
+                       "the couple sets holding nodes of both open for good once the normal stress across them "
+                       "turns tensile after compression (contact without adhesion, no contact algorithm)",
+                       example=["flyer", "target"]),
+        "normal": Key("str", REQUIRED, "the direction normal to the interface", choices=("x", "y")),
     }, named=True, kinds={"split-node": ("groups", "directions", "action", "actions", "track_peak"),
                           "element-death": ("groups", "directions", "action", "actions", "track_peak"),
-                          "crack-line": ("line", "faces", "tip", "form", "advance", "j_radius", "mirror")}),
+                          "crack-line": ("line", "faces", "tip", "form", "advance", "j_radius", "mirror"),
+                          "interface": ("between", "normal")}),
     "contacts": Table("Contacts between bodies that share no nodes (node-to-segment, no friction).", {
         "impactor": Key("str", REQUIRED, "the cell group whose boundary is the master surface", example="striker"),
         "target": Key("str", REQUIRED, "the cell group whose nodes are kept out of it", example="beam"),
@@ -265,8 +273,8 @@ SCHEMA: dict[str, Table] = {
                    example=2e-5),
         "dt": Key("float", 0.0, "the substep; 0 = safety x the stability limit", unit="s", low=0.0),
         "safety": Key("float", 0.9, "fraction of the stability limit when dt = 0", low=0.05, high=1.0),
-        "resolution": Key("int", 20, "substeps per incubation time tau at least (caps the substep)", low=4,
-                          high=100000),
+        "resolution": Key("int", 20, "substeps per incubation time tau at least (caps the substep; 0 = no cap, "
+                          "the stability limit alone)", low=0, high=100000),
         "dt_max": Key("float", 0.0, "the largest substep accuracy allows; 0 = the smallest tau / resolution",
                       unit="s", low=0.0),
         "stop_after_events": Key("int", 0, "stop once this many fracture events happened; 0 = run to the end",
@@ -427,6 +435,11 @@ def check_value(dotted: str, spec: Key, value):
             if action not in ACTIONS:
                 raise InputError(f"{dotted}.{direction}", _short(action), "one of " + ", ".join(map(repr, ACTIONS)))
         return dict(value)
+    if kind == "counts":
+        if not isinstance(value, dict):
+            raise InputError(dotted, _short(value), "a table of name = integer, e.g. {flyer = 6, target = 16}")
+        item = Key("int", None, spec.doc, low=spec.low, high=spec.high)
+        return {str(name): check_value(f"{dotted}.{name}", item, count) for name, count in value.items()}
     if kind == "pulses":
         if not isinstance(value, list) or not value:
             raise InputError(dotted, _short(value), "a non-empty list of pulse tables {amplitude, plateau, ...}")

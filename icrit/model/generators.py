@@ -8,9 +8,14 @@ ones.
 
 Examples
 --------
->>> mesh = GENERATORS["rectangle"].build({"nx": 4, "ny": 2, "x0": 0.0, "y0": 0.0, "cell": "quad"}, 0.5)
+>>> mesh = GENERATORS["rectangle"].build({"nx": 4, "ny": 2, "x0": 0.0, "y0": 0.0, "cell": "quad",
+...                                       "columns": {}}, 0.5)
 >>> mesh.n_cells, sorted(mesh.edge_groups), sorted(mesh.cell_groups)
 (8, ['bottom', 'left', 'right', 'top'], ['all'])
+>>> plates = GENERATORS["rectangle"].build({"nx": 0, "ny": 1, "x0": 0.0, "y0": 0.0, "cell": "quad",
+...                                        "columns": {"flyer": 1, "target": 3}}, 0.5)
+>>> plates.cell_groups["flyer"].tolist(), plates.cell_groups["target"].tolist()
+([0], [1, 2, 3])
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ import importlib
 import pkgutil
 from collections.abc import Callable
 from dataclasses import dataclass
+
+import numpy as np
 
 from icrit.errors import InputError
 from icrit.model.description import Key
@@ -69,24 +76,53 @@ def all_generators() -> dict[str, Generator]:
     return dict(sorted(GENERATORS.items()))
 
 
+#: Group names the rectangle gives itself (a column may not take them).
+RECTANGLE_GROUPS = ("all", "left", "right", "bottom", "top")
+
+
 def _rectangle(params: dict, h: float) -> Mesh:
+    columns = params["columns"]
+    if columns:
+        taken = sorted(set(columns) & set(RECTANGLE_GROUPS))
+        if taken:
+            raise InputError(f"mesh.columns.{taken[0]}", taken[0], "a column name other than " +
+                             ", ".join(RECTANGLE_GROUPS))
+        total = sum(columns.values())
+        if params["nx"] not in (0, total):
+            raise InputError("mesh.nx", params["nx"], f"0 (the sum of mesh.columns) or that sum, {total}")
+        params = {**params, "nx": total}
     for key in ("nx", "ny"):
         if params[key] < 1:
             raise InputError(f"mesh.{key}", params[key], "a number of cells >= 1 (0 only when the case's study "
                              "derives it)")
-    return rectangle(params["nx"] * h, params["ny"] * h, params["nx"], params["ny"], x0=params["x0"],
+    mesh = rectangle(params["nx"] * h, params["ny"] * h, params["nx"], params["ny"], x0=params["x0"],
                      y0=params["y0"], cell_type=params["cell"])
+    if not columns:
+        return mesh
+    # Column k of cells lies between the grid lines x0 + h * (cells before it) and x0 + h * (the same + count).
+    column_of_cell = np.floor((mesh.centroids()[:, 0] - params["x0"]) / h).astype(np.int64)
+    groups = dict(mesh.cell_groups)
+    start = 0
+    for name, count in columns.items():
+        groups[name] = np.flatnonzero((column_of_cell >= start) & (column_of_cell < start + count))
+        start += count
+    return Mesh(mesh.points, mesh.cells, mesh.cell_type, edge_groups=mesh.edge_groups, cell_groups=groups,
+                node_groups=mesh.node_groups)
 
 
 register_generator(Generator(
     "rectangle",
     "a structured grid of nx x ny cells of the fracture cell size h = d / cells_per_d, lower-left corner "
-    "at [x0, y0]; groups: left, right, bottom, top (edges), all (cells)",
+    "at [x0, y0]; groups: left, right, bottom, top (edges), all (cells), and one cell group per column block "
+    "of mesh.columns",
     {
         "nx": Key("int", 1, "cells along x (0: the case's study derives it)", low=0, example=40),
         "ny": Key("int", 1, "cells along y (0: the case's study derives it)", low=0, example=1),
         "x0": Key("float", 0.0, "x of the lower-left corner", unit="m"),
         "y0": Key("float", 0.0, "y of the lower-left corner", unit="m"),
+        "columns": Key("counts", {}, "named blocks of columns from left to right, each a cell group (e.g. two "
+                       "plates: {flyer = 6, target = 16}); nx = 0 or their sum", low=1,
+                       example={"flyer": 6, "target": 16}),
     },
     _rectangle,
 ))

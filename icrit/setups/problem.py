@@ -83,7 +83,8 @@ def problem_setup(case) -> Setup:
     if cracks and len(fracture) > 1:
         raise InputError(f"fracture.{cracks[0]}", "with other fracture entries", "a crack line as the only "
                          "[fracture] entry (its rule and a cell criterion would both ask the backend for stresses)")
-    region_cells, directions, actions, entries = _fracture_region(data, mesh, exclude=cracks)
+    interfaces = [e for e in fracture if fracture[e]["kind"] == "interface"]
+    region_cells, directions, actions, entries = _fracture_region(data, mesh, exclude=cracks + interfaces)
     tie = None
     couples = None
     if any(data["fracture"][e]["kind"] == "split-node" for e in entries):
@@ -117,7 +118,8 @@ def problem_setup(case) -> Setup:
         from icrit.discrete.fem import static_solution
 
         problem = replace(problem, loads=problem.loads + (InitialDisplacement(static_solution(problem)),))
-    rules: list[FractureRule] = []
+    # The interfaces open before the cell criterion reads the stresses of the substep.
+    rules: list[FractureRule] = [_interface_rule(data, e, mesh, couples) for e in interfaces]
     rule = None
     if crack is not None:
         rules.append(crack)
@@ -160,12 +162,18 @@ def problem_setup(case) -> Setup:
                     "initial.state", "axisymmetric": "body.analysis", "several_materials": "materials",
                     "bulk_viscosity": "numerics.bulk_viscosity"}
     return Setup(problem=problem, rules=rules, t_end=t_end, dt=data["time"]["dt"] or None,
-                 dt_max=data["time"]["dt_max"] or tau_min / data["time"]["resolution"], safety=data["time"]["safety"],
+                 dt_max=data["time"]["dt_max"] or _resolution_cap(tau_min, data["time"]["resolution"]),
+                 safety=data["time"]["safety"],
                  snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
                  snapshot_fields=tuple(data["output"]["fields"]), stop_after_events=stop or None,
                  record_every=data["output"]["record_every"],
                  probes=probes, probe_state=dict(watch.record) if watch is not None else {}, post=post,
                  feature_keys=feature_keys)
+
+
+def _resolution_cap(tau: float, resolution: int) -> float | None:
+    """The substep cap tau / resolution (``None``: no cap, resolution 0)."""
+    return tau / resolution if resolution else None
 
 
 # ------------------------------------------------------------------ materials
@@ -399,6 +407,26 @@ def _fracture_region(data: dict, mesh: Mesh, exclude=()):
     directions, actions = first
     rule_actions = tuple("none" if a == "off" else a for a in actions)
     return np.flatnonzero(owner >= 0), directions, rule_actions, entries
+
+
+def _interface_rule(data: dict, entry: str, mesh: Mesh, couples):
+    """The :class:`~icrit.rules.interface.UnilateralContactRule` of an interface entry: the couple sets
+    that hold nodes of both its groups, opened for good by tension after compression."""
+    from icrit.rules.interface import UnilateralContactRule, sites_between
+
+    where = f"fracture.{entry}.between"
+    between = data["fracture"][entry]["between"]
+    if len(between) != 2 or between[0] == between[1]:
+        raise InputError(where, between, "two different cell groups [a, b]")
+    if couples is None:
+        raise InputError(where, between, "groups that touch in a split-node region (an interface is a line of "
+                         "couple sets: give one of them, or the cells along it, a [fracture] entry of kind "
+                         "\"split-node\")")
+    cells = [_cells_of(mesh, group, where) for group in between]
+    sites = sites_between(couples, *cells)
+    if not len(sites):
+        raise InputError(where, between, "groups that touch: no couple set holds nodes of both")
+    return UnilateralContactRule(couples, sites, data["fracture"][entry]["normal"], name=entry)
 
 
 def _check_region_sizes(mesh, cells, material_of_cell, materials, entries, cells_per_d: int) -> dict:

@@ -1,19 +1,24 @@
-"""Spall: a flyer plate hits a target plate of the same material (case ``spall``).
+"""Spall: a flyer plate hits a target plate of the same material (the study ``spall``).
 
-``flyer-plate`` (case ``spall``)
-    A strip in uniaxial strain (symmetry u_y = 0 on its top and bottom edges):
-    the flyer, ``mesh.flyer_cells`` cells of size d long (thickness h_f), on the
-    left, moving at the impact speed V towards the target, ``mesh.target_cells``
-    cells long (h_t > 2 h_f), at rest. Flyer and target are one mesh touching at
-    t = 0; the target's cells have nodes of their own (split nodes) tied into
-    couple sets, including the copies on the interface. The impact needs no
-    contact algorithm: the interface sets are released by a
-    :class:`~icrit.rules.interface.UnilateralContactRule` as soon as the normal stress
-    across them turns tensile after having been compressive (contact without
-    adhesion, exact for bodies that touch at t = 0 and do not touch again; see
-    :mod:`icrit.rules.interface`). The rest of the target fractures by criterion (5) on
-    σxx (:class:`~icrit.rules.element.ElementStressRule`, ``action = "ties"``: a couple set
-    splits left/right). Both rules share one :class:`~icrit.discrete.couples.CoupleSets`.
+The physics is a problem description (``cases/spall.toml``): a strip in uniaxial strain
+(symmetry u_y = 0 on its top and bottom edges, the ``rectangle`` generator with the column
+blocks ``flyer`` and ``target``): the flyer, h_f = ``mesh.columns.flyer`` cells of size d,
+on the left, moving at the impact speed V towards the target (``loads.flyer``, an initial
+velocity [V, 0]), h_t = ``mesh.columns.target`` cells (h_t > 2 h_f), at rest. Flyer and
+target are one mesh touching at t = 0; the target is a split-node region (its cells have
+nodes of their own tied into couple sets, including the copies on the interface). The
+impact needs no contact algorithm: the interface entry (kind ``interface``) releases the
+interface sets by a :class:`~icrit.rules.interface.UnilateralContactRule` as soon as the
+normal stress across them turns tensile after having been compressive (contact without
+adhesion, exact for bodies that touch at t = 0 and do not touch again; see
+:mod:`icrit.rules.interface`). The rest of the target fractures by criterion (5) on σxx
+(``fracture.target``, ``action = "ties"``: a couple set splits left/right). Both rules
+share one :class:`~icrit.discrete.couples.CoupleSets`.
+
+What the study adds: the end time left at 0 (below), the spall plane and time of the
+criterion's own first release (the interface opening is not fracture), the peak of the
+couple-set criterion (:class:`FirstFracture`), the flyer's velocity and the total momentum as
+probes, and the closed forms with the errors against them.
 
 Closed form (1D plane waves, c = sqrt((λ+2μ)/ρ), σ0 = ρcV/2)
     The impact sends compression −σ0 both ways. Its reflection from the flyer's
@@ -46,6 +51,12 @@ Closed form (1D plane waves, c = sqrt((λ+2μ)/ρ), σ0 = ρcV/2)
     above V* (by 9 % for PMMA at T = 1.005τ, three flyer cells).
     :func:`averaged_peak` gives that 2d-averaged closed form exactly
     (``closed_form_threshold_speed_set``); away from T ≈ τ it equals V*.
+
+End time (``time.end = 0``)
+    Long enough for the peak of the window at and beyond the spall plane (arrival of the
+    reflected front at h_f, then a pulse and two windows), and no later than 3 h_t / c, when the
+    pulse, reflected again by the opened interface, returns to the free face as tension:
+    min((h_t + h_f)/c + T + 2τ, 3h_t/c).
 
 Time step
     ``time.safety`` × :func:`element_step_limit`, the stability limit of the fully
@@ -81,26 +92,18 @@ force acts: it is conserved to round-off).
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
 
 from icrit.discrete import fem, timestep
-from icrit.discrete.couples import CoupleSets
 from icrit.discrete.dofs import cell_free_dofs, dof_codes
 from icrit.discrete.loading import LoadModel
 from icrit.errors import InputError
-from icrit.model.case import get, optional
-from icrit.model.loads import InitialVelocity, Symmetry
-from icrit.model.mesh import Mesh, rectangle
-from icrit.model.meshing import split_nodes
-from icrit.model.problem import Problem
-from icrit.rules.base import FractureRule
 from icrit.rules.element import ElementStressRule
-from icrit.rules.interface import UnilateralContactRule, sites_between
-from icrit.run.orchestrator import Setup
-from icrit.setups import register_model
-from icrit.setups.common import material_from, user_dt
+from icrit.rules.observer import RuleObserver
+from icrit.setups.studies import Built, Study, Watch, entry_of, register_study, single_material
 
 #: The 1D-strain idealisation of the strip.
 ANALYSIS = "plane_strain"
@@ -289,104 +292,104 @@ def element_step_limit(problem, constrained: bool = True) -> float:
     return timestep.element_bound(stiffness, mass, cell_free=free, margin=0.0)
 
 
-class _FirstEvent(FractureRule):
-    """A rule that remembers its own earliest event (the first spall release) and the peak
-    of the couple-set criterion, around an :class:`~icrit.rules.element.ElementStressRule`."""
+class FirstFracture(RuleObserver):
+    """Watches the criterion of the target: its own earliest event (the first spall release; the
+    interface rule's openings are not fracture) and the peak of the couple-set criterion, the mean
+    window of the cells around each set, which is what a set is released on."""
 
     def __init__(self, rule: ElementStressRule):
-        self.rule = rule
-        self.changes_topology = rule.changes_topology
+        super().__init__(rule)
+        #: The earliest event of the rule (``None`` before the first).
         self.first = None
+        #: The largest couple-set criterion value so far, Pa.
         self.set_peak = -math.inf
 
-    def alive_cells(self):
-        return self.rule.alive_cells()
-
-    def couple_sets(self):
-        return self.rule.couple_sets()
-
     def attach(self, backend, problem, dt):
-        self.rule.attach(backend, problem, dt)
+        super().attach(backend, problem, dt)
         self.n_cells = problem.mesh.n_cells
 
-    def after_substep(self, backend, step):
-        events = self.rule.after_substep(backend, step)
+    def observe(self, events, backend, step):
+        rule = self.rule
         for event in events:
             if self.first is None or event.time < self.first.time:
                 self.first = event
-        # The quantity a set is released on: the mean window of the cells around it.
-        groups = self.rule.groups
-        if max(float(w.value.max()) for _, _, w in groups) > 0.0:
+        if max(float(w.value.max()) for _, _, w in rule.groups) > 0.0:
             values = np.zeros(self.n_cells)
-            for _, pos, window in groups:
-                values[self.rule.cells if pos is None else self.rule.cells[pos]] = window.value
-            op = self.rule.couples.averaging_operator("x")
+            for _, pos, window in rule.groups:
+                values[rule.cells if pos is None else rule.cells[pos]] = window.value
+            op = rule.couples.averaging_operator("x")
             if op.shape[0]:
                 self.set_peak = max(self.set_peak, float((op @ values).max()))
-        return events
 
-    def series(self):
-        return self.rule.series()
+    def own_summary(self):
+        first = self.first
+        return {"peak_set_criterion": self.set_peak, "first_fracture_time": first.time if first else None,
+                "first_fracture_x": first.x if first else None, "first_fracture_y": first.y if first else None}
 
-    def summary(self):
-        return {**self.rule.summary(), "peak_set_criterion": self.set_peak}
+    def own_state(self):
+        return {"first": self.first, "set_peak": self.set_peak}
 
-    def state(self):
-        return {"rule": self.rule.state(), "first": self.first, "set_peak": self.set_peak}
-
-    def set_state(self, state):
-        self.rule.set_state(state["rule"])
-        self.first = state["first"]
-        self.set_peak = state["set_peak"]
+    def set_own_state(self, state):
+        self.first, self.set_peak = state["first"], state["set_peak"]
 
 
-@register_model("flyer-plate")
-def flyer_plate(case):
-    data = case.data
-    material = material_from(data)
-    speed = get(data, "load.speed", float, low=0.0, low_open=True)
-    n_flyer = get(data, "mesh.flyer_cells", int, low=1)
-    n_target = get(data, "mesh.target_cells", int, low=3)
+# ------------------------------------------------------------------ the study
+def _plates(data: dict) -> tuple[int, int]:
+    """The flyer's and the target's thickness in cells (``mesh.columns``), the target thicker than 2 h_f."""
+    columns = data["mesh"]["columns"]
+    for name in ("flyer", "target"):
+        if name not in columns:
+            raise InputError(f"mesh.columns.{name}", "missing", "the column blocks {flyer = n_f, target = n_t} "
+                             "(the study 'spall' reads the plates' thicknesses from them)")
+    n_flyer, n_target = columns["flyer"], columns["target"]
     if n_target <= 2 * n_flyer:
-        raise InputError("mesh.target_cells", n_target, f"more than 2 x mesh.flyer_cells = {2 * n_flyer} "
+        raise InputError("mesh.columns.target", n_target, f"more than 2 x mesh.columns.flyer = {2 * n_flyer} "
                          "(h_t > 2 h_f: the reflected tension must form inside the target)")
-    ny = get(data, "mesh.ny", int, low=1)
-    cell = get(data, "mesh.cell", str, choices=("quad", "tri"))
-    action = get(data, "criterion.action", str, choices=("ties", "none"))
-    h = material.d
-    h_f, h_t = n_flyer * h, n_target * h
-    base = rectangle(h_f + h_t, ny * h, n_flyer + n_target, ny, cell_type=cell)
-    centre = base.centroids()[:, 0]
-    flyer = np.flatnonzero(centre < h_f)
-    target = np.flatnonzero(centre > h_f)
-    base = Mesh(base.points, base.cells, base.cell_type, edge_groups=base.edge_groups,
-                cell_groups={"all": np.arange(base.n_cells), "flyer": flyer, "target": target})
-    # The target's cells get nodes of their own: its couple sets, the interface ones included.
-    mesh, tie = split_nodes(base, cells=target)
-    couples = CoupleSets(mesh, tie)
-    loads = (InitialVelocity((speed, 0.0), group="flyer"), Symmetry("top", 1), Symmetry("bottom", 1))
-    problem = Problem(mesh, (material,), ANALYSIS, loads, tie=couples.tie,
-                      description=f"flyer {n_flyer} d at {speed:g} m/s onto target {n_target} d, uniaxial strain")
-    contact = UnilateralContactRule(couples, sites_between(couples, flyer, target), "x")
-    # With action "none" the couple sets are only read (the set criterion's peak); nothing is released.
-    fracture = _FirstEvent(ElementStressRule(directions=("x",), action=action, cells=target, couples=couples,
-                                             track_peak=True, max_blocks=optional(data, "numerics.max_blocks")))
+    return n_flyer, n_target
 
+
+def _impact_speed(data: dict) -> float:
+    """V of ``loads.flyer``: a uniform initial velocity [V, 0] towards the target, V > 0."""
+    flyer = entry_of(data, "loads", "flyer", "initial_velocity", "spall")
+    vx, vy = flyer["value"]
+    if flyer["gradient"] or vy != 0.0 or not vx > 0:
+        raise InputError("loads.flyer.value", flyer["value"], "a uniform velocity [V, 0.0] with V > 0 m/s "
+                         "(the flyer moves along x onto the target)")
+    return float(vx)
+
+
+def _geometry(data: dict, materials: dict) -> dict:
+    """Thicknesses, wave speed, pulse duration and stress amplitude of the impact."""
+    material = single_material(materials, "spall")
+    n_flyer, n_target = _plates(data)
+    h = material.d / data["mesh"]["cells_per_d"]
     c = wave_speed(material)
-    T = 2.0 * h_f / c
-    tau = material.tau
-    sigma0 = 0.5 * material.rho * c * speed
-    # Long enough for the peak of the window at and beyond the spall plane (arrival of the
-    # reflected front at h_f, then a pulse and two windows), and no later than 3 h_t / c, when
-    # the pulse, reflected again by the opened interface, returns to the free face as tension.
-    t_end = min((h_t + h_f) / c + T + 2.0 * tau, 3.0 * h_t / c)
-    x_free = h_f + h_t
+    speed = _impact_speed(data)
+    return {"material": material, "h": h, "h_f": n_flyer * h, "h_t": n_target * h, "c": c, "speed": speed,
+            "T": 2.0 * n_flyer * h / c, "sigma0": 0.5 * material.rho * c * speed}
 
+
+def _prepare(data: dict, materials: dict) -> dict:
+    g = _geometry(data, materials)
+    entry_of(data, "fracture", "interface", "interface", "spall")
+    entry_of(data, "fracture", "target", "split-node", "spall")
+    if data["body"]["analysis"] != ANALYSIS:
+        raise InputError("body.analysis", data["body"]["analysis"], f"{ANALYSIS!r} (the strip is in uniaxial strain)")
+    out = copy.deepcopy(data)
+    if out["time"]["end"] == 0.0:
+        tau = g["material"].tau
+        out["time"]["end"] = min((g["h_t"] + g["h_f"]) / g["c"] + g["T"] + 2.0 * tau, 3.0 * g["h_t"] / g["c"])
+    return out
+
+
+def _watch(data: dict, materials: dict, built: Built) -> Watch:
+    problem = built.problem
+    mesh = problem.mesh
+    speed = _impact_speed(data)
     masses = fem.node_masses(problem)
-    flyer_nodes = np.unique(mesh.cells[flyer])
+    flyer_nodes = np.unique(mesh.cells[mesh.cell_groups["flyer"]])
     flyer_mass = float(masses[flyer_nodes].sum())
-    initial_momentum = flyer_mass * speed
-    record = {"flyer_velocity": [], "momentum": []}          # at every record of the run
+    record: dict = {"flyer_velocity": [], "momentum": [], "initial_momentum": flyer_mass * speed}
 
     def flyer_velocity(backend):
         v = backend.nodal_field("velocity")[:, 0]
@@ -399,62 +402,71 @@ def flyer_plate(case):
         record["momentum"].append(value)
         return value
 
+    rules = tuple(FirstFracture(rule) if isinstance(rule, ElementStressRule) else rule for rule in built.rules)
+    return Watch(probes={"flyer_velocity": flyer_velocity, "momentum": momentum},
+                 record={"series": record}, rules=rules)
+
+
+def _figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
+    g = _geometry(data, materials)
+    material, h, h_f, h_t, speed, T = g["material"], g["h"], g["h_f"], g["h_t"], g["speed"], g["T"]
+    series = record["series"]
     closed = first_crossing(material, h_f, h_t, speed)
     v_star = threshold_speed(material, h_f)
     # The criterion of a couple set: the window of the stress averaged over the 2d around it.
     v_star_set = material.sigma_c / averaged_peak(material, h_f, h_t, 1.0, h)
 
-    def post(summary):
-        def number(value):                 # NaN (no crossing below the threshold) -> None in JSON
-            return value if math.isfinite(value) else None
+    def number(value):                 # NaN (no crossing below the threshold) -> None in JSON
+        return value if math.isfinite(value) else None
 
-        out = {"impact_speed": speed, "flyer_thickness": h_f, "target_thickness": h_t, "wave_speed": c,
-               "pulse_duration": T, "stress_amplitude": sigma0, "cell_size": h,
-               "closed_form_threshold_speed": v_star, "closed_form_threshold_speed_set": v_star_set,
-               "closed_form_spall_plane": number(closed["plane"]),
-               "closed_form_spall_band": [number(b) for b in closed["band"]],
-               "closed_form_spall_time": number(closed["time"]), "closed_form_interface_open_time": T}
-        first = fracture.first
-        spalled = first is not None
-        out["spalled"] = spalled
-        if spalled:
-            plane = x_free - first.x
-            out.update(spall_plane=plane, spall_time=first.time)
-            if math.isfinite(closed["time"]):
-                out.update(spall_plane_error=plane - closed["plane"],
-                           spall_plane_error_over_d=(plane - closed["plane"]) / h,
-                           spall_time_relative_error=abs(first.time - closed["time"]) / closed["time"])
-        peak = summary.get("peak_set_criterion", -math.inf)
-        out["peak_criterion_set"] = peak
-        if (action == "none" or not spalled) and peak > 0:
-            # Exact by linearity: no fracture release happened, and the contact opening depends
-            # only on the sign of the stress, so every stress scales with V.
-            threshold = speed * material.sigma_c / peak
-            out.update(threshold_speed=threshold, threshold_relative_error=abs(threshold - v_star) / v_star,
-                       threshold_relative_error_set=abs(threshold - v_star_set) / v_star_set)
-        if record["momentum"]:
-            p = np.asarray(record["momentum"])
-            out["momentum_relative_drift"] = float(np.max(np.abs(p - initial_momentum)) / initial_momentum)
-        if record["flyer_velocity"]:
-            out["flyer_velocity_final_over_speed"] = record["flyer_velocity"][-1] / speed
-        t_open = summary.get("interface_open_time")
-        if t_open is not None:
-            out["interface_open_time_relative_error"] = abs(t_open - T) / T
-        return out
+    out = {"impact_speed": speed, "flyer_thickness": h_f, "target_thickness": h_t, "wave_speed": g["c"],
+           "pulse_duration": T, "stress_amplitude": g["sigma0"], "cell_size": h,
+           "closed_form_threshold_speed": v_star, "closed_form_threshold_speed_set": v_star_set,
+           "closed_form_spall_plane": number(closed["plane"]),
+           "closed_form_spall_band": [number(b) for b in closed["band"]],
+           "closed_form_spall_time": number(closed["time"]), "closed_form_interface_open_time": T}
+    t_first = summary.get("first_fracture_time")
+    spalled = t_first is not None
+    out["spalled"] = spalled
+    if spalled:
+        x_free = data["mesh"]["x0"] + h_f + h_t
+        plane = x_free - summary["first_fracture_x"]
+        out.update(spall_plane=plane, spall_time=t_first)
+        if math.isfinite(closed["time"]):
+            out.update(spall_plane_error=plane - closed["plane"],
+                       spall_plane_error_over_d=(plane - closed["plane"]) / h,
+                       spall_time_relative_error=abs(t_first - closed["time"]) / closed["time"])
+    peak = summary.get("peak_set_criterion", -math.inf)
+    out["peak_criterion_set"] = peak
+    action = data["fracture"]["target"]["action"]
+    if (action == "off" or not spalled) and peak > 0:
+        # Exact by linearity: no fracture release happened, and the contact opening depends
+        # only on the sign of the stress, so every stress scales with V.
+        threshold = speed * material.sigma_c / peak
+        out.update(threshold_speed=threshold, threshold_relative_error=abs(threshold - v_star) / v_star,
+                   threshold_relative_error_set=abs(threshold - v_star_set) / v_star_set)
+    if series["momentum"]:
+        p = np.asarray(series["momentum"])
+        initial = series["initial_momentum"]
+        out["momentum_relative_drift"] = float(np.max(np.abs(p - initial)) / initial)
+    if series["flyer_velocity"]:
+        out["flyer_velocity_final_over_speed"] = series["flyer_velocity"][-1] / speed
+    t_open = summary.get("interface_open_time")
+    if t_open is not None:
+        out["interface_open_time_relative_error"] = abs(t_open - T) / T
+    return out
 
-    # The substep: a fraction of the stability limit of the fully released strip with its held
-    # dofs (the backend's released bound; see element_step_limit for the closed form h/c).
-    dt = user_dt(data)
-    dt_max = None
-    resolution = get(data, "time.resolution", int, low=0)
-    if resolution:
-        dt_max = tau / resolution
-    snapshots = get(data, "output.snapshots", int, low=0)
-    return Setup(problem=problem, rules=[contact, fracture], t_end=t_end, dt=dt, dt_max=dt_max,
-                 safety=get(data, "time.safety", float, low=0.1, high=1.0),
-                 record_every=get(data, "output.record_every", int, low=0),
-                 probes={"flyer_velocity": flyer_velocity, "momentum": momentum}, post=post,
-                 probe_state={"record": record},        # what the probes kept, for checkpoints
-                 # One more at t = 0: the reference ties and positions for renders.
-                 snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
-                 snapshot_fields=tuple(get(data, "output.fields", list)))
+
+register_study(Study(
+    "spall",
+    "a flyer plate onto a target plate of the same material in uniaxial strain (mesh.columns = {flyer = n_f, "
+    "target = n_t}, loads.flyer: an initial velocity [V, 0], fracture.interface: the interface between them, "
+    "fracture.target: split nodes on sigma_xx): time.end = 0 ends the run before the pulse reflected by the "
+    "opened interface returns; records the flyer's velocity and the momentum (probes) and gives the spall "
+    "plane and time of the criterion's first release, the threshold speed from linearity (a run without "
+    "fracture) and the closed forms with the errors against them",
+    {},
+    _prepare,
+    _figures,
+    _watch,
+))

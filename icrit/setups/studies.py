@@ -22,7 +22,7 @@ name is refused with the closest valid one.
 Examples
 --------
 >>> study_names()
-['freund', 'pulse-threshold', 'strength-rate']
+['freund', 'pulse-threshold', 'spall', 'strength-rate']
 >>> get_study("pulse-treshold")
 Traceback (most recent call last):
 ...
@@ -35,6 +35,7 @@ import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -43,17 +44,21 @@ from icrit.errors import InputError, UnknownNameError
 from icrit.model.description import Key, Table, check_value
 from icrit.registry import Registry
 
+if TYPE_CHECKING:
+    from icrit.discrete.couples import CoupleSets
+    from icrit.model.problem import Problem
+
 
 @dataclass(frozen=True)
 class Built:
     """What a problem description built, for a study's watch."""
 
     #: The problem.
-    problem: object
+    problem: Problem
     #: The fracture rules, in the order the run calls them.
     rules: tuple
     #: The couple sets of the split-node regions (``None`` without).
-    couples: object = None
+    couples: CoupleSets | None = None
 
 
 @dataclass(frozen=True)
