@@ -52,6 +52,7 @@ from typing import TypeVar
 import numpy as np
 
 from icrit.errors import InputError, SolverError
+from icrit.run.backend import SolverStatus
 
 #: Seconds an adapter waits for one answer of a solver before it kills it (backend option ``timeout``).
 DEFAULT_TIMEOUT = 60.0
@@ -82,9 +83,49 @@ def find_executable(name: str, override: str | None = None, *, option: str = "ex
     found = shutil.which(candidate)
     if found is None:
         raise SolverError(f"the solver binary {candidate!r} was not found on PATH; install it "
-                          f"(Debian: apt-get install freefem++ libfreefem++ getdp) or pass the backend "
+                          f"({INSTALL_HINT}) or pass the backend "
                           f"option {option}=/path/to/{name}")
     return found
+
+
+#: How to install the external solvers (the message of a missing binary).
+INSTALL_HINT = "Debian: apt-get install freefem++ libfreefem++ getdp (or .ci/system-packages)"
+
+
+def probe_solver(name: str, version_args: list[str], pattern: str, *, script_suffix: str = "",
+                 timeout: float = 20.0) -> SolverStatus:
+    """Whether the binary ``name`` is on PATH, and the version it reports (for ``icrit backends``).
+
+    Runs ``name *version_args`` (with ``script_suffix``: an empty script of that suffix appended,
+    for a solver that only reports its version when it runs one) in a scratch folder that is
+    removed afterwards, and takes the first match of ``pattern`` (one group) in its output. A
+    binary that does not answer within ``timeout`` is reported as found, version unknown.
+
+    Examples
+    --------
+    >>> probe_solver("no-such-solver-here", ["--version"], r"(\\S+)").found
+    False
+    """
+    import re
+    import tempfile
+
+    found = shutil.which(name)
+    if found is None:
+        return SolverStatus(False, "not on PATH", "", INSTALL_HINT)
+    with tempfile.TemporaryDirectory(prefix="icrit-probe-") as scratch:
+        argv = [found, *version_args]
+        if script_suffix:
+            script = Path(scratch) / f"empty{script_suffix}"
+            script.write_text("")
+            argv.append(str(script))
+        try:
+            done = subprocess.run(argv, cwd=scratch, capture_output=True, text=True, timeout=timeout,
+                                  stdin=subprocess.DEVNULL)
+            match = re.search(pattern, done.stdout + done.stderr)
+            version = match.group(1) if match else "unknown"
+        except (subprocess.TimeoutExpired, OSError) as exc:
+            version = f"unknown ({type(exc).__name__})"
+    return SolverStatus(True, found, version)
 
 
 def require_started(value: _T | None, backend: str) -> _T:

@@ -119,6 +119,7 @@ from icrit.adapters._external import (
     forget_files,
     hanging_nodes,
     merge_coincident,
+    probe_solver,
     read_vector,
     require_started,
     triangulate_cells,
@@ -128,7 +129,7 @@ from icrit.discrete import fem, timestep
 from icrit.discrete.dofs import DOF_FIXED, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs, site_dofs
 from icrit.discrete.loading import DISPLACEMENT, LoadModel
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
-from icrit.run.backend import Backend, Energies, register_backend
+from icrit.run.backend import Backend, Energies, SolverStatus, register_backend
 from icrit.run.blockstep import Frames
 from icrit.templating import ScriptHeader, render
 
@@ -302,6 +303,11 @@ class FreeFemBackend(Backend):
     cell_steps_per_second = 6.7e6
 
     @classmethod
+    def solver_status(cls) -> SolverStatus:
+        """FreeFem++ on PATH and the version its banner names (it prints one when it runs a script)."""
+        return probe_solver("FreeFem++", ["-nw"], r"FreeFem\+\+ v(\S+)", script_suffix=".edp")
+
+    @classmethod
     def refuse_unsupported(cls, problem, keys: dict | None = None) -> None:
         """The features (:meth:`Backend.refuse_unsupported`), and two meshes FreeFEM cannot take:
         contacts on quads, and bodies whose nodes do not match where they touch."""
@@ -320,7 +326,7 @@ class FreeFemBackend(Backend):
                              "merged (bodies that touch along a line with different node spacings"
                              f"{': ' + contact_key if problem.contacts else ''})",
                              "a conforming mesh on FreeFEM (touching bodies share the nodes of the "
-                             "line they touch along); the crack cases' mirror needs mesh.face_contact = false "
+                             "line they touch along); the crack cases' mirror needs fracture.tip.mirror = false "
                              "there, or the numpy backend")
 
     def __init__(self, problem, workdir, options=None, *, case_name: str = "", case_hash: str = ""):

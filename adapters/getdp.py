@@ -84,13 +84,14 @@ from icrit.adapters._external import (
     alive_flags,
     check_timeout,
     find_executable,
+    probe_solver,
     require_started,
 )
 from icrit.discrete import fem, timestep
 from icrit.discrete.dofs import cell_free_dofs, dof_codes, free_dofs
 from icrit.discrete.loading import DISPLACEMENT, LoadModel
 from icrit.errors import InputError, SolverError, UnknownNameError
-from icrit.run.backend import STRESS_COMPONENTS, Backend, Energies, register_backend
+from icrit.run.backend import STRESS_COMPONENTS, Backend, Energies, SolverStatus, register_backend
 from icrit.run.blockstep import Frames
 from icrit.templating import ScriptHeader, render
 
@@ -200,6 +201,11 @@ class GetDPBackend(Backend):
     records_frames = True
     #: One getdp run per advance of a block.
     coupling = "launch"
+
+    @classmethod
+    def solver_status(cls) -> SolverStatus:
+        """getdp on PATH and the version ``getdp --version`` prints."""
+        return probe_solver("getdp", ["--version"], r"(\d+\.\d+(?:\.\d+)?)")
 
     def __init__(self, problem, workdir, options=None, *, case_name: str = "", case_hash: str = ""):
         super().__init__(problem, workdir, options, case_name=case_name, case_hash=case_hash)

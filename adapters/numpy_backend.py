@@ -143,7 +143,7 @@ from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED, cell_free_dofs,
 from icrit.discrete.loading import DISPLACEMENT, LoadModel
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
 from icrit.model.loads import InitialVelocity
-from icrit.run.backend import Backend, Energies, register_backend
+from icrit.run.backend import Backend, Energies, SolverStatus, register_backend
 
 #: Safety factor callers apply to :meth:`NumpyBackend.critical_dt` when the user gives no step
 #: (dt = SAFETY × critical_dt), so that the step stays clear of the limit itself.
@@ -253,6 +253,13 @@ class NumpyBackend(Backend):
     option_defaults = OPTIONS
     #: icrit bench backends: 4.7 ms per substep at 50k cells, criterion on.
     cell_steps_per_second = 1.0e7
+
+    @classmethod
+    def solver_status(cls) -> SolverStatus:
+        """Built in: the versions of the libraries its kernels run on."""
+        import numba
+
+        return SolverStatus(True, "built in", f"numpy {np.__version__}, numba {numba.__version__}")
 
     def __init__(self, problem, workdir, options=None, *, case_name: str = "", case_hash: str = ""):
         super().__init__(problem, workdir, options, case_name=case_name, case_hash=case_hash)

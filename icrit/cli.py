@@ -126,11 +126,18 @@ def cases_command():
 
 @main.command("backends")
 def backends_command():
-    """List the registered solver backends."""
+    """List the registered solver backends: what each is, whether its solver was found here (where,
+    which version, how to install a missing one) and the optional features it supports."""
     from icrit.run.backend import available_backends
 
     for name, info in sorted(available_backends().items()):
         click.echo(f"{name:10s} {info.description}")
+        status = info.cls.solver_status()
+        if status.found:
+            version = f", version {status.version}" if status.version else ""
+            click.echo(f"{'':10s} solver: found ({status.where}{version})")
+        else:
+            click.echo(f"{'':10s} solver: MISSING ({status.where}); install: {status.install}")
         # What a problem may need beyond the common core (Backend.features): the rest is refused.
         features = ", ".join(sorted(info.cls.features)).replace("_", " ") or "none"
         click.echo(f"{'':10s} optional features: {features}")

@@ -49,6 +49,7 @@ NON_FINITE = [
     Row(run("pulse-threshold", "--set", "loads.pull.history.plateau=nan"), "loads.pull.history.plateau"),
     Row(run("pulse-threshold", "--set", "loads.pull.history.amplitude=-inf"), "loads.pull.history.amplitude"),
     Row(run("spall", "--set", "loads.flyer.value=[inf, 0.0]"), "loads.flyer.value"),
+    Row(run("freund", "--set", "mesh.size=1.0"), "mesh.size"),      # a .geo's key, ignored by a generator
     Row(run("freund", "--set", "study.size=nan"), "study.size"),
     Row(run("ravi-chandar-knauss", "--set", "load.pulse1_start=nan"), "load.pulse1_start"),
     Row(run("ravi-chandar-knauss", "--set", "load.table_values=[1e6, nan]"), "load.table_values[1]"),

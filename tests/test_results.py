@@ -514,7 +514,10 @@ def test_progress_is_rate_limited():
     lines = stream.getvalue().splitlines()
     assert len(lines) == 4 + 1                         # updates at 0.125, 0.375, 0.625, 0.875, then close
     assert lines[0].startswith("case: t = 1e-09 s  12.5%")
-    assert "substeps/s" in lines[0] and "ETA 0:00:01" in lines[0]
+    # The pace is measured from the first report on (what came before, e.g. a kernel compile, is not the
+    # run's pace): 2 substeps in 0.25 s at the second line, 5 left -> 0.6 s.
+    assert "substeps/s" not in lines[0] and "ETA" not in lines[0]
+    assert "8 substeps/s" in lines[1] and "ETA 0:00:01" in lines[1]
     assert "100.0%" in lines[-1] and "ETA 0:00:00" in lines[-1]
 
 

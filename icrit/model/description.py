@@ -379,6 +379,13 @@ def _check_mesh(table: Table, values: dict) -> dict:
     if bool(checked["file"]) == bool(checked["generator"]):
         raise InputError("mesh", "both file and generator" if checked["file"] else "neither file nor generator",
                          "a mesh file (mesh.file) or a mesh generator (mesh.generator)")
+    if generator is not None:
+        # Keys of a mesh file that a generator would silently ignore.
+        for key in ("size", "unit"):
+            if key not in generator.keys and checked[key] != table.keys[key].default:
+                raise InputError(f"mesh.{key}", checked[key], f"{table.keys[key].default!r}: mesh.{key} is of a mesh "
+                                 f"file; the generator {name!r} makes cells of d / mesh.cells_per_d (its own "
+                                 "keys set the sizes)")
     return checked
 
 

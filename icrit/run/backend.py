@@ -146,6 +146,15 @@ class Backend(abc.ABC):
         self.refuse_unsupported(problem)
 
     @classmethod
+    def solver_status(cls) -> SolverStatus:
+        """Whether the solver this backend drives is there, where, and its version (``icrit backends``).
+
+        The base: a backend that runs inside icrit (nothing to install). Adapters of external
+        solvers override it, looking for their binary without starting a run.
+        """
+        return SolverStatus(True, "built in", "")
+
+    @classmethod
     def refuse_unsupported(cls, problem: Problem, keys: dict | None = None) -> None:
         """Refuse a problem that needs a feature this backend lacks, before anything is built.
 
@@ -359,6 +368,20 @@ class Backend(abc.ABC):
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+@dataclass(frozen=True)
+class SolverStatus:
+    """What ``icrit backends`` says of a backend's solver."""
+
+    #: Whether the solver can run here.
+    found: bool
+    #: Where it is (the binary's path, or "built in").
+    where: str
+    #: Its version, as the solver reports it ("" when it does not, or is built in).
+    version: str
+    #: How to install it when it is missing ("" when found).
+    install: str = ""
 
 
 @dataclass(frozen=True)

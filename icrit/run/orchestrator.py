@@ -33,7 +33,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from icrit.budget import MAX_HOURS, check_run_time
-from icrit.errors import InputError, UnknownNameError
+from icrit.errors import EnergyBalanceError, InputError, UnknownNameError
 from icrit.model.problem import Problem
 from icrit.rules.base import FractureRule
 from icrit.rules.events import Event
@@ -116,6 +116,15 @@ def choose_dt(setup: Setup, backend) -> float:
         dt = min(dt, setup.dt_max)
     _check_run_size(setup, backend, dt)
     return dt
+
+
+def _stop_reason(exc: BaseException) -> str:
+    """The last progress line's words for a run an exception ended."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted (results kept, complete = false)"
+    if isinstance(exc, EnergyBalanceError):
+        return "stopped by the energy monitor (numerics.energy_error_limit; results kept, complete = false)"
+    return f"failed: {type(exc).__name__}"
 
 
 def _check_run_size(setup: Setup, backend, dt: float) -> None:
@@ -491,6 +500,7 @@ class _Loop:
                 self.next_snapshot = 1
             self._after_record()
         bar = Progress(self.n_steps, enabled=self.o.progress, label=self.o.case_name or "run")
+        reason = "stopped"
         try:
             with self._graceful_signals():
                 while self.step < self.n_steps and not self.stop:
@@ -499,11 +509,17 @@ class _Loop:
                             self.block = 1          # the rules need more than the frames hold
                     else:
                         self._substep()
-                    bar.update(self.step)
+                    bar.update(self.step, time=self.backend.time)
                     if self._interrupt is not None:
                         self._stop_on_signal(self._interrupt)
+            reason = (f"stopped on events: {self.n_events} reached time.stop_after_events = "
+                      f"{self.setup.stop_after_events}" if self.stop
+                      else f"end time reached (t = {self.backend.time:.4g} s)")
+        except BaseException as exc:
+            reason = _stop_reason(exc)
+            raise
         finally:
-            bar.close()
+            bar.close(reason)
 
     # ------------------------------------------------------------------ one substep
     def _substep(self) -> None:

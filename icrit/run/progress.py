@@ -6,17 +6,23 @@ most about four times a second on a terminal (in place, with ``\\r``) and every
 few seconds when standard error is a file or a pipe (one line each, so that logs
 stay readable). A disabled reporter writes nothing.
 
+The rate and the time left are measured from the first report on: the work before
+it (building the problem, compiling the kernels on the first substep) says nothing
+about the pace of the run. The last line says why the run ended (``close(reason)``).
+
 Examples
 --------
 >>> import io
->>> ticks = iter([0.0, 1.0, 2.0, 2.0])
+>>> ticks = iter([0.0, 1.0, 2.0, 3.0])
 >>> out = io.StringIO()
->>> bar = Progress(100, label="demo", dt=1e-8, stream=out, clock=lambda: next(ticks))
+>>> bar = Progress(100, label="demo", dt=1e-8, stream=out, interval=0.0, clock=lambda: next(ticks))
+>>> bar.update(10)                   # after the first substeps (and the compile): no pace yet
 >>> bar.update(50)
->>> bar.close()
+>>> bar.close("end time reached")
 >>> print(out.getvalue().strip())
-demo: t = 5e-07 s  50.0%  50 substeps/s  ETA 0:00:01
-demo: t = 5e-07 s  50.0%  25 substeps/s  ETA 0:00:02
+demo: t = 1e-07 s  10.0%
+demo: t = 5e-07 s  50.0%  40 substeps/s  ETA 0:00:01
+demo: t = 5e-07 s  50.0%  20 substeps/s  ETA 0:00:02  | end time reached
 """
 
 from __future__ import annotations
@@ -80,6 +86,7 @@ class Progress:
         self._start = clock() if self.enabled else 0.0
         self._last_write = -math.inf
         self._done = 0
+        self._first: tuple[float, int] | None = None      # (wall time, substeps) of the first report
         self._time: float | None = None
         self._width = 0          # length of the last line written in place
         self._wrote = False
@@ -107,18 +114,18 @@ class Progress:
             parts.append(f"{100.0 * min(self._done, self.total) / self.total:.1f}%")
         else:
             parts.append(f"{self._done} substeps")
-        elapsed = now - self._start
-        rate = self._done / elapsed if elapsed > 0 else math.nan
+        rate = math.nan
+        if self._first is not None and self._done > self._first[1] and now > self._first[0]:
+            rate = (self._done - self._first[1]) / (now - self._first[0])
         if math.isfinite(rate):
             parts.append(f"{rate:.3g} substeps/s")
-        if self.total:
-            left = (self.total - min(self._done, self.total)) / rate if rate > 0 else math.inf
-            parts.append(f"ETA {_duration(left)}")
+            if self.total:
+                parts.append(f"ETA {_duration((self.total - min(self._done, self.total)) / rate)}")
         prefix = f"{self.label}: " if self.label else ""
         return prefix + "  ".join(parts)
 
-    def _write(self, now: float, final: bool = False) -> None:
-        text = self.line(now)
+    def _write(self, now: float, final: bool = False, reason: str = "") -> None:
+        text = self.line(now) + (f"  | {reason}" if reason else "")
         try:
             if self._is_tty():
                 # Rewrite in place; pad to wipe the rest of a longer previous line.
@@ -151,18 +158,21 @@ class Progress:
         if time is not None:
             self._time = float(time)
         now = self._clock()
+        if self._first is None:
+            self._first = (now, self._done)
         interval = self._interval if self._interval is not None else (
             TTY_INTERVAL if self._is_tty() else LOG_INTERVAL)
         if now - self._last_write >= interval:
             self._write(now)
 
-    def close(self) -> None:
-        """Write the final line (if anything was reported) and end it. Closing twice does nothing."""
+    def close(self, reason: str = "") -> None:
+        """Write the final line (if anything was reported) with ``reason``, why the run ended, and
+        end it. Closing twice does nothing."""
         if self._closed:
             return
         self._closed = True
         if self.enabled and (self._wrote or self._done):
-            self._write(self._clock(), final=True)
+            self._write(self._clock(), final=True, reason=reason)
 
     def __enter__(self) -> Progress:
         return self
