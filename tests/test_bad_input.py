@@ -56,7 +56,7 @@ NON_FINITE = [
     Row(run("ravi-chandar-knauss", "--set", "time.end=inf"), "time.end"),
     Row(run("smart1-crater", "--set", "impactor.standoff=nan"), "impactor.standoff"),
     Row(run("smart1-crater", "--set", "impactor.mass=inf"), "impactor.mass"),
-    Row(run("pmma-ballistic", "--set", "impactor.mass=nan"), "impactor.mass"),
+    Row(run("pmma-ballistic", "--set", "study.impactor_mass=nan"), "study.impactor_mass"),
     Row(run("strength-rate", "--set", "materials.bar.E=nan"), "materials.bar.E"),
     Row(run("strength-rate", "--set", "materials.bar.tau=inf"), "materials.bar.tau"),
     Row(run("{tmp}/nan.toml"), "study.rate"),

@@ -15,9 +15,6 @@ from icrit.results.files import ResultsWriter
 from icrit.tools.render import released_nodes, render
 from icrit.tools.run import run_case
 
-# icrit.tools.render imports pyvista only when it draws.
-pytest.importorskip("pyvista")
-
 
 def read_png(path):
     from PIL import Image

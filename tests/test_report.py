@@ -105,7 +105,6 @@ def test_report_refuses_a_folder_without_results(tmp_path):
 
 def test_report_embeds_pictures_of_runs_with_snapshots(tmp_path):
     """A run with field snapshots gets its last snapshot rendered into the report (off-screen)."""
-    pytest.importorskip("pyvista")
     out = tmp_path / "spall"
     run_case(load_case("spall", ["mesh.columns.target=14", "output.fields=['displacement', 'tie']",
                                  "output.snapshots=2"]), out, progress=False)

@@ -51,8 +51,8 @@ CASES = {
     # Their states are large: only the checkpoint a signal asks for (a cadence no run reaches).
     "crater": ("smart1-crater", ["mesh.fracture_radius=2.0", "mesh.fracture_depth=1.5", "time.end=3.0e-4",
                                  "output.checkpoint_every=1000", "numerics.energy_error_limit=0"]),
-    "ballistic": ("pmma-ballistic", ["target.thickness=4e-3", "output.snapshots=0", "target.radius=20e-3",
-                                     "load.speed=300", "output.checkpoint_every=1000",
+    "ballistic": ("pmma-ballistic", ["mesh.thickness=4e-3", "output.snapshots=0", "mesh.radius=20e-3",
+                                     "loads.impact.value=[0.0, -300.0]", "output.checkpoint_every=1000",
                                      "numerics.energy_error_limit=0"]),
 }
 

@@ -194,6 +194,8 @@ SCHEMA: dict[str, Table] = {
         "sigma_c": Key("float", 0.0, "quasistatic tensile strength (0 = the library value)", unit="Pa", low=0.0),
         "K_IC": Key("float", 0.0, "fracture toughness (0 = the library value)", unit="Pa*m^0.5", low=0.0),
         "tau": Key("float", 0.0, "incubation time (0 = the library value)", unit="s", low=0.0),
+        "rigid": Key("bool", False, "the cells of this material move as one rigid body: all their nodes one site "
+                     "(translation only, no strain; e.g. a hard impactor); its density gives the body's mass"),
     }, named=True, required=True),
     "loads": Table("Loads on named groups, each with a time history.", {
         "kind": Key("str", REQUIRED, "pressure (pushes into the body), traction (a vector), velocity or "

@@ -111,7 +111,8 @@ def problem_setup(case) -> Setup:
     from icrit.model.viscosity import viscosity_from
 
     problem = Problem(mesh, tuple(materials.values()), analysis, loads, material_of_cell=material_of_cell,
-                      thickness=data["body"]["thickness"] if analysis != "axisymmetric" else 1.0, tie=tie,
+                      thickness=data["body"]["thickness"] if analysis != "axisymmetric" else 1.0,
+                      tie=_rigid_tie(data, mesh, material_of_cell, tie),
                       contacts=contacts, viscosity=viscosity_from(case),
                       description=data["case"]["description"] or f"problem on {Path(data['mesh']['file']).name}")
     if data["initial"]["state"] == "static":
@@ -207,6 +208,22 @@ def _material(where: str, build, *args, **kwargs) -> Material:
         return build(*args, **kwargs)
     except InputError as exc:
         raise InputError(exc.field.replace("material.", f"{where}.", 1), exc.value, exc.allowed) from None
+
+
+def _rigid_tie(data: dict, mesh: Mesh, material_of_cell: np.ndarray, tie):
+    """``tie`` with the nodes of each rigid material (``materials.NAME.rigid``) one site: a rigid body
+    (:func:`icrit.model.contact.rigid_tie`); ``tie`` itself when no material is rigid. Contacts keep
+    the tie without the rigid bodies (their master surfaces are the bodies' boundaries)."""
+    from icrit.model.contact import rigid_tie
+
+    for i, (name, table) in enumerate(data["materials"].items()):
+        if table["rigid"]:
+            try:
+                tie = rigid_tie(tie, np.flatnonzero(material_of_cell == i), mesh)
+            except InputError as exc:
+                raise InputError(f"materials.{name}.rigid", True, f"a body whose nodes are tied to no other "
+                                 f"body's ({exc.allowed})") from None
+    return tie
 
 
 # ------------------------------------------------------------------ mesh

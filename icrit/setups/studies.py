@@ -22,7 +22,7 @@ name is refused with the closest valid one.
 Examples
 --------
 >>> study_names()
-['freund', 'pulse-threshold', 'spall', 'strength-rate']
+['ballistic', 'freund', 'pulse-threshold', 'spall', 'strength-rate']
 >>> get_study("pulse-treshold")
 Traceback (most recent call last):
 ...

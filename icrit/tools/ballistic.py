@@ -1,6 +1,7 @@
 """``icrit ballistic``: residual-velocity curves and ballistic limits of plates (case ``pmma-ballistic``).
 
-For each plate thickness (``--thickness``, default the paper's 4, 5, 6 and 10 mm):
+For each plate thickness (``--thickness``, default the paper's 4, 5, 6 and 10 mm; the case's
+``mesh.thickness``) and impact speed V (the case's ``loads.impact.value = [0, -V]``):
 
 * the residual-velocity curve: the case run at every impact speed of ``--speeds``
   (an :func:`icrit.tools.sweep.run_sweep` over thickness × speed, so it runs on the local
@@ -17,7 +18,7 @@ What it writes into ``--out``: ``curves/`` (the sweep, one folder per point),
 ``ballistic.csv`` (every run: thickness, impact speed, perforated, residual velocity;
 the limits), ``ballistic.png`` (residual against impact speed per thickness, the
 limits marked) and ``pattern-H=<thickness>.png`` (the fracture pattern of the slowest
-perforating run of each plate, with pyvista).
+perforating run of each plate, icrit.tools.render).
 
 Examples
 --------
@@ -46,6 +47,9 @@ THICKNESSES = (4.0e-3, 5.0e-3, 6.0e-3, 10.0e-3)
 SPEEDS = (100.0, 200.0, 300.0, 400.0, 600.0)
 #: Times a bracket may be extended (speed halved or doubled) before the search gives up.
 MAX_EXTENSIONS = 4
+#: The case keys the study sets: the plate thickness, and the impactor's initial velocity [0, -V].
+THICKNESS_KEY = "mesh.thickness"
+VELOCITY_KEY = "loads.impact.value"
 
 
 def _run(case_name: str, sets, thickness: float, speed: float, out: Path, backend: str) -> dict:
@@ -53,8 +57,8 @@ def _run(case_name: str, sets, thickness: float, speed: float, out: Path, backen
     from icrit.model.case import load_case
     from icrit.tools.sweep import _toml_literal, is_complete, read_summary, run_point
 
-    case = load_case(case_name, list(sets) + [f"target.thickness={_toml_literal(thickness)}",
-                                              f"load.speed={_toml_literal(speed)}"])
+    case = load_case(case_name, list(sets) + [f"{THICKNESS_KEY}={_toml_literal(thickness)}",
+                                              f"{VELOCITY_KEY}={_toml_literal([0.0, -speed])}"])
     if is_complete(out, case.hash):
         return read_summary(out)
     return run_point(case, out, backend)
@@ -129,14 +133,15 @@ def run_study(case_name: str, thicknesses, speeds, out, *, tol: float = 0.02, se
     if not speeds or any(not (v > 0) for v in speeds):
         raise InputError("--speeds", speeds, "impact speeds > 0 m/s")
     out = Path(out)
-    sweep = run_sweep(case_name, {"target.thickness": thicknesses, "load.speed": speeds}, out / "curves",
+    sweep = run_sweep(case_name, {THICKNESS_KEY: thicknesses, VELOCITY_KEY: [[0.0, -v] for v in speeds]},
+                      out / "curves",
                       sets=sets, backend=backend, workers=workers, scheduler=scheduler, progress=progress,
                       plot_y="residual_velocity")
     if sweep.failed:
         name, why = next(iter(sweep.failed.items()))
         raise IcritError(f"{len(sweep.failed)} curve point(s) failed, e.g. {name}: {why} (see {out / 'curves'})")
     folders = {point.name: point.out for point in sweep.points}
-    rows = [{"thickness": r["target.thickness"], "speed": r["load.speed"], "perforated": r.get("perforated"),
+    rows = [{"thickness": r[THICKNESS_KEY], "speed": -r[VELOCITY_KEY][1], "perforated": r.get("perforated"),
              "residual_velocity": r.get("residual_velocity"), "folder": str(folders[r["point"]])}
             for r in sweep.rows]
     limits = []
@@ -175,11 +180,7 @@ def run_study(case_name: str, thicknesses, speeds, out, *, tol: float = 0.02, se
 
 def render_patterns(out: Path, limits: list) -> list:
     """Fracture pattern (eroded cells, deformed plate) of the slowest perforating run of each
-    thickness, ``pattern-H=<thickness>.png``; none without pyvista or without snapshots."""
-    try:
-        import pyvista  # noqa: F401
-    except ImportError:
-        return []
+    thickness, ``pattern-H=<thickness>.png``; none without snapshots."""
     from icrit.tools.render import render
 
     written = []

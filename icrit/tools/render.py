@@ -1,39 +1,51 @@
-"""Pictures of a run: a PNG of one field snapshot, rendered off-screen with pyvista.
+"""Pictures of a run: a PNG of one field snapshot, or a GIF/MP4 of all of them (matplotlib, off-screen).
 
-``icrit render DIR [--time T] [--field NAME] [--out PNG] [--scale S] [--size WxH]``
-draws the snapshot of ``DIR/results.h5`` nearest to time ``T`` (default: the
-last one):
+``icrit render DIR [--time T] [--field NAME] [--out PNG] [--scale S] [--size WxH] [--range LOW,HIGH]
+[--clip P] [--edges/--no-edges] [--animate]`` draws the snapshot of ``DIR/results.h5`` nearest to
+time ``T`` (default: the last one):
 
-- the body coloured by a field: ``displacement`` (magnitude, the default),
-  ``velocity``, ``acceleration`` (magnitudes; ``_x``/``_y`` for a component),
-  ``stress_xx``, ``stress_yy``, ``stress_xy``, ``stress_tt`` (``stress`` alone is
-  ``stress_xx``), ``alive``, ``criterion`` or any other stored field;
-- in its deformed position: the mesh warped by ``scale`` × displacement
-  (``--scale``, default 1: the true deformation; displacements of brittle
-  fracture are small, so raise it to see them; no displacement snapshot: the
-  undeformed mesh);
-- released couples: nodes whose couple set changed since the reference, drawn
-  as red dots. The reference is the ``tie`` snapshot at t = 0 when the run has one,
-  otherwise "coincident nodes are tied" (every group of nodes at one position
-  counts as one set at t = 0, as :func:`icrit.model.meshing.split_nodes` makes them);
-  without a ``tie`` snapshot no couples are shown;
-- eroded cells (``alive == 0``) removed from the body, their outline kept in grey.
+- the body coloured by a field: ``displacement`` (magnitude, the default), ``velocity``,
+  ``acceleration`` (magnitudes; ``_x``/``_y`` for a component), ``stress_xx``, ``stress_yy``,
+  ``stress_xy``, ``stress_tt`` (``stress`` alone is ``stress_xx``), ``criterion`` or any other
+  stored field, with a colour bar titled with the field and its unit (stresses in MPa,
+  displacements in m, mm or µm as their size asks);
+- categorical fields in named colours with a legend: ``alive`` (alive / eroded), ``damage``
+  (intact / damaged / fragmented, the crater's map) and ``tie`` (tied / released nodes);
+- axes in mm (m for a body larger than 1 m) with a scale bar, in the deformed position: the
+  mesh warped by ``scale`` × displacement (``--scale``, default 1: the true deformation; no
+  displacement snapshot: the undeformed mesh);
+- the colour range: ``--range LOW,HIGH`` (SI units of the field), else the ``--clip``
+  percentiles of the drawn values (default 1 and 99: one singular cell, e.g. at a crack tip,
+  does not darken the rest; the bar's arrows mark the clipped ends);
+- cracks as black lines: the cell faces whose two sides no longer share a couple set at
+  either end; released couples (nodes whose set changed since the reference) as red dots.
+  The reference is the ``tie`` snapshot at t = 0 when the run has one, otherwise "coincident
+  nodes are tied" (as :func:`icrit.model.meshing.split_nodes` makes them); without a ``tie``
+  snapshot neither is shown;
+- eroded cells (``alive == 0``) in light grey where they were at rest (their nodes, free of any
+  live cell, drift off), not coloured by the field;
+- cell edges (``--edges/--no-edges``; default: drawn when there are at most
+  :data:`EDGES_UP_TO` cells).
 
-Rendering is off-screen (``pyvista.OFF_SCREEN``; ``Plotter(off_screen=True)``),
-so it works without a display: with VTK's EGL or OSMesa builds (the pip wheels
-fall back to EGL when there is no X server), as in CI.
+``--animate`` writes every snapshot into one GIF (or MP4 when ``ffmpeg`` is installed), with
+one colour range for all frames so that colours compare across time.
 
 Examples
 --------
 >>> parse_field("stress"), parse_field("displacement"), parse_field("velocity_x")
 (('stress', 'xx'), ('displacement', 'magnitude'), ('velocity', 'x'))
+>>> nice_length(7.3e-3)
+0.005
 """
 
 from __future__ import annotations
 
+import io
 import math
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
@@ -46,7 +58,22 @@ _VECTOR_PARTS = {"magnitude": None, "x": 0, "y": 1}
 
 #: Colours of the overlays.
 RELEASED_COLOUR = "red"
-ERODED_COLOUR = "grey"
+CRACK_COLOUR = "black"
+ERODED_COLOUR = "#d9d9d9"
+EDGE_COLOUR = "#4d4d4d"
+
+#: Cell edges are drawn by default up to this many cells (beyond, they would cover the colours).
+EDGES_UP_TO = 5000
+
+#: Categorical fields: value -> (label, colour).
+CATEGORIES = {
+    "alive": {1: ("alive", "#4c72b0"), 0: ("eroded", ERODED_COLOUR)},
+    "damage": {0: ("intact", "#c7d9e8"), 1: ("damaged", "#f0a030"), 2: ("fragmented", "#c0392b")},
+    "tie": {0: ("all couples tied", "#c7d9e8"), 1: ("at a released couple", "#f4a582")},
+}
+
+#: SI unit of the stored fields (the first part of the name).
+FIELD_UNITS = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s²", "stress": "Pa", "criterion": "Pa"}
 
 
 def parse_field(name: str) -> tuple:
@@ -63,19 +90,39 @@ def parse_field(name: str) -> tuple:
     return name, None
 
 
+def nice_length(span: float) -> float:
+    """The largest 1, 2 or 5 × 10^k not above ``span`` (a scale bar's length)."""
+    if not span > 0:
+        return 0.0
+    power = 10.0 ** math.floor(math.log10(span))
+    return max(step * power for step in (1.0, 2.0, 5.0) if step * power <= span * (1 + 1e-12))
+
+
+def display_unit(name: str, magnitude: float) -> tuple[str, float]:
+    """The unit a field is shown in and the factor from SI: stresses in MPa, lengths in m, mm or µm."""
+    unit = FIELD_UNITS.get(name, "")
+    if unit == "Pa":
+        return "MPa", 1e-6
+    if unit == "m":
+        for shown, factor in (("m", 1.0), ("mm", 1e3), ("µm", 1e6)):
+            if magnitude * factor >= 1.0 or shown == "µm":
+                return shown, factor
+    return unit, 1.0
+
+
 @dataclass(frozen=True)
 class RenderInfo:
     """What a render showed."""
 
-    #: The PNG written.
+    #: The PNG (or animation) written.
     path: Path
-    #: Time of the snapshot drawn, in s.
+    #: Time of the snapshot drawn, in s (the last frame of an animation).
     time: float
     #: Index of that snapshot.
     index: int
     #: The field drawn (``name`` or ``name_component``).
     field: str
-    #: Smallest and largest value of the field over the drawn (live) cells or nodes.
+    #: Smallest and largest value of the field over the drawn (live) cells or nodes, SI.
     value_range: tuple
     #: Nodes shown as released couples.
     n_released_nodes: int
@@ -85,6 +132,16 @@ class RenderInfo:
     scale: float
     #: Image size (width, height) in pixels.
     size: tuple
+    #: The range the colours span, SI (clipped or given); ``None`` for a categorical field.
+    colour_range: tuple | None = None
+    #: The unit the colour bar shows (e.g. ``"MPa"``).
+    unit: str = ""
+    #: Cell faces drawn as crack lines.
+    n_crack_faces: int = 0
+    #: Frames of an animation (1 for a picture).
+    frames: int = 1
+    #: The unit of the axes (``"mm"``, or ``"m"`` for a body larger than 1 m).
+    length_unit: str = "mm"
 
 
 def released_nodes(tie_now: np.ndarray, tie_reference: np.ndarray) -> np.ndarray:
@@ -106,6 +163,53 @@ def released_nodes(tie_now: np.ndarray, tie_reference: np.ndarray) -> np.ndarray
     return split[tie_reference]
 
 
+def crack_faces(points: np.ndarray, cells: np.ndarray, tie: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """The cell faces that have opened: ``(n, 2)`` node pairs of one side of each.
+
+    A face shared by two live cells (same end positions) is open when neither end of one cell
+    shares a couple set with the matching end of the other (``tie`` differs at both ends).
+    Conforming neighbours share their nodes, so their faces never open.
+
+    Examples
+    --------
+    >>> from icrit.model.mesh import rectangle
+    >>> from icrit.model.meshing import split_nodes
+    >>> mesh, tie = split_nodes(rectangle(2.0, 1.0, nx=2, ny=1))
+    >>> keep = np.ones(2, dtype=bool)
+    >>> len(crack_faces(mesh.points, mesh.cells, tie, keep))              # all tied: no crack
+    0
+    >>> apart = np.arange(mesh.n_nodes)                                   # every node its own set
+    >>> mesh.points[crack_faces(mesh.points, mesh.cells, apart, keep)][0, :, 0].tolist()
+    [1.0, 1.0]
+    """
+    cells = np.asarray(cells)
+    k = cells.shape[1]
+    faces = np.concatenate([cells[:, [i, (i + 1) % k]] for i in range(k)])
+    owner = np.tile(np.arange(len(cells)), k)
+    faces, owner = faces[keep[owner]], owner[keep[owner]]
+    extent = max(float(np.ptp(points, axis=0).max()), 1e-300)
+    grid = np.round(points / (1e-9 * extent)).astype(np.int64)
+    a, b = grid[faces[:, 0]], grid[faces[:, 1]]
+    # One key per geometric face, whatever its direction: the two end positions, sorted.
+    swap = (a[:, 0] > b[:, 0]) | ((a[:, 0] == b[:, 0]) & (a[:, 1] > b[:, 1]))
+    ends = np.where(swap[:, None], faces[:, ::-1], faces)
+    key = np.column_stack([np.where(swap[:, None], b, a), np.where(swap[:, None], a, b)])
+    _, first, inverse, count = np.unique(key, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    shared = count[inverse] == 2
+    if not shared.any():
+        return np.zeros((0, 2), dtype=np.int64)
+    index = np.flatnonzero(shared)
+    partner = np.full(len(key), -1)
+    order = index[np.argsort(inverse[index], kind="stable")]
+    pairs = order.reshape(-1, 2)
+    partner[pairs[:, 0]], partner[pairs[:, 1]] = pairs[:, 1], pairs[:, 0]
+    mine, theirs = ends[pairs[:, 0]], ends[pairs[:, 1]]
+    tie = np.asarray(tie)
+    opened = (tie[mine[:, 0]] != tie[theirs[:, 0]]) & (tie[mine[:, 1]] != tie[theirs[:, 1]])
+    return mine[opened]
+
+
 def _field_values(name: str, part, values: np.ndarray, components: list) -> tuple:
     """The scalar drawn and its label from a stored field array of one snapshot."""
     if name in VECTOR_FIELDS:
@@ -121,8 +225,104 @@ def _field_values(name: str, part, values: np.ndarray, components: list) -> tupl
     return values.astype(float), name
 
 
+@dataclass(frozen=True)
+class _Frame:
+    """One snapshot, ready to draw."""
+
+    time: float
+    index: int
+    points: np.ndarray          # deformed positions
+    reference: np.ndarray       # positions at rest (where eroded cells are drawn)
+    cells: np.ndarray
+    keep: np.ndarray            # live cells
+    scalar: np.ndarray          # per cell or per node (categories: their codes)
+    center: str
+    label: str
+    released: np.ndarray        # node mask
+    cracks: np.ndarray          # (n, 2) node pairs
+    scale: float
+
+
+def _read_frames(folder, indices, field: str, scale: float) -> tuple[list[_Frame], str, str]:
+    """The frames of the snapshots ``indices`` (``None``: the last), the case name and the field name."""
+    from icrit.results.files import ResultsReader
+
+    with ResultsReader(folder) as reader:
+        run = reader.read(fields=False)
+        names = reader.field_names
+        times = reader.snapshot_times
+        if run.mesh_points is None or run.mesh_cells is None or not len(times):
+            raise ResultsFileError(reader.label, "holds no field snapshots (set output.fields and "
+                                                 "output.snapshots in the case)")
+        name, part = parse_field(field)
+        if name not in names:
+            raise UnknownNameError("field", field, names)
+        points, cells = run.mesh_points, run.mesh_cells
+        reference = None
+        if "tie" in names:
+            if times[0] <= 0.0:
+                reference = reader.field("tie", 0)
+            else:
+                from icrit.discrete.couples import coincident_tie
+
+                reference = coincident_tie(points, 1e-6 * float(_cell_sizes(points, cells).min()))
+        frames = []
+        for index in (range(len(times)) if indices == "all" else [indices if indices is not None else len(times) - 1]):
+            values = np.asarray(reader.field(name, index))
+            components, center = _field_layout(reader.field_attrs(name), values.shape[0] == len(points))
+            alive = reader.field("alive", index).astype(bool) if "alive" in names else np.ones(len(cells), bool)
+            tie_now = reader.field("tie", index) if "tie" in names else None
+            released = np.zeros(len(points), dtype=bool)
+            cracks = np.zeros((0, 2), dtype=np.int64)
+            if tie_now is not None and reference is not None:
+                released = released_nodes(tie_now, reference)
+                cracks = crack_faces(points, cells, tie_now, alive)
+            if name == "tie":
+                scalar, label, center = released.astype(float), "tie", "node"
+            else:
+                scalar, label = _field_values(name, part, values, components)
+            moved, used = points, 0.0
+            if "displacement" in names and scale > 0:
+                moved, used = points + scale * np.asarray(reader.field("displacement", index)), float(scale)
+            frames.append(_Frame(float(times[index]), int(index), moved, points, cells, alive,
+                                 np.asarray(scalar, float), center, label, released, cracks, used))
+    return frames, run.case or "run", name
+
+
+def _drawn_values(frame: _Frame) -> np.ndarray:
+    """The values of the live cells (or of their nodes)."""
+    if frame.center == "cell":
+        return frame.scalar[frame.keep]
+    return frame.scalar[np.unique(frame.cells[frame.keep].ravel())]
+
+
+def colour_range(values: np.ndarray, clip: float, given: tuple | None = None) -> tuple[float, float]:
+    """The colour range: ``given``, else the ``clip`` and ``100 - clip`` percentiles of ``values``
+    (their extremes when those coincide), widened a hair when it is a single value.
+
+    Examples
+    --------
+    >>> low, high = colour_range(np.r_[np.linspace(0.0, 1.0, 101), 1e6], clip=1.0)    # one singular value
+    >>> round(high, 3)                                                                    # not 1e6
+    1.0
+    """
+    if given is not None:
+        return float(given[0]), float(given[1])
+    values = values[np.isfinite(values)]
+    if not values.size:
+        return 0.0, 1.0
+    low, high = (float(v) for v in np.percentile(values, [clip, 100.0 - clip]))
+    if high <= low:
+        low, high = float(values.min()), float(values.max())
+    if high <= low:
+        span = max(abs(low), 1.0)
+        low, high = low - 1e-9 * span, low + 1e-9 * span
+    return round(low, 12), round(high, 12)
+
+
 def render(folder, *, time: float | None = None, field: str = "displacement", out=None,
-           scale: float = 1.0, size: tuple = (1200, 600), show_edges: bool = True) -> RenderInfo:
+           scale: float = 1.0, size: tuple = (1200, 600), show_edges: bool | None = None,
+           value_range: tuple | None = None, clip: float = 1.0) -> RenderInfo:
     """Render one snapshot of ``folder/results.h5`` to a PNG (see the module notes).
 
     Parameters
@@ -132,78 +332,92 @@ def render(folder, *, time: float | None = None, field: str = "displacement", ou
     time : float, optional
         Snapshot nearest to this time, in s (default: the last snapshot).
     field : str
-        What colours the body (see :func:`parse_field`).
+        What colours the body (see :func:`parse_field`; ``alive``, ``damage``, ``tie``: categories).
     out : path, optional
         The PNG (default ``folder/render-<field>-<index>.png``).
     scale : float
         Displacement scale of the deformed mesh (>= 0; 1: true deformation).
     size : (int, int)
         Image width and height in pixels.
-    show_edges : bool
-        Draw the cell edges.
+    show_edges : bool, optional
+        Draw the cell edges (default: when there are at most :data:`EDGES_UP_TO` cells).
+    value_range : (float, float), optional
+        The colour range in the field's SI unit (default: the ``clip`` percentiles).
+    clip : float
+        Percentile clipped at each end of the colour range, in % (0 to 49; 0: the extremes).
     """
-    from icrit.results.files import ResultsReader
+    _check_options(scale, size, value_range, clip)
+    index = None
+    if time is not None:
+        from icrit.results.files import ResultsReader
 
+        with ResultsReader(folder) as reader:
+            times = reader.snapshot_times
+        index = int(np.argmin(np.abs(times - float(time)))) if len(times) else None
+    frames, case, name = _read_frames(folder, index, field, scale)
+    frame = frames[0]
+    drawn = _drawn_values(frame)
+    data_range = (float(drawn.min()), float(drawn.max())) if drawn.size else (math.nan, math.nan)
+    out = Path(out) if out is not None else _folder(folder) / f"render-{frame.label}-{frame.index}.png"
+    limits = None if name in CATEGORIES else colour_range(drawn, clip, value_range)
+    unit = _draw_png(out, frame, case, name, size, show_edges, limits)
+    return _info(out, frame, name, data_range, limits, unit, size, len(frames))
+
+
+def animate(folder, *, field: str = "displacement", out=None, scale: float = 1.0, size: tuple = (900, 450),
+            show_edges: bool | None = None, value_range: tuple | None = None, clip: float = 1.0,
+            fps: float = 4.0) -> RenderInfo:
+    """Every snapshot of ``folder/results.h5`` as the frames of a GIF (or an MP4 with ``ffmpeg``).
+
+    One colour range spans all frames (the ``clip`` percentiles of all their values, or
+    ``value_range``), so that a colour means the same value at every time.
+    """
+    _check_options(scale, size, value_range, clip)
+    if not (isinstance(fps, (int, float)) and math.isfinite(fps) and 0 < fps <= 60):
+        raise InputError("--fps", fps, "frames per second in (0, 60]")
+    frames, case, name = _read_frames(folder, "all", field, scale)
+    out = Path(out) if out is not None else _folder(folder) / f"render-{frames[0].label}.gif"
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        raise InputError("--out", str(out), "a .gif or .mp4 file for --animate")
+    if out.suffix.lower() == ".mp4" and shutil.which("ffmpeg") is None:
+        raise InputError("--out", str(out), "a .gif (an .mp4 needs ffmpeg on PATH: apt-get install ffmpeg)")
+    everything = np.concatenate([_drawn_values(f) for f in frames])
+    limits = None if name in CATEGORIES else colour_range(everything, clip, value_range)
+    images, unit = [], ""
+    for frame in frames:
+        buffer = io.BytesIO()
+        unit = _draw_png(buffer, frame, case, name, size, show_edges, limits)
+        images.append(buffer.getvalue())
+    _write_animation(out, images, fps)
+    last = frames[-1]
+    drawn = _drawn_values(last)
+    data_range = (float(drawn.min()), float(drawn.max())) if drawn.size else (math.nan, math.nan)
+    return _info(out, last, name, data_range, limits, unit, size, len(frames))
+
+
+def _check_options(scale, size, value_range, clip) -> None:
     if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale >= 0):
         raise InputError("--scale", scale, "a displacement scale >= 0")
     width, height = (int(v) for v in size)
     if width < 16 or height < 16:
         raise InputError("--size", size, "at least 16 x 16 pixels")
-    with ResultsReader(folder) as reader:
-        run = reader.read(fields=False)
-        names = reader.field_names
-        times = reader.snapshot_times
-        if run.mesh_points is None or run.mesh_cells is None or not len(times):
-            raise ResultsFileError(reader.label, "holds no field snapshots (set output.fields and "
-                                                 "output.snapshots in the case)")
-        index = len(times) - 1 if time is None else int(np.argmin(np.abs(times - float(time))))
-        name, part = parse_field(field)
-        if name not in names:
-            raise UnknownNameError("field", field, names)
-        values = reader.field(name, index)
-        components, center = _field_layout(reader.field_attrs(name), values.shape[0] == len(run.mesh_points))
-        displacement = reader.field("displacement", index) if "displacement" in names else None
-        alive = reader.field("alive", index).astype(bool) if "alive" in names else None
-        tie_now = reader.field("tie", index) if "tie" in names else None
-        tie_reference = None
-        if tie_now is not None:
-            tie_reference = reader.field("tie", 0) if times[0] <= 0.0 else None
-    points = run.mesh_points
-    cells = run.mesh_cells
-    scalar, label = _field_values(name, part, np.asarray(values), components)
+    if value_range is not None and not (len(value_range) == 2 and all(math.isfinite(v) for v in value_range)
+                                        and value_range[0] < value_range[1]):
+        raise InputError("--range", value_range, "LOW,HIGH with LOW < HIGH, finite (SI units of the field)")
+    if not (isinstance(clip, (int, float)) and 0.0 <= clip < 50.0):
+        raise InputError("--clip", clip, "a percentile in [0, 50)")
 
-    released = np.zeros(len(points), dtype=bool)
-    if tie_now is not None:
-        if tie_reference is None:
-            from icrit.discrete.couples import coincident_tie
 
-            sizes = _cell_sizes(points, cells)
-            tie_reference = coincident_tie(points, 1e-6 * float(sizes.min()))
-        released = released_nodes(tie_now, tie_reference)
+def _folder(folder) -> Path:
+    return Path(folder if Path(folder).is_dir() else Path(folder).parent)
 
-    moved = points.copy()
-    used_scale = 0.0
-    if displacement is not None and scale > 0:
-        moved = points + scale * np.asarray(displacement)
-        used_scale = float(scale)
-    keep = np.ones(len(cells), dtype=bool) if alive is None else alive
-    n_eroded = int((~keep).sum())
-    if center == "cell":
-        shown = scalar[keep]
-    else:
-        used_nodes = np.unique(cells[keep].ravel())
-        shown = scalar[used_nodes]
-    value_range = (float(shown.min()), float(shown.max())) if shown.size else (math.nan, math.nan)
 
-    out = Path(out) if out is not None else Path(folder if Path(folder).is_dir() else Path(folder).parent) / \
-        f"render-{label}-{index}.png"
-    _draw(out, moved, cells, keep, scalar, center, label, released, (width, height), show_edges,
-          title=f"{run.case or 'run'}  t = {times[index]:.4g} s  ({label}, displacement x {used_scale:g})",
-          value_range=value_range)
-    released_shown = released & _node_mask(cells[keep], len(points))
-    return RenderInfo(path=out, time=float(times[index]), index=index, field=label, value_range=value_range,
-                      n_released_nodes=int(released_shown.sum()), n_eroded_cells=n_eroded, scale=used_scale,
-                      size=(width, height))
+def _info(out, frame, name, data_range, limits, unit, size, n_frames) -> RenderInfo:
+    released_shown = frame.released & _node_mask(frame.cells[frame.keep], len(frame.points))
+    return RenderInfo(path=out, time=frame.time, index=frame.index, field=frame.label, value_range=data_range,
+                      n_released_nodes=int(released_shown.sum()), n_eroded_cells=int((~frame.keep).sum()),
+                      scale=frame.scale, size=tuple(int(v) for v in size), colour_range=limits, unit=unit,
+                      n_crack_faces=len(frame.cracks), frames=n_frames, length_unit=_length_unit(frame.reference)[0])
 
 
 def _field_layout(attrs: dict, on_nodes: bool) -> tuple:
@@ -234,80 +448,150 @@ def _node_mask(cells, n_nodes):
     return mask
 
 
-def _grid(points2d, cells):
-    import pyvista as pv
-
-    points = np.column_stack([points2d, np.zeros(len(points2d))])
-    cell_type = pv.CellType.QUAD if cells.shape[1] == 4 else pv.CellType.TRIANGLE
-    return pv.UnstructuredGrid({cell_type: np.asarray(cells, dtype=np.int64)}, points)
+# ----------------------------------------------------------------- drawing
+def _length_unit(points: np.ndarray) -> tuple[str, float]:
+    """The axes' unit and its factor from m: mm, or m for a body larger than 1 m."""
+    return ("m", 1.0) if float(np.ptp(points, axis=0).max()) >= 1.0 else ("mm", 1e3)
 
 
-def _draw(out, points2d, cells, keep, scalar, center, label, released, size, show_edges, title, value_range):
+def _draw_png(out, frame: _Frame, case: str, name: str, size: tuple, show_edges, limits) -> str:
+    """Draw ``frame`` into the PNG ``out`` (a path or a binary buffer); returns the colour bar's unit."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection, PolyCollection
+    from matplotlib.patches import Patch
+    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+    width, height = (int(v) for v in size)
+    dpi = 100
+    length_unit, length_factor = _length_unit(frame.reference)
+    xy = frame.points * length_factor
+    polygons = xy[frame.cells]
+    # Eroded cells as ghosts where they were: their nodes, free of any live cell, drift off.
+    ghosts = (frame.reference * length_factor)[frame.cells[~frame.keep]]
+    edges = (len(frame.cells) <= EDGES_UP_TO) if show_edges is None else bool(show_edges)
+    edge_style: dict[str, Any] = ({"edgecolors": EDGE_COLOUR, "linewidths": 0.3} if edges
+                                  else {"edgecolors": "face", "linewidths": 0.0})
+    fig = plt.figure(figsize=(width / dpi, height / dpi), dpi=dpi)
     try:
-        import pyvista as pv
-        import vtk
-    except ImportError as exc:              # pragma: no cover - depends on the installation
-        raise IcritError(f"icrit render needs pyvista ({exc}); install it with pip install 'icrit[render]'") from None
-    pv.OFF_SCREEN = True
-    # Off-screen on a machine without X, VTK first tries X and warns before it falls back to
-    # EGL; the warning is noise here, and VTK's errors still show.
-    logger = vtk.vtkLogger
-    previous = logger.GetCurrentVerbosityCutoff()
-    logger.SetStderrVerbosity(logger.VERBOSITY_ERROR)
-    try:
-        plotter = pv.Plotter(off_screen=True, window_size=list(size))
-        try:
-            body = _grid(points2d, cells[keep])
-            if center == "cell":
-                body.cell_data[label] = np.asarray(scalar[keep], dtype=float)
-                plot_data = body
+        ax = fig.add_axes((0.08, 0.14, 0.72, 0.74))
+        unit = ""
+        live = frame.keep
+        if name in CATEGORIES:
+            categories = CATEGORIES[name]
+            codes = frame.scalar if frame.center == "cell" else _cell_codes_from_nodes(frame)
+            colours = [categories.get(int(round(c)), ("?", "magenta"))[1] for c in codes[live]]
+            ax.add_collection(PolyCollection(ghosts, facecolors=ERODED_COLOUR, edgecolors="none"))
+            ax.add_collection(PolyCollection(polygons[live], facecolors=colours, **edge_style))
+            present = sorted({int(round(c)) for c in codes[live]})
+            handles = [Patch(facecolor=categories[c][1], edgecolor=EDGE_COLOUR, label=categories[c][0])
+                       for c in present if c in categories]
+            if not live.all():
+                handles.append(Patch(facecolor=ERODED_COLOUR, edgecolor="none", label="eroded (where it was)"))
+            ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False, fontsize=8)
+        else:
+            low, high = limits
+            magnitude = max(abs(low), abs(high))
+            unit, factor = display_unit(name, magnitude)
+            norm = matplotlib.colors.Normalize(vmin=low * factor, vmax=high * factor)
+            cmap = "RdBu_r" if low < 0 < high and frame.label != name else "viridis"
+            if frame.center == "cell":
+                body = PolyCollection(polygons[live], array=frame.scalar[live] * factor, cmap=cmap, norm=norm,
+                                      **edge_style)
+                ax.add_collection(body)
+                mappable: Any = body
             else:
-                full = _grid(points2d, cells)
-                full.point_data[label] = np.asarray(scalar, dtype=float)
-                plot_data = full.extract_cells(np.flatnonzero(keep)) if not keep.all() else full
-            low, high = value_range
-            if not (math.isfinite(low) and math.isfinite(high)) or high <= low:
-                span = max(abs(low), abs(high), 1.0) if math.isfinite(low) else 1.0
-                low, high = (low - 1e-9 * span, low + 1e-9 * span) if math.isfinite(low) else (0.0, 1.0)
-            plotter.add_mesh(plot_data, scalars=label, show_edges=show_edges, edge_color="black",
-                             cmap="viridis", clim=(low, high),
-                             scalar_bar_args={"title": label, "vertical": True, "position_x": 0.87,
-                                              "position_y": 0.1, "width": 0.06, "height": 0.8})
-            if not keep.all():
-                ghost = _grid(points2d, cells[~keep])
-                plotter.add_mesh(ghost.extract_all_edges(), color=ERODED_COLOUR, line_width=1)
-            if released.any():
-                dots = pv.PolyData(np.column_stack([points2d[released], np.zeros(int(released.sum()))]))
-                plotter.add_mesh(dots, color=RELEASED_COLOUR, point_size=max(4, size[1] // 60),
-                                 render_points_as_spheres=True)
-            plotter.add_text(title, font_size=9, position="upper_left")
-            _fit_camera(plotter, points2d[np.unique(cells.ravel())], size)
-            out.parent.mkdir(parents=True, exist_ok=True)
-            plotter.screenshot(str(out))
-        finally:
-            plotter.close()
+                triangles = _triangles(frame.cells[live])
+                from matplotlib.tri import Triangulation
+
+                mappable = ax.tripcolor(Triangulation(xy[:, 0], xy[:, 1], triangles), frame.scalar * factor,
+                                        shading="gouraud", cmap=cmap, norm=norm)
+                if edges:
+                    ax.add_collection(PolyCollection(polygons[live], facecolors="none", **edge_style))
+            if not live.all():
+                ax.add_collection(PolyCollection(ghosts, facecolors=ERODED_COLOUR, edgecolors="none", zorder=0))
+            drawn = _drawn_values(frame)
+            extend = _extend(drawn, low, high)
+            # Beside the body whatever its aspect ratio (the divider follows the axes' equal-aspect box).
+            from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+            ax.set_aspect("equal", adjustable="box")
+            cax = make_axes_locatable(ax).append_axes("right", size=0.15, pad=0.1)
+            bar = fig.colorbar(mappable, cax=cax, extend=extend)
+            bar.set_label(f"{frame.label} [{unit}]" if unit else frame.label, fontsize=8)
+            bar.ax.tick_params(labelsize=7)
+        if len(frame.cracks):
+            ax.add_collection(LineCollection(xy[frame.cracks], colors=CRACK_COLOUR, linewidths=1.6))
+        shown = frame.released & _node_mask(frame.cells[live], len(frame.points))
+        if shown.any():
+            ax.scatter(xy[shown, 0], xy[shown, 1], s=max(4.0, height / 60.0), c=RELEASED_COLOUR, zorder=5,
+                       linewidths=0, label="released couples")
+        used = np.unique(frame.cells[live].ravel())
+        every = np.vstack([xy[used], ghosts.reshape(-1, 2)]) if len(ghosts) else xy[used]
+        low_xy, high_xy = every.min(axis=0), every.max(axis=0)
+        pad = 0.03 * max(float((high_xy - low_xy).max()), 1e-30)
+        ax.set_xlim(low_xy[0] - pad, high_xy[0] + pad)
+        ax.set_ylim(low_xy[1] - pad, high_xy[1] + pad)
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel(f"x [{length_unit}]", fontsize=8)
+        ax.set_ylabel(f"y [{length_unit}]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        bar_length = nice_length(0.25 * float(high_xy[0] - low_xy[0]))
+        if bar_length > 0:
+            ax.add_artist(AnchoredSizeBar(ax.transData, bar_length, f"{bar_length:g} {length_unit}", "lower right",
+                                          pad=0.3, frameon=False, size_vertical=0.0, fontproperties={"size": 7}))
+        scale_text = f", displacement x {frame.scale:g}" if frame.scale not in (0.0, 1.0) else (
+            "" if frame.scale else ", undeformed")
+        ax.set_title(f"{case}   t = {frame.time:.4g} s   {frame.label}{scale_text}", fontsize=9, loc="left")
+        fig.savefig(out, format="png", dpi=dpi)
     finally:
-        logger.SetStderrVerbosity(logger.ConvertToVerbosity(int(previous)))
+        plt.close(fig)
+    return unit
 
 
-def _fit_camera(plotter, points2d, size, body_share: float = 0.82, margin: float = 1.06):
-    """Look down z at the body in parallel projection, filling the left ``body_share`` of the
-    picture (the colour bar takes the right) whatever the body's aspect ratio."""
-    low, high = points2d.min(axis=0), points2d.max(axis=0)
-    centre = 0.5 * (low + high)
-    extent = np.maximum(high - low, 1e-30)
-    width, height = size
-    view_aspect = body_share * width / height
-    half_height = margin * max(0.5 * extent[1], 0.5 * extent[0] / view_aspect)
-    # Shift the focal point right so that the body sits in the left part of the window.
-    shift = (1.0 - body_share) * half_height * width / height
-    focus = (centre[0] + shift, centre[1], 0.0)
-    plotter.enable_parallel_projection()
-    plotter.camera.focal_point = focus
-    plotter.camera.position = (focus[0], focus[1], 1.0 + 10.0 * float(extent.max()))
-    plotter.camera.up = (0.0, 1.0, 0.0)
-    plotter.camera.parallel_scale = half_height
-    plotter.reset_camera_clipping_range()
+def _extend(values: np.ndarray, low: float, high: float) -> str:
+    """The colour bar's arrows: which ends of the values lie outside the range."""
+    below = bool(values.size and values.min() < low)
+    above = bool(values.size and values.max() > high)
+    return {(False, False): "neither", (True, False): "min", (False, True): "max", (True, True): "both"}[(below, above)]
+
+
+def _triangles(cells: np.ndarray) -> np.ndarray:
+    """Triangles of the cells (a quad as two), for a node field's smooth colouring."""
+    if cells.shape[1] == 3:
+        return cells
+    return np.vstack([cells[:, [0, 1, 2]], cells[:, [0, 2, 3]]])
+
+
+def _cell_codes_from_nodes(frame: _Frame) -> np.ndarray:
+    """A node category per cell: the largest code of its nodes (a cell with a released node shows it)."""
+    return frame.scalar[frame.cells].max(axis=1)
+
+
+def _write_animation(out: Path, images: list[bytes], fps: float) -> None:
+    """The PNG frames ``images`` as a GIF (Pillow) or an MP4 (ffmpeg)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix.lower() == ".gif":
+        from PIL import Image
+
+        frames = [Image.open(io.BytesIO(image)).convert("RGB") for image in images]
+        frames[0].save(out, save_all=True, append_images=frames[1:], duration=int(round(1000 / fps)), loop=0)
+        return
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="icrit-frames-") as scratch:
+        for i, image in enumerate(images):
+            (Path(scratch) / f"frame-{i:05d}.png").write_bytes(image)
+        # Even sizes for the H.264 encoder; yuv420p for players that read nothing else.
+        argv = ["ffmpeg", "-y", "-loglevel", "error", "-framerate", f"{fps:g}", "-i",
+                str(Path(scratch) / "frame-%05d.png"), "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+                "-pix_fmt", "yuv420p", str(out)]
+        done = subprocess.run(argv, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise IcritError(f"ffmpeg could not write {out}: {done.stderr.strip()[:500]}")
 
 
 # ----------------------------------------------------------------- command line
@@ -319,27 +603,58 @@ def _parse_size(ctx, param, value):
     return width, height
 
 
+def _parse_range(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        low, high = (float(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: expected LOW,HIGH in the field's SI unit, e.g. -5e6,5e6") from None
+    return low, high
+
+
 @click.command("render")
 @click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--time", "time", type=float, default=None, help="Snapshot nearest to this time in s (default: last).")
 @click.option("--field", "field", default="displacement", show_default=True,
-              help="Colouring field: displacement, velocity (magnitude or _x/_y), stress_xx/yy/xy/tt, alive, ...")
+              help="Colouring field: displacement, velocity (magnitude or _x/_y), stress_xx/yy/xy/tt, alive, "
+                   "damage, tie, ...")
 @click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="PNG to write (default: FOLDER/render-<field>-<index>.png).")
+              help="PNG to write (default: FOLDER/render-<field>-<index>.png; with --animate a .gif or .mp4).")
 @click.option("--scale", "scale", type=float, default=1.0, show_default=True,
               help="Displacement scale of the deformed mesh (1: true deformation, 0: undeformed).")
 @click.option("--size", "size", default="1200x600", show_default=True, callback=_parse_size,
               help="Image size WIDTHxHEIGHT in pixels.")
-def render_command(folder, time, field, out, scale, size):
-    """Render a field snapshot of the run in FOLDER to a PNG (off-screen)."""
+@click.option("--range", "value_range", default=None, callback=_parse_range, metavar="LOW,HIGH",
+              help="Colour range in the field's SI unit (default: the --clip percentiles of the values).")
+@click.option("--clip", "clip", type=float, default=1.0, show_default=True,
+              help="Percentile clipped at each end of the colour range (0: the extremes).")
+@click.option("--edges/--no-edges", "edges", default=None,
+              help=f"Draw the cell edges (default: up to {EDGES_UP_TO} cells).")
+@click.option("--animate", is_flag=True, help="Every snapshot into one GIF (or MP4 with ffmpeg), one colour range.")
+@click.option("--fps", type=float, default=4.0, show_default=True, help="Frames per second of --animate.")
+def render_command(folder, time, field, out, scale, size, value_range, clip, edges, animate, fps):
+    """Render a field snapshot of the run in FOLDER to a PNG, or all of them to a GIF/MP4 (off-screen)."""
     try:
-        info = render(folder, time=time, field=field, out=out, scale=scale, size=size)
+        if animate:
+            info = animate_snapshots(folder, field=field, out=out, scale=scale, size=size, show_edges=edges,
+                                     value_range=value_range, clip=clip, fps=fps)
+        else:
+            info = render(folder, time=time, field=field, out=out, scale=scale, size=size, show_edges=edges,
+                          value_range=value_range, clip=clip)
     except IcritError as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo(f"written {info.path} ({info.field} at t = {info.time:.6g} s, snapshot {info.index}; "
-               f"range {info.value_range[0]:.4g} .. {info.value_range[1]:.4g}; "
-               f"{info.n_released_nodes} released nodes, {info.n_eroded_cells} eroded cells)")
+    what = f"{info.frames} snapshots" if animate else f"t = {info.time:.6g} s, snapshot {info.index}"
+    colours = ""
+    if info.colour_range is not None:
+        colours = f"; colours {info.colour_range[0]:.4g} .. {info.colour_range[1]:.4g} (SI)"
+    click.echo(f"written {info.path} ({info.field} at {what}; range {info.value_range[0]:.4g} .. "
+               f"{info.value_range[1]:.4g}{colours}; {info.n_released_nodes} released nodes, "
+               f"{info.n_crack_faces} crack faces, {info.n_eroded_cells} eroded cells)")
 
+
+#: ``animate`` under the name the command line uses (``--animate`` is also its flag).
+animate_snapshots = animate
 
 #: Commands added to ``icrit`` (see :data:`icrit.cli.COMMAND_MODULES`).
 COMMANDS = [render_command]

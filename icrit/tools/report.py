@@ -342,13 +342,8 @@ def _pictures(runs, out: Path) -> tuple:
     with_fields = [(folder, results) for folder, results, _ in runs if len(results.field_time)]
     if not with_fields:
         return [], ""
-    try:
-        import pyvista  # noqa: F401  (the renderer's own import; checked here for a clear note)
-
-        from icrit.tools.render import render
-    except ImportError:
-        return [], "Pictures need pyvista: pip install 'icrit[render]'."
     from icrit.results.files import ResultsReader
+    from icrit.tools.render import render
 
     pictures = []
     for number, (folder, results) in enumerate(with_fields):

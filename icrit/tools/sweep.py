@@ -149,9 +149,17 @@ def point_name(values: dict) -> str:
 
 
 def _toml_literal(value) -> str:
-    """The TOML text of a value, for a ``--set`` style override."""
+    """The TOML text of a value, for a ``--set`` style override (one line: a list too).
+
+    Examples
+    --------
+    >>> _toml_literal([0.0, -100.0]), _toml_literal(["stress"]), _toml_literal(4e-3)
+    ('[0.0, -100.0]', '["stress"]', '0.004')
+    """
     import tomli_w
 
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_literal(v) for v in value) + "]"
     return tomli_w.dumps({"v": value}).partition("=")[2].strip()
 
 
