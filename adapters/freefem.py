@@ -326,7 +326,7 @@ class FreeFemBackend(Backend):
                              "merged (bodies that touch along a line with different node spacings"
                              f"{': ' + contact_key if problem.contacts else ''})",
                              "a conforming mesh on FreeFEM (touching bodies share the nodes of the "
-                             "line they touch along); the crack cases' mirror needs mesh.face_contact = false "
+                             "line they touch along); the crack cases' mirror needs fracture.tip.mirror = false "
                              "there, or the numpy backend")
 
     def __init__(self, problem, workdir, options=None, *, case_name: str = "", case_hash: str = ""):

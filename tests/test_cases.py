@@ -136,32 +136,34 @@ def test_built_in_cases_name_their_forms(case):
 
 @pytest.mark.parametrize("given", ["1", 1, "space-time"])
 def test_a_form_number_means_the_same_as_its_name(tmp_path, given):
-    # A case file of one's own (checked against the built-in schema, whose default is a name)
-    # and an override may give the number, as an integer or a string.
-    light = ["mesh.generator='grid'", "mesh.cells_per_d=1"]
+    # A case file of one's own (checked against the description's schema, whose default is a name)
+    # and an override may give the number, as an integer or a string (an override as a string: it
+    # takes the type of the value it replaces).
+    light = ["mesh.method='grid'", "mesh.cells_per_d=1"]
     path = tmp_path / "mine.toml"
-    path.write_text(f'[case]\nmodel = "ravi-chandar-knauss"\n\n[criterion]\nform = {json.dumps(given)}\n')
-    from_file = build_setup(load_case(str(path), light)).rules[0]
-    from_override = build_setup(load_case("ravi-chandar-knauss", [*light, f"criterion.form={given!r}"])).rules[0]
+    path.write_text(f'extends = "ravi-chandar-knauss"\n\n[fracture.tip]\nform = {json.dumps(given)}\n')
+    from_file = build_setup(load_case(str(path), light)).rules[0].rule
+    from_override = build_setup(load_case("ravi-chandar-knauss",
+                                          [*light, f"fracture.tip.form={str(given)!r}"])).rules[0].rule
     assert from_file.release_form == from_override.release_form == "1"
     assert build_setup(load_case("freund")).rules[0].release_form == "3"
 
 
 def test_an_unknown_form_is_refused_with_the_valid_names():
     with pytest.raises(UnknownNameError) as info:
-        build_setup(load_case("ravi-chandar-knauss", ["criterion.form=element"]))
-    assert info.value.kind == "criterion.form"
+        build_setup(load_case("ravi-chandar-knauss", ["fracture.tip.form=element"]))
+    assert info.value.kind == "value of fracture.tip.form"
     assert info.value.valid == ["space-time (1)", "stress-intensity (3)"]
     with pytest.raises(UnknownNameError, match="space-time"):
-        build_setup(load_case("ravi-chandar-knauss", ["criterion.form=7"]))
+        build_setup(load_case("ravi-chandar-knauss", ["fracture.tip.form='7'"]))
     # A problem description names the forms (its reference page lists them).
     with pytest.raises(UnknownNameError, match="fracture.tip.form.*stress-intensity"):
         load_case("freund", ["fracture.tip.form=element"])
 
 
 # ------------------------------------------------------------------ the windows' block count
-LIGHT = {"ravi-chandar-knauss": ["mesh.generator='grid'", "mesh.cells_per_d=1"],
-         "pmma-crack-speed": ["mesh.generator='grid'", "mesh.cells_per_d=1"]}
+LIGHT = {"ravi-chandar-knauss": ["mesh.method='grid'", "mesh.cells_per_d=1"],
+         "pmma-crack-speed": ["mesh.method='grid'", "mesh.cells_per_d=1"]}
 
 
 @pytest.mark.parametrize("case", sorted(list_cases()))

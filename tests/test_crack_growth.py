@@ -283,7 +283,7 @@ def watched_run(case, out):
     setup = build_setup(case)
     mesh = setup.problem.mesh
     body = mesh.cell_groups.get("body", np.arange(mesh.n_cells))
-    watch = LineWatch(mesh, body, np.unique(mesh.edge_groups["line"]), setup.problem.materials[0],
+    watch = LineWatch(mesh, body, np.unique(mesh.edge_groups["bottom"]), setup.problem.materials[0],
                       setup.problem.analysis)
     setup.rules.append(watch)
     summary = Orchestrator(setup, "numpy", out, store=ResultsWriter, case_name=case.name, case_hash=case.hash,
@@ -304,7 +304,10 @@ def rck(tmp_path_factory):
                 "energy": {name: f[f"energy/{name}"][:] for name in f["energy"]},
                 "line_min_uy": f["probes/line_min_uy"][:]}
     data["watch"] = watch
-    return case.data["load"], summary, data
+    # The pulses of loads.face by the names the assertions use: pulse1_start, pulse2_rise, ...
+    pulses = case.data["loads"]["face"]["history"]["pulses"]
+    load = {f"pulse{i + 1}_{key}": value for i, pulse in enumerate(pulses) for key, value in pulse.items()}
+    return load, summary, data
 
 
 @pytest.mark.long
@@ -404,7 +407,7 @@ def test_rck_face_contact_books_its_energy_and_keeps_momentum(rck):
 def test_rck_without_face_contact_the_faces_cross(tmp_path):
     # The defect the contact removes: with a free line behind the tip the closing faces cross
     # the symmetry line (measured 17.5 µm = 0.27 h below it, at the mouth, t = 243 µs).
-    case = load_case("ravi-chandar-knauss", RCK_COARSE + ["mesh.face_contact=false", "time.end=2.6e-4"])
+    case = load_case("ravi-chandar-knauss", RCK_COARSE + ["fracture.tip.mirror=false", "time.end=2.6e-4"])
     summary, watch = watched_run(case, tmp_path / "free")
     assert summary["face_contact"] is False
     assert watch.min_uy < -0.1 * summary["h"]
@@ -413,10 +416,10 @@ def test_rck_without_face_contact_the_faces_cross(tmp_path):
 def test_face_contact_off_leaves_the_body_alone_and_external_backends_refuse_it(tmp_path):
     from icrit.run.backend import get_backend
 
-    small = ["mesh.cells_per_d=1", "body.width=0.1", "body.height=0.05", "mesh.fine_length=0.004",
-             "mesh.generator='grid'", "mesh.coarse_size=0.005", "mesh.growth=1.3"]
+    small = ["mesh.cells_per_d=1", "mesh.width=0.1", "mesh.height=0.05", "mesh.fine_length=0.004",
+             "mesh.method='grid'", "mesh.coarse_size=0.005", "mesh.growth=1.3"]
     on = build_setup(load_case("ravi-chandar-knauss", small))
-    off = build_setup(load_case("ravi-chandar-knauss", small + ["mesh.face_contact=false"]))
+    off = build_setup(load_case("ravi-chandar-knauss", small + ["fracture.tip.mirror=false"]))
     body, mirrored = off.problem.mesh, on.problem.mesh
     assert off.problem.contacts == () and len(on.problem.contacts) == 1
     # The body keeps its nodes and cells; the mirror comes after, sharing no node with it.
@@ -430,7 +433,7 @@ def test_face_contact_off_leaves_the_body_alone_and_external_backends_refuse_it(
     slaves_x = mirrored.points[contact.slave_nodes, 0]
     top = mirror_nodes[mirrored.points[mirror_nodes, 1] == 0.0]
     assert mirrored.points[top, 0].min() < slaves_x.min() and mirrored.points[top, 0].max() > slaves_x.max()
-    assert slaves_x.max() >= on.rules[0].x_stop
+    assert slaves_x.max() >= on.rules[0].rule.x_stop
     # Held on every node, the mirror does not change the stability limit: the element bound is
     # exactly the same (the mirror's cells have no free dof); the tied limit is a Lanczos estimate
     # from a random start (accurate to 1e-10 relative).
@@ -449,7 +452,7 @@ def test_face_contact_off_leaves_the_body_alone_and_external_backends_refuse_it(
     u_off, u_on = (b.nodal_field("displacement") for b in backends)
     assert np.array_equal(u_on[:n], u_off) and np.all(u_on[n:] == 0.0)
     assert backends[1].energies() == backends[0].energies()
-    line = off.rules[0].line_nodes
+    line = off.rules[0].rule.line_nodes
     assert np.array_equal(backends[1].constraint_force(line, 1), backends[0].constraint_force(line, 1))
     assert on.rules[0].series()["crack/sif"] == off.rules[0].series()["crack/sif"] > 0
     # A backend without contact (GetDP) refuses the problem, naming what it lacks; FreeFEM refuses
@@ -534,22 +537,60 @@ def _refused(case_name, overrides, field):
 
 
 def test_crack_longer_than_body_is_refused():
-    _refused("ravi-chandar-knauss", ["body.crack_length=0.6"], "body.crack_length")
-    _refused("pmma-crack-speed", ["body.crack_length=0.2"], "body.crack_length")
+    _refused("ravi-chandar-knauss", ["mesh.crack_length=0.6"], "mesh.crack_length")
+    _refused("pmma-crack-speed", ["mesh.crack_length=0.2"], "mesh.crack_length")
 
 
-def test_pulse_times_must_increase():
-    message = _refused("ravi-chandar-knauss", ["load.shape='table'", "load.table_times=[0.0, 2e-5, 1e-5]",
-                                               "load.table_values=[0.0, 1e6, 0.0]"], "load.table_times")
+def rck_file(tmp_path, name: str, change) -> str:
+    """A case file: ravi-chandar-knauss with ``change(data)`` applied to its tables (tables replaced
+    whole, which an override cannot do)."""
+    import tomllib
+
+    import tomli_w
+
+    from icrit.model.case import _case_files
+
+    data = tomllib.loads(_case_files()["ravi-chandar-knauss"].read_text())
+    change(data)
+    path = tmp_path / f"{name}.toml"
+    path.write_text(tomli_w.dumps(data))
+    return str(path)
+
+
+def rck_on_file(tmp_path, mesh_path, tip: float, stop: float, name: str = "on-file") -> str:
+    """A case file: ravi-chandar-knauss on the mesh file ``mesh_path`` (h = d), its crack faces and
+    ligament the bottom edge left and right of the tip at x = ``tip``, the crack stopping at ``stop``."""
+    def change(data):
+        data["mesh"] = {"file": str(mesh_path), "cells_per_d": 1}
+        data["groups"] = {"faces": {"of": "bottom", "x": [-math.inf, tip]},
+                          "ligament": {"of": "bottom", "x": [tip, math.inf]}}
+        data["fracture"]["tip"].update(tip=[tip, 0.0], stop=stop)
+
+    return rck_file(tmp_path, name, change)
+
+
+#: One pulse of the face pressure of ravi-chandar-knauss, as an inline TOML table (start first).
+PULSE = "{start = 0.0, amplitude = 3.5e6, rise = 25.0e-6, plateau = 100.0e-6, decay = 25.0e-6}"
+
+
+def test_pulse_times_must_increase(tmp_path):
+    def table(data):
+        data["loads"]["face"]["history"] = {"kind": "table", "times": [0.0, 2e-5, 1e-5], "values": [0.0, 1e6, 0.0]}
+
+    message = _refused(rck_file(tmp_path, "table", table), [], "loads.face.history.times")
     assert "increasing" in message
     # A second pulse that starts before the first has ended.
-    _refused("ravi-chandar-knauss", ["load.pulse2_start=1e-4"], "load.pulse2_start")
-    _refused("ravi-chandar-knauss", ["load.pulse1_rise=-1e-6"], "load.pulse1_rise")
+    _refused("ravi-chandar-knauss", [f"loads.face.history.pulses=[{PULSE}, {PULSE.replace('0.0', '1e-4', 1)}]"],
+             "loads.face.history.pulses[1].start")
+    _refused("ravi-chandar-knauss", [f"loads.face.history.pulses=[{PULSE.replace('25.0e-6', '-1e-6', 1)}]"],
+             "loads.face.history.pulses[0].rise")
 
 
 def test_face_contact_must_be_true_or_false():
-    _refused("ravi-chandar-knauss", ["mesh.face_contact=1"], "mesh.face_contact")
-    _refused("pmma-crack-speed", ["mesh.face_contact='yes'"], "mesh.face_contact")
+    _refused("ravi-chandar-knauss", ["fracture.tip.mirror=1"], "fracture.tip.mirror")
+    _refused("pmma-crack-speed", ["fracture.tip.mirror='yes'"], "fracture.tip.mirror")
+
+
 
 
 def test_crack_line_off_element_edges_is_refused(tmp_path):
@@ -563,13 +604,58 @@ def test_crack_line_off_element_edges_is_refused(tmp_path):
     path = tmp_path / "off.msh"
     write_mesh(rectangle(n * spacing, 20 * spacing, n, 20), path)
     tip = 60 * spacing
-    message = _refused("ravi-chandar-knauss", [f"mesh.file='{path}'", f"body.crack_length={tip!r}",
-                                               "mesh.fine_length=0.002", "criterion.j_radius=0.0003"], "mesh")
+    message = _refused(rck_on_file(tmp_path, path, tip, tip + 0.002 - d, "off"), ["fracture.tip.j_radius=0.0003"],
+                       "fracture.tip.line")
     assert "line node" in message
-    # A mesh whose line y = 0 is not a boundary of element edges (a full model around it).
+    # A mesh whose line y = 0 is not a boundary of element edges (a full model around it): the tip
+    # on y = 0 is no node of the ligament (the bottom edge, y = -0.005).
     path2 = tmp_path / "full.msh"
     write_mesh(rectangle(0.01, 0.01, 20, 20, y0=-0.005), path2)
-    _refused("ravi-chandar-knauss", [f"mesh.file='{path2}'", "body.crack_length=0.005"], "mesh")
+    _refused(rck_on_file(tmp_path, path2, 0.005, 0.006, "full"), [], "fracture.tip.tip")
+
+
+def test_crack_line_and_study_keys_are_checked():
+    # The crack line stops ahead of its tip (0: no stop, or the study's end of the fine strip).
+    _refused("ravi-chandar-knauss", ["fracture.tip.stop=0.01"], "fracture.tip.stop")
+    # The tip of the crack line is the generator's.
+    _refused("ravi-chandar-knauss", ["fracture.tip.tip=[0.02, 0.0]"], "fracture.tip.tip")
+    # The pin's stretch lies on the crack faces; the preload and the rise act on it.
+    _refused("pmma-crack-speed", ["groups.pin.x=[0.002, 0.06]"], "groups.pin.x")
+    _refused("pmma-crack-speed", ["loads.rise.group='faces'"], "loads.rise")
+
+
+def test_derived_stop_and_length_are_the_fine_strip_and_the_tip():
+    small = ["mesh.cells_per_d=1", "mesh.width=0.1", "mesh.height=0.05", "mesh.fine_length=0.004",
+             "mesh.method='grid'", "mesh.coarse_size=0.005", "mesh.growth=1.3"]
+    setup = build_setup(load_case("ravi-chandar-knauss", small))
+    rule, points = setup.rules[0].rule, setup.problem.mesh.points
+    d = HOMALITE.d
+    # The strip ends a whole, even number of cells h = d past the tip (0.004 m = 62.8 d: 62 d);
+    # the tip stops d before its end; crack/length starts at the tip's x (the crack runs from x = 0).
+    # 1e-12: the grid's node coordinates are sums of cell sizes.
+    cells = 2 * math.floor(0.004 / (2 * d))
+    assert cells == 62
+    assert rule.x_stop == pytest.approx(0.03 + (cells - 1) * d, rel=1e-12)
+    assert rule.initial_length == 0.03
+    # Only the release form is evaluated every substep (both_forms = false).
+    assert rule.forms == ("1",)
+    # The candidate line ends at the end of the strip.
+    assert points[rule.line_nodes, 0].max() == pytest.approx(0.03 + cells * d, rel=1e-12)
+
+
+def test_report_reads_the_growth_settings_of_the_description(tmp_path):
+    from icrit.tools.report import run_figures
+
+    short = ["mesh.cells_per_d=1", "time.end=4e-5", "mesh.width=0.1", "mesh.height=0.05", "mesh.fine_length=0.004",
+             "mesh.method='grid'", "mesh.coarse_size=0.005", "mesh.growth=1.3", "study.arrest_gap=1e-6"]
+    summary = run_case(load_case("ravi-chandar-knauss", short), tmp_path / "run", progress=False)
+    figures = run_figures(tmp_path / "run")
+    # The report takes the arrest gap (study.arrest_gap), the speed window and the form
+    # (fracture.tip) of the run: its figures of the advance ledger are the summary's, exactly.
+    assert summary["tip_advances"] >= 3
+    for key in ("initiation_time", "arrest_times", "reinitiation_times", "run_advances"):
+        assert figures[key] == summary[key], key
+    assert len(summary["arrest_times"]) >= 1          # a 1 µs gap splits the few advances into runs
 
 
 def test_cli_refuses_before_running(tmp_path):
@@ -578,24 +664,26 @@ def test_cli_refuses_before_running(tmp_path):
     from icrit.cli import main
 
     result = CliRunner().invoke(main, ["run", "ravi-chandar-knauss", "--out", str(tmp_path / "r"), "--quiet",
-                                       "--set", "body.crack_length=0.7"])
-    assert result.exit_code != 0 and "body.crack_length" in result.output
+                                       "--set", "mesh.crack_length=0.7"])
+    assert result.exit_code != 0 and "mesh.crack_length" in result.output
     assert not (tmp_path / "r" / "results.h5").exists()
 
 
 def test_a_user_mesh_file_runs_like_the_generated_mesh(tmp_path):
+    from icrit.model.crack_mesh import crack_line_mesh
     from icrit.model.meshing import write_mesh
-    from icrit.setups.crack_mesh import crack_line_mesh
 
     m = HOMALITE
     h = m.d
-    short = ["mesh.cells_per_d=1", "time.end=4e-5", "body.width=0.1", "body.height=0.05", "mesh.fine_length=0.004",
-             "mesh.generator='grid'", "mesh.coarse_size=0.005", "mesh.growth=1.3"]
+    short = ["mesh.cells_per_d=1", "time.end=4e-5", "mesh.width=0.1", "mesh.height=0.05", "mesh.fine_length=0.004",
+             "mesh.method='grid'", "mesh.coarse_size=0.005", "mesh.growth=1.3"]
     generated = run_case(load_case("ravi-chandar-knauss", short), tmp_path / "generated", progress=False)
     mesh = crack_line_mesh(0.1, 0.05, 0.03, h, 0.034, coarse_size=0.005, growth=1.3, generator="grid")
     path = tmp_path / "sheet.msh"
     write_mesh(mesh, path)
-    from_file = run_case(load_case("ravi-chandar-knauss", short + [f"mesh.file='{path}'"]), tmp_path / "file",
+    # The mesh file's case stops the crack where the generated mesh's does (the end of its fine strip less d).
+    stop = build_setup(load_case("ravi-chandar-knauss", short)).rules[0].rule.x_stop
+    from_file = run_case(load_case(rck_on_file(tmp_path, path, 0.03, stop), short[:2]), tmp_path / "file",
                          progress=False)
     # The same grid read back through meshio: the same run, event for event.
     assert from_file["tip_advances"] == generated["tip_advances"] > 0
@@ -606,8 +694,8 @@ def test_a_user_mesh_file_runs_like_the_generated_mesh(tmp_path):
 def test_rck_with_criterion_3(tmp_path):
     # Form (3) restarts its window at each new tip: the crack runs, below c_R, at the speed
     # (d/τ)(K̄/K_IC) that this implies (measured within 0.4 % on the steady stretch).
-    summary = run_case(load_case("ravi-chandar-knauss", RCK_COARSE + ["criterion.form='3'", "time.end=1.4e-4"]),
-                       tmp_path / "f3", progress=False)
+    case = load_case("ravi-chandar-knauss", RCK_COARSE + ["fracture.tip.form='stress-intensity'", "time.end=1.4e-4"])
+    summary = run_case(case, tmp_path / "f3", progress=False)
     assert summary["initiation_time"] < 5e-5
     assert summary["max_advance_speed"] < HOMALITE.c_R(STRESS)
     assert summary["steady_mean_speed"][0] == pytest.approx(summary["steady_speed_from_sif"][0], rel=0.15)

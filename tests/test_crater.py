@@ -1,5 +1,10 @@
 """The SMART-1 crater case (normal impact of a cylinder on a basalt half-space, axisymmetric).
 
+A problem description with the study ``crater`` (:mod:`icrit.setups.crater`): the mesh generator
+``half-space-and-impactor``, materials on the groups ``target`` and ``impactor``, the impactor's
+initial velocity ``loads.impact``, a split-node region ``fracture.region`` and the contact
+without adhesion ``fracture.interface``.
+
 Closed forms, derived here again:
 
 * Impedance match. Near the axis, before any relief arrives, both bodies are in uniaxial
@@ -43,6 +48,7 @@ from icrit.run.backend import get_backend
 from icrit.run.orchestrator import Orchestrator, choose_dt
 from icrit.setups import build_setup
 from icrit.setups.crater import fragmented_cells
+from icrit.setups.problem import materials_of
 from icrit.tools.run import run_case
 
 BASALT = get_material("basalt")
@@ -57,9 +63,15 @@ def dilatational_speed(rho, E, nu):
     return math.sqrt((lam + 2 * mu) / rho)
 
 
+#: The impactor as the default case gives it: mass (kg), radius and height (m), speed (m/s), E (Pa), nu.
+MASS = DEFAULT["study"]["impactor_mass"]
+RADIUS, HEIGHT = DEFAULT["mesh"]["impactor_radius"], DEFAULT["mesh"]["impactor_height"]
+SPEED = -DEFAULT["loads"]["impact"]["value"][1]
+E_IMPACTOR, NU_IMPACTOR = DEFAULT["materials"]["impactor"]["E"], DEFAULT["materials"]["impactor"]["nu"]
+
+
 def default_impactor_density():
-    i = DEFAULT["impactor"]
-    return i["mass"] / (math.pi * i["radius"] ** 2 * i["height"])
+    return MASS / (math.pi * RADIUS ** 2 * HEIGHT)
 
 
 def lumped_masses(problem):
@@ -69,8 +81,8 @@ def lumped_masses(problem):
     return np.bincount(mesh.cells.ravel(), weights=cell.ravel(), minlength=mesh.n_nodes)
 
 
-def run(tmp_path, overrides, name="run"):
-    case = load_case("smart1-crater", list(overrides))
+def run(tmp_path, overrides, name="run", case="smart1-crater"):
+    case = load_case(case, list(overrides))
     summary = run_case(case, tmp_path / name, progress=False)
     return case, summary, h5py.File(tmp_path / name / "results.h5", "r")
 
@@ -86,7 +98,7 @@ def test_default_geometry_mass_cells_and_far_field():
     # The impactor's 3D mass from its cells (Pappus: 2π A r_centroid, exact for rectangles).
     cells = mesh.cell_groups["impactor"]
     mass = rho_i * np.sum(2 * math.pi * mesh.cell_areas()[cells] * mesh.centroids()[cells, 0])
-    assert mass == pytest.approx(DEFAULT["impactor"]["mass"], rel=1e-12)
+    assert mass == pytest.approx(MASS, rel=1e-12)
     # Cells of the region: squares within 0.2 % of d (0.5, 9.5 and 6 m cut into whole numbers of cells).
     region = mesh.cell_groups["fracture"]
     xy = mesh.points[mesh.cells[region]]
@@ -96,12 +108,41 @@ def test_default_geometry_mass_cells_and_far_field():
     r_b, z_b = mesh.points[:, 0].max(), -mesh.points[:, 1].min()
     m = DEFAULT["mesh"]
     c = dilatational_speed(BASALT.rho, BASALT.E, BASALT.nu)
-    back = min(2 * r_b - DEFAULT["impactor"]["radius"] - m["fracture_radius"], 2 * z_b - m["fracture_depth"]) / c
+    back = min(2 * r_b - RADIUS - m["fracture_radius"], 2 * z_b - m["fracture_depth"]) / c
     assert back >= setup.t_end
     # The contact: every node of the impactor's face z = 0 is tied to target nodes.
     contact = setup.rules[0]
     face = np.flatnonzero(np.isclose(mesh.points[:, 1], 0.0) & (mesh.points[:, 0] <= 0.5 + 1e-9))
     assert set(problem.tie[face].tolist()) == set(contact.sites.tolist())
+
+
+def test_the_study_completes_the_impactor_material():
+    """The impactor's density is the study's (from study.impactor_mass) or the file's."""
+    # The file leaves the impactor's density at 0: before the study's prepare the material is
+    # left out (not refused), after it the density is the mass's.
+    assert DEFAULT["materials"]["impactor"]["rho"] == 0.0
+    assert sorted(materials_of(DEFAULT, incomplete=True)) == ["basalt"]
+    with pytest.raises(InputError, match="missing materials.impactor.rho"):
+        materials_of(DEFAULT)
+    given = build_setup(load_case("smart1-crater", ["study.impactor_mass=0.0", "materials.impactor.rho=500.0"]))
+    assert given.problem.materials[1].rho == 500.0
+
+
+def test_triangle_cells_keep_the_groups_and_the_mass():
+    """The generator's triangles (each grid square cut in two) keep the groups, the mass and the contact."""
+    setup = build_setup(load_case("smart1-crater", ['mesh.cell="tri"', "mesh.fracture_radius=1.0",
+                                                    "mesh.fracture_depth=0.5", "time.end=1.0e-4"]))
+    mesh = setup.problem.mesh
+    assert mesh.cell_type == "tri"
+    cells = mesh.cell_groups["impactor"]
+    # Two triangles per square of the quad grid: 10 x 20 squares of the impactor.
+    assert len(cells) == 2 * 10 * 20
+    # Pappus (2π A r_centroid) is exact for triangles too.
+    mass = default_impactor_density() * np.sum(2 * math.pi * mesh.cell_areas()[cells] * mesh.centroids()[cells, 0])
+    assert mass == pytest.approx(MASS, rel=1e-12)
+    contact = setup.rules[0]
+    face = np.flatnonzero(np.isclose(mesh.points[:, 1], 0.0) & (mesh.points[:, 0] <= RADIUS + 1e-9))
+    assert set(setup.problem.tie[face].tolist()) == set(contact.sites.tolist())
 
 
 # ------------------------------------------------------------------ closed form: early contact pressure
@@ -110,15 +151,16 @@ def test_early_axis_pressure_is_the_impedance_match(tmp_path):
     # enough to average the ringing of the discrete front; the closed form is the same.
     R, H = 2.0, 1.5
     rho_i = default_impactor_density()
-    E_i, nu_i = DEFAULT["impactor"]["E"], DEFAULT["impactor"]["nu"]
-    V = DEFAULT["impactor"]["speed"]
+    E_i, nu_i = E_IMPACTOR, NU_IMPACTOR
+    V = SPEED
     c_i = dilatational_speed(rho_i, E_i, nu_i)
     c_t = dilatational_speed(BASALT.rho, BASALT.E, BASALT.nu)
     z_i, z_t = rho_i * c_i, BASALT.rho * c_t
     p = z_i * z_t * V / (z_i + z_t)
     t_1d = min(R / max(c_i, c_t), 2 * H / c_i)
-    _, summary, f = run(tmp_path, [f"impactor.radius={R}", f"impactor.height={H}",
-                                   f"impactor.mass={rho_i * math.pi * R**2 * H!r}", f"mesh.fracture_radius={R + 0.25}",
+    _, summary, f = run(tmp_path, [f"mesh.impactor_radius={R}", f"mesh.impactor_height={H}",
+                                   f"study.impactor_mass={rho_i * math.pi * R**2 * H!r}",
+                                   f"mesh.fracture_radius={R + 0.25}",
                                    "mesh.fracture_depth=0.5", f"time.end={t_1d!r}", "output.record_every=1",
                                    "output.fields=[]", "output.snapshots=0"])
     with f:
@@ -161,8 +203,8 @@ def test_small_run_fractures_and_opens_the_interface(small_run):
 def test_momentum_is_conserved(small_run):
     setup, _, data = small_run
     masses = lumped_masses(setup.problem)
-    M = DEFAULT["impactor"]["mass"]
-    V = DEFAULT["impactor"]["speed"]
+    M = MASS
+    V = SPEED
     p_end = 2 * math.pi * float(masses @ data["velocity"][:, 1])
     # No external z force: round-off of ~130 substeps on momenta of 7e5 N s (measured 1e-13).
     assert p_end == pytest.approx(-M * V, rel=1e-10)
@@ -179,7 +221,7 @@ def test_energy_balance_and_the_initial_merge(small_run):
     problem = setup.problem
     masses = lumped_masses(problem)
     mesh = problem.mesh
-    V = DEFAULT["impactor"]["speed"]
+    V = SPEED
     impactor_nodes = np.zeros(mesh.n_nodes, dtype=bool)
     impactor_nodes[np.unique(mesh.cells[mesh.cell_groups["impactor"]])] = True
     m_i = np.bincount(problem.tie, weights=masses * impactor_nodes, minlength=mesh.n_nodes)
@@ -299,18 +341,23 @@ def test_damage_map_and_zone_sizes_of_a_run(small_run):
 
 # ------------------------------------------------------------------ bad input
 @pytest.mark.parametrize("overrides, field, words", [
-    (["material.name=''"], "material.name", "target"),
-    (["impactor.E=0.0"], "impactor.E", "material"),
-    (["impactor.nu=0.5"], "impactor.nu", "material"),
-    (["body.radius=6.0"], "body.radius", "no material"),
-    (["body.depth=5.0"], "body.depth", "no material"),
-    (["impactor.standoff=-0.05"], "impactor.standoff", "overlaps"),
-    (["impactor.standoff=0.05"], "impactor.standoff", "touch"),
+    (["materials.basalt.name=''"], "materials.basalt", "target"),
+    (["materials.impactor.E=0.0"], "materials.impactor", "materials.impactor.E"),
+    (["materials.impactor.nu=0.5"], "materials.impactor.nu", "nu < 0.5"),
+    (["mesh.body_radius=6.0"], "mesh.body_radius", "no material"),
+    (["mesh.body_depth=5.0"], "mesh.body_depth", "no material"),
     (["mesh.cell_size=0.11"], "mesh.cell_size", "factor 2"),
     (["mesh.cell_size=0.02"], "mesh.cell_size", "factor 2"),
     (["mesh.fracture_radius=0.5"], "mesh.fracture_radius", "contact"),
-    (["body.radius=12.0", "body.depth=8.0", "time.end=3.0e-3"], "time.end", "reflected"),
-    (["criterion.hoop='on'"], "criterion.hoop", "erode"),
+    (["mesh.body_radius=12.0", "mesh.body_depth=8.0", "time.end=3.0e-3"], "time.end", "reflected"),
+    # The hoop stress cannot split a couple set: it needs the action erode.
+    (["fracture.region.directions=['x', 'y', 't']"], "fracture.region.actions.t", "erode"),
+    (["loads.impact.value=[0.0, 2000.0]"], "loads.impact.value", "-V"),
+    (["time.end=0.0"], "time.end", "does not derive"),
+    (["body.analysis='plane_strain'"], "body.analysis", "axisymmetric"),
+    # The density is the study's (from the mass) or the file's, not both and not neither.
+    (["study.impactor_mass=0.0"], "materials.impactor", "materials.impactor.rho"),
+    (["materials.impactor.rho=2700.0"], "study.impactor_mass", "0 when materials.impactor.rho"),
 ])
 def test_bad_input_is_refused_before_anything_runs(overrides, field, words):
     with pytest.raises(InputError) as info:
@@ -341,7 +388,10 @@ def _per_direction_actions() -> bool:
 
 @pytest.mark.skipif(not _per_direction_actions(), reason="ElementStressRule takes no per-direction actions yet")
 def test_hoop_tension_erodes_cells(tmp_path):
-    _, summary, f = run(tmp_path, SMALL + ["criterion.hoop='erode'", "output.snapshots=0"])
+    hoop = tmp_path / "hoop.toml"
+    hoop.write_text('extends = "smart1-crater"\n\n[fracture.region]\ndirections = ["x", "y", "t"]\n'
+                    'actions = {x = "ties", y = "ties", t = "erode"}\n')
+    _, summary, f = run(tmp_path, SMALL + ["output.snapshots=0"], case=str(hoop))
     with f:
         kinds = f["events/kind"][:].astype(str)
         directions = f["events/direction"][:].astype(str)

@@ -137,7 +137,7 @@ def test_spall(tmp_path, reference, backend):
 # FreeFEM solves as it is: the same discrete system as the numpy backend. No face contact:
 # GetDP has no contact, and the mirror's coarser nodes under the line make a mesh FreeFEM refuses.
 RCK_COARSE_TRI = ["mesh.cell='tri'", "mesh.cells_per_d=1", "mesh.coarse_size=0.01", "mesh.growth=1.3",
-                  "mesh.fine_length=0.01", "mesh.face_contact=false"]
+                  "mesh.fine_length=0.01", "fracture.tip.mirror=false"]
 
 
 @pytest.fixture(scope="module")

@@ -157,12 +157,12 @@ def test_non_conforming_touching_bodies_are_refused_before_the_run(tmp_path):
     from icrit.adapters._external import hanging_nodes
     from icrit.setups import build_setup
 
-    overrides = ["mesh.generator='grid'", "mesh.cells_per_d=1", 'mesh.cell="tri"', "time.end=1e-6"]
+    overrides = ["mesh.method='grid'", "mesh.cells_per_d=1", 'mesh.cell="tri"', "time.end=1e-6"]
     setup = build_setup(load_case("ravi-chandar-knauss", overrides))
     assert len(hanging_nodes(setup.problem.mesh.points, setup.problem.mesh.cells)) > 0
-    with pytest.raises(InputError, match=r"conforming mesh.*mesh.face_contact"):
+    with pytest.raises(InputError, match=r"conforming mesh.*fracture.tip.mirror"):
         run_case(load_case("ravi-chandar-knauss", overrides), tmp_path / "run", backend="freefem", progress=False)
     assert not (tmp_path / "run").exists()
     # Without the mirror the same mesh is conforming.
-    plain = build_setup(load_case("ravi-chandar-knauss", [*overrides, "mesh.face_contact=false"]))
+    plain = build_setup(load_case("ravi-chandar-knauss", [*overrides, "fracture.tip.mirror=false"]))
     assert len(hanging_nodes(plain.problem.mesh.points, plain.problem.mesh.cells)) == 0

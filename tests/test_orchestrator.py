@@ -18,7 +18,7 @@ def test_snapshots_hold_only_the_requested_fields(tmp_path):
                                 "loads.face.history.amplitude=90e6"])
     run_case(case, tmp_path / "run", progress=False)
     with h5py.File(tmp_path / "run" / "results.h5", "r") as f:
-        names = sorted(k for k in f["fields"].keys() if k not in ("mesh", "time"))
+        names = sorted(k for k in f["fields"].keys() if k not in ("mesh", "time", "views"))   # views: XDMF's
         assert names == ["displacement"]
         n_nodes = f["fields/mesh/points"].shape[0]
         # output.snapshots = 2: two evenly spaced up to the end, plus the state at t = 0.

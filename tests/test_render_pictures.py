@@ -144,3 +144,18 @@ def test_animation_has_one_frame_per_snapshot_and_one_colour_range(tmp_path):
     assert result.exit_code == 0 and "3 snapshots" in result.output and "colours 0 .. 10" in result.output
     bad = CliRunner().invoke(main, ["render", str(tmp_path / "r"), "--range", "ten"])
     assert bad.exit_code != 0 and "LOW,HIGH" in bad.output
+
+
+def test_every_built_in_case_keeps_fields_by_default(tmp_path):
+    """A default run of any case can be rendered: each keeps snapshots of fields every backend gives
+    (stress only on numpy and FreeFEM, so no default asks for it)."""
+    from icrit.model.case import list_cases
+
+    for name in list_cases():
+        output = load_case(name).data["output"]
+        assert output["snapshots"] > 0 and "displacement" in output["fields"], name
+        assert "stress" not in output["fields"], name
+    # The default spall run, as it comes: its last snapshot renders.
+    run_case(load_case("spall"), tmp_path / "spall", progress=False)
+    info = render(tmp_path / "spall", field="tie", out=tmp_path / "tie.png", size=(600, 200))
+    assert info.n_released_nodes > 0 and info.index == 10

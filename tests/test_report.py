@@ -18,6 +18,13 @@ from icrit.tools.run import run_case
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
+
+def embedded(png):
+    """The base64 text of a PNG as the report embeds it."""
+    import base64
+
+    return base64.b64encode(png.read_bytes()).decode("ascii")
+
 def _synthetic_growth(folder, *, step_time, pause, form=None):
     """A results file with tip advances every ``step_time`` in two runs separated by ``pause``
     (the case's ``criterion.form`` = ``form`` when given)."""
@@ -62,11 +69,11 @@ def test_growth_figures_of_two_runs_side_by_side(tmp_path):
     assert a["run_mean_speeds_over_c_R"][0] == pytest.approx(d / 1e-6 / c_R)
     assert a["peak_sif"] == pytest.approx(1.1e6, rel=1e-3)
     html = (tmp_path / "cmp" / "report.html").read_text()
-    assert html.count("<th>") == 3              # figure column + one column per run
+    assert html.count("<th>") == 4              # figure and unit columns + one column per run
     for stem in ("extension", "speed", "sif", "speed_extension", "sif_speed", "load"):
         png = tmp_path / "cmp" / f"{stem}.png"
         assert png.read_bytes()[:8] == PNG_MAGIC
-        assert f'src="{stem}.png"' in html
+        assert embedded(png) in html            # the page holds its pictures
 
 
 def test_the_form_of_a_run_is_read_by_name_and_by_number(tmp_path):
@@ -110,8 +117,9 @@ def test_report_embeds_pictures_of_runs_with_snapshots(tmp_path):
                                  "output.snapshots=2"]), out, progress=False)
     write_report([out])
     html = (out / "report.html").read_text()
-    assert "picture-0-displacement.png" in html and "released nodes" in html
-    assert (out / "picture-0-displacement.png").read_bytes()[:8] == PNG_MAGIC
+    picture = out / "picture-0-displacement.png"
+    assert picture.read_bytes()[:8] == PNG_MAGIC
+    assert embedded(picture) in html and "released nodes" in html
 
 
 def test_backends_side_by_side(tmp_path):

@@ -74,10 +74,21 @@ def test_ladder_on_a_growing_crack_uses_the_finest_run(tmp_path):
     assert half_dt["change"] < coarse["change"]
 
 
-def test_ladder_needs_the_mesh_and_step_keys(tmp_path):
-    with pytest.raises(InputError) as info:
-        run_ladder("smart1-crater", tmp_path / "s")          # sized by mesh.cell_size, not cells per d
-    assert "mesh.cells_per_d" in str(info.value)
+def test_ladder_refuses_a_mesh_read_from_a_file(tmp_path):
+    """The ladder refines by mesh.cells_per_d, which a read mesh does not follow: every rung would run
+    the same cells, so such a case is refused, naming the key."""
+    import meshio
+
+    from icrit.model.mesh import rectangle
+
+    mesh = rectangle(4e-3, 1e-3, nx=8, ny=2)
+    meshio.write(tmp_path / "strip.vtu", meshio.Mesh(np.column_stack([mesh.points, np.zeros(mesh.n_nodes)]),
+                                                     [("quad", mesh.cells)]))
+    (tmp_path / "strip.toml").write_text('[case]\nmodel = "problem"\n[mesh]\nfile = "strip.vtu"\n'
+                                         '[materials.strip]\nname = "homalite-100"\n[time]\nend = 1e-6\n')
+    with pytest.raises(InputError, match=r"mesh.file.*\.geo or a mesh generator"):
+        run_ladder(str(tmp_path / "strip.toml"), tmp_path / "s")
+    assert not (tmp_path / "s").exists()
 
 
 def test_cli_convergence(tmp_path):

@@ -102,10 +102,10 @@ SMALL = {
                ("numpy", "getdp", "freefem")),
     "pmma-ballistic": (["mesh.cells_per_d=1"], ("numpy",)),                 # contact
     "pmma-crack-speed": (["mesh.cells_per_d=1", "mesh.coarse_size=0.01", "mesh.fine_length=0.005",
-                          "mesh.growth=1.5", "mesh.face_contact=false"], ("numpy",)),   # a static preload
+                          "mesh.growth=1.5", "fracture.tip.mirror=false"], ("numpy",)),   # a static preload
     "pulse-threshold": (["mesh.nx=40"], ("numpy", "getdp", "freefem")),
     "ravi-chandar-knauss": (["mesh.cells_per_d=1", "mesh.coarse_size=0.02", "mesh.fine_length=0.004",
-                             "mesh.growth=1.5", "mesh.face_contact=false"], ("numpy", "getdp", "freefem")),
+                             "mesh.growth=1.5", "fracture.tip.mirror=false"], ("numpy", "getdp", "freefem")),
     "smart1-crater": (["mesh.fracture_radius=1.0", "mesh.fracture_depth=0.5", "time.end=2e-4",
                        "mesh.coarse_size=0.3", "mesh.growth=1.5"], ("numpy", "freefem")),   # axisymmetric
     "spall": ([], ("numpy", "getdp", "freefem")),

@@ -80,11 +80,15 @@ class Key:
     example: object = None
     #: Whether -inf and inf are allowed (a limit open on one side); NaN never is.
     infinite: bool = False
+    #: Other values a text may be given as, each meaning one of the choices: ((alias, choice), ...);
+    #: an integer alias may be given as the integer (``form = 1`` for ``"space-time"``).
+    aliases: tuple = ()
 
     def describe_range(self) -> str:
         """The allowed values, as the reference page and the error messages say them."""
         if self.choices:
-            return "one of " + ", ".join(repr(c) for c in self.choices)
+            return "one of " + ", ".join(repr(c) for c in self.choices) + (
+                " (or " + ", ".join(alias for alias, _ in self.aliases) + ")" if self.aliases else "")
         parts = []
         if self.low is not None:
             parts.append(f"{'>' if self.low_open else '>='} {self.low:g}")
@@ -183,7 +187,8 @@ SCHEMA: dict[str, Table] = {
                          "per this thickness)", unit="m", low=0.0, low_open=True),
     }),
     "materials": Table("Materials, each on cell groups: a library material (``icrit materials``), "
-                       "with any of the six constants overridden, or the six constants.", {
+                       "with any of the six constants overridden, or the six constants (those the case's study "
+                       "derives, e.g. a density from a mass, left at 0).", {
         "groups": Key("list[str]", [], "the cell groups of this material; empty = every cell "
                       "(only when there is one material)", example=["plate"]),
         "name": Key("str", "", "a library material; empty = give all six constants"),
@@ -250,13 +255,25 @@ SCHEMA: dict[str, Table] = {
         "tip": Key("list[float]", REQUIRED, "the initial crack tip [x, y], a node of the line", unit="m",
                    example=[0.0, 0.0]),
         "form": Key("str", "space-time", "the form that advances the tip: space-time (1, the stress over d "
-                    "ahead) or stress-intensity (3, K_I from J)", choices=("space-time", "stress-intensity")),
+                    "ahead) or stress-intensity (3, K_I from J); the numbers mean the same",
+                    choices=("space-time", "stress-intensity"),
+                    aliases=(("1", "space-time"), ("3", "stress-intensity"))),
         "advance": Key("bool", True, "grow the crack by d each time the form is met (false: record the first "
                        "time each form is met)"),
         "j_radius": Key("float", REQUIRED, "radius of the J-integral domain around the tip (K_I for crack/sif); "
                         "0 only when the case's study derives it", unit="m", low=0.0, example=1e-3),
         "mirror": Key("bool", False, "a rigid frictionless mirror under the line keeps closing crack faces on "
                       "their side (contact: numpy; FreeFEM on a mesh whose mirror matches the line's nodes)"),
+        "stop": Key("float", 0.0, "the tip does not advance past this x (the end of a fine mesh region): the "
+                    "line is evaluated only up to stop + d, and the summary says reached_x_stop; 0 = no stop, the "
+                    "whole line (unless the case's study derives it)", unit="m", example=0.04),
+        "length": Key("float", 0.0, "the crack length at the initial tip, reported as crack/length (which grows "
+                      "with the tip); 0 = crack/length is the extension", unit="m", low=0.0),
+        "speed_window": Key("int", 3, "tip advances per crack-speed estimate (the slope of the last n steps)",
+                            low=1, high=1000),
+        "both_forms": Key("bool", True, "evaluate both forms at the tip every substep (the first time each is "
+                          "met is recorded); false = only the one that advances it (form), K_I then only "
+                          "at the records (much cheaper with form = space-time)"),
         "between": Key("list[str]", REQUIRED, "the two cell groups that touch, at least one in a split-node region: "
                        "the couple sets holding nodes of both open for good once the normal stress across them "
                        "turns tensile after compression (contact without adhesion, no contact algorithm)",
@@ -264,7 +281,8 @@ SCHEMA: dict[str, Table] = {
         "normal": Key("str", REQUIRED, "the direction normal to the interface", choices=("x", "y")),
     }, named=True, kinds={"split-node": ("groups", "directions", "action", "actions", "track_peak"),
                           "element-death": ("groups", "directions", "action", "actions", "track_peak"),
-                          "crack-line": ("line", "faces", "tip", "form", "advance", "j_radius", "mirror"),
+                          "crack-line": ("line", "faces", "tip", "form", "advance", "j_radius", "mirror",
+                                         "stop", "length", "speed_window", "both_forms"),
                           "interface": ("between", "normal")}),
     "contacts": Table("Contacts between bodies that share no nodes (node-to-segment, no friction).", {
         "impactor": Key("str", REQUIRED, "the cell group whose boundary is the master surface", example="striker"),
@@ -469,11 +487,16 @@ def check_value(dotted: str, spec: Key, value):
             raise InputError(dotted, _short(value), "true or false")
         return value
     if kind == "str":
+        aliases = dict(spec.aliases)
+        if aliases and isinstance(value, (str, int)) and not isinstance(value, bool) and str(value) in aliases:
+            value = aliases[str(value)]
         if not isinstance(value, str):
             raise InputError(dotted, _short(value), f"a text ({spec.describe_range()})")
         if spec.choices and value not in spec.choices:
             if len(spec.choices) > 1:
-                raise UnknownNameError(f"value of {dotted}", value, [c for c in spec.choices if c])
+                named = {c: [a for a, meant in spec.aliases if meant == c] for c in spec.choices if c}
+                raise UnknownNameError(f"value of {dotted}", value,
+                                       [f"{c} ({', '.join(a)})" if a else c for c, a in named.items()])
             raise InputError(dotted, value, spec.describe_range())
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):

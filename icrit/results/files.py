@@ -96,7 +96,10 @@ attribute a hyperslab of one snapshot:
   "XDMF Reader" pads them with z = 0 to 3-component vectors, usable by
   *Warp By Vector* as they are; the "Xdmf3 Reader" shows them as 2-component arrays
   (colour by magnitude or component; warp after a Calculator
-  ``displacement_X*iHat + displacement_Y*jHat``). The data are not duplicated.
+  ``displacement_X*iHat + displacement_Y*jHat``). The data are not duplicated: each
+  attribute is a view of one snapshot (``fields/views/<attribute>/<k>``, an HDF5 virtual
+  dataset of the field's rows), so that readers of plain HDF datasets (meshio's
+  ``TimeSeriesReader``) read it too; files written before the views use hyperslabs.
 - scalar fields are ``Scalar`` attributes;
 - fields with other numbers of components (e.g. stress) become one ``Scalar``
   attribute per component, named ``<name>_<component>`` (``stress_xx``, ...).
@@ -1126,6 +1129,7 @@ class ResultsWriter:
             ds[k] = array.astype(self._field_specs[name]["dtype"], copy=False)
         group["time"].resize(k + 1, axis=0)
         group["time"][k] = float(time)
+        write_views(group, k)
         self._n_snapshots = k + 1
         # The data must be on disk before an XDMF that points at it.
         self.flush()
@@ -1365,6 +1369,8 @@ def _copy_prefix(old: h5py.File, new: h5py.File, keep: dict) -> None:
         for key, value in source.attrs.items():
             target.attrs[key] = value
         for name, obj in source.items():
+            if obj.name == f"/fields/{VIEWS}":
+                continue                     # views of the snapshots kept are made again below
             if isinstance(obj, h5py.Group):
                 copy_group(obj, target.create_group(name))
                 continue
@@ -1388,6 +1394,9 @@ def _copy_prefix(old: h5py.File, new: h5py.File, keep: dict) -> None:
                 ds.attrs[key] = value
 
     copy_group(old, new)
+    if "fields" in new and "mesh" in new["fields"]:
+        for index in range(int(keep["fields"])):
+            write_views(new["fields"], index)
 
 
 # --------------------------------------------------------------------------- XDMF
@@ -1413,6 +1422,51 @@ def _hyperslab(parent, h5name: str, ds: h5py.Dataset, index: int, component: int
     selection = ET.SubElement(slab, "DataItem", Dimensions=f"3 {len(shape)}", NumberType="Int", Format="XML")
     selection.text = " ".join(map(str, start + [1] * len(shape) + count))
     _data_item(slab, h5name, ds)
+
+
+#: The group of ``fields`` that holds the per-snapshot views (HDF5 virtual datasets).
+VIEWS = "views"
+
+
+def xdmf_attributes(ds: h5py.Dataset) -> list[tuple[str, str, str, int | None]]:
+    """How a stored field appears in ``fields.xdmf``: ``(name, kind, centre, component)`` per attribute.
+
+    Scalars and 2- or 3-component nodal fields are one attribute (``Scalar``/``Vector``); other
+    fields one ``Scalar`` per component, named ``<field>_<component>`` (``stress_xx``, ...).
+    """
+    center = "Node" if _attr_value(ds.attrs.get("center", "node")) == "node" else "Cell"
+    n_comp = 1 if ds.ndim == 2 else ds.shape[2]
+    if ds.ndim == 2 or (center == "Node" and n_comp in (2, 3)):
+        return [(ds.name.rsplit("/", 1)[-1], "Scalar" if ds.ndim == 2 else "Vector", center, None)]
+    labels = str(_attr_value(ds.attrs.get("components", ""))).split(",")
+    if len(labels) != n_comp:
+        labels = [str(j) for j in range(n_comp)]
+    name = ds.name.rsplit("/", 1)[-1]
+    return [(f"{name}_{label}", "Scalar", center, j) for j, label in enumerate(labels)]
+
+
+def write_views(fields: h5py.Group, index: int) -> None:
+    """Views of snapshot ``index``: one HDF5 virtual dataset per XDMF attribute (no data copied).
+
+    ``fields/views/<attribute>/<index:05d>`` maps the snapshot's rows (and component) of the field's
+    dataset, in the same file (source ``"."``: the views follow the file when it is moved). An XDMF
+    reader that takes plain HDF datasets only (meshio's) reads them as it reads any dataset; a
+    reader of hyperslabs (ParaView) would not need them.
+    """
+    group = fields.require_group(VIEWS)
+    for name in fields:
+        ds = fields[name]
+        if name in ("mesh", "time", VIEWS) or not isinstance(ds, h5py.Dataset) or ds.shape[0] <= index:
+            continue
+        for label, _, _, component in xdmf_attributes(ds):
+            path = f"{label}/{index:05d}"
+            if path in group:
+                continue
+            shape = ds.shape[1:] if component is None else ds.shape[1:2]
+            layout = h5py.VirtualLayout(shape=shape, dtype=ds.dtype)
+            source = h5py.VirtualSource(".", ds.name, shape=ds.shape, dtype=ds.dtype)
+            layout[...] = source[index] if component is None else source[index, :, component]
+            group.create_virtual_dataset(path, layout)
 
 
 def xdmf_text(h5file: h5py.File, h5name: str = RESULTS_FILE) -> str:
@@ -1442,22 +1496,16 @@ def xdmf_text(h5file: h5py.File, h5name: str = RESULTS_FILE) -> str:
         _data_item(topo, h5name, cells)
         geometry = ET.SubElement(grid, "Geometry", GeometryType="XY")
         _data_item(geometry, h5name, points)
+        views = fields.get(VIEWS)
         for name in names:
             ds = fields[name]
-            center = "Node" if _attr_value(ds.attrs.get("center", "node")) == "node" else "Cell"
-            n_comp = 1 if ds.ndim == 2 else ds.shape[2]
-            if ds.ndim == 2 or (center == "Node" and n_comp in (2, 3)):
-                kind = "Scalar" if ds.ndim == 2 else "Vector"
-                attribute = ET.SubElement(grid, "Attribute", Name=name, AttributeType=kind, Center=center)
-                _hyperslab(attribute, h5name, ds, i, None)
-            else:
-                labels = str(_attr_value(ds.attrs.get("components", ""))).split(",")
-                if len(labels) != n_comp:
-                    labels = [str(j) for j in range(n_comp)]
-                for j, label in enumerate(labels):
-                    attribute = ET.SubElement(grid, "Attribute", Name=f"{name}_{label}", AttributeType="Scalar",
-                                              Center=center)
-                    _hyperslab(attribute, h5name, ds, i, j)
+            for label, kind, center, component in xdmf_attributes(ds):
+                attribute = ET.SubElement(grid, "Attribute", Name=label, AttributeType=kind, Center=center)
+                view = views.get(f"{label}/{i:05d}") if views is not None else None
+                if view is not None:
+                    _data_item(attribute, h5name, view)        # a plain dataset: every XDMF reader takes it
+                else:
+                    _hyperslab(attribute, h5name, ds, i, component)
     ET.indent(root)
     return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 

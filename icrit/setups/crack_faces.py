@@ -1,10 +1,10 @@
 """The crack faces of a half model kept on their side of the symmetry line: a rigid mirror.
 
-Contact of the crack faces (``[mesh] face_contact``)
-----------------------------------------------------
+Contact of the crack faces (``[fracture.NAME] mirror`` of a crack line)
+-----------------------------------------------------------------------
 Behind the tip the faces are free; a crack that closes (between two pulses, or as
 the faces spring back after a load) would carry them across y = 0, into their own
-mirror image. With ``face_contact = true`` (the default of the crack-growth cases) a rigid mirror
+mirror image. With ``mirror = true`` (the default of the crack-growth cases) a rigid mirror
 lies under the line (:func:`add_face_mirror`: one row of held cells sharing no node
 with the body) and a frictionless, inelastic node-to-segment contact
 (:class:`icrit.model.contact.Contact`) keeps every line node on or above it: a closed crack
@@ -14,15 +14,15 @@ limit, energies or momentum. The rule sees only the body's cells
 (:class:`BodyCrackLineRule`); criterion (1) still reads the constraint forces of the
 held ligament, which the contact never touches. Only backends with the ``"contact"``
 feature take such a problem (numpy; FreeFEM refuses this mirror, whose nodes do not match the
-line's); ``face_contact = false`` runs the body alone.
+line's); ``mirror = false`` runs the body alone.
 
-:func:`face_contact` gives a crack-growth case what ``mesh.face_contact`` asks for;
+The problem builder (:mod:`icrit.setups.problem`) adds the mirror of a crack line;
 :func:`line_min_uy` is the probe that shows a face crossing the line.
 
 Examples
 --------
 >>> from icrit.model.mesh import rectangle
->>> from icrit.setups.crack_mesh import line_groups
+>>> from icrit.model.crack_mesh import line_groups
 >>> body = line_groups(rectangle(4e-3, 2e-3, 4, 2), 2e-3)
 >>> mirrored, contact = add_face_mirror(body, 2e-3, 3e-3)
 >>> contact.name == FACE_CONTACT
@@ -36,7 +36,6 @@ import math
 import numpy as np
 
 from icrit.errors import InputError
-from icrit.model.case import get
 from icrit.model.contact import Contact, boundary_edges
 from icrit.model.loads import Constant, PrescribedDisplacement
 from icrit.model.mesh import Mesh, rectangle
@@ -44,11 +43,11 @@ from icrit.model.problem import Problem
 from icrit.rules.crack_line import CrackLineRule
 
 __all__ = ["FACE_CONTACT", "MIRROR_CELL_SIZE", "add_face_mirror", "mirror_loads", "BodyCrackLineRule",
-           "face_contact", "line_min_uy"]
+           "line_min_uy"]
 
 
 #: Name of the contact that keeps the crack faces on their side of the symmetry line.
-FACE_CONTACT = "crack faces (mesh.face_contact)"
+FACE_CONTACT = "crack faces (mirror)"
 
 #: Size of the mirror's cells in cells h of the line. The kernel visits the mirror's cells every
 #: substep (held nodes count as moving) and the contact search looks one master edge around each
@@ -92,7 +91,7 @@ def add_face_mirror(mesh: Mesh, size: float, x_end: float) -> tuple:
 
     Examples
     --------
-    >>> from icrit.setups.crack_mesh import line_groups
+    >>> from icrit.model.crack_mesh import line_groups
     >>> body = line_groups(rectangle(4e-3, 2e-3, 4, 2), 2e-3)
     >>> mirrored, contact = add_face_mirror(body, 2e-3, 3e-3)
     >>> mirrored.n_cells - body.n_cells, contact.slave_nodes.tolist()
@@ -155,15 +154,6 @@ class BodyCrackLineRule(CrackLineRule):
                        material_of_cell=problem.material_of_cell[self.body_cells], thickness=problem.thickness,
                        description=problem.description)
         super().attach(backend, view, dt)
-
-
-def face_contact(data, mesh, h, x_end):
-    """With ``mesh.face_contact``, the faces' mirror up to ``x_end`` (:func:`add_face_mirror`):
-    (mesh, loads to add, contacts, rule class, its extra arguments); else the body alone."""
-    if not get(data, "mesh.face_contact", bool):
-        return mesh, (), (), CrackLineRule, {}
-    mirrored, contact = add_face_mirror(mesh, MIRROR_CELL_SIZE * h, x_end)
-    return mirrored, mirror_loads(), (contact,), BodyCrackLineRule, {"body_cells": mirrored.cell_groups["body"]}
 
 
 def line_min_uy(line_nodes):

@@ -1,34 +1,38 @@
-"""Crack growth along a line by node release: the Ravi-Chandar–Knauss and PMMA crack-speed cases.
+"""The studies of crack growth along a line: ``ravi-chandar-knauss`` and ``pmma-crack-speed``.
 
-Both are symmetric half models (y >= 0) of a sheet with a straight crack from
-its left edge (x = 0) to the tip at x = a on the line y = 0. The crack faces
-(y = 0, x < a) are free or loaded; ahead of the tip the line is a symmetry line
-(u_y = 0) on which a :class:`~icrit.rules.crack_line.CrackLineRule` lets the crack grow:
-each time the chosen criterion — (1), the stress averaged over d ahead of the
-tip and over τ, or (3), K_I averaged over τ — holds at the tip, the tip moves by
-exactly d (the constraint of the line nodes in [x_tip, x_tip + d) is released).
-Only the candidate line is evaluated.
+Both cases are problem descriptions (``cases/ravi-chandar-knauss.toml``,
+``cases/pmma-crack-speed.toml``): symmetric half models (y >= 0) of a sheet with a straight
+crack from its left edge (x = 0) to the tip at x = a on the line y = 0, meshed by the
+``crack-line`` generator (:mod:`icrit.model.mesh_generators.crack_line`: fine along the line,
+groups ``faces`` and ``ligament``). The crack line is the description's ``[fracture.tip]``
+(kind ``crack-line``): ahead of the tip the line is held (u_y = 0); each time the form of the
+criterion holds at the tip — (1), the stress averaged over d ahead of the tip and over τ, or
+(3), K_I averaged over τ — the tip moves by exactly d. With ``mirror`` the faces behind the tip
+rest on a rigid mirror when the crack closes (:mod:`icrit.setups.crack_faces`).
 
-The meshes are made by :mod:`icrit.setups.crack_mesh`, the contact of the crack faces
-with their mirror (``[mesh] face_contact``) by :mod:`icrit.setups.crack_faces`.
+What the studies add:
 
-Models
-------
 ``ravi-chandar-knauss``
-    Homalite-100 sheet, faces of the initial crack under a uniform pressure of two
-    consecutive trapezoidal pulses (or a table), as in the electromagnetic loading of
-    Ravi-Chandar and Knauss; records crack length, speed and K_I(t) and splits the
-    tip-advance ledger into initiation, runs, arrests and reinitiations
-    (:func:`icrit.results.crack_history.crack_history`).
+    Homalite-100 sheet whose initial crack faces carry a pressure of two consecutive
+    trapezoidal pulses (``loads.face``, a ``pulses`` history, or a ``table``), as in the
+    electromagnetic loading of Ravi-Chandar and Knauss. The study checks that the pulses follow
+    one another, derives ``fracture.tip.stop = 0`` (the end of the fine strip less d) and
+    ``fracture.tip.length = 0`` (the crack runs from x = 0), records ``probes/pressure`` and
+    ``probes/line_min_uy`` (the lowest u_y of the line nodes) and splits the tip-advance ledger
+    into initiation, runs, arrests and reinitiations
+    (:func:`icrit.results.crack_history.growth_figures`).
 ``pmma-crack-speed``
-    PMMA plate with an edge crack pulled open by a dead load on a short stretch of the
-    faces near the mouth (pin or wedge, as in a compact-tension specimen), which makes
+    PMMA plate with an edge crack pulled open by a dead load on a short stretch of the faces
+    near the mouth (``groups.pin``: pin or wedge, as in a compact-tension specimen), which makes
     K_I grow as the crack extends. The dynamics start at rest from the static solution
-    (:func:`icrit.discrete.fem.static_solution` as an :class:`~icrit.model.loads.InitialDisplacement`)
-    at ``preload_fraction`` of the load at which the criterion first holds statically,
-    with the windows full (the history of a slow load); the load then keeps rising slowly
-    up to initiation. No spurious wave is excited. Records crack speed vs extension and
-    K_I vs speed.
+    (``initial.state = "static"``) at ``study.preload_fraction`` of the load at which the
+    criterion first holds statically, with the windows full (the history of a slow load); the
+    load then keeps rising slowly (``loads.rise``) up to initiation. The study derives that
+    critical load from a static solution of the description's mesh and writes the two loads
+    (``loads.pin``: the preload, ``loads.rise``: one critical load per ``study.ramp_time``),
+    the end of the crack's reach and the number of advances to it (``time.stop_after_events``);
+    it records ``probes/load`` (N per m of thickness) and ``probes/line_min_uy``, the static K_I
+    at four crack lengths, crack speed vs extension and K_I vs speed.
 
 :func:`moving_crack_setup` builds Freund's problem with a tip made to run at a
 prescribed speed (the check of the K_I extraction of a moving crack).
@@ -36,179 +40,148 @@ prescribed speed (the check of the K_I extraction of a moving crack).
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
 
-from icrit.criterion.forms import form_number
 from icrit.criterion.lefm import universal_function_k
 from icrit.errors import InputError
-from icrit.model.case import get, optional
-from icrit.model.loads import Constant, InitialDisplacement, Pressure, Pulses, Ramp, Symmetry, Tabulated, Trapezoid
+from icrit.model.crack_mesh import line_groups
+from icrit.model.description import Key
+from icrit.model.loads import Constant, Pressure, Symmetry
 from icrit.model.mesh import Mesh, rectangle
 from icrit.model.problem import Problem
 from icrit.results.crack_history import growth_figures
-from icrit.rules.crack_line import TIP_FORMS, CrackLineRule
+from icrit.rules.crack_line import CrackLineRule
+from icrit.rules.observer import RuleObserver
 from icrit.run.orchestrator import Setup
-from icrit.setups import register_model
-from icrit.setups.common import plane_body, user_dt
-from icrit.setups.crack_faces import face_contact, line_min_uy
-from icrit.setups.crack_mesh import case_mesh, check_candidate_line, fine_end, line_groups
+from icrit.setups.crack_faces import line_min_uy
+from icrit.setups.studies import Built, Study, Watch, entry_of, register_study, single_material
 
-# ------------------------------------------------------------------ loads
-#: Keys of one trapezoidal pulse in a case's [load] table, prefixed "pulse1_", "pulse2_", ...
-PULSE_KEYS = ("amplitude", "start", "rise", "plateau", "decay")
+#: The crack-line entry both studies read.
+TIP = "tip"
 
-
-def pulse_history(data: dict):
-    """The face-pressure history of a case: consecutive trapezoidal pulses or a table.
-
-    ``load.shape = "pulses"``: ``pulse<i>_{amplitude, start, rise, plateau, decay}`` for
-    i = 1, 2, ... (as many as the table has); each pulse must start after the previous one
-    has ended. ``load.shape = "table"``: ``table_times`` (strictly increasing, s) and
-    ``table_values`` (Pa), interpolated linearly, zero before the first time and held
-    after the last.
-
-    Raises
-    ------
-    InputError
-        Negative durations, pulses out of order, a table with non-increasing times or
-        lists of different lengths.
-    """
-    shape = get(data, "load.shape", str, choices=("pulses", "table"))
-    if shape == "table":
-        times = [float(t) for t in get(data, "load.table_times", list)]
-        values = [float(v) for v in get(data, "load.table_values", list)]
-        if len(times) != len(values) or len(times) < 2:
-            raise InputError("load.table_times/table_values", (len(times), len(values)),
-                             "two lists of equal length >= 2")
-        steps = np.diff(times)
-        if np.any(steps <= 0):
-            bad = int(np.flatnonzero(steps <= 0)[0])
-            raise InputError("load.table_times", times,
-                             f"strictly increasing times (entry {bad + 1} = {times[bad + 1]:g} s does not "
-                             f"exceed entry {bad} = {times[bad]:g} s)")
-        if times[0] < 0:
-            raise InputError("load.table_times", times, "times >= 0 s")
-        # Zero before the table starts: prepend t = 0 when the table starts later.
-        if times[0] > 0:
-            times, values = [0.0] + times, [0.0] + values
-        return Tabulated(tuple(times), tuple(values))
-    pulses = []
-    end_previous = 0.0
-    i = 1
-    while f"pulse{i}_amplitude" in data["load"]:
-        p = {key: get(data, f"load.pulse{i}_{key}", float) for key in PULSE_KEYS}
-        for key in ("rise", "plateau", "decay"):
-            if p[key] < 0:
-                raise InputError(f"load.pulse{i}_{key}", p[key], "a duration >= 0 s")
-        if p["start"] < end_previous:
-            raise InputError(f"load.pulse{i}_start", p["start"],
-                             f"a time >= {end_previous:.6g} s (pulse times must increase: the previous pulse "
-                             f"ends there)" if i > 1 else "a time >= 0 s")
-        end_previous = p["start"] + p["rise"] + p["plateau"] + p["decay"]
-        pulses.append(Trapezoid(p["amplitude"], rise=p["rise"], plateau=p["plateau"], decay=p["decay"],
-                                start=p["start"]))
-        i += 1
-    if not pulses:
-        raise InputError("load", "no pulse1_amplitude", "pulse<i>_{amplitude,start,rise,plateau,decay} keys")
-    return Pulses(tuple(pulses))
+#: The mesh generator whose keys the studies derive the crack's reach from.
+GENERATOR = "crack-line"
 
 
-def _snapshots(data, t_end):
-    count = get(data, "output.snapshots", int, low=0)
-    times = tuple(np.linspace(0, t_end, count + 1)[1:]) if count else ()
-    return times, tuple(get(data, "output.fields", list))
+# ------------------------------------------------------------------ shared by both studies
+class GrowthFigures(RuleObserver):
+    """Watches a :class:`~icrit.rules.crack_line.CrackLineRule` and adds the figures of its growth
+    to the summary: initiation, runs, arrests, reinitiations, speeds and K_I
+    (:func:`~icrit.results.crack_history.growth_figures`, from the rule's advance ledger and K_I
+    samples, which the rule keeps in its own state)."""
+
+    def __init__(self, rule: CrackLineRule, material, analysis: str, arrest_gap: float):
+        super().__init__(rule)
+        self.crack = rule
+        self.material, self.analysis, self.arrest_gap = material, analysis, arrest_gap
+
+    def own_summary(self) -> dict:
+        rule = self.crack
+        return growth_figures(rule.advance_times, rule.advance_x, rule.k_times, rule.k_values, self.material,
+                              self.analysis, self.arrest_gap, rule.speed_window, rule.release_form)
 
 
-def _history_figures(rule, material, analysis, arrest_gap):
-    """Initiation, runs, arrests, speeds and K_I from the rule's ledger and K_I samples."""
-    return growth_figures(rule.advance_times, rule.advance_x, rule.k_times, rule.k_values, material, analysis,
-                          arrest_gap, rule.speed_window, rule.release_form)
+def _crack_tip(data: dict, study: str) -> dict:
+    """The crack-line entry ``fracture.tip``; with the crack-line generator its tip must be the
+    mesh's, [mesh.crack_length, 0]."""
+    tip = entry_of(data, "fracture", TIP, "crack-line", study)
+    mesh = data["mesh"]
+    if mesh["generator"] == GENERATOR:
+        if not mesh["crack_length"] < mesh["width"]:
+            raise InputError("mesh.crack_length", mesh["crack_length"],
+                             f"a crack shorter than the body width {mesh['width']:g} m")
+        if len(tip["tip"]) != 2 or tip["tip"][0] != mesh["crack_length"] or tip["tip"][1] != 0.0:
+            raise InputError(f"fracture.{TIP}.tip", tip["tip"], f"the tip of the mesh, [mesh.crack_length, 0] = "
+                             f"[{mesh['crack_length']:g}, 0]")
+    return tip
 
 
-def criterion_form(data: dict) -> str:
-    """The number of the form ``criterion.form`` names at a crack tip: ``"1"`` (``"space-time"``) or
-    ``"3"`` (``"stress-intensity"``); any other name is refused with the valid ones."""
-    return form_number(get(data, "criterion.form", str), "criterion.form", allowed=TIP_FORMS)
+def _prepare_tip(data: dict, material, study: str) -> dict:
+    """``data`` with ``fracture.tip.stop = 0`` derived (the end of the generator's fine strip, a whole,
+    even number of cells h from the tip, less d) and ``fracture.tip.length = 0`` (the crack runs
+    from x = 0: its length is the tip's x)."""
+    tip = _crack_tip(data, study)
+    out = copy.deepcopy(data)
+    entry = out["fracture"][TIP]
+    if entry["length"] == 0.0:
+        entry["length"] = tip["tip"][0]
+    if entry["stop"] == 0.0:
+        mesh = data["mesh"]
+        if mesh["generator"] != GENERATOR:
+            raise InputError(f"fracture.{TIP}.stop", 0.0, "the x where the crack stops (0 is derived only with "
+                             f"the {GENERATOR} generator, from mesh.fine_length)")
+        a0, h = mesh["crack_length"], material.d / mesh["cells_per_d"]
+        fine_to = min(a0 + mesh["fine_length"], mesh["width"])
+        entry["stop"] = a0 + 2 * h * math.floor((fine_to - a0) / (2 * h) + 1e-9) - material.d
+    return out
 
 
-def _cracked_body(data: dict):
-    """Material, idealisation and half-model size of a cracked sheet: (material, analysis, width, height,
-    crack length), the crack length checked against the width."""
-    material, analysis = plane_body(data)
-    width = get(data, "body.width", float, low=0.0, low_open=True)
-    height = get(data, "body.height", float, low=0.0, low_open=True)
-    a0 = get(data, "body.crack_length", float, low=0.0, low_open=True)
-    if a0 >= width:
-        raise InputError("body.crack_length", a0, f"a crack shorter than the body width {width:g} m")
-    return material, analysis, width, height, a0
+def _growth_watch(data: dict, materials: dict, built: Built, study: str, probes: dict) -> Watch:
+    """The probes of a growth study with ``line_min_uy`` (the lowest u_y of the line y = 0: the
+    generator's group ``bottom``), the rule wrapped in :class:`GrowthFigures`, and the body's cell
+    count in the record."""
+    material = single_material(materials, study)
+    mesh = built.problem.mesh
+    (rule,) = built.rules
+    observer = GrowthFigures(rule, material, data["body"]["analysis"], data["study"]["arrest_gap"])
+    body = mesh.cell_groups.get("body", np.arange(mesh.n_cells)) if data["fracture"][TIP]["mirror"] \
+        else np.arange(mesh.n_cells)
+    line = mesh.nodes_of("bottom") if "bottom" in mesh.edge_groups else np.unique(rule.line_nodes)
+    return Watch(probes={**probes, "line_min_uy": line_min_uy(line)}, record={"body": {"n_cells": int(len(body))}},
+                 rules=(observer,))
 
 
-def _candidate_line(data: dict, mesh, a0: float, d: float, h: float, fine_to: float):
-    """Where and how the crack may grow from the tip at ``a0``: (J radius, end of the fine zone,
-    x_stop = that end − d, the candidate line nodes (checked), the criterion form)."""
-    radius = get(data, "criterion.j_radius", float, low=0.0, low_open=True)
-    fine_to = fine_end(data, mesh, a0, h, fine_to)
-    line_nodes = check_candidate_line(mesh, a0, d, fine_to)
-    return radius, fine_to, fine_to - d, line_nodes, criterion_form(data)
-
-
-def _growth_rule(data: dict, rule_class, rule_extra: dict, line_nodes, loaded_faces, history, a0: float,
-                 radius: float, form: str, x_stop: float, **options):
-    """The rule that grows the crack from the tip at ``a0`` by steps of d up to ``x_stop``, released by
-    (and sampling K_I in) ``form``; ``loaded_faces`` carry the pressure ``history`` in the face term of J.
-    ``rule_class`` and ``rule_extra`` come from :func:`~icrit.setups.crack_faces.face_contact`."""
-    return rule_class(line_nodes, loaded_faces, history, x_tip=a0, j_radius=radius,
-                      release_form=form, advance=True, initial_length=a0, forms=(form,),
-                      speed_window=get(data, "criterion.speed_window", int, low=1), x_stop=x_stop,
-                      max_blocks=optional(data, "numerics.max_blocks"), **options, **rule_extra)
-
-
-def _growth_setup(data: dict, problem, rule, t_end: float, probes: dict, post, **options) -> Setup:
-    """The set-up of a crack-growth case: its time step, snapshots and the given probes and figures."""
-    snapshot_times, fields = _snapshots(data, t_end)
-    return Setup(problem=problem, rules=[rule], t_end=t_end, dt=user_dt(data),
-                 safety=get(data, "time.safety", float, low=0.05, high=1.0), probes=probes, post=post,
-                 snapshot_times=snapshot_times, snapshot_fields=fields,
-                 feature_keys={"contact": "mesh.face_contact", "initial_displacement": "initial.state"}, **options)
+def _growth_figures(data: dict, materials: dict, record: dict, study: str) -> dict:
+    material = single_material(materials, study)
+    return {"n_cells": record["body"]["n_cells"], "h": material.d / data["mesh"]["cells_per_d"], "d": material.d,
+            "face_contact": bool(data["fracture"][TIP]["mirror"])}
 
 
 # ------------------------------------------------------------------ Ravi-Chandar & Knauss
-@register_model("ravi-chandar-knauss")
-def ravi_chandar_knauss(case):
-    data = case.data
-    material, analysis, width, height, a0 = _cracked_body(data)
-    history = pulse_history(data)
-    reach = get(data, "mesh.fine_length", float, low=0.0, low_open=True)
-    fine_to = min(a0 + reach, width)
-    mesh, h = case_mesh(data, material, a0, width, height, fine_to)
-    mesh = line_groups(mesh, a0)
-    d = material.d
-    radius, fine_to, x_stop, line_nodes, form = _candidate_line(data, mesh, a0, d, h, fine_to)
-    all_line_nodes = np.unique(mesh.edge_groups["line"])
-    n_body_cells = mesh.n_cells
-    mesh, mirror, contacts, rule_class, rule_extra = face_contact(data, mesh, h, fine_to)
-    loads = (Pressure("face", history), Symmetry("ligament", 1)) + mirror
-    problem = Problem(mesh, (material,), analysis, loads=loads, contacts=contacts,
-                      description=f"Ravi-Chandar-Knauss half model {width:g} x {height:g} m, crack {a0:g} m, "
-                                  f"h = d/{get(data, 'mesh.cells_per_d', int)}"
-                                  + (", faces in contact with their mirror" if contacts else ""))
-    rule = _growth_rule(data, rule_class, rule_extra, line_nodes, mesh.edge_groups["face"], history, a0, radius,
-                        form, x_stop)
-    t_end = get(data, "time.end", float, low=0.0, low_open=True)
-    arrest_gap = get(data, "criterion.arrest_gap", float, low=0.0, low_open=True)
+def _face_history(data: dict) -> dict:
+    """The face pressure ``loads.face`` of ravi-chandar-knauss: pulses that follow one another, or a table."""
+    history = entry_of(data, "loads", "face", "pressure", "ravi-chandar-knauss")["history"]
+    if history["kind"] == "pulses":
+        end_previous = 0.0
+        for i, pulse in enumerate(history["pulses"]):
+            if pulse["start"] < end_previous:
+                raise InputError(f"loads.face.history.pulses[{i}].start", pulse["start"],
+                                 f"a time >= {end_previous:.6g} s (pulse times must increase: the previous pulse "
+                                 "ends there)")
+            end_previous = pulse["start"] + pulse["rise"] + pulse["plateau"] + pulse["decay"]
+    return history
 
-    def post(summary):
-        out = _history_figures(rule, material, analysis, arrest_gap)
-        out["n_cells"] = n_body_cells
-        out["h"] = h
-        out["d"] = d
-        out["face_contact"] = bool(contacts)
-        return out
 
-    return _growth_setup(data, problem, rule, t_end, {"pressure": lambda backend: float(history(backend.time)),
-                                                      "line_min_uy": line_min_uy(all_line_nodes)}, post)
+def _prepare_rck(data: dict, materials: dict) -> dict:
+    material = single_material(materials, "ravi-chandar-knauss")
+    _face_history(data)
+    return _prepare_tip(data, material, "ravi-chandar-knauss")
+
+
+def _rck_watch(data: dict, materials: dict, built: Built) -> Watch:
+    from icrit.setups.problem import history_of
+
+    history = history_of(_face_history(data))
+    return _growth_watch(data, materials, built, "ravi-chandar-knauss",
+                         {"pressure": lambda backend: float(history(backend.time))})
+
+
+register_study(Study(
+    "ravi-chandar-knauss",
+    "a crack grown along a line by its faces' pressure (loads.face: a pressure on the group faces, its pulses one "
+    "after another; fracture.tip: a crack line, tip [mesh.crack_length, 0] of the crack-line generator): "
+    "fracture.tip.stop = 0 stops the tip at the end of the fine strip less d, fracture.tip.length = 0 takes "
+    "the tip's x; records probes/pressure and probes/line_min_uy and splits the tip advances into initiation, "
+    "runs, arrests (a pause longer than study.arrest_gap) and reinitiations, with speeds and K_I",
+    {"arrest_gap": Key("float", 20.0e-6, "a pause longer than this between two advances is an arrest", unit="s",
+                       low=0.0, low_open=True)},
+    _prepare_rck,
+    lambda summary, data, materials, record: _growth_figures(data, materials, record, "ravi-chandar-knauss"),
+    _rck_watch,
+))
 
 
 # ------------------------------------------------------------------ a crack run at a prescribed speed
@@ -268,7 +241,11 @@ def moving_crack_setup(material, *, analysis: str = "plane_stress", pressure: fl
                  probes={"sif_closed_form": closed_form}, post=post)
 
 
+
 # ------------------------------------------------------------------ PMMA crack speed
+PMMA = "pmma-crack-speed"
+
+
 def _static_tip_stress(problem, u, line_x, line_nodes, x_tip, d):
     """σyy averaged over [x_tip, x_tip + d] in a static state, from the constraint forces K u.
 
@@ -288,8 +265,10 @@ def _static_tip_stress(problem, u, line_x, line_nodes, x_tip, d):
     return float(-(weight @ force[line_nodes, 1]) / d)
 
 
-def static_sif(mesh, material, analysis, loads, crack_length, j_radius):
-    """K_I of the static state with the crack tip at ``crack_length`` (ligament held from there on).
+def static_sif(mesh, material, analysis, loads, crack_length, j_radius, line: str = "bottom",
+               ligament: str = "ligament"):
+    """K_I of the static state with the crack tip at ``crack_length`` (the line ``line`` held from there on
+    instead of the ligament ``ligament``).
 
     Returns (K_I in Pa√m, the displacement field).
     """
@@ -297,47 +276,56 @@ def static_sif(mesh, material, analysis, loads, crack_length, j_radius):
     from icrit.discrete.fem import static_solution
 
     pts = mesh.points
-    line = mesh.edge_groups["line"]
-    mid = pts[line, 0].mean(axis=1)
+    edges = mesh.edge_groups[line]
+    mid = pts[edges, 0].mean(axis=1)
     held = Mesh(pts, mesh.cells, mesh.cell_type,
-                edge_groups={**mesh.edge_groups, "held": line[mid > crack_length]},
+                edge_groups={**mesh.edge_groups, "held": edges[mid > crack_length]},
                 cell_groups=mesh.cell_groups, node_groups=mesh.node_groups)
-    kept = tuple(ld for ld in loads if not (isinstance(ld, Symmetry) and ld.group == "ligament"))
+    kept = tuple(ld for ld in loads if not (isinstance(ld, Symmetry) and ld.group == ligament))
     problem = Problem(held, (material,), analysis, loads=kept + (Symmetry("held", 1),))
     u = static_solution(problem)
     jint = JIntegral(held, material, analysis, tip=(crack_length, 0.0), radius=j_radius)
     return jint.k_I(u), u
 
 
-@register_model("pmma-crack-speed")
-def pmma_crack_speed(case):
-    data = case.data
-    material, analysis, width, height, a0 = _cracked_body(data)
-    x_load = (get(data, "load.from", float, low=0.0), get(data, "load.to", float, low=0.0))
-    if not x_load[0] < x_load[1] <= a0:
-        raise InputError("load.from/to", x_load, f"a stretch of the crack faces, 0 <= from < to <= {a0:g} m")
-    reach = get(data, "mesh.fine_length", float, low=0.0, low_open=True)
-    fine_to = min(a0 + reach, width)
-    mesh, h = case_mesh(data, material, a0, width, height, fine_to, breaks=x_load)
-    mesh = line_groups(mesh, a0, segments={"load": x_load})
-    # One node held in x: the static preload needs it (the dynamics do not feel it: its reaction is ~0).
-    corner = int(np.argmin(np.hypot(mesh.points[:, 0] - mesh.points[:, 0].max(), mesh.points[:, 1])))
-    mesh = Mesh(mesh.points, mesh.cells, mesh.cell_type, edge_groups=mesh.edge_groups,
-                cell_groups=mesh.cell_groups, node_groups={**mesh.node_groups, "anchor": np.array([corner])})
-    d = material.d
-    radius, fine_to, x_stop, line_nodes, form = _candidate_line(data, mesh, a0, d, h, fine_to)
-    span = x_load[1] - x_load[0]
+def _pin(data: dict) -> tuple:
+    """The loaded stretch ``groups.pin`` [from, to] (on the faces: 0 <= from < to <= the tip) and the
+    pressure entries ``loads.pin`` (constant: the preload) and ``loads.rise`` (a ramp from t = 0)."""
+    group = data["groups"].get("pin")
+    tip = data["fracture"][TIP]["tip"][0]
+    if group is None or len(group["x"]) != 2 or not 0.0 <= group["x"][0] < group["x"][1] <= tip:
+        raise InputError("groups.pin.x", None if group is None else group["x"],
+                         f"the loaded stretch of the crack faces [from, to], 0 <= from < to <= {tip:g} m")
+    pin = entry_of(data, "loads", "pin", "pressure", PMMA)
+    rise = entry_of(data, "loads", "rise", "pressure", PMMA)
+    for name, entry, kind in (("pin", pin, "constant"), ("rise", rise, "ramp")):
+        if entry["group"] != "pin" or entry["history"]["kind"] != kind or entry["history"].get("start", 0.0):
+            raise InputError(f"loads.{name}", entry, f"a pressure on the group pin with a {kind} history "
+                             "from t = 0")
+    return tuple(group["x"]), pin, rise
 
-    # The critical load of the static problem: unit load (1 N per m of thickness), then scale.
-    unit = Constant(1.0 / span)
-    constraints = (Symmetry("ligament", 1), Symmetry("anchor", 0))
-    unit_problem = Problem(mesh, (material,), analysis, loads=(Pressure("load", unit),) + constraints)
+
+def _prepare_pmma(data: dict, materials: dict) -> dict:
     from icrit.discrete.fem import static_solution
+    from icrit.setups.problem import mesh_of
 
+    material = single_material(materials, PMMA)
+    out = _prepare_tip(data, material, PMMA)
+    x_load, _, _ = _pin(out)
+    tip, study = out["fracture"][TIP], out["study"]
+    analysis, a0, d, radius = out["body"]["analysis"], tip["tip"][0], material.d, tip["j_radius"]
+    mesh = mesh_of(out, materials)
+    anchor = out["supports"].get("anchor")
+    span = x_load[1] - x_load[0]
+    # The critical load of the static problem: unit load (1 N per m of thickness), then scale.
+    constraints = (Symmetry(tip["line"], 1),) + ((Symmetry(anchor["group"], 0),) if anchor else ())
+    unit_problem = Problem(mesh, (material,), analysis, loads=(Pressure("pin", Constant(1.0 / span)),) + constraints)
     u_unit = static_solution(unit_problem)
-    line_x = mesh.points[line_nodes, 0]
-    if form == "1":
-        per_unit = _static_tip_stress(unit_problem, u_unit, line_x, line_nodes, a0, d)
+    ligament = mesh.nodes_of(tip["line"])
+    line_nodes = ligament[(mesh.points[ligament, 0] >= a0 - 1e-6 * d)
+                          & (mesh.points[ligament, 0] <= tip["stop"] + d + 1e-6 * d)]
+    if tip["form"] == "space-time":
+        per_unit = _static_tip_stress(unit_problem, u_unit, mesh.points[line_nodes, 0], line_nodes, a0, d)
         threshold = material.sigma_c
     else:
         from icrit.criterion.jintegral import JIntegral
@@ -345,48 +333,60 @@ def pmma_crack_speed(case):
         per_unit = JIntegral(mesh, material, analysis, tip=(a0, 0.0), radius=radius).k_I(u_unit)
         threshold = material.K_IC
     if not per_unit > 0:
-        raise InputError("load.from/to", x_load, "a load that opens the crack")
+        raise InputError("groups.pin.x", list(x_load), "a load that opens the crack")
     critical_load = threshold / per_unit
-    preload = get(data, "load.preload", str, choices=("static", "ramp"))
-    fraction = get(data, "load.preload_fraction", float, low=0.0, high=1.0)
-    ramp_time = get(data, "load.ramp_time", float, low=0.0, low_open=True)
-    rate = critical_load / ramp_time / span
+    static = out["initial"]["state"] == "static"
+    if out["loads"]["pin"]["history"]["value"] == 0.0 and static:
+        out["loads"]["pin"]["history"]["value"] = study["preload_fraction"] * critical_load / span
+    if out["loads"]["rise"]["history"]["rate"] == 0.0:
+        out["loads"]["rise"]["history"]["rate"] = critical_load / study["ramp_time"] / span
+    if out["time"]["stop_after_events"] == 0:
+        out["time"]["stop_after_events"] = int(math.floor((tip["stop"] - a0) / d + 1e-9))
     # The static K_I at a few crack lengths: the geometry makes it grow as the crack extends.
-    lengths = a0 + (x_stop - a0) * np.array([0.0, 0.25, 0.5, 0.75])
-    k_static = [static_sif(mesh, material, analysis, (Pressure("load", Constant(critical_load / span)),)
-                           + constraints, float(a), radius)[0] for a in lengths]
-    all_line_nodes = np.unique(mesh.edge_groups["line"])
-    n_body_cells, n_body_nodes = mesh.n_cells, mesh.n_nodes
-    mesh, mirror, contacts, rule_class, rule_extra = face_contact(data, mesh, h, fine_to)
-    if preload == "static":
-        p0 = fraction * critical_load / span
-        history = Pulses((Constant(p0), Ramp(rate)))
-        # The static field of the body; the mirror, if any, stays at rest.
-        u0 = np.zeros((mesh.n_nodes, 2))
-        u0[:n_body_nodes] = fraction * critical_load * u_unit
-        initial = (InitialDisplacement(u0),)
-    else:
-        history = Ramp(rate)
-        initial = ()
-    loads = (Pressure("load", history),) + constraints + mirror + initial
-    problem = Problem(mesh, (material,), analysis, loads=loads, contacts=contacts,
-                      description=f"PMMA plate {width:g} x {height:g} m, crack {a0:g} m, dead load on "
-                                  f"x = {x_load[0]:g}..{x_load[1]:g} m, h = d/{get(data, 'mesh.cells_per_d', int)}"
-                                  + (", faces in contact with their mirror" if contacts else ""))
-    # The face term of J: only the loaded stretch carries the pressure.
-    rule = _growth_rule(data, rule_class, rule_extra, line_nodes, mesh.edge_groups["load"], history, a0, radius,
-                        form, x_stop, prefill=preload == "static")
-    n_max = int(math.floor((x_stop - a0) / d + 1e-9))
-    t_end = get(data, "time.end", float, low=0.0, low_open=True)
+    lengths = a0 + (tip["stop"] - a0) * np.array([0.0, 0.25, 0.5, 0.75])
+    k_static = [static_sif(mesh, material, analysis, (Pressure("pin", Constant(critical_load / span)),)
+                           + constraints, float(a), radius, ligament=tip["line"])[0] for a in lengths]
+    # Figures of the study's own, handed to its figures with the description.
+    study["derived"] = {"critical_load": critical_load, "static_sif_lengths": lengths.tolist(),
+                        "static_sif_at_critical_load": k_static, "span": span}
+    return out
 
-    def post(summary):
-        out = _history_figures(rule, material, analysis, get(data, "criterion.arrest_gap", float, low=0.0,
-                                                             low_open=True))
-        out.update(critical_load=critical_load, preload=preload, n_cells=n_body_cells, h=h, d=d,
-                   static_sif_lengths=lengths.tolist(), static_sif_at_critical_load=k_static,
-                   face_contact=bool(contacts))
-        return out
 
-    return _growth_setup(data, problem, rule, t_end, {"load": lambda backend: float(history(backend.time)) * span,
-                                                      "line_min_uy": line_min_uy(all_line_nodes)}, post,
-                         stop_after_events=n_max)
+def _pmma_watch(data: dict, materials: dict, built: Built) -> Watch:
+    from icrit.setups.problem import history_of
+
+    preload, rise = (history_of(data["loads"][name]["history"]) for name in ("pin", "rise"))
+    span = data["study"]["derived"]["span"]
+    return _growth_watch(data, materials, built, PMMA,
+                         {"load": lambda backend: float(preload(backend.time) + rise(backend.time)) * span})
+
+
+def _pmma_figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
+    derived = data["study"]["derived"]
+    return {**_growth_figures(data, materials, record, PMMA), "critical_load": derived["critical_load"],
+            "preload": "static" if data["initial"]["state"] == "static" else "ramp",
+            "static_sif_lengths": derived["static_sif_lengths"],
+            "static_sif_at_critical_load": derived["static_sif_at_critical_load"]}
+
+
+register_study(Study(
+    PMMA,
+    "a crack grown along a line by a slowly rising dead load on a stretch of its faces near the mouth "
+    "(groups.pin; loads.pin: a constant pressure on it, loads.rise: a ramp; fracture.tip: a crack line, tip "
+    "[mesh.crack_length, 0] of the crack-line generator, faces = \"pin\"; supports.anchor holds a node in x "
+    "for the static solution): from the critical load at which the criterion first holds statically, "
+    "loads.pin.history.value = 0 takes study.preload_fraction of it (with initial.state = \"static\": the run "
+    "starts from that static state, the windows full), loads.rise.history.rate = 0 one critical load per "
+    "study.ramp_time; fracture.tip.stop = 0 stops the tip at the end of the fine strip less d and "
+    "time.stop_after_events = 0 ends the run there; records probes/load and probes/line_min_uy, the static "
+    "K_I at four crack lengths, crack speed vs extension and K_I vs speed",
+    {"preload_fraction": Key("float", 0.99, "static preload as a fraction of the static critical load "
+                             "(loads.pin.history.value = 0)", low=0.0, high=1.0),
+     "ramp_time": Key("float", 2.0e-3, "the load rises by one critical load per ramp_time "
+                      "(loads.rise.history.rate = 0)", unit="s", low=0.0, low_open=True),
+     "arrest_gap": Key("float", 10.0e-6, "a pause longer than this between two advances is an arrest", unit="s",
+                       low=0.0, low_open=True)},
+    _prepare_pmma,
+    _pmma_figures,
+    _pmma_watch,
+))

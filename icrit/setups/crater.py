@@ -1,115 +1,105 @@
-"""Normal impact of a cylinder on a half-space: the SMART-1 crater (case ``smart1-crater``).
+"""The study ``crater``: normal impact of a cylinder on a half-space, the SMART-1 crater (case ``smart1-crater``).
 
-``normal-impact`` (case ``smart1-crater``, seed paper section 9)
-    Axisymmetric (x = r, y = z). A cylinder of radius R_i and height H (the
-    impactor, its density chosen so that its mass is ``impactor.mass``) stands
-    on the surface z = 0 of a half-space and moves at ``impactor.speed`` in −z
-    at t = 0. The half-space is truncated at r = R_b, z = −Z_b, its outer faces
-    free and far enough that no wave reflected there enters the region that can
-    fracture before the end of the run (*Far field*).
+The physics is a problem description (``cases/smart1-crater.toml``, seed paper section 9).
+Axisymmetric (x = r, y = z): the generator ``half-space-and-impactor``
+(:mod:`icrit.model.mesh_generators.half_space_and_impactor`) makes a cylinder of radius R_i and
+height H (the group ``impactor``) standing on the surface z = 0 of a half-space (``target``)
+truncated at r = R_b, z = −Z_b, its outer faces free; the impactor moves at V in −z at t = 0
+(``loads.impact``, an initial velocity [0, −V]); the axis holds u_r = 0 (``supports.axis``).
 
-    The region that can fracture, r < R_f, −D_f < z < 0, holds square cells of
-    size h ≈ d (``mesh.cell_size`` = 0: h = d, the process-zone size) with nodes
-    of their own (:func:`icrit.model.meshing.split_nodes`) tied into couple sets;
-    outside it the mesh is an ordinary conforming grid graded from h to
-    ``mesh.coarse_size`` (:func:`icrit.model.meshing.graded_coords`). The impactor is
-    meshed with the same grid lines and is conforming in itself. It touches the
-    target at t = 0 through the interface couple sets (an impactor node and the
-    target's copies at z = 0, r <= R_i), which a
-    :class:`~icrit.rules.interface.UnilateralContactRule` opens as soon as the normal
-    stress across them turns tensile after having been compressive: contact
-    without adhesion, exact for bodies that touch at t = 0 and do not touch
-    again (no contact algorithm is used). The target fractures by criterion (5)
-    (:class:`~icrit.rules.element.ElementStressRule`) on σrr and σzz (directions
-    ``("x", "y")``, couple sets split as in Fig. 8 of the paper). With
-    ``criterion.hoop = "erode"`` the hoop stress σθθ is checked as well and kills
-    the cell (``action = {"x": "ties", "y": "ties", "t": "erode"}``): hoop
-    tension opens radial planes, which a couple set of the (r, z) mesh cannot.
+The region that can fracture, r < R_f, −D_f < z < 0 (the group ``fracture``), holds square
+cells of size h ≈ d with nodes of their own tied into couple sets (a ``split-node`` entry);
+outside it the grid grows from h to ``mesh.coarse_size``. The impactor is meshed with the same
+grid lines. It touches the target at t = 0 through the interface couple sets (an impactor node
+and the target's copies at z = 0, r <= R_i), which the ``interface`` entry
+(:class:`~icrit.rules.interface.UnilateralContactRule`, run before the criterion) opens as soon
+as the normal stress across them turns tensile after having been compressive: contact without
+adhesion, exact for bodies that touch at t = 0 and do not touch again (no contact algorithm).
+The target fractures by criterion (5) (:class:`~icrit.rules.element.ElementStressRule`) on σrr
+and σzz (directions x, y; couple sets split as in Fig. 8 of the paper). With the hoop stress
+among the directions (``t``, action ``erode``) σθθ is checked as well and kills the cell: hoop
+tension opens radial planes, which a couple set of the (r, z) mesh cannot.
+
+What the study adds:
+
+- ``study.impactor_mass`` > 0 sets the impactor's density ρ_i = m / (π R_i² H)
+  (``materials.impactor.rho``, left at 0 in the file); its E and ν are the case's choice;
+- ``mesh.cell_size = 0``: d / ``mesh.cells_per_d`` of the target (refused beyond a factor 2 of it);
+- ``mesh.body_radius`` / ``mesh.body_depth`` = 0: the far field sized so that no reflection
+  enters the region before (1 + ``study.margin``) ``time.end`` (*Far field*); a body whose
+  reflection comes back before ``time.end`` is refused;
+- ``time.dt_max = 0``: the target's τ / ``time.resolution`` (the impactor never fractures: its
+  nominal τ does not cap the substep);
+- the probes ``impactor_velocity`` (mass-weighted mean v_z of the impactor, m/s, negative
+  downwards), ``momentum`` (total z momentum of the 3D bodies, N s), ``axis_pressure`` (Pa) and
+  ``energy_error`` (relative balance error, as :func:`icrit.results.files.energy_balance_error`);
+- the damage map and the zone sizes (:class:`CraterDamage`, an observer of the criterion):
+  series ``crater/*``, the snapshot field ``damage``, the zone figures and the shape where one
+  size matches the paper's;
+- the figures: the closed-form contact pressure and its error, the momentum drift, the energy
+  merged at t = 0, the far-field timing, the paper's zones.
 
 Impactor
-    The paper gives its size (1 m diameter, 1 m high), mass (366 kg) and speed
-    (2000 m/s) only. Its elastic constants are a choice of the case
-    (``impactor.E``, ``impactor.nu``), its density ρ_i = mass / (π R_i² H). It
-    never fractures: :data:`IMPACTOR_STRENGTH` only completes its
-    :class:`~icrit.model.materials.Material`.
+    The paper gives its size (1 m diameter, 1 m high), mass (366 kg) and speed (2000 m/s) only.
+    Its elastic constants are a choice of the case, its density follows from the mass. It never
+    fractures: its strength constants only complete its material.
 
 Closed form (early contact pressure)
-    Until relief waves from the edge of the contact reach the axis, the material
-    there is in uniaxial strain: a plane compression wave runs into each body and
-    the interface pressure is the impedance match
+    Until relief waves from the edge of the contact reach the axis, the material there is in
+    uniaxial strain: a plane compression wave runs into each body and the interface pressure is
+    the impedance match
 
         p = Z_i Z_t V / (Z_i + Z_t),   Z = ρ c_d,  c_d = sqrt((λ + 2μ)/ρ).
 
-    The relief from the impactor's free side reaches the axis at R_i / c_d,i, that
-    from the edge of the contact through the target at R_i / c_d,t, the one
-    reflected by the impactor's free top at 2H / c_d,i; the earliest ends the 1D
-    phase (:func:`one_d_phase_end`). The probe ``axis_pressure`` is the contact
-    pressure of the axis set (−σzz averaged over the impactor and target cells
-    around it, the multiplier of the tie); the summary compares its mean over the
-    last three quarters of the 1D phase with p (the discrete front rings about p
-    by a decaying ±10 %, the dispersion of the velocity jump at t = 0).
+    The relief from the impactor's free side reaches the axis at R_i / c_d,i, that from the edge
+    of the contact through the target at R_i / c_d,t, the one reflected by the impactor's free
+    top at 2H / c_d,i; the earliest ends the 1D phase (:func:`one_d_phase_end`). The probe
+    ``axis_pressure`` is the contact pressure of the axis set (−σzz averaged over the impactor
+    and target cells around it, the multiplier of the tie); the summary compares its mean over
+    the last three quarters of the 1D phase with p (the discrete front rings about p by a
+    decaying ±10 %, the dispersion of the velocity jump at t = 0).
 
 Far field
-    The outer faces are traction-free. A wave leaving the contact (r <= R_i,
-    z = 0) needs at least R_b − R_i to reach r = R_b and R_b − R_f more to come
-    back into the region (r <= R_f); downwards Z_b and Z_b − D_f. No reflection
-    enters the region before
+    The outer faces are traction-free. A wave leaving the contact (r <= R_i, z = 0) needs at
+    least R_b − R_i to reach r = R_b and R_b − R_f more to come back into the region
+    (r <= R_f); downwards Z_b and Z_b − D_f. No reflection enters the region before
 
         t_refl = min(2 R_b − R_i − R_f, 2 Z_b − D_f) / c_d,t
 
-    (:func:`reflection_time`). ``body.radius`` / ``body.depth`` = 0 size the body
-    so that t_refl = (1 + ``body.margin``) t_end; a given size with t_refl < t_end
-    is refused.
+    (:func:`reflection_time`).
 
 Damage map and zone sizes
-    A site is *damaged* when criterion (5) split its couple set (events of kind
-    ``"release"``, form ``"5"``); a cell, when the criterion killed it (hoop
-    erosion) or detected it (``criterion.action = "none"``). These are the nodes
-    of the paper's Fig. 9. The opening of the contact interface is not damage.
-    The damaged zone's diameter is 2 max r and its depth max(−z) over the damaged
-    sites and the nodes of damaged cells.
+    A site is *damaged* when criterion (5) split its couple set (events of kind ``"release"``,
+    form ``"5"``); a cell, when the criterion killed it (hoop erosion) or detected it (action
+    ``off``). These are the nodes of the paper's Fig. 9. The opening of the contact interface
+    is not damage. The damaged zone's diameter is 2 max r and its depth max(−z) over the
+    damaged sites and the nodes of damaged cells.
 
-    A cell is *fragmented* when it is cut free from every other cell: none of its
-    nodes is still in a couple set with a node of another live cell (every corner
-    set was released in the directions that part it from all its neighbours:
-    both inside the body, one on the surface or the axis). Such a cell is a free
-    body of size d, a fragment, whatever happens around it; cracks on some of its
-    sides only are damage, not fragmentation. The fragmentation zone's diameter
-    and depth are taken over the nodes of the fragmented cells.
-    :meth:`CraterDamage.damage_map` gives the map per cell (0 intact, 1 damaged,
-    2 fragmented).
+    A cell is *fragmented* when it is cut free from every other cell: none of its nodes is still
+    in a couple set with a node of another live cell (every corner set was released in the
+    directions that part it from all its neighbours: both inside the body, one on the surface
+    or the axis). Such a cell is a free body of size d, a fragment, whatever happens around it;
+    cracks on some of its sides only are damage, not fragmentation. The fragmentation zone's
+    diameter and depth are taken over the nodes of the fragmented cells.
+    :meth:`CraterDamage.damage_map` gives the map per cell (0 intact, 1 damaged, 2 fragmented).
 
-    The zones do not stop within the run: in this linear-elastic model the
-    compression pulse stays far above σc over tens of metres (the window of an
-    intact body still holds 15–20 σc at 5 m), and the damage front follows the
-    wave at 0.9–1.0 c_d, some 0.6 m behind it. The summary therefore also gives the shape where one size
-    matches the paper's (``*_depth_at_paper_diameter``, ``*_diameter_at_paper_depth``
-    and their times).
-
-Outputs
-    Probes ``impactor_velocity`` (mass-weighted mean v_z of the impactor, m/s,
-    negative downwards), ``momentum`` (total z momentum of the 3D bodies, N s),
-    ``axis_pressure`` (Pa) and ``energy_error`` (relative balance error, as
-    :func:`icrit.results.files.energy_balance_error`); series ``crater/*`` (zone sizes
-    and counts on the time axis); the summary with the zone sizes, the paper's
-    values, the closed-form pressure and its error, the momentum drift, the
-    energy balance and the far-field timing. The map: the events hold every
-    release with its position and direction, and with ``"tie"`` among
-    ``output.fields`` and ``output.snapshots`` > 0 (plus one snapshot at t = 0)
-    ``icrit render`` draws the released nodes.
+    The zones do not stop within the run: in this linear-elastic model the compression pulse
+    stays far above σc over tens of metres (the window of an intact body still holds 15–20 σc
+    at 5 m), and the damage front follows the wave at 0.9–1.0 c_d, some 0.6 m behind it. The
+    summary therefore also gives the shape where one size matches the paper's
+    (``*_depth_at_paper_diameter``, ``*_diameter_at_paper_depth`` and their times).
 
 Energy at t = 0
-    The interface sets tie impactor and target nodes that start at V and at rest:
-    their velocity is the mass-weighted mean, which keeps the momentum and loses
-    ½ m_i m_t V² / (m_i + m_t) per set (``interface_merge_energy_fraction``, 2 % of
-    ½ M V² for the default mesh). From there the balance holds to round-off.
+    The interface sets tie impactor and target nodes that start at V and at rest: their velocity
+    is the mass-weighted mean, which keeps the momentum and loses ½ m_i m_t V² / (m_i + m_t) per
+    set (``interface_merge_energy_fraction``, 2 % of ½ M V² for the default mesh). From there
+    the balance holds to round-off.
 """
 
 from __future__ import annotations
 
+import copy
 import math
-import warnings
-from dataclasses import dataclass
 from typing import TypedDict
 
 import numpy as np
@@ -117,22 +107,26 @@ import numpy as np
 from icrit.discrete.couples import CoupleSets
 from icrit.discrete.fem import node_masses
 from icrit.errors import InputError
-from icrit.model.case import get, optional
-from icrit.model.contact import boundary_edges
-from icrit.model.loads import InitialVelocity, Symmetry
+from icrit.model.description import Key
 from icrit.model.materials import Material
-from icrit.model.mesh import REGION_CELL_REFUSE, Mesh, rectangle, region_cell_sizes
-from icrit.model.meshing import graded_coords, split_nodes
-from icrit.model.problem import Problem
-from icrit.rules.base import FractureRule
+from icrit.model.mesh import REGION_CELL_REFUSE, region_cell_sizes
+from icrit.model.mesh_generators.half_space_and_impactor import NAME as GENERATOR
+from icrit.model.mesh_generators.half_space_and_impactor import check_sizes
 from icrit.rules.element import ElementStressRule
-from icrit.rules.interface import UnilateralContactRule, sites_between
-from icrit.run.orchestrator import Setup
-from icrit.setups import register_model
-from icrit.setups.common import material_from, user_dt
+from icrit.rules.interface import UnilateralContactRule
+from icrit.rules.observer import RuleObserver
+from icrit.setups.studies import Built, Study, Watch, entry_of, register_study
+
+#: The study's name (``[case] study``).
+STUDY = "crater"
 
 #: The idealisation: x = r >= 0, y = z; masses, momenta and energies of the backend are per radian.
 ANALYSIS = "axisymmetric"
+
+#: The entries the study reads: the interface between the bodies and the impactor's initial velocity.
+INTERFACE = "interface"
+IMPACT = "impact"
+
 
 class PaperZones(TypedDict):
     """Sizes of the zones (m); the fragmented diameter is the range the paper gives."""
@@ -147,30 +141,8 @@ class PaperZones(TypedDict):
 PAPER: PaperZones = {"damaged_diameter": 10.0, "damaged_depth": 3.0, "fragmented_diameter": (7.0, 10.0),
          "fragmented_depth": 3.0}
 
-#: Strength constants that complete the impactor's Material (σc in Pa, K_IC in Pa√m, τ in s):
-#: nominal aluminium-alloy values; the impactor is never checked for fracture.
-IMPACTOR_STRENGTH = {"sigma_c": 300.0e6, "K_IC": 30.0e6, "tau": 1.0e-6}
-
-#: Snapshot fields a case may ask for (those the orchestrator writes for this set-up).
-SNAPSHOT_FIELDS = ("displacement", "velocity", "acceleration", "stress", "alive", "tie", "damage")
-
 
 # ------------------------------------------------------------------ closed forms
-def impactor_material(mass: float, radius: float, height: float, E: float, nu: float,
-                      name: str = "impactor") -> Material:
-    """The impactor's material: E and ν as given, the density that gives ``mass`` to a cylinder.
-
-    Examples
-    --------
-    >>> m = impactor_material(366.0, 0.5, 1.0, 70e9, 0.33)
-    >>> round(m.rho * math.pi * 0.5**2 * 1.0, 9)
-    366.0
-    """
-    volume = math.pi * radius**2 * height
-    return Material(name, rho=mass / volume, E=E, nu=nu, source="case [impactor]: E, nu as given, "
-                    "density = mass / volume; strength constants nominal (never checked)", **IMPACTOR_STRENGTH)
-
-
 def impedance(material: Material) -> float:
     """Acoustic impedance ρ c_d in uniaxial strain, in Pa s/m."""
     return material.rho * material.c_d(ANALYSIS)
@@ -223,95 +195,6 @@ def reflection_time(body_radius: float, body_depth: float, fracture_radius: floa
     return min(radial, downward) / wave_speed
 
 
-# ------------------------------------------------------------------ mesh
-@dataclass(frozen=True)
-class CraterGeometry:
-    """Sizes of the impactor, the region that can fracture and the truncated half-space (m)."""
-
-    #: Impactor radius R_i.
-    impactor_radius: float
-    #: Impactor height H.
-    impactor_height: float
-    #: Radius R_f of the region that can fracture (split nodes, cells of size h).
-    fracture_radius: float
-    #: Depth D_f of that region below the surface.
-    fracture_depth: float
-    #: Radius R_b of the truncated half-space.
-    body_radius: float
-    #: Depth Z_b of the truncated half-space.
-    body_depth: float
-    #: Cell size h in the region and in the impactor (≈ d).
-    cell_size: float
-    #: Largest cell size of the graded far field.
-    coarse_size: float
-    #: Growth factor between neighbouring far-field cells (> 1).
-    growth: float = 1.1
-
-    def grid_lines(self) -> tuple[np.ndarray, np.ndarray]:
-        """Grid lines in r and z: uniform in [0, R_i], [R_i, R_f], [−D_f, 0] and [0, H] (each with
-        round(L/h) cells, so R_i, R_f, D_f and H are lines), graded outside."""
-        h = self.cell_size
-
-        def uniform(a, b):
-            return np.linspace(a, b, max(1, round((b - a) / h)) + 1)
-
-        r_fine = np.concatenate([uniform(0.0, self.impactor_radius), uniform(self.impactor_radius,
-                                                                            self.fracture_radius)[1:]])
-        step_r = r_fine[-1] - r_fine[-2]
-        r_far = graded_coords(self.fracture_radius, self.body_radius, step_r, max(self.coarse_size, step_r),
-                              self.fracture_radius, self.fracture_radius, ratio=self.growth)
-        z_fine = uniform(-self.fracture_depth, 0.0)
-        step_z = z_fine[1] - z_fine[0]
-        z_far = graded_coords(-self.body_depth, -self.fracture_depth, step_z, max(self.coarse_size, step_z),
-                              -self.fracture_depth, -self.fracture_depth, ratio=self.growth)
-        z_impactor = uniform(0.0, self.impactor_height)
-        return np.concatenate([r_fine, r_far[1:]]), np.concatenate([z_far[:-1], z_fine, z_impactor[1:]])
-
-    def mesh(self) -> Mesh:
-        """The conforming mesh of impactor and half-space (before the nodes are split).
-
-        Cell groups ``impactor`` (z > 0), ``target`` (z < 0), ``fracture`` (the target's cells
-        with r < R_f, z > −D_f) and ``all``; edge groups ``axis`` (r = 0), ``surface`` (the
-        free top of the target, z = 0 beyond R_i), ``impactor_face`` (the impactor's free
-        top and side), ``far`` (r = R_b and z = −Z_b).
-
-        Examples
-        --------
-        >>> g = CraterGeometry(0.5, 1.0, 1.0, 1.0, 2.0, 2.0, 0.25, 0.5)
-        >>> m = g.mesh()
-        >>> len(m.cell_groups["impactor"]), len(m.cell_groups["fracture"])
-        (8, 16)
-        """
-        r_lines, z_lines = self.grid_lines()
-        box = rectangle(0.0, 0.0, 1, 1, x_coords=r_lines, y_coords=z_lines)
-        centre = box.centroids()
-        tol = 1e-9 * max(self.body_radius, self.body_depth)
-        keep = (centre[:, 1] < 0.0) | (centre[:, 0] < self.impactor_radius)
-        used = np.zeros(box.n_nodes, dtype=bool)
-        used[box.cells[keep].ravel()] = True
-        new_index = np.cumsum(used) - 1
-        points = box.points[used]
-        cells = new_index[box.cells[keep]]
-        centre = centre[keep]
-        edges = boundary_edges(Mesh(points, cells, "quad"), np.arange(len(cells)))
-        a, b = points[edges[:, 0]], points[edges[:, 1]]
-
-        def on(axis, value):
-            return (np.abs(a[:, axis] - value) <= tol) & (np.abs(b[:, axis] - value) <= tol)
-
-        top_of_target = on(1, 0.0) & (np.minimum(a[:, 0], b[:, 0]) >= self.impactor_radius - tol)
-        axis = on(0, 0.0)
-        far = on(0, self.body_radius) | on(1, -self.body_depth)
-        impactor_face = ~axis & (np.minimum(a[:, 1], b[:, 1]) >= -tol) & ~top_of_target
-        target = np.flatnonzero(centre[:, 1] < 0.0)
-        fracture = target[(centre[target, 0] < self.fracture_radius) & (centre[target, 1] > -self.fracture_depth)]
-        return Mesh(points, cells, "quad",
-                    edge_groups={"axis": edges[axis], "surface": edges[top_of_target],
-                                 "impactor_face": edges[impactor_face], "far": edges[far]},
-                    cell_groups={"all": np.arange(len(cells)), "impactor": np.flatnonzero(centre[:, 1] > 0.0),
-                                 "target": target, "fracture": fracture})
-
-
 # ------------------------------------------------------------------ damage bookkeeping
 def fragmented_cells(couples: CoupleSets, cells) -> np.ndarray:
     """Mask over ``cells``: live cells none of whose nodes shares a couple set with another live cell.
@@ -319,6 +202,7 @@ def fragmented_cells(couples: CoupleSets, cells) -> np.ndarray:
     Examples
     --------
     >>> from icrit.model.mesh import rectangle
+    >>> from icrit.model.meshing import split_nodes
     >>> sets = CoupleSets(*split_nodes(rectangle(2.0, 1.0, 2, 1)))
     >>> fragmented_cells(sets, [0, 1]).tolist()
     [False, False]
@@ -343,17 +227,19 @@ def _extent(points: np.ndarray) -> tuple[float, float]:
     return 2.0 * float(points[:, 0].max()), max(0.0, float(-points[:, 1].min()))
 
 
-class CraterDamage(FractureRule):
-    """Criterion (5) on the region that can fracture, with the damage map and the zone sizes.
 
-    Wraps the :class:`~icrit.rules.element.ElementStressRule` of the run: every event passes
-    through unchanged, and the sites (releases) and cells (kills, detections) where the
-    criterion was met are remembered for :meth:`damage_map` and :meth:`zone_figures`.
+
+class CraterDamage(RuleObserver):
+    """Watches criterion (5) on the region that can fracture: the damage map and the zone sizes.
+
+    Every event of the :class:`~icrit.rules.element.ElementStressRule` passes through unchanged;
+    the sites (releases) and cells (kills, detections) where the criterion was met are remembered
+    for :meth:`damage_map` and :meth:`zone_figures`.
 
     Parameters
     ----------
     rule : icrit.rules.element.ElementStressRule
-        The criterion; it shares ``couples`` with the contact rule.
+        The criterion; it shares ``couples`` with the interface rule.
     couples : icrit.discrete.couples.CoupleSets
     cells : array of int
         The region that can fracture.
@@ -364,10 +250,10 @@ class CraterDamage(FractureRule):
     """
 
     def __init__(self, rule: ElementStressRule, couples: CoupleSets, cells, cell_size: float, region: tuple):
-        self.rule = rule
+        super().__init__(rule)
+        self.snapshot_fields = tuple(dict.fromkeys((*self.snapshot_fields, "damage")))
         self.couples = couples
         self.cells = np.asarray(cells, dtype=np.int64)
-        self.changes_topology = rule.changes_topology
         self.cell_size = float(cell_size)
         self.region = tuple(float(v) for v in region)
         mesh = couples.mesh
@@ -386,17 +272,7 @@ class CraterDamage(FractureRule):
         self._figures: dict | None = None
         self._volume: np.ndarray | None = None
 
-    def alive_cells(self) -> np.ndarray:
-        return self.rule.alive_cells()
-
-    def couple_sets(self):
-        return self.rule.couple_sets()
-
-    def attach(self, backend, problem, dt):
-        self.rule.attach(backend, problem, dt)
-
-    def after_substep(self, backend, step):
-        events = self.rule.after_substep(backend, step)
+    def observe(self, events, backend, step):
         for event in events:
             if event.kind == "release":
                 self.site_hit[self.initial_tie[event.index]] = True
@@ -411,7 +287,6 @@ class CraterDamage(FractureRule):
             f = self.zone_figures()
             self.history.append((backend.time, f["damaged_diameter"], f["damaged_depth"], f["fragmented_diameter"],
                                  f["fragmented_depth"]))
-        return events
 
     # ------------------------------------------------------------------ read-outs
     def damage_map(self) -> np.ndarray:
@@ -429,9 +304,7 @@ class CraterDamage(FractureRule):
         return np.concatenate([mesh.points[np.flatnonzero(self.site_hit)],
                                mesh.points[mesh.cells[hit_cells]].reshape(-1, 2)])
 
-    snapshot_fields = ("damage",)
-
-    def snapshot_field(self, name: str):
+    def own_snapshot_field(self, name: str):
         """The cell field ``"damage"`` (:meth:`damage_map`) for snapshots; ``None`` for other names."""
         return self.damage_map() if name == "damage" else None
 
@@ -456,7 +329,7 @@ class CraterDamage(FractureRule):
         damaged_diameter, damaged_depth = _extent(damaged_points)
         fragmented_diameter, fragmented_depth = _extent(fragment_points)
         damage = self.damage_map()
-        # Volume of revolution of each cell: 2π × area × r of its centroid (Pappus; exact for rectangles).
+        # Volume of revolution of each cell: 2π × area × r of its centroid (Pappus, exact for any cell).
         if self._volume is None:
             self._volume = 2.0 * math.pi * mesh.cell_areas() * mesh.centroids()[:, 0]
         volume = self._volume
@@ -471,87 +344,31 @@ class CraterDamage(FractureRule):
                 "fragmented_cells": len(fragments), "fragmented_volume": float(volume[fragments].sum()),
                 "damage_reaches_region_edge": reaches}
 
-    # ------------------------------------------------------------------ rule protocol
-    def series(self):
-        out = dict(self.rule.series())
+    # ------------------------------------------------------------------ the observer's own outputs
+    def own_series(self):
         figures = self.zone_figures()
-        for key in ("damaged_diameter", "damaged_depth", "fragmented_diameter", "fragmented_depth",
-                    "damaged_sites", "fragmented_cells"):
-            out[f"crater/{key}"] = float(figures[key])
-        return out
+        return {f"crater/{key}": float(figures[key]) for key in (
+            "damaged_diameter", "damaged_depth", "fragmented_diameter", "fragmented_depth", "damaged_sites",
+            "fragmented_cells")}
 
-    def summary(self):
-        out = dict(self.rule.summary())
-        out.update(self.zone_figures())
+    def own_summary(self):
+        out = self.zone_figures()
         out["first_damage_time"] = self.first_time if math.isfinite(self.first_time) else None
         out["last_damage_time"] = self.last_time if math.isfinite(self.last_time) else None
+        out.update(_paper_comparison(self.zone_history()))
         return out
 
-    def state(self):
-        # The zone history whole: a checkpoint restores a new rule, whose history starts empty.
-        return {"rule": self.rule.state(), "site_hit": self.site_hit.copy(), "cell_hit": self.cell_hit.copy(),
+    def own_state(self):
+        # The zone history whole: a checkpoint restores a new observer, whose history starts empty.
+        return {"site_hit": self.site_hit.copy(), "cell_hit": self.cell_hit.copy(),
                 "times": (self.first_time, self.last_time), "history": list(self.history)}
 
-    def set_state(self, state):
-        self.rule.set_state(state["rule"])
+    def set_own_state(self, state):
         self.site_hit = state["site_hit"].copy()
         self.cell_hit = state["cell_hit"].copy()
         self.first_time, self.last_time = state["times"]
         self.history[:] = state["history"]
         self._figures = None
-
-
-# ------------------------------------------------------------------ the case
-def _impactor(data) -> tuple[Material, float, float, float]:
-    """The impactor's material, radius, height and speed from ``[impactor]``, checked."""
-    radius = get(data, "impactor.radius", float, low=0.0, low_open=True)
-    height = get(data, "impactor.height", float, low=0.0, low_open=True)
-    mass = get(data, "impactor.mass", float, low=0.0, low_open=True)
-    speed = get(data, "impactor.speed", float, low=0.0, low_open=True)
-    E = get(data, "impactor.E", float)
-    nu = get(data, "impactor.nu", float)
-    if not E > 0:
-        raise InputError("impactor.E", E, "a Young's modulus > 0 Pa (the impactor region needs a material)")
-    if not 0.0 <= nu < 0.5:
-        raise InputError("impactor.nu", nu, "0 <= nu < 0.5 (the impactor region needs a material)")
-    standoff = get(data, "impactor.standoff", float)
-    if standoff < 0:
-        raise InputError("impactor.standoff", standoff, "0 m: the impactor overlaps the target by "
-                         f"{-standoff:g} m (its face must touch the surface z = 0 at t = 0)")
-    if standoff > 0:
-        raise InputError("impactor.standoff", standoff, "0 m: the impactor must touch the target at t = 0 (it is "
-                         "tied to it through the interface couple sets; a gap would need a contact algorithm)")
-    return impactor_material(mass, radius, height, E, nu), radius, height, speed
-
-
-def _target(data) -> Material:
-    name = get(data, "material.name", str)
-    if not name.strip():
-        raise InputError("material.name", name, "a library material for the target (the half-space and its "
-                         "region that can fracture need one), e.g. 'basalt'")
-    return material_from(data)
-
-
-def _cell_size(data, material) -> float:
-    """h from ``mesh.cell_size`` (0: d), warned about beyond 10 % of d and refused beyond 2x."""
-    h = get(data, "mesh.cell_size", float, low=0.0)
-    if h == 0.0:
-        return material.d
-    ratio = h / material.d
-    if ratio > REGION_CELL_REFUSE or ratio < 1.0 / REGION_CELL_REFUSE:
-        raise InputError("mesh.cell_size", h, f"a cell size within a factor {REGION_CELL_REFUSE:g} of d = "
-                         f"{material.d:.6g} m (criterion (5) needs cells of size d; 0 = d)")
-    return h
-
-
-def _check_region_cells(mesh: Mesh, cells: np.ndarray, d: float) -> dict:
-    """Sizes of the region's cells against d (:func:`icrit.model.mesh.region_cell_sizes`): warned
-    about beyond 10 %, refused beyond 2x. Returns the figures ``cell_size_min``, ``cell_size_max``,
-    ``cell_size_deviation``."""
-    figures = region_cell_sizes(mesh, cells, d, "mesh.cell_size")
-    for text in figures.pop("warnings"):
-        warnings.warn(text, stacklevel=3)
-    return figures
 
 
 def _paper_comparison(history: dict) -> dict:
@@ -575,97 +392,120 @@ def _paper_comparison(history: dict) -> dict:
     return out
 
 
-def _far_field(data, r_i, r_f, d_f, h, coarse, c_t, t_end) -> tuple[float, float, float]:
-    """Radius and depth of the truncated half-space (0: sized for (1 + margin) t_end) and the time
-    the first reflection enters the region; a body too small for the region or the run is refused."""
-    margin = get(data, "body.margin", float, low=0.0)
-    r_b = get(data, "body.radius", float, low=0.0)
-    z_b = get(data, "body.depth", float, low=0.0)
+# ------------------------------------------------------------------ the study
+def _entry_on(data: dict, group: str) -> str:
+    """The name of the ``[materials.NAME]`` entry on the cell group ``group``."""
+    for name, table in data["materials"].items():
+        if group in table["groups"]:
+            return name
+    raise InputError("materials", sorted(data["materials"]), f"a [materials.NAME] entry with groups = [{group!r}]: "
+                     f"the study {STUDY!r} reads the material of the {group}")
+
+
+def _bodies(data: dict, materials: dict) -> tuple[Material, Material]:
+    """The target's and the impactor's materials (the entries on the groups ``target`` and ``impactor``)."""
+    return materials[_entry_on(data, "target")], materials[_entry_on(data, "impactor")]
+
+
+def impact_speed(data: dict) -> float:
+    """V of the impactor's initial velocity ``loads.impact`` = [0, −V] (V > 0)."""
+    entry = entry_of(data, "loads", IMPACT, "initial_velocity", STUDY)
+    value = entry["value"]
+    if entry["gradient"] or len(value) != 2 or value[0] != 0.0 or not value[1] < 0.0:
+        raise InputError(f"loads.{IMPACT}.value", value, "a uniform velocity [0, -V] with V > 0 m/s (the impactor "
+                         "moves along -z onto the surface)")
+    return -float(value[1])
+
+
+def _far_field(mesh: dict, margin: float, c_t: float, t_end: float) -> float:
+    """``mesh.body_radius`` / ``mesh.body_depth`` filled in where 0 (reflections back after
+    (1 + margin) t_end), the sizes checked; returns the time the first reflection enters the
+    region, refused when it comes before ``t_end``."""
+    r_i, r_f, d_f, coarse = mesh["impactor_radius"], mesh["fracture_radius"], mesh["fracture_depth"], \
+        mesh["coarse_size"]
     travel = (1.0 + margin) * c_t * t_end
-    if r_b == 0.0:
-        r_b = max(0.5 * (travel + r_i + r_f), r_f + 2 * coarse)
-    if z_b == 0.0:
-        z_b = max(0.5 * (travel + d_f), d_f + 2 * coarse)
-    for key, size, inner in (("body.radius", r_b, r_f), ("body.depth", z_b, d_f)):
-        if size < inner + h:
-            raise InputError(key, size, f"a size > the region that can fracture ({inner:g} m) by a cell: cells of "
-                             "the region outside the body would have no material")
+    if mesh["body_radius"] == 0.0:
+        mesh["body_radius"] = max(0.5 * (travel + r_i + r_f), r_f + 2 * coarse)
+    if mesh["body_depth"] == 0.0:
+        mesh["body_depth"] = max(0.5 * (travel + d_f), d_f + 2 * coarse)
+    check_sizes(mesh, mesh["cell_size"])
+    r_b, z_b = mesh["body_radius"], mesh["body_depth"]
     t_reflect = reflection_time(r_b, z_b, r_f, d_f, r_i, c_t)
     if t_reflect < t_end:
         raise InputError("time.end", t_end, f"an end time <= {t_reflect:.6g} s, when the first wave reflected by "
                          f"the far field (body {r_b:g} x {z_b:g} m) enters the region that can fracture; or a "
-                         "larger body (0 = sized automatically)")
-    return r_b, z_b, t_reflect
+                         "larger body (mesh.body_radius, mesh.body_depth; 0 = sized automatically)")
+    return t_reflect
 
 
-@register_model("normal-impact")
-def normal_impact(case):
-    data = case.data
-    target = _target(data)
-    impactor, r_i, height, speed = _impactor(data)
-    h = _cell_size(data, target)
-    r_f = get(data, "mesh.fracture_radius", float, low=0.0, low_open=True)
-    d_f = get(data, "mesh.fracture_depth", float, low=0.0, low_open=True)
-    if r_f < r_i + h * (1 - 1e-9):
-        raise InputError("mesh.fracture_radius", r_f, f"a radius >= impactor.radius + one cell = {r_i + h:.6g} m "
-                         "(the whole contact must lie on split nodes)")
-    if d_f < 2 * h * (1 - 1e-9):
-        raise InputError("mesh.fracture_depth", d_f, f"a depth >= two cells = {2 * h:.6g} m")
-    coarse = get(data, "mesh.coarse_size", float, low=0.0, low_open=True)
-    growth = get(data, "mesh.growth", float, low=1.0, low_open=True)
-    t_end = get(data, "time.end", float, low=0.0, low_open=True)
-    c_t = target.c_d(ANALYSIS)
-    r_b, z_b, t_reflect = _far_field(data, r_i, r_f, d_f, h, coarse, c_t, t_end)
-    fields = tuple(get(data, "output.fields", list))
-    for name in fields:
-        if name not in SNAPSHOT_FIELDS:
-            raise InputError("output.fields", name, "snapshot fields among " + ", ".join(SNAPSHOT_FIELDS))
+def _prepare(data: dict, materials: dict) -> dict:
+    if data["body"]["analysis"] != ANALYSIS:
+        raise InputError("body.analysis", data["body"]["analysis"], f"{ANALYSIS!r} (the study {STUDY!r} is of a "
+                         "cylinder on a half-space, a body of revolution)")
+    if data["mesh"]["generator"] != GENERATOR:
+        raise InputError("mesh.generator", data["mesh"]["generator"] or data["mesh"]["file"], f"{GENERATOR!r} (the "
+                         f"study {STUDY!r} reads its sizes)")
+    entry_of(data, "fracture", INTERFACE, "interface", STUDY)
+    impact_speed(data)
+    target_entry, impactor_entry = _entry_on(data, "target"), _entry_on(data, "impactor")
+    if target_entry not in materials:
+        raise InputError(f"materials.{target_entry}", "incomplete", "a library material for the target (name = ...; "
+                         "the half-space and its region that can fracture need one) or all six constants")
+    target = materials[target_entry]
+    out = copy.deepcopy(data)
+    mesh, study, time = out["mesh"], out["study"], out["time"]
+    size = target.d / mesh["cells_per_d"]
+    if mesh["cell_size"] == 0.0:
+        mesh["cell_size"] = size
+    else:
+        ratio = mesh["cell_size"] / size
+        if ratio > REGION_CELL_REFUSE or ratio < 1.0 / REGION_CELL_REFUSE:
+            raise InputError("mesh.cell_size", mesh["cell_size"], f"a cell size within a factor {REGION_CELL_REFUSE:g} "
+                             f"of d / cells_per_d = {size:.6g} m (criterion (5) needs cells of size d; 0 = that size)")
+    mass = study["impactor_mass"]
+    if mass > 0:
+        if out["materials"][impactor_entry]["rho"] != 0.0:
+            raise InputError("study.impactor_mass", mass, f"0 when materials.{impactor_entry}.rho is given (the mass "
+                             "sets the density)")
+        out["materials"][impactor_entry]["rho"] = mass / (math.pi * mesh["impactor_radius"] ** 2
+                                                           * mesh["impactor_height"])
+    if time["end"] == 0.0:
+        raise InputError("time.end", 0.0, f"an end time > 0 s (the study {STUDY!r} does not derive it)")
+    _far_field(mesh, study["margin"], target.c_d(ANALYSIS), time["end"])
+    if time["dt_max"] == 0.0 and time["resolution"]:
+        # Only the target fractures: its incubation time sets the accuracy cap, not the impactor's nominal one.
+        time["dt_max"] = target.tau / time["resolution"]
+    return out
 
-    geometry = CraterGeometry(r_i, height, r_f, d_f, r_b, z_b, h, coarse, growth)
-    base = geometry.mesh()
-    impactor_cells = base.cell_groups["impactor"]
-    target_cells = base.cell_groups["target"]
-    fracture_cells = base.cell_groups["fracture"]
-    material_of_cell = np.full(base.n_cells, -1, dtype=np.int64)
-    material_of_cell[target_cells] = 0
-    material_of_cell[impactor_cells] = 1
-    if np.any(material_of_cell < 0):
-        bad = int(np.flatnonzero(material_of_cell < 0)[0])
-        raise InputError("mesh", f"cell {bad} at {base.centroids()[bad].tolist()} in no body",
-                         "every cell in the impactor or the target (a region without material)")
-    cell_figures = _check_region_cells(base, fracture_cells, target.d)
-    mesh, tie = split_nodes(base, cells=fracture_cells)
-    couples = CoupleSets(mesh, tie)
-    loads = (InitialVelocity((0.0, -speed), group="impactor"), Symmetry("axis", 0))
-    problem = Problem(mesh, (target, impactor), ANALYSIS, loads, material_of_cell=material_of_cell,
-                      tie=couples.tie,
-                      description=f"cylinder {2 * r_i:g} x {height:g} m, {get(data, 'impactor.mass', float):g} kg at "
-                                  f"{speed:g} m/s onto {target.name}, axisymmetric, h = {h:.4g} m")
-    interface = sites_between(couples, impactor_cells, target_cells)
-    contact = UnilateralContactRule(couples, interface, "y")
 
-    action = get(data, "criterion.action", str, choices=("ties", "none"))
-    hoop = get(data, "criterion.hoop", str, choices=("off", "erode"))
-    directions, rule_action = ("x", "y"), action
-    if hoop == "erode":
-        directions = ("x", "y", "t")
-        if action == "ties":
-            # Hoop tension opens radial planes, which a 2D couple set cannot: the cell is eroded.
-            rule_action = {"x": "ties", "y": "ties", "t": "erode"}
-    criterion = ElementStressRule(directions=directions, action=rule_action, cells=fracture_cells,
-                                  couples=couples, track_peak=True, max_blocks=optional(data, "numerics.max_blocks"))
-    damage = CraterDamage(criterion, couples, fracture_cells, h, (r_f, d_f))
-
+def _watch(data: dict, materials: dict, built: Built) -> Watch:
+    target = _bodies(data, materials)[0]
+    spec = data["mesh"]
+    problem = built.problem
+    mesh = problem.mesh
+    contact = next((rule for rule in built.rules if isinstance(rule, UnilateralContactRule)
+                    and rule.name == INTERFACE), None)
+    criteria = [rule for rule in built.rules if isinstance(rule, ElementStressRule)]
+    couples = built.couples
+    if contact is None or couples is None or len(criteria) != 1 or criteria[0].cells_arg is None:
+        raise InputError("fracture", sorted(data["fracture"]), f"an interface entry [fracture.{INTERFACE}] and one "
+                         f"split-node region on the target: the study {STUDY!r} reads both")
+    criterion = criteria[0]
+    cells = np.asarray(criterion.cells_arg, dtype=np.int64)
+    damage = CraterDamage(criterion, couples, cells, spec["cell_size"],
+                          (spec["fracture_radius"], spec["fracture_depth"]))
+    impactor_cells = mesh.cell_groups["impactor"]
     masses = node_masses(problem)
     impactor_nodes = np.unique(mesh.cells[impactor_cells])
     impactor_mass = float(masses[impactor_nodes].sum())
-    total_mass_3d = 2.0 * math.pi * impactor_mass
-    initial_momentum = -total_mass_3d * speed
+    sizes = region_cell_sizes(mesh, cells, target.d, "mesh.cell_size", cells_per_d=spec["cells_per_d"])
+    sizes.pop("warnings")                   # the description's check warned already
+    record: dict = {"impactor_velocity": {}, "momentum": {}, "axis_pressure": {}, "energy_error": {}, "supply": {},
+                    "mesh": {"impactor_mass_of_mesh": 2.0 * math.pi * impactor_mass, "n_cells": mesh.n_cells,
+                             "n_cells_fracture": len(cells), "n_cells_impactor": len(impactor_cells),
+                             "n_nodes": mesh.n_nodes, **sizes}}
     axis_row = int(np.argmin(mesh.points[contact.sites, 0]))
-    p_closed = impedance_match_pressure(impactor, target, speed)
-    t_edge = one_d_phase_end(impactor, target, r_i, height)
-    record = {"impactor_velocity": {}, "momentum": {}, "axis_pressure": {}, "energy_error": {}}
-    supply = {}
+    supply = record["supply"]
 
     def impactor_velocity(backend):
         v = backend.nodal_field("velocity")[impactor_nodes, 1]
@@ -698,49 +538,76 @@ def normal_impact(case):
         record["energy_error"][backend.time] = value
         return value
 
-    def post(summary):
-        out = {"impactor_speed": speed, "impactor_radius": r_i, "impactor_height": height,
-               "impactor_density": impactor.rho, "impactor_E": impactor.E, "impactor_nu": impactor.nu,
-               "impactor_mass_of_mesh": total_mass_3d, "impactor_wave_speed": impactor.c_d(ANALYSIS),
-               "target_wave_speed": c_t, "impedance_impactor": impedance(impactor),
-               "impedance_target": impedance(target), "d": target.d, "cell_size": h, **cell_figures,
-               "n_cells": mesh.n_cells, "n_cells_fracture": len(fracture_cells),
-               "n_cells_impactor": len(impactor_cells), "n_nodes": mesh.n_nodes,
-               "fracture_radius": r_f, "fracture_depth": d_f, "body_radius": r_b, "body_depth": z_b,
-               "reflection_time": t_reflect, "end_time": t_end,
-               "closed_form_contact_pressure": p_closed, "one_d_phase_end": t_edge,
-               "paper_damaged_diameter": PAPER["damaged_diameter"], "paper_damaged_depth": PAPER["damaged_depth"],
-               "paper_fragmented_diameter": list(PAPER["fragmented_diameter"]),
-               "paper_fragmented_depth": PAPER["fragmented_depth"]}
-        # The 1D phase, its first quarter left out: the front rings about p (dispersion of the
-        # velocity jump at t = 0) and the mean over several periods of that ringing is what compares.
-        pressure = record["axis_pressure"]
-        early = [p for t, p in pressure.items() if 0.25 * t_edge <= t <= t_edge]
-        if early:
-            mean = float(np.mean(early))
-            out.update(axis_pressure_1d=mean, relative_error_contact_pressure=abs(mean - p_closed) / p_closed)
-        p = np.array(list(record["momentum"].values()))
-        if p.size:
-            out["momentum_relative_drift"] = float(np.max(np.abs(p - initial_momentum)) / abs(initial_momentum))
-        v = record["impactor_velocity"]
-        if v:
-            out["impactor_velocity_initial"] = v[min(v)]
-            out["impactor_velocity_final"] = v[max(v)]
-        if supply:
-            ideal = 0.5 * total_mass_3d * speed**2
-            out["initial_energy_J"] = 2.0 * math.pi * supply["kinetic"]
-            # Tying the interface nodes at t = 0 merges their masses (momentum kept, energy not).
-            out["interface_merge_energy_fraction"] = 1.0 - 2.0 * math.pi * supply["initial"] / ideal
-        out.update(_paper_comparison(damage.zone_history()))
-        return out
+    rules = tuple(damage if rule is criterion else rule for rule in built.rules)
+    return Watch(probes={"impactor_velocity": impactor_velocity, "momentum": momentum, "axis_pressure": axis_pressure,
+                         "energy_error": energy_error}, record=record, rules=rules)
 
-    dt = user_dt(data)
-    snapshots = get(data, "output.snapshots", int, low=0)
-    return Setup(problem=problem, rules=[contact, damage], t_end=t_end, dt=dt,
-                 safety=get(data, "time.safety", float, low=0.1, high=1.0),
-                 record_every=get(data, "output.record_every", int, low=0),
-                 probes={"impactor_velocity": impactor_velocity, "momentum": momentum,
-                         "axis_pressure": axis_pressure, "energy_error": energy_error}, post=post,
-                 probe_state={"record": record, "supply": supply},      # what the probes kept, for checkpoints
-                 snapshot_times=tuple(np.linspace(0.0, t_end, snapshots + 1)) if snapshots else (),
-                 snapshot_fields=fields)
+
+def _figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
+    target, impactor = _bodies(data, materials)
+    speed = impact_speed(data)
+    spec, t_end = data["mesh"], data["time"]["end"]
+    r_i, height = spec["impactor_radius"], spec["impactor_height"]
+    c_t = target.c_d(ANALYSIS)
+    p_closed = impedance_match_pressure(impactor, target, speed)
+    t_edge = one_d_phase_end(impactor, target, r_i, height)
+    fixed = record["mesh"]
+    total_mass_3d = fixed["impactor_mass_of_mesh"]
+    out = {"impactor_speed": speed, "impactor_radius": r_i, "impactor_height": height,
+           "impactor_density": impactor.rho, "impactor_E": impactor.E, "impactor_nu": impactor.nu,
+           "impactor_mass_of_mesh": total_mass_3d, "impactor_wave_speed": impactor.c_d(ANALYSIS),
+           "target_wave_speed": c_t, "impedance_impactor": impedance(impactor),
+           "impedance_target": impedance(target), "d": target.d, "cell_size": spec["cell_size"],
+           **{key: fixed[key] for key in ("cell_size_min", "cell_size_max", "cell_size_deviation", "n_cells",
+                                          "n_cells_fracture", "n_cells_impactor", "n_nodes")},
+           "fracture_radius": spec["fracture_radius"], "fracture_depth": spec["fracture_depth"],
+           "body_radius": spec["body_radius"], "body_depth": spec["body_depth"],
+           "reflection_time": reflection_time(spec["body_radius"], spec["body_depth"], spec["fracture_radius"],
+                                              spec["fracture_depth"], r_i, c_t),
+           "end_time": t_end, "closed_form_contact_pressure": p_closed, "one_d_phase_end": t_edge,
+           "paper_damaged_diameter": PAPER["damaged_diameter"], "paper_damaged_depth": PAPER["damaged_depth"],
+           "paper_fragmented_diameter": list(PAPER["fragmented_diameter"]),
+           "paper_fragmented_depth": PAPER["fragmented_depth"]}
+    # The 1D phase, its first quarter left out: the front rings about p (dispersion of the
+    # velocity jump at t = 0) and the mean over several periods of that ringing is what compares.
+    pressure = record["axis_pressure"]
+    early = [p for t, p in pressure.items() if 0.25 * t_edge <= t <= t_edge]
+    if early:
+        mean = float(np.mean(early))
+        out.update(axis_pressure_1d=mean, relative_error_contact_pressure=abs(mean - p_closed) / p_closed)
+    p = np.array(list(record["momentum"].values()))
+    initial_momentum = -total_mass_3d * speed
+    if p.size:
+        out["momentum_relative_drift"] = float(np.max(np.abs(p - initial_momentum)) / abs(initial_momentum))
+    v = record["impactor_velocity"]
+    if v:
+        out["impactor_velocity_initial"] = v[min(v)]
+        out["impactor_velocity_final"] = v[max(v)]
+    supply = record["supply"]
+    if supply:
+        ideal = 0.5 * total_mass_3d * speed**2
+        out["initial_energy_J"] = 2.0 * math.pi * supply["kinetic"]
+        # Tying the interface nodes at t = 0 merges their masses (momentum kept, energy not).
+        out["interface_merge_energy_fraction"] = 1.0 - 2.0 * math.pi * supply["initial"] / ideal
+    return out
+
+
+register_study(Study(
+    STUDY,
+    "normal impact of a cylinder on a half-space (mesh generator half-space-and-impactor; materials on the groups "
+    "target and impactor; loads.impact: the impactor's initial velocity [0, -V]; fracture.interface: the contact "
+    "without adhesion; a split-node region on fracture): study.impactor_mass > 0 sets the impactor's density "
+    "(materials.impactor.rho = 0), mesh.cell_size = 0 takes d / cells_per_d of the target, mesh.body_radius and "
+    "mesh.body_depth = 0 size the far field so that no reflection enters the region before (1 + study.margin) x "
+    "time.end, time.dt_max = 0 takes the target's tau / time.resolution; records the impactor's velocity, the "
+    "momentum, the contact pressure at the axis and the energy balance, the damage map (snapshot field damage) and "
+    "the zone sizes (series crater/*), and compares the early contact pressure with the impedance match and the "
+    "zones with the paper's",
+    {"impactor_mass": Key("float", 0.0, "mass of the impactor, which sets its density (0: materials.impactor.rho "
+                          "as given)", unit="kg", low=0.0, example=366.0),
+     "margin": Key("float", 0.1, "automatic far field (mesh.body_radius, mesh.body_depth = 0): reflections come back "
+                   "after (1 + margin) x time.end", low=0.0)},
+    _prepare,
+    _figures,
+    _watch,
+))

@@ -65,7 +65,8 @@ COARSE_FACTOR = 4.0
 def problem_setup(case) -> Setup:
     """The :class:`~icrit.run.orchestrator.Setup` of a problem description."""
     data = case.data
-    materials = materials_of(data)
+    # A study may complete a material (e.g. an impactor's density from its mass): its prepare sees the complete ones.
+    materials = materials_of(data, incomplete=bool(data["case"]["study"]))
     study = None
     if data["case"]["study"]:
         from icrit.setups.studies import get_study
@@ -105,7 +106,8 @@ def problem_setup(case) -> Setup:
     contacts = tuple(_contacts(data, mesh, tie))
     crack = None
     if cracks:
-        crack, held, mesh, material_of_cell, mirror = _crack_line(data, cracks[0], mesh, loads, material_of_cell)
+        crack, held, mesh, material_of_cell, mirror = _crack_line(data, cracks[0], mesh, loads, material_of_cell,
+                                                                  tuple(materials.values()))
         loads = loads + held
         contacts = contacts + mirror
     from icrit.model.viscosity import viscosity_from
@@ -178,8 +180,9 @@ def _resolution_cap(tau: float, resolution: int) -> float | None:
 
 
 # ------------------------------------------------------------------ materials
-def materials_of(data: dict) -> dict[str, Material]:
-    """The materials of a description by name, each checked for plausible constants."""
+def materials_of(data: dict, incomplete: bool = False) -> dict[str, Material]:
+    """The materials of a description by name, each checked for plausible constants (``incomplete``:
+    the materials of constants without a library name that miss some are left out, not refused)."""
     out = {}
     for name, table in data["materials"].items():
         where = f"materials.{name}"
@@ -192,6 +195,8 @@ def materials_of(data: dict) -> dict[str, Material]:
                 **given)
         else:
             missing = [f"{where}.{k}" for k in MATERIAL_KEYS if k not in given]
+            if missing and incomplete:
+                continue
             if missing:
                 raise InputError(where, "no library name", "a library material (name = ...; see `icrit materials`) "
                                  "or all six constants: missing " + ", ".join(missing))
@@ -462,11 +467,17 @@ def _check_region_sizes(mesh, cells, material_of_cell, materials, entries, cells
     return figures
 
 
-def _crack_line(data: dict, entry: str, mesh: Mesh, loads: tuple, material_of_cell: np.ndarray):
+def _crack_line(data: dict, entry: str, mesh: Mesh, loads: tuple, material_of_cell: np.ndarray,
+                materials: tuple = ()):
     """The :class:`~icrit.rules.crack_line.CrackLineRule` of a crack-line entry, the supports that
     hold its ligament (u_y = 0 on the line; the rule releases it as the crack passes), and with
     ``mirror`` the mesh with a rigid mirror under the line (:mod:`icrit.setups.crack_faces`), its
-    materials and its contact: ``(rule, supports, mesh, material_of_cell, contacts)``."""
+    materials and its contact: ``(rule, supports, mesh, material_of_cell, contacts)``.
+
+    With ``stop`` the line ahead of the tip is evaluated (and mirrored) up to stop + d only; a
+    crack that advances must find line nodes at the tip and at every multiple of d ahead of it
+    up to there (d of the material at the tip). A static initial state is a preload that has
+    acted for ever: the rule's windows start full of their t = 0 values."""
     from icrit.criterion.forms import form_number
     from icrit.rules.crack_line import TIP_FORMS, CrackLineRule
 
@@ -488,8 +499,25 @@ def _crack_line(data: dict, entry: str, mesh: Mesh, loads: tuple, material_of_ce
     distance = np.hypot(mesh.points[nodes, 0] - tip[0], ys - tip[1])
     if float(distance.min()) > 1e-6 * extent:
         raise InputError(f"{where}.tip", tip, f"a node of {line} (the nearest is {distance.min():.3g} m away)")
-    x_tip = float(mesh.points[nodes[int(np.argmin(distance))], 0])
+    tip_node = int(nodes[int(np.argmin(distance))])
+    x_tip = float(mesh.points[tip_node, 0])
     line_nodes = nodes[mesh.points[nodes, 0] >= x_tip - 1e-9 * extent]
+    stop = spec["stop"]
+    x_stop = None
+    if stop != 0.0 or spec["advance"]:
+        at_tip = np.flatnonzero((mesh.cells == tip_node).any(axis=1))
+        d = materials[int(material_of_cell[at_tip[0]])].d if materials else 0.0
+    if stop != 0.0:
+        if not stop > x_tip:
+            raise InputError(f"{where}.stop", stop, f"a position ahead of the tip x = {x_tip:g} m (0: no stop)")
+        x_stop = stop
+        line_nodes = line_nodes[mesh.points[line_nodes, 0] <= stop + d + 1e-6 * d]
+    release_form = form_number(spec["form"], f"{where}.form", allowed=TIP_FORMS)
+    if spec["advance"] and materials:
+        from icrit.model.crack_mesh import check_line_nodes
+
+        x_end = stop + d if stop != 0.0 else float(mesh.points[line_nodes, 0].max())
+        check_line_nodes(mesh.points, line_nodes, x_tip, d, x_end, f"{where}.line")
     faces = spec["faces"]
     face_edges = np.zeros((0, 2), dtype=np.int64)
     pressures = []
@@ -498,28 +526,37 @@ def _crack_line(data: dict, entry: str, mesh: Mesh, loads: tuple, material_of_ce
         pressures = [load.history for load in loads if isinstance(load, Pressure) and load.group == faces]
 
     face_pressure = pressures[0] if len(pressures) == 1 else _summed(pressures)
-    options = dict(y_line=y_line, release_form=form_number(spec["form"], f"{where}.form", allowed=TIP_FORMS),
-                   advance=spec["advance"], max_blocks=data["numerics"]["max_blocks"])
+    options = dict(y_line=y_line, release_form=release_form, advance=spec["advance"],
+                   max_blocks=data["numerics"]["max_blocks"], initial_length=spec["length"],
+                   speed_window=spec["speed_window"], x_stop=x_stop, prefill=data["initial"]["state"] == "static",
+                   forms=("3", "1") if spec["both_forms"] else (release_form,))
     held: tuple = (Symmetry(line, 1),)
     if not spec["mirror"]:
         rule = CrackLineRule(line_nodes, face_edges, face_pressure, x_tip, spec["j_radius"], **options)
         return rule, held, mesh, material_of_cell, ()
+    from icrit.model.contact import boundary_edges
     from icrit.setups.crack_faces import MIRROR_CELL_SIZE, BodyCrackLineRule, add_face_mirror, mirror_loads
 
     if abs(y_line) > 1e-9 * extent:
         raise InputError(f"{where}.mirror", True, "a crack line on y = 0 (the mirror is the plane y = 0)")
-    # The mirror lies under the faces and the ligament: add_face_mirror takes them as the group "line".
-    whole_line = np.vstack([face_edges, mesh.edges_of(line)])
+    # The mirror lies under the whole line y = 0 (faces, ligament, any stretch between): add_face_mirror
+    # takes it as the group "line"; its cells are as large as MIRROR_CELL_SIZE cells of the ligament
+    # it covers.
+    edges = boundary_edges(mesh, np.arange(mesh.n_cells))
+    whole_line = edges[np.all(np.abs(mesh.points[edges, 1] - y_line) <= 1e-9 * extent, axis=1)]
     lined = Mesh(mesh.points, mesh.cells, mesh.cell_type, edge_groups={**mesh.edge_groups, "line": whole_line},
                  cell_groups=mesh.cell_groups, node_groups=mesh.node_groups)
-    h = float(np.median(np.hypot(*(mesh.points[whole_line[:, 1]] - mesh.points[whole_line[:, 0]]).T)))
-    mirrored, contact = add_face_mirror(lined, MIRROR_CELL_SIZE * h, float(mesh.points[line_nodes, 0].max()))
+    x_end = float(mesh.points[line_nodes, 0].max())
+    ligament = mesh.edges_of(line)
+    covered = ligament[np.all(mesh.points[ligament, 0] <= x_end + 1e-9 * extent, axis=1)]
+    h = float(np.median(np.hypot(*(mesh.points[covered[:, 1]] - mesh.points[covered[:, 0]]).T)))
+    mirrored, contact = add_face_mirror(lined, MIRROR_CELL_SIZE * h, x_end)
     body = np.arange(mesh.n_cells)
     # The mirror's cells are held on every node: their material adds nothing; the body's first is taken.
-    materials = np.concatenate([material_of_cell, np.full(mirrored.n_cells - mesh.n_cells, material_of_cell[0])])
+    cell_materials = np.concatenate([material_of_cell, np.full(mirrored.n_cells - mesh.n_cells, material_of_cell[0])])
     rule = BodyCrackLineRule(line_nodes, face_edges, face_pressure, x_tip, spec["j_radius"], body_cells=body,
                              **options)
-    return rule, held + mirror_loads(), mirrored, materials, (contact,)
+    return rule, held + mirror_loads(), mirrored, cell_materials, (contact,)
 
 
 def _summed(histories):

@@ -21,8 +21,9 @@ name is refused with the closest valid one.
 
 Examples
 --------
->>> study_names()
-['ballistic', 'freund', 'pulse-threshold', 'spall', 'strength-rate']
+>>> study_names()  # doctest: +NORMALIZE_WHITESPACE
+['ballistic', 'crater', 'freund', 'pmma-crack-speed', 'pulse-threshold', 'ravi-chandar-knauss', 'spall',
+ 'strength-rate']
 >>> get_study("pulse-treshold")
 Traceback (most recent call last):
 ...

@@ -36,9 +36,6 @@ import click
 
 from icrit.errors import IcritError, InputError
 
-#: The keys a case must have for the ladder.
-LADDER_KEYS = ("mesh.cells_per_d", "time.safety")
-
 
 def _extension(folder):
     """The crack-extension staircase and end time of a run folder (None without a growing crack)."""
@@ -67,18 +64,17 @@ def run_ladder(case_name: str, out, *, levels=(1, 2, 4), safeties=(0.9, 0.45), d
 
     Returns the study as a dict (also written to ``convergence.json``).
     """
-    from icrit.model.case import get, load_case
+    from icrit.model.case import load_case
     from icrit.results.crack_history import history_difference
     from icrit.tools.run import run_case
 
     out = Path(out)
     base = load_case(case_name, list(overrides))
-    for key in LADDER_KEYS:
-        try:
-            get(base.data, key)
-        except IcritError:
-            raise InputError("case", case_name, f"a case with the keys {', '.join(LADDER_KEYS)} "
-                             "(the mesh and time-step ladder)") from None
+    mesh_file = str(base.data["mesh"]["file"])
+    if mesh_file and not mesh_file.endswith(".geo"):
+        # Every rung would run the same cells: a read mesh is taken as it is.
+        raise InputError("mesh.file", mesh_file, "a .geo or a mesh generator: the ladder refines by "
+                         "mesh.cells_per_d, which a mesh read from a file does not follow")
     levels = sorted({int(v) for v in levels})
     safeties = [float(s) for s in safeties]
     if not levels or min(levels) < 1:

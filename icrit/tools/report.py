@@ -82,9 +82,19 @@ def load_run(folder):
 
 
 def _criterion(parameters: dict) -> dict:
-    """The ``criterion`` table of a run's parameters (``{}`` when there is none or it is not a table)."""
+    """The crack-growth settings of a run's parameters (``form``, ``speed_window``, ``arrest_gap``, where
+    given): a problem description's crack-line entry (``[fracture.NAME] kind = "crack-line"``) and
+    ``[study] arrest_gap``, or the ``criterion`` table of older runs; ``{}`` when there is none."""
     criterion = parameters.get("criterion", {})
-    return criterion if isinstance(criterion, dict) else {}
+    out = dict(criterion) if isinstance(criterion, dict) else {}
+    fracture = parameters.get("fracture", {})
+    for entry in fracture.values() if isinstance(fracture, dict) else ():
+        if isinstance(entry, dict) and entry.get("kind") == "crack-line":
+            out.update({key: entry[key] for key in ("form", "speed_window") if key in entry})
+    study = parameters.get("study", {})
+    if isinstance(study, dict) and "arrest_gap" in study:
+        out["arrest_gap"] = study["arrest_gap"]
+    return out
 
 
 def _tip_advances(results):
@@ -308,23 +318,39 @@ body { font-family: sans-serif; margin: 2em; max-width: 1200px; }
 table { border-collapse: collapse; font-size: 0.85em; }
 td, th { border: 1px solid #bbb; padding: 0.25em 0.6em; text-align: left; vertical-align: top; }
 th { background: #eee; }
-img { max-width: 48%; margin: 0.5%; border: 1px solid #ddd; }
+td.unit { color: #555; }
+figure { display: inline-block; width: 48%; margin: 0.5%; vertical-align: top; }
+figure img { width: 100%; border: 1px solid #ddd; }
+figcaption { font-size: 0.8em; color: #333; }
 </style></head><body>
 <h1>icrit report</h1>
-<p>{{ runs|length }} run(s). Times in s, speeds in m/s, K_I in Pa&middot;&radic;m unless the name says otherwise.</p>
+<p>{{ runs|length }} run(s). SI units throughout (the unit column; 1: a ratio or a count). Energies and
+forces are per the body's thickness in plane runs and per radian in axisymmetric ones. This page holds its
+pictures: it can be moved or sent alone.</p>
 <table>
-<tr><th>figure</th>{% for run in runs %}<th>{{ run.label }}</th>{% endfor %}</tr>
-{% for key in keys %}<tr><td>{{ key }}</td>{% for run in runs %}<td>{{ run.cells[key] }}</td>{% endfor %}</tr>
+<tr><th>figure</th><th>unit</th>{% for run in runs %}<th>{{ run.label }}</th>{% endfor %}</tr>
+{% for key in keys %}<tr><td>{{ key }}</td><td class="unit">{{ units[key] }}</td>
+{%- for run in runs %}<td>{{ run.cells[key] }}</td>{% endfor %}</tr>
 {% endfor %}</table>
 <h2>Plots</h2>
-{% for stem, title in plots %}<figure style="display:inline">
-<img src="{{ stem }}.png" alt="{{ title }}" title="{{ title }}"></figure>
+{% for stem, title, data in plots %}<figure>
+<img src="data:image/png;base64,{{ data }}" alt="{{ title }}" title="{{ title }}">
+<figcaption>{{ title }}</figcaption></figure>
 {% endfor %}
 {% if pictures or pictures_note %}<h2>Pictures</h2>
 {% if pictures_note %}<p>{{ pictures_note }}</p>{% endif %}
-{% for file, title in pictures %}<figure style="display:inline">
-<img src="{{ file }}" alt="{{ title }}" title="{{ title }}"></figure>
+{% for file, title, data in pictures %}<figure>
+<img src="data:image/png;base64,{{ data }}" alt="{{ title }}" title="{{ title }}">
+<figcaption>{{ title }}</figcaption></figure>
 {% endfor %}{% endif %}
+<script>
+// For a headless check of the page: how many pictures loaded (a broken one has no natural width).
+window.addEventListener("load", function () {
+  var images = Array.from(document.images);
+  document.body.dataset.images = images.length;
+  document.body.dataset.imagesLoaded = images.filter(function (i) { return i.complete && i.naturalWidth > 0; }).length;
+});
+</script>
 </body></html>
 """
 
@@ -360,12 +386,30 @@ def _pictures(runs, out: Path) -> tuple:
     return pictures, ""
 
 
+#: Significant digits of the numbers in the report's table.
+DIGITS = 4
+#: Items of a list shown in full; a longer one shows its first and last few.
+LIST_ITEMS = 8
+
+
 def _cell(value) -> str:
+    """One value of the table: numbers to :data:`DIGITS` digits, infinities as such, long lists cut.
+
+    Examples
+    --------
+    >>> _cell(0.0021294341922943405), _cell(-math.inf), _cell(list(range(12)))
+    ('0.002129', '−∞', '0, 1, 2, 3, … 10, 11 (12 values)')
+    """
     if value is None:
         return ""
     if isinstance(value, float):
-        return f"{value:.6g}"
+        if math.isinf(value):
+            return "∞" if value > 0 else "−∞"
+        return f"{value:.{DIGITS}g}"
     if isinstance(value, list):
+        if len(value) > LIST_ITEMS:
+            return (", ".join(_cell(v) for v in value[:4]) + ", … " + ", ".join(_cell(v) for v in value[-2:])
+                    + f" ({len(value)} values)")
         return ", ".join(_cell(v) for v in value)
     if isinstance(value, dict):
         return "; ".join(f"{k}: {_cell(v)}" for k, v in value.items())
@@ -398,17 +442,39 @@ def write_report(folders, out=None) -> Path:
     for folder in folders:
         results, _ = load_run(folder)
         runs.append((folder, results, run_figures(folder)))
-    summary = {"runs": [figures for _, _, figures in runs]}
+    from icrit.results.units import units_of
+    from icrit.tools import report_plots
+
+    units: dict[str, str] = {}
+    entries = []
+    for _, results, figures in runs:
+        own = units_of(figures, results.attrs.get("analysis", "plane_strain"))
+        entries.append({**figures, "units": own})
+        for key, unit in own.items():
+            units.setdefault(key, unit)
+    summary = {"runs": entries}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    made = _plot_runs(runs, out)
+    made = [(stem, PLOTS[stem]) for stem in _plot_runs(runs, out)]
+    for draw in (report_plots.energy_plots, report_plots.event_plots, report_plots.probe_plots,
+                 report_plots.series_plots):
+        made += draw(runs, out)
     pictures, pictures_note = _pictures(runs, out)
     keys = [k for k in LEADING if any(k in f for _, _, f in runs)]
     keys += sorted({k for _, _, f in runs for k in f} - set(keys) - {"folder"})
     html = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined).from_string(_HTML).render(
         runs=[{"label": _label(folder, f), "cells": {k: _cell(f.get(k)) for k in keys}} for folder, _, f in runs],
-        keys=keys, plots=[(stem, PLOTS[stem]) for stem in made], pictures=pictures, pictures_note=pictures_note)
+        keys=keys, units={k: units.get(k, "") for k in keys},
+        plots=[(stem, title, _embedded(out / f"{stem}.png")) for stem, title in made],
+        pictures=[(file, title, _embedded(out / file)) for file, title in pictures], pictures_note=pictures_note)
     (out / "report.html").write_text(html)
     return out
+
+
+def _embedded(png: Path) -> str:
+    """A PNG as base64 text, for an ``<img src="data:...">`` of a page that holds its pictures."""
+    import base64
+
+    return base64.b64encode(png.read_bytes()).decode("ascii")
 
 
 @click.command("report")

@@ -54,7 +54,26 @@ def run_case(case, out, *, backend: str = "numpy", progress: bool = True, overwr
                                 parameters=case.data, progress=progress)
     with outfolder.claim(out), sigterm_as_interrupt():
         _refuse_existing_results(out, overwrite or resume)      # again: another run may have finished meanwhile
-        return orchestrator.run(overwrite=overwrite, resume=resume)
+        try:
+            return orchestrator.run(overwrite=overwrite, resume=resume)
+        finally:
+            _export(out)
+
+
+def _export(out: Path) -> None:
+    """The ledger and the fracture for other tools (:mod:`icrit.results.export`), also of a run that
+    stopped early; a failure here is reported as a warning and never hides the run's own outcome."""
+    import warnings
+
+    from icrit.errors import IcritError
+    from icrit.results.export import export_run
+
+    if not (out / "results.h5").exists():
+        return
+    try:
+        export_run(out)
+    except (IcritError, OSError, ValueError) as exc:
+        warnings.warn(f"the ledger and fracture files of {out} were not written: {exc}", stacklevel=3)
 
 
 def _refuse_existing_results(out: Path, overwrite: bool) -> None:

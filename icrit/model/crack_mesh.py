@@ -1,25 +1,22 @@
 """Meshes of a cracked half model: fine along the crack line, with the line's edge groups.
 
-The crack-growth cases (:mod:`icrit.setups.crack_growth`) are symmetric half models
-(y >= 0) of a sheet with a straight crack on the line y = 0 whose tip grows by d along
-element edges. :func:`case_mesh` makes the mesh a case asks for, :func:`line_groups` adds
+The crack-growth cases (``ravi-chandar-knauss``, ``pmma-crack-speed``) are symmetric half
+models (y >= 0) of a sheet with a straight crack on the line y = 0 whose tip grows by d along
+element edges. :func:`crack_line_mesh` makes their mesh (the ``crack-line`` generator of a
+problem description, :mod:`icrit.model.mesh_generators.crack_line`), :func:`line_groups` adds
 the edge groups of the line (``line``, ``face``, ``ligament``, load segments) and
-:func:`check_candidate_line` checks that the line has nodes at the tip and at every
-multiple of d ahead of it.
+:func:`check_line_nodes` checks that a crack line has nodes at the tip and at every multiple of
+d ahead of it (:mod:`icrit.setups.problem` does, for a crack line that advances).
 
-Meshes (``[mesh] generator``)
------------------------------
+Meshes (``[mesh] method`` of the ``crack-line`` generator)
+----------------------------------------------------------
 ``"gmsh"``
-    :func:`crack_line_mesh`: a structured strip of square cells of size
-    h = d / ``cells_per_d`` along the line over the reach of the crack (and a little
-    behind the tip), meshed transfinite with gmsh, inside an unstructured quad mesh
-    graded from h at the strip to ``coarse_size`` far away (dh/ds = growth − 1).
+    A structured strip of square cells of size h = d / ``cells_per_d`` along the line over
+    the reach of the crack (and a little behind the tip), meshed transfinite with gmsh,
+    inside an unstructured quad mesh graded from h at the strip to ``coarse_size`` far away
+    (dh/ds = growth − 1).
 ``"grid"``
     A tensor-product grid (:func:`icrit.model.meshing.graded_coords`) with the same fine band.
-A mesh file
-    ``[mesh] file`` = any mesh meshio reads (:func:`icrit.model.meshing.read_mesh`): its
-    bottom boundary must lie on y = 0 and carry line nodes at the tip and at every
-    multiple of d ahead of it; the groups are found by geometry.
 """
 
 from __future__ import annotations
@@ -34,11 +31,10 @@ import numpy as np
 
 from icrit.budget import check_cells
 from icrit.errors import InputError, SolverError
-from icrit.model.case import get
 from icrit.model.contact import boundary_edges
 from icrit.model.mesh import MESH_KEYS, Mesh, rectangle
 
-__all__ = ["crack_line_mesh", "line_groups", "check_candidate_line", "case_mesh", "fine_end"]
+__all__ = ["crack_line_mesh", "line_groups", "check_line_nodes"]
 
 
 # ------------------------------------------------------------------ generated meshes
@@ -88,7 +84,7 @@ def crack_line_mesh(width: float, height: float, crack_length: float, h: float, 
     True
     """
     if not (0 < crack_length < width):
-        raise InputError("body.crack_length", crack_length, f"0 < crack length < body width {width} m")
+        raise InputError("mesh.crack_length", crack_length, f"0 < crack length < width {width} m")
     if not (0 < h <= coarse_size):
         raise InputError("mesh.coarse_size", coarse_size, f"a size >= the cell size along the line {h:.4g} m")
     if not growth > 1:
@@ -112,7 +108,7 @@ def crack_line_mesh(width: float, height: float, crack_length: float, h: float, 
         ys = graded_coords(0.0, height, h, coarse_size, 0.0, n_up * h, ratio=growth)
         return rectangle(width, height, len(xs) - 1, len(ys) - 1, cell_type=cell_type, x_coords=xs, y_coords=ys)
     if generator != "gmsh":
-        raise InputError("mesh.generator", generator, "'gmsh' or 'grid' (or give mesh.file)")
+        raise InputError("mesh.method", generator, "'gmsh' or 'grid'")
     try:
         return _gmsh_strip_mesh(width, height, s0, crack_length, s1, h, n_behind, n_ahead, n_up, coarse_size,
                                 growth, breaks, cell_type)
@@ -314,63 +310,19 @@ def line_groups(mesh: Mesh, crack_length: float, segments: dict | None = None) -
                 node_groups=mesh.node_groups)
 
 
-def check_candidate_line(mesh: Mesh, crack_length: float, d: float, x_end: float) -> np.ndarray:
-    """Line nodes from the tip to ``x_end``, checked to include the tip and every x = tip + k·d.
-
-    Returns the line node indices (y = 0, crack_length <= x <= x_end).
-    """
-    pts = mesh.points
-    line_nodes = np.unique(mesh.edge_groups["line"])
-    xs = pts[line_nodes, 0]
-    # Only the stretch the crack can reach is evaluated: the tip to x_end.
-    candidates = line_nodes[(xs >= crack_length - 1e-6 * d) & (xs <= x_end + 1e-6 * d)]
-    cx = np.sort(pts[candidates, 0])
-    wanted = crack_length + d * np.arange(int(math.floor((x_end - crack_length) / d + 1e-9)) + 1)
+def check_line_nodes(points: np.ndarray, nodes: np.ndarray, x_tip: float, d: float, x_end: float,
+                     field: str) -> None:
+    """Refuse a crack line without nodes at the tip and at every x_tip + k·d up to ``x_end``
+    (the crack grows by d along element edges); ``field`` is the key named."""
+    cx = np.sort(points[nodes, 0])
+    wanted = x_tip + d * np.arange(int(math.floor((x_end - x_tip) / d + 1e-9)) + 1)
     if len(cx) == 0:
-        raise InputError("mesh", "no line node at or ahead of the tip", "line nodes at the tip and ahead of it")
+        raise InputError(field, "no line node at or ahead of the tip", "line nodes at the tip and ahead of it")
     nearest = np.abs(cx[np.clip(np.searchsorted(cx, wanted), 0, len(cx) - 1)] - wanted)
     below = np.abs(cx[np.clip(np.searchsorted(cx, wanted) - 1, 0, len(cx) - 1)] - wanted)
     miss = np.minimum(nearest, below) > 1e-3 * d
     if np.any(miss):
         x_bad = float(wanted[np.flatnonzero(miss)[0]])
-        raise InputError("mesh", f"no line node at x = {x_bad:.6g} m",
-                         f"line nodes at the tip {crack_length:g} m and at every multiple of d = {d:.4g} m ahead "
-                         f"of it up to {x_end:.6g} m (the crack grows by d along element edges)")
-    return candidates
-
-
-# ------------------------------------------------------------------ the mesh of a case
-def case_mesh(data, material, crack_length, width, height, fine_to, breaks=()):
-    """The mesh a case asks for, generated (gmsh or grid) or read from ``mesh.file``, and the cell
-    size h = d / ``mesh.cells_per_d`` along the line: (mesh, h)."""
-    per_d = get(data, "mesh.cells_per_d", int, low=1)
-    h = material.d / per_d
-    path = get(data, "mesh.file", str)
-    if path:
-        from icrit.model.meshing import read_mesh
-
-        mesh = read_mesh(path, field="mesh.file")
-        pts = mesh.points
-        if pts[:, 1].min() < -1e-9 * float(np.ptp(pts, axis=0).max()):
-            raise InputError("mesh.file", path, "a half model in y >= 0 with the crack line on y = 0")
-        if not (pts[:, 0].min() - 1e-12 < crack_length < pts[:, 0].max()):
-            raise InputError("body.crack_length", crack_length,
-                             f"a tip inside the mesh ({pts[:, 0].min():g} .. {pts[:, 0].max():g} m)")
-        return mesh, h
-    mesh = crack_line_mesh(width, height, crack_length, h, fine_to,
-                           coarse_size=get(data, "mesh.coarse_size", float, low=0.0, low_open=True),
-                           growth=get(data, "mesh.growth", float, low=1.0, low_open=True),
-                           strip_cells=get(data, "mesh.strip_cells", int, low=1),
-                           behind_cells=get(data, "mesh.behind_cells", int, low=0), breaks=breaks,
-                           generator=get(data, "mesh.generator", str, choices=("gmsh", "grid")),
-                           cell_type=get(data, "mesh.cell", str, choices=("quad", "tri")))
-    return mesh, h
-
-
-def fine_end(data, mesh, crack_length, h, fine_to):
-    """Where the candidate line ends: the end of the generated strip (a whole, even number of
-    cells h from the tip, as :func:`crack_line_mesh` rounds it), or for a mesh file ``fine_to``
-    within the mesh."""
-    if get(data, "mesh.file", str):
-        return min(fine_to, float(mesh.points[:, 0].max()))
-    return crack_length + 2 * h * math.floor((fine_to - crack_length) / (2 * h) + 1e-9)
+        raise InputError(field, f"no line node at x = {x_bad:.6g} m",
+                         f"line nodes at the tip {x_tip:g} m and at every multiple of d = {d:.4g} m ahead "
+                         f"of it up to {x_end:.6g} m (the crack grows by d along element edges of the mesh)")

@@ -1,0 +1,51 @@
+"""The plots every report has (energies, events, probes, rule series) and the units of its figures."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from icrit.model.case import load_case
+from icrit.results.units import unit_of, units_of
+from icrit.tools.report import write_report
+from icrit.tools.run import run_case
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+#: Figures that are texts, not quantities: no unit.
+TEXTS = {"case", "backend", "status", "folder", "first_event_kind", "window_mode", "warnings"}
+
+
+@pytest.fixture(scope="module")
+def spall_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report") / "spall"
+    run_case(load_case("spall", ["loads.flyer.value=[150.0, 0.0]"]), out, progress=False)
+    write_report([out])
+    return out
+
+
+def test_every_run_gets_energy_event_probe_and_series_plots(spall_report):
+    html = (spall_report / "report.html").read_text()
+    for stem, words in (("energy-0", "Energies vs time"), ("events", "event ledger"),
+                        ("probes", "probes"), ("series", "fracture rules")):
+        png = spall_report / f"{stem}.png"
+        assert png.read_bytes()[:8] == PNG_MAGIC, stem
+        assert words in html
+    assert 'src="data:image/png;base64,' in html and 'src="energy-0.png"' not in html   # self-contained
+
+
+def test_every_figure_of_the_summary_has_its_unit(spall_report):
+    run = json.loads((spall_report / "summary.json").read_text())["runs"][0]
+    units = run["units"]
+    assert set(units) == set(run) - {"units"}
+    unknown = sorted(key for key, unit in units.items() if unit == "" and key not in TEXTS)
+    assert not unknown, unknown
+    assert units["spall_time"] == "s" and units["spall_plane"] == "m" and units["impact_speed"] == "m/s"
+    assert units["peak_criterion_set"] == "Pa" and units["spall_time_relative_error"] == "1"
+
+
+def test_axisymmetric_energies_and_momenta_are_per_radian():
+    units = units_of({"momentum": 1.0, "impactor_mass": 2.0, "kinetic_energy": 3.0}, "axisymmetric")
+    assert units == {"momentum": "N*s/rad", "impactor_mass": "kg", "kinetic_energy": "J/rad"}
+    assert unit_of("a_name_no_rule_knows") == ""          # unknown, never guessed
