@@ -22,7 +22,7 @@ import pytest
 
 from icrit.criterion.blocks import DEFAULT_MAX_BLOCKS
 from icrit.errors import InputError, UnknownNameError
-from icrit.model.case import OPTIONAL_KEYS, list_cases, load_case
+from icrit.model.case import list_cases, load_case
 from icrit.model.materials import get_material
 from icrit.setups import build_setup
 from icrit.tools.run import run_case
@@ -183,7 +183,9 @@ def test_bad_max_blocks_is_refused_with_the_range(value):
 
 
 def test_default_max_blocks_is_the_windows_own():
-    assert OPTIONAL_KEYS["numerics"]["max_blocks"] == DEFAULT_MAX_BLOCKS
+    from icrit.model.description import SCHEMA
+
+    assert SCHEMA["numerics"].keys["max_blocks"].default == DEFAULT_MAX_BLOCKS
 
 
 def test_the_summary_says_what_the_window_costs(tmp_path):

@@ -18,7 +18,18 @@ from icrit.model.materials import (
     get_material,
     wrong_unit_hint,
 )
-from icrit.setups.common import MATERIAL_KEYS, material_from
+from icrit.setups.common import MATERIAL_KEYS
+from icrit.setups.problem import materials_of
+
+
+def materials(tables: dict) -> dict:
+    """The materials of a problem description whose [materials] are ``tables`` (checked as a case's)."""
+    from icrit.model.description import check_problem
+
+    doc = {"case": {"model": "problem"}, "mesh": {"generator": "rectangle"}, "time": {"end": 1e-6},
+           "materials": tables}
+    return materials_of(check_problem(doc))
+
 
 
 def test_process_zone_size():
@@ -166,9 +177,9 @@ def test_wrong_unit_is_refused_with_a_hint(key, value, unit, si):
         # sigma_c < E (Material's own check); E comes before sigma_c in the check and is the one named.
         data["target"]["sigma_c"] = value * 1e-3
     with pytest.raises(InputError) as info:
-        material_from(data, "target")
+        materials(data)
     bounds = PLAUSIBLE_RANGES[key]
-    assert info.value.field == f"target.{key}"
+    assert info.value.field == f"materials.target.{key}"
     assert info.value.value == value
     message = str(info.value)
     assert f"{bounds.low:g} .. {bounds.high:g} {bounds.unit}" in message
@@ -177,8 +188,8 @@ def test_wrong_unit_is_refused_with_a_hint(key, value, unit, si):
 
 def test_implausible_value_without_a_usual_wrong_unit_has_no_hint():
     with pytest.raises(InputError) as info:
-        material_from({"material": {"name": "steel", "E": 1e13}})
-    assert info.value.field == "material.E"
+        materials({"material": {"name": "steel", "E": 1e13}})
+    assert info.value.field == "materials.material.E"
     assert "looks like" not in str(info.value)
 
 
@@ -190,11 +201,11 @@ def test_bounds_are_inclusive_and_library_values_are_kept():
             assert check_plausible(m, "material") is m
     # 0 keeps the library value, which passes.
     data = {"material": {"name": "basalt", "rho": 0.0, "E": 0.0, "nu": 0.0, "sigma_c": 0.0, "K_IC": 0.0, "tau": 0.0}}
-    assert material_from(data) == get_material("basalt")
+    assert materials(data)["material"] == get_material("basalt")
 
 
 def test_overrides_within_the_ranges_pass():
-    m = material_from({"material": {"name": "homalite-100", "sigma_c": 30e6, "tau": 20e-6}})
+    m = materials({"material": {"name": "homalite-100", "sigma_c": 30e6, "tau": 20e-6}})["material"]
     assert (m.sigma_c, m.tau) == (30e6, 20e-6)
 
 
@@ -209,10 +220,12 @@ def test_unit_materials_are_still_built_on_purpose():
 def test_built_in_cases_pass_the_check():
     from icrit.model.case import list_cases, load_case
 
+    from icrit.setups import build_setup
+
     for name in list_cases():
-        data = load_case(name).data
-        if "material" in data:
-            material_from(data)
+        # As the run reads them: after the case's study has derived what it leaves at 0 (e.g. the
+        # crater's impactor density from its mass); implausible constants would be refused here.
+        assert all(material.rho > 0 for material in build_setup(load_case(name)).problem.materials)
 
 
 def test_a_run_with_a_strength_in_mpa_is_refused_before_anything_runs():

@@ -1,21 +1,13 @@
 """Case files: TOML documents that say what to simulate.
 
-A case file has a ``[case]`` table naming the ``model`` (the set-up builder, see
-:mod:`icrit.setups`) and tables of parameters (``[material]``, ``[load]``,
-``[mesh]``, ``[time]``, ``[criterion]``, ``[output]``, ...). The values in the
-file are the defaults; ``--set table.key=value`` overrides one of them, and the
-override must have the type of the default (an integer is accepted where a
-float is expected). Unknown tables or keys are refused with the list of the
-valid ones.
-
-A case file of one's own names a ``model`` and gives the keys it changes: the
-built-in case of that model is its schema. Its tables and keys are the valid
-ones (plus the optional keys of :data:`OPTIONAL_KEYS`, accepted in every
-case), every value must have the type of the built-in default, and keys the
-file leaves out take the built-in default. Every number of a case, in a file or
-an override, must be finite: TOML's ``nan`` and ``inf`` are refused with the
-key's name (a comparison with NaN is false, so no later range check would
-catch it).
+Every case is a problem description (``[case] model = "problem"``, :mod:`icrit.model.description`):
+the built-in ones (``icrit cases``) and a user's own, which may build on another case with
+``extends``. ``--set table.key=value`` overrides one key; the override must have the type of the
+value it replaces (an integer is accepted where a float is expected) and is checked against the
+schema like the file. Unknown tables or keys are refused with the list of the valid ones. Every
+number of a case, in a file or an override, must be finite: TOML's ``nan`` and ``inf`` are refused
+with the key's name (a comparison with NaN is false, so no later range check would catch it), but
+for the open limits of ``[groups]``.
 
 Examples
 --------
@@ -39,34 +31,7 @@ import tomli_w
 
 from icrit.errors import InputError, UnknownNameError
 from icrit.model.description import MODEL as PROBLEM_MODEL
-from icrit.model.description import SCHEMA, check_problem
-
-#: Keys every case may give although its built-in file does not, with their defaults (the type
-#: of a value is that of its default); one copy, the problem description's
-#: (:data:`icrit.model.description.SCHEMA`). ``numerics.energy_error_limit`` is read by the run
-#: (:func:`icrit.tools.run.run_case`), ``numerics.bulk_viscosity`` by
-#: :func:`icrit.model.viscosity.viscosity_from`, ``numerics.max_hours`` by the run-size check
-#: (:mod:`icrit.budget`), ``output.checkpoint_every`` by the run's checkpoints,
-#: ``numerics.max_blocks`` by every set-up for its incubation-time windows (the blocks a window
-#: keeps, :class:`icrit.criterion.blocks.BlockLayout`; its default is the windows' own).
-OPTIONAL_KEYS: dict[str, dict[str, object]] = {
-    "numerics": {key: spec.default for key, spec in SCHEMA["numerics"].keys.items()},
-    "output": {"checkpoint_every": SCHEMA["output"].keys["checkpoint_every"].default},
-}
-
-#: Allowed (lowest, highest) value of the optional keys that have a range, with what the range
-#: means; checked when a case is loaded (:func:`load_case`) and when the key is read
-#: (:func:`optional`). More blocks make a window more exact (block mode's error bound falls as
-#: 1/R²) and larger: 8 (2R + 6) bytes per quantity, 8.2 kB at R = 512.
-OPTIONAL_RANGES = {
-    "numerics.max_blocks": (SCHEMA["numerics"].keys["max_blocks"].low, SCHEMA["numerics"].keys["max_blocks"].high,
-                            SCHEMA["numerics"].keys["max_blocks"].doc),
-}
-
-#: Keys whose value is a name that may also be given by its number: ``criterion.form = 1`` (an
-#: integer) means ``"1"``, which the set-up reads as a form of the criterion
-#: (:func:`icrit.criterion.forms.form_number`).
-NUMBERED_NAMES = frozenset({"criterion.form"})
+from icrit.model.description import check_problem
 
 #: Longest case file read (bytes): a case is a page of parameters, not data.
 MAX_CASE_BYTES = 1 << 20
@@ -128,9 +93,8 @@ def load_case(name_or_path: str, overrides=()) -> Case:
     A file may build on another case: ``extends = "spall"`` (a built-in case) or
     ``extends = "base.toml"`` (a file, relative to this one) at its top takes that case and
     changes only what this file states (tables merged key by key; a list is replaced whole).
-    A file with ``[case] model = "problem"`` is a problem description
-    (:mod:`icrit.model.description`); any other model names a built-in set-up, whose
-    built-in case is the schema of the file.
+    Every case is a problem description (:mod:`icrit.model.description`), checked against
+    its schema before and after the overrides.
 
     Parameters
     ----------
@@ -155,24 +119,16 @@ def load_case(name_or_path: str, overrides=()) -> Case:
         source, name = str(Path(name_or_path).resolve()), Path(name_or_path).stem
     else:
         raise UnknownNameError("case", name_or_path, list(files) + ["<path to a .toml file>"])
-    data, built_in = _resolved_data(name_or_path, None, ())
-    is_problem = data["case"]["model"] == PROBLEM_MODEL
-    if is_problem:
-        data = check_problem(data)
-    elif built_in != name_or_path:
-        # A file: its keys are those of the built-in case it extends, or of its model's.
-        schema = tomllib.loads(files[built_in].read_text()) if built_in else _schema(data["case"]["model"])
-        data = _with_schema(data, schema)
+    data, _ = _resolved_data(name_or_path, None, ())
+    if data["case"]["model"] != PROBLEM_MODEL:
+        raise UnknownNameError("case.model", data["case"]["model"], [PROBLEM_MODEL])
+    data = check_problem(data)
     for item in overrides:
         apply_override(data, item)
-    if is_problem:
-        data = check_problem(data)          # an override is type-checked; this checks its range too
+    data = check_problem(data)          # an override is type-checked; this checks its range too
     # Group limits may be open (-inf, inf); check_problem has checked them, NaN refused.
-    check_finite({key: value for key, value in data.items() if not (is_problem and key == "groups")})
-    for dotted in OPTIONAL_RANGES:
-        optional(data, dotted)
-    inputs = _input_files(data) if is_problem else ()
-    return Case(name=name, source=source, data=data, inputs=inputs)
+    check_finite({key: value for key, value in data.items() if key != "groups"})
+    return Case(name=name, source=source, data=data, inputs=_input_files(data))
 
 
 def _resolved_data(name_or_path: str, relative_to: Path | None, chain: tuple) -> tuple[dict, str | None]:
@@ -310,38 +266,8 @@ def _short(value, limit: int = 80):
     return value if len(text) <= limit else text[:limit] + "..."
 
 
-def _schema(model: str) -> dict:
-    """The built-in case data of ``model`` (its tables, keys and default values)."""
-    for path in _case_files().values():
-        data = tomllib.loads(path.read_text())
-        if data["case"]["model"] == model:
-            return data
-    models = sorted(tomllib.loads(p.read_text())["case"]["model"] for p in _case_files().values())
-    raise UnknownNameError("case.model", model, models)
-
-
-def _with_schema(data: dict, schema: dict) -> dict:
-    """A user's case data checked against a built-in case's (``schema``), missing keys filled in."""
-    resolved = {table: dict(values) for table, values in schema.items()}
-    for table, values in data.items():
-        known = {**OPTIONAL_KEYS.get(table, {}), **schema.get(table, {})}
-        if table not in schema and table not in OPTIONAL_KEYS:
-            raise UnknownNameError(f"table of a {data['case']['model']!r} case", table,
-                                   sorted(set(schema) | set(OPTIONAL_KEYS)))
-        for key, value in values.items():
-            dotted = f"{table}.{key}"
-            if key not in known:
-                raise UnknownNameError(f"key of a {data['case']['model']!r} case", dotted,
-                                       [f"{table}.{k}" for k in known])
-            resolved.setdefault(table, {})[key] = _checked_value(dotted, known[key], value)
-    return resolved
-
-
 def _checked_value(dotted: str, default, value):
-    """``value`` if it has the type of ``default`` (ints promoted to float; the number of a
-    :data:`NUMBERED_NAMES` key made a string), else InputError."""
-    if dotted in NUMBERED_NAMES and isinstance(value, int) and not isinstance(value, bool):
-        value = str(value)
+    """``value`` if it has the type of ``default`` (ints promoted to float), else InputError."""
     if isinstance(default, dict) or isinstance(value, dict):
         if not (isinstance(default, dict) and isinstance(value, dict)):
             raise InputError(dotted, _short(value), f"a value of type {type(default).__name__} "
@@ -412,12 +338,6 @@ def apply_override(data: dict, item: str) -> None:
     parts = key.strip().split(".")
     if len(parts) < 2:
         raise InputError("--set", item, "a dotted key table.key=value (e.g. study.rate=1e12)")
-    if len(parts) == 2 and parts[1] in OPTIONAL_KEYS.get(parts[0], {}):
-        # An optional key the case does not give yet (e.g. numerics.energy_error_limit).
-        table = data.setdefault(parts[0], {})
-        if not isinstance(table, dict):
-            raise InputError(parts[0], _short(table), f"a table [{parts[0]}] of keys")
-        table.setdefault(parts[1], OPTIONAL_KEYS[parts[0]][parts[1]])
     node = data
     for depth, part in enumerate(parts[:-1]):
         if part not in node or not isinstance(node[part], dict):
@@ -462,32 +382,3 @@ def get(data: dict, dotted: str, kind=None, *, low=None, high=None, low_open=Fal
     return value
 
 
-def optional(data: dict, dotted: str):
-    """An optional key (:data:`OPTIONAL_KEYS`): the case's value, or the default when it gives none.
-
-    The value must have the type of the default, and lie in its :data:`OPTIONAL_RANGES` range
-    if it has one; else :class:`InputError` naming the key and the range.
-
-    Examples
-    --------
-    >>> optional({"numerics": {}}, "numerics.max_blocks")
-    32
-    >>> optional({"numerics": {"max_blocks": 64}}, "numerics.max_blocks")
-    64
-    >>> optional({"numerics": {"max_blocks": 1}}, "numerics.max_blocks")
-    Traceback (most recent call last):
-    ...
-    icrit.errors.InputError: numerics.max_blocks = 1 is not allowed: expected an integer from 2 to 1024 ...
-    """
-    table, _, key = dotted.partition(".")
-    default = OPTIONAL_KEYS[table][key]
-    values = data.get(table)
-    value = values.get(key, default) if isinstance(values, dict) else default
-    if dotted not in OPTIONAL_RANGES:
-        return _checked_value(dotted, default, value)
-    low, high, meaning = OPTIONAL_RANGES[dotted]
-    kind = "an integer" if isinstance(default, int) else "a number"
-    # _same_type admits only numbers for a numeric default; isinstance says so to the type checker.
-    if not _same_type(default, value) or not isinstance(value, (int, float)) or not low <= value <= high:
-        raise InputError(dotted, _short(value), f"{kind} from {low} to {high} ({meaning})")
-    return value

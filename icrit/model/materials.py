@@ -275,7 +275,7 @@ def check_plausible(material: Material, table: str = "material") -> Material:
 
     Not part of :class:`Material` itself (unit materials, E = 1, are built on purpose in tests and
     closed-form checks): the set-ups call it on the materials of case files
-    (:func:`icrit.setups.common.material_from`).
+    (:func:`icrit.setups.problem.materials_of`).
 
     Parameters
     ----------
