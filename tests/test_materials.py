@@ -219,7 +219,6 @@ def test_unit_materials_are_still_built_on_purpose():
 
 def test_built_in_cases_pass_the_check():
     from icrit.model.case import list_cases, load_case
-
     from icrit.setups import build_setup
 
     for name in list_cases():

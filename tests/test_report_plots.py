@@ -49,3 +49,21 @@ def test_axisymmetric_energies_and_momenta_are_per_radian():
     units = units_of({"momentum": 1.0, "impactor_mass": 2.0, "kinetic_energy": 3.0}, "axisymmetric")
     assert units == {"momentum": "N*s/rad", "impactor_mass": "kg", "kinetic_energy": "J/rad"}
     assert unit_of("a_name_no_rule_knows") == ""          # unknown, never guessed
+
+
+@pytest.mark.parametrize("case, overrides, stem", [
+    ("strength-rate", [], "strength_rate"),
+    ("pulse-threshold", [], "pulse_threshold"),
+    ("spall", [], "spall_xt-0"),
+    # A short growing crack (grid mesh, h = d, 40 µs: initiation at 28 µs and the first advances).
+    ("ravi-chandar-knauss", ["mesh.method='grid'", "mesh.cells_per_d=1", "time.end=4e-5"], "crack_history"),
+])
+def test_each_study_adds_its_own_figure(tmp_path, case, overrides, stem):
+    out = tmp_path / case
+    run_case(load_case(case, overrides), out, progress=False)
+    write_report([out])
+    png = out / f"{stem}.png"
+    assert png.read_bytes()[:8] == PNG_MAGIC
+    import base64
+
+    assert base64.b64encode(png.read_bytes()).decode("ascii") in (out / "report.html").read_text()

@@ -56,6 +56,7 @@ from icrit.results.crack_history import growth_figures
 from icrit.rules.crack_line import CrackLineRule
 from icrit.rules.observer import RuleObserver
 from icrit.run.orchestrator import Setup
+from icrit.setups import study_plots
 from icrit.setups.crack_faces import line_min_uy
 from icrit.setups.studies import Built, Study, Watch, entry_of, register_study, single_material
 
@@ -181,6 +182,7 @@ register_study(Study(
     _prepare_rck,
     lambda summary, data, materials, record: _growth_figures(data, materials, record, "ravi-chandar-knauss"),
     _rck_watch,
+    plots=lambda runs, out: study_plots.crack_history(runs, out),
 ))
 
 
@@ -389,4 +391,5 @@ register_study(Study(
     _prepare_pmma,
     _pmma_figures,
     _pmma_watch,
+    plots=lambda runs, out: study_plots.crack_history(runs, out),
 ))

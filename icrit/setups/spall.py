@@ -103,6 +103,7 @@ from icrit.discrete.loading import LoadModel
 from icrit.errors import InputError
 from icrit.rules.element import ElementStressRule
 from icrit.rules.observer import RuleObserver
+from icrit.setups import study_plots
 from icrit.setups.studies import Built, Study, Watch, entry_of, register_study, single_material
 
 #: The 1D-strain idealisation of the strip.
@@ -469,4 +470,5 @@ register_study(Study(
     _prepare,
     _figures,
     _watch,
+    plots=lambda runs, out: study_plots.spall_xt(runs, out),
 ))

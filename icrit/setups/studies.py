@@ -8,6 +8,9 @@ and is built by :mod:`icrit.setups.problem` alone. A study adds two things aroun
   end time before it would); values the file gives are kept;
 - ``figures(summary, data, materials, record) -> dict``: the study's figures for the summary
   (closed forms and the errors against them; ``record`` is what its watch kept);
+- ``plots(runs, out) -> [(stem, title)]``: the study's own figures in ``icrit report``
+  (:mod:`icrit.setups.study_plots`: a dynamic strength against the rate's closed form, a spall's
+  x–t diagram, a crack's length, speed and K_I on one time axis);
 - ``watch(data, materials, built) -> Watch``: what the study records while the run goes, from
   the problem and rules the description built (:class:`Built`): time series next to the
   description's probes (``probes/NAME`` in the results, each a function of the backend, e.g. a
@@ -36,6 +39,7 @@ import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -97,6 +101,9 @@ class Study:
     figures: Callable[[dict, dict, dict, dict], dict]
     #: ``watch(data, materials, built) -> Watch``: what the study records during the run.
     watch: Callable[[dict, dict, Built], Watch] = no_watch
+    #: ``plots(runs, out) -> [(stem, title)]``: the study's own figures for ``icrit report`` (the runs
+    #: of this study, each ``(folder, results, figures)``; PNGs written into ``out``); none by default.
+    plots: Callable[[list, Path], list] = lambda runs, out: []
 
     def checked_parameters(self, given: dict) -> dict:
         """The ``[study]`` table checked against :attr:`keys`, defaults filled in."""
@@ -148,6 +155,13 @@ def reference_markdown() -> str:
         lines += [f"`{name}`: {study.doc}.", ""]
         lines += description.key_table(Table(study.doc, study.keys))
     return "\n".join(lines)
+
+
+def _study_plots():
+    """:mod:`icrit.setups.study_plots`, imported when a report draws (it imports matplotlib then)."""
+    from icrit.setups import study_plots
+
+    return study_plots
 
 
 # ------------------------------------------------------------------ pulse-threshold
@@ -220,6 +234,7 @@ register_study(Study(
     {"resolution": Key("int", 200, "substeps per min(tau, T) at least", low=10, high=10**9)},
     _prepare_pulse_threshold,
     _pulse_threshold_figures,
+    plots=lambda runs, out: _study_plots().pulse_threshold(runs, out),
 ))
 
 
@@ -283,4 +298,5 @@ register_study(Study(
      "resolution": Key("int", 400, "substeps per min(tau, sigma_c / rate) at least", low=10, high=10**9)},
     _prepare_strength_rate,
     _strength_rate_figures,
+    plots=lambda runs, out: _study_plots().strength_rate(runs, out),
 ))

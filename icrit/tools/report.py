@@ -455,6 +455,7 @@ def write_report(folders, out=None) -> Path:
     summary = {"runs": entries}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     made = [(stem, PLOTS[stem]) for stem in _plot_runs(runs, out)]
+    made += _study_plots(runs, out)
     for draw in (report_plots.energy_plots, report_plots.event_plots, report_plots.probe_plots,
                  report_plots.series_plots):
         made += draw(runs, out)
@@ -468,6 +469,27 @@ def write_report(folders, out=None) -> Path:
         pictures=[(file, title, _embedded(out / file)) for file, title in pictures], pictures_note=pictures_note)
     (out / "report.html").write_text(html)
     return out
+
+
+def _study_plots(runs, out: Path) -> list:
+    """The figures of each study the runs belong to (:attr:`icrit.setups.studies.Study.plots`), with
+    that study's runs."""
+    from icrit.errors import UnknownNameError
+    from icrit.setups.studies import get_study
+
+    by_study: dict[str, list] = {}
+    for run in runs:
+        name = run[1].parameters.get("case", {}).get("study", "")
+        if name:
+            by_study.setdefault(name, []).append(run)
+    made = []
+    for name, own in by_study.items():
+        try:
+            study = get_study(name)
+        except UnknownNameError:                 # a run of a study this icrit does not have
+            continue
+        made += study.plots(own, out)
+    return made
 
 
 def _embedded(png: Path) -> str:
