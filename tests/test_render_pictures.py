@@ -158,4 +158,4 @@ def test_every_built_in_case_keeps_fields_by_default(tmp_path):
     # The default spall run, as it comes: its last snapshot renders.
     run_case(load_case("spall"), tmp_path / "spall", progress=False)
     info = render(tmp_path / "spall", field="tie", out=tmp_path / "tie.png", size=(600, 200))
-    assert info.n_released_nodes > 0 and info.index == 40            # output.snapshots = 40, plus t = 0
+    assert info.n_released_nodes > 0 and info.index == 10            # output.snapshots = 10, plus t = 0

@@ -7,8 +7,9 @@ Each function takes the runs of one study, ``(folder, results, figures)`` each, 
   linear ramp over six decades around the runs' rates, with each run's point;
 - :func:`pulse_threshold`: the threshold amplitude against the pulse duration, the closed form
   σc·max(1, τ/T), with each run's point;
-- :func:`spall_xt`: the x–t diagram of the velocity along the strip from the run's snapshots, the
-  spall plane and time marked (the run's and the closed form's);
+- :func:`spall_xt`: the x–t diagram of σxx along the strip from the run's snapshots (of the velocity
+  when the run stored no stress, as on GetDP), the spall plane and time marked (the run's and the
+  closed form's);
 - :func:`crack_history`: the crack's extension, speed and K_I on one time axis.
 """
 
@@ -110,19 +111,28 @@ def spall_xt(runs, out: Path) -> list:
     for number, (folder, results, figures) in enumerate(runs):
         with ResultsReader(folder) as reader:
             names = reader.field_names
-            if "velocity" not in names or len(reader.snapshot_times) < 2:
-                continue
             times = reader.snapshot_times
-            points = results.mesh_points
-            bottom = np.flatnonzero(np.isclose(points[:, 1], points[:, 1].min()))
-            # One node per position along the bottom edge (split nodes share positions).
-            x, first = np.unique(np.round(points[bottom, 0], 12), return_index=True)
-            nodes = bottom[first]
-            velocity = np.array([reader.field("velocity", k)[nodes, 0] for k in range(len(times))])
+            if len(times) < 2 or not ({"stress", "velocity"} & set(names)):
+                continue
+            points, cells = results.mesh_points, results.mesh_cells
+            if "stress" in names:
+                # sigma_xx of the cells of the bottom row, by centroid (the strip is 1D along x).
+                centroids = points[cells].mean(axis=1)
+                row = np.flatnonzero(np.isclose(centroids[:, 1], centroids[:, 1].min()))
+                row = row[np.argsort(centroids[row, 0])]
+                x = centroids[row, 0]
+                values = np.array([reader.field("stress", k)[row, 0] for k in range(len(times))]) / 1e6
+                label = "stress sigma_xx (MPa)"
+            else:
+                bottom = np.flatnonzero(np.isclose(points[:, 1], points[:, 1].min()))
+                # One node per position along the bottom edge (split nodes share positions).
+                x, first = np.unique(np.round(points[bottom, 0], 12), return_index=True)
+                values = np.array([reader.field("velocity", k)[bottom[first], 0] for k in range(len(times))])
+                label = "velocity v_x (m/s)"
         fig, ax = plt.subplots(figsize=(7.0, 4.6), dpi=110)
-        mesh = ax.pcolormesh(x * 1e3, times * 1e6, velocity, shading="nearest", cmap="RdBu_r",
-                             vmin=-np.abs(velocity).max(), vmax=np.abs(velocity).max())
-        fig.colorbar(mesh, ax=ax, label="velocity v_x (m/s)")
+        mesh = ax.pcolormesh(x * 1e3, times * 1e6, values, shading="nearest", cmap="RdBu_r",
+                             vmin=-np.abs(values).max(), vmax=np.abs(values).max())
+        fig.colorbar(mesh, ax=ax, label=label)
         x_free = float(points[:, 0].max())
         for key_plane, key_time, style, label in (("spall_plane", "spall_time", "k*", "first release (run)"),
                                                    ("closed_form_spall_plane", "closed_form_spall_time", "wx",
@@ -135,7 +145,7 @@ def spall_xt(runs, out: Path) -> list:
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("time (µs)")
         ax.legend(fontsize=7, loc="upper left")
-        title = f"x–t diagram of the velocity with the spall: {Path(folder).name} ({len(times)} snapshots)"
+        title = f"x–t diagram of the {label.split(' ')[0]} with the spall: {Path(folder).name} ({len(times)} snapshots)"
         ax.set_title(title, fontsize=9)
         made += _save(fig, out, f"spall_xt-{number}", title)
     return made
