@@ -83,6 +83,7 @@ def test_bisection_brackets_the_limit(tmp_path):
     assert lo < result["limit"] < hi
 
 
+@pytest.mark.long          # ~9 s: curves and limits of two plates; the bisection's own test is fast
 def test_ballistic_command_writes_curves_limits_and_plot(tmp_path):
     out = tmp_path / "study"
     result = CliRunner().invoke(main, ["ballistic", "--thickness", "4e-3", "--speeds", "100,600", "--tol", "0.4",

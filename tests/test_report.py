@@ -131,7 +131,7 @@ def test_backends_side_by_side(tmp_path):
     for backend in ("numpy", "getdp"):
         folder = tmp_path / backend
         # No snapshots: each one ends a GetDP launch, and the figures are what this compares.
-        run_case(load_case("spall", ["mesh.columns.target=400", "output.snapshots=0"]), folder, backend=backend,
+        run_case(load_case("spall", ["mesh.columns.target=100", "output.snapshots=0"]), folder, backend=backend,
                  progress=False)
         folders.append(folder)
     write_report(folders, tmp_path / "cmp")

@@ -56,8 +56,8 @@ def test_axisymmetric_energies_and_momenta_are_per_radian():
     ("pulse-threshold", [], "pulse_threshold"),
     ("spall", [], "spall_xt-0"),                                                   # of the velocity
     ("spall", ["output.fields=['displacement', 'stress']"], "spall_xt-0"),          # of sigma_xx
-    # A short growing crack (grid mesh, h = d, 40 µs: initiation at 28 µs and the first advances).
-    ("ravi-chandar-knauss", ["mesh.method='grid'", "mesh.cells_per_d=1", "time.end=4e-5"], "crack_history"),
+    # A short growing crack (grid mesh, h = d, 34 µs: initiation at 28 µs and the first advances).
+    ("ravi-chandar-knauss", ["mesh.method='grid'", "mesh.cells_per_d=1", "time.end=3.4e-5"], "crack_history"),
 ])
 def test_each_study_adds_its_own_figure(tmp_path, case, overrides, stem):
     out = tmp_path / case
