@@ -36,9 +36,12 @@ def has_colour(image, hex_colour: str) -> bool:
     return pixels_of(image, hex_colour) > 0
 
 
-def synthetic(folder, width=4.0, cell_values=None, damage=None, snapshots=1, nx=4):
-    """A split-node nx x nx/2 grid with stored snapshots (no run needed)."""
+def synthetic(folder, width=4.0, cell_values=None, damage=None, snapshots=1, nx=4, apart=False):
+    """A split-node nx x nx/2 grid with stored snapshots (no run needed); ``apart``: every couple
+    set released (the first snapshot at t > 0, so the reference is "coincident nodes tied")."""
     mesh, tie = split_nodes(rectangle(width, 0.5 * width, nx=nx, ny=nx // 2))
+    if apart:
+        tie = np.arange(mesh.n_nodes)
     values = np.arange(mesh.n_cells, dtype=float) if cell_values is None else np.asarray(cell_values, float)
     with ResultsWriter(folder, case="synthetic", case_hash="", backend="numpy", parameters={},
                        materials=[get_material("basalt")], analysis="plane_strain") as writer:
@@ -48,7 +51,7 @@ def synthetic(folder, width=4.0, cell_values=None, damage=None, snapshots=1, nx=
                       "stress": np.tile(values[:, None] * (k + 1), (1, 3))}
             if damage is not None:
                 fields["damage"] = np.asarray(damage, dtype=np.int8)
-            writer.snapshot(1e-6 * k, fields)
+            writer.snapshot(1e-6 * (k + apart), fields)
     return mesh, tie
 
 
@@ -159,3 +162,15 @@ def test_every_built_in_case_keeps_fields_by_default(tmp_path):
     run_case(load_case("spall"), tmp_path / "spall", progress=False)
     info = render(tmp_path / "spall", field="tie", out=tmp_path / "tie.png", size=(600, 200))
     assert info.n_released_nodes > 0 and info.index == 10            # output.snapshots = 10, plus t = 0
+
+
+def test_the_damage_map_is_not_hidden_by_released_couples(tmp_path):
+    """Over the damage categories neither dots nor crack lines are drawn (they would hide the
+    damaged/fragmented distinction); over a field they are."""
+    synthetic(tmp_path / "r", damage=[2] * 8, apart=True)
+    field = render(tmp_path / "r", field="stress_xx", out=tmp_path / "s.png", size=(600, 300), show_edges=False)
+    damage = render(tmp_path / "r", field="damage", out=tmp_path / "d.png", size=(600, 300), show_edges=False)
+    assert field.n_released_nodes > 0 and field.n_crack_faces > 0 and damage.n_released_nodes > 0
+    assert has_colour(read_png(tmp_path / "s.png"), "#ff0000")           # the released couples' red dots
+    image = read_png(tmp_path / "d.png")
+    assert not has_colour(image, "#ff0000") and has_colour(image, CATEGORIES["damage"][2][1])

@@ -18,7 +18,8 @@ time ``T`` (default: the last one):
   percentiles of the drawn values (default 1 and 99: one singular cell, e.g. at a crack tip,
   does not darken the rest; the bar's arrows mark the clipped ends);
 - cracks as black lines: the cell faces whose two sides no longer share a couple set at
-  either end; released couples (nodes whose set changed since the reference) as red dots.
+  either end; released couples (nodes whose set changed since the reference) as red dots
+  (neither over the ``damage`` map, whose categories show the fracture; no dots over ``tie``);
   The reference is the ``tie`` snapshot at t = 0 when the run has one, otherwise "coincident
   nodes are tied" (as :func:`icrit.model.meshing.split_nodes` makes them); without a ``tie``
   snapshot neither is shown;
@@ -476,10 +477,12 @@ def _draw_png(out, frame: _Frame, case: str, name: str, size: tuple, show_edges,
             bar = fig.colorbar(mappable, cax=cax, extend=extend)
             bar.set_label(f"{frame.label} [{unit}]" if unit else frame.label, fontsize=8)
             bar.ax.tick_params(labelsize=7)
-        if len(frame.cracks):
+        # The damage map's categories are the fracture itself: lines and dots over them would hide
+        # the damaged/fragmented distinction; the tie categories already mark the released couples.
+        if len(frame.cracks) and name != "damage":
             ax.add_collection(LineCollection(xy[frame.cracks], colors=CRACK_COLOUR, linewidths=1.6))
         shown = frame.released & _node_mask(frame.cells[live], len(frame.points))
-        if shown.any():
+        if shown.any() and name not in ("damage", "tie"):
             ax.scatter(xy[shown, 0], xy[shown, 1], s=max(4.0, height / 60.0), c=RELEASED_COLOUR, zorder=5,
                        linewidths=0, label="released couples")
         used = np.unique(frame.cells[live].ravel())
