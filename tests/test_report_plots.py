@@ -68,3 +68,16 @@ def test_each_study_adds_its_own_figure(tmp_path, case, overrides, stem):
     import base64
 
     assert base64.b64encode(png.read_bytes()).decode("ascii") in (out / "report.html").read_text()
+
+
+def test_pulse_threshold_records_the_criterion_history(tmp_path):
+    """criterion/largest, the largest window at every record, reaches the run's peak criterion: the
+    peak is the largest over every substep, the records sample it (on the pulse's flat plateau the
+    two agree to 1 %)."""
+    from icrit.results.files import read_results
+
+    out = tmp_path / "pt"
+    summary = run_case(load_case("pulse-threshold"), out, progress=False)
+    history = read_results(out, fields=False).series["criterion/largest"]
+    assert history[0] == 0.0                                   # at rest at t = 0
+    assert 0.99 * summary["peak_criterion"] <= history.max() <= summary["peak_criterion"]

@@ -137,6 +137,10 @@ class ElementStressRule(FractureRule):
         self.fired = np.zeros((len(self.cells), self.n_dirs), dtype=bool)
         self._min_threshold = min(m.sigma_c for m, _, _ in self.groups)
 
+    def largest_window(self) -> float:
+        """The largest window value (1/τ)∫σ dt of any watched cell and direction now, in Pa."""
+        return max(float(w.value.max()) for _, _, w in self.groups)
+
     # ------------------------------------------------------------------ stepping
     def after_substep(self, backend, step):
         stress = backend.element_stress()
@@ -144,7 +148,7 @@ class ElementStressRule(FractureRule):
             # One material: the backend's (n, dirs) buffer is pushed as it is (no copy).
             window.push(stress.reshape(-1) if pos is None else np.ascontiguousarray(stress[pos]).reshape(-1))
         if self.track_peak:
-            self.peak = max(self.peak, max(float(w.value.max()) for _, _, w in self.groups))
+            self.peak = max(self.peak, self.largest_window())
         # Both kinds of hits are found on the windows of this substep, before any change.
         tie_columns = [c for c, a in enumerate(self.actions) if a == "ties"]
         sites = self._tie_hits(tie_columns) if tie_columns else {}

@@ -26,7 +26,12 @@ Examples
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from icrit.rules.base import FractureRule
+
+if TYPE_CHECKING:
+    from icrit.rules.element import ElementStressRule
 
 
 class RuleObserver(FractureRule):
@@ -98,3 +103,17 @@ class RuleObserver(FractureRule):
     def set_state(self, state) -> None:
         self.rule.set_state(state["rule"])
         self.set_own_state(state["own"])
+
+
+class LargestWindow(RuleObserver):
+    """Records ``criterion/largest``: the largest window value of a cell criterion
+    (:meth:`icrit.rules.element.ElementStressRule.largest_window`) at every record, in Pa: the
+    criterion's history, to set against σc."""
+
+    def __init__(self, rule: ElementStressRule):
+        super().__init__(rule)
+        #: The cell criterion watched.
+        self.criterion = rule
+
+    def own_series(self) -> dict:
+        return {"criterion/largest": self.criterion.largest_window()}

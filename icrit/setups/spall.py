@@ -314,7 +314,7 @@ class FirstFracture(RuleObserver):
         for event in events:
             if self.first is None or event.time < self.first.time:
                 self.first = event
-        if max(float(w.value.max()) for _, _, w in rule.groups) > 0.0:
+        if rule.largest_window() > 0.0:
             values = np.zeros(self.n_cells)
             for _, pos, window in rule.groups:
                 values[rule.cells if pos is None else rule.cells[pos]] = window.value

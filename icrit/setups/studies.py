@@ -224,6 +224,14 @@ def _pulse_threshold_figures(summary: dict, data: dict, materials: dict, record:
             "relative_error": abs(threshold - exact) / exact, "fractured": peak >= material.sigma_c}
 
 
+def _pulse_threshold_watch(data: dict, materials: dict, built: Built) -> Watch:
+    """The criterion's history (``criterion/largest``) for the report's figure."""
+    from icrit.rules.element import ElementStressRule
+    from icrit.rules.observer import LargestWindow
+
+    return Watch(rules=tuple(LargestWindow(r) if isinstance(r, ElementStressRule) else r for r in built.rules))
+
+
 register_study(Study(
     "pulse-threshold",
     "a strip in uniaxial strain pulled by a rectangular pulse (loads.pull, a traction whose history is a "
@@ -234,6 +242,7 @@ register_study(Study(
     {"resolution": Key("int", 200, "substeps per min(tau, T) at least", low=10, high=10**9)},
     _prepare_pulse_threshold,
     _pulse_threshold_figures,
+    _pulse_threshold_watch,
     plots=lambda runs, out: _study_plots().pulse_threshold(runs, out),
 ))
 

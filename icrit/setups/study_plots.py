@@ -6,7 +6,7 @@ Each function takes the runs of one study, ``(folder, results, figures)`` each, 
 - :func:`strength_rate`: the dynamic strength against the stress rate, the closed form of the
   linear ramp over six decades around the runs' rates, with each run's point;
 - :func:`pulse_threshold`: the threshold amplitude against the pulse duration, the closed form
-  σc·max(1, τ/T), with each run's point;
+  σc·max(1, τ/T), with each run's point, and the criterion's history (``criterion/largest``);
 - :func:`spall_xt`: the x–t diagram of σxx along the strip from the run's snapshots (of the velocity
   when the run stored no stress, as on GetDP), the spall plane and time marked (the run's and the
   closed form's);
@@ -89,7 +89,21 @@ def pulse_threshold(runs, out: Path) -> list:
     if not points:
         return []
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
+    histories = [(Path(folder).name, results) for folder, results, _ in runs if "criterion/largest" in results.series]
+    if histories:
+        fig, (ax, history_ax) = plt.subplots(1, 2, figsize=(11.0, 4.2), dpi=110)
+        for label, results in histories:
+            values = results.series["criterion/largest"]
+            history_ax.plot(results.time[:len(values)] * 1e6, values / 1e6, lw=1.2, label=label)
+        sigma_c = points[0][3].sigma_c
+        history_ax.axhline(sigma_c / 1e6, color="k", ls=":", lw=0.8, label="sigma_c")
+        history_ax.set_xlabel("time (µs)")
+        history_ax.set_ylabel("largest window (1/tau) int sigma dt (MPa)")
+        history_ax.set_title("The criterion's history", fontsize=9)
+        history_ax.grid(True, alpha=0.3)
+        history_ax.legend(fontsize=7)
+    else:
+        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
     drawn = set()
     for label, duration, threshold, material in points:
         if material.name not in drawn:
