@@ -108,13 +108,15 @@ def test_checkpoint_restore_and_kill(tmp_path):
     np.testing.assert_allclose(backend.nodal_field("displacement"), first, rtol=0, atol=1e-10 * np.abs(first).max())
 
 
+@pytest.mark.long          # ~6-9 s of GetDP launches; test_script_error_names_the_logs checks the logs fast
 def test_run_folder_keeps_script_and_command(tmp_path):
     from icrit.model.case import load_case
     from icrit.results.files import ResultsWriter
     from icrit.run.orchestrator import Orchestrator
     from icrit.setups import build_setup
 
-    case = load_case("strength-rate", ["study.rate=1e14"])
+    # No snapshots: each would end a launch, and the run folder is what this checks.
+    case = load_case("strength-rate", ["study.rate=1e14", "output.snapshots=0"])
     setup = build_setup(case)
     summary = Orchestrator(setup, "getdp", tmp_path / "run", store=ResultsWriter, case_name=case.name,
                            case_hash=case.hash, progress=False).run()
@@ -228,6 +230,7 @@ def test_constraint_force_balances_the_load(tmp_path):
     assert history[late].mean() == pytest.approx(expected[late].mean(), rel=1e-3)
 
 
+@pytest.mark.long          # ~10 s of GetDP launches; test_blocks_of_restarts_equal_one_launch is the fast sibling
 def test_roll_back_from_frames_equals_a_rerun(tmp_path, monkeypatch):
     """An event inside a block: setting the state from the block's frames = rerunning up to it."""
     import h5py

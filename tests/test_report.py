@@ -122,6 +122,7 @@ def test_report_embeds_pictures_of_runs_with_snapshots(tmp_path):
     assert embedded(picture) in html and "released nodes" in html
 
 
+@pytest.mark.long          # ~8 s of GetDP; test_growth_figures_of_two_runs_side_by_side is the fast sibling
 def test_backends_side_by_side(tmp_path):
     """One case on two backends: every figure of the case's summary in both columns."""
     from conftest import require_solver

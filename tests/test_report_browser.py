@@ -33,6 +33,7 @@ def chromium() -> str:
     return path
 
 
+@pytest.mark.long          # ~9 s: a browser's start; the page's content is tested fast in test_report_plots
 def test_headless_chromium_loads_every_picture_and_draws_the_page(tmp_path):
     browser = chromium()
     out = tmp_path / "spall"

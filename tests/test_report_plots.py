@@ -57,7 +57,8 @@ def test_axisymmetric_energies_and_momenta_are_per_radian():
     ("spall", [], "spall_xt-0"),                                                   # of the velocity
     ("spall", ["output.fields=['displacement', 'stress']"], "spall_xt-0"),          # of sigma_xx
     # A short growing crack (grid mesh, h = d, 34 µs: initiation at 28 µs and the first advances).
-    ("ravi-chandar-knauss", ["mesh.method='grid'", "mesh.cells_per_d=1", "time.end=3.4e-5"], "crack_history"),
+    pytest.param("ravi-chandar-knauss", ["mesh.method='grid'", "mesh.cells_per_d=1", "time.end=3.4e-5"],
+                 "crack_history", marks=pytest.mark.long),        # ~8 s: meshing and running the sheet
 ])
 def test_each_study_adds_its_own_figure(tmp_path, case, overrides, stem):
     out = tmp_path / case

@@ -303,7 +303,9 @@ def test_a_backend_that_cannot_resume_keeps_no_checkpoints_and_refuses(tmp_path,
     assert "backend 'numpy' cannot resume a run: its state lives in a solver process" in result.output
 
 
-@pytest.mark.parametrize("backend, name, step", [("freefem", "spall", 100), ("getdp", "strength-rate", 90)])
+@pytest.mark.parametrize("backend, name, step", [
+    pytest.param("freefem", "spall", 100, marks=pytest.mark.long),        # ~7 s; GetDP's below is the fast one
+    ("getdp", "strength-rate", 90)])
 def test_external_backends_resume(tmp_path, monkeypatch, request, backend, name, step):
     # FreeFEM steps in rounds of 8 substeps and GetDP in launches: a signal stops the run at the end
     # of a round (or launch), where the checkpoint is taken; a new solver session restores it.
