@@ -163,7 +163,7 @@ def test_library_values_in_a_wrong_unit_fall_outside_and_are_recognised(name):
 
 
 @pytest.mark.parametrize("key, value, unit, si", [
-    ("sigma_c", 100.0, "MPa", "1e+08 Pa"),           # the case of the brief: sigma_c = 100 meaning MPa
+    ("sigma_c", 100.0, "MPa", "1e+08 Pa"),           # sigma_c = 100 meaning 100 MPa: the mistake the check is for
     ("E", 3.3, "GPa", "3.3e+09 Pa"),
     ("E", 3300.0, "MPa", "3.3e+09 Pa"),
     ("tau", 9.0, "us", "9e-06 s"),
