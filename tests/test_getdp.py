@@ -363,6 +363,7 @@ def _solver_processes_in(folder) -> list:
     return found
 
 
+@pytest.mark.long          # ~7 s; test_hanging_launch_is_killed is the fast sibling
 def test_killed_child_is_reported_and_leaves_nothing_behind(tmp_path):
     """kill -9 of the GetDP child mid-run: the run fails naming the signal and the logs, no solver
     process is left, nothing is written outside the output folder, the results say failed."""

@@ -170,7 +170,10 @@ EVIL_NAMES = {"exec": 'x\nexec("touch PWNED");',
               "mixed": 'x\nexec("touch PWNED");\n"; exec("touch PWNED"); Printf["x"] > "PWNED"; } ]'}
 
 
-@pytest.mark.parametrize("backend, evil", [("freefem", "exec"), ("freefem", "mixed"), ("getdp", "mixed")])
+@pytest.mark.parametrize("backend, evil", [
+    ("freefem", "exec"), ("freefem", "mixed"),
+    # ~8 s of GetDP launches; GetDP's escaping is checked fast by the header-text test.
+    pytest.param("getdp", "mixed", marks=pytest.mark.long)])
 def test_hostile_case_name_and_output_path_run_nothing(tmp_path, monkeypatch, backend, evil):
     """A real run whose case file name and output folder carry code: the run completes, the script
     header holds the text escaped, and nothing was executed."""

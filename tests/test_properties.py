@@ -183,7 +183,9 @@ def _make_backend(name, problem, tmp_path):
         pytest.skip(f"backend {name}: {exc}")
 
 
-@pytest.mark.parametrize("name", _backend_names())
+# GetDP's run (~7 s of launches) is long; numpy and FreeFEM check the same protocol fast.
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.long) if n == "getdp" else n
+                                  for n in _backend_names()])
 def test_constraint_sets_are_lossless_through_the_protocol(name, tmp_path):
     def velocity(points):
         x, y = points[:, 0] / H, points[:, 1] / H
