@@ -119,7 +119,7 @@ def load_case(name_or_path: str, overrides=()) -> Case:
         source, name = str(Path(name_or_path).resolve()), Path(name_or_path).stem
     else:
         raise UnknownNameError("case", name_or_path, list(files) + ["<path to a .toml file>"])
-    data, _ = _resolved_data(name_or_path, None, ())
+    data = _resolved_data(name_or_path, None, ())
     if data["case"]["model"] != PROBLEM_MODEL:
         raise UnknownNameError("case.model", data["case"]["model"], [PROBLEM_MODEL])
     data = check_problem(data)
@@ -131,9 +131,8 @@ def load_case(name_or_path: str, overrides=()) -> Case:
     return Case(name=name, source=source, data=data, inputs=_input_files(data))
 
 
-def _resolved_data(name_or_path: str, relative_to: Path | None, chain: tuple) -> tuple[dict, str | None]:
-    """The raw document of a case with its ``extends`` chain merged in (the base first), and the
-    built-in case at the bottom of the chain (``None`` when the chain holds files only).
+def _resolved_data(name_or_path: str, relative_to: Path | None, chain: tuple) -> dict:
+    """The raw document of a case with its ``extends`` chain merged in (the base first).
 
     ``extends`` names a built-in case, or a ``.toml`` file relative to the file that says it;
     paths in a file (``mesh.file`` of a problem) are relative to that file.
@@ -161,17 +160,17 @@ def _resolved_data(name_or_path: str, relative_to: Path | None, chain: tuple) ->
         _resolve_paths(data, folder)
     if base_name is None:
         _require_model(data)
-        return data, (name_or_path if folder is None else None)
+        return data
     if not isinstance(base_name, str) or not base_name:
         raise InputError("extends", _short(base_name), "the name of a built-in case or the path of a .toml file")
-    base, built_in = _resolved_data(base_name, folder, (*chain, source))
+    base = _resolved_data(base_name, folder, (*chain, source))
     model = data.get("case", {}).get("model", base["case"]["model"])
     if model != base["case"]["model"]:
         raise InputError("case.model", model, f"the model of the case it extends, {base['case']['model']!r} "
                          "(or no model key)")
     merged = _merged(base, data)
     _require_model(merged)
-    return merged, built_in
+    return merged
 
 
 def _merged(base: dict, changes: dict) -> dict:

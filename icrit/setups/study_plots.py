@@ -20,14 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
+from icrit.results.plotting import pyplot, save
 
 
 def _material(results):
@@ -35,10 +28,7 @@ def _material(results):
 
 
 def _save(fig, out: Path, stem: str, title: str) -> list:
-    plt = _pyplot()
-    fig.tight_layout()
-    fig.savefig(out / f"{stem}.png")
-    plt.close(fig)
+    save(fig, out / f"{stem}.png")
     return [(stem, title)]
 
 
@@ -60,7 +50,7 @@ def strength_rate(runs, out: Path) -> list:
     points = [p for p in points if p[1] and p[3] is not None]
     if not points:
         return []
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
     drawn = set()
     for label, rate, strength, material in points:
@@ -88,7 +78,7 @@ def pulse_threshold(runs, out: Path) -> list:
             points.append((Path(folder).name, float(duration), figures["threshold_amplitude"], material))
     if not points:
         return []
-    plt = _pyplot()
+    plt = pyplot()
     histories = [(Path(folder).name, results) for folder, results, _ in runs if "criterion/largest" in results.series]
     if histories:
         fig, (ax, history_ax) = plt.subplots(1, 2, figsize=(11.0, 4.2), dpi=110)
@@ -121,7 +111,7 @@ def spall_xt(runs, out: Path) -> list:
     from icrit.results.files import ResultsReader
 
     made = []
-    plt = _pyplot()
+    plt = pyplot()
     for number, (folder, results, figures) in enumerate(runs):
         with ResultsReader(folder) as reader:
             names = reader.field_names
@@ -181,7 +171,7 @@ def crack_history(runs, out: Path) -> list:
         series.append((Path(folder).name, results, tip, t_adv, x_adv, window))
     if not series:
         return []
-    plt = _pyplot()
+    plt = pyplot()
     fig, (length_ax, speed_ax, sif_ax) = plt.subplots(3, 1, figsize=(7.0, 7.5), dpi=110, sharex=True)
     for label, results, tip, t_adv, x_adv, window in series:
         t = results.time[:len(tip)] * 1e6

@@ -588,20 +588,21 @@ def _parse_range(ctx, param, value):
               help="Percentile clipped at each end of the colour range (0: the extremes).")
 @click.option("--edges/--no-edges", "edges", default=None,
               help=f"Draw the cell edges (default: up to {EDGES_UP_TO} cells).")
-@click.option("--animate", is_flag=True, help="Every snapshot into one GIF (or MP4 with ffmpeg), one colour range.")
+@click.option("--animate", "animated", is_flag=True,
+              help="Every snapshot into one GIF (or MP4 with ffmpeg), one colour range.")
 @click.option("--fps", type=float, default=4.0, show_default=True, help="Frames per second of --animate.")
-def render_command(folder, time, field, out, scale, size, value_range, clip, edges, animate, fps):
+def render_command(folder, time, field, out, scale, size, value_range, clip, edges, animated, fps):
     """Render a field snapshot of the run in FOLDER to a PNG, or all of them to a GIF/MP4 (off-screen)."""
     try:
-        if animate:
-            info = animate_snapshots(folder, field=field, out=out, scale=scale, size=size, show_edges=edges,
+        if animated:
+            info = animate(folder, field=field, out=out, scale=scale, size=size, show_edges=edges,
                                      value_range=value_range, clip=clip, fps=fps)
         else:
             info = render(folder, time=time, field=field, out=out, scale=scale, size=size, show_edges=edges,
                           value_range=value_range, clip=clip)
     except IcritError as exc:
         raise click.ClickException(str(exc)) from None
-    what = f"{info.frames} snapshots" if animate else f"t = {info.time:.6g} s, snapshot {info.index}"
+    what = f"{info.frames} snapshots" if animated else f"t = {info.time:.6g} s, snapshot {info.index}"
     colours = ""
     if info.colour_range is not None:
         colours = f"; colours {info.colour_range[0]:.4g} .. {info.colour_range[1]:.4g} (SI)"
@@ -609,9 +610,6 @@ def render_command(folder, time, field, out, scale, size, value_range, clip, edg
                f"{info.value_range[1]:.4g}{colours}; {info.n_released_nodes} released nodes, "
                f"{info.n_crack_faces} crack faces, {info.n_eroded_cells} eroded cells)")
 
-
-#: ``animate`` under the name the command line uses (``--animate`` is also its flag).
-animate_snapshots = animate
 
 #: Commands added to ``icrit`` (see :data:`icrit.cli.COMMAND_MODULES`).
 COMMANDS = [render_command]

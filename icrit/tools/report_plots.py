@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from icrit.results.plotting import pyplot, save
 from icrit.results.units import energy_unit, units_of
 
 #: The energy terms drawn, with their colours.
@@ -34,22 +35,6 @@ ENERGY_TERMS = (("kinetic", "tab:blue"), ("strain", "tab:orange"), ("external", 
 CRACK_SERIES = ("crack/",)
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> None:
-    plt = _pyplot()
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-
-
 def _axis_label(name: str, unit: str) -> str:
     return f"{name} ({unit})" if unit and unit not in ("1", "bool") else name
 
@@ -58,7 +43,7 @@ def energy_plots(runs, out: Path) -> list:
     """Energies and the balance error against time, one plot per run."""
     from icrit.discrete.energy import energy_balance_error
 
-    plt = _pyplot()
+    plt = pyplot()
     made = []
     for number, (folder, results, _) in enumerate(runs):
         energy = results.energy
@@ -88,14 +73,14 @@ def energy_plots(runs, out: Path) -> list:
         title = f"Energies vs time: {Path(folder).name}"
         ax.set_title(title, fontsize=10)
         stem = f"energy-{number}"
-        _save(fig, out / f"{stem}.png")
+        save(fig, out / f"{stem}.png")
         made.append((stem, title))
     return made
 
 
 def event_plots(runs, out: Path) -> list:
     """The event ledger: count by kind against time (every run), and the events' positions."""
-    plt = _pyplot()
+    plt = pyplot()
     with_events = [(folder, results) for folder, results, _ in runs
                    if len(results.events.get("time", ())) > 0]
     if not with_events:
@@ -119,7 +104,7 @@ def event_plots(runs, out: Path) -> list:
     for ax in (count_ax, x_ax):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    _save(fig, out / "events.png")
+    save(fig, out / "events.png")
     return [("events", "The event ledger: count by kind and position vs time")]
 
 
@@ -127,7 +112,7 @@ def _panels(names: list, runs, out: Path, stem: str, title: str, paper: dict | N
     """One panel per series name, every run that has it overlaid."""
     if not names:
         return []
-    plt = _pyplot()
+    plt = pyplot()
     columns = min(3, len(names))
     rows = math.ceil(len(names) / columns)
     fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.2 * rows), dpi=110, squeeze=False)
@@ -160,7 +145,7 @@ def _panels(names: list, runs, out: Path, stem: str, title: str, paper: dict | N
     for ax in axes.ravel()[len(names):]:
         ax.set_visible(False)
     fig.suptitle(title, fontsize=10)
-    _save(fig, out / f"{stem}.png")
+    save(fig, out / f"{stem}.png")
     return [(stem, title)]
 
 
