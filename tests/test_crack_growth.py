@@ -28,7 +28,6 @@ import numpy as np
 import pytest
 
 from icrit.adapters._contact import GAP_TOLERANCE
-from icrit.criterion.closed_forms import quasi_steady_speed
 from icrit.criterion.lefm import universal_function_k
 from icrit.discrete.fem import lumped_mass
 from icrit.errors import InputError
@@ -176,29 +175,6 @@ def test_moving_crack_sif_against_freund_and_k(tmp_path, fraction):
     assert moved == pytest.approx(v * (t_end - t_start), abs=h)
 
 
-# ------------------------------------------------------------------ quasi-steady speed of criterion (1)
-def test_quasi_steady_speed_of_criterion_1():
-    m = HOMALITE
-    d, tau = m.d, m.tau
-    from scipy.optimize import brentq
-
-    def exact_speed(K):
-        # Root of (1/(vτ)) ∫_0^{vτ} σ̄(s) ds = σc, σ̄(s) = K sqrt(2/π)(sqrt(s + d) − sqrt(s))/d, integrated exactly.
-        def excess(v):
-            S = v * tau
-            return K * math.sqrt(2 / math.pi) / d * (2 / 3) * ((S + d) ** 1.5 - d**1.5 - S**1.5) / S - m.sigma_c
-
-        return brentq(excess, 1e-6, 1e8)
-
-    # The steady K-field estimate tends to the asymptote (d/τ)(K/K_IC)² as vτ/d grows: the
-    # relative gap is O(sqrt(d/(vτ))) (measured 13 % at K = 10 K_IC, 1.3 % at 100 K_IC).
-    gaps = [1 - exact_speed(f * m.K_IC) / quasi_steady_speed(f * m.K_IC, m) for f in (10, 30, 100)]
-    assert gaps[0] > gaps[1] > gaps[2] > 0
-    assert gaps[2] < 0.02
-    # Near K_IC the estimate says the speed collapses below d/τ: slow cracks need K ≈ K_IC.
-    assert exact_speed(1.01 * m.K_IC) < 0.1 * d / tau
-
-
 # ------------------------------------------------------------------ ledger helpers
 def test_crack_history_and_speeds():
     times = [1.0, 2.0, 3.0, 4.0, 20.0, 22.0, 24.0]
@@ -343,10 +319,9 @@ def test_rck_near_constant_speed_and_the_speed_sif_relation(rck):
         # within 10 % of the run's peak speed; measured spread (max − min)/mean = 9.9 % and 10.3 %.
         assert duration > 3 * m.tau
         assert summary["steady_speed_variation"][i] < 0.12
-        # The speed on that stretch is the quasi-steady speed of criterion (1) at the τ-averaged
-        # K_I: v = (d/τ)(K̄/K_IC)² within 15 % (the asymptotic form; measured within 1.7 % and 6.2 %,
-        # 1.7 % and 1.0 % without the faces' contact).
-        assert summary["steady_mean_speed"][i] == pytest.approx(summary["steady_speed_from_sif"][i], rel=0.15)
+        # The speed on that stretch is the steady law of criterion (1) at the causal window mean
+        # K̄_w of K_I: v = (d/τ)(K̄_w/K_IC)² within the 10 % asked of the full runs.
+        assert summary["steady_speed_over_law"][i] == pytest.approx(1.0, rel=0.10)
         # ... so K̄ on the stretch moves with the speed, as sqrt(v): it does not change markedly
         # at near-constant speed in this model (measured max/min 1.10 and 1.13; 1.10 and 1.08
         # without the faces' contact).
@@ -698,7 +673,7 @@ def test_rck_with_criterion_3(tmp_path):
     summary = run_case(case, tmp_path / "f3", progress=False)
     assert summary["initiation_time"] < 5e-5
     assert summary["max_advance_speed"] < HOMALITE.c_R(STRESS)
-    assert summary["steady_mean_speed"][0] == pytest.approx(summary["steady_speed_from_sif"][0], rel=0.15)
+    assert summary["steady_speed_over_law"][0] == pytest.approx(1.0, rel=0.10)
 
 
 def test_rule_state_round_trip(tmp_path):

@@ -417,3 +417,17 @@ def test_bad_problems_get_errors_naming_the_key(tmp_path, old, new, field):
         run_case(load_case(str(path)), tmp_path / "run", progress=False)
     assert field in str(caught.value)
     assert not (tmp_path / "run" / "results.h5").exists()
+
+
+def test_a_history_scale_is_a_load_level():
+    from icrit.setups.problem import history_of
+
+    # The case's two 3.5 MPa pulses, as written and at twice the level (the key a load sweep varies).
+    base = load_case("ravi-chandar-knauss").data["loads"]["face"]["history"]
+    doubled = load_case("ravi-chandar-knauss", ["loads.face.history.scale=2"]).data["loads"]["face"]["history"]
+    for t in (10e-6, 60e-6, 300e-6):
+        assert history_of(doubled)(t) == 2 * history_of(base)(t)
+    assert history_of(base)(60e-6) == 3.5e6
+    with pytest.raises(InputError) as info:
+        load_case("ravi-chandar-knauss", ["loads.face.history.scale=nan"])
+    assert info.value.field == "loads.face.history.scale"

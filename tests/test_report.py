@@ -81,7 +81,7 @@ def test_the_form_of_a_run_is_read_by_name_and_by_number(tmp_path):
     speeds = {}
     for form in ("stress-intensity", "3", "space-time", "1"):
         _synthetic_growth(tmp_path / form, step_time=1e-6, pause=40e-6, form=form)
-        speeds[form] = run_figures(tmp_path / form)["steady_speed_from_sif"]
+        speeds[form] = run_figures(tmp_path / form)["steady_speed_law"]
     assert speeds["stress-intensity"] == speeds["3"]
     assert speeds["space-time"] == speeds["1"]
     assert speeds["space-time"] != speeds["stress-intensity"]

@@ -1,9 +1,9 @@
 """Closed forms of the incubation-time criterion: what the windows must reproduce.
 
 :func:`ramp_fracture_time` (a linear stress ramp, form (5)), :func:`pulse_threshold`
-(a rectangular pulse), :func:`sqrt_history_fracture_time` (K_I = A√t, form (3) on
-Freund's crack) and :func:`quasi_steady_speed` (the speed of a crack that meets the
-criterion at each new tip under a steady K_I, forms (1) and (3)).
+(a rectangular pulse) and :func:`sqrt_history_fracture_time` (K_I = A√t, form (3) on
+Freund's crack). The speed of a crack grown by the criterion is in
+:mod:`icrit.criterion.crack_speed`.
 
 Examples
 --------
@@ -30,9 +30,8 @@ from __future__ import annotations
 import math
 
 from icrit.criterion.blocks import positives
-from icrit.criterion.forms import form_number
 
-__all__ = ["ramp_fracture_time", "pulse_threshold", "sqrt_history_fracture_time", "quasi_steady_speed"]
+__all__ = ["ramp_fracture_time", "pulse_threshold", "sqrt_history_fracture_time"]
 
 
 def ramp_fracture_time(rate: float, sigma_c: float, tau: float) -> float:
@@ -113,39 +112,3 @@ def sqrt_history_fracture_time(A: float, K_IC: float, tau: float) -> float:
         else:
             hi = mid
     return 0.5 * (lo + hi)
-
-
-def quasi_steady_speed(k_dynamic: float, material, form: str = "1") -> float:
-    """Crack speed at which the criterion holds at each new tip under a steady dynamic K_I.
-
-    ``form`` is ``"space-time"`` (1) or ``"stress-intensity"`` (3), by name or number
-    (:func:`~icrit.criterion.forms.form_number`).
-
-    Form (3), whose window restarts at each advance
-    (:class:`~icrit.rules.crack_line.CrackLineRule`), is met after τ K_IC / K:
-    ``v = (d/τ)(K/K_IC)`` for K >= K_IC. Form (1):
-
-    Ahead of a tip running at speed v, σyy = K/sqrt(2πr) (K the dynamic stress-intensity
-    factor, whatever v). A candidate point the tip approaches from distance s sees the
-    average over [s, s + d], σ̄(s) = K sqrt(2/π)(sqrt(s + d) − sqrt(s))/d. The tip reaches it
-    at t_k; its window at that instant covers the approach over the last τ, s = v(t_k − t'):
-    W = (1/(vτ)) ∫_0^{vτ} σ̄(s) ds, and for vτ >> d, ∫_0^S σ̄ ds → K sqrt(2S/π). Criterion
-    (1), W = σc = K_IC sqrt(2/(πd)), then gives K = K_IC sqrt(vτ/d), i.e.
-    ``v = (d/τ)(K/K_IC)²``, the asymptote for vτ >> d. At moderate vτ/d the pure K-field
-    estimate lies below it (by 13 % at K = 10 K_IC, 56 % at 2.3 K_IC, with the exact integral),
-    but the node-release runs follow the asymptote closely down to K ≈ 2 K_IC (measured within
-    2 % on ``ravi-chandar-knauss`` and 10 % on ``pmma-crack-speed``, with K the τ-averaged
-    K_I): the stress field after each release overshoots the steady K field.
-
-    Examples
-    --------
-    >>> from icrit.model.materials import get_material
-    >>> m = get_material("homalite-100")
-    >>> round(quasi_steady_speed(2 * m.K_IC, m) / (m.d / m.tau), 12)
-    4.0
-    >>> round(quasi_steady_speed(2 * m.K_IC, m, form="3") / (m.d / m.tau), 12)
-    2.0
-    """
-    form = form_number(form, "form", allowed=("1", "3"))
-    ratio = k_dynamic / material.K_IC
-    return float(material.d / material.tau * (ratio**2 if form == "1" else ratio))

@@ -324,5 +324,6 @@ def check_line_nodes(points: np.ndarray, nodes: np.ndarray, x_tip: float, d: flo
     if np.any(miss):
         x_bad = float(wanted[np.flatnonzero(miss)[0]])
         raise InputError(field, f"no line node at x = {x_bad:.6g} m",
-                         f"line nodes at the tip {x_tip:g} m and at every multiple of d = {d:.4g} m ahead "
-                         f"of it up to {x_end:.6g} m (the crack grows by d along element edges of the mesh)")
+                         f"line nodes at the tip {x_tip:g} m and at every multiple of {d:.4g} m ahead "
+                         f"of it up to {x_end:.6g} m (the crack grows by that length, d unless a release length "
+                         "is given, along element edges of the mesh)")

@@ -133,10 +133,12 @@ HISTORY = Table(
                       "plateau, decay, start", example=[{"amplitude": 1e6, "plateau": 1e-6}]),
         "times": Key("list[float]", REQUIRED, "times of the table, strictly increasing", unit=_TIME_UNIT),
         "values": Key("list[float]", REQUIRED, "values at those times (linear in between, constant beyond)"),
+        "scale": Key("float", 1.0, "a factor on the whole history (a load level: --set "
+                     "loads.NAME.history.scale=2 doubles the load)"),
     },
-    kinds={"constant": ("value",), "step": ("amplitude", "start"), "ramp": ("rate", "start"),
-           "trapezoid": ("amplitude", "rise", "plateau", "decay", "start"), "pulses": ("pulses",),
-           "table": ("times", "values")},
+    kinds={"constant": ("value", "scale"), "step": ("amplitude", "start", "scale"), "ramp": ("rate", "start", "scale"),
+           "trapezoid": ("amplitude", "rise", "plateau", "decay", "start", "scale"), "pulses": ("pulses", "scale"),
+           "table": ("times", "values", "scale")},
 )
 
 #: The keys of one pulse of a ``pulses`` history.
@@ -274,6 +276,14 @@ SCHEMA: dict[str, Table] = {
         "both_forms": Key("bool", True, "evaluate both forms at the tip every substep (the first time each is "
                           "met is recorded); false = only the one that advances it (form), K_I then only "
                           "at the records (much cheaper with form = space-time)"),
+        "history": Key("str", "point", "whose window form (1) reads at the tip: point (each point of the line "
+                       "keeps its own from t = 0: criterion (1) as written), or the variants, not criterion (1) as "
+                       "written: reset (a point's window starts when it becomes the tip) and tip (one window that "
+                       "travels with the tip, never reset); the laws are in icrit.criterion.crack_speed",
+                       choices=("point", "reset", "tip")),
+        "release_length": Key("float", 0.0, "how far the tip advances each time the criterion holds, while form "
+                              "(1) still averages over d; 0 = d (criterion (1) as written; any other length is a "
+                              "variant); a whole number of line cells", unit="m", low=0.0),
         "between": Key("list[str]", REQUIRED, "the two cell groups that touch, at least one in a split-node region: "
                        "the couple sets holding nodes of both open for good once the normal stress across them "
                        "turns tensile after compression (contact without adhesion, no contact algorithm)",
@@ -282,7 +292,8 @@ SCHEMA: dict[str, Table] = {
     }, named=True, kinds={"split-node": ("groups", "directions", "action", "actions", "track_peak"),
                           "element-death": ("groups", "directions", "action", "actions", "track_peak"),
                           "crack-line": ("line", "faces", "tip", "form", "advance", "j_radius", "mirror",
-                                         "stop", "length", "speed_window", "both_forms"),
+                                         "stop", "length", "speed_window", "both_forms", "history",
+                                         "release_length"),
                           "interface": ("between", "normal")}),
     "contacts": Table("Contacts between bodies that share no nodes (node-to-segment, no friction).", {
         "impactor": Key("str", REQUIRED, "the cell group whose boundary is the master surface", example="striker"),

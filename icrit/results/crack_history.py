@@ -4,8 +4,10 @@ From the tip-advance ledger of a crack run (times and positions of the advances,
 events of kind ``"tip-advance"``) and its K_I(t) series: :func:`crack_history` splits
 the advances into runs of propagation separated by arrests (:class:`CrackHistory`,
 :class:`PropagationRun`), :func:`steady_phase` finds the stretch of a run at
-near-constant speed, :func:`moving_average` averages K_I(t) over τ, and
-:func:`growth_figures` gives the figures of a crack-growth run's summary and report.
+near-constant speed, :func:`window_mean_sif` is the causal window mean K̄_w(t) of K_I that the
+criterion at the tip weighs (:func:`icrit.criterion.crack_speed.causal_window_mean`), and
+:func:`growth_figures` gives the figures of a crack-growth run's summary and report, with the
+steady speed law of :mod:`icrit.criterion.crack_speed` at K̄_w.
 :func:`extension_history` and :func:`history_difference` compare the crack-extension
 histories of two runs (convergence studies). The speed at each advance is the rule's
 own estimate (:func:`icrit.rules.crack_line.advance_speeds`).
@@ -24,12 +26,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from icrit.criterion.closed_forms import quasi_steady_speed
+from icrit.criterion.crack_speed import causal_window_mean, steady_speed
+from icrit.criterion.forms import form_number
 from icrit.errors import InputError
 from icrit.rules.crack_line import advance_speeds
 
 __all__ = ["PropagationRun", "CrackHistory", "crack_history", "extension_history", "history_difference",
-           "moving_average", "steady_phase", "growth_figures"]
+           "moving_average", "window_mean_sif", "steady_phase", "growth_figures", "crack_settings", "run_ledger",
+           "run_window_mean"]
 
 
 @dataclass(frozen=True)
@@ -182,8 +186,8 @@ def history_difference(run, reference, t_end: float) -> float:
 def moving_average(t, values, width: float) -> np.ndarray:
     """Centred moving average of a sampled series over a window of ``width`` (s), by trapezoids.
 
-    Used for K_I(t) of a growing crack, whose J-integral value swings with every node
-    release: averaged over τ it is the quantity form (3) compares with K_IC.
+    A smoothing of a noisy series for the eye; the mean of K_I that the criterion compares with
+    K_IC is causal (:func:`window_mean_sif`).
     """
     t = np.asarray(t, dtype=float)
     v = np.asarray(values, dtype=float)
@@ -200,6 +204,30 @@ def moving_average(t, values, width: float) -> np.ndarray:
     out = np.full(len(good), np.nan)
     out[good] = mean
     return out
+
+
+def window_mean_sif(k_times, k_values, advance_times, advance_x, material, *, form: str = "1",
+                    history: str = "point", x_start: float | None = None, before: float = 0.0, at=None,
+                    release_length=None) -> np.ndarray:
+    """K̄_w: the causal window mean of K_I(t) that the criterion at the tip weighs, at the sample times
+    (or ``at``).
+
+    Form (1) weighs the past by the tip's distance from the present tip point
+    (:func:`~icrit.criterion.crack_speed.causal_window_mean` with ``history``); form (3), whose
+    window restarts at each advance, by the time since the tip arrived (the ``"reset"`` weights).
+    ``before`` is K_I before the first sample (K_I(0) after a static preload, 0 from rest).
+    ``x_start`` is the tip before the first advance (default: the first advance less the release
+    length).
+    """
+    form = form_number(form, "criterion.form", allowed=("1", "3"))
+    weights = "reset" if form == "3" else history
+    a_x = np.asarray(advance_x, dtype=float)
+    if x_start is None and a_x.size:
+        x_start = float(a_x[0]) - (material.d if release_length is None else float(release_length))
+    if len(k_times) == 0:
+        return np.zeros(0)
+    return causal_window_mean(k_times, k_values, material.tau, d=material.d, advance_times=advance_times,
+                              advance_x=a_x, x_start=x_start, history=weights, at=at, before=before)
 
 
 def steady_phase(run: PropagationRun, fraction: float = 0.9):
@@ -220,37 +248,52 @@ def steady_phase(run: PropagationRun, fraction: float = 0.9):
 
 
 def growth_figures(advance_times, advance_x, k_times, k_values, material, analysis: str, arrest_gap: float,
-                   window: int = 3, form: str = "1") -> dict:
+                   window: int = 3, form: str = "1", *, history: str = "point", release_length=None,
+                   x_start: float | None = None, prefill: bool = False, dt: float | None = None) -> dict:
     """The figures of a crack-growth run, from its tip advances and its K_I(t) series.
 
     Keys: ``initiation_time``, ``arrest_times``, ``reinitiation_times`` (s);
-    ``run_mean_speeds`` (m/s) and ``run_mean_speeds_over_c_R``; ``max_advance_speed``
-    (and ``_over_c_R``, the largest speed estimate at any advance); ``peak_sif`` (largest
-    K_I sample) and ``peak_sif_mean`` (largest K_I averaged over τ, :func:`moving_average`);
-    and per run the steady phase (:func:`steady_phase`): ``steady_start``, ``steady_end``,
-    ``steady_mean_speed``, ``steady_speed_variation`` (max − min over the mean) and the τ-averaged
-    K_I over it (``steady_sif_min``, ``steady_sif_max``), plus ``steady_speed_from_sif``: the
-    quasi-steady speed of the criterion ``form`` at the mean K̄ of the steady phase,
-    (d/τ)(K̄/K_IC)² for (1), (d/τ)(K̄/K_IC) for (3) (:func:`quasi_steady_speed`).
+    ``run_mean_speeds`` (m/s), ``run_mean_speeds_over_c_R`` and ``run_extensions`` (m);
+    ``max_advance_speed`` (and ``_over_c_R``, the largest speed estimate at any advance);
+    ``peak_sif`` (largest K_I sample) and ``peak_sif_mean`` (largest causal window mean K̄_w,
+    :func:`window_mean_sif`); and per run the steady phase (:func:`steady_phase`):
+    ``steady_start``, ``steady_end``, ``steady_mean_speed``, ``steady_speed_variation`` (max − min
+    over the mean), K̄_w at its advances (``steady_sif_min``, ``steady_sif_max`` and their mean
+    ``steady_sif_window_mean``), ``steady_speed_law``: the steady speed of the criterion at that
+    mean (:func:`icrit.criterion.crack_speed.steady_speed`, with ``form``, ``history`` and
+    ``release_length``; the travelling window's law needs the substep ``dt``), and
+    ``steady_speed_over_law``. ``run_sif_mean_min`` and
+    ``run_sif_mean_max`` are the extremes of K̄_w over each run.
     """
-    history = crack_history(advance_times, advance_x, arrest_gap, window)
+    history_of_run = crack_history(advance_times, advance_x, arrest_gap, window)
     c_R = material.c_R(analysis)
-    out = history.as_dict()
+    out = history_of_run.as_dict()
     out["c_R"] = c_R
     out["run_mean_speeds_over_c_R"] = [s / c_R for s in out["run_mean_speeds"]]
-    speeds = np.concatenate([r.speeds for r in history.runs]) if history.runs else np.zeros(0)
+    out["run_extensions"] = [r.x_end - r.x_start for r in history_of_run.runs]
+    speeds = np.concatenate([r.speeds for r in history_of_run.runs]) if history_of_run.runs else np.zeros(0)
     speeds = speeds[np.isfinite(speeds)]
     out["max_advance_speed"] = float(speeds.max()) if speeds.size else None
     out["max_advance_speed_over_c_R"] = float(speeds.max()) / c_R if speeds.size else None
     k_t = np.asarray(k_times, dtype=float)
     k_v = np.asarray(k_values, dtype=float)
-    k_mean = moving_average(k_t, k_v, material.tau) if len(k_t) else np.zeros(0)
+    a_t = np.asarray(advance_times, dtype=float)
+    before = float(k_v[0]) if prefill and len(k_v) else 0.0
+
+    def mean_at(at=None):
+        return window_mean_sif(k_t, k_v, a_t, advance_x, material, form=form, history=history, x_start=x_start,
+                               before=before, at=at, release_length=release_length)
+
+    k_mean = mean_at()
     out["peak_sif"] = float(np.nanmax(k_v)) if len(k_v) else None
     out["peak_sif_mean"] = float(np.nanmax(k_mean)) if len(k_mean) else None
     keys = ("steady_start", "steady_end", "steady_mean_speed", "steady_speed_variation", "steady_sif_min",
-            "steady_sif_max", "steady_speed_from_sif", "run_sif_mean_min", "run_sif_mean_max")
+            "steady_sif_max", "steady_sif_window_mean", "steady_speed_law", "steady_speed_over_law",
+            "run_sif_mean_min", "run_sif_mean_max")
     per_run: dict[str, list[float | None]] = {key: [] for key in keys}
-    for run in history.runs:
+    # K̄_w just before each advance: what the criterion met there (the tip has not moved yet).
+    just_before = a_t - 1e-9 * material.tau
+    for run in history_of_run.runs:
         phase = steady_phase(run)
         inside_run = (k_t >= run.start) & (k_t <= run.end)
         if inside_run.any():
@@ -259,20 +302,82 @@ def growth_figures(advance_times, advance_x, k_times, k_values, material, analys
         else:
             per_run["run_sif_mean_min"].append(None)
             per_run["run_sif_mean_max"].append(None)
-        if phase is None:
-            for key in keys[:7]:
+        if phase is None or not len(k_t):
+            for key in keys[:9]:
                 per_run[key].append(None)
             continue
         start, end, steady = phase
         mean = float(np.mean(steady))
-        inside = (k_t >= start) & (k_t <= end)
-        k_steady = k_mean[inside] if inside.any() else np.array([np.nan])
+        chosen = (a_t >= start) & (a_t <= end)
+        k_steady = mean_at(just_before[chosen])
+        k_bar = float(np.nanmean(k_steady))
+        law = None if history == "tip" and form == "1" and dt is None else steady_speed(
+            k_bar, material, form=form, history=history, release_length=release_length, dt=dt)
         per_run["steady_start"].append(start)
         per_run["steady_end"].append(end)
         per_run["steady_mean_speed"].append(mean)
         per_run["steady_speed_variation"].append(float((np.max(steady) - np.min(steady)) / mean))
         per_run["steady_sif_min"].append(float(np.nanmin(k_steady)))
         per_run["steady_sif_max"].append(float(np.nanmax(k_steady)))
-        per_run["steady_speed_from_sif"].append(quasi_steady_speed(float(np.nanmean(k_steady)), material, form))
+        per_run["steady_sif_window_mean"].append(k_bar)
+        per_run["steady_speed_law"].append(law)
+        per_run["steady_speed_over_law"].append(mean / law if law else None)
     out.update(per_run)
     return out
+
+
+# ------------------------------------------------------------------ a stored run
+def crack_settings(parameters: dict) -> dict:
+    """The crack-growth settings of a run's parameters, where given: ``form``, ``speed_window``,
+    ``history``, ``release_length`` (None for d) of a problem description's crack-line entry
+    (``[fracture.NAME] kind = "crack-line"``; the ``criterion`` table of older runs), ``arrest_gap``
+    of ``[study]`` and ``prefill`` (``initial.state = "static"``: the windows started full);
+    ``{}`` when there is none."""
+    criterion = parameters.get("criterion", {})
+    out = dict(criterion) if isinstance(criterion, dict) else {}
+    fracture = parameters.get("fracture", {})
+    for entry in fracture.values() if isinstance(fracture, dict) else ():
+        if isinstance(entry, dict) and entry.get("kind") == "crack-line":
+            out.update({key: entry[key] for key in ("form", "speed_window", "history") if key in entry})
+            if entry.get("release_length"):
+                out["release_length"] = float(entry["release_length"])
+    study = parameters.get("study", {})
+    if isinstance(study, dict) and "arrest_gap" in study:
+        out["arrest_gap"] = study["arrest_gap"]
+    initial = parameters.get("initial", {})
+    if isinstance(initial, dict) and initial.get("state") == "static":
+        out["prefill"] = True
+    return out
+
+
+def run_ledger(results):
+    """The tip advances of a stored run: (times, positions) of its events of kind ``"tip-advance"``."""
+    kinds = np.asarray(results.events.get("kind", np.zeros(0, dtype=str)), dtype=str)
+    chosen = kinds == "tip-advance"
+    if not chosen.any():
+        return np.zeros(0), np.zeros(0)
+    return np.asarray(results.events["time"])[chosen], np.asarray(results.events["x"])[chosen]
+
+
+def run_window_mean(results):
+    """K̄_w at the record times of a stored crack run (:func:`window_mean_sif`), or None without a
+    K_I series or a material."""
+    from icrit.errors import UnknownNameError
+
+    k = results.series.get("crack/sif")
+    if k is None or not len(k) or not results.materials:
+        return None
+    material = next(iter(results.materials.values()))
+    settings = crack_settings(results.parameters)
+    try:
+        form = form_number(settings.get("form", "1"), allowed=("1", "3"))
+    except UnknownNameError:
+        form = "1"
+    t_adv, x_adv = run_ledger(results)
+    tip = results.series.get("crack/tip_x")
+    x_start = float(tip[0]) if tip is not None and len(tip) else None
+    k = np.asarray(k, dtype=float)
+    before = float(k[0]) if settings.get("prefill") else 0.0
+    return window_mean_sif(results.time[:len(k)], k, t_adv, x_adv, material, form=form,
+                           history=settings.get("history", "point"), x_start=x_start, before=before,
+                           release_length=settings.get("release_length"))

@@ -122,10 +122,15 @@ class CrackLineRule(FractureRule):
     tip. Form (1) then reads the window of the candidate point at the new tip (its own
     history since t = 0); form (3) restarts its window at each advance, since K_I
     exists only at a tip: under a steady K ≥ K_IC it advances every τ K_IC/K, i.e. at
-    v = (d/τ)(K/K_IC), where form (1) gives about (d/τ)(K/K_IC)²
-    (:func:`icrit.criterion.closed_forms.quasi_steady_speed`). With ``tip_path`` the tip
-    instead follows a prescribed path x(t), one line node at a time, whatever the
-    criterion says.
+    v = (d/τ)(K/K_IC), where form (1) gives (d/τ)(K̄/K_IC)², K̄ the causal window mean of K_I
+    (:mod:`icrit.criterion.crack_speed`, the laws derived and checked on a line model). With
+    ``tip_path`` the tip instead follows a prescribed path x(t), one line node at a time,
+    whatever the criterion says.
+
+    Two documented variants of form (1), not criterion (1) as written, test what the speed
+    depends on: ``history = "reset"`` starts the window of a point when it becomes the tip,
+    ``history = "tip"`` keeps one window that travels with the tip and is never reset; and
+    ``release_length`` advances the tip by L ≠ d while the stress is still averaged over d.
 
     Parameters
     ----------
@@ -171,12 +176,20 @@ class CrackLineRule(FractureRule):
     prefill : bool
         The run starts from a static preload: the windows start full of the t = 0 values
         (the history of a slowly applied load is its current value), not empty.
+    history : {"point", "reset", "tip"}
+        Whose window form (1) reads at the tip (:data:`icrit.criterion.crack_speed.HISTORIES`):
+        each point's own from t = 0 (criterion (1) as written), restarted when the point becomes
+        the tip, or one window travelling with the tip.
+    release_length : float, optional
+        The advance per release (m, a whole number of line cells; default d).
     """
 
     def __init__(self, line_nodes, face_edges, face_pressure, x_tip, j_radius, *, y_line=0.0,
                  release_form="3", advance=False, initial_length=0.0, max_blocks=DEFAULT_MAX_BLOCKS,
                  stress_source="constraint", forms=("3", "1"), tip_path=None, faces_follow_tip=False,
-                 speed_window=3, x_stop=None, prefill=False) -> None:
+                 speed_window=3, x_stop=None, prefill=False, history="point", release_length=None) -> None:
+        from icrit.criterion.crack_speed import HISTORIES
+
         # Forms by name or number; the rule keeps (and its events record) the numbers.
         release_form = form_number(release_form, "criterion.form", allowed=TIP_FORMS)
         forms = tuple(form_number(form, "criterion.forms", allowed=TIP_FORMS) for form in forms)
@@ -184,6 +197,10 @@ class CrackLineRule(FractureRule):
             raise InputError("criterion.forms", forms, f"a list that holds the release form {release_form!r}")
         if stress_source not in ("constraint", "cells"):
             raise InputError("criterion.stress_source", stress_source, "'constraint' or 'cells'")
+        if history not in HISTORIES:
+            raise InputError("criterion.history", history, "one of " + ", ".join(repr(h) for h in HISTORIES))
+        if release_length is not None and not (math.isfinite(release_length) and release_length > 0):
+            raise InputError("criterion.release_length", release_length, "a length > 0 m (default d)")
         if int(speed_window) < 1:
             raise InputError("criterion.speed_window", speed_window, "an integer >= 1")
         self.line_nodes = np.asarray(line_nodes, dtype=np.int64)
@@ -202,6 +219,9 @@ class CrackLineRule(FractureRule):
         self.speed_window = int(speed_window)
         self.x_stop = None if x_stop is None else float(x_stop)
         self.prefill = bool(prefill)
+        self.history = history
+        #: The advance per release (m): the given length, or d once attached.
+        self.release_length = None if release_length is None else float(release_length)
         self.changes_topology = self.advance or tip_path is not None
         self.initial_length = float(initial_length)
         self.max_blocks = max_blocks
@@ -245,6 +265,8 @@ class CrackLineRule(FractureRule):
         self.material = cell_material
         self.analysis = problem.analysis
         self.d = cell_material.d
+        if self.release_length is None:
+            self.release_length = self.d
         self.c_R = cell_material.c_R(problem.analysis)
         self.e_prime = plane_modulus(cell_material, problem.analysis)
         # A_I(v) tabulated once (it is smooth below the cap 0.99 c_R; evaluating it costs a c_R solve).
@@ -281,6 +303,8 @@ class CrackLineRule(FractureRule):
         self.k_window = IncubationWindow(1, cell_material.tau, dt, max_blocks=self.max_blocks)
         self.s_window = IncubationWindow(max(len(self.points_x), 1), cell_material.tau, dt,
                                          max_blocks=self.max_blocks)
+        # The travelling window of history = "tip": the stress at whichever point is the tip.
+        self.t_window = IncubationWindow(1, cell_material.tau, dt, max_blocks=self.max_blocks)
         self.tip_point = 0
         self.advances = 0
         self.advance_times = []
@@ -294,12 +318,15 @@ class CrackLineRule(FractureRule):
             s0 = self._line_stress(backend) if "1" in self.forms else np.zeros(self.s_window.n)
             self.k_window.reset(k0)
             self.s_window.reset(s0)
+            self.t_window.reset(s0[:1])
             for _ in range(int(math.ceil(self.k_window.substeps_per_window)) + 1):
                 self.k_window.push(k0)
                 self.s_window.push(s0)
+                self.t_window.push(s0[:1])
         else:
             self.k_window.reset()
             self.s_window.reset()
+            self.t_window.reset()
 
     def _force_operator(self):
         """Rows: candidate points; columns: line nodes; ∫σyy over [x_k, x_k + d] = -(row · R)."""
@@ -409,9 +436,15 @@ class CrackLineRule(FractureRule):
             met["3"] = (float(self.k_window.value[0]), float(self.k_window.previous_value[0]), self.material.K_IC)
             self.peak_k = max(self.peak_k, met["3"][0])
         if "1" in self.forms:
-            self.s_window.push(self._line_stress(backend))
-            value = float(self.s_window.value[self.tip_point])
-            met["1"] = (value, float(self.s_window.previous_value[self.tip_point]), self.material.sigma_c)
+            stress = self._line_stress(backend)
+            self.s_window.push(stress)
+            if self.history == "tip":
+                self.t_window.push(stress[self.tip_point:self.tip_point + 1])
+                value, previous = float(self.t_window.value[0]), float(self.t_window.previous_value[0])
+            else:
+                value = float(self.s_window.value[self.tip_point])
+                previous = float(self.s_window.previous_value[self.tip_point])
+            met["1"] = (value, previous, self.material.sigma_c)
             self.peak_s = max(self.peak_s, value)
         if self.tip_path is not None:
             events.extend(self._follow_path(backend, step))
@@ -427,7 +460,8 @@ class CrackLineRule(FractureRule):
                                         kind="detected", value=value, threshold=threshold,
                                         index=int(self.tip_point), form=form))
             if releasing and not self.reached_x_stop:
-                event = self._advance_tip(backend, t, step, value, threshold, form, self.x_tip + self.d)
+                event = self._advance_tip(backend, t, step, value, threshold, form,
+                                          self.x_tip + self.release_length)
                 if event is not None:
                     events.append(event)
         return events
@@ -474,6 +508,9 @@ class CrackLineRule(FractureRule):
         # a new incubation there (a window that kept the old tip's history would be met again at
         # once and the crack would run away, one d per substep).
         self.tip_point = int(np.argmin(np.abs(self.points_x - new_tip)))
+        if self.history == "reset":
+            # The variant: the new tip point's window starts now.
+            self.s_window.reset_quantities([self.tip_point])
         self.k_window.reset()
         return Event(time=float(t), step=step, x=new_tip, y=self.y_line, direction="tip", kind="tip-advance",
                      value=float(value), threshold=float(threshold), index=int(self.tip_point), form=form)
@@ -499,7 +536,9 @@ class CrackLineRule(FractureRule):
                 "crack_extension": self.x_tip - self.x_tip0,
                 "max_speed": float(finite.max()) if finite.size else None,
                 "c_R": self.c_R if hasattr(self, "c_R") else None,
-                "reached_x_stop": self.reached_x_stop, **self.window_summary()}
+                "reached_x_stop": self.reached_x_stop, "history": self.history,
+                "release_length": self.release_length,
+                **self.window_summary()}
 
     def window_summary(self) -> dict:
         """What the windows cost in accuracy (:meth:`icrit.criterion.blocks.BlockLayout.summary`),
@@ -520,7 +559,8 @@ class CrackLineRule(FractureRule):
         The K_I samples are copied whole (a checkpoint restores a new rule, whose lists start
         empty); the backend the series read is not part of it: every substep sets it first.
         """
-        return {"k": self.k_window.state(), "s": self.s_window.state(), "x_tip": self.x_tip,
+        return {"k": self.k_window.state(), "s": self.s_window.state(), "t": self.t_window.state(),
+                "x_tip": self.x_tip,
                 "tip_point": self.tip_point, "first": dict(self.first), "advances": self.advances,
                 "advance_times": list(self.advance_times), "advance_x": list(self.advance_x),
                 "k_times": list(self.k_times), "k_values": list(self.k_values),
@@ -529,6 +569,7 @@ class CrackLineRule(FractureRule):
     def set_state(self, state):
         self.k_window.set_state(state["k"])
         self.s_window.set_state(state["s"])
+        self.t_window.set_state(state["t"])
         self.x_tip = state["x_tip"]
         self.tip_point = state["tip_point"]
         self.first = dict(state["first"])

@@ -82,7 +82,9 @@ class GrowthFigures(RuleObserver):
     def own_summary(self) -> dict:
         rule = self.crack
         return growth_figures(rule.advance_times, rule.advance_x, rule.k_times, rule.k_values, self.material,
-                              self.analysis, self.arrest_gap, rule.speed_window, rule.release_form)
+                              self.analysis, self.arrest_gap, rule.speed_window, rule.release_form,
+                              history=rule.history, release_length=rule.release_length, x_start=rule.x_tip0,
+                              prefill=rule.prefill, dt=rule.dt)
 
 
 def _crack_tip(data: dict, study: str) -> dict:

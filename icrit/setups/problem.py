@@ -517,7 +517,9 @@ def _crack_line(data: dict, entry: str, mesh: Mesh, loads: tuple, material_of_ce
         from icrit.model.crack_mesh import check_line_nodes
 
         x_end = stop + d if stop != 0.0 else float(mesh.points[line_nodes, 0].max())
-        check_line_nodes(mesh.points, line_nodes, x_tip, d, x_end, f"{where}.line")
+        step = spec["release_length"] or d
+        check_line_nodes(mesh.points, line_nodes, x_tip, step, x_end,
+                         f"{where}.release_length" if spec["release_length"] else f"{where}.line")
     faces = spec["faces"]
     face_edges = np.zeros((0, 2), dtype=np.int64)
     pressures = []
@@ -529,7 +531,8 @@ def _crack_line(data: dict, entry: str, mesh: Mesh, loads: tuple, material_of_ce
     options = dict(y_line=y_line, release_form=release_form, advance=spec["advance"],
                    max_blocks=data["numerics"]["max_blocks"], initial_length=spec["length"],
                    speed_window=spec["speed_window"], x_stop=x_stop, prefill=data["initial"]["state"] == "static",
-                   forms=("3", "1") if spec["both_forms"] else (release_form,))
+                   forms=("3", "1") if spec["both_forms"] else (release_form,), history=spec["history"],
+                   release_length=spec["release_length"] or None)
     held: tuple = (Symmetry(line, 1),)
     if not spec["mirror"]:
         rule = CrackLineRule(line_nodes, face_edges, face_pressure, x_tip, spec["j_radius"], **options)
@@ -569,8 +572,10 @@ def _summed(histories):
 
 # ------------------------------------------------------------------ loads and supports
 def history_of(spec: dict, scale: float = 1.0):
-    """The :class:`~icrit.model.loads.TimeFunction` of a checked history table, times ``scale``."""
+    """The :class:`~icrit.model.loads.TimeFunction` of a checked history table, times ``scale`` and its
+    own ``scale`` key."""
     kind = spec["kind"]
+    scale = scale * spec.get("scale", 1.0)
     if kind == "constant":
         return Constant(scale * spec["value"])
     if kind == "step":
@@ -581,8 +586,9 @@ def history_of(spec: dict, scale: float = 1.0):
         return Trapezoid(scale * spec["amplitude"], rise=spec["rise"], plateau=spec["plateau"], decay=spec["decay"],
                          start=spec["start"])
     if kind == "pulses":
-        return Pulses(tuple(Trapezoid(scale * p["amplitude"], rise=p["rise"], plateau=p["plateau"],
-                                      decay=p["decay"], start=p["start"]) for p in spec["pulses"]))
+        return Pulses(tuple(Trapezoid(scale * p.get("scale", 1.0) * p["amplitude"], rise=p["rise"],
+                                      plateau=p["plateau"], decay=p["decay"], start=p["start"])
+                            for p in spec["pulses"]))
     return Tabulated(tuple(spec["times"]), tuple(scale * v for v in spec["values"]))
 
 

@@ -156,7 +156,7 @@ def spall_xt(runs, out: Path) -> list:
 
 
 def crack_history(runs, out: Path) -> list:
-    from icrit.results.crack_history import moving_average
+    from icrit.results.crack_history import run_window_mean
     from icrit.rules.crack_line import advance_speeds
 
     series = []
@@ -182,9 +182,11 @@ def crack_history(runs, out: Path) -> list:
         if k is not None:
             material = _material(results)
             line, = sif_ax.plot(t[:len(k)], k / 1e6, lw=0.4, alpha=0.5)
-            if material is not None:
-                sif_ax.plot(t[:len(k)], moving_average(results.time[:len(k)], k, material.tau) / 1e6, lw=1.4,
-                            color=line.get_color(), label=f"{label}: mean over tau")
+            k_mean = run_window_mean(results)
+            if material is not None and k_mean is not None:
+                # Causal: the mean over the last tau that the criterion at the tip weighs.
+                sif_ax.plot(t[:len(k)], k_mean / 1e6, lw=1.4, color=line.get_color(),
+                            label=f"{label}: window mean K_w")
                 sif_ax.axhline(material.K_IC / 1e6, color="k", ls=":", lw=0.8, label="K_IC")
     length_ax.set_ylabel("extension (mm)")
     speed_ax.set_ylabel("speed (m/s)")

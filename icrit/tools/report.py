@@ -41,9 +41,9 @@ from icrit.errors import IcritError, InputError, UnknownNameError
 PLOTS = {
     "extension": "Crack extension vs time",
     "speed": "Crack speed vs time",
-    "sif": "K_I vs time (thin: every record; thick: averaged over tau)",
+    "sif": "K_I vs time (thin: every record; thick: the causal window mean the criterion weighs)",
     "speed_extension": "Crack speed vs crack extension",
-    "sif_speed": "K_I (mean over each speed estimate's steps) vs crack speed",
+    "sif_speed": "K_I window mean at each advance vs crack speed, with the steady law of criterion (1)",
     "load": "Load vs time",
 }
 
@@ -81,28 +81,6 @@ def load_run(folder):
     return results, results.summary
 
 
-def _criterion(parameters: dict) -> dict:
-    """The crack-growth settings of a run's parameters (``form``, ``speed_window``, ``arrest_gap``, where
-    given): a problem description's crack-line entry (``[fracture.NAME] kind = "crack-line"``) and
-    ``[study] arrest_gap``, or the ``criterion`` table of older runs; ``{}`` when there is none."""
-    criterion = parameters.get("criterion", {})
-    out = dict(criterion) if isinstance(criterion, dict) else {}
-    fracture = parameters.get("fracture", {})
-    for entry in fracture.values() if isinstance(fracture, dict) else ():
-        if isinstance(entry, dict) and entry.get("kind") == "crack-line":
-            out.update({key: entry[key] for key in ("form", "speed_window") if key in entry})
-    study = parameters.get("study", {})
-    if isinstance(study, dict) and "arrest_gap" in study:
-        out["arrest_gap"] = study["arrest_gap"]
-    return out
-
-
-def _tip_advances(results):
-    kinds = results.events.get("kind", np.zeros(0, dtype=str))
-    chosen = kinds == "tip-advance"
-    return results.events["time"][chosen], results.events["x"][chosen]
-
-
 def _material(results):
     return next(iter(results.materials.values())) if results.materials else None
 
@@ -135,7 +113,7 @@ def closed_form_sif_error(results) -> dict:
 def run_figures(folder) -> dict:
     """The figures of one run folder (see the module notes)."""
     from icrit.criterion.forms import form_number
-    from icrit.results.crack_history import growth_figures
+    from icrit.results.crack_history import crack_settings, growth_figures, run_ledger
     from icrit.rules.crack_line import TIP_FORMS
 
     results, stored = load_run(folder)
@@ -158,11 +136,11 @@ def run_figures(folder) -> dict:
     errors = closed_form_sif_error(results)
     if errors:
         figures["sif_error_vs_closed_form"] = errors
-    t_adv, x_adv = _tip_advances(results)
+    t_adv, x_adv = run_ledger(results)
     material = _material(results)
     if len(t_adv) and material is not None:
         analysis = results.attrs.get("analysis", "plane_strain")
-        criterion = _criterion(parameters)
+        criterion = crack_settings(parameters)
         gap = criterion.get("arrest_gap", 3 * material.tau)
         window = criterion.get("speed_window", 3)
         # A run names its form as its case file did: by name, or (older files) by number.
@@ -171,24 +149,16 @@ def run_figures(folder) -> dict:
         except UnknownNameError:
             form = "1"
         k = results.series.get("crack/sif", np.zeros(0))
+        tip = results.series.get("crack/tip_x")
         figures.update(growth_figures(t_adv, x_adv, results.time[:len(k)], k, material, analysis, gap, window,
-                                      form))
+                                      form, history=criterion.get("history", "point"),
+                                      release_length=criterion.get("release_length"),
+                                      x_start=float(tip[0]) if tip is not None and len(tip) else None,
+                                      prefill=bool(criterion.get("prefill")), dt=results.attrs.get("dt")))
     elif "crack/sif" in results.series:
         k = results.series["crack/sif"]
         figures["peak_sif"] = float(np.nanmax(k)) if len(k) else None
     return _clean(figures)
-
-
-def _sif_over_speed_windows(t, k, t_adv, window: int) -> np.ndarray:
-    """Mean K_I over the time span of each advance's speed estimate (the last ``window`` steps),
-    so that each (speed, K_I) pair of the K_I-vs-speed plot covers the same interval."""
-    out = np.full(len(t_adv), np.nan)
-    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (k[1:] + k[:-1]) * np.diff(t))]) if len(t) > 1 else None
-    for i in range(1, len(t_adv)):
-        lo, hi = t_adv[max(0, i - window)], t_adv[i]
-        if cumulative is not None and hi > lo:
-            out[i] = (np.interp(hi, t, cumulative) - np.interp(lo, t, cumulative)) / (hi - lo)
-    return out
 
 
 def _label(folder: Path, figures: dict) -> str:
@@ -202,7 +172,8 @@ def _plot_runs(runs, out: Path) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from icrit.results.crack_history import moving_average
+    from icrit.criterion.crack_speed import steady_sif
+    from icrit.results.crack_history import crack_settings, run_ledger, run_window_mean
     from icrit.rules.crack_line import advance_speeds
 
     made = []
@@ -224,16 +195,15 @@ def _plot_runs(runs, out: Path) -> list:
     series = []
     for folder, results, figures in runs:
         label = _label(folder, figures)
-        t_adv, x_adv = _tip_advances(results)
+        t_adv, x_adv = run_ledger(results)
         material = _material(results)
-        tau = material.tau if material is not None else 0.0
         x0 = x_adv[0] - (x_adv[1] - x_adv[0] if len(x_adv) > 1 else 0.0) if len(x_adv) else 0.0
         if "crack/tip_x" in results.series and len(results.series["crack/tip_x"]):
             x0 = float(results.series["crack/tip_x"][0])
-        window = _criterion(results.parameters).get("speed_window", 3)
+        window = crack_settings(results.parameters).get("speed_window", 3)
         speeds = advance_speeds(t_adv, x_adv, window) if len(t_adv) else np.zeros(0)
         k = results.series.get("crack/sif")
-        k_mean = moving_average(results.time[:len(k)], k, tau) if k is not None and tau > 0 else k
+        k_mean = run_window_mean(results)
         series.append(dict(label=label, results=results, t_adv=t_adv, x_adv=x_adv, x0=x0, speeds=speeds,
                            k=k, k_mean=k_mean, material=material, figures=figures, window=window))
 
@@ -271,17 +241,19 @@ def _plot_runs(runs, out: Path) -> list:
         fig, ax = figure("sif_speed")
         drawn = set()
         for s in series:
-            if len(s["t_adv"]) and s["k"] is not None:
-                k_at = _sif_over_speed_windows(s["results"].time[:len(s["k"])], s["k"], s["t_adv"], s["window"])
-                ax.plot(s["speeds"], k_at / 1e6, ".", ms=3, label=s["label"])
+            if len(s["t_adv"]) and s["k_mean"] is not None:
+                # K̄_w at each advance (the mean the criterion met there) against the speed estimate.
+                t_rec = s["results"].time[:len(s["k_mean"])]
+                ax.plot(s["speeds"], np.interp(s["t_adv"], t_rec, s["k_mean"]) / 1e6, ".", ms=3, label=s["label"])
                 m = s["material"]
                 if m is not None and m.name not in drawn:
                     drawn.add(m.name)
-                    v = np.linspace(m.d / m.tau, np.nanmax(s["speeds"]) if np.isfinite(s["speeds"]).any() else 1, 50)
-                    ax.plot(v, m.K_IC * np.sqrt(v * m.tau / m.d) / 1e6, "k:", lw=0.8,
-                            label="K_IC sqrt(v tau / d) (quasi-steady (1))")
+                    top = np.nanmax(s["speeds"]) if np.isfinite(s["speeds"]).any() else m.d / m.tau
+                    v = np.linspace(m.d / m.tau, max(top, 2 * m.d / m.tau), 200)
+                    ax.plot(v, [steady_sif(x, m) / 1e6 for x in v], "k:", lw=0.8,
+                            label=f"steady law of (1), {m.name}: v = (d/tau)(K/K_IC)^2")
         ax.set_xlabel("crack speed (m/s)")
-        ax.set_ylabel("K_I (MPa √m)")
+        ax.set_ylabel("K_I window mean (MPa √m)")
         save(fig, ax, "sif_speed")
 
     if any(s["k"] is not None for s in series):
@@ -291,7 +263,8 @@ def _plot_runs(runs, out: Path) -> list:
                 continue
             t = s["results"].time[:len(s["k"])] * 1e6
             line, = ax.plot(t, s["k"] / 1e6, lw=0.4, alpha=0.5)
-            ax.plot(t, s["k_mean"] / 1e6, lw=1.5, color=line.get_color(), label=s["label"])
+            if s["k_mean"] is not None:
+                ax.plot(t, s["k_mean"] / 1e6, lw=1.5, color=line.get_color(), label=s["label"])
             for name, values in s["results"].series.items():
                 if name.startswith("probes/sif_"):
                     ax.plot(t, values[:len(t)] / 1e6, "k--", lw=0.8, label=f"{name[7:]} (closed form)")
