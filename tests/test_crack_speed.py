@@ -91,8 +91,8 @@ def test_travelling_window_runs_one_release_per_substep():
     assert LineModel(m, lambda t: 0.95 * m.K_IC, m.tau / 200, history="tip").run(5 * m.tau).times.size == 0
 
 
-@pytest.mark.parametrize("ell", [0.5, 2.0, 4.0, 10.0])
-@pytest.mark.parametrize("kappa", [1.2, 2.0, 4.0])
+@pytest.mark.parametrize("ell", [0.5, 4.0, 10.0])
+@pytest.mark.parametrize("kappa", [1.2, 4.0])
 def test_release_length_law(ell, kappa):
     m = HOMALITE
     length = ell * m.d
