@@ -163,6 +163,7 @@ def test_an_unknown_form_is_refused_with_the_valid_names():
 
 # ------------------------------------------------------------------ the windows' block count
 LIGHT = {"ravi-chandar-knauss": ["mesh.method='grid'", "mesh.cells_per_d=1"],
+         "ravi-chandar-knauss-experimental-k": ["mesh.method='grid'", "mesh.cells_per_d=1"],
          "pmma-crack-speed": ["mesh.method='grid'", "mesh.cells_per_d=1"]}
 
 

@@ -492,6 +492,10 @@ def test_pmma_geometry_and_speed_growing_with_extension(pmma):
     assert np.mean(k_at[fast]) > np.mean(k_at[slow])
     # Below the Rayleigh speed at every step.
     assert np.nanmax(advance_speeds(data["t_adv"], data["x_adv"], window=1)) < m.c_R(STRESS)
+    # K_w at each advance against the K the steady law of (1) gives for its speed: K_IC on the law's
+    # foot (v <= d/τ = 143 m/s), where the discretised criterion holds a little below K_IC (statically
+    # at 0.91 K_IC on this mesh), the law's curve above: median 0.90 here (0.94 at h = d/2).
+    assert 0.85 < summary["sif_over_law_median"] < 1.05
 
 
 @pytest.mark.long

@@ -104,3 +104,20 @@ def test_a_release_length_off_the_mesh_is_refused(tmp_path):
                  tmp_path / "bad", progress=False)
     assert info.value.field == "fracture.tip.release_length"
     assert not (tmp_path / "bad" / "results.h5").exists()
+
+
+@pytest.mark.long
+def test_the_experimental_k_level(tmp_path):
+    from icrit.criterion.crack_speed import steady_speed
+
+    m = HOMALITE
+    summary = run_case(load_case("ravi-chandar-knauss-experimental-k", LINE_AT_HALF_D), tmp_path / "k",
+                       progress=False)
+    # K_I as the experiment measured it: the window mean stays within 0.4-0.7 MPa√m over run 1
+    # (measured 0.46-0.65 on the case's own mesh), K_I just before initiation near K_IC.
+    assert 0.4e6 < summary["run_sif_mean_min"][0] < summary["run_sif_mean_max"][0] < 0.7e6
+    assert summary["sif_at_initiation"] == pytest.approx(m.K_IC, rel=0.15)
+    # Run 1 at the law's speed (the law at 0.6 MPa√m: 10.7 m/s), 1/40 of the experiment's ~0.45 c_R.
+    assert summary["steady_speed_over_law"][0] == pytest.approx(1.0, abs=0.10)
+    assert summary["run_mean_speeds"][0] == pytest.approx(steady_speed(0.6e6, m), rel=0.25)
+    assert summary["run_mean_speeds"][0] < 0.05 * 0.45 * summary["c_R"]

@@ -106,6 +106,9 @@ SMALL = {
     "pulse-threshold": (["mesh.nx=40"], ("numpy", "getdp", "freefem")),
     "ravi-chandar-knauss": (["mesh.cells_per_d=1", "mesh.coarse_size=0.02", "mesh.fine_length=0.004",
                              "mesh.growth=1.5", "fracture.tip.mirror=false"], ("numpy", "getdp", "freefem")),
+    # The same problem at another load level: numpy only.
+    "ravi-chandar-knauss-experimental-k": (["mesh.cells_per_d=1", "mesh.coarse_size=0.02", "mesh.fine_length=0.004",
+                                            "mesh.growth=1.5"], ("numpy",)),
     "smart1-crater": (["mesh.fracture_radius=1.0", "mesh.fracture_depth=0.5", "time.end=2e-4",
                        "mesh.coarse_size=0.3", "mesh.growth=1.5"], ("numpy", "freefem")),   # axisymmetric
     "spall": ([], ("numpy", "getdp", "freefem")),

@@ -26,14 +26,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from icrit.criterion.crack_speed import causal_window_mean, steady_speed
+from icrit.criterion.crack_speed import causal_window_mean, steady_sif, steady_speed
 from icrit.criterion.forms import form_number
 from icrit.errors import InputError
 from icrit.rules.crack_line import advance_speeds
 
 __all__ = ["PropagationRun", "CrackHistory", "crack_history", "extension_history", "history_difference",
            "moving_average", "window_mean_sif", "steady_phase", "growth_figures", "crack_settings", "run_ledger",
-           "run_window_mean"]
+           "run_window_mean", "run_law_speed"]
 
 
 @dataclass(frozen=True)
@@ -255,6 +255,8 @@ def growth_figures(advance_times, advance_x, k_times, k_values, material, analys
     Keys: ``initiation_time``, ``arrest_times``, ``reinitiation_times`` (s);
     ``run_mean_speeds`` (m/s), ``run_mean_speeds_over_c_R`` and ``run_extensions`` (m);
     ``max_advance_speed`` (and ``_over_c_R``, the largest speed estimate at any advance);
+    ``sif_at_initiation`` (the last K_I sample before the first advance) and
+    ``sif_window_mean_at_initiation`` (K̄_w there);
     ``peak_sif`` (largest K_I sample) and ``peak_sif_mean`` (largest causal window mean K̄_w,
     :func:`window_mean_sif`); and per run the steady phase (:func:`steady_phase`):
     ``steady_start``, ``steady_end``, ``steady_mean_speed``, ``steady_speed_variation`` (max − min
@@ -262,7 +264,8 @@ def growth_figures(advance_times, advance_x, k_times, k_values, material, analys
     ``steady_sif_window_mean``), ``steady_speed_law``: the steady speed of the criterion at that
     mean (:func:`icrit.criterion.crack_speed.steady_speed`, with ``form``, ``history`` and
     ``release_length``; the travelling window's law needs the substep ``dt``), and
-    ``steady_speed_over_law``. ``run_sif_mean_min`` and
+    ``steady_speed_over_law``; over all advances, K̄_w against the K the inverse law gives for
+    each speed (``sif_over_law_p10``, ``sif_over_law_median``, ``sif_over_law_p90``). ``run_sif_mean_min`` and
     ``run_sif_mean_max`` are the extremes of K̄_w over each run.
     """
     history_of_run = crack_history(advance_times, advance_x, arrest_gap, window)
@@ -285,6 +288,11 @@ def growth_figures(advance_times, advance_x, k_times, k_values, material, analys
                                before=before, at=at, release_length=release_length)
 
     k_mean = mean_at()
+    # K_I at initiation: the last sample before the first advance (the one after it is the new tip's).
+    earlier = k_t < a_t[0] if a_t.size else np.zeros(len(k_t), dtype=bool)
+    out["sif_at_initiation"] = float(k_v[earlier][-1]) if earlier.any() else None
+    out["sif_window_mean_at_initiation"] = float(mean_at(a_t[:1] - 1e-9 * material.tau)[0]) \
+        if a_t.size and len(k_t) else None
     out["peak_sif"] = float(np.nanmax(k_v)) if len(k_v) else None
     out["peak_sif_mean"] = float(np.nanmax(k_mean)) if len(k_mean) else None
     keys = ("steady_start", "steady_end", "steady_mean_speed", "steady_speed_variation", "steady_sif_min",
@@ -323,7 +331,28 @@ def growth_figures(advance_times, advance_x, k_times, k_values, material, analys
         per_run["steady_speed_law"].append(law)
         per_run["steady_speed_over_law"].append(mean / law if law else None)
     out.update(per_run)
+    out.update(_sif_against_law(a_t, advance_x, window, just_before, mean_at, material, form, history, release_length))
     return out
+
+
+def _sif_against_law(a_t, advance_x, window, just_before, mean_at, material, form, history, release_length) -> dict:
+    """K̄_w at every advance over the K the steady law gives for the speed there: the 10th, 50th and
+    90th percentiles (``sif_over_law_p10`` ... ``_p90``, over the advances with a speed estimate).
+    The inverse law is defined at every speed (K_IC below the slowest steady one), so this holds
+    for a crack that speeds up and slows down, where the law of a speed is degenerate near K_IC;
+    the travelling window (``history = "tip"``) has no K-v law: {}."""
+    keys = ("sif_over_law_p10", "sif_over_law_median", "sif_over_law_p90")
+    if history == "tip" and form == "1" or a_t.size < 3:
+        return {key: None for key in keys}
+    speeds = advance_speeds(a_t, advance_x, window)
+    good = np.isfinite(speeds)
+    if good.sum() < 2:
+        return {key: None for key in keys}
+    k_at = mean_at(just_before[good])
+    k_law = np.array([steady_sif(v, material, form=form, history=history, release_length=release_length)
+                      for v in speeds[good]])
+    ratio = k_at / k_law
+    return dict(zip(keys, (float(q) for q in np.nanpercentile(ratio, [10, 50, 90])), strict=True))
 
 
 # ------------------------------------------------------------------ a stored run
@@ -381,3 +410,28 @@ def run_window_mean(results):
     return window_mean_sif(results.time[:len(k)], k, t_adv, x_adv, material, form=form,
                            history=settings.get("history", "point"), x_start=x_start, before=before,
                            release_length=settings.get("release_length"))
+
+
+def run_law_speed(results, k_mean=None):
+    """The steady speed law of the run's criterion at K̄_w(t), at the record times of a stored crack
+    run (:func:`icrit.criterion.crack_speed.steady_speed` with the run's form, history and release
+    length; 0 where K̄_w < K_IC), or None without K̄_w. ``k_mean`` is :func:`run_window_mean` if
+    already at hand."""
+    from icrit.errors import UnknownNameError
+
+    k_mean = run_window_mean(results) if k_mean is None else k_mean
+    if k_mean is None:
+        return None
+    material = next(iter(results.materials.values()))
+    settings = crack_settings(results.parameters)
+    try:
+        form = form_number(settings.get("form", "1"), allowed=("1", "3"))
+    except UnknownNameError:
+        form = "1"
+    history = settings.get("history", "point")
+    dt = results.attrs.get("dt")
+    if history == "tip" and form == "1" and not dt:
+        return None
+    return np.array([steady_speed(k, material, form=form, history=history,
+                                  release_length=settings.get("release_length"), dt=dt)
+                     if np.isfinite(k) else np.nan for k in k_mean])

@@ -156,7 +156,7 @@ def spall_xt(runs, out: Path) -> list:
 
 
 def crack_history(runs, out: Path) -> list:
-    from icrit.results.crack_history import run_window_mean
+    from icrit.results.crack_history import run_law_speed, run_window_mean
     from icrit.rules.crack_line import advance_speeds
 
     series = []
@@ -176,13 +176,18 @@ def crack_history(runs, out: Path) -> list:
     for label, results, tip, t_adv, x_adv, window in series:
         t = results.time[:len(tip)] * 1e6
         length_ax.plot(t, (tip - tip[0]) * 1e3, lw=1.2, label=label)
-        if len(t_adv) > 1:
-            speed_ax.plot(t_adv * 1e6, advance_speeds(t_adv, x_adv, window), ".", ms=3, label=label)
         k = results.series.get("crack/sif")
+        k_mean = run_window_mean(results) if k is not None else None
+        if len(t_adv) > 1:
+            dots, = speed_ax.plot(t_adv * 1e6, advance_speeds(t_adv, x_adv, window), ".", ms=3, label=label)
+            law = run_law_speed(results, k_mean) if k_mean is not None else None
+            if law is not None:
+                # What the steady law of the run's criterion gives at the window mean of the moment.
+                speed_ax.plot(t[:len(law)], law, lw=0.9, color=dots.get_color(), alpha=0.8,
+                              label=f"{label}: steady law at K_w")
         if k is not None:
             material = _material(results)
             line, = sif_ax.plot(t[:len(k)], k / 1e6, lw=0.4, alpha=0.5)
-            k_mean = run_window_mean(results)
             if material is not None and k_mean is not None:
                 # Causal: the mean over the last tau that the criterion at the tip weighs.
                 sif_ax.plot(t[:len(k)], k_mean / 1e6, lw=1.4, color=line.get_color(),
@@ -195,6 +200,6 @@ def crack_history(runs, out: Path) -> list:
     for ax in (length_ax, speed_ax, sif_ax):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    title = "The crack on one time axis: extension, speed, K_I"
+    title = "The crack on one time axis: extension, speed (with the steady law at K_w), K_I and K_w"
     length_ax.set_title(title, fontsize=9)
     return _save(fig, out, "crack_history", title)
