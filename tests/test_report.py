@@ -102,6 +102,18 @@ def test_closed_form_case_reports_its_errors(tmp_path):
     assert error["mean"] < 0.03
     assert (out / "report.html").exists() and (out / "sif.png").read_bytes()[:8] == PNG_MAGIC
     assert run_figures(out)["case"] == "freund"
+    # The report's window mean of K_I is the causal one criterion (3) compares with K_IC: it rises
+    # with Freund's K_I and meets K_IC at the run's fracture time by (3) (within the record spacing:
+    # 0.5 % of K_IC here), where a centred mean over τ, clipped to the run, stayed flat.
+    from icrit.results.crack_history import run_window_mean
+    from icrit.results.files import read_results
+
+    results = read_results(out, fields=False)
+    k_w = run_window_mean(results)
+    m = next(iter(results.materials.values()))
+    assert np.all(np.diff(k_w) >= 0)
+    t_f = figures["fracture_time_K"]
+    assert np.interp(t_f, results.time[:len(k_w)], k_w) == pytest.approx(m.K_IC, rel=0.005)
 
 
 def test_report_refuses_a_folder_without_results(tmp_path):

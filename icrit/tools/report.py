@@ -41,7 +41,7 @@ from icrit.errors import IcritError, InputError, UnknownNameError
 PLOTS = {
     "extension": "Crack extension vs time",
     "speed": "Crack speed vs time",
-    "sif": "K_I vs time (thin: every record; thick: the causal window mean the criterion weighs)",
+    "sif": "K_I vs time: every record (thin), the causal window mean K_w the criterion weighs (thick)",
     "speed_extension": "Crack speed vs crack extension",
     "sif_speed": "K_I window mean at each advance vs crack speed, with the steady law of criterion (1)",
     "load": "Load vs time",
@@ -262,12 +262,15 @@ def _plot_runs(runs, out: Path) -> list:
             if s["k"] is None:
                 continue
             t = s["results"].time[:len(s["k"])] * 1e6
-            line, = ax.plot(t, s["k"] / 1e6, lw=0.4, alpha=0.5)
+            line, = ax.plot(t, s["k"] / 1e6, lw=0.7, alpha=0.6, label=f"{s['label']}: K_I")
             if s["k_mean"] is not None:
-                ax.plot(t, s["k_mean"] / 1e6, lw=1.5, color=line.get_color(), label=s["label"])
+                ax.plot(t, s["k_mean"] / 1e6, lw=1.5, color=line.get_color(),
+                        label=f"{s['label']}: window mean K_w")
             for name, values in s["results"].series.items():
                 if name.startswith("probes/sif_"):
                     ax.plot(t, values[:len(t)] / 1e6, "k--", lw=0.8, label=f"{name[7:]} (closed form)")
+        for name, m in {s["material"].name: s["material"] for s in series if s["material"] is not None}.items():
+            ax.axhline(m.K_IC / 1e6, color="k", ls=":", lw=0.8, label=f"K_IC ({name})")
         ax.set_xlabel("time (µs)")
         ax.set_ylabel("K_I (MPa √m)")
         save(fig, ax, "sif")
