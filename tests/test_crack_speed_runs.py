@@ -3,7 +3,7 @@
 ravi-chandar-knauss on a mesh fine along the crack line and coarse elsewhere; the steady stretch of
 each run of propagation (:func:`icrit.results.crack_history.steady_phase`) is compared with
 v = (d/τ)(K̄_w/K_IC)² at its causal window mean K̄_w (:mod:`icrit.criterion.crack_speed`). The full
-runs are ``long`` (20-45 s each); the fast tests run the variants on a short coarse run.
+runs are ``long`` (20-45 s each), and so are the variants on a short coarse run (8 s).
 """
 
 from __future__ import annotations
@@ -81,7 +81,10 @@ def variant_runs(tmp_path_factory):
             for name, extra in variants.items()}
 
 
+@pytest.mark.long
 def test_variants_run_at_their_own_laws(variant_runs):
+    # (Its fast siblings: the laws on the line model, tests/test_crack_speed.py, and the point and
+    # reset runs of the crack-speed study, tests/test_crack_speed_study.py.)
     point, reset, release = (variant_runs[name] for name in ("point", "reset", "release"))
     assert point["history"] == "point" and reset["history"] == "reset"
     assert release["release_length"] == pytest.approx(4 * HOMALITE.d)

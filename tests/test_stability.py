@@ -131,8 +131,10 @@ def test_stress_test_command_writes_its_report(tmp_path):
     assert bad.exit_code != 0
 
 
+@pytest.mark.long
 def test_stress_test_quick_runs_every_study(tmp_path):
-    # The CI run of the command (~15 s on two cores).
+    # The CI run of the command (~15 s on two cores; test_stress_test_command_writes_its_report is its
+    # fast sibling).
     out = tmp_path / "quick"
     result = CliRunner().invoke(main, ["stress-test", "--quick", "--out", str(out)])
     assert result.exit_code == 0, result.output
