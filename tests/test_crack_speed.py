@@ -33,7 +33,8 @@ PER_TAU = 800
 
 def _line_speed(kappa, **options):
     m = HOMALITE
-    run = LineModel(m, lambda t: kappa * m.K_IC, m.tau / PER_TAU, points=80, **options).run(40 * m.tau)
+    # 25 τ: at least 25 advances at the slowest (K = 1.05 K_IC), the steady half measured.
+    run = LineModel(m, lambda t: kappa * m.K_IC, m.tau / PER_TAU, points=80, **options).run(25 * m.tau)
     return run.steady_speed()
 
 

@@ -125,7 +125,9 @@ def _interrupt_at(monkeypatch, step: int, how: str) -> None:
 
 @pytest.mark.parametrize("name, step, how", [
     ("strength-rate", 90, "raise"),
-    ("spall", 70, "raise"),          # between the interface opening (46) and the spall releases (95)
+    # Between the interface opening (46) and the spall releases (95): 6.5 s, run with -m long (the
+    # spall at 100 is its fast sibling).
+    pytest.param("spall", 70, "raise", marks=pytest.mark.long),
     ("spall", 100, "signal"),        # after them: the split couple sets are restored
     ("freund", 100, "signal"),       # between two tip advances (68 and 122), after the first snapshot
     ("crater", 60, "signal"),
