@@ -319,8 +319,12 @@ def growth_figures(advance_times, advance_x, k_times, k_values, material, analys
         chosen = (a_t >= start) & (a_t <= end)
         k_steady = mean_at(just_before[chosen])
         k_bar = float(np.nanmean(k_steady))
-        law = None if history == "tip" and form == "1" and dt is None else steady_speed(
-            k_bar, material, form=form, history=history, release_length=release_length, dt=dt)
+        if history == "tip" and form == "1":
+            # The travelling window: one release per substep once it is met, whatever K̄_w (the crack ran,
+            # so it was met; its K̄_w sits at the discretised threshold, a few per cent off K_IC).
+            law = None if dt is None else (material.d if release_length is None else release_length) / dt
+        else:
+            law = steady_speed(k_bar, material, form=form, history=history, release_length=release_length)
         per_run["steady_start"].append(start)
         per_run["steady_end"].append(end)
         per_run["steady_mean_speed"].append(mean)
