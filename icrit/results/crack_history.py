@@ -364,8 +364,8 @@ def crack_settings(parameters: dict) -> dict:
     """The crack-growth settings of a run's parameters, where given: ``form``, ``speed_window``,
     ``history``, ``release_length`` (None for d) of a problem description's crack-line entry
     (``[fracture.NAME] kind = "crack-line"``; the ``criterion`` table of older runs), ``arrest_gap``
-    of ``[study]`` and ``prefill`` (``initial.state = "static"``: the windows started full);
-    ``{}`` when there is none."""
+    of ``[study]`` and ``prefill`` (``initial.state = "static"``: the windows started full); ``form`` is
+    always there, as its number ("1" when none or an unknown one is given)."""
     criterion = parameters.get("criterion", {})
     out = dict(criterion) if isinstance(criterion, dict) else {}
     fracture = parameters.get("fracture", {})
@@ -380,6 +380,13 @@ def crack_settings(parameters: dict) -> dict:
     initial = parameters.get("initial", {})
     if isinstance(initial, dict) and initial.get("state") == "static":
         out["prefill"] = True
+    # A run names its form as its case file did: by name, or (older files) by number; kept as the number.
+    from icrit.errors import UnknownNameError
+
+    try:
+        out["form"] = form_number(out.get("form", "1"), allowed=("1", "3"))
+    except UnknownNameError:
+        out["form"] = "1"
     return out
 
 
@@ -395,17 +402,12 @@ def run_ledger(results):
 def run_window_mean(results):
     """K̄_w at the record times of a stored crack run (:func:`window_mean_sif`), or None without a
     K_I series or a material."""
-    from icrit.errors import UnknownNameError
-
     k = results.series.get("crack/sif")
     if k is None or not len(k) or not results.materials:
         return None
     material = next(iter(results.materials.values()))
     settings = crack_settings(results.parameters)
-    try:
-        form = form_number(settings.get("form", "1"), allowed=("1", "3"))
-    except UnknownNameError:
-        form = "1"
+    form = settings["form"]
     t_adv, x_adv = run_ledger(results)
     tip = results.series.get("crack/tip_x")
     x_start = float(tip[0]) if tip is not None and len(tip) else None
@@ -421,17 +423,12 @@ def run_law_speed(results, k_mean=None):
     run (:func:`icrit.criterion.crack_speed.steady_speed` with the run's form, history and release
     length; 0 where K̄_w < K_IC), or None without K̄_w. ``k_mean`` is :func:`run_window_mean` if
     already at hand."""
-    from icrit.errors import UnknownNameError
-
     k_mean = run_window_mean(results) if k_mean is None else k_mean
     if k_mean is None:
         return None
     material = next(iter(results.materials.values()))
     settings = crack_settings(results.parameters)
-    try:
-        form = form_number(settings.get("form", "1"), allowed=("1", "3"))
-    except UnknownNameError:
-        form = "1"
+    form = settings["form"]
     history = settings.get("history", "point")
     dt = results.attrs.get("dt")
     if history == "tip" and form == "1" and not dt:

@@ -35,7 +35,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from icrit.errors import IcritError, InputError, UnknownNameError
+from icrit.errors import IcritError, InputError
 
 #: Plots of a report: file stem → title.
 PLOTS = {
@@ -112,9 +112,7 @@ def closed_form_sif_error(results) -> dict:
 
 def run_figures(folder) -> dict:
     """The figures of one run folder (see the module notes)."""
-    from icrit.criterion.forms import form_number
     from icrit.results.crack_history import crack_settings, growth_figures, run_ledger
-    from icrit.rules.crack_line import TIP_FORMS
 
     results, stored = load_run(folder)
     parameters = results.parameters
@@ -143,11 +141,7 @@ def run_figures(folder) -> dict:
         criterion = crack_settings(parameters)
         gap = criterion.get("arrest_gap", 3 * material.tau)
         window = criterion.get("speed_window", 3)
-        # A run names its form as its case file did: by name, or (older files) by number.
-        try:
-            form = form_number(criterion.get("form", "1"), allowed=TIP_FORMS)
-        except UnknownNameError:
-            form = "1"
+        form = criterion["form"]
         k = results.series.get("crack/sif", np.zeros(0))
         tip = results.series.get("crack/tip_x")
         figures.update(growth_figures(t_adv, x_adv, results.time[:len(k)], k, material, analysis, gap, window,
