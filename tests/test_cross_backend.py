@@ -65,7 +65,12 @@ def test_strength_rate(tmp_path, reference, backend):
     assert summary["relative_error"] < 1e-2
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+#: GetDP's runs of the two strips take 6-8 s each: run with -m long (FreeFEM's and GetDP's own tests of
+#: its blocks and launches are the fast siblings).
+GETDP_LONG = [pytest.param("getdp", marks=pytest.mark.long, id="getdp")]
+
+
+@pytest.mark.parametrize("backend", ["freefem", *GETDP_LONG])
 def test_pulse_threshold(tmp_path, reference, backend):
     require_solver(backend)
     summary, _ = run(tmp_path, "pulse-threshold", [], backend, OPTIONS[backend])
@@ -118,7 +123,7 @@ def test_freund_on_triangles_freefem_equals_numpy(tmp_path):
     assert ff["fracture_time_stress"] == pytest.approx(ref["fracture_time_stress"], rel=1e-9)
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend", ["freefem", *GETDP_LONG])
 def test_spall(tmp_path, reference, backend):
     require_solver(backend)
     summary, _ = run(tmp_path, "spall", [], backend, OPTIONS[backend])

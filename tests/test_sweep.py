@@ -70,6 +70,7 @@ def test_bad_values_are_refused_before_anything_runs(tmp_path):
 
 
 # ----------------------------------------------------------------- local pool + resumption
+@pytest.mark.long      # ~6 s; the crack-speed study's test runs run_sweep's pool and its resume in the default run
 def test_pool_sweep_table_plot_and_resume(tmp_path):
     out = tmp_path / "sweep"
     args = ("sweep", "strength-rate", "--vary", "study.rate=1e12,1e13", "--vary", "mesh.cell=quad,tri",
