@@ -140,7 +140,7 @@ from icrit.adapters._numpy_kernel import SUBSTEPS, stiffness_matvec
 from icrit.adapters._passes import StepperState
 from icrit.discrete import fem, timestep
 from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs
-from icrit.discrete.loading import DISPLACEMENT, LoadModel
+from icrit.discrete.loading import DISPLACEMENT, LoadModel, SteppedSchedule
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
 from icrit.model.loads import InitialVelocity
 from icrit.run.backend import Backend, Energies, SolverStatus, register_backend
@@ -359,6 +359,7 @@ class NumpyBackend(Backend):
         loads = LoadModel(self.problem)
         # The schedule is kept; the per-node arrays only as far as they are needed here.
         self._schedule = loads.schedule
+        self._stepped: SteppedSchedule | None = None
         self._node_loaded = loads.loaded
         pattern = loads.pattern
         self._terms = loads.terms                 # time functions of the nodal load terms
@@ -578,21 +579,24 @@ class NumpyBackend(Backend):
         self._acc[2] = -dt * dt / 8.0 * (dof_mass @ (self._a[loaded].astype(float) ** 2))
         self._initial_energy = float(self._acc[0] + self._acc[1] - self._acc[2])
 
-    def _times(self, steps: np.ndarray) -> np.ndarray:
-        return steps.astype(float) * self._dt
+    def _stepped_schedule(self) -> SteppedSchedule:
+        """The load schedule at this run's Δt, evaluated a chunk of substeps ahead."""
+        if self._stepped is None or self._stepped.dt != self._dt:
+            self._stepped = SteppedSchedule(self._schedule, self._dt)
+        return self._stepped
 
     def _term_values(self, steps: np.ndarray) -> np.ndarray:
         """Load-term values at the given step indices, shape (len(steps), n_terms)."""
-        return self._schedule.term_values(self._times(steps))
+        return self._stepped_schedule().terms(steps)
 
     def _group_velocities(self, half_steps: np.ndarray) -> np.ndarray:
         """Target velocity of each group over [t_h, t_{h+1}], shape (len(half_steps), n_groups)."""
-        return self._schedule.group_velocities(half_steps, self._dt)
+        return self._stepped_schedule().velocities(half_steps)
 
     def _group_displacements(self, steps: np.ndarray) -> np.ndarray:
         """Target displacement of each displacement group at the given steps (0 for velocity
         groups, which the kernel does not read)."""
-        return self._schedule.group_displacements(steps, self._dt)
+        return self._stepped_schedule().displacements(steps)
 
     def _kernel(self, n_steps, update, term_value, v_target, u_target):
         kernel = SUBSTEPS[self._mesh.nodes_per_cell]
@@ -714,6 +718,10 @@ class NumpyBackend(Backend):
         return Energies(kinetic=self._full_step_kinetic(), strain=float(self._acc[1]), external=float(self._acc[2]),
                         released=float(self._released), dissipated=float(sum(p.dissipated for p in self._passes)),
                         conserved=self._energy())
+
+    def released_energy(self) -> float:
+        """The energy booked as released so far, in J (``energies().released`` without the kinetic energy)."""
+        return float(self._released)
 
     def _full_step_kinetic(self) -> float:
         """½ v_nᵀ M v_n with v_n = v_{n-½} + ½Δt a_n (the mean of the half-step velocities, the

@@ -106,6 +106,66 @@ class LoadSchedule:
         return out
 
 
+class SteppedSchedule:
+    """A :class:`LoadSchedule` at the substeps t_k = k Δt of one Δt, evaluated a chunk ahead.
+
+    A backend stepped one substep at a time would otherwise call every time function once per
+    substep (a Python call and small arrays each time: a sixth of a crack run's time). Here
+    each series is evaluated for ``chunk`` substeps in one vectorised call and sliced: the
+    values are the same numbers (each is the history at k Δt, evaluated elementwise). Step
+    indices that are not consecutive are evaluated directly.
+
+    Parameters
+    ----------
+    schedule : LoadSchedule
+    dt : float
+        The substep (s).
+    chunk : int
+        Substeps evaluated per call (>= 1).
+
+    Examples
+    --------
+    >>> from icrit.model.loads import Ramp
+    >>> stepped = SteppedSchedule(LoadSchedule([Ramp(2.0)], []), 0.5, chunk=4)
+    >>> stepped.terms(np.arange(3, 6)).ravel().tolist()
+    [3.0, 4.0, 5.0]
+    """
+
+    def __init__(self, schedule: LoadSchedule, dt: float, chunk: int = 256):
+        if int(chunk) < 1:
+            raise InputError("chunk", chunk, "an integer >= 1")
+        self.schedule = schedule
+        self.dt = float(dt)
+        self.chunk = int(chunk)
+        #: Per series: (first step, values of that step and the next ones).
+        self._ahead: dict[str, tuple[int, np.ndarray]] = {}
+
+    def _series(self, name: str, steps, evaluate) -> np.ndarray:
+        steps = np.asarray(steps, dtype=np.int64).reshape(-1)
+        n = len(steps)
+        consecutive = n > 0 and int(steps[-1]) - int(steps[0]) == n - 1 and bool(np.all(np.diff(steps) == 1))
+        if not consecutive:
+            return evaluate(steps)
+        first = int(steps[0])
+        start, values = self._ahead.get(name, (0, np.zeros((0, 0))))
+        if not (start <= first and first + n <= start + len(values)):
+            start, values = first, evaluate(np.arange(first, first + max(n, self.chunk)))
+            self._ahead[name] = (start, values)
+        return values[first - start:first - start + n]
+
+    def terms(self, steps) -> np.ndarray:
+        """:meth:`LoadSchedule.term_values` at ``steps`` Δt, shape (len(steps), n_terms)."""
+        return self._series("terms", steps, lambda k: self.schedule.term_values(k.astype(float) * self.dt))
+
+    def velocities(self, half_steps) -> np.ndarray:
+        """:meth:`LoadSchedule.group_velocities` over the half steps, shape (len(half_steps), n_groups)."""
+        return self._series("velocities", half_steps, lambda k: self.schedule.group_velocities(k, self.dt))
+
+    def displacements(self, steps) -> np.ndarray:
+        """:meth:`LoadSchedule.group_displacements` at ``steps``, shape (len(steps), n_groups)."""
+        return self._series("displacements", steps, lambda k: self.schedule.group_displacements(k, self.dt))
+
+
 class LoadModel:
     """Loads, constraints and initial conditions of a :class:`~icrit.model.problem.Problem`.
 

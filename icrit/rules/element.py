@@ -208,13 +208,13 @@ class ElementStressRule(FractureRule):
         if erode.any():
             killed = np.unique(self.cells[rows[erode]])
             self.alive[killed] = False
-            before = backend.energies().released
+            before = backend.released_energy()
             if self.couples is not None:
                 self.couples.kill(killed)
                 backend.set_tie(self.couples.tie)
             backend.set_alive(self.alive)
             kills = _share_energy([e for e, kill in zip(events, erode, strict=True) if kill],
-                                  backend.energies().released - before)
+                                  backend.released_energy() - before)
             found = iter(kills)
             events = [next(found) if kill else e for e, kill in zip(events, erode, strict=True)]
         return events
@@ -242,8 +242,13 @@ class ElementStressRule(FractureRule):
                 continue
             sites = self.couples.candidates(direction)
             value = op @ full_value[:, c]
-            # The strength of a set: the smallest σc among its cells (the weakest material opens).
-            strength = _row_min((op != 0).multiply(threshold_of_cell[None, :]).tocsr())
+            # The strength of a set: the smallest σc among its cells (the weakest material opens); with
+            # one material its σc where the set has a cell of the rule, inf where it has none.
+            if len(self.groups) == 1:
+                covered = op @ np.isfinite(threshold_of_cell).astype(float) > 0
+                strength = np.where(covered, self._min_threshold, np.inf)
+            else:
+                strength = _row_min((op != 0).multiply(threshold_of_cell[None, :]).tocsr())
             hit = np.flatnonzero(value >= strength)
             if hit.size:
                 prev = op[hit] @ full_prev[:, c]
@@ -253,24 +258,36 @@ class ElementStressRule(FractureRule):
         return hits
 
     def _release_ties(self, backend, step, hits):
-        events = []
+        # One release per direction for the whole substep (the sets are disjoint, so releasing them
+        # together is releasing them one by one); the events keep the order of the hits.
+        by_direction: dict[str, list[int]] = {}
+        crossing = {}
         for site, found in hits.items():
             direction = "both" if len(found) > 1 else found[0][0]
+            by_direction.setdefault(direction, []).append(site)
             # Met in two directions in one substep, the set opens at the earlier crossing: each
             # direction's crossing is placed by its own previous value, value and strength.
             times = [crossing_time(backend.time, self.dt, prev, value, strength)
                      for _, value, prev, strength in found]
             first = int(np.argmin(times))
-            t = times[first]
-            _, value, _, threshold = found[first]
-            for rec in self.couples.release([site], direction):
-                events.append(Event(time=float(t), step=step, x=float(rec.position[0]), y=float(rec.position[1]),
-                                    direction=rec.direction, kind="release", value=value, threshold=threshold,
-                                    index=int(rec.site), form="5"))
+            crossing[site] = (times[first], found[first][1], found[first][3])
+        records = {}
+        for direction, sites in by_direction.items():
+            for rec in self.couples.release(sites, direction):
+                records[rec.site] = rec
+        events = []
+        for site in hits:
+            rec = records.get(site)
+            if rec is None:
+                continue
+            t, value, threshold = crossing[site]
+            events.append(Event(time=float(t), step=step, x=float(rec.position[0]), y=float(rec.position[1]),
+                                direction=rec.direction, kind="release", value=value, threshold=threshold,
+                                index=int(rec.site), form="5"))
         if events:
-            before = backend.energies().released
+            before = backend.released_energy()
             backend.set_tie(self.couples.tie)
-            events = _share_energy(events, backend.energies().released - before)
+            events = _share_energy(events, backend.released_energy() - before)
         return events
 
     def summary(self):

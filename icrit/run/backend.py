@@ -273,6 +273,12 @@ class Backend(abc.ABC):
     def energies(self) -> Energies:
         """Energy bookkeeping at the current substep."""
 
+    def released_energy(self) -> float:
+        """``energies().released``: the energy booked as released so far, in J. A backend may give it
+        without the rest of the energies (the numpy backend: without a pass over the nodes for the
+        kinetic energy), since rules read it before and after every change of topology."""
+        return self.energies().released
+
     @abc.abstractmethod
     def nodal_field(self, name: str) -> np.ndarray:
         """A nodal field, shape (n_nodes, 2): ``"displacement"``, ``"velocity"`` or

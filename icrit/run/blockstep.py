@@ -114,6 +114,9 @@ class FrameView:
                         dissipated=0.0 if dissipated is None else float(dissipated[self.k]),
                         conserved=float("nan") if conserved is None else float(conserved[self.k]))
 
+    def released_energy(self) -> float:
+        return float(self._frames.released)
+
     def nodal_field(self, name: str) -> np.ndarray:
         if not self._frames.nodal or name not in self._frames.nodal:
             raise FrameMiss(f"nodal_field({name!r})")
