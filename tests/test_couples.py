@@ -366,3 +366,19 @@ def test_bad_input_names_the_field():
         sets.release([not_a_site], "x")
     with pytest.raises(InputError, match="kill.cells"):
         sets.kill([mesh.n_cells])
+
+
+@pytest.mark.parametrize("cell_type", ["quad", "tri"])
+def test_releasing_many_sets_at_once_equals_one_at_a_time(cell_type):
+    # What a rule does with every set the criterion met in one substep: one release per direction.
+    rng = np.random.default_rng(7)
+    _, together = split_block(8, 6, cell_type)
+    _, apart = split_block(8, 6, cell_type)
+    for direction in ("x", "y", "both", "x"):
+        sites = together.candidates(direction)
+        chosen = rng.choice(sites, size=max(1, len(sites) // 3), replace=False)
+        batch = together.release(chosen, direction)
+        single = [rec for site in chosen for rec in apart.release([site], direction)]
+        assert sorted(batch, key=lambda r: r.site) == sorted(single, key=lambda r: r.site)
+        assert np.array_equal(together.tie, apart.tie)
+        assert_bookkeeping(together)

@@ -324,3 +324,25 @@ def test_load_pattern_totals_the_applied_force():
     # edge (r = 3, height 1) carries 3 · r · 1 = 9 in r.
     assert f[:, 1].sum() == pytest.approx(-SIGMA * 4.0, rel=1e-14)
     assert f[:, 0].sum() == pytest.approx(9.0, rel=1e-14)
+
+
+def test_the_stepped_load_schedule_equals_the_schedule():
+    # A backend reads the schedule a chunk of substeps ahead: the same numbers at every substep,
+    # across chunk boundaries and for steps that are not consecutive.
+    from icrit.discrete.loading import DISPLACEMENT, VELOCITY, LoadSchedule, SteppedSchedule
+    from icrit.model.loads import Pulses, Ramp, Tabulated, Trapezoid
+
+    terms = [Pulses((Trapezoid(3.0, rise=0.3, plateau=1.0, decay=0.2, start=0.1),
+                     Trapezoid(2.0, rise=0.1, plateau=0.5, decay=0.1, start=2.0))),
+             Tabulated((0.0, 1.0, 3.0), (0.0, 2.0, -1.0))]
+    groups = [(VELOCITY, Ramp(1.5)), (DISPLACEMENT, Trapezoid(1e-3, rise=0.5, plateau=1.0, decay=0.5))]
+    schedule = LoadSchedule(terms, groups)
+    dt = 0.0137
+    stepped = SteppedSchedule(schedule, dt, chunk=7)
+    for first, n in ((0, 1), (1, 5), (5, 9), (3, 1), (40, 30), (-1, 1)):
+        steps = np.arange(first, first + n)
+        assert np.array_equal(stepped.terms(steps), schedule.term_values(steps * dt))
+        assert np.array_equal(stepped.velocities(steps), schedule.group_velocities(steps, dt))
+        assert np.array_equal(stepped.displacements(steps), schedule.group_displacements(steps, dt))
+    odd = np.array([4, 4])
+    assert np.array_equal(stepped.velocities(odd), schedule.group_velocities(odd, dt))
