@@ -214,9 +214,10 @@ def fragmented_cells(couples: CoupleSets, cells) -> np.ndarray:
     cells = np.asarray(cells, dtype=np.int64)
     alive = couples.alive
     tie = couples.tie
-    live_nodes = mesh.cells[alive].ravel()
-    members = np.bincount(tie[live_nodes], minlength=mesh.n_nodes)
-    alone = members[tie[mesh.cells[cells]]] == 1
+    # np.take: the same gathers as fancy indexing, several times faster on rows of a large mesh.
+    live_nodes = np.take(mesh.cells, np.flatnonzero(alive), axis=0).ravel()
+    members = np.bincount(np.take(tie, live_nodes), minlength=mesh.n_nodes)
+    alone = np.take(members, np.take(tie, np.take(mesh.cells, cells, axis=0))) == 1
     return alive[cells] & alone.all(axis=1)
 
 
@@ -271,6 +272,7 @@ class CraterDamage(RuleObserver):
         # The zone figures change only with events: kept until the next one (series read them every record).
         self._figures: dict | None = None
         self._volume: np.ndarray | None = None
+        self._cell_sites: np.ndarray | None = None
 
     def observe(self, events, backend, step):
         for event in events:
@@ -293,7 +295,9 @@ class CraterDamage(RuleObserver):
         """Per cell of the mesh: 0 intact (or outside the region), 1 damaged, 2 fragmented (int8)."""
         mesh = self.couples.mesh
         out = np.zeros(mesh.n_cells, dtype=np.int8)
-        damaged = self.site_hit[self.initial_tie[mesh.cells[self.cells]]].any(axis=1) | self.cell_hit[self.cells]
+        if self._cell_sites is None:          # the initial site of every node of the region's cells
+            self._cell_sites = np.take(self.initial_tie, np.take(mesh.cells, self.cells, axis=0))
+        damaged = np.take(self.site_hit, self._cell_sites).any(axis=1) | self.cell_hit[self.cells]
         out[self.cells[damaged]] = 1
         out[self.cells[fragmented_cells(self.couples, self.cells)]] = 2
         return out
