@@ -143,10 +143,13 @@ class SteppedSchedule:
     def _series(self, name: str, steps, evaluate) -> np.ndarray:
         steps = np.asarray(steps, dtype=np.int64).reshape(-1)
         n = len(steps)
-        consecutive = n > 0 and int(steps[-1]) - int(steps[0]) == n - 1 and bool(np.all(np.diff(steps) == 1))
-        if not consecutive:
+        if n == 0:
             return evaluate(steps)
         first = int(steps[0])
+        # One or two steps (a backend stepped one substep at a time) need no pass over the array.
+        consecutive = int(steps[-1]) - first == n - 1 and (n <= 2 or bool(np.all(np.diff(steps) == 1)))
+        if not consecutive:
+            return evaluate(steps)
         start, values = self._ahead.get(name, (0, np.zeros((0, 0))))
         if not (start <= first and first + n <= start + len(values)):
             start, values = first, evaluate(np.arange(first, first + max(n, self.chunk)))
