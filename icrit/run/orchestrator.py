@@ -454,8 +454,15 @@ class _Loop:
 
     # ------------------------------------------------------------------ shared
     def _add_events(self, events) -> None:
+        if len(events) > 1 and all(isinstance(event, Event) for event in events):
+            # A substep's events as one block of columns (the same rows, one call instead of one per event).
+            from icrit.results.files import EVENT_COLUMNS
+
+            self.writer.add_event(**{name: [getattr(event, name) for event in events] for name in EVENT_COLUMNS})
+        else:
+            for event in events:
+                self.writer.add_event(event)
         for event in events:
-            self.writer.add_event(event)
             if self.first_event is None or event.time < self.first_event.time:
                 self.first_event = event
         self.n_events += len(events)
