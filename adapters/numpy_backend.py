@@ -581,8 +581,11 @@ class NumpyBackend(Backend):
 
     def _stepped_schedule(self) -> SteppedSchedule:
         """The load schedule at this run's Δt, evaluated a chunk of substeps ahead."""
-        if self._stepped is None or self._stepped.dt != self._dt:
-            self._stepped = SteppedSchedule(self._schedule, self._dt)
+        dt = self._dt
+        if dt is None:
+            raise SolverError("numpy backend: call start(dt) before stepping")
+        if self._stepped is None or self._stepped.dt != dt:
+            self._stepped = SteppedSchedule(self._schedule, dt)
         return self._stepped
 
     def _term_values(self, steps: np.ndarray) -> np.ndarray:

@@ -56,6 +56,9 @@ class StressBackend:
     def energies(self):
         return SimpleNamespace(released=0.0)
 
+    def released_energy(self):
+        return 0.0
+
     def set_tie(self, tie):
         self.ties.append(np.array(tie))
 

@@ -994,6 +994,17 @@ class ResultsWriter:
             self._add_event_block(data)
         self._maybe_flush()
 
+    def add_events(self, events) -> None:
+        """Record several events (objects with the column names as attributes, e.g. a substep's
+        :class:`icrit.rules.events.Event` list): the same rows as :meth:`add_event` for each, as one
+        block of columns when there are several."""
+        events = list(events)
+        if len(events) > 1 and all(all(hasattr(e, name) for name in EVENT_COLUMNS) for e in events):
+            self.add_event(**{name: [getattr(e, name) for e in events] for name in EVENT_COLUMNS})
+            return
+        for event in events:
+            self.add_event(event)
+
     def _add_event_block(self, data: dict) -> None:
         arrays = {}
         for name, kind in EVENT_COLUMNS.items():

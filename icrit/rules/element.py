@@ -260,7 +260,7 @@ class ElementStressRule(FractureRule):
     def _release_ties(self, backend, step, hits):
         # One release per direction for the whole substep (the sets are disjoint, so releasing them
         # together is releasing them one by one); the events keep the order of the hits.
-        by_direction: dict[str, list[int]] = {}
+        by_direction = {}
         crossing = {}
         for site, found in hits.items():
             direction = "both" if len(found) > 1 else found[0][0]

@@ -172,6 +172,8 @@ class ResultsStore(Protocol):
 
     def add_event(self, event: Any = None, /, **columns: Any) -> None: ...
 
+    def add_events(self, events: Any) -> None: ...
+
     def snapshot(self, time: float, fields: Mapping, components: Mapping | None = None) -> None: ...
 
     def write_mesh(self, mesh: Any) -> None: ...
@@ -454,14 +456,7 @@ class _Loop:
 
     # ------------------------------------------------------------------ shared
     def _add_events(self, events) -> None:
-        if len(events) > 1 and all(isinstance(event, Event) for event in events):
-            # A substep's events as one block of columns (the same rows, one call instead of one per event).
-            from icrit.results.files import EVENT_COLUMNS
-
-            self.writer.add_event(**{name: [getattr(event, name) for event in events] for name in EVENT_COLUMNS})
-        else:
-            for event in events:
-                self.writer.add_event(event)
+        self.writer.add_events(events)
         for event in events:
             if self.first_event is None or event.time < self.first_event.time:
                 self.first_event = event
