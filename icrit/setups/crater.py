@@ -271,6 +271,8 @@ class CraterDamage(RuleObserver):
         self.history: list[tuple] = []
         # The zone figures change only with events: kept until the next one (series read them every record).
         self._figures: dict | None = None
+        self._sizes: dict | None = None
+        self._zone_parts: tuple = ()
         self._volume: np.ndarray | None = None
         self._cell_sites: np.ndarray | None = None
 
@@ -286,7 +288,8 @@ class CraterDamage(RuleObserver):
                 self.last_time = event.time
         if events:
             self._figures = None
-            f = self.zone_figures()
+            self._sizes = None
+            f = self.zone_sizes()
             self.history.append((backend.time, f["damaged_diameter"], f["damaged_depth"], f["fragmented_diameter"],
                                  f["fragmented_depth"]))
 
@@ -319,6 +322,25 @@ class CraterDamage(RuleObserver):
         keys = ("time", "damaged_diameter", "damaged_depth", "fragmented_diameter", "fragmented_depth")
         return {key: rows[:, i] for i, key in enumerate(keys)}
 
+    def zone_sizes(self) -> dict:
+        """What the zone history and the series read after every substep with events: the zones'
+        diameters and depths (m), the damaged sites and the fragmented cells (counts), without the
+        damage map and volumes of :meth:`zone_figures`."""
+        if self._sizes is None:
+            mesh = self.couples.mesh
+            damaged_points = self._damaged_points()
+            fragments = self.cells[fragmented_cells(self.couples, self.cells)]
+            fragment_points = mesh.points[mesh.cells[fragments]].reshape(-1, 2)
+            damaged_diameter, damaged_depth = _extent(damaged_points)
+            fragmented_diameter, fragmented_depth = _extent(fragment_points)
+            self._sizes = {"damaged_diameter": damaged_diameter, "damaged_depth": damaged_depth,
+                           "damaged_sites": int(np.count_nonzero(self.site_hit)),
+                           "fragmented_diameter": fragmented_diameter, "fragmented_depth": fragmented_depth,
+                           "fragmented_cells": len(fragments)}
+            # Kept for zone_figures, which adds the counts and volumes of the same zones.
+            self._zone_parts = (damaged_points, fragments)
+        return dict(self._sizes)
+
     def zone_figures(self) -> dict:
         """Sizes of the damaged and fragmentation zones (m), counts and 3D volumes (m³)."""
         if self._figures is None:
@@ -327,11 +349,10 @@ class CraterDamage(RuleObserver):
 
     def _zone_figures(self) -> dict:
         mesh = self.couples.mesh
-        damaged_points = self._damaged_points()
-        fragments = self.cells[fragmented_cells(self.couples, self.cells)]
-        fragment_points = mesh.points[mesh.cells[fragments]].reshape(-1, 2)
-        damaged_diameter, damaged_depth = _extent(damaged_points)
-        fragmented_diameter, fragmented_depth = _extent(fragment_points)
+        sizes = self.zone_sizes()
+        damaged_points, fragments = self._zone_parts
+        damaged_diameter, damaged_depth = sizes["damaged_diameter"], sizes["damaged_depth"]
+        fragmented_diameter, fragmented_depth = sizes["fragmented_diameter"], sizes["fragmented_depth"]
         damage = self.damage_map()
         # Volume of revolution of each cell: 2π × area × r of its centroid (Pappus, exact for any cell).
         if self._volume is None:
@@ -350,7 +371,7 @@ class CraterDamage(RuleObserver):
 
     # ------------------------------------------------------------------ the observer's own outputs
     def own_series(self):
-        figures = self.zone_figures()
+        figures = self.zone_sizes()
         return {f"crater/{key}": float(figures[key]) for key in (
             "damaged_diameter", "damaged_depth", "fragmented_diameter", "fragmented_depth", "damaged_sites",
             "fragmented_cells")}
@@ -373,6 +394,7 @@ class CraterDamage(RuleObserver):
         self.first_time, self.last_time = state["times"]
         self.history[:] = state["history"]
         self._figures = None
+        self._sizes = None
 
 
 def _paper_comparison(history: dict) -> dict:
