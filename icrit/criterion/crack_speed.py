@@ -91,8 +91,8 @@ from icrit.criterion.forms import form_number
 from icrit.criterion.window import IncubationWindow
 from icrit.errors import InputError
 
-__all__ = ["HISTORIES", "steady_speed", "steady_sif", "window_weight", "causal_window_mean", "LineModel",
-           "LineRun"]
+__all__ = ["HISTORIES", "checked_history", "steady_speed", "steady_sif", "window_weight", "causal_window_mean",
+           "LineModel", "LineRun"]
 
 #: Whose window form (1) reads at the tip: ``"point"`` (each point's own, from t = 0: criterion (1) as
 #: written), ``"reset"`` (a point's window starts when it becomes the tip), ``"tip"`` (one window
@@ -100,7 +100,8 @@ __all__ = ["HISTORIES", "steady_speed", "steady_sif", "window_weight", "causal_w
 HISTORIES = ("point", "reset", "tip")
 
 
-def _checked_history(history: str) -> str:
+def checked_history(history: str) -> str:
+    """``history`` if it is one of :data:`HISTORIES`, else an :class:`~icrit.errors.InputError`."""
     if history not in HISTORIES:
         raise InputError("criterion.history", history, "one of " + ", ".join(repr(h) for h in HISTORIES))
     return history
@@ -194,7 +195,7 @@ def steady_speed(k: float, material, *, form: str = "1", history: str = "point",
     0.0
     """
     form = form_number(form, "criterion.form", allowed=("1", "3"))
-    history = _checked_history(history)
+    history = checked_history(history)
     length, ell = _release_ratio(material, release_length)
     kappa = _ratio(k, material, face_pressure) if form == "1" else float(k) / material.K_IC
     if not math.isfinite(kappa):
@@ -225,7 +226,7 @@ def steady_sif(speed: float, material, *, form: str = "1", history: str = "point
     2.0
     """
     form = form_number(form, "criterion.form", allowed=("1", "3"))
-    history = _checked_history(history)
+    history = checked_history(history)
     length, ell = _release_ratio(material, release_length)
     if not (math.isfinite(speed) and speed >= 0):
         raise InputError("speed", speed, "a speed >= 0 m/s")
@@ -296,7 +297,7 @@ def causal_window_mean(times, values, tau: float, *, d: float | None = None, adv
     >>> round(float(causal_window_mean(t, t, 1.0, at=[3.0])[0]), 12)
     2.5
     """
-    history = _checked_history(history)
+    history = checked_history(history)
     t = np.asarray(times, dtype=float)
     k = np.asarray(values, dtype=float)
     if t.ndim != 1 or t.shape != k.shape or t.size == 0:
@@ -403,7 +404,7 @@ class LineModel:
         if not (math.isfinite(dt) and dt > 0):
             raise InputError("dt", dt, "a substep > 0 s")
         self.dt = float(dt)
-        self.history = _checked_history(history)
+        self.history = checked_history(history)
         self.length, _ = _release_ratio(material, release_length)
         self.face_pressure = float(face_pressure)
         if int(points) < 2:

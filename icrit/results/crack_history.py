@@ -291,16 +291,16 @@ def growth_figures(advance_times, advance_x, k_times, k_values, material, analys
     # K_I at initiation: the last sample before the first advance (the one after it is the new tip's).
     earlier = k_t < a_t[0] if a_t.size else np.zeros(len(k_t), dtype=bool)
     out["sif_at_initiation"] = float(k_v[earlier][-1]) if earlier.any() else None
-    out["sif_window_mean_at_initiation"] = float(mean_at(a_t[:1] - 1e-9 * material.tau)[0]) \
-        if a_t.size and len(k_t) else None
+    # K̄_w just before each advance: what the criterion met there (the tip has not moved yet).
+    just_before = a_t - 1e-9 * material.tau
+    k_advance = mean_at(just_before) if a_t.size and len(k_t) else np.zeros(0)
+    out["sif_window_mean_at_initiation"] = float(k_advance[0]) if k_advance.size else None
     out["peak_sif"] = float(np.nanmax(k_v)) if len(k_v) else None
     out["peak_sif_mean"] = float(np.nanmax(k_mean)) if len(k_mean) else None
     keys = ("steady_start", "steady_end", "steady_mean_speed", "steady_speed_variation", "steady_sif_min",
             "steady_sif_max", "steady_sif_window_mean", "steady_speed_law", "steady_speed_over_law",
             "run_sif_mean_min", "run_sif_mean_max")
     per_run: dict[str, list[float | None]] = {key: [] for key in keys}
-    # K̄_w just before each advance: what the criterion met there (the tip has not moved yet).
-    just_before = a_t - 1e-9 * material.tau
     for run in history_of_run.runs:
         phase = steady_phase(run)
         inside_run = (k_t >= run.start) & (k_t <= run.end)
@@ -317,12 +317,13 @@ def growth_figures(advance_times, advance_x, k_times, k_values, material, analys
         start, end, steady = phase
         mean = float(np.mean(steady))
         chosen = (a_t >= start) & (a_t <= end)
-        k_steady = mean_at(just_before[chosen])
+        k_steady = k_advance[chosen]
         k_bar = float(np.nanmean(k_steady))
         if history == "tip" and form == "1":
             # The travelling window: one release per substep once it is met, whatever K̄_w (the crack ran,
             # so it was met; its K̄_w sits at the discretised threshold, a few per cent off K_IC).
-            law = None if dt is None else (material.d if release_length is None else release_length) / dt
+            law = None if dt is None else steady_speed(material.K_IC, material, history=history,
+                                                       release_length=release_length, dt=dt)
         else:
             law = steady_speed(k_bar, material, form=form, history=history, release_length=release_length)
         per_run["steady_start"].append(start)
@@ -335,11 +336,11 @@ def growth_figures(advance_times, advance_x, k_times, k_values, material, analys
         per_run["steady_speed_law"].append(law)
         per_run["steady_speed_over_law"].append(mean / law if law else None)
     out.update(per_run)
-    out.update(_sif_against_law(a_t, advance_x, window, just_before, mean_at, material, form, history, release_length))
+    out.update(_sif_against_law(a_t, advance_x, window, k_advance, material, form, history, release_length))
     return out
 
 
-def _sif_against_law(a_t, advance_x, window, just_before, mean_at, material, form, history, release_length) -> dict:
+def _sif_against_law(a_t, advance_x, window, k_advance, material, form, history, release_length) -> dict:
     """K̄_w at every advance over the K the steady law gives for the speed there: the 10th, 50th and
     90th percentiles (``sif_over_law_p10`` ... ``_p90``, over the advances with a speed estimate).
     The inverse law is defined at every speed (K_IC below the slowest steady one), so this holds
@@ -352,7 +353,7 @@ def _sif_against_law(a_t, advance_x, window, just_before, mean_at, material, for
     good = np.isfinite(speeds)
     if good.sum() < 2:
         return {key: None for key in keys}
-    k_at = mean_at(just_before[good])
+    k_at = k_advance[good]
     k_law = np.array([steady_sif(v, material, form=form, history=history, release_length=release_length)
                       for v in speeds[good]])
     ratio = k_at / k_law

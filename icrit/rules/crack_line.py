@@ -188,7 +188,7 @@ class CrackLineRule(FractureRule):
                  release_form="3", advance=False, initial_length=0.0, max_blocks=DEFAULT_MAX_BLOCKS,
                  stress_source="constraint", forms=("3", "1"), tip_path=None, faces_follow_tip=False,
                  speed_window=3, x_stop=None, prefill=False, history="point", release_length=None) -> None:
-        from icrit.criterion.crack_speed import HISTORIES
+        from icrit.criterion.crack_speed import checked_history
 
         # Forms by name or number; the rule keeps (and its events record) the numbers.
         release_form = form_number(release_form, "criterion.form", allowed=TIP_FORMS)
@@ -197,8 +197,7 @@ class CrackLineRule(FractureRule):
             raise InputError("criterion.forms", forms, f"a list that holds the release form {release_form!r}")
         if stress_source not in ("constraint", "cells"):
             raise InputError("criterion.stress_source", stress_source, "'constraint' or 'cells'")
-        if history not in HISTORIES:
-            raise InputError("criterion.history", history, "one of " + ", ".join(repr(h) for h in HISTORIES))
+        checked_history(history)
         if release_length is not None and not (math.isfinite(release_length) and release_length > 0):
             raise InputError("criterion.release_length", release_length, "a length > 0 m (default d)")
         if int(speed_window) < 1:

@@ -156,18 +156,16 @@ def spall_xt(runs, out: Path) -> list:
 
 
 def crack_history(runs, out: Path) -> list:
-    from icrit.results.crack_history import run_law_speed, run_window_mean
+    from icrit.results.crack_history import crack_settings, run_law_speed, run_ledger, run_window_mean
     from icrit.rules.crack_line import advance_speeds
 
     series = []
     for folder, results, _ in runs:
-        events = results.events
-        advances = np.asarray(events.get("kind", []), dtype=str) == "tip-advance"
-        t_adv, x_adv = np.asarray(events["time"])[advances], np.asarray(events["x"])[advances]
+        t_adv, x_adv = run_ledger(results)
         tip = results.series.get("crack/tip_x")
         if tip is None or not len(tip):
             continue
-        window = int(results.parameters.get("fracture", {}).get("tip", {}).get("speed_window", 3))
+        window = int(crack_settings(results.parameters).get("speed_window", 3))
         series.append((Path(folder).name, results, tip, t_adv, x_adv, window))
     if not series:
         return []
