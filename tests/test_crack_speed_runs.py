@@ -120,7 +120,9 @@ def test_the_experimental_k_level(tmp_path):
     # (measured 0.46-0.65 on the case's own mesh), K_I just before initiation near K_IC.
     assert 0.4e6 < summary["run_sif_mean_min"][0] < summary["run_sif_mean_max"][0] < 0.7e6
     assert summary["sif_at_initiation"] == pytest.approx(m.K_IC, rel=0.15)
-    # Run 1 at the law's speed (the law at 0.6 MPa√m: 10.7 m/s), 1/40 of the experiment's ~0.45 c_R.
+    # Run 1 at the law's speed (the law at 0.6 MPa√m: 10.7 m/s), 1/40 of the experiment's ~0.45 c_R. Its
+    # mean speed is not the law at one K: K_w moves over 0.46-0.65 MPa√m in the run, whose law speeds
+    # span 0-13 m/s, so 25 % (measured 11.2 m/s, 4.5 % above the law at 0.6).
     assert summary["steady_speed_over_law"][0] == pytest.approx(1.0, abs=0.10)
     assert summary["run_mean_speeds"][0] == pytest.approx(steady_speed(0.6e6, m), rel=0.25)
     assert summary["run_mean_speeds"][0] < 0.05 * 0.45 * summary["c_R"]
