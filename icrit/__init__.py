@@ -7,6 +7,11 @@ coincident nodes are still tied.
 
 __version__ = "0.1.0"
 
+import time as _time
+
+#: ``time.perf_counter()`` when icrit was imported (the start-up clock where /proc is not there).
+IMPORTED_AT = _time.perf_counter()
+
 
 def _numba_cache_folder() -> None:
     """Give numba a writable cache folder when the installed package is read-only.

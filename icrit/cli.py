@@ -287,7 +287,8 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
 #: and may define ``BENCH_COMMANDS`` (sub-commands of ``icrit bench``).
 COMMAND_MODULES = ("icrit.tools.report", "icrit.tools.convergence", "icrit.tools.stress_test",
                    "icrit.tools.bench_backends", "icrit.tools.sweep", "icrit.tools.render", "icrit.tools.ballistic",
-                   "icrit.tools.check", "icrit.tools.crack_speed_study")
+                   "icrit.tools.check", "icrit.tools.crack_speed_study", "icrit.tools.pareto",
+                   "icrit.tools.bench_startup")
 
 
 def _add_commands() -> None:

@@ -74,6 +74,7 @@ def _contents(folder: Path):
         attrs = {key: f.attrs[key] for key in f.attrs if key not in CLOCK_ATTRS}
         summary = json.loads(f.attrs["summary"])
     summary.pop("wall_time_s")
+    summary.pop("startup_s")         # the clock of the process that ran it
     return data, attrs, summary
 
 

@@ -40,6 +40,7 @@ from icrit.rules.events import Event
 from icrit.run import checkpoint as ckpt
 from icrit.run.backend import get_backend
 from icrit.run.blockstep import FrameMiss, FrameView
+from icrit.run.clock import process_age_s
 from icrit.run.energy_monitor import EnergyMonitor
 from icrit.run.progress import Progress
 
@@ -273,12 +274,15 @@ class Orchestrator:
                     loop.set_state(saved["loop"])
                     loop.resumes.append(loop.step)
                     writer.set_attr("resumed_at_steps", loop.resumes)
+                # Start-up: from the process's start to here, the first substep (imports, kernels, meshing).
+                startup = process_age_s()
                 loop.run(self._block_size(backend), resumed=saved_meta is not None)
                 step, n_events, first_event, stop = loop.step, loop.n_events, loop.first_event, loop.stop
                 # Wall time of the whole run: the sessions before a resume count too.
                 wall = loop.wall_before + wallclock.perf_counter() - started
                 summary = {"status": "complete", "n_substeps": step, "dt": dt, "t_end": backend.time,
-                           "wall_time_s": wall, "n_events": n_events, "stopped_on_events": stop}
+                           "wall_time_s": wall, "startup_s": startup, "n_events": n_events,
+                           "stopped_on_events": stop}
                 if loop.monitor.limit is not None:
                     summary["energy_error_max"] = loop.monitor.worst
                 if loop.blocks:

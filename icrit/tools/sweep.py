@@ -59,7 +59,7 @@ FIGURES_OF_INTEREST = ("spall_plane", "threshold_speed", "fracture_time", "dynam
                        "threshold_amplitude", "fracture_time_K", "fracture_time_stress", "first_event_time")
 
 #: Summary entries that describe the run rather than the physics (not plotted by default).
-HOUSEKEEPING = {"status", "n_substeps", "dt", "t_end", "wall_time_s", "n_events", "stopped_on_events"}
+HOUSEKEEPING = {"status", "n_substeps", "dt", "t_end", "wall_time_s", "startup_s", "n_events", "stopped_on_events"}
 
 #: Characters kept in point names; anything else becomes "_".
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]")
