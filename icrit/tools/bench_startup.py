@@ -84,7 +84,7 @@ def measure_case(case: str, repeats: int, overrides=(), work: Path | None = None
             runs.append({"process_s": total, "startup_s": startup, "run_s": run,
                          "finish_s": max(total - startup - run, 0.0)})
     first, warm = runs[0], runs[1:]
-    row = {f"first_{key}": value for key, value in first.items()}
+    row: dict = {f"first_{key}": value for key, value in first.items()}
     for key in ("process_s", "startup_s", "run_s", "finish_s"):
         values = [r[key] for r in warm]
         row[f"{key}_median"] = statistics.median(values)
