@@ -382,3 +382,32 @@ def test_releasing_many_sets_at_once_equals_one_at_a_time(cell_type):
         assert sorted(batch, key=lambda r: r.site) == sorted(single, key=lambda r: r.site)
         assert np.array_equal(together.tie, apart.tie)
         assert_bookkeeping(together)
+
+
+@pytest.mark.parametrize("cell_type", ["quad", "tri"])
+def test_averaging_rows_are_the_operator_s_rows_entry_for_entry(cell_type):
+    # The rows for the sets around a few cells, built from the starting groups, must be the full
+    # operator's rows exactly (same columns, order and 1/k: the products are then equal bit for
+    # bit), through releases in every direction and element deaths, and hold every candidate set
+    # with a node in those cells.
+    rng = np.random.default_rng(7)
+    mesh, tie = split_nodes(rectangle(1.0, 1.0, 10, 7, cell_type=cell_type))
+    sets = CoupleSets(mesh, tie)
+    for it in range(25):
+        for direction in ("x", "y", "both"):
+            full, candidates = sets.averaging_operator(direction), sets.candidates(direction)
+            cells = rng.choice(mesh.n_cells, size=int(rng.integers(1, 15)), replace=False)
+            sites, rows = sets.averaging_rows(direction, cells)
+            near = np.unique(sets.tie[mesh.cells[cells].ravel()])
+            assert sites.tolist() == near[np.isin(near, candidates)].tolist()
+            same = full[np.searchsorted(candidates, sites)]
+            assert same.indptr.tolist() == rows.indptr.tolist()
+            assert same.indices.tolist() == rows.indices.tolist() and same.data.tolist() == rows.data.tolist()
+            values = rng.standard_normal(mesh.n_cells)
+            assert ((full @ values)[np.searchsorted(candidates, sites)] == rows @ values).all()
+        open_sets = sets.candidates("x")
+        if len(open_sets):
+            sets.release(rng.choice(open_sets, size=min(3, len(open_sets)), replace=False),
+                         str(rng.choice(["x", "y", "both"])))
+        if it % 6 == 2:
+            sets.kill(rng.choice(mesh.n_cells, 2, replace=False))

@@ -84,6 +84,19 @@ class ReleaseRecord:
     position: tuple
 
 
+def _expand(ptr: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ranges ``ptr[i] .. ptr[i + 1]`` of every ``i`` in ``ids``, concatenated:
+    ``(position in ids, index)`` per element.
+
+    >>> _expand(np.array([0, 2, 2, 5]), np.array([2, 0]))
+    (array([0, 0, 0, 1, 1]), array([2, 3, 4, 0, 1]))
+    """
+    starts, lengths = ptr[ids], ptr[ids + 1] - ptr[ids]
+    owner = np.repeat(np.arange(len(ids)), lengths)
+    offsets = np.arange(int(lengths.sum())) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    return owner, starts[owner] + offsets
+
+
 def coincident_tie(points: np.ndarray, tolerance: float) -> np.ndarray:
     """Tie every group of nodes closer than ``tolerance`` to each other (chains included).
 
@@ -202,6 +215,9 @@ class CoupleSets:
         self._version = 0
         self._cache: dict = {}                 # keyed by (what, ..., version)
         self._incidence: sp.csr_matrix | None = None   # live node-cell incidence (for set_means)
+        # Indexes that no change of the sets invalidates (averaging_rows' starting groups).
+        self._fixed: dict = {}
+        self._neighbourhoods()
 
     @classmethod
     def from_mesh(cls, mesh: Mesh, tie=None, *, tolerance: float = 1e-6) -> CoupleSets:
@@ -398,6 +414,68 @@ class CoupleSets:
                                    shape=(len(candidates), self.mesh.n_cells))
             self._cache[key] = matrix
         return self._cache[key]
+
+    def averaging_rows(self, direction: str, cells) -> tuple[np.ndarray, sp.csr_matrix]:
+        """The rows of :meth:`averaging_operator` of the candidate sets that hold a node of ``cells``.
+
+        Returns ``(sites, A)``: the candidate sites (``direction``) among the sets of the nodes
+        of ``cells``, increasing, and their rows of the averaging operator, entry for entry
+        (the same columns in the same order and the same ``1/k``, so ``A @ values`` equals the
+        full operator's product on those rows bit for bit). The work is proportional to the
+        cells given, not to the mesh: a set only ever loses nodes (releases, deaths), so its
+        nodes are among the coincident nodes it started with, which are indexed once.
+
+        A set's mean can reach a threshold only if one of its cells' values has: asking for
+        the rows of the cells at or above it gives every set that can.
+
+        Examples
+        --------
+        >>> from icrit.model.mesh import rectangle
+        >>> from icrit.model.meshing import split_nodes
+        >>> sets = CoupleSets(*split_nodes(rectangle(3.0, 1.0, nx=3, ny=1)))
+        >>> sites, A = sets.averaging_rows("x", [0])
+        >>> sites.tolist() == sets.candidates("x")[:2].tolist(), A.shape
+        (True, (2, 3))
+        """
+        direction = _direction(direction)
+        cells = np.unique(np.asarray(cells, dtype=np.int64).ravel())
+        n_cells = self.mesh.n_cells
+        if cells.size and (cells[0] < 0 or cells[-1] >= n_cells):
+            raise InputError("averaging_rows.cells", "cell index out of range", f"indices in [0, {n_cells})")
+        sites = np.unique(self._tie[self.mesh.cells[cells].ravel()])
+        sites = sites[self._can_mask(direction)[sites]]
+        group_ptr, group_nodes, group_of, inc_ptr, inc_order = self._neighbourhoods()
+        # The nodes of each set: its starting group's nodes still tied to it.
+        groups = group_of[sites]
+        member_row, members = _expand(group_ptr, groups)
+        members = group_nodes[members]
+        keep = self._tie[members] == sites[member_row]
+        member_row, members = member_row[keep], members[keep]
+        # Their live cells.
+        inc_row, incidences = _expand(inc_ptr, members)
+        incidences = inc_order[incidences]
+        rows, cols = member_row[inc_row], self._inc_cell[incidences]
+        live = self._alive[cols]
+        rows, cols = rows[live], cols[live]
+        counts = np.bincount(rows, minlength=len(sites))
+        # Built as averaging_operator builds its matrix: the same canonical rows (sorted columns).
+        matrix = sp.csr_matrix((1.0 / counts[rows], (rows, cols)), shape=(len(sites), n_cells))
+        return sites, matrix
+
+    def _neighbourhoods(self):
+        """Fixed indexes for :meth:`averaging_rows`: the starting groups of coincident nodes
+        (``group_ptr``, ``group_nodes``, ``group_of[node]``) and each node's incidences
+        (``inc_ptr``, ``inc_order``), built when the sets are made."""
+        if "neighbourhoods" not in self._fixed:
+            # The groups are the starting sets, the coarsest the run ever has: sets only split and
+            # lose nodes afterwards, and a restored state (set_state) is one of the same run.
+            group_of = self._tie.copy()
+            group_nodes = np.argsort(group_of, kind="stable")
+            group_ptr = np.searchsorted(group_of[group_nodes], np.arange(self._n_nodes + 1))
+            inc_order = np.argsort(self._inc_node, kind="stable")
+            inc_ptr = np.searchsorted(self._inc_node[inc_order], np.arange(self._n_nodes + 1))
+            self._fixed["neighbourhoods"] = (group_ptr, group_nodes, group_of, inc_ptr, inc_order)
+        return self._fixed["neighbourhoods"]
 
     def set_means(self, cell_values, direction: str) -> np.ndarray:
         """Mean of a cell quantity over each candidate set, without building an operator.

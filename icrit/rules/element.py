@@ -234,13 +234,18 @@ class ElementStressRule(FractureRule):
         threshold_of_cell = np.full(n, np.inf)
         for material, pos, _ in self.groups:
             threshold_of_cell[self.cells if pos is None else self.cells[pos]] = material.sigma_c
+        # Only the sets around a cell at or above the weakest strength can reach theirs (a mean is at
+        # most its largest term); the margin covers the round-off of the mean (k <= 8 terms, ~1e-15).
+        hot_level = self._min_threshold * (1.0 - 1e-12)
         hits = {}
         for c in columns:
             direction = self.directions[c]
-            op = self.couples.averaging_operator(direction)
+            hot = self.cells[values[:, c] >= hot_level]
+            if hot.size == 0:
+                continue
+            sites, op = self.couples.averaging_rows(direction, hot)
             if op.shape[0] == 0:
                 continue
-            sites = self.couples.candidates(direction)
             value = op @ full_value[:, c]
             # The strength of a set: the smallest σc among its cells (the weakest material opens); with
             # one material its σc where the set has a cell of the rule, inf where it has none.

@@ -43,6 +43,7 @@ from icrit.run.blockstep import FrameMiss, FrameView
 from icrit.run.clock import process_age_s
 from icrit.run.energy_monitor import EnergyMonitor
 from icrit.run.progress import Progress
+from icrit.run.threads import single_threaded_blas
 
 #: Records a run keeps by default (:attr:`Setup.record_every` = 0): enough for smooth plots, a few MB.
 DEFAULT_RECORDS = 2000
@@ -215,8 +216,13 @@ class Orchestrator:
         While the run steps it writes a checkpoint every ``output.checkpoint_every`` s of wall
         time (default 60; 0: at every record) when its backend can resume, and SIGINT or
         SIGTERM end it at the end of the substep it is in, after a last checkpoint (a second
-        signal stops it at once). A run that completes removes its checkpoint.
+        signal stops it at once). A run that completes removes its checkpoint. BLAS runs on one
+        thread meanwhile (:mod:`icrit.run.threads`).
         """
+        with single_threaded_blas():
+            return self._run(overwrite, resume)
+
+    def _run(self, overwrite: bool, resume: bool) -> dict:
         setup = self.setup
         problem = setup.problem
         if resume and overwrite:
