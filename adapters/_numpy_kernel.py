@@ -32,7 +32,10 @@ against ``growth_cap`` (the notes' "Stability check"), at no extra cost.
 
 from __future__ import annotations
 
+import contextlib
+
 import numba
+import numba.core.config
 import numpy as np
 
 from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED
@@ -94,6 +97,28 @@ def _finish_site(s, update, step, dt, v, a, f, fext, mass, inv_mass, code, v_tar
     return kinetic, work
 
 
+# The element product in scalars. Written out per cell shape, the displacements and forces of a
+# cell are local values that LLVM keeps in registers (and, with SLP vectorisation, packs into
+# vectors); in small arrays it had to store and reload them around every product term, since it
+# cannot tell such an array from the element table it reads. Each entry is summed in the order
+# of the dofs, as the column loop summed it.
+#
+# Each sum starts from a zero of the precision it is kept in and adds one product at a time, as
+# the loop did: every addition has a single product to fuse (fastmath "contract"), so the fused
+# multiply-adds are the loop's, and the results its, bit for bit.
+@numba.njit(inline="always")
+def _dot8(zero, t, c, u0, u1, u2, u3, u4, u5, u6, u7):
+    """zero + Σ_j t[j, c] u_j over the 8 dofs of a quadrilateral, in the order of j."""
+    return (zero + t[0, c] * u0 + t[1, c] * u1 + t[2, c] * u2 + t[3, c] * u3
+            + t[4, c] * u4 + t[5, c] * u5 + t[6, c] * u6 + t[7, c] * u7)
+
+
+@numba.njit(inline="always")
+def _dot6(zero, t, c, u0, u1, u2, u3, u4, u5):
+    """zero + Σ_j t[j, c] u_j over the 6 dofs of a triangle, in the order of j."""
+    return zero + t[0, c] * u0 + t[1, c] * u1 + t[2, c] * u2 + t[3, c] * u3 + t[4, c] * u4 + t[5, c] * u5
+
+
 def _make_substeps(nen):
     """The stepping kernel for cells of ``nen`` nodes (a compile-time constant: unrolled loops)."""
 
@@ -111,11 +136,9 @@ def _make_substeps(nen):
         """
         nd = 2 * nen
         n_watch_comp = watch_comp.shape[0]
-        # Element-local work arrays in the precision of the state (float32 runs vectorise wider);
-        # the energy sums are float64 whatever the state.
-        u_loc = np.empty_like(u[:nd])
-        f_loc = np.empty_like(u[:nd])
-        strain_lanes = np.empty(nd)
+        # A cell's forces are summed in the precision of the state (float32 runs vectorise wider),
+        # its watched stresses and the energy sums in float64 whatever the state.
+        zero = np.zeros(1, u.dtype)[0]
         for step in range(n_steps):
             # Nodal loads at the time of the new state.
             for i in range(load_dof.shape[0]):
@@ -124,7 +147,7 @@ def _make_substeps(nen):
                 fext[load_dof[i]] += load_coef[i] * term_value[step, load_term[i]]
             kinetic = 0.0
             work = 0.0
-            strain_lanes[:] = 0.0
+            lane0 = lane1 = lane2 = lane3 = lane4 = lane5 = lane6 = lane7 = 0.0
             for idx in range(order.shape[0]):
                 e = order[idx]
                 k = ke_id[e]
@@ -135,32 +158,56 @@ def _make_substeps(nen):
                         if (mask >> node) & 1:
                             work = _move_site(cell_sites[e, node], update, step, dt, u, v, a, f, mass, code,
                                               group_kind, v_target, u_target, work)
-                for node in range(nen):
-                    s = cell_sites[e, node]
-                    u_loc[2 * node] = u[2 * s]
-                    u_loc[2 * node + 1] = u[2 * s + 1]
-                # f_e = K_e u_e as a sum of columns (vectorises over the rows).
-                for i in range(nd):
-                    f_loc[i] = 0.0
-                for j in range(nd):
-                    uj = u_loc[j]
-                    for i in range(nd):
-                        f_loc[i] += table[k, j, i] * uj
+                t = table[k]
+                s0 = cell_sites[e, 0]
+                s1 = cell_sites[e, 1]
+                s2 = cell_sites[e, 2]
+                u0, u1, u2, u3, u4, u5 = u[2 * s0], u[2 * s0 + 1], u[2 * s1], u[2 * s1 + 1], u[2 * s2], u[2 * s2 + 1]
+                if nen == 4:
+                    s3 = cell_sites[e, 3]
+                    u6, u7 = u[2 * s3], u[2 * s3 + 1]
+                    # f_e = K_e u_e, entry by entry.
+                    g0 = _dot8(zero, t, 0, u0, u1, u2, u3, u4, u5, u6, u7)
+                    g1 = _dot8(zero, t, 1, u0, u1, u2, u3, u4, u5, u6, u7)
+                    g2 = _dot8(zero, t, 2, u0, u1, u2, u3, u4, u5, u6, u7)
+                    g3 = _dot8(zero, t, 3, u0, u1, u2, u3, u4, u5, u6, u7)
+                    g4 = _dot8(zero, t, 4, u0, u1, u2, u3, u4, u5, u6, u7)
+                    g5 = _dot8(zero, t, 5, u0, u1, u2, u3, u4, u5, u6, u7)
+                    g6 = _dot8(zero, t, 6, u0, u1, u2, u3, u4, u5, u6, u7)
+                    g7 = _dot8(zero, t, 7, u0, u1, u2, u3, u4, u5, u6, u7)
+                else:
+                    g0 = _dot6(zero, t, 0, u0, u1, u2, u3, u4, u5)
+                    g1 = _dot6(zero, t, 1, u0, u1, u2, u3, u4, u5)
+                    g2 = _dot6(zero, t, 2, u0, u1, u2, u3, u4, u5)
+                    g3 = _dot6(zero, t, 3, u0, u1, u2, u3, u4, u5)
+                    g4 = _dot6(zero, t, 4, u0, u1, u2, u3, u4, u5)
+                    g5 = _dot6(zero, t, 5, u0, u1, u2, u3, u4, u5)
                 # Per-lane partial sums keep the energy sum off the critical path.
-                for i in range(nd):
-                    strain_lanes[i] += u_loc[i] * f_loc[i]
-                for node in range(nen):
-                    s = cell_sites[e, node]
-                    f[2 * s] += f_loc[2 * node]
-                    f[2 * s + 1] += f_loc[2 * node + 1]
+                lane0 += u0 * g0
+                lane1 += u1 * g1
+                lane2 += u2 * g2
+                lane3 += u3 * g3
+                lane4 += u4 * g4
+                lane5 += u5 * g5
+                f[2 * s0] += g0
+                f[2 * s0 + 1] += g1
+                f[2 * s1] += g2
+                f[2 * s1 + 1] += g3
+                f[2 * s2] += g4
+                f[2 * s2 + 1] += g5
+                if nen == 4:
+                    lane6 += u6 * g6
+                    lane7 += u7 * g7
+                    f[2 * s3] += g6
+                    f[2 * s3 + 1] += g7
                 slot = watch_slot[e]
                 if slot >= 0:
                     for ci in range(n_watch_comp):
                         column = nd + watch_comp[ci]
-                        value = 0.0
-                        for j in range(nd):
-                            value += table[k, j, column] * u_loc[j]
-                        stress_out[slot, ci] = value
+                        if nen == 4:
+                            stress_out[slot, ci] = _dot8(0.0, t, column, u0, u1, u2, u3, u4, u5, u6, u7)
+                        else:
+                            stress_out[slot, ci] = _dot6(0.0, t, column, u0, u1, u2, u3, u4, u5)
                 mask = last[e]
                 if mask != 0:
                     # Last use of these sites: their internal force is complete.
@@ -168,9 +215,10 @@ def _make_substeps(nen):
                         if (mask >> node) & 1:
                             kinetic, work = _finish_site(cell_sites[e, node], update, step, dt, v, a, f, fext, mass,
                                                          inv_mass, code, v_target, kinetic, work)
-            strain = 0.0
-            for i in range(nd):
-                strain += strain_lanes[i]
+            strain = 0.0 + lane0 + lane1 + lane2 + lane3 + lane4 + lane5
+            if nen == 4:
+                strain = strain + lane6
+                strain = strain + lane7
             kinetic *= 0.5
             strain *= 0.5
             acc[0] = kinetic
@@ -187,8 +235,43 @@ def _make_substeps(nen):
     return _substeps
 
 
-#: Stepping kernels by nodes per cell (compiled on first use, cached on disk).
+#: Stepping kernels by nodes per cell (compiled on first use, cached on disk): call them through
+#: :func:`substeps`.
 SUBSTEPS = {4: _make_substeps(4), 3: _make_substeps(3)}
+_COMPILED: set = set()
+
+
+@contextlib.contextmanager
+def _slp_vectorisation():
+    """numba's code generation with LLVM's SLP vectoriser on, inside the block.
+
+    numba leaves the SLP (straight-line) vectoriser off by default, and the element product
+    of a cell is straight-line code: with it on, the products of several entries go into one
+    vector instruction (1.3-1.5x on the stepping kernel, measured). It packs operations that
+    are already there and never reorders a sum (no fast-math reassociation), so the results
+    are the same bit for bit. The setting is numba's global one: it is set only while a
+    stepping kernel compiles (what numba caches on disk is then the vectorised code).
+    """
+    saved = numba.core.config.SLP_VECTORIZE
+    numba.core.config.SLP_VECTORIZE = 1
+    try:
+        yield
+    finally:
+        numba.core.config.SLP_VECTORIZE = saved
+
+
+def substeps(nen: int, dtype, *args) -> int:
+    """Run the stepping kernel of cells of ``nen`` nodes on a state of precision ``dtype``
+    (arguments as :func:`_make_substeps`' kernel takes them); the first call of each pair
+    compiles it, or loads it from numba's cache, with the SLP vectoriser on."""
+    kernel = SUBSTEPS[nen]
+    key = (nen, np.dtype(dtype).str)
+    if key in _COMPILED:
+        return kernel(*args)
+    with _slp_vectorisation():
+        result = kernel(*args)
+    _COMPILED.add(key)
+    return result
 
 
 @numba.njit(cache=True)

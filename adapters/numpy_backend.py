@@ -136,7 +136,7 @@ import numpy as np
 from icrit.adapters._numpy_dormant import ActiveCells, touch_masks
 
 # The stiffness product under the name the stability limit below uses.
-from icrit.adapters._numpy_kernel import SUBSTEPS, stiffness_matvec
+from icrit.adapters._numpy_kernel import stiffness_matvec, substeps
 from icrit.adapters._passes import StepperState
 from icrit.discrete import fem, timestep
 from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs
@@ -602,13 +602,13 @@ class NumpyBackend(Backend):
         return self._stepped_schedule().displacements(steps)
 
     def _kernel(self, n_steps, update, term_value, v_target, u_target):
-        kernel = SUBSTEPS[self._mesh.nodes_per_cell]
-        return kernel(n_steps, update, self._dt, self._order, self._cell_sites, self._ke_id, self._table,
-                      self._first, self._last, self._watch_slot, self._watch_comp, self._stress_out,
-                      self._u, self._v, self._a, self._f, self._mass, self._inv_mass, self._code, self._fext,
-                      self._load_dof, self._load_term, self._load_coef, term_value, self._group_kind,
-                      v_target, u_target, self._acc, abs(self._initial_energy) + abs(self._released),
-                      self._growth_cap)
+        return substeps(self._mesh.nodes_per_cell, self._dtype,
+                        n_steps, update, self._dt, self._order, self._cell_sites, self._ke_id, self._table,
+                        self._first, self._last, self._watch_slot, self._watch_comp, self._stress_out,
+                        self._u, self._v, self._a, self._f, self._mass, self._inv_mass, self._code, self._fext,
+                        self._load_dof, self._load_term, self._load_coef, term_value, self._group_kind,
+                        v_target, u_target, self._acc, abs(self._initial_energy) + abs(self._released),
+                        self._growth_cap)
 
     def _evaluate(self):
         """Forces, accelerations, stresses and energies at the current state (no step)."""
@@ -918,3 +918,49 @@ class NumpyBackend(Backend):
             self._stress_out[:] = state["stress"]
         else:
             self._stress_out[:] = self._stress_of(self._watch_cells_arr, self._watch_comp)
+
+    # ================================================================ traffic model
+    def substep_traffic(self) -> dict[str, int]:
+        """Bytes one substep's pass over the cells streams through memory, by array: a declared
+        model, from the sizes and dtypes of this run's arrays.
+
+        An array the pass reads counts its bytes once, one it writes once, one it reads and
+        writes twice (``u``, ``v``, ``a``; the force ``f`` is cleared, summed and read back
+        within the pass, its cache lines travelling in once and out once: twice too). The cell
+        arrays (``order``, ``cell_sites``, ``ke_id``, ``first``, ``last``, ``watch_slot``) count
+        the rows of the cells the pass visits (:meth:`active_cells`), the watched stresses
+        ``stress_out`` (written) the rows of the visited watched cells, the site arrays (``u``,
+        ``v``, ``a``, ``f``, ``code`` by dof, ``mass``, ``inv_mass`` by site) the sites of those
+        cells, the element matrices ``table`` (read) all their kinds. Loaded dofs add their
+        applied force (``fext``: written at the load's dofs, read at the loaded ones) and the
+        load pattern (``loads``: read). Left out: the load schedule's rows and the targets of
+        prescribed motion (a few numbers per substep), the reads the hardware makes of written
+        cache lines (write-allocate; STREAM does not count them either) and the substep passes
+        (contact, viscosity), which stream more. Per cell: the sum over the arrays divided by
+        the number of cells.
+        """
+        cells = self._order
+        n_sites = len(self._u) // 2
+        touched = np.zeros(n_sites, dtype=bool)
+        touched[self._cell_sites[cells].ravel()] = True
+        sites = int(np.count_nonzero(touched))
+
+        def rows(array: np.ndarray, n_rows: int) -> int:
+            # Bytes of n_rows rows (entries of a 1-D array) of ``array``.
+            return array.nbytes // len(array) * n_rows if len(array) else 0
+
+        n_visited = len(cells)
+        watched = int(np.count_nonzero(self._watch_slot[cells] >= 0))
+        loaded = int(np.count_nonzero(self._code.reshape(-1, 2)[touched] == DOF_LOADED))
+        return {
+            "order": rows(self._order, n_visited), "cell_sites": rows(self._cell_sites, n_visited),
+            "ke_id": rows(self._ke_id, n_visited), "first": rows(self._first, n_visited),
+            "last": rows(self._last, n_visited), "watch_slot": rows(self._watch_slot, n_visited),
+            "stress_out": rows(self._stress_out, watched),
+            "u": 2 * rows(self._u, 2 * sites), "v": 2 * rows(self._v, 2 * sites), "a": 2 * rows(self._a, 2 * sites),
+            "f": 2 * rows(self._f, 2 * sites), "code": rows(self._code, 2 * sites),
+            "mass": rows(self._mass, sites), "inv_mass": rows(self._inv_mass, sites),
+            "table": int(self._table.nbytes),
+            "fext": self._fext.itemsize * (len(self._load_dof) + loaded),
+            "loads": int(self._load_dof.nbytes + self._load_term.nbytes + self._load_coef.nbytes),
+        }

@@ -253,8 +253,12 @@ def show_command(folder):
 @click.option("--peer-script", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="A peer code's benchmark script to measure on the same meshes (e.g. the Akantu one).")
 @click.option("--peer-python", default=None, help="Interpreter that has the peer code installed.")
-def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
-    """Measure element-steps per second of the numpy backend (criterion on).
+@click.option("--repeats", default=3, show_default=True,
+              help="Measurements of each figure, the cases taking turns (median and best reported).")
+@click.option("--baseline", is_flag=True, help="Also measure the same substep and criterion in plain numpy.")
+def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, baseline):
+    """Measure element-steps per second of the numpy backend (criterion on), the machine's memory
+    bandwidth and the bytes a substep moves per cell.
 
     Without a sub-command: the numpy backend benchmark. Sub-commands run other studies.
     """
@@ -275,9 +279,12 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python):
         counts.append(int(value))
     if steps < 0:
         _fail(InputError("--steps", steps, "a number of substeps >= 0 (0: about 2 s of work each)"))
+    if repeats < 1:
+        _fail(InputError("--repeats", repeats, "a number of repeats >= 1"))
     try:
         report = run_backend_benchmark(counts, steps=steps, out=out, echo=click.echo,
-                                       peer_script=peer_script, peer_python=peer_python)
+                                       peer_script=peer_script, peer_python=peer_python,
+                                       repeats=repeats, baseline=baseline)
     except IcritError as exc:
         _fail(exc)
     click.echo(f"written {out} ({len(report['runs'])} measurements)")

@@ -8,6 +8,7 @@ of a release; the separable (exactly one-dimensional) axisymmetric column.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -709,3 +710,39 @@ def test_float32_state_follows_float64(tmp_path):
     assert e32.external == pytest.approx(e64.external, rel=1e-4)
     with pytest.raises(InputError):
         make(mesh, loads, tmp_path=tmp_path, precision="float16")
+
+
+@pytest.mark.parametrize("cell_type", ["quad", "tri"])
+def test_vectorised_kernel_gives_the_bits_of_the_plain_one(tmp_path, cell_type, monkeypatch):
+    # The stepping kernel compiles with LLVM's SLP vectoriser on; it packs operations without
+    # reordering a sum, so a copy compiled with it off must step a graded mesh (many element
+    # matrices, watched stresses) to the same bits.
+    import numba
+    import numba.core.config
+
+    try:
+        from icrit.adapters import _numpy_kernel as kernels
+    except ModuleNotFoundError:          # source tree without an install
+        from adapters import _numpy_kernel as kernels  # type: ignore[no-redef]
+
+    nen = 4 if cell_type == "quad" else 3
+
+    def run():
+        backend = make(graded_mesh(cell_type), (InitialVelocity(smooth_velocity),), tmp_path=tmp_path)
+        backend.watch(np.arange(backend.problem.mesh.n_cells), ("xx", "yy", "xy"))
+        backend.start(0.5 * backend.critical_dt())
+        backend.advance(30)
+        state = (backend.nodal_field("displacement"), backend.nodal_field("velocity"),
+                 backend.element_stress().copy(), backend.energies())
+        backend.close()
+        return state
+
+    vectorised = run()
+    plain = numba.njit(error_model="numpy", fastmath={"contract"})(kernels.SUBSTEPS[nen].py_func)
+    monkeypatch.setattr(numba.core.config, "SLP_VECTORIZE", 0)
+    monkeypatch.setitem(kernels.SUBSTEPS, nen, plain)
+    monkeypatch.setattr(kernels, "_slp_vectorisation", contextlib.nullcontext)
+    again = run()
+    for a, b in zip(vectorised[:3], again[:3], strict=True):
+        assert np.array_equal(a, b)
+    assert vectorised[3] == again[3]

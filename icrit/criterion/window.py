@@ -519,6 +519,49 @@ class IncubationWindow:
         self._w[self._cur][s.quantities] = s.value
         self._w[1 - self._cur][s.quantities] = s.previous_value
 
+    def push_traffic(self) -> dict[str, int]:
+        """Bytes a plain push streams through memory, by array: a declared model of one
+        :meth:`push` in the steady state (the trailing edge inside the window), from the sizes
+        and dtypes of this window's arrays.
+
+        An array read counts its bytes once, an array read and written twice; the reads of
+        written cache lines that the hardware makes (write-allocate) are not counted, as STREAM
+        does not count them. Per quantity with a history (all n for a dense window):
+
+        * block mode (b > 1), a push that neither closes a block nor moves the edge block
+          (b − 1 pushes in b; the others write a ring row more): the sample ``q`` (read), the
+          open-block accumulator ``acc`` (read and written), the window sum ``total`` (read),
+          the block integral of the edge block and the block-start samples on both sides of
+          the edge (``block_integral``: one row, ``block_start``: two rows, read) and W
+          (``value``, written): 8 float64;
+        * exact mode (b = 1): ``q``, ``total`` (read and written), four rows of samples read
+          (the previous one, the two around the interval that leaves, the one after the edge)
+          and one written (``block_start``: five rows), and ``value``: 9 float64.
+
+        A sparse window's kernels read only the columns with a history, through ``index``
+        (int64), after a scan of every sample ``q`` and flag ``has_history`` (uint8) for new
+        non-zeros (``q`` then counts n samples for the scan plus the columns' own).
+
+        Examples
+        --------
+        >>> w = IncubationWindow(1000, tau=1.0, dt=1e-3)        # block mode: m = 1000 > 32 blocks
+        >>> sum(w.push_traffic().values()) // w.n               # 8 float64 per quantity
+        64
+        """
+        store = self._columns
+        column = store.total.itemsize * store.n_live             # one float64 per quantity with a history
+        sample = store.total.itemsize * self._n
+        traffic = {"q": column, "value": column}
+        if self._b > 1:
+            traffic.update(acc=2 * column, total=column, block_integral=column, block_start=2 * column)
+        else:
+            traffic.update(total=2 * column, block_start=5 * column)
+        if store.sparse:
+            traffic["q"] += sample
+            traffic["has_history"] = self._n * np.dtype(np.uint8).itemsize
+            traffic["index"] = store.index.itemsize * store.n_live
+        return traffic
+
 
 # ------------------------------------------------------------------ the forms
 class ElementStressWindow:

@@ -27,7 +27,8 @@ import re
 
 #: Names whose unit no pattern gives (or would give wrongly).
 EXACT = {
-    "dt": "s", "t_end": "s", "wall_time_s": "s", "startup_s": "s", "tau": "s", "d": "m", "h": "m", "c_R": "m/s", "E": "Pa",
+    "dt": "s", "t_end": "s", "wall_time_s": "s", "startup_s": "s", "tau": "s", "d": "m", "h": "m", "c_R": "m/s",
+    "E": "Pa",
     "rho": "kg/m^3", "nu": "1", "K_IC": "Pa*m^0.5", "sigma_c": "Pa", "freund_A": "Pa*m^0.5/s^0.5",
     "wave_speed": "m/s", "stress_amplitude": "Pa", "pulse_duration": "s", "impactor_mass": "kg",
     "momentum_relative_drift": "1", "energy_error_max": "1", "interface_merge_energy_fraction": "1",

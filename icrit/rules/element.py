@@ -113,6 +113,8 @@ class ElementStressRule(FractureRule):
         self.sparse = bool(sparse)
         self.changes_topology = any(a != "none" for a in actions)
         self.peak = -math.inf
+        #: (material, positions into self.cells or None for all of them, window), from :meth:`attach`.
+        self.groups: list = []
 
     # ------------------------------------------------------------------ set-up
     def attach(self, backend, problem, dt):
@@ -125,7 +127,6 @@ class ElementStressRule(FractureRule):
             raise InputError("criterion.directions", "t", "hoop stress only in axisymmetric runs")
         self.n_dirs = len(components)
         backend.watch(self.cells, components)
-        #: (material, positions into self.cells or None for all of them, window)
         self.groups = []
         groups = _material_groups(problem, self.cells)
         for material, pos in groups:
@@ -307,7 +308,7 @@ class ElementStressRule(FractureRule):
         With several materials (several τ) the coarsest layout is reported and the bound is the
         largest; empty before :meth:`attach`.
         """
-        if not getattr(self, "groups", None):
+        if not self.groups:
             return {}
         coarsest = max((window.layout for _, _, window in self.groups), key=lambda layout: layout.jump_error)
         bound = max(window.layout.jump_error * material.sigma_c for material, _, window in self.groups)
@@ -332,6 +333,25 @@ class ElementStressRule(FractureRule):
         self.peak = state["peak"]
         if self.couples is not None:
             self.couples.set_state(state["couples"])
+
+    def window_traffic(self) -> dict[str, int]:
+        """Bytes one substep of this rule streams through memory, by array: the sum over its
+        windows of :meth:`~icrit.criterion.window.IncubationWindow.push_traffic`, the scan of the
+        current and previous window values for crossings (``crossing``: both read) and, with
+        several materials, the copy of each material's rows of the stresses (``gather``: read and
+        written). Empty before :meth:`attach`."""
+        traffic: dict[str, int] = {}
+
+        def add(name: str, n_bytes: int) -> None:
+            traffic[name] = traffic.get(name, 0) + int(n_bytes)
+
+        for _, pos, window in self.groups:
+            for name, n_bytes in window.push_traffic().items():
+                add(name, n_bytes)
+            add("crossing", window.value.nbytes + window.previous_value.nbytes)
+            if pos is not None:
+                add("gather", 2 * window.value.nbytes)
+        return traffic
 
 
 def _share_energy(events: list, energy: float) -> list:

@@ -279,6 +279,12 @@ class Backend(abc.ABC):
         kinetic energy), since rules read it before and after every change of topology."""
         return self.energies().released
 
+    def substep_traffic(self) -> dict[str, int] | None:
+        """Bytes one substep moves through memory, by array, for a backend that models its traffic
+        (the numpy backend: its pass over the cells); None for one that does not (an external
+        solver's traffic is its own). ``icrit bench`` reads it for the bandwidth fraction."""
+        return None
+
     @abc.abstractmethod
     def nodal_field(self, name: str) -> np.ndarray:
         """A nodal field, shape (n_nodes, 2): ``"displacement"``, ``"velocity"`` or

@@ -4,6 +4,29 @@
 criterion on (both normal stresses of every cell pushed into incubation-time
 windows every substep), for Q4 and T3 plane-strain meshes of several sizes, and
 the bytes held per cell (backend state + criterion history).
+
+Each figure is measured ``repeats`` times; the cases of one size (Q4 and T3, each with
+its plain-numpy baseline when asked) take turns, one block of substeps each per round, so
+that the drift of a shared machine's speed hits them alike. A row reports the median
+(``element_steps_per_s``), the best and all of its blocks, and the load average before and
+after its rounds.
+
+In the same run:
+
+* the memory bandwidth of one core, STREAM-like (:func:`~icrit.tools.bench_baseline.stream_bandwidth`),
+  measured first;
+* the bytes one substep moves per cell, from the declared traffic models of the backend
+  (:meth:`~icrit.adapters.numpy_backend.NumpyBackend.substep_traffic`) and of the criterion
+  (:meth:`~icrit.rules.element.ElementStressRule.window_traffic`), and the fraction of the
+  bandwidth that traffic takes at the measured speed (``bandwidth_fraction``; above 1 when the
+  arrays fit in the caches, at the small sizes);
+* with ``baseline``, the same substep and criterion in plain vectorised numpy
+  (:class:`~icrit.tools.bench_baseline.PlainNumpyStep`) on the same mesh at the same Δt, and
+  the speed ratio;
+* with ``peer_script``, a peer code on the same mesh sizes.
+
+BLAS is kept to one thread throughout (the numpy backend's kernels are single-threaded): the
+figures are per core.
 """
 
 from __future__ import annotations
@@ -19,12 +42,24 @@ from pathlib import Path
 import numpy as np
 
 from icrit import __version__
+from icrit.errors import InputError
 from icrit.model.loads import InitialVelocity
 from icrit.model.materials import get_material
 from icrit.model.mesh import rectangle
 from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
 from icrit.run.backend import get_backend
+from icrit.run.threads import single_threaded_blas
+from icrit.tools.bench_baseline import PlainNumpyStep, fastest_scatter, stream_bandwidth
+
+#: Wall time of one measured block when the substeps are not given (``steps = 0``), in s.
+TARGET_SECONDS = 2.0
+
+#: Substeps taken before the clock starts (compilation, caches).
+WARM_UP = 3
+
+#: Cell types measured, in order.
+CELL_TYPES = ("quad", "tri")
 
 
 def _array_bytes(obj, seen=None) -> int:
@@ -49,47 +84,169 @@ def _array_bytes(obj, seen=None) -> int:
     return total
 
 
-def measure(n_cells: int, cell_type: str = "quad", steps: int = 0, backend_name: str = "numpy") -> dict:
-    """Element-steps per second and bytes per cell for a square plane-strain mesh of ~n_cells cells."""
+def square_problem(n_cells: int, cell_type: str = "quad") -> Problem:
+    """A square plane-strain mesh of about ``n_cells`` cells (Q4, or T3 two per square) of size d
+    of Homalite-100, set in motion by a smooth initial velocity that keeps every cell busy and
+    the stresses non-trivial.
+
+    >>> square_problem(200, "tri").mesh.n_cells
+    200
+    """
     material = get_material("homalite-100")
     per_quad = 1 if cell_type == "quad" else 2
     side = max(1, int(round(math.sqrt(n_cells / per_quad))))
     h = material.d
     mesh = rectangle(side * h, side * h, side, side, cell_type=cell_type)
-    # A smooth initial velocity field keeps every cell busy and the stresses non-trivial.
     loads = (InitialVelocity(lambda p: np.column_stack([np.sin(p[:, 1] / (side * h) * 3.0), np.zeros(len(p))])),)
-    problem = Problem(mesh, (material,), "plane_strain", loads)
-    with tempfile.TemporaryDirectory() as work:
-        backend = get_backend(backend_name)(problem, Path(work))
-        dt = 0.9 * backend.critical_dt()
-        backend.start(dt)
-        rule = ElementStressRule(directions=("x", "y"), action="none")
-        rule.attach(backend, problem, dt)
-        # Warm-up (JIT compilation, caches).
-        for step in range(1, 4):
-            backend.advance(1)
-            rule.after_substep(backend, step)
-        if steps <= 0:
-            t0 = time.perf_counter()
-            backend.advance(1)
-            rule.after_substep(backend, 4)
-            per_step = max(time.perf_counter() - t0, 1e-6)
-            steps = int(min(5000, max(5, 2.0 / per_step)))
+    return Problem(mesh, (material,), "plane_strain", loads)
+
+
+class _BackendCase:
+    """A backend with criterion (5) on both normal stresses of every cell, stepped as a run steps it."""
+
+    def __init__(self, problem: Problem, backend_name: str, workdir: Path):
+        self.problem = problem
+        self.backend = get_backend(backend_name)(problem, workdir)
+        #: The substep, 0.9 of the stability limit of the tied mesh.
+        self.dt = 0.9 * self.backend.critical_dt()
+        self.backend.start(self.dt)
+        self.rule = ElementStressRule(directions=("x", "y"), action="none")
+        self.rule.attach(self.backend, problem, self.dt)
+        self.step = 0
+
+    def run(self, n: int) -> float:
+        """Wall time of ``n`` substeps, in s."""
         t0 = time.perf_counter()
-        for step in range(steps):
-            backend.advance(1)
-            rule.after_substep(backend, step + 5)
-        elapsed = time.perf_counter() - t0
-        bytes_backend = _array_bytes(backend)
-        bytes_rule = _array_bytes(rule)
-        backend.close()
-    n = mesh.n_cells
-    return {
-        "cell_type": cell_type, "n_cells": n, "n_nodes": mesh.n_nodes, "substeps": steps,
-        "seconds": elapsed, "element_steps_per_s": n * steps / elapsed,
-        "bytes_per_cell_backend": bytes_backend / n, "bytes_per_cell_criterion": bytes_rule / n,
-        "bytes_per_cell": (bytes_backend + bytes_rule) / n,
-    }
+        for _ in range(n):
+            self.step += 1
+            self.backend.advance(1)
+            self.rule.after_substep(self.backend, self.step)
+        return time.perf_counter() - t0
+
+    def figures(self) -> dict:
+        """Bytes held per cell and, for a backend that declares its traffic, the bytes one substep moves."""
+        n = self.problem.mesh.n_cells
+        held_backend, held_rule = _array_bytes(self.backend), _array_bytes(self.rule)
+        out: dict[str, object] = {
+            "bytes_per_cell_backend": held_backend / n, "bytes_per_cell_criterion": held_rule / n,
+            "bytes_per_cell": (held_backend + held_rule) / n}
+        backend_traffic = self.backend.substep_traffic()
+        if backend_traffic is not None:
+            rule_traffic = self.rule.window_traffic()
+            out["bytes_moved_per_cell"] = (sum(backend_traffic.values()) + sum(rule_traffic.values())) / n
+            out["bytes_moved_per_cell_by_array"] = {
+                "backend": {k: v / n for k, v in backend_traffic.items()},
+                "criterion": {k: v / n for k, v in rule_traffic.items()}}
+        return out
+
+    def close(self) -> None:
+        self.backend.close()
+
+
+class _BaselineCase:
+    """The plain-numpy substep and criterion on the same problem at the same Δt."""
+
+    def __init__(self, problem: Problem, dt: float):
+        self.stepper = PlainNumpyStep(problem, dt)
+
+    def run(self, n: int) -> float:
+        t0 = time.perf_counter()
+        self.stepper.advance(n)
+        return time.perf_counter() - t0
+
+
+def _substeps_for(case, steps: int) -> int:
+    """``steps``, or (0) the substeps of about :data:`TARGET_SECONDS` of ``case``'s work (5 to 5000)."""
+    if steps > 0:
+        return steps
+    per_step = max(case.run(WARM_UP) / WARM_UP, 1e-6)
+    return int(min(5000, max(5, TARGET_SECONDS / per_step)))
+
+
+def _rates(n_cells: int, substeps: int, seconds: list[float]) -> dict:
+    """Median, best and all element-steps per second of the blocks of ``substeps`` that took ``seconds``."""
+    rates = [n_cells * substeps / s for s in seconds]
+    return {"element_steps_per_s": float(np.median(rates)), "element_steps_per_s_best": max(rates),
+            "element_steps_per_s_all": rates, "substeps": substeps, "seconds": float(np.median(seconds))}
+
+
+def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool = False,
+                 backend_name: str = "numpy", bandwidth_gb_s: float | None = None) -> list[dict]:
+    """The rows of one mesh size, Q4 and T3: ``repeats`` rounds in which every case takes one block.
+
+    Parameters
+    ----------
+    n_cells : int
+        About how many cells each mesh has (:func:`square_problem`).
+    steps : int
+        Substeps per block (0: about :data:`TARGET_SECONDS` of each case's work).
+    repeats : int
+        Rounds (>= 1).
+    baseline : bool
+        Also measure :class:`~icrit.tools.bench_baseline.PlainNumpyStep` on each mesh.
+    backend_name : str
+        The backend measured.
+    bandwidth_gb_s : float, optional
+        The machine's measured bandwidth: with it each row gets its ``bandwidth_fraction``.
+    """
+    if not (isinstance(repeats, (int, np.integer)) and repeats >= 1):
+        raise InputError("--repeats", repeats, "a number of repeats >= 1")
+    icrit: dict[str, _BackendCase] = {}
+    plain: dict[str, _BaselineCase] = {}
+    with tempfile.TemporaryDirectory() as work:
+        try:
+            for cell_type in CELL_TYPES:
+                problem = square_problem(n_cells, cell_type)
+                folder = Path(work) / cell_type
+                folder.mkdir()
+                icrit[cell_type] = _BackendCase(problem, backend_name, folder)
+                if baseline:
+                    plain[cell_type] = _BaselineCase(problem, icrit[cell_type].dt)
+            # The turns of a round: each mesh's backend, then its baseline.
+            turns: list[tuple[str, str, _BackendCase | _BaselineCase]] = []
+            for cell_type in CELL_TYPES:
+                turns.append((cell_type, "icrit", icrit[cell_type]))
+                if cell_type in plain:
+                    turns.append((cell_type, "baseline", plain[cell_type]))
+            for _, _, case in turns:
+                case.run(WARM_UP)
+            scatters = {cell_type: fastest_scatter(case.stepper) for cell_type, case in plain.items()}
+            substeps = {(cell_type, kind): _substeps_for(case, steps) for cell_type, kind, case in turns}
+            for cell_type, case in plain.items():
+                case.stepper.touch_ring(repeats * substeps[cell_type, "baseline"])
+            load_before = os.getloadavg()
+            seconds: dict[tuple[str, str], list[float]] = {key: [] for key in substeps}
+            for _ in range(repeats):
+                for cell_type, kind, case in turns:
+                    seconds[cell_type, kind].append(case.run(substeps[cell_type, kind]))
+            load_after = os.getloadavg()
+            rows = []
+            for cell_type, case in icrit.items():
+                mesh = case.problem.mesh
+                row = {"cell_type": cell_type, "n_cells": mesh.n_cells, "n_nodes": mesh.n_nodes, "dt": case.dt,
+                       "repeats": repeats,
+                       **_rates(mesh.n_cells, substeps[cell_type, "icrit"], seconds[cell_type, "icrit"]),
+                       "load_average": {"before": list(load_before), "after": list(load_after),
+                                        "cores": os.cpu_count()},
+                       **case.figures()}
+                if bandwidth_gb_s and "bytes_moved_per_cell" in row:
+                    row["bandwidth_fraction"] = (row["bytes_moved_per_cell"] * row["element_steps_per_s"]
+                                                 / (bandwidth_gb_s * 1e9))
+                if cell_type in plain:
+                    stepper = plain[cell_type].stepper
+                    scatter, scatter_seconds = scatters[cell_type]
+                    row["baseline"] = {
+                        "code": "plain numpy (icrit.tools.bench_baseline.PlainNumpyStep)",
+                        **_rates(mesh.n_cells, substeps[cell_type, "baseline"], seconds[cell_type, "baseline"]),
+                        "scatter": scatter, "scatter_seconds": scatter_seconds,
+                        "window_substeps": stepper.window_substeps, "bytes_per_cell": stepper.nbytes / mesh.n_cells}
+                    row["speed_ratio_vs_baseline"] = (row["element_steps_per_s"]
+                                                      / row["baseline"]["element_steps_per_s"])
+                rows.append(row)
+            return rows
+        finally:
+            for backend_case in icrit.values():
+                backend_case.close()
 
 
 def measure_peer(script: Path, python: str, n_cells: int, cell_type: str, steps: int = 200) -> dict:
@@ -112,36 +269,63 @@ def measure_peer(script: Path, python: str, n_cells: int, cell_type: str, steps:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def _row_line(row: dict) -> str:
+    """One printed line per row."""
+    line = (f"{row['cell_type']:4s} {row['n_cells']:>9d} cells: {row['element_steps_per_s']:.3e} element-steps/s "
+            f"(median of {row['repeats']}, best {row['element_steps_per_s_best']:.3e}), "
+            f"{row['bytes_per_cell']:.0f} B/cell held")
+    if "bytes_moved_per_cell" in row:
+        line += f", {row['bytes_moved_per_cell']:.0f} B/cell moved per substep"
+    if "bandwidth_fraction" in row:
+        line += f" ({100 * row['bandwidth_fraction']:.0f} % of the bandwidth)"
+    if "baseline" in row:
+        scatter = {"bincount": "np.bincount", "add_at": "np.add.at"}[row["baseline"]["scatter"]]
+        line += (f"; numpy baseline {row['baseline']['element_steps_per_s']:.3e} "
+                 f"(scatter by {scatter}, ratio {row['speed_ratio_vs_baseline']:.2f})")
+    if "peer" in row:
+        line += f"; peer {row['peer']['element_steps_per_s']:.3e} (ratio {row['speed_ratio_vs_peer']:.1f})"
+    return line
+
+
 def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=None,
                           peer_script: Path | None = None, peer_python: str | None = None,
-                          peer_max_cells: int = 200_000) -> dict:
+                          peer_max_cells: int = 200_000, repeats: int = 3, baseline: bool = False,
+                          bandwidth_megabytes: float = 80.0) -> dict:
     """Measure Q4 and T3 at each cell count; write JSON to ``out``; return the report.
 
+    The memory bandwidth is measured first (3 arrays of ``bandwidth_megabytes``), then every size
+    (:func:`measure_size`: ``repeats`` rounds, with the plain-numpy baseline when ``baseline``).
     With ``peer_script`` (and the interpreter ``peer_python`` that has the peer code installed),
     the peer is measured in the same run on the same mesh sizes up to ``peer_max_cells``, and the
     speed ratio is reported.
     """
+    if not (isinstance(repeats, (int, np.integer)) and repeats >= 1):
+        raise InputError("--repeats", repeats, "a number of repeats >= 1")
+    load_before = os.getloadavg()
     runs = []
-    for cell_type in ("quad", "tri"):
+    with single_threaded_blas():
+        bandwidth = stream_bandwidth(bandwidth_megabytes)
+        if echo:
+            echo(f"memory bandwidth, one core (STREAM-like, {bandwidth['arrays']} x "
+                 f"{bandwidth['array_bytes'] / 1e6:.0f} MB, best of {bandwidth['repeats']}): "
+                 f"copy {bandwidth['copy_gb_s']:.1f} GB/s, triad {bandwidth['triad_gb_s']:.1f} GB/s "
+                 "(write-allocate not counted)")
         for n in counts:
-            result = measure(n, cell_type, steps)
-            if peer_script is not None and n <= peer_max_cells:
-                peer = measure_peer(Path(peer_script), peer_python or "python3", n, cell_type)
-                result["peer"] = {k: peer.get(k) for k in ("code", "akantu_version", "elements",
-                                                            "element_steps_per_s", "steps", "energy_drift_rel")}
-                result["speed_ratio_vs_peer"] = result["element_steps_per_s"] / peer["element_steps_per_s"]
-            runs.append(result)
-            if echo:
-                line = (f"{cell_type:4s} {result['n_cells']:>9d} cells: {result['element_steps_per_s']:.3e} "
-                        f"element-steps/s, {result['bytes_per_cell']:.0f} B/cell")
-                if "peer" in result:
-                    line += (f"; peer {result['peer']['element_steps_per_s']:.3e} "
-                             f"(ratio {result['speed_ratio_vs_peer']:.1f})")
-                echo(line)
+            for result in measure_size(n, steps, repeats, baseline, bandwidth_gb_s=bandwidth["bandwidth_gb_s"]):
+                if peer_script is not None and n <= peer_max_cells:
+                    peer = measure_peer(Path(peer_script), peer_python or "python3", n, result["cell_type"])
+                    result["peer"] = {k: peer.get(k) for k in ("code", "akantu_version", "elements",
+                                                                "element_steps_per_s", "steps", "energy_drift_rel")}
+                    result["speed_ratio_vs_peer"] = result["element_steps_per_s"] / peer["element_steps_per_s"]
+                runs.append(result)
+                if echo:
+                    echo(_row_line(result))
     report = {
         "icrit_version": __version__, "benchmark": "numpy backend, plane strain, criterion (5) on xx and yy",
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpu_count": os.cpu_count(), "python": platform.python_version()},
+        "repeats": repeats, "blas_threads": 1, "bandwidth": bandwidth,
+        "load_average": {"before": list(load_before), "after": list(os.getloadavg()), "cores": os.cpu_count()},
         "runs": runs,
     }
     if out is not None:
