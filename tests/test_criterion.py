@@ -439,6 +439,30 @@ def test_crossing_reports_once_with_fraction():
         assert abs(seen[i] - t_star) <= dt**2 / (8 * (t_star - dt))
 
 
+@pytest.mark.parametrize("threshold", [0.5, np.array([0.7, 0.5, 0.9])])
+def test_crossing_is_the_scan_s_whatever_the_largest_value(threshold):
+    # crossing() skips the scan while every W is below the smallest threshold; the crossings it
+    # reports must be those of the scan (count_crossings/fill_crossings) at every substep, NaN
+    # samples included (they make the max NaN: the scan runs).
+    from icrit.criterion.kernels import count_crossings
+
+    window = IncubationWindow(3, 1.0, 0.05)
+    window.reset()
+    rates = np.array([10.0, 4.0, -3.0])
+    thr = np.asarray(threshold, dtype=float).reshape(-1)
+    found = []
+    for k in range(1, 60):
+        sample = rates * k * 0.05
+        if k == 30:
+            sample[2] = np.nan
+        window.push(sample)
+        idx, _ = window.crossing(threshold)
+        scan = count_crossings(window.previous_value, window.value, thr, 3 // thr.size)
+        assert len(idx) == scan
+        found.extend(idx.tolist())
+    assert sorted(found) == [0, 1]
+
+
 def test_element_stress_window_per_cell_strength():
     # form (5): 3 cells x 2 directions, one strength per cell
     window = ElementStressWindow(3, 2, tau=1.0, dt=0.25)
