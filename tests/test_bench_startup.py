@@ -54,3 +54,28 @@ def test_startup_benchmark_refuses_an_unknown_case_before_any_run(tmp_path):
     assert not out.exists()
     result = CliRunner().invoke(main, ["bench", "startup", "--repeats", "0", "--out", str(out)])
     assert result.exit_code == 1 and "--repeats" in result.output
+
+
+def test_a_second_process_loads_the_stepping_kernel_from_numba_s_cache(tmp_path):
+    # The start-up figure assumes a warm cache: the compiled stepping kernel must come back from
+    # numba's disk cache in a new process (wherever the install put it, or the fallback folder
+    # of a read-only one), not be compiled again.
+    code = (
+        "import tempfile, pathlib, numpy as np\n"
+        "from icrit.model.loads import InitialVelocity\n"
+        "from icrit.model.materials import get_material\n"
+        "from icrit.model.mesh import rectangle\n"
+        "from icrit.model.problem import Problem\n"
+        "from icrit.run.backend import get_backend\n"
+        "import icrit.adapters._numpy_kernel as kernels\n"
+        "m = get_material('homalite-100')\n"
+        "p = Problem(rectangle(4 * m.d, 4 * m.d, 4, 4), (m,), 'plane_strain',\n"
+        "            (InitialVelocity(lambda x: np.column_stack([x[:, 1], 0 * x[:, 0]])),))\n"
+        "with tempfile.TemporaryDirectory() as w:\n"
+        "    b = get_backend('numpy')(p, pathlib.Path(w)); b.start(0.5 * b.critical_dt()); b.advance(2)\n"
+        "s = kernels.SUBSTEPS[4].stats\n"
+        "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()), s.cache_path)\n")
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+            for _ in range(2)]
+    hits, misses, path = runs[1].stdout.split(maxsplit=2)
+    assert int(hits) >= 1 and int(misses) == 0, (runs[0].stdout, runs[1].stdout, path)
