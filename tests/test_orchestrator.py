@@ -100,3 +100,30 @@ def test_event_energies_add_up_to_the_released_energy(tmp_path):
     assert released > 0
     # Round-off only: the shares are the backend's own booked energies.
     assert r.events["energy"][kills].sum() == pytest.approx(released, rel=1e-12)
+
+
+def test_a_run_keeps_blas_to_one_thread_and_records_its_start_up(tmp_path, monkeypatch):
+    # While a run steps, BLAS has one thread (icrit.run.threads: waking a pool of BLAS threads for
+    # each dot product between substeps costs more than the product); outside it, the pool is back.
+    from threadpoolctl import threadpool_info
+
+    from icrit.run.orchestrator import Orchestrator
+
+    def blas_threads():
+        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+    seen = []
+    inner = Orchestrator._run
+
+    def spy(self, overwrite, resume):
+        seen.append(blas_threads())
+        return inner(self, overwrite, resume)
+
+    before = blas_threads()
+    monkeypatch.setattr(Orchestrator, "_run", spy)
+    summary = run_case(load_case("strength-rate", ["mesh.nx=2"]), tmp_path / "run", progress=False)
+    assert seen and all(n == 1 for n in seen[0])
+    # Afterwards every pool has the thread count it had (the run may have loaded another library).
+    assert set(blas_threads()) == set(before)
+    # The start-up is the process's age at the first substep.
+    assert summary["startup_s"] > 0.0
