@@ -136,7 +136,7 @@ def test_sparse_window_traffic_adds_the_scan_and_the_column_map():
     assert sum(window.push_traffic().values()) == 8 * 8 * 3 + 8 * 10 + 10 + 8 * 3
 
 
-def test_rule_traffic_sums_its_windows_and_the_crossing_scan(tmp_path):
+def test_rule_traffic_sums_its_windows_and_the_crossing_test(tmp_path):
     problem = square_problem(100, "tri")
     backend, dt = _started(problem, tmp_path)
     rule = ElementStressRule(directions=("x", "y"), action="none")
@@ -146,9 +146,10 @@ def test_rule_traffic_sums_its_windows_and_the_crossing_scan(tmp_path):
     rule.after_substep(backend, 1)
     (_, _, window), = rule.groups
     traffic = rule.window_traffic()
-    # The crossing scan reads the current and the previous value of each quantity.
-    assert traffic["crossing"] == 2 * 8 * window.n
-    assert sum(traffic.values()) == sum(window.push_traffic().values()) + 2 * 8 * window.n
+    # The crossing test reads the current value of each quantity (for the largest; the scan of
+    # the previous values too only runs at a substep where one reaches the strength).
+    assert traffic["crossing"] == 8 * window.n
+    assert sum(traffic.values()) == sum(window.push_traffic().values()) + 8 * window.n
 
 
 # ------------------------------------------------------------------ bandwidth and report

@@ -336,8 +336,9 @@ class ElementStressRule(FractureRule):
 
     def window_traffic(self) -> dict[str, int]:
         """Bytes one substep of this rule streams through memory, by array: the sum over its
-        windows of :meth:`~icrit.criterion.window.IncubationWindow.push_traffic`, the scan of the
-        current and previous window values for crossings (``crossing``: both read) and, with
+        windows of :meth:`~icrit.criterion.window.IncubationWindow.push_traffic`, the test for
+        crossings (``crossing``: the current window values read for their largest; the scan of the
+        previous ones too comes only at a substep where some value reaches the strength) and, with
         several materials, the copy of each material's rows of the stresses (``gather``: read and
         written). Empty before :meth:`attach`."""
         traffic: dict[str, int] = {}
@@ -348,7 +349,7 @@ class ElementStressRule(FractureRule):
         for _, pos, window in self.groups:
             for name, n_bytes in window.push_traffic().items():
                 add(name, n_bytes)
-            add("crossing", window.value.nbytes + window.previous_value.nbytes)
+            add("crossing", window.value.nbytes)
             if pos is not None:
                 add("gather", 2 * window.value.nbytes)
         return traffic
