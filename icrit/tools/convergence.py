@@ -53,6 +53,12 @@ def _extension(folder):
     return extension_history(r.events["time"][chosen], r.events["x"][chosen], x0), float(r.time[-1])
 
 
+def crack_extension(folder):
+    """The crack-extension staircase ``(times, extensions)`` of a run folder (``None`` without a growing
+    crack) and the run's end time: what :func:`icrit.results.crack_history.history_difference` compares."""
+    return _extension(folder)
+
+
 def _closed_form_error(summary: dict):
     keys = sorted(k for k in summary if k.startswith("relative_error") and isinstance(summary[k], (int, float)))
     return (keys[0], float(summary[keys[0]])) if keys else (None, None)
@@ -145,6 +151,10 @@ def _json_default(obj):
         return float(obj)
     except (TypeError, ValueError):
         return str(obj)
+
+
+#: ``json.dumps(..., default=json_default)``: numpy numbers as floats, anything else as its text.
+json_default = _json_default
 
 
 def _fmt(value, spec="{:.4g}"):
