@@ -275,10 +275,10 @@ def test_second_writer_is_refused_with_the_holders_pid(tmp_path):
         assert f"PID {first.pid}" in result.output
     finally:
         first.send_signal(signal.SIGINT)
-        first.communicate(timeout=60)
+        _, first_err = first.communicate(timeout=60)
     # The first run's file was not touched by the refused one.
     with h5py.File(out / "results.h5", "r") as f:
-        assert f.attrs["status"] == "interrupted" and len(f["time"]) > 0
+        assert f.attrs["status"] == "interrupted" and len(f["time"]) > 0, (first.returncode, first_err[-2000:])
     # Once the holder is gone the folder is free again (the kernel dropped its lock).
     result = CliRunner().invoke(main, ["run", "strength-rate", "--out", str(out), "--overwrite", "--quiet",
                                        "--set", "mesh.nx=2"])

@@ -20,7 +20,7 @@ def test_process_age_counts_from_the_process_start():
             "from icrit.run.clock import process_age_s, ORIGIN\n"
             "print(process_age_s(), ORIGIN)")
     t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    done = subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True, check=True)
     outside = time.perf_counter() - t0
     age_text, origin = done.stdout.split(maxsplit=1)
     age = float(age_text)
@@ -75,7 +75,7 @@ def test_a_second_process_loads_the_stepping_kernel_from_numba_s_cache(tmp_path)
         "    b = get_backend('numpy')(p, pathlib.Path(w)); b.start(0.5 * b.critical_dt()); b.advance(2)\n"
         "s = kernels.SUBSTEPS[4].stats\n"
         "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()), s.cache_path)\n")
-    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    runs = [subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True, check=True)
             for _ in range(2)]
     hits, misses, path = runs[1].stdout.split(maxsplit=2)
     assert int(hits) >= 1 and int(misses) == 0, (runs[0].stdout, runs[1].stdout, path)

@@ -45,8 +45,10 @@ from icrit.errors import IcritError, InputError, SolverError
 DEFAULT_CASES = ("strength-rate", "pulse-threshold", "spall", "freund", "pmma-ballistic")
 #: The start-up target of a run on a warm cache, in s.
 TARGET_S = 1.5
-#: The command line of the ``icrit`` console script, with this interpreter.
-_ICRIT = (sys.executable, "-c", "import sys; from icrit.cli import main; sys.exit(main())")
+#: The command line of the ``icrit`` console script, with this interpreter. ``-P``: the working
+#: folder does not go first on the import path, as for the script (from a source checkout it
+#: would import the checkout's ``icrit``, not the installed one).
+_ICRIT = (sys.executable, "-P", "-c", "import sys; from icrit.cli import main; sys.exit(main())")
 
 
 def _timed(argv, env=None) -> tuple[float, subprocess.CompletedProcess]:
@@ -116,8 +118,8 @@ def run_startup_benchmark(cases, repeats: int = 3, overrides=(), out: Path | Non
         load_case(case, list(overrides))      # an unknown case or a bad --set fails before any run
     if not isinstance(repeats, int) or repeats < 1:
         raise InputError("--repeats", repeats, "an integer >= 1 (warm runs after the one that warms the caches)")
-    interpreter = _least_of([sys.executable, "-c", "pass"], launches)
-    imports = _least_of([sys.executable, "-c", "import icrit.cli"], launches)
+    interpreter = _least_of([sys.executable, "-P", "-c", "pass"], launches)
+    imports = _least_of([sys.executable, "-P", "-c", "import icrit.cli"], launches)
     if echo:
         echo(f"interpreter alone {interpreter:.3f} s; import icrit.cli {imports:.3f} s (least of {launches})")
     rows = {}
