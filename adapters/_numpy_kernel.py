@@ -265,7 +265,7 @@ def substeps(nen: int, dtype, *args) -> int:
     (arguments as :func:`_make_substeps`' kernel takes them); the first call of each pair
     compiles it, or loads it from numba's cache, with the SLP vectoriser on."""
     kernel = SUBSTEPS[nen]
-    key = (nen, np.dtype(dtype).str)
+    key = (nen, dtype)
     if key in _COMPILED:
         return kernel(*args)
     with _slp_vectorisation():

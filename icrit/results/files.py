@@ -652,6 +652,14 @@ def _material_entries(materials) -> dict[str, Material]:
 
 
 # --------------------------------------------------------------------------- writer
+def _event_data(event) -> dict:
+    """The columns of one event given as a mapping, or as an object with the column names as
+    attributes (its other attributes ignored)."""
+    if isinstance(event, Mapping):
+        return dict(event)
+    return {name: getattr(event, name) for name in EVENT_COLUMNS if hasattr(event, name)}
+
+
 class ResultsWriter:
     """Writes ``results.h5`` (and ``fields.xdmf``) for one run; see the module docstring for the layout.
 
@@ -960,10 +968,7 @@ class ResultsWriter:
         if event is not None:
             if columns:
                 raise InputError("event", "an event and keyword columns", "one or the other")
-            if isinstance(event, Mapping):
-                data = dict(event)
-            else:
-                data = {name: getattr(event, name) for name in EVENT_COLUMNS if hasattr(event, name)}
+            data = _event_data(event)
         else:
             data = columns
         unknown = sorted(set(data) - set(EVENT_COLUMNS))
@@ -998,12 +1003,12 @@ class ResultsWriter:
         """Record several events (objects with the column names as attributes, e.g. a substep's
         :class:`icrit.rules.events.Event` list): the same rows as :meth:`add_event` for each, as one
         block of columns when there are several."""
-        events = list(events)
-        if len(events) > 1 and all(all(hasattr(e, name) for name in EVENT_COLUMNS) for e in events):
-            self.add_event(**{name: [getattr(e, name) for e in events] for name in EVENT_COLUMNS})
+        rows = [_event_data(event) for event in events]
+        if len(rows) > 1 and all(row.keys() == rows[0].keys() for row in rows):
+            self.add_event(**{name: [row[name] for row in rows] for name in rows[0]})
             return
-        for event in events:
-            self.add_event(event)
+        for row in rows:
+            self.add_event(row)
 
     def _add_event_block(self, data: dict) -> None:
         arrays = {}

@@ -84,6 +84,16 @@ def _array_bytes(obj, seen=None) -> int:
     return total
 
 
+def square_side(n_cells: int, cell_type: str = "quad") -> int:
+    """Squares per side of the benchmark's mesh of about ``n_cells`` cells (a T3 square holds two).
+
+    >>> square_side(200, "tri")
+    10
+    """
+    per_square = 1 if cell_type == "quad" else 2
+    return max(1, int(round(math.sqrt(n_cells / per_square))))
+
+
 def square_problem(n_cells: int, cell_type: str = "quad") -> Problem:
     """A square plane-strain mesh of about ``n_cells`` cells (Q4, or T3 two per square) of size d
     of Homalite-100, set in motion by a smooth initial velocity that keeps every cell busy and
@@ -93,8 +103,7 @@ def square_problem(n_cells: int, cell_type: str = "quad") -> Problem:
     200
     """
     material = get_material("homalite-100")
-    per_quad = 1 if cell_type == "quad" else 2
-    side = max(1, int(round(math.sqrt(n_cells / per_quad))))
+    side = square_side(n_cells, cell_type)
     h = material.d
     mesh = rectangle(side * h, side * h, side, side, cell_type=cell_type)
     loads = (InitialVelocity(lambda p: np.column_stack([np.sin(p[:, 1] / (side * h) * 3.0), np.zeros(len(p))])),)
@@ -257,8 +266,7 @@ def measure_peer(script: Path, python: str, n_cells: int, cell_type: str, steps:
     """
     import subprocess
 
-    per_quad = 1 if cell_type == "quad" else 2
-    side = max(1, int(round(math.sqrt(n_cells / per_quad))))
+    side = square_side(n_cells, cell_type)
     elem = "quadrangle_4" if cell_type == "quad" else "triangle_3"
     done = subprocess.run([python, str(script), "--nx", str(side), "--ny", str(side), "--steps", str(steps),
                            "--elem", elem, "--json"], capture_output=True, text=True, timeout=3600)

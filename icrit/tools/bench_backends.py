@@ -43,7 +43,6 @@ Results go to a JSON file and a table on standard output.
 from __future__ import annotations
 
 import json
-import math
 import os
 import platform
 import tempfile
@@ -55,9 +54,6 @@ import numpy as np
 
 from icrit import __version__
 from icrit.errors import IcritError, InputError
-from icrit.model.loads import InitialVelocity
-from icrit.model.materials import get_material
-from icrit.model.mesh import rectangle
 from icrit.model.problem import Problem
 from icrit.rules.element import ElementStressRule
 from icrit.run.backend import get_backend
@@ -69,12 +65,9 @@ def bench_problem(n_cells: int) -> Problem:
     >>> bench_problem(5000).mesh.n_cells
     5041
     """
-    material = get_material("homalite-100")
-    side = max(2, int(round(math.sqrt(n_cells))))
-    h = material.d
-    mesh = rectangle(side * h, side * h, side, side)
-    velocity = InitialVelocity(lambda p: np.column_stack([np.sin(3.0 * p[:, 1] / (side * h)), np.zeros(len(p))]))
-    return Problem(mesh, (material,), "plane_strain", (velocity,))
+    from icrit.tools.bench import square_problem
+
+    return square_problem(max(int(n_cells), 4), "quad")      # at least 2 x 2 cells
 
 
 def _attach_rule(backend, problem, dt) -> ElementStressRule:
