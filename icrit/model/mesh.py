@@ -105,15 +105,7 @@ class Mesh:
 
     def nodes_of(self, group: str) -> np.ndarray:
         """Sorted node indices of a node group, an edge group or a cell group."""
-        if group in self.node_groups:
-            return np.unique(self.node_groups[group])
-        if group in self.edge_groups:
-            return np.unique(self.edge_groups[group])
-        if group in self.cell_groups:
-            return np.unique(self.cells[self.cell_groups[group]])
-        from icrit.errors import UnknownNameError
-        raise UnknownNameError("mesh group", group,
-                               list(self.node_groups) + list(self.edge_groups) + list(self.cell_groups))
+        return group_nodes(group, self.cells, self.node_groups, self.edge_groups, self.cell_groups)
 
     def edges_of(self, group: str) -> np.ndarray:
         """Edges (k, 2) of an edge group; unknown names list the valid ones."""
@@ -121,6 +113,20 @@ class Mesh:
             from icrit.errors import UnknownNameError
             raise UnknownNameError("edge group", group, self.edge_groups)
         return self.edge_groups[group]
+
+
+def group_nodes(group: str, cells: np.ndarray, node_groups: dict, boundary_groups: dict,
+                cell_groups: dict) -> np.ndarray:
+    """Sorted node indices of a mesh's group ``group``: a node group, a boundary group (edges of a
+    2D mesh, faces of a 3D one, as node tuples) or a cell group; unknown names list the valid ones."""
+    if group in node_groups:
+        return np.unique(node_groups[group])
+    if group in boundary_groups:
+        return np.unique(boundary_groups[group])
+    if group in cell_groups:
+        return np.unique(cells[cell_groups[group]])
+    from icrit.errors import UnknownNameError
+    raise UnknownNameError("mesh group", group, list(node_groups) + list(boundary_groups) + list(cell_groups))
 
 
 def rectangle(width: float, height: float, nx: int, ny: int, *, x0: float = 0.0, y0: float = 0.0,
