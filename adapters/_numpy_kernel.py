@@ -97,6 +97,19 @@ def _finish_site(s, update, step, dt, v, a, f, fext, mass, inv_mass, code, v_tar
     return kinetic, work
 
 
+@numba.njit(inline="always")
+def _add_force(f, ghost_f, chunk, ghost_slot, shared, s, gx, gy):
+    """Add a cell's force (gx, gy) on site ``s``: to ``f``, or (``shared``: a site other chunks
+    use too) to the site's entries in row ``chunk`` of ``ghost_f``."""
+    if shared:
+        j = 2 * ghost_slot[s]
+        ghost_f[chunk, j] += gx
+        ghost_f[chunk, j + 1] += gy
+    else:
+        f[2 * s] += gx
+        f[2 * s + 1] += gy
+
+
 # The element product in scalars. Written out per cell shape, the displacements and forces of a
 # cell are local values that LLVM keeps in registers (and, with SLP vectorisation, packs into
 # vectors); in small arrays it had to store and reload them around every product term, since it
@@ -119,106 +132,191 @@ def _dot6(zero, t, c, u0, u1, u2, u3, u4, u5):
     return zero + t[0, c] * u0 + t[1, c] * u1 + t[2, c] * u2 + t[3, c] * u3 + t[4, c] * u4 + t[5, c] * u5
 
 
-def _make_substeps(nen):
-    """The stepping kernel for cells of ``nen`` nodes (a compile-time constant: unrolled loops)."""
+@numba.njit(cache=True, error_model="numpy", fastmath={"contract"})
+def _chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, first, last, ghost, ghost_slot,
+           ghost_f, parts, watch_slot, watch_comp, stress_out, u, v, a, f, mass, inv_mass, code, fext,
+           group_kind, v_target, u_target):
+    """Chunk t of one pass (the cells ``order[bounds[t]:bounds[t + 1]]``): its sites move at
+    their first use and finish at their last, its cells add their forces and write their
+    watched stresses, and its energy sums go to ``parts[t]``.
 
-    @numba.njit(cache=True, error_model="numpy", fastmath={"contract"})
-    def _substeps(n_steps, update, dt, order, cell_sites, ke_id, table, first, last,
+    ``nodes`` is a tuple of as many entries as a cell has nodes: its length is part of its type,
+    so the nodes per cell are a compile-time constant (unrolled loops) without a closure, which
+    numba's disk cache could not key (it pickles closure cells, and a compiled function pickles
+    differently in every process). ``ghost`` is None in serial runs: that branch is then
+    compiled out.
+
+    A function of its own rather than the body of the parallel loop: numba compiles it as
+    it compiles a serial kernel (the same loop as the body of a parallel loop ran 1.7x
+    slower on one thread, measured), and the serial and threaded kernels share it.
+    """
+    nen = len(nodes)
+    nd = 2 * nen
+    n_watch_comp = watch_comp.shape[0]
+    zero = np.zeros(1, u.dtype)[0]
+    kinetic_t = 0.0
+    work_t = 0.0
+    lane0 = lane1 = lane2 = lane3 = lane4 = lane5 = lane6 = lane7 = 0.0
+    for idx in range(bounds[t], bounds[t + 1]):
+        e = order[idx]
+        k = ke_id[e]
+        mask = first[e]
+        if mask != 0:
+            # First use of these sites in this pass: move them to the new state.
+            for node in range(nen):
+                if (mask >> node) & 1:
+                    work_t = _move_site(cell_sites[e, node], update, step, dt, u, v, a, f, mass,
+                                        code, group_kind, v_target, u_target, work_t)
+        tk = table[k]
+        s0 = cell_sites[e, 0]
+        s1 = cell_sites[e, 1]
+        s2 = cell_sites[e, 2]
+        s3 = cell_sites[e, nen - 1]
+        u0, u1, u2, u3, u4, u5 = (u[2 * s0], u[2 * s0 + 1], u[2 * s1], u[2 * s1 + 1],
+                                  u[2 * s2], u[2 * s2 + 1])
+        u6 = u7 = zero
+        if nen == 4:
+            u6, u7 = u[2 * s3], u[2 * s3 + 1]
+            # f_e = K_e u_e, entry by entry.
+            g0 = _dot8(zero, tk, 0, u0, u1, u2, u3, u4, u5, u6, u7)
+            g1 = _dot8(zero, tk, 1, u0, u1, u2, u3, u4, u5, u6, u7)
+            g2 = _dot8(zero, tk, 2, u0, u1, u2, u3, u4, u5, u6, u7)
+            g3 = _dot8(zero, tk, 3, u0, u1, u2, u3, u4, u5, u6, u7)
+            g4 = _dot8(zero, tk, 4, u0, u1, u2, u3, u4, u5, u6, u7)
+            g5 = _dot8(zero, tk, 5, u0, u1, u2, u3, u4, u5, u6, u7)
+            g6 = _dot8(zero, tk, 6, u0, u1, u2, u3, u4, u5, u6, u7)
+            g7 = _dot8(zero, tk, 7, u0, u1, u2, u3, u4, u5, u6, u7)
+        else:
+            g0 = _dot6(zero, tk, 0, u0, u1, u2, u3, u4, u5)
+            g1 = _dot6(zero, tk, 1, u0, u1, u2, u3, u4, u5)
+            g2 = _dot6(zero, tk, 2, u0, u1, u2, u3, u4, u5)
+            g3 = _dot6(zero, tk, 3, u0, u1, u2, u3, u4, u5)
+            g4 = _dot6(zero, tk, 4, u0, u1, u2, u3, u4, u5)
+            g5 = _dot6(zero, tk, 5, u0, u1, u2, u3, u4, u5)
+            g6 = g7 = zero
+        # Per-lane partial sums keep the energy sum off the critical path.
+        lane0 += u0 * g0
+        lane1 += u1 * g1
+        lane2 += u2 * g2
+        lane3 += u3 * g3
+        lane4 += u4 * g4
+        lane5 += u5 * g5
+        if nen == 4:
+            lane6 += u6 * g6
+            lane7 += u7 * g7
+        if ghost is not None and ghost[e] != 0:
+            # A site other chunks share takes this chunk's force in its own row.
+            gmask = ghost[e]
+            _add_force(f, ghost_f, t, ghost_slot, (gmask >> 0) & 1, s0, g0, g1)
+            _add_force(f, ghost_f, t, ghost_slot, (gmask >> 1) & 1, s1, g2, g3)
+            _add_force(f, ghost_f, t, ghost_slot, (gmask >> 2) & 1, s2, g4, g5)
+            if nen == 4:
+                _add_force(f, ghost_f, t, ghost_slot, (gmask >> 3) & 1, s3, g6, g7)
+        else:
+            f[2 * s0] += g0
+            f[2 * s0 + 1] += g1
+            f[2 * s1] += g2
+            f[2 * s1 + 1] += g3
+            f[2 * s2] += g4
+            f[2 * s2 + 1] += g5
+            if nen == 4:
+                f[2 * s3] += g6
+                f[2 * s3 + 1] += g7
+        slot = watch_slot[e]
+        if slot >= 0:
+            for ci in range(n_watch_comp):
+                column = nd + watch_comp[ci]
+                if nen == 4:
+                    stress_out[slot, ci] = _dot8(0.0, tk, column, u0, u1, u2, u3, u4, u5, u6, u7)
+                else:
+                    stress_out[slot, ci] = _dot6(0.0, tk, column, u0, u1, u2, u3, u4, u5)
+        mask = last[e]
+        if mask != 0:
+            # Last use of these sites: their internal force is complete.
+            for node in range(nen):
+                if (mask >> node) & 1:
+                    kinetic_t, work_t = _finish_site(cell_sites[e, node], update, step, dt, v, a, f,
+                                                     fext, mass, inv_mass, code, v_target,
+                                                     kinetic_t, work_t)
+    parts[t, 0] = kinetic_t
+    parts[t, 1] = work_t
+    parts[t, 2] = lane0
+    parts[t, 3] = lane1
+    parts[t, 4] = lane2
+    parts[t, 5] = lane3
+    parts[t, 6] = lane4
+    parts[t, 7] = lane5
+    parts[t, 8] = lane6
+    parts[t, 9] = lane7
+
+
+def _make_substeps(threaded):
+    """The stepping kernel, serial or (``threaded``) over the chunks of a
+    :class:`~icrit.adapters._numpy_chunks.ChunkPlan` in parallel."""
+
+    @numba.njit(cache=True, error_model="numpy", fastmath={"contract"}, parallel=threaded)
+    def _substeps(n_steps, update, dt, nodes, order, bounds, cell_sites, ke_id, table, first, last,
+                  ghost, ghost_slot, shared_sites, ghost_f, parts,
                   watch_slot, watch_comp, stress_out,
                   u, v, a, f, mass, inv_mass, code, fext,
                   load_dof, load_term, load_coef, term_value, group_kind, v_target, u_target, acc,
                   energy_ref, growth_cap):
         """Advance ``n_steps`` substeps (``update``) or only evaluate forces at the current state.
 
+        The cells ``order[bounds[t]:bounds[t + 1]]`` form chunk t. Serial kernels take one chunk.
+        Threaded ones take the chunks in parallel: the sites that several chunks share
+        (``shared_sites``; ``ghost_slot[s]`` their row, -1 for the others) move before the chunks
+        and finish after them, and a chunk adds its forces on them to its own row of ``ghost_f``
+        (bit ``node`` of ``ghost[e]``), so no two threads write one address. ``parts[t]`` takes
+        chunk t's kinetic energy, work and strain-energy lanes.
+
         Returns the index (0-based, within this call) of the first substep whose energy is
         not finite or whose strain energy exceeds ``growth_cap`` times the energy scale
         ``energy_ref + |external| + |kinetic + strain|``, or -1.
         """
-        nd = 2 * nen
-        n_watch_comp = watch_comp.shape[0]
-        # A cell's forces are summed in the precision of the state (float32 runs vectorise wider),
-        # its watched stresses and the energy sums in float64 whatever the state.
-        zero = np.zeros(1, u.dtype)[0]
+        n_chunks = bounds.shape[0] - 1
         for step in range(n_steps):
             # Nodal loads at the time of the new state.
             for i in range(load_dof.shape[0]):
                 fext[load_dof[i]] = 0.0
             for i in range(load_dof.shape[0]):
                 fext[load_dof[i]] += load_coef[i] * term_value[step, load_term[i]]
-            kinetic = 0.0
-            work = 0.0
-            lane0 = lane1 = lane2 = lane3 = lane4 = lane5 = lane6 = lane7 = 0.0
-            for idx in range(order.shape[0]):
-                e = order[idx]
-                k = ke_id[e]
-                mask = first[e]
-                if mask != 0:
-                    # First use of these sites in this pass: move them to the new state.
-                    for node in range(nen):
-                        if (mask >> node) & 1:
-                            work = _move_site(cell_sites[e, node], update, step, dt, u, v, a, f, mass, code,
-                                              group_kind, v_target, u_target, work)
-                t = table[k]
-                s0 = cell_sites[e, 0]
-                s1 = cell_sites[e, 1]
-                s2 = cell_sites[e, 2]
-                u0, u1, u2, u3, u4, u5 = u[2 * s0], u[2 * s0 + 1], u[2 * s1], u[2 * s1 + 1], u[2 * s2], u[2 * s2 + 1]
-                if nen == 4:
-                    s3 = cell_sites[e, 3]
-                    u6, u7 = u[2 * s3], u[2 * s3 + 1]
-                    # f_e = K_e u_e, entry by entry.
-                    g0 = _dot8(zero, t, 0, u0, u1, u2, u3, u4, u5, u6, u7)
-                    g1 = _dot8(zero, t, 1, u0, u1, u2, u3, u4, u5, u6, u7)
-                    g2 = _dot8(zero, t, 2, u0, u1, u2, u3, u4, u5, u6, u7)
-                    g3 = _dot8(zero, t, 3, u0, u1, u2, u3, u4, u5, u6, u7)
-                    g4 = _dot8(zero, t, 4, u0, u1, u2, u3, u4, u5, u6, u7)
-                    g5 = _dot8(zero, t, 5, u0, u1, u2, u3, u4, u5, u6, u7)
-                    g6 = _dot8(zero, t, 6, u0, u1, u2, u3, u4, u5, u6, u7)
-                    g7 = _dot8(zero, t, 7, u0, u1, u2, u3, u4, u5, u6, u7)
-                else:
-                    g0 = _dot6(zero, t, 0, u0, u1, u2, u3, u4, u5)
-                    g1 = _dot6(zero, t, 1, u0, u1, u2, u3, u4, u5)
-                    g2 = _dot6(zero, t, 2, u0, u1, u2, u3, u4, u5)
-                    g3 = _dot6(zero, t, 3, u0, u1, u2, u3, u4, u5)
-                    g4 = _dot6(zero, t, 4, u0, u1, u2, u3, u4, u5)
-                    g5 = _dot6(zero, t, 5, u0, u1, u2, u3, u4, u5)
-                # Per-lane partial sums keep the energy sum off the critical path.
-                lane0 += u0 * g0
-                lane1 += u1 * g1
-                lane2 += u2 * g2
-                lane3 += u3 * g3
-                lane4 += u4 * g4
-                lane5 += u5 * g5
-                f[2 * s0] += g0
-                f[2 * s0 + 1] += g1
-                f[2 * s1] += g2
-                f[2 * s1 + 1] += g3
-                f[2 * s2] += g4
-                f[2 * s2 + 1] += g5
-                if nen == 4:
-                    lane6 += u6 * g6
-                    lane7 += u7 * g7
-                    f[2 * s3] += g6
-                    f[2 * s3 + 1] += g7
-                slot = watch_slot[e]
-                if slot >= 0:
-                    for ci in range(n_watch_comp):
-                        column = nd + watch_comp[ci]
-                        if nen == 4:
-                            stress_out[slot, ci] = _dot8(0.0, t, column, u0, u1, u2, u3, u4, u5, u6, u7)
-                        else:
-                            stress_out[slot, ci] = _dot6(0.0, t, column, u0, u1, u2, u3, u4, u5)
-                mask = last[e]
-                if mask != 0:
-                    # Last use of these sites: their internal force is complete.
-                    for node in range(nen):
-                        if (mask >> node) & 1:
-                            kinetic, work = _finish_site(cell_sites[e, node], update, step, dt, v, a, f, fext, mass,
-                                                         inv_mass, code, v_target, kinetic, work)
-            strain = 0.0 + lane0 + lane1 + lane2 + lane3 + lane4 + lane5
-            if nen == 4:
-                strain = strain + lane6
-                strain = strain + lane7
+            shared_work = 0.0
+            if threaded:
+                for i in range(shared_sites.shape[0]):
+                    shared_work = _move_site(shared_sites[i], update, step, dt, u, v, a, f, mass, code,
+                                             group_kind, v_target, u_target, shared_work)
+                # Loops, not array expressions: a parallel kernel would run each as a parallel region.
+                for t in range(n_chunks):
+                    for j in range(ghost_f.shape[1]):
+                        ghost_f[t, j] = 0.0
+            for t in numba.prange(n_chunks):
+                _chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, first, last, ghost,
+                       ghost_slot, ghost_f, parts, watch_slot, watch_comp, stress_out, u, v, a, f, mass, inv_mass,
+                       code, fext, group_kind, v_target, u_target)
+            # The chunks' sums in chunk order (one chunk: its sums as they are, bit for bit).
+            kinetic = parts[0, 0]
+            work = parts[0, 1]
+            for t in range(1, n_chunks):
+                kinetic += parts[t, 0]
+                work += parts[t, 1]
+                for j in range(2, 10):
+                    parts[0, j] += parts[t, j]
+            if threaded:
+                work += shared_work
+                for i in range(shared_sites.shape[0]):
+                    s = shared_sites[i]
+                    for c in range(2):
+                        total = f[2 * s + c]
+                        for t in range(n_chunks):
+                            total += ghost_f[t, 2 * i + c]
+                        f[2 * s + c] = total
+                    kinetic, work = _finish_site(s, update, step, dt, v, a, f, fext, mass, inv_mass, code,
+                                                 v_target, kinetic, work)
+            strain = 0.0 + parts[0, 2] + parts[0, 3] + parts[0, 4] + parts[0, 5] + parts[0, 6] + parts[0, 7]
+            if len(nodes) == 4:
+                strain = strain + parts[0, 8]
+                strain = strain + parts[0, 9]
             kinetic *= 0.5
             strain *= 0.5
             acc[0] = kinetic
@@ -237,7 +335,9 @@ def _make_substeps(nen):
 
 #: Stepping kernels by nodes per cell (compiled on first use, cached on disk): call them through
 #: :func:`substeps`.
-SUBSTEPS = {4: _make_substeps(4), 3: _make_substeps(3)}
+SERIAL_SUBSTEPS = _make_substeps(False)
+#: The same kernel over the chunks of a plan in parallel, one thread per chunk.
+THREADED_SUBSTEPS = _make_substeps(True)
 _COMPILED: set = set()
 
 
@@ -260,16 +360,21 @@ def _slp_vectorisation():
         numba.core.config.SLP_VECTORIZE = saved
 
 
-def substeps(nen: int, dtype, *args) -> int:
-    """Run the stepping kernel of cells of ``nen`` nodes on a state of precision ``dtype``
-    (arguments as :func:`_make_substeps`' kernel takes them); the first call of each pair
+def substeps(nen: int, dtype, threads: int, n_steps: int, update: bool, dt: float, *args) -> int:
+    """Run the stepping kernel on cells of ``nen`` nodes and a state of precision ``dtype``,
+    serial (``threads`` = 1) or threaded on ``threads`` threads (the other arguments as
+    :func:`_make_substeps`' kernel takes them, without ``nodes``); the first call of each kind
     compiles it, or loads it from numba's cache, with the SLP vectoriser on."""
-    kernel = SUBSTEPS[nen]
-    key = (nen, dtype)
+    threaded = threads > 1
+    kernel = THREADED_SUBSTEPS if threaded else SERIAL_SUBSTEPS
+    key = (nen, dtype, threaded)
+    if threaded:
+        numba.set_num_threads(threads)
+    nodes = (0,) * nen
     if key in _COMPILED:
-        return kernel(*args)
+        return kernel(n_steps, update, dt, nodes, *args)
     with _slp_vectorisation():
-        result = kernel(*args)
+        result = kernel(n_steps, update, dt, nodes, *args)
     _COMPILED.add(key)
     return result
 

@@ -106,6 +106,12 @@ Options
     kernel is bound by gathers and scatters, not by arithmetic or bandwidth, so
     float32 is not faster; its round-off accumulates in slow loadings (u += Δt v
     with Δt v << u). Measured by ``icrit stress-test``; float64 is the default.
+``threads`` : int, default 1
+    Threads of the stepping kernel (1 to the machine's cores). With more than one, each
+    thread steps a contiguous chunk of the visited cells and the sites on the seams
+    between chunks are summed after the chunks (:mod:`icrit.adapters._numpy_chunks`):
+    the same results to round-off (the sums on the seams and of the energies run in
+    another order), and none of them depends on how the threads are scheduled.
 
 Examples
 --------
@@ -133,6 +139,7 @@ import math
 
 import numpy as np
 
+from icrit.adapters._numpy_chunks import ChunkPlan, chunk_plan
 from icrit.adapters._numpy_dormant import ActiveCells, touch_masks
 
 # The stiffness product under the name the stability limit below uses.
@@ -150,7 +157,7 @@ from icrit.run.backend import Backend, Energies, SolverStatus, register_backend
 SAFETY = 0.9
 
 #: Options this backend understands, with their defaults.
-OPTIONS = {"allow_unstable": False, "precision": "float64", "skip_dormant": True}
+OPTIONS = {"allow_unstable": False, "precision": "float64", "skip_dormant": True, "threads": 1}
 
 #: State precisions of the ``precision`` option and their numpy types.
 PRECISIONS = {"float64": np.float64, "float32": np.float32}
@@ -174,7 +181,22 @@ STRESS_BATCH = 65536
 _KEY_BITS = 40
 
 
+#: The serial kernel's empty ghost arguments (no site is shared between chunks).
+_NO_SLOT = np.zeros(0, dtype=np.int32)
+
+
 # ======================================================================== helpers
+def check_threads(value) -> int:
+    """The ``threads`` option as an int in 1..the cores numba may use, or InputError."""
+    import numba
+
+    most = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # set when numba loads its config
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or not 1 <= value <= most:
+        raise InputError("numpy backend option threads", value,
+                         f"an integer from 1 to {most} (the cores of this machine)")
+    return int(value)
+
+
 def _renumber(tie: np.ndarray, n_nodes: int) -> np.ndarray:
     """Consecutive site numbers 0..n_sites-1 from representative indices, in representative order."""
     tie = np.asarray(tie, dtype=np.int64)
@@ -261,6 +283,15 @@ class NumpyBackend(Backend):
 
         return SolverStatus(True, "built in", f"numpy {np.__version__}, numba {numba.__version__}")
 
+    @classmethod
+    def check_options(cls, options: dict, defaults: dict | None = None) -> dict:
+        """:meth:`Backend.check_options <icrit.run.backend.Backend.check_options>`, and ``threads``
+        within the machine's cores (before a run builds or writes anything)."""
+        checked = super().check_options(options, defaults)
+        if "threads" in checked:
+            check_threads(checked["threads"])
+        return checked
+
     def __init__(self, problem, workdir, options=None, *, case_name: str = "", case_hash: str = ""):
         super().__init__(problem, workdir, options, case_name=case_name, case_hash=case_hash)
         opts = self.checked_options(self.option_defaults)
@@ -272,6 +303,8 @@ class NumpyBackend(Backend):
         if not isinstance(opts["skip_dormant"], (bool, np.bool_)):
             raise InputError("numpy backend option skip_dormant", opts["skip_dormant"], "true or false")
         self._skip_dormant = bool(opts["skip_dormant"])
+        self._threads = int(opts["threads"])
+        self._plan: ChunkPlan | None = None      # the threaded kernel's chunks of the current order
         self._dormant = ActiveCells()            # tracks the active cells while some are dormant
         mesh = problem.mesh
         self._mesh = mesh
@@ -298,6 +331,8 @@ class NumpyBackend(Backend):
         self._f = np.zeros(n_dof, dtype=self._dtype)
         self._first = np.zeros(mesh.n_cells, dtype=np.uint8)
         self._last = np.zeros(mesh.n_cells, dtype=np.uint8)
+        self._serial_parts = np.zeros((1, 10))
+        self._serial_ghost_f = np.zeros((1, 0), dtype=self._dtype)
         self._passes = self._substep_passes(StepperState(self))
         self._rebuild()
         self.watch(None, ("xx", "yy"))
@@ -601,10 +636,31 @@ class NumpyBackend(Backend):
         groups, which the kernel does not read)."""
         return self._stepped_schedule().displacements(steps)
 
+    def kernel_threads(self) -> int:
+        """Threads the stepping kernel runs on (option ``threads``)."""
+        return self._threads
+
+    def _chunks(self) -> tuple:
+        """The chunk arguments of the stepping kernel for the current cell order: one chunk of
+        every visited cell (serial), or the :class:`~icrit.adapters._numpy_chunks.ChunkPlan` of
+        the threads, made again whenever the order or the sites have changed."""
+        if self._threads == 1:
+            bounds = np.array([0, len(self._order)], dtype=np.int64)
+            return (bounds, self._first, self._last, None, _NO_SLOT, _NO_SLOT,
+                    self._serial_ghost_f, self._serial_parts)
+        plan = self._plan
+        if plan is None or not plan.made_for(self._order, self._cell_sites):
+            plan = self._plan = chunk_plan(self._order, self._cell_sites, len(self._u) // 2, self._threads,
+                                           self._dtype)
+        return (plan.bounds, plan.first, plan.last, plan.ghost, plan.ghost_slot, plan.shared_sites,
+                plan.ghost_f, plan.parts)
+
     def _kernel(self, n_steps, update, term_value, v_target, u_target):
-        return substeps(self._mesh.nodes_per_cell, self._dtype,
-                        n_steps, update, self._dt, self._order, self._cell_sites, self._ke_id, self._table,
-                        self._first, self._last, self._watch_slot, self._watch_comp, self._stress_out,
+        bounds, first, last, ghost, ghost_slot, shared_sites, ghost_f, parts = self._chunks()
+        return substeps(self._mesh.nodes_per_cell, self._dtype, self._threads,
+                        n_steps, update, self._dt, self._order, bounds, self._cell_sites, self._ke_id, self._table,
+                        first, last, ghost, ghost_slot, shared_sites, ghost_f, parts,
+                        self._watch_slot, self._watch_comp, self._stress_out,
                         self._u, self._v, self._a, self._f, self._mass, self._inv_mass, self._code, self._fext,
                         self._load_dof, self._load_term, self._load_coef, term_value, self._group_kind,
                         v_target, u_target, self._acc, abs(self._initial_energy) + abs(self._released),

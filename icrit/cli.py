@@ -183,12 +183,15 @@ def materials_command(as_json):
               help="Override a key of the case file (type-checked); repeatable.")
 @click.option("--option", "options", multiple=True, metavar="KEY=VALUE",
               help="Backend option (TOML value, e.g. skip_dormant=false); unknown keys list the valid ones.")
+@click.option("--threads", "threads", type=int, default=None, metavar="N",
+              help="Threads of the numpy backend's stepping kernel (1 to the cores; default 1): the same results "
+                   "to round-off; recorded in results.h5.")
 @click.option("--overwrite", is_flag=True, help="Replace the results of an earlier run in --out.")
 @click.option("--resume", is_flag=True,
               help="Continue the interrupted or killed run in --out from its last checkpoint (give the same CASE, "
                    "--set, --backend and --option as the first time).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def run_command(case, backend, out, overrides, options, overwrite, resume, quiet):
+def run_command(case, backend, out, overrides, options, threads, overwrite, resume, quiet):
     """Run CASE (a built-in case name or a .toml file) and write OUT/results.h5.
 
     While it runs, OUT/checkpoint.npz is written every output.checkpoint_every seconds (default
@@ -204,9 +207,15 @@ def run_command(case, backend, out, overrides, options, overwrite, resume, quiet
             raise InputError("--resume", "with --overwrite", "one of the two: --resume continues the run in --out, "
                              "--overwrite replaces it")
         resolved = load_case(case, overrides)
-        get_backend(backend)  # unknown names fail before anything is built
+        backend_cls = get_backend(backend)  # unknown names fail before anything is built
+        backend_options = _backend_options(options)
+        if threads is not None:
+            if "threads" not in (backend_cls.option_defaults or {}):
+                raise InputError("--threads", threads, f"the numpy backend only (backend {backend!r} runs an "
+                                 "external solver on threads of its own)")
+            backend_options["threads"] = threads
         run_case(resolved, out, backend=backend, progress=not quiet, overwrite=overwrite,
-                 backend_options=_backend_options(options), resume=resume)
+                 backend_options=backend_options, resume=resume)
     except KeyboardInterrupt as exc:
         hint = ""
         if (out / CHECKPOINT_FILE).is_file():
@@ -256,7 +265,9 @@ def show_command(folder):
 @click.option("--repeats", default=3, show_default=True,
               help="Measurements of each figure, the cases taking turns (median and best reported).")
 @click.option("--baseline", is_flag=True, help="Also measure the same substep and criterion in plain numpy.")
-def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, baseline):
+@click.option("--threads", "threads", default="1", show_default=True,
+              help="Kernel thread counts, comma-separated (e.g. 1,2): each size is measured with each.")
+def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, baseline, threads):
     """Measure element-steps per second of the numpy backend (criterion on), the machine's memory
     bandwidth and the bytes a substep moves per cell.
 
@@ -281,10 +292,22 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, bas
         _fail(InputError("--steps", steps, "a number of substeps >= 0 (0: about 2 s of work each)"))
     if repeats < 1:
         _fail(InputError("--repeats", repeats, "a number of repeats >= 1"))
+    from icrit.run.backend import get_backend
+
+    thread_counts = []
+    for text in threads.split(","):
+        try:
+            count = int(text)
+            get_backend("numpy").check_options({"threads": count})
+        except InputError as exc:
+            _fail(InputError("--threads", text.strip(), exc.allowed))
+        except ValueError:
+            _fail(InputError("--threads", text.strip(), "comma-separated thread counts, e.g. 1,2"))
+        thread_counts.append(count)
     try:
         report = run_backend_benchmark(counts, steps=steps, out=out, echo=click.echo,
                                        peer_script=peer_script, peer_python=peer_python,
-                                       repeats=repeats, baseline=baseline)
+                                       repeats=repeats, baseline=baseline, threads=tuple(thread_counts))
     except IcritError as exc:
         _fail(exc)
     click.echo(f"written {out} ({len(report['runs'])} measurements)")

@@ -5,6 +5,7 @@ import json
 import math
 from dataclasses import replace
 
+import numba
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -202,4 +203,27 @@ def test_bench_command_refuses_a_bad_repeats(tmp_path, repeats):
     out = tmp_path / "bench.json"
     result = CliRunner().invoke(main, ["bench", "--repeats", repeats, "--sizes", "50", "--out", str(out)])
     assert result.exit_code == 1 and "--repeats" in result.output and "Traceback" not in result.output
+    assert not out.exists()
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="the machine has one core")
+def test_bench_measures_each_thread_count(tmp_path):
+    out = tmp_path / "bench.json"
+    result = CliRunner().invoke(main, ["bench", "--sizes", "64", "--steps", "2", "--repeats", "1", "--threads", "1,2",
+                                       "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    report = json.loads(out.read_text())
+    assert report["kernel_threads"] == [1, 2]
+    assert [(row["cell_type"], row["threads"]) for row in report["runs"]] == [
+        ("quad", 1), ("quad", 2), ("tri", 1), ("tri", 2)]
+    # The bandwidth measured is one core's: only the one-thread rows are set against it.
+    assert all(("bandwidth_fraction" in row) == (row["threads"] == 1) for row in report["runs"])
+    assert "2 threads" in result.output
+
+
+@pytest.mark.parametrize("threads", ["0", "x", "1,99"])
+def test_bench_command_refuses_bad_thread_counts(tmp_path, threads):
+    out = tmp_path / "bench.json"
+    result = CliRunner().invoke(main, ["bench", "--threads", threads, "--sizes", "50", "--out", str(out)])
+    assert result.exit_code == 1 and "--threads" in result.output and "Traceback" not in result.output
     assert not out.exists()

@@ -73,7 +73,7 @@ def test_a_second_process_loads_the_stepping_kernel_from_numba_s_cache(tmp_path)
         "            (InitialVelocity(lambda x: np.column_stack([x[:, 1], 0 * x[:, 0]])),))\n"
         "with tempfile.TemporaryDirectory() as w:\n"
         "    b = get_backend('numpy')(p, pathlib.Path(w)); b.start(0.5 * b.critical_dt()); b.advance(2)\n"
-        "s = kernels.SUBSTEPS[4].stats\n"
+        "s = kernels.SERIAL_SUBSTEPS.stats\n"
         "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()), s.cache_path)\n")
     runs = [subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True, check=True)
             for _ in range(2)]

@@ -725,8 +725,6 @@ def test_vectorised_kernel_gives_the_bits_of_the_plain_one(tmp_path, cell_type, 
     except ModuleNotFoundError:          # source tree without an install
         from adapters import _numpy_kernel as kernels  # type: ignore[no-redef]
 
-    nen = 4 if cell_type == "quad" else 3
-
     def run():
         backend = make(graded_mesh(cell_type), (InitialVelocity(smooth_velocity),), tmp_path=tmp_path)
         backend.watch(np.arange(backend.problem.mesh.n_cells), ("xx", "yy", "xy"))
@@ -738,10 +736,14 @@ def test_vectorised_kernel_gives_the_bits_of_the_plain_one(tmp_path, cell_type, 
         return state
 
     vectorised = run()
-    plain = numba.njit(error_model="numpy", fastmath={"contract"})(kernels.SUBSTEPS[nen].py_func)
+    # Copies of the cell loop and of the kernel around it, compiled with the vectoriser off (the
+    # kernel's copy looks the loop up in the module when it compiles: it finds the plain one).
     monkeypatch.setattr(numba.core.config, "SLP_VECTORIZE", 0)
-    monkeypatch.setitem(kernels.SUBSTEPS, nen, plain)
+    flags = {"error_model": "numpy", "fastmath": {"contract"}}
+    monkeypatch.setattr(kernels, "_chunk", numba.njit(**flags)(kernels._chunk.py_func))
+    monkeypatch.setattr(kernels, "SERIAL_SUBSTEPS", numba.njit(**flags)(kernels.SERIAL_SUBSTEPS.py_func))
     monkeypatch.setattr(kernels, "_slp_vectorisation", contextlib.nullcontext)
+    monkeypatch.setattr(kernels, "_COMPILED", set())
     again = run()
     for a, b in zip(vectorised[:3], again[:3], strict=True):
         assert np.array_equal(a, b)

@@ -285,6 +285,12 @@ class Backend(abc.ABC):
         solver's traffic is its own). ``icrit bench`` reads it for the bandwidth fraction."""
         return None
 
+    def kernel_threads(self) -> int:
+        """Threads this backend's own kernels step on, recorded in results.h5 (``threads``):
+        1 unless the backend runs threaded kernels of its own (an external solver's threads
+        are its own business and not counted here)."""
+        return 1
+
     @abc.abstractmethod
     def nodal_field(self, name: str) -> np.ndarray:
         """A nodal field, shape (n_nodes, 2): ``"displacement"``, ``"velocity"`` or

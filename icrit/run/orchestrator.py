@@ -270,6 +270,7 @@ class Orchestrator:
                 if saved_meta is None:
                     writer.set_attr("dt", dt)
                     writer.set_attr("n_substeps_planned", n_steps)
+                    writer.set_attr("threads", backend.kernel_threads())
                     writer.write_mesh(problem.mesh)
                 else:
                     # Rules after the backend: a rule's state may refer to the backend's topology.

@@ -25,8 +25,10 @@ In the same run:
   the speed ratio;
 * with ``peer_script``, a peer code on the same mesh sizes.
 
-BLAS is kept to one thread throughout (the numpy backend's kernels are single-threaded): the
-figures are per core.
+BLAS is kept to one thread throughout. The numpy backend's kernel runs on one thread unless
+``threads`` asks for more (each count is measured in turn: a row's ``threads``); the figures of
+one thread are per core, and the bandwidth fraction is given for them only (the bandwidth is
+one core's).
 """
 
 from __future__ import annotations
@@ -113,9 +115,10 @@ def square_problem(n_cells: int, cell_type: str = "quad") -> Problem:
 class _BackendCase:
     """A backend with criterion (5) on both normal stresses of every cell, stepped as a run steps it."""
 
-    def __init__(self, problem: Problem, backend_name: str, workdir: Path):
+    def __init__(self, problem: Problem, backend_name: str, workdir: Path, threads: int = 1):
         self.problem = problem
-        self.backend = get_backend(backend_name)(problem, workdir)
+        self.threads = threads
+        self.backend = get_backend(backend_name)(problem, workdir, {"threads": threads} if threads > 1 else None)
         #: The substep, 0.9 of the stability limit of the tied mesh.
         self.dt = 0.9 * self.backend.critical_dt()
         self.backend.start(self.dt)
@@ -180,8 +183,10 @@ def _rates(n_cells: int, substeps: int, seconds: list[float]) -> dict:
 
 
 def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool = False,
-                 backend_name: str = "numpy", bandwidth_gb_s: float | None = None) -> list[dict]:
-    """The rows of one mesh size, Q4 and T3: ``repeats`` rounds in which every case takes one block.
+                 backend_name: str = "numpy", bandwidth_gb_s: float | None = None,
+                 threads: tuple[int, ...] = (1,)) -> list[dict]:
+    """The rows of one mesh size, Q4 and T3 at each thread count: ``repeats`` rounds in which
+    every case takes one block.
 
     Parameters
     ----------
@@ -196,25 +201,29 @@ def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool 
     backend_name : str
         The backend measured.
     bandwidth_gb_s : float, optional
-        The machine's measured bandwidth: with it each row gets its ``bandwidth_fraction``.
+        One core's measured bandwidth: with it each one-thread row gets its ``bandwidth_fraction``.
+    threads : tuple of int
+        The kernel thread counts measured (numpy backend option ``threads``).
     """
     if not (isinstance(repeats, (int, np.integer)) and repeats >= 1):
         raise InputError("--repeats", repeats, "a number of repeats >= 1")
-    icrit: dict[str, _BackendCase] = {}
+    icrit: dict[tuple[str, int], _BackendCase] = {}
     plain: dict[str, _BaselineCase] = {}
     with tempfile.TemporaryDirectory() as work:
         try:
             for cell_type in CELL_TYPES:
                 problem = square_problem(n_cells, cell_type)
-                folder = Path(work) / cell_type
-                folder.mkdir()
-                icrit[cell_type] = _BackendCase(problem, backend_name, folder)
+                for count in threads:
+                    folder = Path(work) / f"{cell_type}-{count}"
+                    folder.mkdir()
+                    icrit[cell_type, count] = _BackendCase(problem, backend_name, folder, count)
                 if baseline:
-                    plain[cell_type] = _BaselineCase(problem, icrit[cell_type].dt)
-            # The turns of a round: each mesh's backend, then its baseline.
+                    plain[cell_type] = _BaselineCase(problem, icrit[cell_type, threads[0]].dt)
+            # The turns of a round: each mesh's backend at each thread count, then its baseline.
             turns: list[tuple[str, str, _BackendCase | _BaselineCase]] = []
             for cell_type in CELL_TYPES:
-                turns.append((cell_type, "icrit", icrit[cell_type]))
+                for count in threads:
+                    turns.append((cell_type, f"icrit-{count}", icrit[cell_type, count]))
                 if cell_type in plain:
                     turns.append((cell_type, "baseline", plain[cell_type]))
             for _, _, case in turns:
@@ -230,15 +239,16 @@ def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool 
                     seconds[cell_type, kind].append(case.run(substeps[cell_type, kind]))
             load_after = os.getloadavg()
             rows = []
-            for cell_type, case in icrit.items():
+            for (cell_type, count), case in icrit.items():
                 mesh = case.problem.mesh
+                kind = f"icrit-{count}"
                 row = {"cell_type": cell_type, "n_cells": mesh.n_cells, "n_nodes": mesh.n_nodes, "dt": case.dt,
-                       "repeats": repeats,
-                       **_rates(mesh.n_cells, substeps[cell_type, "icrit"], seconds[cell_type, "icrit"]),
+                       "threads": count, "repeats": repeats,
+                       **_rates(mesh.n_cells, substeps[cell_type, kind], seconds[cell_type, kind]),
                        "load_average": {"before": list(load_before), "after": list(load_after),
                                         "cores": os.cpu_count()},
                        **case.figures()}
-                if bandwidth_gb_s and "bytes_moved_per_cell" in row:
+                if bandwidth_gb_s and "bytes_moved_per_cell" in row and count == 1:
                     row["bandwidth_fraction"] = (row["bytes_moved_per_cell"] * row["element_steps_per_s"]
                                                  / (bandwidth_gb_s * 1e9))
                 if cell_type in plain:
@@ -279,7 +289,9 @@ def measure_peer(script: Path, python: str, n_cells: int, cell_type: str, steps:
 
 def _row_line(row: dict) -> str:
     """One printed line per row."""
-    line = (f"{row['cell_type']:4s} {row['n_cells']:>9d} cells: {row['element_steps_per_s']:.3e} element-steps/s "
+    threads = row.get("threads", 1)
+    line = (f"{row['cell_type']:4s} {row['n_cells']:>9d} cells"
+            f"{'' if threads == 1 else f', {threads} threads'}: {row['element_steps_per_s']:.3e} element-steps/s "
             f"(median of {row['repeats']}, best {row['element_steps_per_s_best']:.3e}), "
             f"{row['bytes_per_cell']:.0f} B/cell held")
     if "bytes_moved_per_cell" in row:
@@ -298,14 +310,14 @@ def _row_line(row: dict) -> str:
 def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=None,
                           peer_script: Path | None = None, peer_python: str | None = None,
                           peer_max_cells: int = 200_000, repeats: int = 3, baseline: bool = False,
-                          bandwidth_megabytes: float = 80.0) -> dict:
+                          bandwidth_megabytes: float = 80.0, threads: tuple[int, ...] = (1,)) -> dict:
     """Measure Q4 and T3 at each cell count; write JSON to ``out``; return the report.
 
     The memory bandwidth is measured first (3 arrays of ``bandwidth_megabytes``), then every size
     (:func:`measure_size`: ``repeats`` rounds, with the plain-numpy baseline when ``baseline``).
     With ``peer_script`` (and the interpreter ``peer_python`` that has the peer code installed),
     the peer is measured in the same run on the same mesh sizes up to ``peer_max_cells``, and the
-    speed ratio is reported.
+    speed ratio is reported. ``threads`` are the kernel thread counts measured at every size.
     """
     if not (isinstance(repeats, (int, np.integer)) and repeats >= 1):
         raise InputError("--repeats", repeats, "a number of repeats >= 1")
@@ -319,9 +331,14 @@ def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=
                  f"copy {bandwidth['copy_gb_s']:.1f} GB/s, triad {bandwidth['triad_gb_s']:.1f} GB/s "
                  "(write-allocate not counted)")
         for n in counts:
-            for result in measure_size(n, steps, repeats, baseline, bandwidth_gb_s=bandwidth["bandwidth_gb_s"]):
+            peers: dict[str, dict] = {}         # one peer measurement per mesh, whatever the threads
+            for result in measure_size(n, steps, repeats, baseline, bandwidth_gb_s=bandwidth["bandwidth_gb_s"],
+                                       threads=tuple(threads)):
                 if peer_script is not None and n <= peer_max_cells:
-                    peer = measure_peer(Path(peer_script), peer_python or "python3", n, result["cell_type"])
+                    if result["cell_type"] not in peers:
+                        peers[result["cell_type"]] = measure_peer(Path(peer_script), peer_python or "python3", n,
+                                                                  result["cell_type"])
+                    peer = peers[result["cell_type"]]
                     result["peer"] = {k: peer.get(k) for k in ("code", "akantu_version", "elements",
                                                                 "element_steps_per_s", "steps", "energy_drift_rel")}
                     result["speed_ratio_vs_peer"] = result["element_steps_per_s"] / peer["element_steps_per_s"]
@@ -332,7 +349,7 @@ def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=
         "icrit_version": __version__, "benchmark": "numpy backend, plane strain, criterion (5) on xx and yy",
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpu_count": os.cpu_count(), "python": platform.python_version()},
-        "repeats": repeats, "blas_threads": 1, "bandwidth": bandwidth,
+        "repeats": repeats, "blas_threads": 1, "kernel_threads": list(threads), "bandwidth": bandwidth,
         "load_average": {"before": list(load_before), "after": list(os.getloadavg()), "cores": os.cpu_count()},
         "runs": runs,
     }
