@@ -50,7 +50,7 @@ class ChunkPlan:
     shared_sites: np.ndarray
     #: Row of each site among the shared ones, -1 for the others, int32 (n_sites,).
     ghost_slot: np.ndarray
-    #: Each chunk's forces on the shared sites, (n_chunks, 2 n_shared), the state's precision.
+    #: Each chunk's forces on the shared sites, (n_chunks, dim n_shared), the state's precision.
     ghost_f: np.ndarray
     #: Each chunk's energy sums, float64 (n_chunks, 10).
     parts: np.ndarray
@@ -64,7 +64,8 @@ class ChunkPlan:
         return self.order is order and self.cell_sites is cell_sites
 
 
-def chunk_plan(order: np.ndarray, cell_sites: np.ndarray, n_sites: int, n_chunks: int, dtype) -> ChunkPlan:
+def chunk_plan(order: np.ndarray, cell_sites: np.ndarray, n_sites: int, dim: int, n_chunks: int,
+               dtype) -> ChunkPlan:
     """The plan of ``n_chunks`` chunks of ``order`` (fewer if there are fewer cells).
 
     Parameters
@@ -75,6 +76,8 @@ def chunk_plan(order: np.ndarray, cell_sites: np.ndarray, n_sites: int, n_chunks
         Site of each node of each cell, int32 (n_cells, nen).
     n_sites : int
         Number of sites.
+    dim : int
+        Dofs per site (2 plane, 3 solid).
     n_chunks : int
         Chunks wanted (>= 1): the kernel's threads.
     dtype : numpy dtype
@@ -84,7 +87,7 @@ def chunk_plan(order: np.ndarray, cell_sites: np.ndarray, n_sites: int, n_chunks
     --------
     >>> import numpy as np
     >>> cells = np.array([[0, 1, 4, 3], [1, 2, 5, 4]], dtype=np.int32)   # two quads side by side
-    >>> plan = chunk_plan(np.arange(2, dtype=np.int32), cells, 6, 2, np.float64)
+    >>> plan = chunk_plan(np.arange(2, dtype=np.int32), cells, 6, 2, 2, np.float64)
     >>> plan.bounds.tolist(), plan.shared_sites.tolist()
     ([0, 1, 2], [1, 4])
     >>> plan.ghost.tolist(), plan.first.tolist()    # cell 0 shares its nodes 1, 2; cell 1 its 0, 3
@@ -117,5 +120,5 @@ def chunk_plan(order: np.ndarray, cell_sites: np.ndarray, n_sites: int, n_chunks
     last &= ~ghost
     return ChunkPlan(order=order, cell_sites=cell_sites, bounds=bounds, first=first, last=last, ghost=ghost,
                      shared_sites=shared_sites, ghost_slot=ghost_slot,
-                     ghost_f=np.zeros((n_chunks, 2 * len(shared_sites)), dtype=dtype),
+                     ghost_f=np.zeros((n_chunks, dim * len(shared_sites)), dtype=dtype),
                      parts=np.zeros((n_chunks, 10)))

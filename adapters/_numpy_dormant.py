@@ -133,11 +133,14 @@ def _grow(cell_sites, ptr, cells_of_site, code, u, v, a, margin, depth, cell_on,
     queue = np.empty(depth.shape[0], dtype=np.int32)
     n_queue = 0
     kept = 0
+    dim = u.shape[0] // depth.shape[0]          # dofs per site
     for i in range(n_band):
         s = band[i]
-        d0, d1 = 2 * s, 2 * s + 1
-        if (u[d0] != 0.0 or u[d1] != 0.0 or v[d0] != 0.0 or v[d1] != 0.0 or a[d0] != 0.0 or a[d1] != 0.0
-                or code[d0] == DOF_LOADED or code[d1] == DOF_LOADED or code[d0] >= 0 or code[d1] >= 0):
+        moving = False
+        for d in range(dim * s, dim * s + dim):
+            if u[d] != 0.0 or v[d] != 0.0 or a[d] != 0.0 or code[d] == DOF_LOADED or code[d] >= 0:
+                moving = True
+        if moving:
             depth[s] = 0
             queue[n_queue] = s
             n_queue += 1
@@ -238,8 +241,13 @@ def _strays(a, depth, reach, band, n_band):
     returns (their total number, the new band length).
     """
     count = 0
+    dim = a.shape[0] // depth.shape[0]          # dofs per site
     for s in range(depth.shape[0]):
-        if depth[s] > reach and (a[2 * s] != 0.0 or a[2 * s + 1] != 0.0):
+        accelerates = False
+        for d in range(dim * s, dim * s + dim):
+            if a[d] != 0.0:
+                accelerates = True
+        if depth[s] > reach and accelerates:
             count += 1
             if depth[s] == _UNREACHED:
                 depth[s] = reach + 1
@@ -347,7 +355,7 @@ class ActiveCells:
         if not full and n_new == 0:
             return None
         new_cells = np.sort(new_cells[:n_new])
-        n_sites = len(u) // 2
+        n_sites = len(self._depth)
         if full:
             grown = new_cells
         else:

@@ -1,11 +1,13 @@
 """The numba kernels of the numpy backend (:mod:`icrit.adapters.numpy_backend`): a substep as
 one pass over the cells, and the matrix-free stiffness product of the stability limit.
 
-Degrees of freedom live on *sites*, two per site, interleaved (x0, y0, x1, ...). A cell
+Degrees of freedom live on *sites*, two per site on plane meshes and three on solid ones,
+interleaved (x0, y0, [z0,] x1, ...). A cell
 gathers the displacements of its sites (``cell_sites[e]``) and scatters its forces to them;
 the cells of one kind (``ke_id``: same shape, material and, in axisymmetric runs, radius) share
 one row of ``table``, whose ``table[k, j, :nd]`` is column j of the element stiffness and
-``table[k, j, nd + c]`` entry (c, j) of the centroid stress operator.
+``table[k, j, nd + c]`` entry (c, j) of the centroid stress operator (solid rows padded with
+zeros to a multiple of 8 entries).
 
 Time stepping (central differences, lumped mass M, step Δt)::
 
@@ -45,12 +47,12 @@ from icrit.discrete.loading import DISPLACEMENT
 # ======================================================================== kernels
 # The two ends of a site's part in a pass, inlined into the kernel (compiled with its flags).
 @numba.njit(inline="always")
-def _move_site(s, update, step, dt, u, v, a, f, mass, code, group_kind, v_target, u_target, work):
-    """First use of site ``s`` in a pass: its dofs move to the new state (when ``update``) and
-    their internal force is cleared; returns ``work`` plus the work booked at loaded and
-    prescribed dofs."""
-    for c in range(2):
-        d = 2 * s + c
+def _move_site(s, dim, update, step, dt, u, v, a, f, mass, code, group_kind, v_target, u_target, work):
+    """First use of site ``s`` (``dim`` dofs) in a pass: its dofs move to the new state (when
+    ``update``) and their internal force is cleared; returns ``work`` plus the work booked at
+    loaded and prescribed dofs."""
+    for c in range(dim):
+        d = dim * s + c
         if update:
             cd = code[d]
             if cd == DOF_FREE:
@@ -75,11 +77,11 @@ def _move_site(s, update, step, dt, u, v, a, f, mass, code, group_kind, v_target
 
 
 @numba.njit(inline="always")
-def _finish_site(s, update, step, dt, v, a, f, fext, mass, inv_mass, code, v_target, kinetic, work):
-    """Last use of site ``s`` in a pass (its internal force is complete): the new accelerations of
-    its dofs; returns ``kinetic`` and ``work`` with the site's terms added."""
-    for c in range(2):
-        d = 2 * s + c
+def _finish_site(s, dim, update, step, dt, v, a, f, fext, mass, inv_mass, code, v_target, kinetic, work):
+    """Last use of site ``s`` (``dim`` dofs) in a pass (its internal force is complete): the new
+    accelerations of its dofs; returns ``kinetic`` and ``work`` with the site's terms added."""
+    for c in range(dim):
+        d = dim * s + c
         cd = code[d]
         vh = v[d]
         if cd == DOF_FREE:
@@ -133,12 +135,13 @@ def _dot6(zero, t, c, u0, u1, u2, u3, u4, u5):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath={"contract"})
-def _chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, first, last, ghost, ghost_slot,
-           ghost_f, parts, watch_slot, watch_comp, stress_out, u, v, a, f, mass, inv_mass, code, fext,
-           group_kind, v_target, u_target):
-    """Chunk t of one pass (the cells ``order[bounds[t]:bounds[t + 1]]``): its sites move at
-    their first use and finish at their last, its cells add their forces and write their
-    watched stresses, and its energy sums go to ``parts[t]``.
+def _plane_chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, first, last, ghost, ghost_slot,
+                 ghost_f, parts, watch_slot, watch_comp, stress_out, u, v, a, f, mass, inv_mass, code, fext,
+                 group_kind, v_target, u_target):
+    """Chunk t of one pass over plane cells (two dofs per site; the cells
+    ``order[bounds[t]:bounds[t + 1]]``): its sites move at their first use and finish at their
+    last, its cells add their forces and write their watched stresses, and its energy sums go to
+    ``parts[t]``. The element product in scalars.
 
     ``nodes`` is a tuple of as many entries as a cell has nodes: its length is part of its type,
     so the nodes per cell are a compile-time constant (unrolled loops) without a closure, which
@@ -150,6 +153,7 @@ def _chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, 
     it compiles a serial kernel (the same loop as the body of a parallel loop ran 1.7x
     slower on one thread, measured), and the serial and threaded kernels share it.
     """
+    dim = 2
     nen = len(nodes)
     nd = 2 * nen
     n_watch_comp = watch_comp.shape[0]
@@ -165,7 +169,7 @@ def _chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, 
             # First use of these sites in this pass: move them to the new state.
             for node in range(nen):
                 if (mask >> node) & 1:
-                    work_t = _move_site(cell_sites[e, node], update, step, dt, u, v, a, f, mass,
+                    work_t = _move_site(cell_sites[e, node], dim, update, step, dt, u, v, a, f, mass,
                                         code, group_kind, v_target, u_target, work_t)
         tk = table[k]
         s0 = cell_sites[e, 0]
@@ -235,7 +239,7 @@ def _chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, 
             # Last use of these sites: their internal force is complete.
             for node in range(nen):
                 if (mask >> node) & 1:
-                    kinetic_t, work_t = _finish_site(cell_sites[e, node], update, step, dt, v, a, f,
+                    kinetic_t, work_t = _finish_site(cell_sites[e, node], dim, update, step, dt, v, a, f,
                                                      fext, mass, inv_mass, code, v_target,
                                                      kinetic_t, work_t)
     parts[t, 0] = kinetic_t
@@ -250,9 +254,226 @@ def _chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, 
     parts[t, 9] = lane7
 
 
-def _make_substeps(threaded):
-    """The stepping kernel, serial or (``threaded``) over the chunks of a
-    :class:`~icrit.adapters._numpy_chunks.ChunkPlan` in parallel."""
+# The product of a solid cell, as the plane one, in scalars: one accumulator per entry of a table
+# row (forces, then stresses, padded to a multiple of 8), so that the SLP vectoriser packs them
+# into vector registers; a loop over a small array of accumulators was 4x slower (measured: LLVM
+# keeps the array in memory, since it cannot tell it from the table).
+@numba.njit(inline="always")
+def _columns32(tk, u_cell, g, nd):
+    """g[:32] = Σ_j tk[j, :32] u_cell[j] over the nd dofs, each entry summed in the order of j."""
+    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+    a8 = a9 = a10 = a11 = a12 = a13 = a14 = a15 = 0.0
+    a16 = a17 = a18 = a19 = a20 = a21 = a22 = a23 = 0.0
+    a24 = a25 = a26 = a27 = a28 = a29 = a30 = a31 = 0.0
+    for j in range(nd):
+        uj = u_cell[j]
+        t = tk[j]
+        a0 += t[0] * uj
+        a1 += t[1] * uj
+        a2 += t[2] * uj
+        a3 += t[3] * uj
+        a4 += t[4] * uj
+        a5 += t[5] * uj
+        a6 += t[6] * uj
+        a7 += t[7] * uj
+        a8 += t[8] * uj
+        a9 += t[9] * uj
+        a10 += t[10] * uj
+        a11 += t[11] * uj
+        a12 += t[12] * uj
+        a13 += t[13] * uj
+        a14 += t[14] * uj
+        a15 += t[15] * uj
+        a16 += t[16] * uj
+        a17 += t[17] * uj
+        a18 += t[18] * uj
+        a19 += t[19] * uj
+        a20 += t[20] * uj
+        a21 += t[21] * uj
+        a22 += t[22] * uj
+        a23 += t[23] * uj
+        a24 += t[24] * uj
+        a25 += t[25] * uj
+        a26 += t[26] * uj
+        a27 += t[27] * uj
+        a28 += t[28] * uj
+        a29 += t[29] * uj
+        a30 += t[30] * uj
+        a31 += t[31] * uj
+    g[0] = a0
+    g[1] = a1
+    g[2] = a2
+    g[3] = a3
+    g[4] = a4
+    g[5] = a5
+    g[6] = a6
+    g[7] = a7
+    g[8] = a8
+    g[9] = a9
+    g[10] = a10
+    g[11] = a11
+    g[12] = a12
+    g[13] = a13
+    g[14] = a14
+    g[15] = a15
+    g[16] = a16
+    g[17] = a17
+    g[18] = a18
+    g[19] = a19
+    g[20] = a20
+    g[21] = a21
+    g[22] = a22
+    g[23] = a23
+    g[24] = a24
+    g[25] = a25
+    g[26] = a26
+    g[27] = a27
+    g[28] = a28
+    g[29] = a29
+    g[30] = a30
+    g[31] = a31
+
+
+@numba.njit(inline="always")
+def _columns24(tk, u_cell, g, nd):
+    """g[:24] = Σ_j tk[j, :24] u_cell[j] over the nd dofs, each entry summed in the order of j."""
+    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+    a8 = a9 = a10 = a11 = a12 = a13 = a14 = a15 = 0.0
+    a16 = a17 = a18 = a19 = a20 = a21 = a22 = a23 = 0.0
+    for j in range(nd):
+        uj = u_cell[j]
+        t = tk[j]
+        a0 += t[0] * uj
+        a1 += t[1] * uj
+        a2 += t[2] * uj
+        a3 += t[3] * uj
+        a4 += t[4] * uj
+        a5 += t[5] * uj
+        a6 += t[6] * uj
+        a7 += t[7] * uj
+        a8 += t[8] * uj
+        a9 += t[9] * uj
+        a10 += t[10] * uj
+        a11 += t[11] * uj
+        a12 += t[12] * uj
+        a13 += t[13] * uj
+        a14 += t[14] * uj
+        a15 += t[15] * uj
+        a16 += t[16] * uj
+        a17 += t[17] * uj
+        a18 += t[18] * uj
+        a19 += t[19] * uj
+        a20 += t[20] * uj
+        a21 += t[21] * uj
+        a22 += t[22] * uj
+        a23 += t[23] * uj
+    g[0] = a0
+    g[1] = a1
+    g[2] = a2
+    g[3] = a3
+    g[4] = a4
+    g[5] = a5
+    g[6] = a6
+    g[7] = a7
+    g[8] = a8
+    g[9] = a9
+    g[10] = a10
+    g[11] = a11
+    g[12] = a12
+    g[13] = a13
+    g[14] = a14
+    g[15] = a15
+    g[16] = a16
+    g[17] = a17
+    g[18] = a18
+    g[19] = a19
+    g[20] = a20
+    g[21] = a21
+    g[22] = a22
+    g[23] = a23
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath={"contract"})
+def _solid_chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, first, last, ghost, ghost_slot,
+                 ghost_f, parts, watch_slot, watch_comp, stress_out, u, v, a, f, mass, inv_mass, code, fext,
+                 group_kind, v_target, u_target):
+    """:func:`_plane_chunk` on solid cells (three dofs per site: hexahedra, tetrahedra).
+
+    A row of the table holds a column of K_e and of the stress operator (``table[k, j]``,
+    padded with zeros to 32 entries for hexahedra, 24 for tetrahedra): forces and stresses come
+    together as ``g = Σ_j table[k, j] u_j``, each entry summed in the order of j. Sums are kept
+    in float64, the strain energy in one partial sum per dof.
+    """
+    dim = 3
+    nen = len(nodes)
+    nd = 3 * nen
+    width = table.shape[2]                 # forces, then every stress component, then zeros
+    n_watch_comp = watch_comp.shape[0]
+    u_cell = np.empty(nd)
+    g_cell = np.empty(width)
+    strain_lanes = np.zeros(nd)
+    kinetic_t = 0.0
+    work_t = 0.0
+    for idx in range(bounds[t], bounds[t + 1]):
+        e = order[idx]
+        k = ke_id[e]
+        mask = first[e]
+        if mask != 0:
+            # First use of these sites in this pass: move them to the new state.
+            for node in range(nen):
+                if (mask >> node) & 1:
+                    work_t = _move_site(cell_sites[e, node], dim, update, step, dt, u, v, a, f, mass,
+                                        code, group_kind, v_target, u_target, work_t)
+        tk = table[k]
+        for node in range(nen):
+            s = cell_sites[e, node]
+            for c in range(3):
+                u_cell[3 * node + c] = u[3 * s + c]
+        if width == 32:
+            _columns32(tk, u_cell, g_cell, nd)
+        else:
+            _columns24(tk, u_cell, g_cell, nd)
+        for i in range(nd):
+            strain_lanes[i] += u_cell[i] * g_cell[i]
+        gmask = 0
+        if ghost is not None:
+            gmask = ghost[e]
+        for node in range(nen):
+            s = cell_sites[e, node]
+            if ghost is not None and (gmask >> node) & 1:
+                # A site other chunks share takes this chunk's force in its own row.
+                row = 3 * ghost_slot[s]
+                for c in range(3):
+                    ghost_f[t, row + c] += g_cell[3 * node + c]
+            else:
+                for c in range(3):
+                    f[3 * s + c] += g_cell[3 * node + c]
+        slot = watch_slot[e]
+        if slot >= 0:
+            for ci in range(n_watch_comp):
+                stress_out[slot, ci] = g_cell[nd + watch_comp[ci]]
+        mask = last[e]
+        if mask != 0:
+            # Last use of these sites: their internal force is complete.
+            for node in range(nen):
+                if (mask >> node) & 1:
+                    kinetic_t, work_t = _finish_site(cell_sites[e, node], dim, update, step, dt, v, a, f,
+                                                     fext, mass, inv_mass, code, v_target,
+                                                     kinetic_t, work_t)
+    parts[t, 0] = kinetic_t
+    parts[t, 1] = work_t
+    strain_t = 0.0
+    for i in range(nd):
+        strain_t += strain_lanes[i]
+    parts[t, 2] = strain_t
+    for j in range(3, 10):
+        parts[t, j] = 0.0
+
+def _make_substeps(threaded, solid):
+    """The stepping kernel of plane or (``solid``) solid cells, serial or (``threaded``) over the
+    chunks of a :class:`~icrit.adapters._numpy_chunks.ChunkPlan` in parallel. Both flags are
+    constants of the closure: numba prunes the branches they rule out before it types the kernel
+    (a plane kernel never compiles the solid cell loop)."""
 
     @numba.njit(cache=True, error_model="numpy", fastmath={"contract"}, parallel=threaded)
     def _substeps(n_steps, update, dt, nodes, order, bounds, cell_sites, ke_id, table, first, last,
@@ -275,6 +496,7 @@ def _make_substeps(threaded):
         ``energy_ref + |external| + |kinetic + strain|``, or -1.
         """
         n_chunks = bounds.shape[0] - 1
+        dim = 3 if solid else 2
         for step in range(n_steps):
             # Nodal loads at the time of the new state.
             for i in range(load_dof.shape[0]):
@@ -284,16 +506,21 @@ def _make_substeps(threaded):
             shared_work = 0.0
             if threaded:
                 for i in range(shared_sites.shape[0]):
-                    shared_work = _move_site(shared_sites[i], update, step, dt, u, v, a, f, mass, code,
+                    shared_work = _move_site(shared_sites[i], dim, update, step, dt, u, v, a, f, mass, code,
                                              group_kind, v_target, u_target, shared_work)
                 # Loops, not array expressions: a parallel kernel would run each as a parallel region.
                 for t in range(n_chunks):
                     for j in range(ghost_f.shape[1]):
                         ghost_f[t, j] = 0.0
             for t in numba.prange(n_chunks):
-                _chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, first, last, ghost,
-                       ghost_slot, ghost_f, parts, watch_slot, watch_comp, stress_out, u, v, a, f, mass, inv_mass,
-                       code, fext, group_kind, v_target, u_target)
+                if solid:
+                    _solid_chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, first, last,
+                                 ghost, ghost_slot, ghost_f, parts, watch_slot, watch_comp, stress_out, u, v, a, f,
+                                 mass, inv_mass, code, fext, group_kind, v_target, u_target)
+                else:
+                    _plane_chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, table, first, last,
+                                 ghost, ghost_slot, ghost_f, parts, watch_slot, watch_comp, stress_out, u, v, a, f,
+                                 mass, inv_mass, code, fext, group_kind, v_target, u_target)
             # The chunks' sums in chunk order (one chunk: its sums as they are, bit for bit).
             kinetic = parts[0, 0]
             work = parts[0, 1]
@@ -306,12 +533,12 @@ def _make_substeps(threaded):
                 work += shared_work
                 for i in range(shared_sites.shape[0]):
                     s = shared_sites[i]
-                    for c in range(2):
-                        total = f[2 * s + c]
+                    for c in range(dim):
+                        total = f[dim * s + c]
                         for t in range(n_chunks):
-                            total += ghost_f[t, 2 * i + c]
-                        f[2 * s + c] = total
-                    kinetic, work = _finish_site(s, update, step, dt, v, a, f, fext, mass, inv_mass, code,
+                            total += ghost_f[t, dim * i + c]
+                        f[dim * s + c] = total
+                    kinetic, work = _finish_site(s, dim, update, step, dt, v, a, f, fext, mass, inv_mass, code,
                                                  v_target, kinetic, work)
             strain = 0.0 + parts[0, 2] + parts[0, 3] + parts[0, 4] + parts[0, 5] + parts[0, 6] + parts[0, 7]
             if len(nodes) == 4:
@@ -335,9 +562,12 @@ def _make_substeps(threaded):
 
 #: Stepping kernels by nodes per cell (compiled on first use, cached on disk): call them through
 #: :func:`substeps`.
-SERIAL_SUBSTEPS = _make_substeps(False)
+SERIAL_SUBSTEPS = _make_substeps(False, False)
 #: The same kernel over the chunks of a plan in parallel, one thread per chunk.
-THREADED_SUBSTEPS = _make_substeps(True)
+THREADED_SUBSTEPS = _make_substeps(True, False)
+#: The stepping kernels of solid cells (hexahedra, tetrahedra), serial and threaded.
+SERIAL_SOLID_SUBSTEPS = _make_substeps(False, True)
+THREADED_SOLID_SUBSTEPS = _make_substeps(True, True)
 _COMPILED: set = set()
 
 
@@ -360,14 +590,18 @@ def _slp_vectorisation():
         numba.core.config.SLP_VECTORIZE = saved
 
 
-def substeps(nen: int, dtype, threads: int, n_steps: int, update: bool, dt: float, *args) -> int:
-    """Run the stepping kernel on cells of ``nen`` nodes and a state of precision ``dtype``,
-    serial (``threads`` = 1) or threaded on ``threads`` threads (the other arguments as
-    :func:`_make_substeps`' kernel takes them, without ``nodes``); the first call of each kind
-    compiles it, or loads it from numba's cache, with the SLP vectoriser on."""
+def substeps(nen: int, dim: int, dtype, threads: int, n_steps: int, update: bool, dt: float, *args) -> int:
+    """Run the stepping kernel on cells of ``nen`` nodes, sites of ``dim`` dofs (2 plane, 3 solid)
+    and a state of precision ``dtype``, serial (``threads`` = 1) or threaded on ``threads``
+    threads (the other arguments as :func:`_make_substeps`' kernel takes them, without
+    ``nodes``); the first call of each kind compiles it, or loads it from numba's cache, with
+    the SLP vectoriser on."""
     threaded = threads > 1
-    kernel = THREADED_SUBSTEPS if threaded else SERIAL_SUBSTEPS
-    key = (nen, dtype, threaded)
+    if dim == 3:
+        kernel = THREADED_SOLID_SUBSTEPS if threaded else SERIAL_SOLID_SUBSTEPS
+    else:
+        kernel = THREADED_SUBSTEPS if threaded else SERIAL_SUBSTEPS
+    key = (nen, dim, dtype, threaded)
     if threaded:
         numba.set_num_threads(threads)
     nodes = (0,) * nen
@@ -380,10 +614,10 @@ def substeps(nen: int, dtype, threads: int, n_steps: int, update: bool, dt: floa
 
 
 @numba.njit(cache=True)
-def stiffness_matvec(x, y, order, cell_sites, ke_id, table):
-    """y = K x over the cells in ``order`` (site dofs, for the eigenvalue solver)."""
-    nd = table.shape[1]
-    nen = nd // 2
+def stiffness_matvec(x, y, order, cell_sites, ke_id, table, dim):
+    """y = K x over the cells in ``order`` (site dofs, ``dim`` per site, for the eigenvalue solver)."""
+    nen = cell_sites.shape[1]
+    nd = dim * nen
     x_loc = np.empty(nd)
     y[:] = 0.0
     for idx in range(order.shape[0]):
@@ -391,11 +625,11 @@ def stiffness_matvec(x, y, order, cell_sites, ke_id, table):
         k = ke_id[e]
         for node in range(nen):
             s = cell_sites[e, node]
-            x_loc[2 * node] = x[2 * s]
-            x_loc[2 * node + 1] = x[2 * s + 1]
+            for c in range(dim):
+                x_loc[dim * node + c] = x[dim * s + c]
         for i in range(nd):
             acc = 0.0
             for j in range(nd):
                 acc += table[k, j, i] * x_loc[j]
-            s = cell_sites[e, i // 2]
-            y[2 * s + i % 2] += acc
+            s = cell_sites[e, i // dim]
+            y[dim * s + i % dim] += acc

@@ -145,7 +145,7 @@ from icrit.adapters._numpy_dormant import ActiveCells, touch_masks
 # The stiffness product under the name the stability limit below uses.
 from icrit.adapters._numpy_kernel import stiffness_matvec, substeps
 from icrit.adapters._passes import StepperState
-from icrit.discrete import fem, timestep
+from icrit.discrete import fem, fem3d, timestep
 from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs
 from icrit.discrete.loading import DISPLACEMENT, LoadModel, SteppedSchedule
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
@@ -180,6 +180,9 @@ STRESS_BATCH = 65536
 # of the cell size) and a material share one element matrix.
 _KEY_BITS = 40
 
+
+#: Stress components of a solid cell (``xx, yy, zz, yz, xz, xy``, :mod:`icrit.discrete.fem3d`).
+N_SOLID_STRESS = 6
 
 #: The serial kernel's empty ghost arguments (no site is shared between chunks).
 _NO_SLOT = np.zeros(0, dtype=np.int32)
@@ -270,7 +273,8 @@ class NumpyBackend(Backend):
         See :data:`OPTIONS`.
     """
 
-    features = frozenset({"contact", "bulk_viscosity", "initial_displacement", "axisymmetric", "several_materials"})
+    features = frozenset({"contact", "bulk_viscosity", "initial_displacement", "axisymmetric", "several_materials",
+                          "solid"})
     cell_fields = ("stress",)
     option_defaults = OPTIONS
     #: icrit bench backends: 4.7 ms per substep at 50k cells, criterion on.
@@ -309,8 +313,10 @@ class NumpyBackend(Backend):
         mesh = problem.mesh
         self._mesh = mesh
         self._analysis = problem.analysis
-        self._n_stress = fem.n_stress_components(problem.analysis)
-        self._nd = 2 * mesh.nodes_per_cell
+        #: Dofs per site: 2 on a plane or axisymmetric mesh, 3 on a solid one.
+        self._dim = problem.dim
+        self._n_stress = N_SOLID_STRESS if self._dim == 3 else fem.n_stress_components(problem.analysis)
+        self._nd = self._dim * mesh.nodes_per_cell
         self._build_element_tables()
         self._build_loads()
         self._alive = np.ones(mesh.n_cells, dtype=bool)
@@ -324,7 +330,7 @@ class NumpyBackend(Backend):
         self._version = 0
         self._dt_cache: dict[tuple[bool, int], float] = {}      # (released, topology version) -> limit
         self._site_of_node = _renumber(problem.tie, mesh.n_nodes)
-        n_dof = 2 * (int(self._site_of_node.max()) + 1 if mesh.n_nodes else 0)
+        n_dof = self._dim * (int(self._site_of_node.max()) + 1 if mesh.n_nodes else 0)
         self._u = np.zeros(n_dof, dtype=self._dtype)
         self._v = np.zeros(n_dof, dtype=self._dtype)
         self._a = np.zeros(n_dof, dtype=self._dtype)
@@ -363,25 +369,37 @@ class NumpyBackend(Backend):
         self._ke_id = np.ascontiguousarray(inverse, dtype=np.int32)
         n_kinds = len(representative)
         nen = mesh.nodes_per_cell
-        nd = 2 * nen
-        D_of_material = [fem.elasticity_matrix(m.E, m.nu, self._analysis) for m in problem.materials]
+        nd = self._nd
+        D_of_material = [fem3d.elasticity_matrix_3d(m.E, m.nu) if self._dim == 3
+                         else fem.elasticity_matrix(m.E, m.nu, self._analysis) for m in problem.materials]
         rho_of_material = np.array([m.rho for m in problem.materials])
         # One table per kind: table[k, j, :nd] is column j of K_e (= row j: K_e is made exactly
         # symmetric, which the exact discrete energy balance relies on) and table[k, j, nd + c]
         # is S_e[c, j], S_e the centroid stress operator.
-        self._table = np.empty((n_kinds, nd, nd + self._n_stress), dtype=self._dtype)
+        width = nd + self._n_stress
+        if self._dim == 3:
+            # Solid rows padded with zeros to a multiple of 8 (32 for hexahedra, 24 for tetrahedra):
+            # the kernel keeps one accumulator per entry, packed into vector registers.
+            width = -(-width // 8) * 8
+        self._table = np.zeros((n_kinds, nd, width), dtype=self._dtype)
         self._cell_mass = np.empty((n_kinds, nen))
         chunk = fem.CELL_BATCH
         for lo in range(0, n_kinds, chunk):
             rep = representative[lo:lo + chunk]
             mat = problem.material_of_cell[rep]
             D = np.stack([D_of_material[i] for i in mat]) if len(problem.materials) > 1 else D_of_material[0]
-            ke = fem.element_stiffness(xy[rep], D, mesh.cell_type, self._analysis, problem.thickness)
+            if self._dim == 3:
+                ke = fem3d.element_stiffness3d(xy[rep], D, mesh.cell_type)
+                stress = fem3d.centroid_stress_operator3d(xy[rep], D)
+                mass = fem3d.lumped_mass3d(xy[rep], rho_of_material[mat])
+            else:
+                ke = fem.element_stiffness(xy[rep], D, mesh.cell_type, self._analysis, problem.thickness)
+                stress = fem.centroid_stress_operator(xy[rep], D, mesh.cell_type, self._analysis)
+                mass = fem.lumped_mass(xy[rep], rho_of_material[mat], mesh.cell_type, self._analysis,
+                                       problem.thickness)
             self._table[lo:lo + chunk, :, :nd] = 0.5 * (ke + ke.transpose(0, 2, 1))
-            self._table[lo:lo + chunk, :, nd:] = fem.centroid_stress_operator(
-                xy[rep], D, mesh.cell_type, self._analysis).transpose(0, 2, 1)
-            self._cell_mass[lo:lo + chunk] = fem.lumped_mass(xy[rep], rho_of_material[mat], mesh.cell_type,
-                                                             self._analysis, problem.thickness)
+            self._table[lo:lo + chunk, :, nd:nd + self._n_stress] = stress.transpose(0, 2, 1)
+            self._cell_mass[lo:lo + chunk] = mass
 
     @property
     def _stiffness_table(self) -> np.ndarray:
@@ -410,16 +428,18 @@ class NumpyBackend(Backend):
         self._initial_displacement = loads.initial_displacement
         self._group_kind = loads.group_kind
 
-    @staticmethod
-    def _check_component(component, name):
-        if component not in (0, 1):
+    def _check_component(self, component, name):
+        if self._dim == 3:
+            if component not in (0, 1, 2):
+                raise InputError(name, component, "0 (x), 1 (y) or 2 (z)")
+        elif component not in (0, 1):
             raise InputError(name, component, "0 (x or r) or 1 (y or z)")
 
     def _rebuild(self, alive_changed: bool = True):
         """Everything derived from the node→site map, the alive cells and the constraints."""
         mesh = self._mesh
         site = self._site_of_node
-        n_sites = len(self._u) // 2
+        n_sites = len(self._u) // self._dim
         self._cell_sites = np.ascontiguousarray(np.take(site, mesh.cells), dtype=np.int32)
         if alive_changed:
             cell_mass = self._cell_mass[self._ke_id] * self._alive[:, None]
@@ -427,7 +447,7 @@ class NumpyBackend(Backend):
             self._live = np.ascontiguousarray(np.flatnonzero(self._alive), dtype=np.int32)
         self._mass = np.bincount(site, weights=self._node_mass, minlength=n_sites)
         self._inv_mass = np.divide(1.0, self._mass, out=np.zeros(n_sites), where=self._mass > 0).astype(self._dtype)
-        self._load_dof = 2 * site[self._load_node] + self._load_comp
+        self._load_dof = self._dim * site[self._load_node] + self._load_comp
         self._rebuild_codes()
         self._version += 1
         self._dt_cache = {}
@@ -443,7 +463,7 @@ class NumpyBackend(Backend):
     def _set_order(self, order: np.ndarray) -> None:
         """The cells the kernel visits (ascending) and their first/last-use masks."""
         self._order = order
-        touch_masks(order, self._cell_sites, len(self._u) // 2, self._first, self._last)
+        touch_masks(order, self._cell_sites, len(self._u) // self._dim, self._first, self._last)
 
     def _refresh_active(self, notify_passes: bool = True) -> None:
         """Grow the active cells from the moving sites (:meth:`ActiveCells.update
@@ -470,7 +490,7 @@ class NumpyBackend(Backend):
     def _rebuild_codes(self):
         """The dof codes (:func:`icrit.discrete.dofs.dof_codes`) of the current sites, masses and constraints."""
         self._code = dof_codes(self._site_of_node, self._mass, loaded=self._node_loaded,
-                               fixed=self._node_symmetry | self._node_axis, group=self._node_group)
+                               fixed=self._node_symmetry | self._node_axis, group=self._node_group, dim=self._dim)
         # Held dofs neither move nor accelerate.
         held = self._code == DOF_FIXED
         self._v[held] = 0.0
@@ -513,14 +533,14 @@ class NumpyBackend(Backend):
         and one pattern of free dofs share one eigenproblem)."""
         cells = self._live
         return timestep.element_bound(self._stiffness_table, self._cell_mass, self._ke_id[cells],
-                                      cell_free_dofs(self._cell_sites[cells], self._code))
+                                      cell_free_dofs(self._cell_sites[cells], self._code, self._dim))
 
     def _global_dt(self) -> float:
         """2/ω_max of the tied system without its held dofs, K applied cell by cell (no matrix)."""
         y = np.zeros(len(self._u))
 
         def stiffness(x):
-            stiffness_matvec(x, y, self._live, self._cell_sites, self._ke_id, self._table)
+            stiffness_matvec(x, y, self._live, self._cell_sites, self._ke_id, self._table, self._dim)
             return y
 
         return timestep.tied_limit(stiffness, self._mass, free_dofs(self._code))
@@ -557,19 +577,20 @@ class NumpyBackend(Backend):
             p.reset()
         # Dormant cells: tracked from the initial state on (the start sets u and v anywhere).
         if self.skips_dormant_cells() and len(self._live) > 0:
-            self._dormant.track(self._live, self._cell_sites, len(self._u) // 2)
-        n_sites = len(self._u) // 2
+            self._dormant.track(self._live, self._cell_sites, len(self._u) // self._dim)
+        dim = self._dim
+        n_sites = len(self._u) // dim
         has_mass = self._mass > 0
 
         def site_means(node_values):
-            out = np.zeros((n_sites, 2))
-            for comp in range(2):
+            out = np.zeros((n_sites, dim))
+            for comp in range(dim):
                 total = np.bincount(self._site_of_node, weights=self._node_mass * node_values[:, comp],
                                     minlength=n_sites)
                 out[has_mass, comp] = total[has_mass] / self._mass[has_mass]
             return out.ravel()
 
-        node_displacement = np.zeros((self._mesh.n_nodes, 2))
+        node_displacement = np.zeros((self._mesh.n_nodes, dim))
         if self._initial_displacement is not None:
             node_displacement = self._initial_displacement.evaluate(self._mesh.points)
             held = (self._node_symmetry | self._node_axis) & (np.abs(node_displacement) > 1e-9 * max(
@@ -579,11 +600,11 @@ class NumpyBackend(Backend):
                 raise InputError("initial_displacement", f"u[{node}, {comp}] = {node_displacement[node, comp]:.3g} m "
                                  "on a symmetry plane or the axis", "0 on the held components")
         self._u[:] = site_means(node_displacement)
-        for comp in range(2):              # symmetry planes and the axis hold their component at 0
+        for comp in range(dim):            # symmetry planes and the axis hold their component at 0
             nodes = np.flatnonzero(self._node_symmetry[:, comp] | self._node_axis[:, comp])
-            self._u[2 * self._site_of_node[nodes] + comp] = 0.0
+            self._u[dim * self._site_of_node[nodes] + comp] = 0.0
         # Initial velocity: the mass-weighted mean over the nodes of a site.
-        node_velocity = np.zeros((self._mesh.n_nodes, 2))
+        node_velocity = np.zeros((self._mesh.n_nodes, dim))
         for load in self._initial_velocity:
             nodes = np.arange(self._mesh.n_nodes) if load.group is None else self._mesh.nodes_of(load.group)
             node_velocity[nodes] = load.evaluate(self._mesh.points)[nodes]
@@ -610,7 +631,7 @@ class NumpyBackend(Backend):
         # from the first substep. On unloaded dofs (a₀ from an initial strain) it stays in the
         # initial energy, the leapfrog form of ½v₀ᵀMv₀ + ½u₀ᵀKu₀.
         loaded = self._code == DOF_LOADED
-        dof_mass = np.repeat(self._mass, 2)[loaded]
+        dof_mass = np.repeat(self._mass, dim)[loaded]
         self._acc[2] = -dt * dt / 8.0 * (dof_mass @ (self._a[loaded].astype(float) ** 2))
         self._initial_energy = float(self._acc[0] + self._acc[1] - self._acc[2])
 
@@ -650,14 +671,14 @@ class NumpyBackend(Backend):
                     self._serial_ghost_f, self._serial_parts)
         plan = self._plan
         if plan is None or not plan.made_for(self._order, self._cell_sites):
-            plan = self._plan = chunk_plan(self._order, self._cell_sites, len(self._u) // 2, self._threads,
-                                           self._dtype)
+            plan = self._plan = chunk_plan(self._order, self._cell_sites, len(self._u) // self._dim, self._dim,
+                                           self._threads, self._dtype)
         return (plan.bounds, plan.first, plan.last, plan.ghost, plan.ghost_slot, plan.shared_sites,
                 plan.ghost_f, plan.parts)
 
     def _kernel(self, n_steps, update, term_value, v_target, u_target):
         bounds, first, last, ghost, ghost_slot, shared_sites, ghost_f, parts = self._chunks()
-        return substeps(self._mesh.nodes_per_cell, self._dtype, self._threads,
+        return substeps(self._mesh.nodes_per_cell, self._dim, self._dtype, self._threads,
                         n_steps, update, self._dt, self._order, bounds, self._cell_sites, self._ke_id, self._table,
                         first, last, ghost, ghost_slot, shared_sites, ghost_f, parts,
                         self._watch_slot, self._watch_comp, self._stress_out,
@@ -758,7 +779,7 @@ class NumpyBackend(Backend):
     def _stress_of(self, cells: np.ndarray, components: np.ndarray) -> np.ndarray:
         """Centroid stresses of ``cells`` (killed cells: 0), shape (len(cells), len(components))."""
         out = np.zeros((len(cells), len(components)))
-        u = self._u.reshape(-1, 2)
+        u = self._u.reshape(-1, self._dim)
         for lo in range(0, len(cells), STRESS_BATCH):
             part = cells[lo:lo + STRESS_BATCH]
             u_loc = u[self._cell_sites[part]].reshape(len(part), -1)
@@ -789,7 +810,7 @@ class NumpyBackend(Backend):
         A sum of squares, so never negative; it exceeds the leapfrog kinetic energy by exactly
         Δt²/8 aᵀMa (the passes' changes of a included), in float64 whatever the state precision.
         """
-        v = self._v.reshape(-1, 2).astype(float) + (0.5 * (self._dt or 0.0)) * self._a.reshape(-1, 2)
+        v = self._v.reshape(-1, self._dim).astype(float) + (0.5 * (self._dt or 0.0)) * self._a.reshape(-1, self._dim)
         return 0.5 * float(self._mass @ np.einsum("ij,ij->i", v, v))
 
     def initial_energy(self) -> float:
@@ -826,7 +847,7 @@ class NumpyBackend(Backend):
             raise UnknownNameError("nodal field", name, ("displacement", "velocity", "acceleration"))
         # np.take gathers whole rows (the same values as values[site_of_node], many times faster on a
         # large mesh: measured 3 ms against 50 ms for 6e5 rows).
-        return np.take(values.reshape(-1, 2), self._site_of_node, axis=0)
+        return np.take(values.reshape(-1, self._dim), self._site_of_node, axis=0)
 
     def cell_field(self, name: str) -> np.ndarray:
         """``"stress"``: centroid stress of every cell (n_cells, 3 or 4); killed cells 0."""
@@ -869,7 +890,8 @@ class NumpyBackend(Backend):
         n_new = int(new_site.max()) + 1
         origin = np.empty(n_new, dtype=np.int64)
         origin[new_site] = old_site
-        u_old, v_old = self._u.reshape(-1, 2), self._v.reshape(-1, 2)
+        dim = self._dim
+        u_old, v_old = self._u.reshape(-1, dim), self._v.reshape(-1, dim)
         if np.array_equal(origin[new_site], old_site):
             # Every new site comes from one old site (splits): copy, exactly.
             u_new, v_new = np.take(u_old, origin, axis=0), np.take(v_old, origin, axis=0)
@@ -877,9 +899,9 @@ class NumpyBackend(Backend):
             # Some sites merge nodes of different old sites: mass-weighted means (momentum conserved).
             weight = np.where(self._node_mass > 0, self._node_mass, 1e-300)
             total = np.bincount(new_site, weights=weight, minlength=n_new)
-            u_new = np.empty((n_new, 2))
-            v_new = np.empty((n_new, 2))
-            for comp in range(2):
+            u_new = np.empty((n_new, dim))
+            v_new = np.empty((n_new, dim))
+            for comp in range(dim):
                 u_new[:, comp] = np.bincount(new_site, weights=weight * u_old[old_site, comp], minlength=n_new) / total
                 v_new[:, comp] = np.bincount(new_site, weights=weight * v_old[old_site, comp], minlength=n_new) / total
         self._site_of_node = new_site
@@ -912,7 +934,7 @@ class NumpyBackend(Backend):
         """
         self._check_component(component, "component")
         nodes = np.asarray(nodes, dtype=np.int64).ravel()
-        dofs = 2 * self._site_of_node[nodes] + component
+        dofs = self._dim * self._site_of_node[nodes] + component
         held = self._code[dofs] == DOF_FIXED
         return np.where(held, self._f[dofs] - self._fext[dofs], 0.0)
 
@@ -996,7 +1018,8 @@ class NumpyBackend(Backend):
         the number of cells.
         """
         cells = self._order
-        n_sites = len(self._u) // 2
+        dim = self._dim
+        n_sites = len(self._u) // dim
         touched = np.zeros(n_sites, dtype=bool)
         touched[self._cell_sites[cells].ravel()] = True
         sites = int(np.count_nonzero(touched))
@@ -1007,14 +1030,15 @@ class NumpyBackend(Backend):
 
         n_visited = len(cells)
         watched = int(np.count_nonzero(self._watch_slot[cells] >= 0))
-        loaded = int(np.count_nonzero(self._code.reshape(-1, 2)[touched] == DOF_LOADED))
+        loaded = int(np.count_nonzero(self._code.reshape(-1, dim)[touched] == DOF_LOADED))
         return {
             "order": rows(self._order, n_visited), "cell_sites": rows(self._cell_sites, n_visited),
             "ke_id": rows(self._ke_id, n_visited), "first": rows(self._first, n_visited),
             "last": rows(self._last, n_visited), "watch_slot": rows(self._watch_slot, n_visited),
             "stress_out": rows(self._stress_out, watched),
-            "u": 2 * rows(self._u, 2 * sites), "v": 2 * rows(self._v, 2 * sites), "a": 2 * rows(self._a, 2 * sites),
-            "f": 2 * rows(self._f, 2 * sites), "code": rows(self._code, 2 * sites),
+            "u": 2 * rows(self._u, dim * sites), "v": 2 * rows(self._v, dim * sites),
+            "a": 2 * rows(self._a, dim * sites), "f": 2 * rows(self._f, dim * sites),
+            "code": rows(self._code, dim * sites),
             "mass": rows(self._mass, sites), "inv_mass": rows(self._inv_mass, sites),
             "table": int(self._table.nbytes),
             "fext": self._fext.itemsize * (len(self._load_dof) + loaded),

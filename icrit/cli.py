@@ -267,7 +267,10 @@ def show_command(folder):
 @click.option("--baseline", is_flag=True, help="Also measure the same substep and criterion in plain numpy.")
 @click.option("--threads", "threads", default="1", show_default=True,
               help="Kernel thread counts, comma-separated (e.g. 1,2): each size is measured with each.")
-def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, baseline, threads):
+@click.option("--dim", "dim", type=int, default=2, show_default=True,
+              help="2: Q4 and T3 plane-strain squares; 3: hexahedra and tetrahedra in a cube (criterion on xx, yy, "
+                   "zz; peer script e.g. the Akantu 3D one).")
+def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, baseline, threads, dim):
     """Measure element-steps per second of the numpy backend (criterion on), the machine's memory
     bandwidth and the bytes a substep moves per cell.
 
@@ -292,6 +295,10 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, bas
         _fail(InputError("--steps", steps, "a number of substeps >= 0 (0: about 2 s of work each)"))
     if repeats < 1:
         _fail(InputError("--repeats", repeats, "a number of repeats >= 1"))
+    if dim not in (2, 3):
+        _fail(InputError("--dim", dim, "2 or 3"))
+    if dim == 3 and baseline:
+        _fail(InputError("--baseline", "with --dim 3", "the plain-numpy baseline in 2D only"))
     from icrit.run.backend import get_backend
 
     thread_counts = []
@@ -307,7 +314,7 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, bas
     try:
         report = run_backend_benchmark(counts, steps=steps, out=out, echo=click.echo,
                                        peer_script=peer_script, peer_python=peer_python,
-                                       repeats=repeats, baseline=baseline, threads=tuple(thread_counts))
+                                       repeats=repeats, baseline=baseline, threads=tuple(thread_counts), dim=dim)
     except IcritError as exc:
         _fail(exc)
     click.echo(f"written {out} ({len(report['runs'])} measurements)")

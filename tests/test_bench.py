@@ -207,6 +207,7 @@ def test_bench_command_refuses_a_bad_repeats(tmp_path, repeats):
 
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="the machine has one core")
+@pytest.mark.long          # compiles the threaded triangle kernel (~10 s on a cold cache)
 def test_bench_measures_each_thread_count(tmp_path):
     out = tmp_path / "bench.json"
     result = CliRunner().invoke(main, ["bench", "--sizes", "64", "--steps", "2", "--repeats", "1", "--threads", "1,2",
@@ -226,4 +227,26 @@ def test_bench_command_refuses_bad_thread_counts(tmp_path, threads):
     out = tmp_path / "bench.json"
     result = CliRunner().invoke(main, ["bench", "--threads", threads, "--sizes", "50", "--out", str(out)])
     assert result.exit_code == 1 and "--threads" in result.output and "Traceback" not in result.output
+    assert not out.exists()
+
+
+def test_bench_in_3d_measures_hexahedra_and_tetrahedra(tmp_path):
+    out = tmp_path / "bench.json"
+    report = run_backend_benchmark([300], steps=2, out=out, repeats=1, bandwidth_megabytes=2.0, dim=3)
+    assert "zz" in report["benchmark"]
+    rows = report["runs"]
+    assert [row["cell_type"] for row in rows] == ["hex", "tet"]
+    for row in rows:
+        assert row["element_steps_per_s"] > 0 and row["bytes_per_cell"] > 0
+        by_array = row["bytes_moved_per_cell_by_array"]
+        # Three dofs a site: u, v, a and f stream 3 x 8 bytes a site, read and written.
+        n_sites = row["n_nodes"]
+        assert by_array["backend"]["u"] * row["n_cells"] == pytest.approx(2 * 3 * 8 * n_sites)
+    assert rows[0]["n_cells"] == 7 ** 3 and rows[1]["n_cells"] == 6 * 4 ** 3
+
+
+def test_bench_refuses_the_baseline_in_3d(tmp_path):
+    out = tmp_path / "bench.json"
+    result = CliRunner().invoke(main, ["bench", "--dim", "3", "--baseline", "--sizes", "50", "--out", str(out)])
+    assert result.exit_code == 1 and "--baseline" in result.output and "Traceback" not in result.output
     assert not out.exists()

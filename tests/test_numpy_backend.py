@@ -740,7 +740,7 @@ def test_vectorised_kernel_gives_the_bits_of_the_plain_one(tmp_path, cell_type, 
     # kernel's copy looks the loop up in the module when it compiles: it finds the plain one).
     monkeypatch.setattr(numba.core.config, "SLP_VECTORIZE", 0)
     flags = {"error_model": "numpy", "fastmath": {"contract"}}
-    monkeypatch.setattr(kernels, "_chunk", numba.njit(**flags)(kernels._chunk.py_func))
+    monkeypatch.setattr(kernels, "_plane_chunk", numba.njit(**flags)(kernels._plane_chunk.py_func))
     monkeypatch.setattr(kernels, "SERIAL_SUBSTEPS", numba.njit(**flags)(kernels.SERIAL_SUBSTEPS.py_func))
     monkeypatch.setattr(kernels, "_slp_vectorisation", contextlib.nullcontext)
     monkeypatch.setattr(kernels, "_COMPILED", set())

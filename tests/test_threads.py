@@ -68,7 +68,7 @@ def test_every_site_moves_and_finishes_once_per_pass(n_chunks):
     mesh = graded_mesh("tri")
     cell_sites = mesh.cells.astype(np.int32)
     order = np.arange(mesh.n_cells, dtype=np.int32)
-    plan = chunk_plan(order, cell_sites, mesh.n_nodes, n_chunks, np.float64)
+    plan = chunk_plan(order, cell_sites, mesh.n_nodes, 2, n_chunks, np.float64)
     assert plan.n_chunks == n_chunks and plan.bounds[0] == 0 and plan.bounds[-1] == mesh.n_cells
     assert np.ptp(np.diff(plan.bounds)) <= 1                      # equal chunks
     nen = cell_sites.shape[1]
@@ -90,7 +90,9 @@ def test_every_site_moves_and_finishes_once_per_pass(n_chunks):
 
 # ------------------------------------------------------------------ the kernel
 @two_cores
-@pytest.mark.parametrize("cell_type", ["quad", "tri"])
+# The threaded kernel of each cell shape compiles in ~5-10 s on a cold cache: the default run
+# takes the quadrilateral one, the long run the triangle one too.
+@pytest.mark.parametrize("cell_type", ["quad", pytest.param("tri", marks=pytest.mark.long)])
 def test_threaded_kernel_follows_the_serial_one(tmp_path, cell_type):
     # Every kind of dof crosses the seam between the two chunks (they split the graded mesh
     # into a lower and an upper half): loaded (left), held (bottom), a velocity group (right),

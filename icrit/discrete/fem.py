@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from icrit.errors import InputError
-from icrit.model.materials import check_analysis
+from icrit.model.materials import check_analysis, dimension
 
 #: Number of stress components per analysis (``xx, yy, xy`` [, ``tt``]).
 #: Cells whose element matrices are built at once (bounds the memory of the batched matrices).
@@ -56,9 +56,21 @@ N_STRESS = {"plane_strain": 3, "plane_stress": 3, "axisymmetric": 4}
 _ROOT3 = 1.0 / np.sqrt(3.0)
 
 
+def _plane_only(analysis: str, what: str) -> None:
+    """Refuse the solid analysis in the 2D element functions (its cells are in :mod:`icrit.discrete.fem3d`)."""
+    if check_analysis(analysis) == "solid":
+        raise InputError("analysis", analysis, f"a 2D analysis for {what} (plane_strain, plane_stress, axisymmetric; "
+                         "solid cells: icrit.discrete.fem3d)")
+
+
 def n_stress_components(analysis: str) -> int:
-    """Number of stress components: 3 in plane runs, 4 (with hoop ``tt``) in axisymmetric runs."""
-    return N_STRESS[check_analysis(analysis)]
+    """Number of stress components: 3 in plane runs, 4 (with hoop ``tt``) in axisymmetric runs,
+    6 (``xx, yy, zz, yz, xz, xy``, :mod:`icrit.discrete.fem3d`) in solid runs."""
+    if check_analysis(analysis) == "solid":
+        from icrit.discrete.fem3d import N_STRESS_3D  # fem3d builds on this module
+
+        return N_STRESS_3D
+    return N_STRESS[analysis]
 
 
 def elasticity_matrix(E: float, nu: float, analysis: str) -> np.ndarray:
@@ -68,19 +80,23 @@ def elasticity_matrix(E: float, nu: float, analysis: str) -> np.ndarray:
     ----------
     E, nu : float
         Young's modulus in Pa and Poisson's ratio.
-    analysis : {"plane_strain", "plane_stress", "axisymmetric"}
+    analysis : {"plane_strain", "plane_stress", "axisymmetric", "solid"}
 
     Returns
     -------
     numpy.ndarray
-        Shape (3, 3) in plane runs, (4, 4) in axisymmetric runs (order ``xx, yy, xy, tt``).
+        Shape (3, 3) in plane runs, (4, 4) in axisymmetric runs (order ``xx, yy, xy, tt``),
+        (6, 6) in solid runs (:func:`icrit.discrete.fem3d.elasticity_matrix_3d`).
 
     Examples
     --------
     >>> elasticity_matrix(1.0, 0.0, "plane_stress").tolist()
     [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.5]]
     """
-    check_analysis(analysis)
+    if check_analysis(analysis) == "solid":
+        from icrit.discrete.fem3d import elasticity_matrix_3d
+
+        return elasticity_matrix_3d(E, nu)
     if analysis == "plane_stress":
         c = E / (1.0 - nu * nu)
         return c * np.array([[1.0, nu, 0.0], [nu, 1.0, 0.0], [0.0, 0.0, 0.5 * (1.0 - nu)]])
@@ -101,7 +117,7 @@ def quadrature(cell_type: str, analysis: str) -> tuple[np.ndarray, np.ndarray]:
     in plane runs, the three interior points (1/6, 1/6), (2/3, 1/6), (1/6, 2/3)
     in axisymmetric runs.
     """
-    check_analysis(analysis)
+    _plane_only(analysis, "the 2D quadrature")
     if cell_type == "quad":
         g = _ROOT3
         return np.array([[-g, -g], [g, -g], [g, g], [-g, g]]), np.ones(4)
@@ -184,7 +200,7 @@ def strain_displacement(xy: np.ndarray, analysis: str, points: np.ndarray) -> tu
     >>> (B[0, 0] @ u).tolist(), jac.tolist()
     ([1.0, 0.0, 0.0], [[2.0]])
     """
-    check_analysis(analysis)
+    _plane_only(analysis, "strain_displacement")
     xy = np.asarray(xy, dtype=float)
     cell_type = _cell_type_of(xy)
     N, dN = shape_functions(cell_type, points)
@@ -300,7 +316,7 @@ def edge_load_weights(xa: np.ndarray, xb: np.ndarray, analysis: str, thickness: 
     >>> edge_load_weights(np.array([[1.0, 0.0]]), np.array([[1.0, 3.0]]), "axisymmetric").tolist()
     [[1.5, 1.5]]
     """
-    check_analysis(analysis)
+    _plane_only(analysis, "edge loads (faces of solid meshes: icrit.discrete.fem3d.face_load_weights3d)")
     xa = np.asarray(xa, float)
     xb = np.asarray(xb, float)
     length = np.hypot(*(xb - xa).T)
@@ -317,8 +333,9 @@ def node_masses(problem, alive: np.ndarray | None = None) -> np.ndarray:
 
     The row-sum masses of :func:`lumped_mass` of every cell (with its material's density),
     summed per node: kg for the problem's thickness in plane runs, kg per radian in
-    axisymmetric runs. Cells with ``alive[e] == False`` carry no mass. A site's mass is the
-    sum over its nodes (``np.bincount(site_of_node, weights=node_masses(...))``).
+    axisymmetric runs, kg in solid runs (:func:`icrit.discrete.fem3d.lumped_mass3d`). Cells
+    with ``alive[e] == False`` carry no mass. A site's mass is the sum over its nodes
+    (``np.bincount(site_of_node, weights=node_masses(...))``).
 
     Examples
     --------
@@ -332,7 +349,12 @@ def node_masses(problem, alive: np.ndarray | None = None) -> np.ndarray:
     """
     mesh = problem.mesh
     rho = np.array([m.rho for m in problem.materials])[problem.material_of_cell]
-    cell_mass = lumped_mass(mesh.points[mesh.cells], rho, mesh.cell_type, problem.analysis, problem.thickness)
+    if problem.analysis == "solid":
+        from icrit.discrete.fem3d import lumped_mass3d  # fem3d builds on this module
+
+        cell_mass = lumped_mass3d(mesh.points[mesh.cells], rho)
+    else:
+        cell_mass = lumped_mass(mesh.points[mesh.cells], rho, mesh.cell_type, problem.analysis, problem.thickness)
     if alive is not None:
         cell_mass = cell_mass * np.asarray(alive, dtype=bool)[:, None]
     return np.bincount(mesh.cells.ravel(), weights=cell_mass.ravel(), minlength=mesh.n_nodes)
@@ -367,37 +389,54 @@ def assemble(element_matrices: np.ndarray, dofs: np.ndarray, n_dofs: int):
 class LoadPattern:
     """Nodal loads of a problem as ``f[node, comp] = Σ coef · histories[term](t)``.
 
-    One entry per (term, node, component), contributions of adjacent edges summed.
-    Consistent edge weights (:func:`edge_load_weights`) turn pressures and tractions
-    into nodal forces (per unit thickness × ``thickness``, or per radian).
+    One entry per (term, node, component), contributions of adjacent edges (faces in 3D)
+    summed. Consistent weights (:func:`edge_load_weights`, in 3D
+    :func:`icrit.discrete.fem3d.face_load_weights3d`) turn pressures and tractions into nodal
+    forces (per unit thickness × ``thickness``, or per radian; of the whole body in 3D).
     """
 
     #: Time functions of the load terms, in the order of their indices.
     histories: tuple
     #: Loaded node of each entry (int64).
     node: np.ndarray
-    #: Force component of each entry: 0 = x/r, 1 = y/z (int64).
+    #: Force component of each entry: 0 = x/r, 1 = y/z, 2 = z in 3D (int64).
     comp: np.ndarray
     #: Term (index into ``histories``) of each entry (int32).
     term: np.ndarray
     #: Force per unit value of the term's history, in N (per thickness or per radian).
     coef: np.ndarray
+    #: Force components per node: 2, or 3 in solid runs.
+    dim: int = 2
 
     def forces(self, t: float, n_nodes: int) -> np.ndarray:
-        """Nodal forces (n_nodes, 2) at time ``t``."""
+        """Nodal forces (n_nodes, dim) at time ``t``."""
         values = np.array([float(np.asarray(h(np.array([float(t)]))).reshape(-1)[0]) for h in self.histories])
-        out = np.zeros(2 * n_nodes)
+        out = np.zeros(self.dim * n_nodes)
         if self.node.size:
-            np.add.at(out, 2 * self.node + self.comp, self.coef * values[self.term])
-        return out.reshape(n_nodes, 2)
+            np.add.at(out, self.dim * self.node + self.comp, self.coef * values[self.term])
+        return out.reshape(n_nodes, self.dim)
+
+
+def _boundary_weights(mesh, group: str, analysis: str, thickness: float):
+    """The boundary elements of a group (node tuples (k, m): edges in 2D, faces in 3D), their
+    consistent nodal weights ∫ N_i dS (k, m) and their outward unit normals (k, dim)."""
+    if analysis == "solid":
+        from icrit.discrete.fem3d import face_load_weights3d  # fem3d builds on this module
+
+        faces = mesh.faces_of(group)
+        weights, normals = face_load_weights3d(mesh.points[faces])
+        return faces, weights, normals
+    edges = mesh.edges_of(group)
+    xa, xb = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
+    return edges, edge_load_weights(xa, xb, analysis, thickness), edge_outward_normals(xa, xb)
 
 
 def load_pattern(mesh, loads, analysis: str, thickness: float = 1.0) -> LoadPattern:
     """The nodal load pattern of the :class:`~icrit.model.loads.Pressure` and
     :class:`~icrit.model.loads.Traction` loads among ``loads`` (others are ignored).
 
-    A pressure ``p`` pushes against the outward normal n of its edges (traction -p n);
-    a traction (tx, ty) acts as given.
+    A pressure ``p`` pushes against the outward normal n of its edges, or faces in solid runs
+    (traction -p n); a traction (tx, ty), (tx, ty, tz) in solid runs, acts as given.
 
     Examples
     --------
@@ -406,47 +445,53 @@ def load_pattern(mesh, loads, analysis: str, thickness: float = 1.0) -> LoadPatt
     >>> pattern = load_pattern(rectangle(2.0, 1.0, 2, 1), (Pressure("right", Constant(3.0)),), "plane_strain")
     >>> pattern.forces(0.0, 6)[[4, 5]].tolist()      # the two right nodes: -3 × (edge length 1)/2 in x
     [[-1.5, 0.0], [-1.5, 0.0]]
+    >>> from icrit.model.volume_mesh import box
+    >>> cube = box(1.0, 1.0, 1.0, 1, 1, 1)
+    >>> on_top = load_pattern(cube, (Pressure("zmax", Constant(4.0)),), "solid").forces(0.0, 8)
+    >>> on_top[cube.faces_of("zmax")[0]].round(12).tolist()     # -4 × (face area 1)/4 in z on each corner
+    [[0.0, 0.0, -1.0], [0.0, 0.0, -1.0], [0.0, 0.0, -1.0], [0.0, 0.0, -1.0]]
     """
     from icrit.model.loads import Pressure, TimeFunction, Traction
 
+    dim = dimension(analysis)
     n = mesh.n_nodes
     histories: list[TimeFunction] = []
-    # (node, component, term, coefficient) of every edge end's contribution
+    # (node, component, term, coefficient) of every edge (face) node's contribution
     entries: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
-    def add_edge_load(group, vectors):
-        edges = mesh.edges_of(group)
-        xa, xb = mesh.points[edges[:, 0]], mesh.points[edges[:, 1]]
-        weight = edge_load_weights(xa, xb, analysis, thickness)
-        normal = edge_outward_normals(xa, xb)
+    def add_boundary_load(group, vectors):
+        elements, weight, normal = _boundary_weights(mesh, group, analysis, thickness)
         for history, direction in vectors:
             term = len(histories)
             histories.append(history)
-            per_edge = direction(normal)          # (k, 2) traction per unit load value
-            for end in range(2):
-                for comp in range(2):
-                    entries.append((edges[:, end], np.full(len(edges), comp), np.full(len(edges), term),
-                                    weight[:, end] * per_edge[:, comp]))
+            per_element = direction(normal)       # (k, dim) traction per unit load value
+            for end in range(elements.shape[1]):
+                for comp in range(dim):
+                    entries.append((elements[:, end], np.full(len(elements), comp), np.full(len(elements), term),
+                                    weight[:, end] * per_element[:, comp]))
 
     def unit(comp):
-        return lambda nrm: np.column_stack([np.full(len(nrm), float(comp == 0)), np.full(len(nrm), float(comp == 1))])
+        return lambda nrm: np.column_stack([np.full(len(nrm), float(comp == c)) for c in range(dim)])
 
     for load in loads:
         if isinstance(load, Pressure):
-            add_edge_load(load.group, [(load.history, lambda nrm: -nrm)])
+            add_boundary_load(load.group, [(load.history, lambda nrm: -nrm)])
         elif isinstance(load, Traction):
-            add_edge_load(load.group, [(h, unit(c)) for c, h in ((0, load.tx), (1, load.ty)) if h is not None])
+            if load.tz is not None and dim != 3:
+                raise InputError("load.tz", load.tz, "None in 2D runs (a traction in the plane has tx and ty)")
+            add_boundary_load(load.group, [(h, unit(c)) for c, h in enumerate((load.tx, load.ty, load.tz))
+                                           if h is not None])
     if not entries:
         return LoadPattern(tuple(histories), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
-                           np.zeros(0, dtype=np.int32), np.zeros(0))
+                           np.zeros(0, dtype=np.int32), np.zeros(0), dim)
     node = np.concatenate([e[0] for e in entries])
     comp = np.concatenate([e[1] for e in entries])
     term = np.concatenate([e[2] for e in entries])
     coef = np.concatenate([e[3] for e in entries])
-    key = (term * n + node) * 2 + comp
+    key = (term * n + node) * dim + comp
     unique, inverse = np.unique(key, return_inverse=True)
-    return LoadPattern(tuple(histories), (unique // 2) % n, unique % 2, (unique // (2 * n)).astype(np.int32),
-                       np.bincount(inverse.ravel(), weights=coef, minlength=len(unique)))
+    return LoadPattern(tuple(histories), (unique // dim) % n, unique % dim, (unique // (dim * n)).astype(np.int32),
+                       np.bincount(inverse.ravel(), weights=coef, minlength=len(unique)), dim)
 
 
 def axis_nodes(mesh, analysis: str) -> np.ndarray:
@@ -479,9 +524,12 @@ def assemble_stiffness(problem, site: np.ndarray | None = None):
 
     Each element matrix is made exactly symmetric. ``site`` is the compact node → site
     map (default: :func:`compact_sites` of ``problem.tie``); dof ``2 s + c`` is component
-    ``c`` of site ``s``.
+    ``c`` of site ``s``. Plane and axisymmetric problems (solid ones:
+    :func:`icrit.discrete.fem3d.stiffness_matrix3d`).
     """
     import scipy.sparse as sp
+
+    _plane_only(problem.analysis, "assemble_stiffness")
 
     mesh = problem.mesh
     site = compact_sites(problem.tie) if site is None else np.asarray(site, dtype=np.int64)
@@ -529,6 +577,7 @@ def static_solution(problem, t: float = 0.0) -> np.ndarray:
     Parameters
     ----------
     problem : icrit.model.problem.Problem
+        A plane or axisymmetric problem.
     t : float
         Time at which loads and prescribed motions are evaluated, in s.
 

@@ -1,12 +1,12 @@
 """The load schedule of a problem at the level of mesh-node dofs, for every backend.
 
-Node dof ``2 n + c`` is component ``c`` of node ``n``. Edge loads become consistent nodal
-forces (:func:`icrit.discrete.fem.load_pattern`), one pattern per time function; kinematic
-constraints become masks and prescribed-motion groups. The schedule gives, per substep, the
-load values and the motion of the groups that the explicit central-difference scheme takes:
-the loads at the full steps, a prescribed velocity at the half steps (the midpoint of its
-history), a prescribed displacement as its difference quotient over the step. Every backend
-drives its solver with these same numbers.
+Node dof ``dim n + c`` is component ``c`` of node ``n`` (dim = 2, or 3 in solid runs). Edge
+loads (face loads in 3D) become consistent nodal forces (:func:`icrit.discrete.fem.load_pattern`),
+one pattern per time function; kinematic constraints become masks and prescribed-motion groups.
+The schedule gives, per substep, the load values and the motion of the groups that the
+explicit central-difference scheme takes: the loads at the full steps, a prescribed velocity
+at the half steps (the midpoint of its history), a prescribed displacement as its difference
+quotient over the step. Every backend drives its solver with these same numbers.
 
 Examples
 --------
@@ -22,6 +22,15 @@ Examples
 (1, 1, 3, 4)
 >>> loads.schedule.group_velocities(np.array([0, 1]), 1e-3).tolist()
 [[0.5], [0.5]]
+
+In 3D every per-node array has three columns:
+
+>>> from icrit.model.volume_mesh import box
+>>> solid = Problem(box(2.0, 1.0, 1.0, 2, 1, 1), (get_material("basalt"),), "solid",
+...                 (Pressure("xmax", Constant(3.0)), Symmetry("zmin", 2)))
+>>> loads = LoadModel(solid)
+>>> loads.fixed.shape, int(loads.fixed[:, 2].sum()), loads.patterns.shape
+((12, 3), 6, (36, 1))
 """
 
 from __future__ import annotations
@@ -30,14 +39,10 @@ import numpy as np
 
 from icrit.discrete import fem
 from icrit.errors import InputError
+from icrit.model.loads import check_component
 
 #: Prescribed-motion kinds of :class:`LoadModel` groups.
 VELOCITY, DISPLACEMENT = 0, 1
-
-
-def _check_component(component) -> None:
-    if component not in (0, 1):
-        raise InputError("load.component", component, "0 (x or r) or 1 (y or z)")
 
 
 def _values(history, times: np.ndarray) -> np.ndarray:
@@ -172,35 +177,42 @@ class SteppedSchedule:
 class LoadModel:
     """Loads, constraints and initial conditions of a :class:`~icrit.model.problem.Problem`.
 
+    Per-node arrays have one column per displacement component, ``dim`` = ``problem.dim``:
+    2, or 3 in solid runs; node dof ``dim n + c`` is component c of node n.
+
     Attributes
     ----------
+    dim : int
+        Components per node.
     pattern : icrit.discrete.fem.LoadPattern
-        The nodal load entries (node, component, term, coefficient), adjacent edges summed.
+        The nodal load entries (node, component, term, coefficient), adjacent edges (faces)
+        summed.
     terms : list of TimeFunction
         Time function of each load pattern.
     groups : list of (kind, history)
         Prescribed-motion groups (:data:`VELOCITY` or :data:`DISPLACEMENT`).
     group_kind : numpy.ndarray of int
         The kind of each group.
-    node_group : numpy.ndarray of int32, shape (n_nodes, 2)
+    node_group : numpy.ndarray of int32, shape (n_nodes, dim)
         Group index of each node dof (-1: none).
-    symmetry : numpy.ndarray of bool, shape (n_nodes, 2)
+    symmetry : numpy.ndarray of bool, shape (n_nodes, dim)
         Node dofs held by a symmetry plane (the constraints a crack may release).
-    axis : numpy.ndarray of bool, shape (n_nodes, 2)
-        u_r of the nodes on the axis r = 0 in axisymmetric runs (always held).
-    loaded : numpy.ndarray of bool, shape (n_nodes, 2)
-        Node dofs with a nodal load entry: both components of every node of a loaded edge
-        (their work is booked).
-    initial_velocity : numpy.ndarray, shape (n_nodes, 2)
+    axis : numpy.ndarray of bool, shape (n_nodes, dim)
+        u_r of the nodes on the axis r = 0 in axisymmetric runs (always held); all False in
+        plane and solid runs.
+    loaded : numpy.ndarray of bool, shape (n_nodes, dim)
+        Node dofs with a nodal load entry: every component of every node of a loaded edge
+        (face) (their work is booked).
+    initial_velocity : numpy.ndarray, shape (n_nodes, dim)
         The initial velocity of every node (a later :class:`~icrit.model.loads.InitialVelocity`
         overrides an earlier one on its nodes).
     initial_displacement : icrit.model.loads.InitialDisplacement or None
-        At most one.
+        At most one (its field is (n_nodes, dim)).
 
     Raises
     ------
     InputError
-        For a load of an unknown kind, a component other than 0 or 1, or two
+        For a load of an unknown kind, a component beyond the problem's dimension, or two
         :class:`~icrit.model.loads.InitialDisplacement`.
     """
 
@@ -217,25 +229,26 @@ class LoadModel:
 
         mesh = problem.mesh
         n = mesh.n_nodes
+        self.dim = dim = problem.dim
         self.pattern = fem.load_pattern(mesh, problem.loads, problem.analysis, problem.thickness)
         self.terms = list(self.pattern.histories)
         self.groups = []
-        self.node_group = np.full((n, 2), -1, dtype=np.int32)
-        self.symmetry = np.zeros((n, 2), dtype=bool)
-        self.axis = np.zeros((n, 2), dtype=bool)
+        self.node_group = np.full((n, dim), -1, dtype=np.int32)
+        self.symmetry = np.zeros((n, dim), dtype=bool)
+        self.axis = np.zeros((n, dim), dtype=bool)
         self.axis[:, 0] = fem.axis_nodes(mesh, problem.analysis)
-        self.initial_velocity = np.zeros((n, 2))
+        self.initial_velocity = np.zeros((n, dim))
         self.initial_displacement = None
         for load in problem.loads:
             if isinstance(load, (Pressure, Traction)):
                 continue                          # in the load pattern
             if isinstance(load, (PrescribedVelocity, PrescribedDisplacement)):
-                _check_component(load.component)
+                check_component(load.component, dim)
                 kind = VELOCITY if isinstance(load, PrescribedVelocity) else DISPLACEMENT
                 self.node_group[mesh.nodes_of(load.group), load.component] = len(self.groups)
                 self.groups.append((kind, load.history))
             elif isinstance(load, Symmetry):
-                _check_component(load.component)
+                check_component(load.component, dim)
                 self.symmetry[mesh.nodes_of(load.group), load.component] = True
             elif isinstance(load, InitialVelocity):
                 nodes = np.arange(n) if load.group is None else mesh.nodes_of(load.group)
@@ -250,7 +263,7 @@ class LoadModel:
                                  "Pressure, Traction, PrescribedVelocity, PrescribedDisplacement, "
                                  "Symmetry, InitialVelocity or InitialDisplacement")
         self.group_kind = np.array([g[0] for g in self.groups], dtype=np.int32)
-        self.loaded = np.zeros((n, 2), dtype=bool)
+        self.loaded = np.zeros((n, dim), dtype=bool)
         self.loaded[self.pattern.node, self.pattern.comp] = True
         #: The time functions of the terms and groups, evaluated at substeps.
         self.schedule = LoadSchedule(self.terms, self.groups)
@@ -258,15 +271,15 @@ class LoadModel:
 
     @property
     def fixed(self) -> np.ndarray:
-        """Node dofs held by a symmetry plane or the axis, (n_nodes, 2) bool (a new array)."""
+        """Node dofs held by a symmetry plane or the axis, (n_nodes, dim) bool (a new array)."""
         return self.symmetry | self.axis
 
     @property
     def patterns(self) -> np.ndarray:
-        """Nodal force per unit value of each term, dense, shape (2 n_nodes, n_terms)."""
+        """Nodal force per unit value of each term, dense, shape (dim n_nodes, n_terms)."""
         if self._patterns is None:
-            n_dofs = 2 * len(self.symmetry)
+            n_dofs = self.dim * len(self.symmetry)
             dense = np.zeros((n_dofs, self.schedule.n_terms))
-            dense[2 * self.pattern.node + self.pattern.comp, self.pattern.term] = self.pattern.coef
+            dense[self.dim * self.pattern.node + self.pattern.comp, self.pattern.term] = self.pattern.coef
             self._patterns = dense
         return self._patterns

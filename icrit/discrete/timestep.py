@@ -67,11 +67,12 @@ def element_eigenvalues(stiffness: np.ndarray, mass: np.ndarray, free: np.ndarra
     Parameters
     ----------
     stiffness : numpy.ndarray
-        Element stiffness matrices (n, 2 nen, 2 nen), dofs interleaved per node.
+        Element stiffness matrices (n, dim nen, dim nen), dofs interleaved per node (dim = 2 in
+        plane cells, 3 in solid ones).
     mass : numpy.ndarray
-        Lumped nodal masses (n, nen); both components of a node carry its mass.
+        Lumped nodal masses (n, nen); every component of a node carries its mass.
     free : numpy.ndarray of bool, optional
-        Free dofs of each element (n, 2 nen); held dofs drop out (default: all free).
+        Free dofs of each element (n, dim nen); held dofs drop out (default: all free).
 
     Examples
     --------
@@ -84,7 +85,9 @@ def element_eigenvalues(stiffness: np.ndarray, mass: np.ndarray, free: np.ndarra
     4.0
     """
     stiffness = np.asarray(stiffness, dtype=float)
-    scale = 1.0 / np.sqrt(np.repeat(np.asarray(mass, dtype=float), 2, axis=1))
+    mass = np.asarray(mass, dtype=float)
+    # Every dof of a node (2 in plane cells, 3 in solid ones) carries the node's mass.
+    scale = 1.0 / np.sqrt(np.repeat(mass, stiffness.shape[-1] // mass.shape[-1], axis=1))
     if free is not None:
         # Scale 0 puts a held dof into the null space: its row and column vanish.
         scale = np.where(free, scale, 0.0)
@@ -205,13 +208,13 @@ def tied_limit(stiffness, site_mass: np.ndarray, free: np.ndarray) -> float:
     Parameters
     ----------
     stiffness : scipy.sparse matrix or callable
-        The assembled stiffness over the site dofs (dof ``2 s + c`` is component c of site s),
-        square of size ``2 len(site_mass)``; or a function x ↦ K x over those dofs (its result
+        The assembled stiffness over the site dofs (dof ``dim s + c`` is component c of site s,
+        dim = 2 or 3), square of size ``dim len(site_mass)``; or a function x ↦ K x over those dofs (its result
         is used before the next call, so it may reuse one output array).
     site_mass : numpy.ndarray
         Lumped mass of each site (n_sites,).
     free : numpy.ndarray of bool
-        Free dofs (2 n_sites,): held ones (fixed, prescribed, without mass) are left out.
+        Free dofs (dim n_sites,): held ones (fixed, prescribed, without mass) are left out.
 
     Returns
     -------
@@ -231,7 +234,8 @@ def tied_limit(stiffness, site_mass: np.ndarray, free: np.ndarray) -> float:
     free = np.asarray(free, dtype=bool)
     if not free.any():
         return math.inf
-    dof_mass = np.repeat(np.asarray(site_mass, dtype=float), 2)
+    site_mass = np.asarray(site_mass, dtype=float)
+    dof_mass = np.repeat(site_mass, len(free) // max(len(site_mass), 1))     # 2 or 3 dofs per site
     scale = np.zeros(len(free))
     # Scale 0 puts the held dofs into the null space of M^{-½} K M^{-½}.
     scale[free] = 1.0 / np.sqrt(dof_mass[free])

@@ -1,8 +1,11 @@
 """Load histories and boundary conditions.
 
 Time functions are small frozen dataclasses with a vectorised ``__call__(t)``.
-Boundary conditions name mesh groups (see :class:`icrit.model.mesh.Mesh`) and carry a
-time function. Backends read these objects; nothing here knows about a backend.
+Boundary conditions name mesh groups (see :class:`icrit.model.mesh.Mesh` and
+:class:`icrit.model.volume_mesh.VolumeMesh`) and carry a time function. Surface loads act on
+a boundary group: edges of a 2D mesh, faces of a 3D one. Components are 0 (x, or r), 1 (y, or
+z of an axisymmetric run) and, in 3D, 2 (z). Backends read these objects; nothing here knows
+about a backend.
 
 Examples
 --------
@@ -20,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from icrit.errors import InputError
+from icrit.errors import InputError, closest_names
 
 
 # ----------------------------------------------------------------- time functions
@@ -147,9 +150,10 @@ class Tabulated(TimeFunction):
 # ----------------------------------------------------------------- boundary conditions
 @dataclass(frozen=True)
 class Pressure:
-    """Pressure on an edge group: positive pushes into the body (against the outward normal)."""
+    """Pressure on a boundary group (edges in 2D, faces in 3D): positive pushes into the body
+    (against the outward normal)."""
 
-    #: Name of an edge group of the mesh.
+    #: Name of an edge group (2D) or a face group (3D) of the mesh.
     group: str
     #: Pressure history in Pa.
     history: TimeFunction
@@ -157,16 +161,22 @@ class Pressure:
 
 @dataclass(frozen=True)
 class Traction:
-    """A traction vector (tx, ty) in Pa on an edge group; ``None`` components are zero."""
+    """A traction vector (tx, ty) in 2D, (tx, ty, tz) in 3D, in Pa on a boundary group (edges
+    in 2D, faces in 3D); ``None`` components are zero."""
 
+    #: Name of an edge group (2D) or a face group (3D) of the mesh.
     group: str
+    #: History of the x (or r) component.
     tx: TimeFunction | None = None
+    #: History of the y (or z, axisymmetric) component.
     ty: TimeFunction | None = None
+    #: History of the z component: 3D runs only (a 2D problem refuses it).
+    tz: TimeFunction | None = None
 
 
 @dataclass(frozen=True)
 class PrescribedMotion:
-    """A history prescribed to one component (0 = x/r, 1 = y/z) of the nodes of a group."""
+    """A history prescribed to one component (0 = x/r, 1 = y/z; 2 = z in 3D) of the nodes of a group."""
 
     group: str
     component: int
@@ -185,7 +195,8 @@ class PrescribedDisplacement(PrescribedMotion):
 
 @dataclass(frozen=True)
 class Symmetry:
-    """Zero normal displacement on a symmetry plane: component 0 for x = const, 1 for y = const."""
+    """Zero normal displacement on a symmetry plane: component 0 for x = const, 1 for y = const,
+    2 for z = const (3D)."""
 
     group: str
     component: int
@@ -195,18 +206,31 @@ class Symmetry:
 class InitialVelocity:
     """Initial nodal velocity: a constant vector, or a function of the node coordinates.
 
-    ``value`` is either a pair (vx, vy) or a callable ``f(points) -> (n, 2)``; ``group``
-    limits it to the nodes of one group (``None``: every node).
+    ``value`` is either a vector (vx, vy), (vx, vy, vz) in 3D, or a callable
+    ``f(points) -> (n, dim)``; ``group`` limits it to the nodes of one group (``None``: every node).
+
+    Examples
+    --------
+    >>> InitialVelocity((1.0, 0.0, -2.0)).evaluate(np.zeros((2, 3))).tolist()
+    [[1.0, 0.0, -2.0], [1.0, 0.0, -2.0]]
     """
 
+    #: A constant vector of one component per dimension, or ``f(points) -> (n, dim)``.
     value: tuple | Callable
+    #: The group whose nodes start with it (``None``: every node).
     group: str | None = None
 
     def evaluate(self, points: np.ndarray) -> np.ndarray:
+        """The velocity of every node of ``points`` (n, dim), shape (n, dim)."""
         if callable(self.value):
             v = np.asarray(self.value(points), dtype=float)
         else:
-            v = np.broadcast_to(np.asarray(self.value, dtype=float), points.shape)
+            v = np.asarray(self.value, dtype=float)
+            try:
+                v = np.broadcast_to(v, points.shape)
+            except ValueError:                     # e.g. a pair (vx, vy) for a 3D mesh
+                raise InputError("initial_velocity", v.shape,
+                                 f"one component per dimension, shape {points.shape[1:]}") from None
         if v.shape != points.shape:
             raise InputError("initial_velocity", v.shape, f"shape {points.shape}")
         return np.array(v)
@@ -216,13 +240,15 @@ class InitialVelocity:
 class InitialDisplacement:
     """Initial nodal displacement (e.g. a static preload solved beforehand).
 
-    ``value`` is an array (n_nodes, 2) or a callable ``f(points) -> (n, 2)``; the body
-    starts from it at rest unless an :class:`InitialVelocity` is given too.
+    ``value`` is an array (n_nodes, dim) or a callable ``f(points) -> (n, dim)``, dim = 2, or 3
+    in 3D; the body starts from it at rest unless an :class:`InitialVelocity` is given too.
     """
 
+    #: The displacement of every node (n_nodes, dim), or ``f(points) -> (n, dim)``.
     value: np.ndarray | Callable
 
     def evaluate(self, points: np.ndarray) -> np.ndarray:
+        """The displacement of every node of ``points`` (n, dim), shape (n, dim)."""
         v = self.value(points) if callable(self.value) else self.value
         v = np.asarray(v, dtype=float)
         if v.shape != points.shape:
@@ -232,3 +258,73 @@ class InitialDisplacement:
 
 #: Boundary conditions that fix a degree of freedom (kinematic constraints).
 KINEMATIC = (PrescribedVelocity, PrescribedDisplacement, Symmetry)
+
+#: What the component numbers of each dimension mean (for messages).
+COMPONENTS = {2: "0 (x or r) or 1 (y or z)", 3: "0 (x), 1 (y) or 2 (z)"}
+
+
+def check_component(component, dim: int, field: str = "load.component"):
+    """``component`` if it names a displacement component of a ``dim``-dimensional problem
+    (0 .. dim - 1), else :class:`~icrit.errors.InputError` naming ``field`` and the allowed values.
+
+    Examples
+    --------
+    >>> check_component(2, 3)
+    2
+    >>> check_component(2, 2)
+    Traceback (most recent call last):
+    ...
+    icrit.errors.InputError: load.component = 2 is not allowed: expected 0 (x or r) or 1 (y or z) in 2D runs
+    """
+    if component not in range(dim):
+        raise InputError(field, component, f"{COMPONENTS[dim]} in {dim}D runs")
+    return component
+
+
+def _check_group(group, groups: dict, field: str, what: str) -> None:
+    if group not in groups:
+        near = closest_names(str(group), groups)
+        hint = f" (did you mean {' or '.join(repr(n) for n in near)}?)" if near else ""
+        raise InputError(field, group, f"{what}{hint}: {', '.join(sorted(groups)) or '(none)'}")
+
+
+def check_loads(loads, mesh, dim: int) -> None:
+    """Refuse the loads that do not fit a mesh of dimension ``dim``.
+
+    A surface load (:class:`Pressure`, :class:`Traction`) must name a boundary group: an edge
+    group of a 2D mesh, a face group of a 3D one; a traction has no ``tz`` in 2D. A
+    prescribed motion or a symmetry plane must take a component of the dimension and a group
+    of the mesh (node, boundary or cell group), as must the group of an initial velocity.
+    Loads of other kinds are left to their readers.
+
+    Raises
+    ------
+    InputError
+        Naming the load (``problem.loads[i].group`` etc.) and what is allowed: the valid
+        groups, closest first, or the components of the dimension.
+
+    Examples
+    --------
+    >>> from icrit.model.mesh import rectangle
+    >>> check_loads((Pressure("rihgt", Constant(1.0)),), rectangle(1.0, 1.0, 1, 1), 2)
+    Traceback (most recent call last):
+    ...
+    icrit.errors.InputError: problem.loads[0].group = 'rihgt' is not allowed: expected an edge group ...
+    (did you mean 'right'?): bottom, left, right, top
+    """
+    if not loads:
+        return
+    boundary = mesh.face_groups if dim == 3 else mesh.edge_groups
+    boundary_kind = "a face group of the mesh" if dim == 3 else "an edge group of the mesh"
+    every = {**mesh.node_groups, **boundary, **mesh.cell_groups}
+    for i, load in enumerate(loads):
+        field = f"problem.loads[{i}]"
+        if isinstance(load, (Pressure, Traction)):
+            _check_group(load.group, boundary, f"{field}.group", boundary_kind)
+            if isinstance(load, Traction) and load.tz is not None and dim != 3:
+                raise InputError(f"{field}.tz", load.tz, "None in 2D runs (a traction in the plane has tx and ty)")
+        elif isinstance(load, (PrescribedMotion, Symmetry)):
+            check_component(load.component, dim, f"{field}.component")
+            _check_group(load.group, every, f"{field}.group", "a node, boundary or cell group of the mesh")
+        elif isinstance(load, InitialVelocity) and load.group is not None:
+            _check_group(load.group, every, f"{field}.group", "a node, boundary or cell group of the mesh")

@@ -6,7 +6,7 @@ A material is given by exactly six constants: density ``rho``, Young's modulus
 ``tau``. Everything else is derived: the process-zone size
 ``d = (2/pi) K_IC**2 / sigma_c**2`` (the element size and the unit of crack
 growth), and the dilatational, shear and Rayleigh wave speeds for the chosen
-2D idealisation.
+idealisation (a 2D one, or the 3D solid).
 
 Examples
 --------
@@ -26,8 +26,13 @@ from typing import NamedTuple
 
 from icrit.errors import InputError, UnknownNameError
 
-#: The 2D idealisations every backend supports.
-ANALYSES = ("plane_strain", "plane_stress", "axisymmetric")
+#: The idealisations: three of a 2D mesh, which every backend supports, and ``"solid"``, 3D
+#: linear elasticity on a :class:`~icrit.model.volume_mesh.VolumeMesh`, which only the
+#: backends with the feature ``"solid"`` take (:meth:`icrit.model.problem.Problem.features`).
+ANALYSES = ("plane_strain", "plane_stress", "axisymmetric", "solid")
+
+#: Number of space dimensions (and of displacement components per node) of each analysis.
+DIMENSION = {"plane_strain": 2, "plane_stress": 2, "axisymmetric": 2, "solid": 3}
 
 
 def check_analysis(analysis: str) -> str:
@@ -35,6 +40,17 @@ def check_analysis(analysis: str) -> str:
     if analysis not in ANALYSES:
         raise UnknownNameError("analysis", analysis, ANALYSES)
     return analysis
+
+
+def dimension(analysis: str) -> int:
+    """Space dimension of an analysis: 2, or 3 for ``"solid"``.
+
+    Examples
+    --------
+    >>> dimension("axisymmetric"), dimension("solid")
+    (2, 3)
+    """
+    return DIMENSION[check_analysis(analysis)]
 
 
 @dataclass(frozen=True)
@@ -108,7 +124,7 @@ class Material:
     def c_d(self, analysis: str = "plane_strain") -> float:
         """Dilatational (P) wave speed in m/s.
 
-        Plane strain and axisymmetric use the 3D constrained modulus λ + 2μ;
+        Plane strain, axisymmetric and solid runs use the 3D constrained modulus λ + 2μ;
         plane stress uses E / (1 - ν²).
         """
         check_analysis(analysis)

@@ -154,7 +154,7 @@ from icrit import __version__
 from icrit.discrete.energy import energy_balance_error
 from icrit.errors import IcritError, InputError, ResultsFileError
 from icrit.model.materials import Material, check_analysis
-from icrit.run.backend import STRESS_COMPONENTS
+from icrit.run.backend import SOLID_STRESS_COMPONENTS, STRESS_COMPONENTS
 from icrit.run.outfolder import check_entry
 
 #: Version of the layout described in the module docstring.
@@ -1176,6 +1176,8 @@ class ResultsWriter:
         if components is None:
             if array.ndim == 1:
                 components = ()
+            elif name == "stress" and n_comp == len(SOLID_STRESS_COMPONENTS):
+                components = SOLID_STRESS_COMPONENTS
             elif name == "stress" and n_comp <= len(STRESS_COMPONENTS):
                 components = STRESS_COMPONENTS[:n_comp]
             elif center == "node" and n_comp in (2, 3):

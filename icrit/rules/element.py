@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from icrit.discrete.couples import CoupleSets
 
 #: Stress component evaluated for each release direction.
-DIRECTION_COMPONENT = {"x": "xx", "y": "yy", "t": "tt"}
+DIRECTION_COMPONENT = {"x": "xx", "y": "yy", "z": "zz", "t": "tt"}
 
 #: What a fulfilled criterion (5) can do in a direction.
 ACTIONS = ("none", "ties", "erode")
@@ -42,8 +42,9 @@ class ElementStressRule(FractureRule):
 
     Parameters
     ----------
-    directions : sequence of {"x", "y", "t"}
-        Which normal stresses are checked ("t": hoop stress σθθ, axisymmetric runs).
+    directions : sequence of {"x", "y", "z", "t"}
+        Which normal stresses are checked ("z": σzz, solid runs; "t": hoop stress σθθ,
+        axisymmetric runs).
     action : {"none", "ties", "erode"} or mapping direction -> action
         What a fulfilled criterion does: ``"none"`` records where and when it is met
         (first time per cell and direction), ``"ties"`` releases couple sets by
@@ -84,7 +85,7 @@ class ElementStressRule(FractureRule):
         directions = tuple(directions)
         for d in directions:
             if d not in DIRECTION_COMPONENT:
-                raise InputError("criterion.directions", d, "'x', 'y' or 't'")
+                raise InputError("criterion.directions", d, "'x', 'y', 'z' (solid runs) or 't' (axisymmetric runs)")
         if isinstance(action, Mapping):
             if set(action) != set(directions) or len(set(directions)) != len(directions):
                 raise InputError("criterion.action", sorted(action),
@@ -99,6 +100,9 @@ class ElementStressRule(FractureRule):
             actions = (action,) * len(directions)
         if "ties" in actions and couples is None:
             raise InputError("criterion.action", "ties", "a split-node mesh (couple sets) for 'ties'")
+        if any(d == "z" and a == "ties" for d, a in zip(directions, actions, strict=True)):
+            raise InputError("criterion.directions", "z", "'x'/'y' with action 'ties' (couple sets of solid "
+                             "meshes do not split yet: use action 'none' or 'erode')")
         if any(d == "t" and a == "ties" for d, a in zip(directions, actions, strict=True)):
             raise InputError("criterion.directions", "t", "'x'/'y' with action 'ties' "
                              "(hoop tension cannot split a 2D couple set: use action 'erode')")
@@ -125,6 +129,11 @@ class ElementStressRule(FractureRule):
         components = tuple(DIRECTION_COMPONENT[d] for d in self.directions)
         if "tt" in components and problem.analysis != "axisymmetric":
             raise InputError("criterion.directions", "t", "hoop stress only in axisymmetric runs")
+        if "zz" in components and problem.dim != 3:
+            raise InputError("criterion.directions", "z", "σzz only in solid (3D) runs")
+        if "ties" in self.actions and problem.dim == 3:
+            raise InputError("criterion.action", "ties", "'none' or 'erode' in solid (3D) runs (their couple "
+                             "sets do not split yet)")
         self.n_dirs = len(components)
         backend.watch(self.cells, components)
         self.groups = []

@@ -19,7 +19,8 @@ The orchestrator's view of a backend, one substep at a time::
         backend.set_alive(alive)               # elements killed
 
 Stress components are, in this order, ``xx, yy, xy`` and, in axisymmetric
-runs, ``tt`` (hoop): :data:`STRESS_COMPONENTS`.
+runs, ``tt`` (hoop): :data:`STRESS_COMPONENTS`; in solid (3D) runs ``xx, yy, zz, yz, xz, xy``:
+:data:`SOLID_STRESS_COMPONENTS`.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ if TYPE_CHECKING:
 
 #: Stress component names, in the column order of :meth:`Backend.element_stress`.
 STRESS_COMPONENTS = ("xx", "yy", "xy", "tt")
+#: Stress components of solid (3D) runs, in the order of :mod:`icrit.discrete.fem3d` (Voigt).
+SOLID_STRESS_COMPONENTS = ("xx", "yy", "zz", "yz", "xz", "xy")
 
 
 @dataclass(frozen=True)
@@ -249,10 +252,11 @@ class Backend(abc.ABC):
         """A checked :meth:`watch` request: ``(cells, component indices, slot)``.
 
         ``cells`` as an int64 array (every cell for ``None``), the indices of ``components``
-        in :data:`STRESS_COMPONENTS`, and ``slot[e]`` = position of cell e among the watched
-        (-1: not watched). Unknown components, cells out of range and repeated cells are refused.
+        in :data:`STRESS_COMPONENTS` (:data:`SOLID_STRESS_COMPONENTS` in a solid run), and
+        ``slot[e]`` = position of cell e among the watched (-1: not watched). Unknown
+        components, cells out of range and repeated cells are refused.
         """
-        allowed = STRESS_COMPONENTS[:n_stress]
+        allowed = SOLID_STRESS_COMPONENTS if self.problem.dim == 3 else STRESS_COMPONENTS[:n_stress]
         for comp in components:
             if comp not in allowed:
                 raise UnknownNameError(f"stress component ({self.problem.analysis})", comp, allowed)

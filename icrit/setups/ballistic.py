@@ -126,10 +126,11 @@ def _prepare(data: dict, materials: dict) -> dict:
 
 def _watch(data: dict, materials: dict, built: Built) -> Watch:
     from icrit.discrete.fem import node_masses
-    from icrit.model.mesh import region_cell_sizes
+    from icrit.model.mesh import Mesh, region_cell_sizes
 
     problem = built.problem
     mesh = problem.mesh
+    assert isinstance(mesh, Mesh)          # a plane set-up: its problem has a 2D mesh
     L_i = data["mesh"]["impactor_length"]
     # Read-outs: the impactor's mean velocity along z and its nose (lowest node) position.
     node_mass = node_masses(problem)

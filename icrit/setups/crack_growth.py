@@ -128,6 +128,7 @@ def _growth_watch(data: dict, materials: dict, built: Built, study: str, probes:
     count in the record."""
     material = single_material(materials, study)
     mesh = built.problem.mesh
+    assert isinstance(mesh, Mesh)          # a plane set-up: its problem has a 2D mesh
     (rule,) = built.rules
     observer = GrowthFigures(rule, material, data["body"]["analysis"], data["study"]["arrest_gap"])
     body = mesh.cell_groups.get("body", np.arange(mesh.n_cells)) if data["fracture"][TIP]["mirror"] \

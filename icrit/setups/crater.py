@@ -109,7 +109,7 @@ from icrit.discrete.fem import node_masses
 from icrit.errors import InputError
 from icrit.model.description import Key
 from icrit.model.materials import Material
-from icrit.model.mesh import REGION_CELL_REFUSE, region_cell_sizes
+from icrit.model.mesh import REGION_CELL_REFUSE, Mesh, region_cell_sizes
 from icrit.model.mesh_generators.half_space_and_impactor import NAME as GENERATOR
 from icrit.model.mesh_generators.half_space_and_impactor import check_sizes
 from icrit.rules.element import ElementStressRule
@@ -509,6 +509,7 @@ def _watch(data: dict, materials: dict, built: Built) -> Watch:
     spec = data["mesh"]
     problem = built.problem
     mesh = problem.mesh
+    assert isinstance(mesh, Mesh)          # a plane set-up: its problem has a 2D mesh
     contact = next((rule for rule in built.rules if isinstance(rule, UnilateralContactRule)
                     and rule.name == INTERFACE), None)
     criteria = [rule for rule in built.rules if isinstance(rule, ElementStressRule)]

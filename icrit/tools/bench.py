@@ -60,8 +60,9 @@ TARGET_SECONDS = 2.0
 #: Substeps taken before the clock starts (compilation, caches).
 WARM_UP = 3
 
-#: Cell types measured, in order.
+#: Cell types measured, in order, in 2D and 3D (``icrit bench --dim 3``).
 CELL_TYPES = ("quad", "tri")
+SOLID_CELL_TYPES = ("hex", "tet")
 
 
 def _array_bytes(obj, seen=None) -> int:
@@ -112,8 +113,41 @@ def square_problem(n_cells: int, cell_type: str = "quad") -> Problem:
     return Problem(mesh, (material,), "plane_strain", loads)
 
 
+def cube_side(n_cells: int, cell_type: str = "hex") -> int:
+    """Cubes per side of the solid benchmark's mesh of about ``n_cells`` cells (a tetrahedral
+    cube holds six, as in the Akantu peer's box).
+
+    >>> cube_side(1000, "hex"), cube_side(6000, "tet")
+    (10, 10)
+    """
+    per_cube = 1 if cell_type == "hex" else 6
+    return max(1, int(round((n_cells / per_cube) ** (1.0 / 3.0))))
+
+
+def cube_problem(n_cells: int, cell_type: str = "hex") -> Problem:
+    """A cube of about ``n_cells`` hexahedra (or tetrahedra, six per cube) of size d of
+    Homalite-100, set in motion by a smooth initial velocity that keeps every cell busy.
+
+    >>> cube_problem(1000).mesh.n_cells
+    1000
+    """
+    from icrit.model.volume_mesh import box
+
+    material = get_material("homalite-100")
+    side = cube_side(n_cells, cell_type)
+    length = side * material.d
+    mesh = box(length, length, length, side, side, side, cell_type=cell_type)
+
+    def velocity(p):
+        return np.column_stack([np.sin(p[:, 1] / length * 3.0), np.sin(p[:, 2] / length * 2.0),
+                                np.sin(p[:, 0] / length * 2.5)])
+
+    return Problem(mesh, (material,), "solid", (InitialVelocity(velocity),))
+
+
 class _BackendCase:
-    """A backend with criterion (5) on both normal stresses of every cell, stepped as a run steps it."""
+    """A backend with criterion (5) on the normal stresses of every cell (xx, yy and, in solid
+    runs, zz), stepped as a run steps it."""
 
     def __init__(self, problem: Problem, backend_name: str, workdir: Path, threads: int = 1):
         self.problem = problem
@@ -122,7 +156,8 @@ class _BackendCase:
         #: The substep, 0.9 of the stability limit of the tied mesh.
         self.dt = 0.9 * self.backend.critical_dt()
         self.backend.start(self.dt)
-        self.rule = ElementStressRule(directions=("x", "y"), action="none")
+        solid = problem.mesh.points.shape[1] == 3
+        self.rule = ElementStressRule(directions=("x", "y", "z") if solid else ("x", "y"), action="none")
         self.rule.attach(self.backend, problem, self.dt)
         self.step = 0
 
@@ -184,9 +219,9 @@ def _rates(n_cells: int, substeps: int, seconds: list[float]) -> dict:
 
 def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool = False,
                  backend_name: str = "numpy", bandwidth_gb_s: float | None = None,
-                 threads: tuple[int, ...] = (1,)) -> list[dict]:
-    """The rows of one mesh size, Q4 and T3 at each thread count: ``repeats`` rounds in which
-    every case takes one block.
+                 threads: tuple[int, ...] = (1,), dim: int = 2) -> list[dict]:
+    """The rows of one mesh size, Q4 and T3 (or, ``dim`` = 3, hexahedra and tetrahedra) at each
+    thread count: ``repeats`` rounds in which every case takes one block.
 
     Parameters
     ----------
@@ -204,15 +239,22 @@ def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool 
         One core's measured bandwidth: with it each one-thread row gets its ``bandwidth_fraction``.
     threads : tuple of int
         The kernel thread counts measured (numpy backend option ``threads``).
+    dim : int
+        2 (:func:`square_problem`) or 3 (:func:`cube_problem`; no baseline there).
     """
     if not (isinstance(repeats, (int, np.integer)) and repeats >= 1):
         raise InputError("--repeats", repeats, "a number of repeats >= 1")
+    if dim not in (2, 3):
+        raise InputError("--dim", dim, "2 or 3")
+    if dim == 3 and baseline:
+        raise InputError("--baseline", "with --dim 3", "the plain-numpy baseline in 2D only")
+    cell_types, make_problem = (SOLID_CELL_TYPES, cube_problem) if dim == 3 else (CELL_TYPES, square_problem)
     icrit: dict[tuple[str, int], _BackendCase] = {}
     plain: dict[str, _BaselineCase] = {}
     with tempfile.TemporaryDirectory() as work:
         try:
-            for cell_type in CELL_TYPES:
-                problem = square_problem(n_cells, cell_type)
+            for cell_type in cell_types:
+                problem = make_problem(n_cells, cell_type)
                 for count in threads:
                     folder = Path(work) / f"{cell_type}-{count}"
                     folder.mkdir()
@@ -221,7 +263,7 @@ def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool 
                     plain[cell_type] = _BaselineCase(problem, icrit[cell_type, threads[0]].dt)
             # The turns of a round: each mesh's backend at each thread count, then its baseline.
             turns: list[tuple[str, str, _BackendCase | _BaselineCase]] = []
-            for cell_type in CELL_TYPES:
+            for cell_type in cell_types:
                 for count in threads:
                     turns.append((cell_type, f"icrit-{count}", icrit[cell_type, count]))
                 if cell_type in plain:
@@ -271,15 +313,21 @@ def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool 
 def measure_peer(script: Path, python: str, n_cells: int, cell_type: str, steps: int = 200) -> dict:
     """Run a peer code's benchmark script (one JSON line on stdout) on the same kind of mesh.
 
-    The script is called as ``python script --nx N --ny N --steps S --elem E --json``
-    (the interface of the Akantu peer measurement); its JSON is returned as is.
+    The script is called as ``python script --nx N --ny N [--nz N] --steps S --elem E --json``
+    (the interface of the Akantu peer measurements, 2D and 3D); its JSON is returned as is.
     """
     import subprocess
 
-    side = square_side(n_cells, cell_type)
-    elem = "quadrangle_4" if cell_type == "quad" else "triangle_3"
-    done = subprocess.run([python, str(script), "--nx", str(side), "--ny", str(side), "--steps", str(steps),
-                           "--elem", elem, "--json"], capture_output=True, text=True, timeout=3600)
+    if cell_type in SOLID_CELL_TYPES:
+        side = cube_side(n_cells, cell_type)
+        elem = "hexahedron_8" if cell_type == "hex" else "tetrahedron_4"
+        sides = ["--nx", str(side), "--ny", str(side), "--nz", str(side)]
+    else:
+        side = square_side(n_cells, cell_type)
+        elem = "quadrangle_4" if cell_type == "quad" else "triangle_3"
+        sides = ["--nx", str(side), "--ny", str(side)]
+    done = subprocess.run([python, str(script), *sides, "--steps", str(steps), "--elem", elem, "--json"],
+                          capture_output=True, text=True, timeout=3600)
     if done.returncode != 0:
         from icrit.errors import SolverError
 
@@ -310,14 +358,16 @@ def _row_line(row: dict) -> str:
 def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=None,
                           peer_script: Path | None = None, peer_python: str | None = None,
                           peer_max_cells: int = 200_000, repeats: int = 3, baseline: bool = False,
-                          bandwidth_megabytes: float = 80.0, threads: tuple[int, ...] = (1,)) -> dict:
+                          bandwidth_megabytes: float = 80.0, threads: tuple[int, ...] = (1,),
+                          dim: int = 2) -> dict:
     """Measure Q4 and T3 at each cell count; write JSON to ``out``; return the report.
 
     The memory bandwidth is measured first (3 arrays of ``bandwidth_megabytes``), then every size
     (:func:`measure_size`: ``repeats`` rounds, with the plain-numpy baseline when ``baseline``).
     With ``peer_script`` (and the interpreter ``peer_python`` that has the peer code installed),
     the peer is measured in the same run on the same mesh sizes up to ``peer_max_cells``, and the
-    speed ratio is reported. ``threads`` are the kernel thread counts measured at every size.
+    speed ratio is reported. ``threads`` are the kernel thread counts measured at every size;
+    ``dim`` = 3 measures hexahedra and tetrahedra (:func:`cube_problem`) instead of Q4 and T3.
     """
     if not (isinstance(repeats, (int, np.integer)) and repeats >= 1):
         raise InputError("--repeats", repeats, "a number of repeats >= 1")
@@ -333,7 +383,7 @@ def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=
         for n in counts:
             peers: dict[str, dict] = {}         # one peer measurement per mesh, whatever the threads
             for result in measure_size(n, steps, repeats, baseline, bandwidth_gb_s=bandwidth["bandwidth_gb_s"],
-                                       threads=tuple(threads)):
+                                       threads=tuple(threads), dim=dim):
                 if peer_script is not None and n <= peer_max_cells:
                     if result["cell_type"] not in peers:
                         peers[result["cell_type"]] = measure_peer(Path(peer_script), peer_python or "python3", n,
@@ -346,7 +396,9 @@ def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=
                 if echo:
                     echo(_row_line(result))
     report = {
-        "icrit_version": __version__, "benchmark": "numpy backend, plane strain, criterion (5) on xx and yy",
+        "icrit_version": __version__,
+        "benchmark": ("numpy backend, solid, criterion (5) on xx, yy and zz" if dim == 3
+                      else "numpy backend, plane strain, criterion (5) on xx and yy"),
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpu_count": os.cpu_count(), "python": platform.python_version()},
         "repeats": repeats, "blas_threads": 1, "kernel_threads": list(threads), "bandwidth": bandwidth,
