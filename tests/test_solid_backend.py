@@ -116,8 +116,9 @@ def test_a_slab_held_in_z_is_the_plane_strain_mesh(tmp_path):
 # ------------------------------------------------------------------ threads, fields, errors
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="the machine has one core")
 # The threaded kernel of each cell shape compiles in ~5-10 s on a cold cache: the default run
-# takes the hexahedral one, the long run the tetrahedral one too.
-@pytest.mark.parametrize("cell_type", ["hex", pytest.param("tet", marks=pytest.mark.long)])
+# compiles the threaded plane one only (tests/test_threads.py), the long run these.
+@pytest.mark.long
+@pytest.mark.parametrize("cell_type", ["hex", "tet"])
 def test_threaded_solid_kernel_follows_the_serial_one(tmp_path, cell_type):
     mesh = box(6 * H, 5 * H, 4 * H, 6, 5, 4, cell_type=cell_type)
     loads = [Pressure("xmax", Constant(P)), Symmetry("zmin", 2), InitialVelocity(velocity_3d)]

@@ -3,7 +3,8 @@
 In the split-node model of section 8 of the seed paper the elements share no
 nodes; the degrees of freedom of nodes at the same position are coupled, so that
 until a release the solution equals that of a conforming mesh. A
-:class:`CoupleSets` keeps this bookkeeping for an :class:`icrit.model.mesh.Mesh`:
+:class:`CoupleSets` keeps this bookkeeping for an :class:`icrit.model.mesh.Mesh`
+or an :class:`icrit.model.volume_mesh.VolumeMesh`:
 
 - ``tie[n]`` is the *site* of node ``n``. Site ids are node indices: each set is
   represented by its smallest node, so ``tie[tie] == tie`` and every value of
@@ -27,6 +28,14 @@ until a release the solution equals that of a conforming mesh. A
   that way (the site is then a crack tip rather than a crack face).
 - In axisymmetric runs x = r and y = z: ``"x"`` is σrr (cylindrical crack
   surfaces), ``"y"`` is σzz (disc-like crack surfaces).
+- On a :class:`~icrit.model.volume_mesh.VolumeMesh` (solid runs) the lines are planes:
+  ``"x"``, ``"y"`` and ``"z"`` split a set by the plane x = x_site, y = y_site or
+  z = z_site, with the same side rule and the same ``1e-9·h`` tolerance; ``"both"``
+  (alias ``"all"``) still takes every node apart. A set of a hexahedral mesh holds up
+  to 8 nodes (more with tetrahedra). Two directions met at once split a set into
+  quarters, which is two successive single-direction releases: release the sets in
+  the first direction, then the parts (the ``new_sites`` of its records, and the sets
+  that did not split) in the second. ``"both"`` is the three directions at once.
 - Element death (:meth:`CoupleSets.kill`): a node whose cells are all dead leaves
   its set and becomes a private site, so that nothing stays tied to dead material.
 
@@ -43,31 +52,50 @@ Examples
 []
 >>> len(sets.nodes_of(centre)), bool(sets.can_split([centre], "y")[0])
 (2, True)
+
+In 3D the interior site of a 2 × 2 × 2 box of hexahedra splits into halves, then quarters:
+
+>>> from icrit.model.volume_mesh import box
+>>> solid = CoupleSets(*split_nodes(box(2.0, 2.0, 2.0, 2, 2, 2)))
+>>> middle = int(solid.tie[solid.mesh.cells[0, 6]])
+>>> halves = solid.release([middle], "z")[0].new_sites
+>>> [len(r.new_sites) for r in solid.release(halves, "x")], solid.splits_left(halves[0])
+([2, 2], ('y', 'both'))
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
 
 from icrit.errors import InputError
 from icrit.model.mesh import Mesh
+from icrit.model.volume_mesh import VolumeMesh
 
-#: Release directions: split left/right, bottom/top, or every node apart.
+#: Release directions of a 2D mesh: split left/right, bottom/top, or every node apart.
 DIRECTIONS = ("x", "y", "both")
+#: Release directions of a 3D mesh: split by the plane x, y or z = const, or every node apart.
+DIRECTIONS_3D = ("x", "y", "z", "both")
 _ALIASES = {"x": "x", "y": "y", "both": "both", "all": "both"}
+_ALIASES_3D = {**_ALIASES, "z": "z"}
 
 # Per-node side bits (see CoupleSets._node_bits): for x, 1 = only left cells, 2 = only right
-# cells, 4 = cells on both sides; the same shifted by 3 for y.
-_AXIS_SHIFT = {"x": 0, "y": 3}
+# cells, 4 = cells on both sides; the same shifted by 3 for y and by 6 for z.
+_AXIS_SHIFT = {"x": 0, "y": 3, "z": 6}
+
+# The mesh type of a CoupleSets: its ``mesh`` is the one it was made from.
+MeshT = TypeVar("MeshT", Mesh, VolumeMesh)
 
 
-def _direction(direction: str) -> str:
-    if direction not in _ALIASES:
-        raise InputError("release.direction", direction, "'x', 'y', 'both' or 'all'")
-    return _ALIASES[direction]
+def _direction(direction: str, dim: int = 2) -> str:
+    aliases = _ALIASES if dim == 2 else _ALIASES_3D
+    if direction not in aliases:
+        allowed = "'x', 'y', 'both' or 'all'" if dim == 2 else "'x', 'y', 'z', 'both' or 'all'"
+        raise InputError("release.direction", direction, allowed)
+    return aliases[direction]
 
 
 @dataclass(frozen=True)
@@ -78,9 +106,9 @@ class ReleaseRecord:
     site: int
     #: Sites of the sets it became, increasing (the first is ``site`` unless its node died).
     new_sites: tuple
-    #: ``"x"``, ``"y"``, ``"both"`` or ``"kill"`` (element death).
+    #: ``"x"``, ``"y"``, ``"z"`` (3D), ``"both"`` or ``"kill"`` (element death).
     direction: str
-    #: Position ``(x, y)`` of the site (``(r, z)`` in axisymmetric runs).
+    #: Position ``(x, y)`` of the site (``(r, z)`` in axisymmetric runs, ``(x, y, z)`` in 3D).
     position: tuple
 
 
@@ -119,13 +147,13 @@ def coincident_tie(points: np.ndarray, tolerance: float) -> np.ndarray:
     return first[label].astype(np.int64)
 
 
-class CoupleSets:
+class CoupleSets(Generic[MeshT]):
     """Which coincident nodes are still tied, and how each set may still split.
 
     Parameters
     ----------
-    mesh : Mesh
-        A (usually split-node) mesh.
+    mesh : Mesh or VolumeMesh
+        A (usually split-node) mesh, 2D or 3D.
     tie : array_like of int, optional
         Any labelling of the nodes, one label per node, equal labels = one set (e.g. the
         ``tie`` of :func:`icrit.model.meshing.split_nodes`). ``None``: every node alone. The
@@ -138,7 +166,7 @@ class CoupleSets:
     The criterion quantity of a set: the paper evaluates (5) at the node where the
     elements meet; here it is the mean normal stress of the live cells around the set
     (the cells of its nodes), in the direction that would split it (σxx for ``"x"``,
-    σyy for ``"y"``). :meth:`averaging_operator` gives the averaging as a sparse
+    σyy for ``"y"``, σzz for ``"z"``). :meth:`averaging_operator` gives the averaging as a sparse
     matrix; since it is linear, the time window of the mean equals the mean of the
     cells' windows, so per-cell windows can be kept and mapped.
 
@@ -156,13 +184,19 @@ class CoupleSets:
     ((4, 3), [1.0, 1.0, 1.0, 1.0])
     """
 
-    def __init__(self, mesh: Mesh, tie=None, *, tolerance: float = 1e-6):
-        if not isinstance(mesh, Mesh):
-            raise InputError("couple_sets.mesh", type(mesh).__name__, "an icrit.model.mesh.Mesh")
-        self.mesh = mesh
+    def __init__(self, mesh: MeshT, tie=None, *, tolerance: float = 1e-6):
+        if not isinstance(mesh, (Mesh, VolumeMesh)):
+            raise InputError("couple_sets.mesh", type(mesh).__name__,
+                             "an icrit.model.mesh.Mesh or an icrit.model.volume_mesh.VolumeMesh")
+        self.mesh: MeshT = mesh
         n_nodes, n_cells, nen = mesh.n_nodes, mesh.n_cells, mesh.nodes_per_cell
         self._n_nodes = n_nodes
         points = mesh.points
+        self._dim = points.shape[1]
+        #: The release directions of this mesh: :data:`DIRECTIONS`, or :data:`DIRECTIONS_3D` in 3D.
+        self.directions = DIRECTIONS if self._dim == 2 else DIRECTIONS_3D
+        # Three side bits per axis: 6 fit a byte (2D), 9 need two.
+        self._bits_type: type[np.unsignedinteger] = np.uint8 if self._dim == 2 else np.uint16
 
         # Node-cell incidences, with the side of each cell as seen from the node.
         self._inc_node = mesh.cells.ravel().copy()
@@ -172,7 +206,7 @@ class CoupleSets:
         cell_tol = 1e-9 * sizes[self._inc_cell]
         offset = centroids[self._inc_cell] - points[self._inc_node]
         # |offset| <= 1e-9 h counts as the positive side (see the module notes).
-        self._inc_positive = offset >= -cell_tol[:, None]            # (n_inc, 2): x, y
+        self._inc_positive = offset >= -cell_tol[:, None]            # (n_inc, dim): x, y (, z)
         self._alive = np.ones(n_cells, dtype=bool)
         has_cells = np.zeros(n_nodes, dtype=bool)
         has_cells[self._inc_node] = True
@@ -192,7 +226,8 @@ class CoupleSets:
         self._tie = first[inverse].astype(np.int64)
 
         allowed = float(tolerance) * (float(sizes.min()) if len(sizes) else 1.0)
-        gap = np.hypot(*(points - points[self._tie]).T) if n_nodes else np.zeros(0)
+        # hypot over the coordinates: hypot(dx, dy) in 2D, hypot(hypot(dx, dy), dz) in 3D.
+        gap = np.hypot.reduce(points - points[self._tie], axis=1) if n_nodes else np.zeros(0)
         if gap.size and gap.max() > allowed:
             bad = int(np.argmax(gap))
             raise InputError("couple_sets.tie",
@@ -205,8 +240,8 @@ class CoupleSets:
                 raise InputError("couple_sets.tie", f"cell {int(np.flatnonzero(twice)[0])} has two nodes "
                                  "in one set", "the nodes of each cell in different sets")
 
-        self._node_bits = np.zeros(n_nodes, dtype=np.uint8)
-        self._site_bits = np.zeros(n_nodes, dtype=np.uint8)
+        self._node_bits = np.zeros(n_nodes, dtype=self._bits_type)
+        self._site_bits = np.zeros(n_nodes, dtype=self._bits_type)
         self._site_size = np.zeros(n_nodes, dtype=np.int64)
         self._update_node_bits(np.ones(len(self._inc_node), dtype=bool))
         self._update_sites(np.arange(n_nodes))
@@ -220,7 +255,7 @@ class CoupleSets:
         self._neighbourhoods()
 
     @classmethod
-    def from_mesh(cls, mesh: Mesh, tie=None, *, tolerance: float = 1e-6) -> CoupleSets:
+    def from_mesh(cls, mesh: MeshT, tie=None, *, tolerance: float = 1e-6) -> CoupleSets[MeshT]:
         """Couple sets of ``mesh``; with ``tie=None`` every group of coincident nodes is tied.
 
         Nodes within ``tolerance × (shortest cell edge)`` of each other count as coincident.
@@ -246,15 +281,16 @@ class CoupleSets:
         nodes = np.flatnonzero(touched)
         use = touched[self._inc_node] & self._alive[self._inc_cell]
         inc_node = self._inc_node[use]
-        bits = np.zeros(self._n_nodes, dtype=np.uint8)
-        for axis, shift in ((0, 0), (1, 3)):
+        bits = np.zeros(self._n_nodes, dtype=self._bits_type)
+        for axis, name in enumerate("xyz"[:self._dim]):
+            shift = _AXIS_SHIFT[name]
             positive = self._inc_positive[use, axis]
             has_neg = np.zeros(self._n_nodes, dtype=bool)
             has_pos = np.zeros(self._n_nodes, dtype=bool)
             has_neg[inc_node[~positive]] = True
             has_pos[inc_node[positive]] = True
             code = np.where(has_neg & has_pos, 4, np.where(has_neg, 1, np.where(has_pos, 2, 0)))
-            bits |= (code << shift).astype(np.uint8)
+            bits |= (code << shift).astype(self._bits_type)
         self._node_bits[nodes] = bits[nodes]
 
     def _update_sites(self, nodes: np.ndarray) -> None:
@@ -324,7 +360,7 @@ class CoupleSets:
 
     @property
     def positions(self) -> np.ndarray:
-        """Node positions (a read-only view of the mesh's points), shape (n_nodes, 2)."""
+        """Node positions (a read-only view of the mesh's points), shape (n_nodes, 2) or (n_nodes, 3)."""
         view = self.mesh.points.view()
         view.flags.writeable = False
         return view
@@ -362,24 +398,25 @@ class CoupleSets:
         return np.unique(self._inc_cell[use])
 
     def position(self, site: int) -> np.ndarray:
-        """Position of a site, shape (2,)."""
+        """Position of a site, shape (2,) or (3,)."""
         return self.mesh.points[int(self._check_sites([site], "couple_sets.site")[0])].copy()
 
     def can_split(self, sites, direction: str) -> np.ndarray:
         """For each given site (in the given order): can its set still split in ``direction``?"""
-        direction = _direction(direction)
+        direction = _direction(direction, self._dim)
         sites = np.asarray(sites, dtype=np.int64).ravel()
         self._check_sites(sites, "couple_sets.sites")
         return self._can_mask(direction)[sites]
 
     def splits_left(self, site: int) -> tuple:
-        """The directions in which the set ``site`` can still split, e.g. ``("y", "both")``."""
+        """The directions in which the set ``site`` can still split, e.g. ``("y", "both")``
+        (in the order of :attr:`directions`)."""
         site = int(self._check_sites([site], "couple_sets.site")[0])
-        return tuple(d for d in DIRECTIONS if self._can_mask(d)[site])
+        return tuple(d for d in self.directions if self._can_mask(d)[site])
 
     def candidates(self, direction: str) -> np.ndarray:
         """Sites whose sets can still split in ``direction``, increasing."""
-        direction = _direction(direction)
+        direction = _direction(direction, self._dim)
         key = ("candidates", direction, self._version)
         if key not in self._cache:
             candidates = np.flatnonzero(self._can_mask(direction))
@@ -392,7 +429,7 @@ class CoupleSets:
 
         Row ``i`` belongs to ``candidates(direction)[i]`` and holds ``1/k`` in the columns
         of the ``k`` live cells around that set, so ``A @ cell_values`` is the mean of a
-        cell quantity over each set (σxx windows for ``"x"``, σyy for ``"y"``). Built in
+        cell quantity over each set (σxx windows for ``"x"``, σyy for ``"y"``, σzz for ``"z"``). Built in
         O(n_nodes) numpy operations and cached until the sets change (see :attr:`version`).
 
         Returns
@@ -400,7 +437,7 @@ class CoupleSets:
         scipy.sparse.csr_matrix
             Shape (n_candidates, n_cells).
         """
-        direction = _direction(direction)
+        direction = _direction(direction, self._dim)
         key = ("operator", direction, self._version)
         if key not in self._cache:
             candidates = self.candidates(direction)
@@ -437,7 +474,7 @@ class CoupleSets:
         >>> sites.tolist() == sets.candidates("x")[:2].tolist(), A.shape
         (True, (2, 3))
         """
-        direction = _direction(direction)
+        direction = _direction(direction, self._dim)
         cells = np.unique(np.asarray(cells, dtype=np.int64).ravel())
         n_cells = self.mesh.n_cells
         if cells.size and (cells[0] < 0 or cells[-1] >= n_cells):
@@ -488,14 +525,15 @@ class CoupleSets:
         Parameters
         ----------
         cell_values : array_like, shape (n_cells,) or (n_cells, k)
-        direction : {"x", "y", "both", "all"}
+        direction : {"x", "y", "z", "both", "all"}
+            ``"z"`` on a VolumeMesh only.
 
         Returns
         -------
         numpy.ndarray, shape (n_candidates,) or (n_candidates, k)
             Row ``i`` belongs to ``candidates(direction)[i]``.
         """
-        direction = _direction(direction)
+        direction = _direction(direction, self._dim)
         values = np.asarray(cell_values, dtype=float)
         if values.shape[0] != self.mesh.n_cells:
             raise InputError("set_means.cell_values", values.shape, f"one row per cell ({self.mesh.n_cells})")
@@ -572,22 +610,24 @@ class CoupleSets:
         """Split the sets of ``sites`` in ``direction``.
 
         ``"x"`` separates the nodes whose cells lie left of the site from those on the
-        right, ``"y"`` bottom from top, ``"both"``/``"all"`` takes every node apart.
-        Sets that cannot split that way (already apart, a single node, a straddling
-        node) are left alone.
+        right, ``"y"`` bottom from top, ``"z"`` (3D) below from above, ``"both"``/``"all"``
+        takes every node apart. Sets that cannot split that way (already apart, a single
+        node, a straddling node) are left alone. To split sets in two directions (into
+        quarters in 3D) release them in one direction, then their parts in the other.
 
         Parameters
         ----------
         sites : array_like of int
             Current site ids.
-        direction : {"x", "y", "both", "all"}
+        direction : {"x", "y", "z", "both", "all"}
+            ``"z"`` on a VolumeMesh only.
 
         Returns
         -------
         list of ReleaseRecord
             One per set that actually changed, by increasing site.
         """
-        direction = _direction(direction)
+        direction = _direction(direction, self._dim)
         sites = self._check_sites(sites, "release.sites")
         sites = sites[self._can_mask(direction)[sites]]
         if not sites.size:
@@ -599,7 +639,7 @@ class CoupleSets:
         if direction == "both":
             new = nodes
         else:
-            side = (self._node_bits[nodes] >> _AXIS_SHIFT[direction]) & 3   # 1 left/bottom, 2 right/top
+            side = (self._node_bits[nodes] >> _AXIS_SHIFT[direction]) & 3   # 1 negative side, 2 positive
             # Nodes are increasing, so the first of each (set, side) group is its smallest node.
             _, first, inverse = np.unique(old * 4 + side, return_index=True, return_inverse=True)
             new = nodes[first][inverse.ravel()]

@@ -1,12 +1,13 @@
 """Mesh builders: split-node meshes, graded grids, gmsh rectangles and mesh files.
 
 Everything here returns a plain :class:`icrit.model.mesh.Mesh` (cells counter-clockwise,
-boundary edges oriented with the body on their left):
+boundary edges oriented with the body on their left), and :func:`split_nodes` a
+:class:`icrit.model.volume_mesh.VolumeMesh` when given one:
 
 - :func:`split_nodes` gives chosen cells nodes of their own, so that coincident
   nodes form the couple sets of :class:`icrit.discrete.couples.CoupleSets` (section 8 of
   the seed paper: "the finite elements representing the fractured media
-  initially have no common nodes");
+  initially have no common nodes"), in 2D and 3D;
 - :func:`graded_coords` makes grid lines for :func:`icrit.model.mesh.rectangle` with
   spacing ``h_fine`` in a band and geometric growth outside it;
 - :func:`gmsh_rectangle` meshes a rectangle with gmsh (quads or triangles),
@@ -31,12 +32,14 @@ import os
 import signal
 import threading
 from pathlib import Path
+from typing import overload
 
 import numpy as np
 
 from icrit.budget import check_cells
 from icrit.errors import InputError, SolverError
 from icrit.model.mesh import MESH_KEYS, Mesh
+from icrit.model.volume_mesh import HEX_FACES, TET_FACES, VolumeMesh, _oriented_keys
 
 #: Sides of a rectangle, in counter-clockwise order from the bottom edge.
 SIDES = ("bottom", "right", "top", "left")
@@ -140,43 +143,10 @@ def _compact_nodes(points, cells, edge_groups, node_groups):
 
 
 # ------------------------------------------------------------------ split nodes
-def split_nodes(mesh: Mesh, cells=None) -> tuple[Mesh, np.ndarray]:
-    """Give cells nodes of their own, tied into couple sets.
+def _split_region(mesh, cells) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The node copies of :func:`split_nodes`, for a 2D or a 3D mesh.
 
-    Every node that a chosen cell shares with any other cell is duplicated, so that
-    each chosen cell ends up with private nodes; coincident copies are tied to one
-    site. Cells outside the region stay conforming with each other: where a node is
-    shared by a region cell and non-region cells, the non-region cells keep the
-    original node and each region cell gets a copy. Where all cells of a node are in
-    the region, the first of them keeps the original node.
-
-    Parameters
-    ----------
-    mesh : Mesh
-        A conforming mesh.
-    cells : array_like of int or bool, optional
-        The region: cell indices or a boolean mask (default: every cell).
-
-    Returns
-    -------
-    mesh : Mesh
-        The split mesh. Nodes ``0 .. mesh.n_nodes-1`` keep their index and position;
-        copies are appended. Cell groups are unchanged; each edge of an edge group
-        refers to the nodes of the cell that owns the edge; node groups list every copy.
-    tie : numpy.ndarray of int64
-        ``tie[n]`` is the original node index of node ``n`` (the site of its couple
-        set), so ``tie[:n_original] == arange(n_original)``; ready for
-        :class:`icrit.model.problem.Problem` and :class:`icrit.discrete.couples.CoupleSets`.
-
-    Examples
-    --------
-    >>> from icrit.model.mesh import rectangle
-    >>> m = rectangle(2.0, 2.0, nx=2, ny=2)
-    >>> split, tie = split_nodes(m, cells=[0])      # only cell 0 gets private nodes
-    >>> split.n_nodes - m.n_nodes                   # its 3 nodes shared with others are copied
-    3
-    >>> bool((split.points[tie] == split.points).all())
-    True
+    Returns ``(new_cells, tie, points)`` of the split mesh (see :func:`split_nodes`).
     """
     n_nodes, n_cells, nen = mesh.n_nodes, mesh.n_cells, mesh.nodes_per_cell
     region = np.zeros(n_cells, dtype=bool)
@@ -214,6 +184,120 @@ def split_nodes(mesh: Mesh, cells=None) -> tuple[Mesh, np.ndarray]:
     new_cells = new_flat.reshape(n_cells, nen)
     tie = np.concatenate([np.arange(n_nodes, dtype=np.int64), copied_from])
     points = np.concatenate([mesh.points, mesh.points[copied_from]])
+    return new_cells, tie, points
+
+
+def _split_node_groups(node_groups: dict, tie: np.ndarray, n_nodes: int) -> dict:
+    """Node groups of the split mesh: every copy of a member node."""
+    split_groups = {}
+    for name, nodes in node_groups.items():
+        member = np.zeros(n_nodes, dtype=bool)
+        member[np.asarray(nodes, dtype=np.int64)] = True
+        split_groups[name] = np.flatnonzero(member[tie])
+    return split_groups
+
+
+def _face_owners(mesh: VolumeMesh, faces: np.ndarray) -> np.ndarray:
+    """The cell whose own outward face each row of ``faces`` is (-1 if none).
+
+    A face of a :class:`VolumeMesh` group is some cell's face in that cell's outward order
+    (checked when the mesh is made); the cell on its other side holds it reversed, so the
+    oriented face names one cell.
+    """
+    k = faces.shape[1]
+    local = HEX_FACES if mesh.cell_type == "hex" else TET_FACES
+    own = mesh.cells[:, local].reshape(-1, k)
+    owner_of_own = np.repeat(np.arange(mesh.n_cells, dtype=np.int64), len(local))
+    # Only the cells' faces whose nodes are all on some group face can match (keeps the sort small).
+    listed = np.zeros(mesh.n_nodes, dtype=bool)
+    listed[faces.ravel()] = True
+    near = listed[own].all(axis=1)
+    own, owner_of_own = own[near], owner_of_own[near]
+    _, inverse = np.unique(np.concatenate([_oriented_keys(own), _oriented_keys(faces)]), axis=0,
+                           return_inverse=True)
+    inverse = inverse.reshape(-1)
+    owner_of_key = np.full(int(inverse.max()) + 1 if inverse.size else 0, -1, dtype=np.int64)
+    owner_of_key[inverse[:len(own)]] = owner_of_own
+    return owner_of_key[inverse[len(own):]]
+
+
+def _split_volume_mesh(mesh: VolumeMesh, cells) -> tuple[VolumeMesh, np.ndarray]:
+    """:func:`split_nodes` for a :class:`VolumeMesh`: face groups follow their owning cells."""
+    new_cells, tie, points = _split_region(mesh, cells)
+    face_groups = {}
+    for name, faces in mesh.face_groups.items():
+        if not len(faces):
+            face_groups[name] = faces.copy()
+            continue
+        owner = _face_owners(mesh, faces)
+        if np.any(owner < 0):
+            bad = faces[np.flatnonzero(owner < 0)[0]]
+            raise InputError(f"mesh.face_groups[{name!r}]", f"face {bad.tolist()} is no cell's outward face",
+                             "faces of the mesh's cells in their outward order")
+        # Each face node's place in its owning cell: the split cell's node there, in the group's order.
+        place = np.argmax(mesh.cells[owner][:, None, :] == faces[:, :, None], axis=2)
+        face_groups[name] = new_cells[owner[:, None], place]
+    split = VolumeMesh(points, new_cells, mesh.cell_type, face_groups=face_groups,
+                       cell_groups=dict(mesh.cell_groups),
+                       node_groups=_split_node_groups(mesh.node_groups, tie, mesh.n_nodes))
+    return split, tie
+
+
+@overload
+def split_nodes(mesh: Mesh, cells=None) -> tuple[Mesh, np.ndarray]: ...
+
+
+@overload
+def split_nodes(mesh: VolumeMesh, cells=None) -> tuple[VolumeMesh, np.ndarray]: ...
+
+
+def split_nodes(mesh: Mesh | VolumeMesh, cells=None) -> tuple[Mesh | VolumeMesh, np.ndarray]:
+    """Give cells nodes of their own, tied into couple sets.
+
+    Every node that a chosen cell shares with any other cell is duplicated, so that
+    each chosen cell ends up with private nodes; coincident copies are tied to one
+    site. Cells outside the region stay conforming with each other: where a node is
+    shared by a region cell and non-region cells, the non-region cells keep the
+    original node and each region cell gets a copy. Where all cells of a node are in
+    the region, the first of them keeps the original node.
+
+    Parameters
+    ----------
+    mesh : Mesh or VolumeMesh
+        A conforming mesh (2D, or 3D of hexahedra or tetrahedra).
+    cells : array_like of int or bool, optional
+        The region: cell indices or a boolean mask (default: every cell).
+
+    Returns
+    -------
+    mesh : Mesh or VolumeMesh
+        The split mesh, of the type given. Nodes ``0 .. mesh.n_nodes-1`` keep their index and
+        position; copies are appended. Cell groups are unchanged; each edge of an edge group
+        (each face of a face group of a VolumeMesh) refers to the nodes of the cell that owns
+        it, in the group's own node order; node groups list every copy.
+    tie : numpy.ndarray of int64
+        ``tie[n]`` is the original node index of node ``n`` (the site of its couple
+        set), so ``tie[:n_original] == arange(n_original)``; ready for
+        :class:`icrit.model.problem.Problem` and :class:`icrit.discrete.couples.CoupleSets`.
+
+    Examples
+    --------
+    >>> from icrit.model.mesh import rectangle
+    >>> m = rectangle(2.0, 2.0, nx=2, ny=2)
+    >>> split, tie = split_nodes(m, cells=[0])      # only cell 0 gets private nodes
+    >>> split.n_nodes - m.n_nodes                   # its 3 nodes shared with others are copied
+    3
+    >>> bool((split.points[tie] == split.points).all())
+    True
+    >>> from icrit.model.volume_mesh import box
+    >>> solid, tie = split_nodes(box(2.0, 2.0, 2.0, 2, 2, 2))
+    >>> solid.n_nodes, int(np.count_nonzero(tie == tie[solid.cells[0, 6]]))   # 8 copies at the centre
+    (64, 8)
+    """
+    if isinstance(mesh, VolumeMesh):
+        return _split_volume_mesh(mesh, cells)
+    n_nodes, nen = mesh.n_nodes, mesh.nodes_per_cell
+    new_cells, tie, points = _split_region(mesh, cells)
 
     edge_groups = {}
     for name, edges in mesh.edge_groups.items():
@@ -228,13 +312,8 @@ def split_nodes(mesh: Mesh, cells=None) -> tuple[Mesh, np.ndarray]:
         # Keep the group's own orientation: a reversed match swaps back.
         edge_groups[name] = np.where(rev[:, None], np.column_stack([second_node, first_node]),
                                      np.column_stack([first_node, second_node]))
-    node_groups = {}
-    for name, nodes in mesh.node_groups.items():
-        member = np.zeros(n_nodes, dtype=bool)
-        member[np.asarray(nodes, dtype=np.int64)] = True
-        node_groups[name] = np.flatnonzero(member[tie])
     split = Mesh(points, new_cells, mesh.cell_type, edge_groups=edge_groups,
-                 cell_groups=dict(mesh.cell_groups), node_groups=node_groups)
+                 cell_groups=dict(mesh.cell_groups), node_groups=_split_node_groups(mesh.node_groups, tie, n_nodes))
     return split, tie
 
 
