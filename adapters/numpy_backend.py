@@ -112,6 +112,11 @@ Options
     between chunks are summed after the chunks (:mod:`icrit.adapters._numpy_chunks`):
     the same results to round-off (the sums on the seams and of the energies run in
     another order), and none of them depends on how the threads are scheduled.
+``solid_integration`` : {"full", "one_point"}, default "full"
+    Hexahedra of solid runs: 2×2×2 Gauss points, or one point with the hourglass
+    control of :mod:`icrit.discrete.fem3d` (its stiffness from the element itself, no
+    coefficient; it does not lock in bending: 0.15 % against 23 % on the first bending
+    frequency of a beam of 10 cubes). Tetrahedra are the same under both.
 
 Examples
 --------
@@ -157,7 +162,11 @@ from icrit.run.backend import Backend, Energies, SolverStatus, register_backend
 SAFETY = 0.9
 
 #: Options this backend understands, with their defaults.
-OPTIONS = {"allow_unstable": False, "precision": "float64", "skip_dormant": True, "threads": 1}
+OPTIONS = {"allow_unstable": False, "precision": "float64", "skip_dormant": True, "threads": 1,
+           "solid_integration": "full"}
+
+#: Integrations of hexahedra (option ``solid_integration``, :func:`icrit.discrete.fem3d.element_stiffness3d`).
+SOLID_INTEGRATIONS = ("full", "one_point")
 
 #: State precisions of the ``precision`` option and their numpy types.
 PRECISIONS = {"float64": np.float64, "float32": np.float32}
@@ -308,6 +317,10 @@ class NumpyBackend(Backend):
             raise InputError("numpy backend option skip_dormant", opts["skip_dormant"], "true or false")
         self._skip_dormant = bool(opts["skip_dormant"])
         self._threads = int(opts["threads"])
+        if opts["solid_integration"] not in SOLID_INTEGRATIONS:
+            raise InputError("numpy backend option solid_integration", opts["solid_integration"],
+                             " or ".join(repr(r) for r in SOLID_INTEGRATIONS))
+        self._solid_integration = opts["solid_integration"]
         self._plan: ChunkPlan | None = None      # the threaded kernel's chunks of the current order
         self._dormant = ActiveCells()            # tracks the active cells while some are dormant
         mesh = problem.mesh
@@ -389,7 +402,7 @@ class NumpyBackend(Backend):
             mat = problem.material_of_cell[rep]
             D = np.stack([D_of_material[i] for i in mat]) if len(problem.materials) > 1 else D_of_material[0]
             if self._dim == 3:
-                ke = fem3d.element_stiffness3d(xy[rep], D, mesh.cell_type)
+                ke = fem3d.element_stiffness3d(xy[rep], D, mesh.cell_type, self._solid_integration)
                 stress = fem3d.centroid_stress_operator3d(xy[rep], D)
                 mass = fem3d.lumped_mass3d(xy[rep], rho_of_material[mat])
             else:

@@ -147,3 +147,24 @@ def test_solid_stress_components_and_bad_components(tmp_path):
         backend.watch(None, ("tt",))
     with pytest.raises(InputError, match="component"):
         backend.constraint_force(np.array([0]), 3)
+
+
+def test_one_point_hexahedra_are_softer_and_conserve_energy(tmp_path):
+    # The one-point hexahedron with its hourglass control is the incompatible-mode element on a
+    # box of cubes: its energy is the full element's minimised over the incompatible modes, so
+    # no eigenvalue of M⁻¹K exceeds the full element's and the stability limit is not smaller.
+    mesh = box(5 * H, 4 * H, 3 * H, 5, 4, 3)
+    field = without_drift(mesh, lambda: solid(mesh, tmp_path=tmp_path), velocity_3d)
+    full = solid(mesh, [InitialVelocity(field)], tmp_path)
+    one = solid(mesh, [InitialVelocity(field)], tmp_path, solid_integration="one_point")
+    # Lanczos estimates to 1e-10, rounded to the safe side.
+    assert one.critical_dt() >= full.critical_dt() * (1 - 1e-9)
+    one.start(SAFETY * one.critical_dt())
+    e0 = one.energies()
+    one.advance(2000)
+    e1 = one.energies()
+    assert e1.strain > 0.01 * e0.kinetic
+    # Exact leapfrog energy conservation (round-off; ~1e-14 seen).
+    assert e1.conserved == pytest.approx(e0.conserved, rel=1e-12)
+    with pytest.raises(InputError, match="solid_integration"):
+        solid(mesh, tmp_path=tmp_path, solid_integration="reduced")
