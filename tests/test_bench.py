@@ -250,3 +250,15 @@ def test_bench_refuses_the_baseline_in_3d(tmp_path):
     result = CliRunner().invoke(main, ["bench", "--dim", "3", "--baseline", "--sizes", "50", "--out", str(out)])
     assert result.exit_code == 1 and "--baseline" in result.output and "Traceback" not in result.output
     assert not out.exists()
+
+
+def test_held_bytes_count_a_view_as_its_owner():
+    from icrit.tools.bench import _array_bytes
+
+    class Holder:
+        def __init__(self):
+            self.state = np.zeros(1000)
+            self.view = self.state[:500]            # no memory of its own
+            self.shape = self.state.reshape(10, 100)
+
+    assert _array_bytes(Holder()) == 8000

@@ -66,13 +66,20 @@ SOLID_CELL_TYPES = ("hex", "tet")
 
 
 def _array_bytes(obj, seen=None) -> int:
-    """Bytes of the numpy arrays reachable from ``obj``'s attributes (one level of containers)."""
+    """Bytes of the numpy arrays reachable from ``obj``'s attributes (one level of containers).
+
+    A view counts as the array that owns its memory, once however many views of it there are
+    (a read-only view handed out, a reshaped one).
+    """
     seen = set() if seen is None else seen
     total = 0
     values = list(vars(obj).values()) if hasattr(obj, "__dict__") else []
     stack = list(values)
     while stack:
         value = stack.pop()
+        if isinstance(value, np.ndarray):
+            while isinstance(value.base, np.ndarray):
+                value = value.base
         if id(value) in seen:
             continue
         seen.add(id(value))
