@@ -68,10 +68,12 @@ class HistoryColumns:
         True while some quantities hold no history.
     """
 
-    def __init__(self, n: int, slots: int, exact: bool, sparse: bool):
+    def __init__(self, n: int, slots: int, exact: bool, sparse: bool, ring_dtype=np.float64):
         self.n = int(n)
         self.slots = int(slots)
         self.exact = bool(exact)
+        #: Precision of the rings (block integrals, block-start samples); acc and total stay float64.
+        self.ring_dtype = np.dtype(ring_dtype)
         #: Whether a reset starts a sparse store (the store turns dense once all are admitted).
         self.sparse_wanted = bool(sparse)
         self.sparse = False
@@ -96,8 +98,8 @@ class HistoryColumns:
 
     def allocate(self, columns: int) -> None:
         """Zeroed history arrays with ``columns`` columns."""
-        self.block_integral = np.zeros((0 if self.exact else self.slots, columns))
-        self.block_start = np.zeros((self.slots, columns))
+        self.block_integral = np.zeros((0 if self.exact else self.slots, columns), dtype=self.ring_dtype)
+        self.block_start = np.zeros((self.slots, columns), dtype=self.ring_dtype)
         self.acc = np.zeros(0 if self.exact else columns)
         self.total = np.zeros(columns)
 

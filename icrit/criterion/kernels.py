@@ -11,6 +11,7 @@ those of the window's notes; the layout of the ring is :class:`~icrit.criterion.
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from icrit.criterion.crossing import crossing_fraction
@@ -65,11 +66,12 @@ def make_push_kernels(indexed):
             a = acc[k] + dt * qi
             s = total[k]
             if complete:
-                b_int = a - half_dt * qi
-                block_integral[slot_done, k] = b_int
+                block_integral[slot_done, k] = a - half_dt * qi
                 block_start[slot_new, k] = qi
                 a = half_dt * qi
-                s += b_int
+                # The sum takes the integral as the ring keeps it (rounded in a float32 ring), so
+                # that the block leaves it later exactly as it entered: no drift.
+                s += block_integral[slot_done, k]
             if leave:
                 s -= block_integral[slot_leave, k]
             acc[k] = a
@@ -87,14 +89,18 @@ def make_push_kernels(indexed):
                     has_edge, slot_edge, slot_edge_next, weight_left, weight_right):
         """Exact mode (b = 1): each block is one substep, its integral is
         Δt (q_L + q_R)/2, so only the samples are kept."""
+        # The new sample as the ring will keep it (rounded in a float32 ring): the sum adds the
+        # interval as it will later subtract it.
+        kept = np.zeros(1, dtype=samples.dtype)
         for k in range(count):
             i = index[k] if indexed else k
-            qi = q[i]
-            s = total[k] + half_dt * (samples[slot_prev, k] + qi)
+            kept[0] = q[i]
+            qi = np.float64(kept[0])
+            s = total[k] + half_dt * (np.float64(samples[slot_prev, k]) + qi)
             # The leaving interval may start in the slot the new sample takes:
             # read it before the write.
             if leave:
-                s -= half_dt * (samples[slot_leave, k] + samples[slot_leave_next, k])
+                s -= half_dt * (np.float64(samples[slot_leave, k]) + np.float64(samples[slot_leave_next, k]))
             samples[slot_new, k] = qi
             total[k] = s
             if has_edge:

@@ -57,6 +57,10 @@ __all__ = [
 #: carries at most 2·_RESUM_BLOCKS roundings, about 1e-13 relative.
 _RESUM_BLOCKS = 256
 
+#: Precisions of a window's rings (``ring_precision``): float32 halves the history's memory;
+#: the sums and W stay float64, and the window sum adds each ring entry as the ring keeps it.
+RING_PRECISIONS = {"float64": np.float64, "float32": np.float32}
+
 
 # ----------------------------------------------------------------------- state
 @dataclass(frozen=True)
@@ -118,6 +122,13 @@ class IncubationWindow:
     sparse : bool, optional
         Keep a history only for the quantities whose samples have not all been
         exactly zero (default False: every quantity has one from the start).
+    ring_precision : {"float64", "float32"}, optional
+        Precision of the rings of block integrals and block-start samples (default
+        float64). float32 halves the history's memory; W and the sums stay float64 and
+        the window sum takes each entry as the ring keeps it, so the difference from
+        float64 is the rounding of the entries in the current window, without drift:
+        1.2-1.5e-8 of the largest sample measured (tests/test_window_precision.py),
+        against the window's own error bound of ~0.5 % of σc at 32 blocks.
 
     Notes
     -----
@@ -213,9 +224,11 @@ class IncubationWindow:
     """
 
     def __init__(self, n: int, tau: float, dt: float, max_blocks: int = DEFAULT_MAX_BLOCKS,
-                 sparse: bool = False):
+                 sparse: bool = False, ring_precision: str = "float64"):
         if not (isinstance(n, (int, np.integer)) and n >= 1):
             raise InputError("window.n", n, "an integer >= 1")
+        if ring_precision not in RING_PRECISIONS:
+            raise InputError("window.ring_precision", ring_precision, " or ".join(map(repr, RING_PRECISIONS)))
         #: How the history is cut into blocks (and what that costs in accuracy).
         self.layout = BlockLayout(tau, dt, max_blocks)
         self._tau = self.layout.tau
@@ -224,7 +237,8 @@ class IncubationWindow:
         self._b = self.layout.block_size
         self._slots = self.layout.slots
         self._h = self.layout.h
-        self._columns = HistoryColumns(self._n, self._slots, self.layout.exact, sparse)
+        self._columns = HistoryColumns(self._n, self._slots, self.layout.exact, sparse,
+                                       RING_PRECISIONS[ring_precision])
         self._w = np.zeros((2, self._n))
         self._cur = 0
         self._resum_slots = np.zeros(self._slots, dtype=np.int64)
@@ -267,9 +281,13 @@ class IncubationWindow:
 
     @property
     def nbytes_per_quantity(self) -> int:
-        """Bytes of state per quantity with a history: 8 (2 R + 6) for b > 1, 8 (R + 4) for b = 1."""
-        per_column = 8 * (self._slots + (self._slots + 1 if self._b > 1 else 0) + 1)
-        return per_column + self._w.itemsize * 2
+        """Bytes of state per quantity with a history: 8 (2 R + 6) for b > 1, 8 (R + 4) for b = 1
+        with float64 rings; a float32 ring halves the ring's part (R block integrals and R + 1
+        block starts, or R + 1 samples)."""
+        ring = self._columns.ring_dtype.itemsize
+        ring_rows = self._slots + (self._slots if self._b > 1 else 0)     # block starts [and integrals]
+        accumulators = 8 * (2 if self._b > 1 else 1)                      # total [and acc], float64
+        return ring * ring_rows + accumulators + self._w.itemsize * 2
 
     @property
     def nbytes(self) -> int:
@@ -543,6 +561,8 @@ class IncubationWindow:
           (the previous one, the two around the interval that leaves, the one after the edge)
           and one written (``block_start``: five rows), and ``value``: 9 float64.
 
+        A float32 ring (``ring_precision="float32"``) streams half the bytes of its rows.
+
         A sparse window's kernels read only the columns with a history, through ``index``
         (int64), after a scan of every sample ``q`` and flag ``has_history`` (uint8) for new
         non-zeros (``q`` then counts n samples for the scan plus the columns' own).
@@ -555,12 +575,13 @@ class IncubationWindow:
         """
         store = self._columns
         column = store.total.itemsize * store.n_live             # one float64 per quantity with a history
+        ring = store.block_start.itemsize * store.n_live         # one ring entry (float64 or float32)
         sample = store.total.itemsize * self._n
         traffic = {"q": column, "value": column}
         if self._b > 1:
-            traffic.update(acc=2 * column, total=column, block_integral=column, block_start=2 * column)
+            traffic.update(acc=2 * column, total=column, block_integral=ring, block_start=2 * ring)
         else:
-            traffic.update(total=2 * column, block_start=5 * column)
+            traffic.update(total=2 * column, block_start=5 * ring)
         if store.sparse:
             traffic["q"] += sample
             traffic["has_history"] = self._n * np.dtype(np.uint8).itemsize
