@@ -62,7 +62,10 @@ path                       shape, type       meaning
                                              inside the substep) in s
 ``events/step``            (e,) int64        substep at whose end the event was applied
 ``events/x``, ``/y``       (e,) float64      position in m
-``events/direction``       (e,) str          ``"x"``, ``"y"``, ``"both"``, ``"tip"``, ``"kill"``, ...
+``events/z``               (e,) float64      optional: position z in m (solid runs; 0 in 2D runs and
+                                             when the file has no such dataset)
+``events/direction``       (e,) str          ``"x"``, ``"y"``, ``"z"``, ``"both"``, ``"y+x"`` (quarters),
+                                             ``"tip"``, ``"kill"``, ...
 ``events/kind``            (e,) str          ``"release"``, ``"kill"``, ``"tip-advance"``, ...
 ``events/value``           (e,) float64      criterion value that was reached
 ``events/threshold``       (e,) float64      threshold it was compared with
@@ -170,12 +173,12 @@ MATERIAL_CONSTANTS = ("rho", "E", "nu", "sigma_c", "K_IC", "tau")
 #: Event columns and their kinds: ``"f"`` float64, ``"i"`` int64, ``"s"`` UTF-8 string.
 EVENT_COLUMNS = {
     "time": "f", "step": "i", "x": "f", "y": "f", "direction": "s", "kind": "s",
-    "value": "f", "threshold": "f", "index": "i", "energy": "f", "form": "s",
+    "value": "f", "threshold": "f", "index": "i", "energy": "f", "form": "s", "z": "f",
 }
 #: Columns :meth:`ResultsWriter.add_event` must be given; the others have defaults.
 EVENT_REQUIRED = ("time", "step", "x", "y", "direction", "kind")
-#: Defaults of the optional event columns.
-EVENT_DEFAULTS = {"value": math.nan, "threshold": math.nan, "index": -1, "energy": math.nan, "form": ""}
+#: Defaults of the optional event columns (a file without one of them reads as if it held its default).
+EVENT_DEFAULTS = {"value": math.nan, "threshold": math.nan, "index": -1, "energy": math.nan, "form": "", "z": 0.0}
 #: Snapshot fields known to live on nodes.
 NODE_FIELDS = ("displacement", "velocity", "acceleration", "tie")
 #: Snapshot fields known to live on cells.
@@ -660,6 +663,14 @@ def _event_data(event) -> dict:
     return {name: getattr(event, name) for name in EVENT_COLUMNS if hasattr(event, name)}
 
 
+def _event_column(events: h5py.Group, name: str, rows: int = 0) -> None:
+    """Create the event column ``name`` in ``events``, growable, with ``rows`` rows of its default."""
+    dtype = {"f": np.float64, "i": np.int64, "s": _STRING}[EVENT_COLUMNS[name]]
+    ds = events.create_dataset(name, shape=(rows,), maxshape=(None,), chunks=(_EVENT_CHUNK,), dtype=dtype)
+    if rows:
+        ds[...] = [EVENT_DEFAULTS[name]] * rows
+
+
 class ResultsWriter:
     """Writes ``results.h5`` (and ``fields.xdmf``) for one run; see the module docstring for the layout.
 
@@ -776,9 +787,8 @@ class ResultsWriter:
         self._events_buffered = 0
         self._event_buffers: dict[str, list] = {name: [] for name in EVENT_COLUMNS}
         events = f.create_group("events")
-        for name, kind in EVENT_COLUMNS.items():
-            dtype = {"f": np.float64, "i": np.int64, "s": _STRING}[kind]
-            events.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(_EVENT_CHUNK,), dtype=dtype)
+        for name in EVENT_COLUMNS:
+            _event_column(events, name)
 
         self._mesh_sizes: tuple[int, int] | None = None
         self._field_specs: dict[str, dict] | None = None
@@ -961,7 +971,7 @@ class ResultsWriter:
             attributes/keys; other attributes of an object are ignored).
         **columns
             Or the columns as keywords: ``time, step, x, y, direction, kind`` (required) and
-            ``value, threshold, index, energy, form`` (optional, see :data:`EVENT_DEFAULTS`).
+            ``value, threshold, index, energy, form, z`` (optional, see :data:`EVENT_DEFAULTS`).
             Arrays add one event per entry; scalars are broadcast.
         """
         self._check_open()
@@ -1345,6 +1355,10 @@ class ResultsWriter:
         self._events_written = len(f["events/time"])
         self._events_buffered = 0
         self._event_buffers = {name: [] for name in EVENT_COLUMNS}
+        # An optional column the file does not hold yet gets its default for the events kept.
+        for name in EVENT_COLUMNS:
+            if name not in f["events"]:
+                _event_column(f["events"], name, self._events_written)
 
         self._mesh_sizes = None
         self._field_specs = None
@@ -1780,6 +1794,11 @@ class ResultsReader:
                     events[name] = np.array(values, dtype=str) if strings else values
             e = min((len(values) for values in events.values()), default=0)
             events = {name: values[:e] for name, values in events.items()}
+            # An optional column the file does not hold (written before the column existed) reads
+            # as its default, so that every file gives every column.
+            for name, default in EVENT_DEFAULTS.items():
+                if name not in events:
+                    events[name] = np.full(e, default, dtype=str if EVENT_COLUMNS[name] == "s" else None)
 
         materials = {}
         for name, group in f.get("material", {}).items():

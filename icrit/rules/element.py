@@ -48,7 +48,8 @@ class ElementStressRule(FractureRule):
     action : {"none", "ties", "erode"} or mapping direction -> action
         What a fulfilled criterion does: ``"none"`` records where and when it is met
         (first time per cell and direction), ``"ties"`` releases couple sets by
-        direction, ``"erode"`` kills the cell. A mapping gives each direction of
+        direction (``"x"``, ``"y"``, and ``"z"`` on solid meshes; see :meth:`after_substep`),
+        ``"erode"`` kills the cell. A mapping gives each direction of
         ``directions`` its own action, e.g. ``{"x": "ties", "y": "ties", "t": "erode"}``
         (hoop tension cannot split a 2D couple set). In a substep where both happen,
         the couple sets are released first, then the cells killed, each batch with its
@@ -100,9 +101,10 @@ class ElementStressRule(FractureRule):
             actions = (action,) * len(directions)
         if "ties" in actions and couples is None:
             raise InputError("criterion.action", "ties", "a split-node mesh (couple sets) for 'ties'")
-        if any(d == "z" and a == "ties" for d, a in zip(directions, actions, strict=True)):
-            raise InputError("criterion.directions", "z", "'x'/'y' with action 'ties' (couple sets of solid "
-                             "meshes do not split yet: use action 'none' or 'erode')")
+        if couples is not None and "z" not in couples.directions and any(
+                d == "z" and a == "ties" for d, a in zip(directions, actions, strict=True)):
+            raise InputError("criterion.directions", "z", "'x'/'y' with action 'ties' on a 2D mesh (σzz splits "
+                             "the couple sets of solid meshes only)")
         if any(d == "t" and a == "ties" for d, a in zip(directions, actions, strict=True)):
             raise InputError("criterion.directions", "t", "'x'/'y' with action 'ties' "
                              "(hoop tension cannot split a 2D couple set: use action 'erode')")
@@ -131,9 +133,9 @@ class ElementStressRule(FractureRule):
             raise InputError("criterion.directions", "t", "hoop stress only in axisymmetric runs")
         if "zz" in components and problem.dim != 3:
             raise InputError("criterion.directions", "z", "σzz only in solid (3D) runs")
-        if "ties" in self.actions and problem.dim == 3:
-            raise InputError("criterion.action", "ties", "'none' or 'erode' in solid (3D) runs (their couple "
-                             "sets do not split yet)")
+        if self.couples is not None and self.couples.mesh.points.shape[1] != problem.dim:
+            raise InputError("criterion.couples", f"couple sets of a {self.couples.mesh.points.shape[1]}D mesh",
+                             f"couple sets of the problem's {problem.dim}D mesh")
         self.n_dirs = len(components)
         backend.watch(self.cells, components)
         self.groups = []
@@ -153,6 +155,15 @@ class ElementStressRule(FractureRule):
 
     # ------------------------------------------------------------------ stepping
     def after_substep(self, backend, step):
+        """Push the substep's stresses into the windows; release the couple sets and kill the cells
+        whose criterion holds; return the events.
+
+        A couple set whose mean window reaches its strength in one "ties" direction splits in
+        that direction. Met in two in one substep, it opens at the earlier crossing: in 2D it
+        goes all apart (``"both"``); on a solid mesh it splits by the plane of the earlier
+        crossing, then its parts by the other (quarters, event direction e.g. ``"y+x"``), and met
+        in all three it goes all apart. One event per set, at its earliest crossing.
+        """
         stress = backend.element_stress()
         for _, pos, window in self.groups:
             # One material: the backend's (n, dirs) buffer is pushed as it is (no copy).
@@ -210,9 +221,11 @@ class ElementStressRule(FractureRule):
         centroids = self.problem.mesh.centroids()
         erode = np.array(self.actions)[cols] == "erode"
         times = substep_time(backend.time, self.dt, thetas)
+        solid = centroids.shape[1] > 2
         events = [Event(time=float(t), step=step, x=float(centroids[c, 0]), y=float(centroids[c, 1]),
-                        direction=self.directions[col], kind="kill" if kill else "detected", value=float(v),
-                        threshold=float(th), index=int(c), form="5")
+                        z=float(centroids[c, 2]) if solid else 0.0, direction=self.directions[col],
+                        kind="kill" if kill else "detected", value=float(v), threshold=float(th), index=int(c),
+                        form="5")
                   for t, c, col, v, th, kill in zip(times, self.cells[rows], cols, values, thresholds, erode,
                                                     strict=True)]
         if erode.any():
@@ -273,37 +286,69 @@ class ElementStressRule(FractureRule):
         return hits
 
     def _release_ties(self, backend, step, hits):
-        # One release per direction for the whole substep (the sets are disjoint, so releasing them
-        # together is releasing them one by one); the events keep the order of the hits.
-        by_direction = {}
+        # Met in several directions in one substep, a set opens at the earliest crossing: each
+        # direction's crossing is placed by its own previous value, value and strength.
+        order = {}
         crossing = {}
         for site, found in hits.items():
-            direction = "both" if len(found) > 1 else found[0][0]
-            by_direction.setdefault(direction, []).append(site)
-            # Met in two directions in one substep, the set opens at the earlier crossing: each
-            # direction's crossing is placed by its own previous value, value and strength.
             times = [crossing_time(backend.time, self.dt, prev, value, strength)
                      for _, value, prev, strength in found]
-            first = int(np.argmin(times))
+            # Stable: directions crossing at the same instant keep the order of the rule's directions.
+            ranked = sorted(range(len(found)), key=times.__getitem__)
+            order[site] = tuple(found[i][0] for i in ranked)
+            first = ranked[0]
             crossing[site] = (times[first], found[first][1], found[first][3])
-        records = {}
-        for direction, sites in by_direction.items():
-            for rec in self.couples.release(sites, direction):
-                records[rec.site] = rec
+        opened = self._split(order)
         events = []
         for site in hits:
-            rec = records.get(site)
-            if rec is None:
+            if site not in opened:
                 continue
+            position, directions = opened[site]
             t, value, threshold = crossing[site]
-            events.append(Event(time=float(t), step=step, x=float(rec.position[0]), y=float(rec.position[1]),
-                                direction=rec.direction, kind="release", value=value, threshold=threshold,
-                                index=int(rec.site), form="5"))
+            events.append(Event(time=float(t), step=step, x=float(position[0]), y=float(position[1]),
+                                z=float(position[2]) if len(position) > 2 else 0.0, direction="+".join(directions),
+                                kind="release", value=value, threshold=threshold, index=int(site), form="5"))
         if events:
             before = backend.released_energy()
             backend.set_tie(self.couples.tie)
             events = _share_energy(events, backend.released_energy() - before)
         return events
+
+    def _split(self, order: dict) -> dict:
+        """Release the sets ``order`` names (site -> the directions it was met in, earliest
+        crossing first): site -> (its position, the release directions that changed it, in order).
+
+        One release per direction and stage for the whole substep: the sets are disjoint, so
+        releasing them together is releasing them one by one. In 2D a set met in both
+        directions goes all apart (``"both"``). On a solid mesh a set met in one direction
+        splits by that plane; in two, by the plane of the earlier crossing, then its parts
+        (or the set itself, had the first split left it whole) by the other: quarters; in all
+        three, all apart (``"both"``).
+        """
+        solid = "z" in self.couples.directions
+        first: dict[str, list] = {}
+        second: dict[str, list] = {}
+        for site, directions in order.items():
+            if len(directions) == 1 or (solid and len(directions) == 2):
+                first.setdefault(directions[0], []).append(site)
+                if len(directions) == 2:
+                    second.setdefault(directions[1], []).append(site)
+            else:
+                first.setdefault("both", []).append(site)
+        opened: dict[int, tuple] = {}
+        parts: dict[int, tuple] = {}
+        for direction, sites in first.items():
+            for rec in self.couples.release(sites, direction):
+                opened[rec.site] = (rec.position, (rec.direction,))
+                parts[rec.site] = rec.new_sites
+        for direction, sites in second.items():
+            origin = {part: site for site in sites for part in parts.get(site, (site,))}
+            for rec in self.couples.release(list(origin), direction):
+                site = origin[rec.site]
+                position, done = opened.get(site, (rec.position, ()))
+                if direction not in done:
+                    opened[site] = (position, done + (direction,))
+        return opened
 
     def summary(self):
         out = {"peak_criterion": self.peak} if self.track_peak else {}

@@ -18,10 +18,12 @@ class Event:
     time: float
     #: Index of the substep at whose end the event was detected and applied.
     step: int
-    #: Position (x, y) of the event (site position, cell centroid or new crack tip).
+    #: Position (x, y) of the event (site position, cell centroid or new crack tip); z: see :attr:`z`.
     x: float
     y: float
-    #: Release direction: "x", "y", "both" (couple sets), "tip" (crack advance), "kill" (erosion).
+    #: Release direction: "x", "y", "z" (solid runs), "both" (couple sets; every node apart), two
+    #: planes joined by "+" (a set of a solid mesh split into quarters, e.g. "y+x": by the plane of the
+    #: earlier crossing first), "tip" (crack advance), or the criterion direction of a kill or detection.
     direction: str
     #: What happened: "release", "kill", "tip-advance" or "detected" (criterion met, nothing released).
     kind: str
@@ -37,6 +39,8 @@ class Event:
     #: Energy the backend booked as released for this event in J (NaN: not measured). A
     #: substep's batch of events shares the batch's energy equally.
     energy: float = float("nan")
+    #: Position z of the event in solid (3D) runs (site position or cell centroid), 0 in 2D runs.
+    z: float = 0.0
 
     def as_dict(self) -> dict:
         return asdict(self)
