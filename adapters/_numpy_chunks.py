@@ -24,9 +24,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-
-from icrit.adapters._numpy_dormant import touch_masks
 
 
 @dataclass(frozen=True)
@@ -93,32 +92,61 @@ def chunk_plan(order: np.ndarray, cell_sites: np.ndarray, n_sites: int, dim: int
     >>> plan.ghost.tolist(), plan.first.tolist()    # cell 0 shares its nodes 1, 2; cell 1 its 0, 3
     ([6, 9], [9, 6])
     """
-    n_cells, nen = cell_sites.shape
+    n_cells = cell_sites.shape[0]
     n_chunks = max(1, min(int(n_chunks), len(order)))
     bounds = np.linspace(0, len(order), n_chunks + 1).round().astype(np.int64)
-    # How many chunks use each site.
-    users = np.zeros(n_sites, dtype=np.int32)
-    for t in range(n_chunks):
-        users[np.unique(cell_sites[order[bounds[t]:bounds[t + 1]]])] += 1
-    shared = users > 1
+    shared = np.zeros(n_sites, dtype=np.uint8)
+    first = np.zeros(n_cells, dtype=np.uint8)
+    last = np.zeros(n_cells, dtype=np.uint8)
+    ghost = np.zeros(n_cells, dtype=np.uint8)
+    _mark_shared(order, bounds, cell_sites, shared)
+    _chunk_masks(order, bounds, cell_sites, shared, first, last, ghost)
     shared_sites = np.flatnonzero(shared).astype(np.int32)
     ghost_slot = np.full(n_sites, -1, dtype=np.int32)
     ghost_slot[shared_sites] = np.arange(len(shared_sites), dtype=np.int32)
-    first = np.zeros(n_cells, dtype=np.uint8)
-    last = np.zeros(n_cells, dtype=np.uint8)
-    chunk_first = np.zeros(n_cells, dtype=np.uint8)
-    chunk_last = np.zeros(n_cells, dtype=np.uint8)
-    for t in range(n_chunks):
-        cells = order[bounds[t]:bounds[t + 1]]
-        touch_masks(cells, cell_sites, n_sites, chunk_first, chunk_last)
-        first[cells] = chunk_first[cells]
-        last[cells] = chunk_last[cells]
-    bits = (1 << np.arange(nen)).astype(np.uint8)
-    ghost = (shared[cell_sites] * bits).sum(axis=1).astype(np.uint8)
-    # The shared sites move before the chunks and finish after them.
-    first &= ~ghost
-    last &= ~ghost
     return ChunkPlan(order=order, cell_sites=cell_sites, bounds=bounds, first=first, last=last, ghost=ghost,
                      shared_sites=shared_sites, ghost_slot=ghost_slot,
                      ghost_f=np.zeros((n_chunks, dim * len(shared_sites)), dtype=dtype),
                      parts=np.zeros((n_chunks, 10)))
+
+
+# The plan is made again whenever the visited cells or the sites change (every few substeps while
+# the waves spread, at every release): one pass over the cells, no sort.
+@numba.njit(cache=True)
+def _mark_shared(order, bounds, cell_sites, shared):
+    """shared[s] = 1 for the sites that cells of two or more chunks use."""
+    owner = np.full(shared.shape[0], -1, dtype=np.int64)
+    for t in range(bounds.shape[0] - 1):
+        for idx in range(bounds[t], bounds[t + 1]):
+            e = order[idx]
+            for node in range(cell_sites.shape[1]):
+                s = cell_sites[e, node]
+                if owner[s] == -1:
+                    owner[s] = t
+                elif owner[s] != t:
+                    shared[s] = 1
+
+
+@numba.njit(cache=True)
+def _chunk_masks(order, bounds, cell_sites, shared, first, last, ghost):
+    """First / last use of each site within its chunk (sites of one chunk only) and the
+    ghost bits of the shared ones, per cell of ``order``."""
+    nen = cell_sites.shape[1]
+    seen = np.zeros(shared.shape[0], dtype=np.uint8)
+    for idx in range(order.shape[0]):
+        e = order[idx]
+        for node in range(nen):
+            s = cell_sites[e, node]
+            if shared[s]:
+                ghost[e] |= np.uint8(1 << node)
+            elif seen[s] == 0:
+                seen[s] = 1
+                first[e] |= np.uint8(1 << node)
+    seen[:] = 0
+    for idx in range(order.shape[0] - 1, -1, -1):
+        e = order[idx]
+        for node in range(nen - 1, -1, -1):
+            s = cell_sites[e, node]
+            if not shared[s] and seen[s] == 0:
+                seen[s] = 1
+                last[e] |= np.uint8(1 << node)
