@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from icrit.adapters._numpy_dormant import touch_masks
+
 
 @dataclass(frozen=True)
 class ChunkPlan:
@@ -100,7 +102,8 @@ def chunk_plan(order: np.ndarray, cell_sites: np.ndarray, n_sites: int, dim: int
     last = np.zeros(n_cells, dtype=np.uint8)
     ghost = np.zeros(n_cells, dtype=np.uint8)
     _mark_shared(order, bounds, cell_sites, shared)
-    _chunk_masks(order, bounds, cell_sites, shared, first, last, ghost)
+    # A site of one chunk only is first and last used within it: the pass's masks are the chunks'.
+    touch_masks(order, cell_sites, n_sites, first, last, shared, ghost)
     shared_sites = np.flatnonzero(shared).astype(np.int32)
     ghost_slot = np.full(n_sites, -1, dtype=np.int32)
     ghost_slot[shared_sites] = np.arange(len(shared_sites), dtype=np.int32)
@@ -126,27 +129,3 @@ def _mark_shared(order, bounds, cell_sites, shared):
                 elif owner[s] != t:
                     shared[s] = 1
 
-
-@numba.njit(cache=True)
-def _chunk_masks(order, bounds, cell_sites, shared, first, last, ghost):
-    """First / last use of each site within its chunk (sites of one chunk only) and the
-    ghost bits of the shared ones, per cell of ``order``."""
-    nen = cell_sites.shape[1]
-    seen = np.zeros(shared.shape[0], dtype=np.uint8)
-    for idx in range(order.shape[0]):
-        e = order[idx]
-        for node in range(nen):
-            s = cell_sites[e, node]
-            if shared[s]:
-                ghost[e] |= np.uint8(1 << node)
-            elif seen[s] == 0:
-                seen[s] = 1
-                first[e] |= np.uint8(1 << node)
-    seen[:] = 0
-    for idx in range(order.shape[0] - 1, -1, -1):
-        e = order[idx]
-        for node in range(nen - 1, -1, -1):
-            s = cell_sites[e, node]
-            if not shared[s] and seen[s] == 0:
-                seen[s] = 1
-                last[e] |= np.uint8(1 << node)

@@ -71,8 +71,13 @@ _UNREACHED = 255
 
 # ======================================================================== kernels
 @numba.njit(cache=True)
-def touch_masks(order, cell_sites, n_sites, first, last):
-    """Bit ``node`` of first[e] / last[e]: cell e is the first / last in ``order`` to use that site."""
+def touch_masks(order, cell_sites, n_sites, first, last, shared=None, ghost=None):
+    """Bit ``node`` of first[e] / last[e]: cell e is the first / last in ``order`` to use that site.
+
+    With ``shared`` (1 for the sites several chunks of a threaded pass use, see
+    :mod:`icrit.adapters._numpy_chunks`), those sites get no first or last use and set bit
+    ``node`` of ``ghost[e]`` instead.
+    """
     nen = cell_sites.shape[1]
     seen = np.zeros(n_sites, dtype=np.uint8)
     first[:] = 0
@@ -81,7 +86,9 @@ def touch_masks(order, cell_sites, n_sites, first, last):
         e = order[idx]
         for node in range(nen):
             s = cell_sites[e, node]
-            if seen[s] == 0:
+            if shared is not None and shared[s]:
+                ghost[e] |= np.uint8(1 << node)
+            elif seen[s] == 0:
                 seen[s] = 1
                 first[e] |= np.uint8(1 << node)
     seen[:] = 0
@@ -89,7 +96,7 @@ def touch_masks(order, cell_sites, n_sites, first, last):
         e = order[idx]
         for node in range(nen - 1, -1, -1):
             s = cell_sites[e, node]
-            if seen[s] == 0:
+            if (shared is None or not shared[s]) and seen[s] == 0:
                 seen[s] = 1
                 last[e] |= np.uint8(1 << node)
 
