@@ -270,7 +270,10 @@ def show_command(folder):
 @click.option("--dim", "dim", type=int, default=2, show_default=True,
               help="2: Q4 and T3 plane-strain squares; 3: hexahedra and tetrahedra in a cube (criterion on xx, yy, "
                    "zz; peer script e.g. the Akantu 3D one).")
-def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, baseline, threads, dim):
+@click.option("--window-precision", "window_precision", type=click.Choice(["float64", "float32"]), default="float64",
+              show_default=True, help="Precision of the criterion windows' history rings.")
+def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, baseline, threads, dim,
+                  window_precision):
     """Measure element-steps per second of the numpy backend (criterion on), the machine's memory
     bandwidth and the bytes a substep moves per cell.
 
@@ -314,7 +317,8 @@ def bench_command(ctx, out, sizes, steps, peer_script, peer_python, repeats, bas
     try:
         report = run_backend_benchmark(counts, steps=steps, out=out, echo=click.echo,
                                        peer_script=peer_script, peer_python=peer_python,
-                                       repeats=repeats, baseline=baseline, threads=tuple(thread_counts), dim=dim)
+                                       repeats=repeats, baseline=baseline, threads=tuple(thread_counts), dim=dim,
+                                       window_precision=window_precision)
     except IcritError as exc:
         _fail(exc)
     click.echo(f"written {out} ({len(report['runs'])} measurements)")

@@ -111,3 +111,17 @@ def test_float32_state_round_trip_and_bad_precision():
     assert w._columns.block_start.dtype == np.float32
     with pytest.raises(InputError, match="ring_precision"):
         IncubationWindow(3, TAU, dt, ring_precision="float16")
+
+
+def test_a_case_with_float32_windows_finds_the_same_fracture(tmp_path):
+    # numerics.window_precision reaches the criterion: the strength-rate bar fractures at the
+    # same substep, its time within the rounding of the ring entries (~1e-8 of the window).
+    from icrit.model.case import load_case
+    from icrit.tools.run import run_case
+
+    summaries = {}
+    for precision in ("float64", "float32"):
+        case = load_case("strength-rate", [f"numerics.window_precision={precision!r}".replace("'", '"')])
+        summaries[precision] = run_case(case, tmp_path / precision, backend="numpy", progress=False)
+    a, b = summaries["float64"], summaries["float32"]
+    assert b["first_event_time"] == pytest.approx(a["first_event_time"], rel=1e-6)

@@ -336,6 +336,8 @@ SCHEMA: dict[str, Table] = {
                               "e.g. [0.06, 1.2])", low=0.0, example=[0.06, 1.2]),
         "max_hours": Key("float", 4.0, "longest estimated run time accepted", unit="h", low=0.0, low_open=True),
         "max_blocks": Key("int", 32, "blocks kept per incubation-time window", low=2, high=1024),
+        "window_precision": Key("str", "float64", "precision of the windows' history rings (float32: half "
+                                "the memory, 1e-8 of the stress from float64)", choices=("float64", "float32")),
     }),
 }
 

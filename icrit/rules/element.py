@@ -10,7 +10,7 @@ import numpy as np
 
 from icrit.criterion.blocks import DEFAULT_MAX_BLOCKS
 from icrit.criterion.crossing import crossing_time, substep_time
-from icrit.criterion.window import IncubationWindow
+from icrit.criterion.window import RING_PRECISIONS, IncubationWindow
 from icrit.errors import InputError
 from icrit.rules.base import FractureRule
 from icrit.rules.events import Event
@@ -63,6 +63,10 @@ class ElementStressRule(FractureRule):
     max_blocks : int
         History memory cap of the windows (see :class:`~icrit.criterion.window.IncubationWindow`;
         a case's ``numerics.max_blocks``).
+    ring_precision : {"float64", "float32"}
+        Precision of the windows' rings (a case's ``numerics.window_precision``): float32 halves
+        the history's memory, W and its sums stay float64 (see
+        :class:`~icrit.criterion.window.IncubationWindow`).
     track_peak : bool
         Keep the largest window value reached (costs one pass over the values per substep).
     sparse : bool
@@ -82,8 +86,11 @@ class ElementStressRule(FractureRule):
     """
 
     def __init__(self, directions=("x", "y"), action="none", cells=None, couples=None,
-                 max_blocks=DEFAULT_MAX_BLOCKS, track_peak=False, sparse=True):
+                 max_blocks=DEFAULT_MAX_BLOCKS, track_peak=False, sparse=True, ring_precision="float64"):
         directions = tuple(directions)
+        if ring_precision not in RING_PRECISIONS:
+            raise InputError("numerics.window_precision", ring_precision, " or ".join(map(repr, RING_PRECISIONS)))
+        self.ring_precision = ring_precision
         for d in directions:
             if d not in DIRECTION_COMPONENT:
                 raise InputError("criterion.directions", d, "'x', 'y', 'z' (solid runs) or 't' (axisymmetric runs)")
@@ -142,7 +149,7 @@ class ElementStressRule(FractureRule):
         groups = _material_groups(problem, self.cells)
         for material, pos in groups:
             window = IncubationWindow(len(pos) * self.n_dirs, material.tau, dt, max_blocks=self.max_blocks,
-                                      sparse=self.sparse)
+                                      sparse=self.sparse, ring_precision=self.ring_precision)
             window.reset()
             self.groups.append((material, None if len(groups) == 1 else pos, window))
         self.alive = np.ones(n, dtype=bool)

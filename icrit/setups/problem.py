@@ -129,7 +129,8 @@ def problem_setup(case) -> Setup:
     elif entries:
         rule = ElementStressRule(directions=directions, action=dict(zip(directions, actions, strict=True)),
                                  cells=region_cells, couples=couples, max_blocks=data["numerics"]["max_blocks"],
-                                 track_peak=any(fracture[e]["track_peak"] for e in entries))
+                                 track_peak=any(fracture[e]["track_peak"] for e in entries),
+                                 ring_precision=data["numerics"]["window_precision"])
         rules.append(rule)
     t_end = data["time"]["end"]
     snapshots = data["output"]["snapshots"]

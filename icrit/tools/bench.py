@@ -156,7 +156,8 @@ class _BackendCase:
     """A backend with criterion (5) on the normal stresses of every cell (xx, yy and, in solid
     runs, zz), stepped as a run steps it."""
 
-    def __init__(self, problem: Problem, backend_name: str, workdir: Path, threads: int = 1):
+    def __init__(self, problem: Problem, backend_name: str, workdir: Path, threads: int = 1,
+                 window_precision: str = "float64"):
         self.problem = problem
         self.threads = threads
         self.backend = get_backend(backend_name)(problem, workdir, {"threads": threads} if threads > 1 else None)
@@ -164,7 +165,8 @@ class _BackendCase:
         self.dt = 0.9 * self.backend.critical_dt()
         self.backend.start(self.dt)
         solid = problem.mesh.points.shape[1] == 3
-        self.rule = ElementStressRule(directions=("x", "y", "z") if solid else ("x", "y"), action="none")
+        self.rule = ElementStressRule(directions=("x", "y", "z") if solid else ("x", "y"), action="none",
+                                      ring_precision=window_precision)
         self.rule.attach(self.backend, problem, self.dt)
         self.step = 0
 
@@ -226,7 +228,7 @@ def _rates(n_cells: int, substeps: int, seconds: list[float]) -> dict:
 
 def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool = False,
                  backend_name: str = "numpy", bandwidth_gb_s: float | None = None,
-                 threads: tuple[int, ...] = (1,), dim: int = 2) -> list[dict]:
+                 threads: tuple[int, ...] = (1,), dim: int = 2, window_precision: str = "float64") -> list[dict]:
     """The rows of one mesh size, Q4 and T3 (or, ``dim`` = 3, hexahedra and tetrahedra) at each
     thread count: ``repeats`` rounds in which every case takes one block.
 
@@ -248,6 +250,8 @@ def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool 
         The kernel thread counts measured (numpy backend option ``threads``).
     dim : int
         2 (:func:`square_problem`) or 3 (:func:`cube_problem`; no baseline there).
+    window_precision : {"float64", "float32"}
+        Precision of the criterion windows' rings (``ElementStressRule(ring_precision=...)``).
     """
     if not (isinstance(repeats, (int, np.integer)) and repeats >= 1):
         raise InputError("--repeats", repeats, "a number of repeats >= 1")
@@ -265,7 +269,7 @@ def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool 
                 for count in threads:
                     folder = Path(work) / f"{cell_type}-{count}"
                     folder.mkdir()
-                    icrit[cell_type, count] = _BackendCase(problem, backend_name, folder, count)
+                    icrit[cell_type, count] = _BackendCase(problem, backend_name, folder, count, window_precision)
                 if baseline:
                     plain[cell_type] = _BaselineCase(problem, icrit[cell_type, threads[0]].dt)
             # The turns of a round: each mesh's backend at each thread count, then its baseline.
@@ -292,7 +296,7 @@ def measure_size(n_cells: int, steps: int = 0, repeats: int = 3, baseline: bool 
                 mesh = case.problem.mesh
                 kind = f"icrit-{count}"
                 row = {"cell_type": cell_type, "n_cells": mesh.n_cells, "n_nodes": mesh.n_nodes, "dt": case.dt,
-                       "threads": count, "repeats": repeats,
+                       "threads": count, "window_precision": window_precision, "repeats": repeats,
                        **_rates(mesh.n_cells, substeps[cell_type, kind], seconds[cell_type, kind]),
                        "load_average": {"before": list(load_before), "after": list(load_after),
                                         "cores": os.cpu_count()},
@@ -366,7 +370,7 @@ def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=
                           peer_script: Path | None = None, peer_python: str | None = None,
                           peer_max_cells: int = 200_000, repeats: int = 3, baseline: bool = False,
                           bandwidth_megabytes: float = 80.0, threads: tuple[int, ...] = (1,),
-                          dim: int = 2) -> dict:
+                          dim: int = 2, window_precision: str = "float64") -> dict:
     """Measure Q4 and T3 at each cell count; write JSON to ``out``; return the report.
 
     The memory bandwidth is measured first (3 arrays of ``bandwidth_megabytes``), then every size
@@ -374,7 +378,8 @@ def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=
     With ``peer_script`` (and the interpreter ``peer_python`` that has the peer code installed),
     the peer is measured in the same run on the same mesh sizes up to ``peer_max_cells``, and the
     speed ratio is reported. ``threads`` are the kernel thread counts measured at every size;
-    ``dim`` = 3 measures hexahedra and tetrahedra (:func:`cube_problem`) instead of Q4 and T3.
+    ``dim`` = 3 measures hexahedra and tetrahedra (:func:`cube_problem`) instead of Q4 and T3;
+    ``window_precision`` is the precision of the criterion windows' rings.
     """
     if not (isinstance(repeats, (int, np.integer)) and repeats >= 1):
         raise InputError("--repeats", repeats, "a number of repeats >= 1")
@@ -390,7 +395,7 @@ def run_backend_benchmark(counts, steps: int = 0, out: Path | None = None, echo=
         for n in counts:
             peers: dict[str, dict] = {}         # one peer measurement per mesh, whatever the threads
             for result in measure_size(n, steps, repeats, baseline, bandwidth_gb_s=bandwidth["bandwidth_gb_s"],
-                                       threads=tuple(threads), dim=dim):
+                                       threads=tuple(threads), dim=dim, window_precision=window_precision):
                 if peer_script is not None and n <= peer_max_cells:
                     if result["cell_type"] not in peers:
                         peers[result["cell_type"]] = measure_peer(Path(peer_script), peer_python or "python3", n,
