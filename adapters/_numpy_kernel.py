@@ -256,8 +256,9 @@ def _plane_chunk(t, step, update, dt, nodes, order, bounds, cell_sites, ke_id, t
 
 # The product of a solid cell, as the plane one, in scalars: one accumulator per entry of a table
 # row (forces, then stresses, padded to a multiple of 8), so that the SLP vectoriser packs them
-# into vector registers; a loop over a small array of accumulators was 4x slower (measured: LLVM
-# keeps the array in memory, since it cannot tell it from the table).
+# into vector registers. A loop over a small array of accumulators was ~3x slower (measured in the
+# kernel: 280-325 against 100-110 ns per hexahedron): LLVM keeps the array in memory, since it
+# cannot tell it from the table.
 @numba.njit(inline="always")
 def _columns32(tk, u_cell, g, nd):
     """g[:32] = Σ_j tk[j, :32] u_cell[j] over the nd dofs, each entry summed in the order of j."""

@@ -154,7 +154,7 @@ from icrit.discrete import fem, fem3d, timestep
 from icrit.discrete.dofs import DOF_FIXED, DOF_FREE, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs
 from icrit.discrete.loading import DISPLACEMENT, LoadModel, SteppedSchedule
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
-from icrit.model.loads import InitialVelocity
+from icrit.model.loads import InitialVelocity, check_component
 from icrit.run.backend import Backend, Energies, SolverStatus, register_backend
 
 #: Safety factor callers apply to :meth:`NumpyBackend.critical_dt` when the user gives no step
@@ -189,9 +189,6 @@ STRESS_BATCH = 65536
 # of the cell size) and a material share one element matrix.
 _KEY_BITS = 40
 
-
-#: Stress components of a solid cell (``xx, yy, zz, yz, xz, xy``, :mod:`icrit.discrete.fem3d`).
-N_SOLID_STRESS = 6
 
 #: The serial kernel's empty ghost arguments (no site is shared between chunks).
 _NO_SLOT = np.zeros(0, dtype=np.int32)
@@ -328,7 +325,7 @@ class NumpyBackend(Backend):
         self._analysis = problem.analysis
         #: Dofs per site: 2 on a plane or axisymmetric mesh, 3 on a solid one.
         self._dim = problem.dim
-        self._n_stress = N_SOLID_STRESS if self._dim == 3 else fem.n_stress_components(problem.analysis)
+        self._n_stress = fem.n_stress_components(problem.analysis)
         self._nd = self._dim * mesh.nodes_per_cell
         self._build_element_tables()
         self._build_loads()
@@ -351,6 +348,7 @@ class NumpyBackend(Backend):
         self._first = np.zeros(mesh.n_cells, dtype=np.uint8)
         self._last = np.zeros(mesh.n_cells, dtype=np.uint8)
         self._serial_parts = np.zeros((1, 10))
+        self._serial_bounds = np.zeros(2, dtype=np.int64)      # one chunk: every visited cell
         self._serial_ghost_f = np.zeros((1, 0), dtype=self._dtype)
         self._passes = self._substep_passes(StepperState(self))
         self._rebuild()
@@ -383,8 +381,7 @@ class NumpyBackend(Backend):
         n_kinds = len(representative)
         nen = mesh.nodes_per_cell
         nd = self._nd
-        D_of_material = [fem3d.elasticity_matrix_3d(m.E, m.nu) if self._dim == 3
-                         else fem.elasticity_matrix(m.E, m.nu, self._analysis) for m in problem.materials]
+        D_of_material = [fem.elasticity_matrix(m.E, m.nu, self._analysis) for m in problem.materials]
         rho_of_material = np.array([m.rho for m in problem.materials])
         # One table per kind: table[k, j, :nd] is column j of K_e (= row j: K_e is made exactly
         # symmetric, which the exact discrete energy balance relies on) and table[k, j, nd + c]
@@ -440,13 +437,6 @@ class NumpyBackend(Backend):
         self._initial_velocity = [load for load in self.problem.loads if isinstance(load, InitialVelocity)]
         self._initial_displacement = loads.initial_displacement
         self._group_kind = loads.group_kind
-
-    def _check_component(self, component, name):
-        if self._dim == 3:
-            if component not in (0, 1, 2):
-                raise InputError(name, component, "0 (x), 1 (y) or 2 (z)")
-        elif component not in (0, 1):
-            raise InputError(name, component, "0 (x or r) or 1 (y or z)")
 
     def _rebuild(self, alive_changed: bool = True):
         """Everything derived from the node→site map, the alive cells and the constraints."""
@@ -679,8 +669,8 @@ class NumpyBackend(Backend):
         every visited cell (serial), or the :class:`~icrit.adapters._numpy_chunks.ChunkPlan` of
         the threads, made again whenever the order or the sites have changed."""
         if self._threads == 1:
-            bounds = np.array([0, len(self._order)], dtype=np.int64)
-            return (bounds, self._first, self._last, None, _NO_SLOT, _NO_SLOT,
+            self._serial_bounds[1] = len(self._order)
+            return (self._serial_bounds, self._first, self._last, None, _NO_SLOT, _NO_SLOT,
                     self._serial_ghost_f, self._serial_parts)
         plan = self._plan
         if plan is None or not plan.made_for(self._order, self._cell_sites):
@@ -927,7 +917,7 @@ class NumpyBackend(Backend):
 
     def release_constraint(self, nodes: np.ndarray, component: int) -> None:
         """Free the symmetry-plane constraint on ``component`` of ``nodes`` (e.g. a crack on a symmetry line)."""
-        self._check_component(component, "component")
+        check_component(component, self._dim, "component")
         nodes = np.asarray(nodes, dtype=np.int64).ravel()
         if nodes.size and (nodes.min() < 0 or nodes.max() >= self._mesh.n_nodes):
             raise InputError("nodes", "index out of range", f"node indices in [0, {self._mesh.n_nodes})")
@@ -945,7 +935,7 @@ class NumpyBackend(Backend):
         ``R = f_int - f_ext`` (internal minus applied nodal force), the weak traction of the
         missing half on that node's shape function. Free dofs give 0.
         """
-        self._check_component(component, "component")
+        check_component(component, self._dim, "component")
         nodes = np.asarray(nodes, dtype=np.int64).ravel()
         dofs = self._dim * self._site_of_node[nodes] + component
         held = self._code[dofs] == DOF_FIXED

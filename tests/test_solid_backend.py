@@ -109,6 +109,7 @@ def test_a_slab_held_in_z_is_the_plane_strain_mesh(tmp_path):
     # Plane strain: σzz = ν (σxx + σyy).
     np.testing.assert_allclose(s3[:, 3], MATERIAL.nu * (s2[:, 0] + s2[:, 1]), rtol=0, atol=1e-11 * np.abs(s2).max())
     e2, e3 = plane.energies(), slab.energies()
+    # Sums over the same terms in another order (by site and by dof lane): round-off.
     for name in ("kinetic", "strain", "external"):
         assert getattr(e3, name) == pytest.approx(getattr(e2, name), rel=1e-11), name
 

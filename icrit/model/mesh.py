@@ -32,8 +32,52 @@ NODES_PER_CELL = {"quad": 4, "tri": 3}
 MESH_KEYS = "the case's mesh.* keys"
 
 
+class CellMesh:
+    """What every mesh offers on top of its arrays: the 2D :class:`Mesh` and the solid
+    :class:`~icrit.model.volume_mesh.VolumeMesh` (each a frozen dataclass holding the arrays)."""
+
+    points: np.ndarray
+    cells: np.ndarray
+    node_groups: dict
+    cell_groups: dict
+
+    @property
+    def boundary_groups(self) -> dict:
+        """Named groups of boundary edges (2D) or faces (3D), as node tuples."""
+        raise NotImplementedError
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.cells)
+
+    @property
+    def nodes_per_cell(self) -> int:
+        return self.cells.shape[1]
+
+    def centroids(self) -> np.ndarray:
+        """Cell centroids (mean of the vertices), shape (n_cells, dim)."""
+        return self.points[self.cells].mean(axis=1)
+
+    def nodes_of(self, group: str) -> np.ndarray:
+        """Sorted node indices of a node group, a boundary (edge or face) group or a cell group;
+        unknown names list the valid ones."""
+        if group in self.node_groups:
+            return np.unique(self.node_groups[group])
+        if group in self.boundary_groups:
+            return np.unique(self.boundary_groups[group])
+        if group in self.cell_groups:
+            return np.unique(self.cells[self.cell_groups[group]])
+        from icrit.errors import UnknownNameError
+        raise UnknownNameError("mesh group", group,
+                               list(self.node_groups) + list(self.boundary_groups) + list(self.cell_groups))
+
+
 @dataclass(frozen=True, eq=False)
-class Mesh:
+class Mesh(CellMesh):
     """A 2D finite-element mesh (coordinates x, y; in axisymmetric runs x is r and y is z)."""
 
     #: Node coordinates, float64 array of shape (n_nodes, 2).
@@ -76,16 +120,8 @@ class Mesh:
 
     # ----------------------------------------------------------------- basics
     @property
-    def n_nodes(self) -> int:
-        return len(self.points)
-
-    @property
-    def n_cells(self) -> int:
-        return len(self.cells)
-
-    @property
-    def nodes_per_cell(self) -> int:
-        return NODES_PER_CELL[self.cell_type]
+    def boundary_groups(self) -> dict:
+        return self.edge_groups
 
     def cell_areas(self) -> np.ndarray:
         """Signed cell areas (shoelace formula), shape (n_cells,)."""
@@ -93,19 +129,11 @@ class Mesh:
         x, y = xy[..., 0], xy[..., 1]
         return 0.5 * np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1)
 
-    def centroids(self) -> np.ndarray:
-        """Cell centroids (mean of the vertices), shape (n_cells, 2)."""
-        return self.points[self.cells].mean(axis=1)
-
     def cell_sizes(self) -> np.ndarray:
         """Characteristic cell size: the shortest edge of each cell, shape (n_cells,)."""
         xy = self.points[self.cells]
         edges = np.roll(xy, -1, axis=1) - xy
         return np.sqrt((edges**2).sum(axis=2)).min(axis=1)
-
-    def nodes_of(self, group: str) -> np.ndarray:
-        """Sorted node indices of a node group, an edge group or a cell group."""
-        return group_nodes(group, self.cells, self.node_groups, self.edge_groups, self.cell_groups)
 
     def edges_of(self, group: str) -> np.ndarray:
         """Edges (k, 2) of an edge group; unknown names list the valid ones."""
@@ -113,20 +141,6 @@ class Mesh:
             from icrit.errors import UnknownNameError
             raise UnknownNameError("edge group", group, self.edge_groups)
         return self.edge_groups[group]
-
-
-def group_nodes(group: str, cells: np.ndarray, node_groups: dict, boundary_groups: dict,
-                cell_groups: dict) -> np.ndarray:
-    """Sorted node indices of a mesh's group ``group``: a node group, a boundary group (edges of a
-    2D mesh, faces of a 3D one, as node tuples) or a cell group; unknown names list the valid ones."""
-    if group in node_groups:
-        return np.unique(node_groups[group])
-    if group in boundary_groups:
-        return np.unique(boundary_groups[group])
-    if group in cell_groups:
-        return np.unique(cells[cell_groups[group]])
-    from icrit.errors import UnknownNameError
-    raise UnknownNameError("mesh group", group, list(node_groups) + list(boundary_groups) + list(cell_groups))
 
 
 def rectangle(width: float, height: float, nx: int, ny: int, *, x0: float = 0.0, y0: float = 0.0,

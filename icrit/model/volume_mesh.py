@@ -34,7 +34,7 @@ import numpy as np
 
 from icrit.budget import check_cells
 from icrit.errors import InputError, UnknownNameError
-from icrit.model.mesh import MESH_KEYS, group_nodes
+from icrit.model.mesh import MESH_KEYS, CellMesh
 
 #: Number of nodes of each supported cell type.
 NODES_PER_CELL_3D = {"hex": 8, "tet": 4}
@@ -162,7 +162,7 @@ def _oriented_keys(faces: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class VolumeMesh:
+class VolumeMesh(CellMesh):
     """A 3D finite-element mesh of hexahedra or tetrahedra (coordinates x, y, z)."""
 
     #: Node coordinates, float64 array of shape (n_nodes, 3).
@@ -268,25 +268,13 @@ class VolumeMesh:
 
     # ----------------------------------------------------------------- basics
     @property
-    def n_nodes(self) -> int:
-        return len(self.points)
-
-    @property
-    def n_cells(self) -> int:
-        return len(self.cells)
-
-    @property
-    def nodes_per_cell(self) -> int:
-        return NODES_PER_CELL_3D[self.cell_type]
+    def boundary_groups(self) -> dict:
+        return self.face_groups
 
     def cell_volumes(self) -> np.ndarray:
         """Cell volumes, shape (n_cells,) (exact for trilinear hexahedra, see :func:`hex_volumes`)."""
         xyz = self.points[self.cells]
         return hex_volumes(xyz) if self.cell_type == "hex" else tet_volumes(xyz)
-
-    def centroids(self) -> np.ndarray:
-        """Cell centroids (mean of the vertices), shape (n_cells, 3)."""
-        return self.points[self.cells].mean(axis=1)
 
     def cell_sizes(self) -> np.ndarray:
         """Characteristic cell size: the shortest edge of each cell, shape (n_cells,)."""
@@ -294,10 +282,6 @@ class VolumeMesh:
         xyz = self.points[self.cells]
         vectors = xyz[:, edges[:, 1]] - xyz[:, edges[:, 0]]
         return np.sqrt((vectors**2).sum(axis=2)).min(axis=1)
-
-    def nodes_of(self, group: str) -> np.ndarray:
-        """Sorted node indices of a node group, a face group or a cell group."""
-        return group_nodes(group, self.cells, self.node_groups, self.face_groups, self.cell_groups)
 
     def faces_of(self, group: str) -> np.ndarray:
         """Faces (k, 4) or (k, 3) of a face group; unknown names list the valid ones."""
