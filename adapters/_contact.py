@@ -506,16 +506,28 @@ def _solve(dt, u, v, a, mass, inv_mass, code, local_of_site, s_site, s_X, m_site
                 break
     for p in range(n_pairs):
         pair_normal[p, 0], pair_normal[p, 1] = normal[p, 0], normal[p, 1]
-    dofs = np.empty(2 * n_local, dtype=np.int64)
-    forces = np.empty(2 * n_local)
+    dofs, forces, kinetic = add_forces(dt, v, a, mass, inv_mass, sites, n_local, free, force, local_of_site)
+    return dofs, forces, lam, sweeps, kinetic
+
+
+@numba.njit(cache=True)
+def add_forces(dt, v, a, mass, inv_mass, sites, n_local, free, force, local_of_site):
+    """Add the contact forces ``force`` (n_local, dim) of the local sites ``sites[:n_local]`` to the
+    accelerations of their free dofs (``free`` > 0) and clear their entries of ``local_of_site``.
+
+    Returns ``(dofs, forces, kinetic)``: the dofs that got a force (``dim site + c``), the force
+    m Δa on each and ½ Δt Σ v·g (the kinetic-energy change)."""
+    dim = force.shape[1]
+    dofs = np.empty(dim * n_local, dtype=np.int64)
+    forces = np.empty(dim * n_local)
     n_dofs = 0
     kinetic = 0.0
     for loc in range(n_local):
         site = sites[loc]
         local_of_site[site] = -1
-        for c in range(2):
+        for c in range(dim):
             if free[loc, c] > 0.0 and force[loc, c] != 0.0:
-                d = 2 * site + c
+                d = dim * site + c
                 delta = force[loc, c] * inv_mass[site]
                 a[d] += delta
                 g = mass[site] * delta
@@ -523,7 +535,7 @@ def _solve(dt, u, v, a, mass, inv_mass, code, local_of_site, s_site, s_X, m_site
                 forces[n_dofs] = g
                 kinetic += 0.5 * dt * v[d] * g
                 n_dofs += 1
-    return dofs[:n_dofs], forces[:n_dofs], lam, sweeps, kinetic
+    return dofs[:n_dofs], forces[:n_dofs], kinetic
 
 
 # ======================================================================== the pass
@@ -534,11 +546,7 @@ class ContactSurface:
     """
 
     def __init__(self, contact, stepper):
-        self.contact = contact
-        self._stepper = stepper
-        mesh = stepper.problem.mesh
-        contact.check_mesh(mesh)
-        self._mesh = mesh
+        mesh = self._attach(contact, stepper)
         self._analysis = stepper.problem.analysis
         self._thickness = float(stepper.problem.thickness)
         edges = self._off_mirrors(contact.master_edges, stepper)
@@ -565,6 +573,16 @@ class ContactSurface:
         self._node_cells_start = np.searchsorted(flat[order], np.arange(mesh.n_nodes + 1))
         self._sites_of = None
         self.reset()
+
+    def _attach(self, contact, stepper):
+        """Keep ``contact`` and ``stepper`` after checking the contact against the problem's mesh;
+        returns that mesh."""
+        self.contact = contact
+        self._stepper = stepper
+        mesh = stepper.problem.mesh
+        contact.check_mesh(mesh)
+        self._mesh = mesh
+        return mesh
 
     @staticmethod
     def _off_mirrors(edges: np.ndarray, stepper) -> np.ndarray:
@@ -636,6 +654,19 @@ class ContactSurface:
         self._active = np.zeros(0, dtype=np.int64)
         self._pressure = None
 
+    def record(self, lam, normal, slave, sweeps, depth, ratio) -> None:
+        """The read-outs of a substep: pair forces ``lam`` along their unit ``normal`` rows on the
+        slave points ``slave``, the sweeps taken and the deepest penetration (and its ratio)."""
+        on = lam > 0.0
+        self.normal_force = float(lam.sum())
+        self.force = (lam[:, None] * normal).sum(axis=0) if lam.size else np.zeros(normal.shape[1])
+        self.active_nodes = int(np.count_nonzero(on))
+        self.iterations = int(sweeps)
+        self.penetration = float(depth)
+        self.relative_penetration = float(ratio)
+        self._active = slave[on]
+        self._pressure = None
+
     def active_node_ids(self) -> np.ndarray:
         """Mesh nodes (one per site) of the slave points that carry a force."""
         return self._s_node[self._active]
@@ -702,20 +733,24 @@ class ContactPass(SubstepPass):
 
     def __init__(self, stepper, contacts):
         super().__init__(stepper)
-        from icrit.model.contact import Contact
-
-        for c in contacts:
-            if not isinstance(c, Contact):
-                raise InputError("problem.contacts", type(c).__name__, "a tuple of icrit.model.contact.Contact")
-        names = [c.name for c in contacts]
+        names = [c.name for c in contacts if self._surface_type(c) is not None]
         if len(set(names)) != len(names):
             raise InputError("problem.contacts", names, "contacts with distinct names")
         #: The contacts of the run, each with its read-outs.
-        self.surfaces = tuple(ContactSurface(c, stepper) for c in contacts)
+        self.surfaces = tuple(self._surface_type(c)(c, stepper) for c in contacts)
         self._local_of_site = np.zeros(0, dtype=np.int64)
         self._prev_dofs = np.zeros(0, dtype=np.int64)
         self._prev_forces = np.zeros(0)
         self.rebuild()
+
+    @staticmethod
+    def _surface_type(contact):
+        """The surface class that runs ``contact``; refuses a contact of another kind."""
+        from icrit.model.contact import Contact
+
+        if not isinstance(contact, Contact):
+            raise InputError("problem.contacts", type(contact).__name__, "a tuple of icrit.model.contact.Contact")
+        return ContactSurface
 
     # ------------------------------------------------------------ read-outs
     def surface(self, name: str) -> ContactSurface:
@@ -794,32 +829,32 @@ class ContactPass(SubstepPass):
             surface._m_site, surface._m_X, surface._e_loc, surface._v_in, surface._v_out, surface.radius,
             contact.tolerance)
         if status:
-            k = int(info[0])
-            node = int(surface._s_node[k])
-            where = (f"contact {contact.name!r}: slave node {node} at ({info[1]:.6g}, {info[2]:.6g}) m lies "
-                     f"{info[3]:.3g} m behind the master surface (more than {contact.tolerance:g} of the "
-                     f"{info[4]:.3g} m edge) at t = {stepper.time:.6g} s")
-            if stepper.step_index == 0 and not advanced:
-                raise InputError(f"contact {contact.name!r}", f"slave node {node} inside the master body at t = 0",
-                                 "bodies that touch at most at t = 0 (see icrit.model.contact.check_no_overlap)")
-            raise StabilityError(
-                f"{where}: it passed through unnoticed (a pair that no force can separate, both sides held; "
-                f"or corrections that did not converge within {MAX_SWEEPS} sweeps at dt = {stepper.dt:.6g} s); "
-                "restore a checkpoint, free one side of the pair or use a smaller time.dt")
+            self._refuse(surface, int(info[0]), info[1:3], info[3], info[4], advanced,
+                         " (see icrit.model.contact.check_no_overlap)")
         dofs, forces, lam, sweeps, kinetic = _solve(
             stepper.dt, stepper.u, stepper.v, stepper.a, stepper.site_mass, stepper.inverse_mass, stepper.dof_code,
             self._local_of_site, surface._s_site, surface._s_X, surface._m_site, surface._m_X, surface._e_loc,
             p_slave, p_edge, p_xi, p_normal, p_gap, p_vertex, MAX_SWEEPS, MAX_FRAMES, surface._gap_tol)
-        on = lam > 0.0
-        surface.normal_force = float(lam.sum())
-        surface.force = (lam[:, None] * p_normal).sum(axis=0) if lam.size else np.zeros(2)
-        surface.active_nodes = int(np.count_nonzero(on))
-        surface.iterations = int(sweeps)
-        surface.penetration = float(info[5])
-        surface.relative_penetration = float(info[6])
-        surface._active = p_slave[on]
-        surface._pressure = None
+        surface.record(lam, p_normal, p_slave, sweeps, info[5], info[6])
         return dofs, forces, float(kinetic)
+
+    def _refuse(self, surface, k: int, position, depth: float, length: float, advanced: bool, hint: str = ""):
+        """Stop the run on slave point ``k`` of ``surface`` found ``depth`` behind the master surface at
+        ``position``: an InputError at t = 0 (the bodies overlap), a StabilityError later."""
+        stepper = self.stepper
+        contact = surface.contact
+        node = int(surface._s_node[k])
+        at = ", ".join(f"{float(x):.6g}" for x in position)
+        where = (f"contact {contact.name!r}: slave node {node} at ({at}) m lies "
+                 f"{depth:.3g} m behind the master surface (more than {contact.tolerance:g} of the "
+                 f"{length:.3g} m edge) at t = {stepper.time:.6g} s")
+        if stepper.step_index == 0 and not advanced:
+            raise InputError(f"contact {contact.name!r}", f"slave node {node} inside the master body at t = 0",
+                             f"bodies that touch at most at t = 0{hint}")
+        raise StabilityError(
+            f"{where}: it passed through unnoticed (a pair that no force can separate, both sides held; "
+            f"or corrections that did not converge within {MAX_SWEEPS} sweeps at dt = {stepper.dt:.6g} s); "
+            "restore a checkpoint, free one side of the pair or use a smaller time.dt")
 
     def state(self):
         return (self.dissipated, self._prev_dofs.copy(), self._prev_forces.copy(),

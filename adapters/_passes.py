@@ -34,6 +34,7 @@ With passes, :meth:`NumpyBackend.advance` runs the kernel one substep at a time
 from __future__ import annotations
 
 import abc
+import math
 
 import numpy as np
 
@@ -144,8 +145,8 @@ class StepperState:
 
     @property
     def n_sites(self) -> int:
-        """Number of sites (half the number of dofs)."""
-        return len(self._backend._u) // 2
+        """Number of sites (the number of dofs over the components per site: 2, 3 in a solid)."""
+        return len(self._backend._u) // self._backend._dim
 
     @property
     def site_mass(self) -> np.ndarray:
@@ -166,7 +167,7 @@ class StepperState:
     @property
     def held_by_symmetry(self) -> np.ndarray:
         """True where component c of node n is held by a symmetry plane or the axis r = 0,
-        (n_nodes, 2) bool (a new array; a released constraint is no longer held)."""
+        (n_nodes, dim) bool (a new array; a released constraint is no longer held)."""
         return self._backend._node_symmetry | self._backend._node_axis
 
     # ------------------------------------------------------------ state
@@ -247,6 +248,11 @@ class SubstepPass(abc.ABC):
     def normal_force(self) -> float:
         """Normal contact force of this pass after the last substep, in N (0.0: no contact)."""
         return 0.0
+
+    @property
+    def pressure(self) -> float:
+        """Mean contact pressure of this pass after the last substep, in Pa (NaN: no contact)."""
+        return math.nan
 
     def reset(self) -> None:
         """Forget all history (called by ``start()`` before the initial evaluation)."""

@@ -12,6 +12,34 @@ Axisymmetric forms use the numpy backend's three-point interior rule (its points
 the axis r = 0, where FreeFEM's built-in qf7pT and qf2pT evaluate 1/r), the hoop stress is
 taken at the centroids, and u_r is held on the axis, so meshes touching the axis run.
 
+Solid runs (``problem.dim == 3``) are solved on linear tetrahedra, with three dofs per site
+(``3 s + c``); a hexahedral mesh is refused (:meth:`FreeFemBackend.refuse_unsupported`): cut
+into tetrahedra it would be another discretisation than the numpy backend's trilinear one.
+What was settled, and measured with FreeFEM 4.9:
+
+- The mesh goes to FreeFEM in medit's ``.mesh`` format (``mesh.mesh``), which the built-in
+  ``readmesh3`` reads (no plugin): one vertex per position (split nodes merged, as in 2D),
+  each tetrahedron with its material index + 1 as region label, the boundary triangles of the
+  merged mesh with their face group as label (rank of the group's name among the sorted names
+  + 1, 0 for a face in no group). Labels are for reading the mesh only: the loads come as
+  nodal forces.
+- ``Element_P1dc1`` also defines ``P1dc3d1``, discontinuous P1 on tetrahedra with its dofs at
+  the vertices, numbered ``12 t + 4 c + i`` (component c at local vertex i of tetrahedron t:
+  checked at every launch against the dofs' coordinates). The built-in ``P1dc`` of a mesh3
+  puts its dofs slightly inside the tetrahedron (2.5e-5 to 7.5e-5 of an edge from the
+  vertices, on a unit cube's tetrahedra), where a 0/1 tie map would be wrong; with ``P1dc3d1`` the gather
+  ``T = N Z`` is exact and ``T' Kd T`` is the conforming stiffness to round-off (1e-15).
+- Stiffness and mass are integrated with the centroid rule ``qfV1``, exact for constant
+  strains and for the row sums ρV/4 of the consistent mass; the six stresses per cell are
+  centroid operators in the numpy backend's order ``xx, yy, zz, yz, xz, xy``
+  (:data:`icrit.run.backend.SOLID_STRESS_COMPONENTS`). Loads (face forces of
+  :func:`icrit.discrete.fem3d.face_load_weights3d`, through the load schedule), masses, dof
+  codes and the stability bound come from the discrete layer, as in 2D.
+- On the same tetrahedra the FreeFEM and numpy states agree to ~4e-14 after 50 substeps,
+  and after releases and element death; the criterion's first events come at the same times
+  (tests/test_freefem_3d.py). At 5·10⁴ tetrahedra the script starts in ~5 s (assembly 1.8 s,
+  ``T' Kd T`` 1.5 s).
+
 One *round* (``advance``) is one command line on ``cmd.fifo``, carrying the load values of its
 substeps inline, and one acknowledgement on ``ack.fifo``; the round's results (the energies of
 every substep and the watched stresses, ``int64 n`` then ``float64[n]`` per vector, written by
@@ -44,7 +72,8 @@ accelerations with the contact forces. Costs about two more pipe round trips per
 (1.4 s for the 600 substeps of ``three-point-bend`` on triangles, against 0.5 s on numpy).
 
 Files in ``<workdir>/freefem/``: ``stepper.edp`` (the script, with a header naming the
-icrit version, case and case hash), ``mesh.msh``, the input data files, the pipes,
+icrit version, case and case hash), ``mesh.msh`` (``mesh.mesh`` in solid runs), the input
+data files, the pipes,
 ``command.txt`` (the exact command), ``freefem.stdout.log`` / ``freefem.stderr.log``,
 ``RERUN.txt`` (how to run the kept script by hand).
 
@@ -125,10 +154,12 @@ from icrit.adapters._external import (
     triangulate_cells,
     write_vector,
 )
-from icrit.discrete import fem, timestep
+from icrit.discrete import fem, fem3d, timestep
 from icrit.discrete.dofs import DOF_FIXED, DOF_LOADED, cell_free_dofs, dof_codes, free_dofs, site_dofs
 from icrit.discrete.loading import DISPLACEMENT, LoadModel
 from icrit.errors import InputError, SolverError, StabilityError, UnknownNameError
+from icrit.model.loads import check_component
+from icrit.model.volume_mesh import TET_FACES
 from icrit.run.backend import Backend, Energies, SolverStatus, register_backend
 from icrit.run.blockstep import Frames
 from icrit.templating import ScriptHeader, render
@@ -142,6 +173,11 @@ _NODE_SLOT, _FORCE_SLOT, _CONTACT_SLOT = 0, 1, 2
 #: mapping they view, the float64 views of the vectors, the whole mapping as int64, the
 #: position of each vector's length field.
 _MappedResults = tuple[tuple[int, ...], mmap.mmap, list[np.ndarray], np.ndarray, list[int]]
+
+#: The script's stress operators (Vd -> P0) in the order of the backends' stress components:
+#: plane runs, axisymmetric runs (with the hoop stress), solid runs (``xx, yy, zz, yz, xz, xy``).
+STRESS_OPERATORS = {2: ("Sxx", "Syy", "Sxy"), "axisymmetric": ("Sxx", "Syy", "Sxy", "Stt"),
+                    3: ("Sxx", "Syy", "Szz", "Syz", "Sxz", "Sxy")}
 
 #: Options this backend understands, with their defaults.
 OPTIONS = {"executable": "FreeFem++", "timeout": DEFAULT_TIMEOUT, "allow_unstable": False, "block_substeps": 8}
@@ -209,9 +245,9 @@ def plugin_folder(executable: str) -> str:
 class FreeFemFiles:
     """File names the script reads and writes (relative to the run folder)."""
 
-    #: Mesh in FreeFEM's ``.msh`` format.
+    #: Mesh in FreeFEM's ``.msh`` format (medit's ``.mesh`` in solid runs).
     mesh: str = "mesh.msh"
-    #: Per-triangle λ, μ, ρ, alive.
+    #: Per-simplex λ, μ, ρ, alive.
     cells: str = "cells.bin"
     #: Written by the script: x, y and component of every Vd dof.
     layout: str = "layout.bin"
@@ -227,9 +263,9 @@ class FreeFemFiles:
     state: str = "state.bin"
     #: Changed ties: (node dof, old site dof, new site dof).
     ties: str = "ties.bin"
-    #: Alive flag per triangle.
+    #: Alive flag per simplex.
     alive: str = "alive.bin"
-    #: Watch operator triplets (row, triangle, weight).
+    #: Watch operator triplets (row, simplex, weight).
     watch: str = "watch.bin"
     #: Command pipe.
     commands: str = "cmd.fifo"
@@ -245,22 +281,28 @@ class FreeFemFiles:
 class FreeFemModel:
     """The sizes and the idealisation the script is generated for."""
 
-    #: "plane_strain", "plane_stress" or "axisymmetric".
+    #: "plane_strain", "plane_stress", "axisymmetric" or "solid".
     analysis: str
     #: True in axisymmetric runs (weight r, hoop stress).
     axisymmetric: bool
     #: Out-of-plane thickness of plane runs in m.
     thickness: float
-    #: 2 × number of mesh nodes (node dofs = site dofs).
+    #: Space dimension: 2, or 3 in solid runs (tetrahedra).
+    dim: int
+    #: dim × number of mesh nodes (node dofs = site dofs).
     n_node_dofs: int
-    #: Number of triangles.
+    #: Number of simplices (triangles, or tetrahedra in solid runs).
     n_triangles: int
+    #: Vd dofs of one simplex: dim × (dim + 1).
+    dofs_per_cell: int
     #: Number of load patterns.
     n_terms: int
     #: Number of prescribed-motion groups.
     n_groups: int
-    #: Stress components (3, or 4 with the hoop stress).
+    #: Stress components (3, 4 with the hoop stress, 6 in solid runs).
     n_stress: int
+    #: The script's stress operators, in the order of the components (:data:`STRESS_OPERATORS`).
+    stress_operators: tuple[str, ...]
 
 
 @dataclass(frozen=True)
@@ -274,7 +316,8 @@ class TimeStep:
 @register_backend("freefem", "FreeFEM (FreeFem++): explicit central differences in a persistent process, "
                              "driven through named pipes")
 class FreeFemBackend(Backend):
-    """FreeFEM backend: explicit central differences on linear triangles, split nodes by Element_P1dc1.
+    """FreeFEM backend: explicit central differences on linear triangles (tetrahedra in solid runs),
+    split nodes by Element_P1dc1.
 
     Parameters
     ----------
@@ -292,8 +335,9 @@ class FreeFemBackend(Backend):
     cell_fields = ("stress",)
     option_defaults = OPTIONS
     #: Several materials per mesh, axisymmetric runs, contact (the numpy backend's pass on the contact
-    #: sites, see the module notes); no bulk viscosity or initial displacement yet.
-    features = frozenset({"axisymmetric", "several_materials", "contact"})
+    #: sites, see the module notes), solid runs on tetrahedra; no bulk viscosity or initial
+    #: displacement yet.
+    features = frozenset({"axisymmetric", "several_materials", "contact", "solid"})
     #: A round of n substeps returns the frames of every one (block stepping).
     records_frames = True
 
@@ -309,9 +353,21 @@ class FreeFemBackend(Backend):
 
     @classmethod
     def refuse_unsupported(cls, problem, keys: dict | None = None) -> None:
-        """The features (:meth:`Backend.refuse_unsupported`), and two meshes FreeFEM cannot take:
-        contacts on quads, and bodies whose nodes do not match where they touch."""
+        """The features (:meth:`Backend.refuse_unsupported`), and three meshes FreeFEM cannot take:
+        hexahedra, contacts on quads, and bodies whose nodes do not match where they touch."""
         super().refuse_unsupported(problem, keys)
+        if problem.dim == 3:
+            if problem.mesh.cell_type != "tet":
+                # A hexahedron cut into tetrahedra is another discretisation than the numpy
+                # backend's trilinear one (2×2×2 Gauss or one point with hourglass control).
+                raise InputError("mesh.cell_type", problem.mesh.cell_type,
+                                 "'tet' on FreeFEM (solid runs are solved on linear tetrahedra; "
+                                 "hexahedra run on numpy)")
+            if problem.contacts:
+                # The contact pass of this backend works on 2D sites (two dofs each).
+                raise InputError("problem.contacts", ", ".join(c.name for c in problem.contacts),
+                                 "no contacts in solid runs on FreeFEM (its contact pass is two-dimensional)")
+            return
         contact_key = (keys or {}).get("contact") or "the problem's contacts"
         if problem.contacts and problem.mesh.cell_type == "quad":
             # FreeFEM solves quads on their two-triangle split; at a striker's convex corner the
@@ -343,21 +399,29 @@ class FreeFemBackend(Backend):
         mesh = problem.mesh
         self._mesh = mesh
         self._analysis = problem.analysis
+        #: Components per node: 2, or 3 in solid runs.
+        self._dim = problem.dim
         self._n_stress = fem.n_stress_components(problem.analysis)
         self._n = mesh.n_nodes
-        self._ns = 2 * mesh.n_nodes
+        self._ns = self._dim * mesh.n_nodes
         self._loads = LoadModel(problem)
-        self._triangles, self._owner = triangulate_cells(mesh)
         material_of_cell = problem.material_of_cell
         assert material_of_cell is not None       # Problem.__post_init__ always sets the array
-        #: Material index of every triangle.
-        self._tri_material = material_of_cell[self._owner]
-        xy = mesh.points[self._triangles]
-        self._tri_area = 0.5 * np.abs((xy[:, 1, 0] - xy[:, 0, 0]) * (xy[:, 2, 1] - xy[:, 0, 1])
-                                      - (xy[:, 2, 0] - xy[:, 0, 0]) * (xy[:, 1, 1] - xy[:, 0, 1]))
-        cell_area = np.bincount(self._owner, weights=self._tri_area, minlength=mesh.n_cells)
-        self._tri_weight = self._tri_area / cell_area[self._owner]
-        self._tri_mass = self._triangle_masses()
+        if self._dim == 3:
+            # Tetrahedra are the simplices; each cell is one (hexahedra are refused above).
+            self._simplices, self._owner = mesh.cells.copy(), np.arange(mesh.n_cells)
+            self._simplex_weight = np.ones(mesh.n_cells)
+        else:
+            self._simplices, self._owner = triangulate_cells(mesh)
+            xy = mesh.points[self._simplices]
+            area = 0.5 * np.abs((xy[:, 1, 0] - xy[:, 0, 0]) * (xy[:, 2, 1] - xy[:, 0, 1])
+                                - (xy[:, 2, 0] - xy[:, 0, 0]) * (xy[:, 1, 1] - xy[:, 0, 1]))
+            cell_area = np.bincount(self._owner, weights=area, minlength=mesh.n_cells)
+            #: Share of its cell's area of every triangle (a quad's stress is the area mean).
+            self._simplex_weight = area / cell_area[self._owner]
+        #: Material index of every simplex.
+        self._simplex_material = material_of_cell[self._owner]
+        self._simplex_mass = self._simplex_masses()
         self._tie = np.asarray(problem.tie, dtype=np.int64).copy()
         self._check_tie(self._tie)
         self._alive = np.ones(mesh.n_cells, dtype=bool)
@@ -404,15 +468,17 @@ class FreeFemBackend(Backend):
         return () if self._contact_pass is None else (self._contact_pass,)
 
     # ================================================================ model on the Python side
-    def _triangle_masses(self) -> np.ndarray:
-        """Lumped nodal masses of every triangle (n_tri, 3): ρ ∫ N_i dV, as the script's row sums."""
-        rho = np.array([m.rho for m in self.problem.materials])[self._tri_material]
-        xy = self._mesh.points[self._triangles]
+    def _simplex_masses(self) -> np.ndarray:
+        """Lumped nodal masses of every simplex (n_simplices, dim + 1): ρ ∫ N_i dV, as the script's row sums."""
+        rho = np.array([m.rho for m in self.problem.materials])[self._simplex_material]
+        xy = self._mesh.points[self._simplices]
+        if self._dim == 3:
+            return fem3d.lumped_mass3d(xy, rho)
         return fem.lumped_mass(xy, rho, "tri", self._analysis, self.problem.thickness)
 
     def _node_masses(self) -> np.ndarray:
         alive_tri = self._alive[self._owner]
-        return np.bincount(self._triangles.ravel(), weights=(self._tri_mass * alive_tri[:, None]).ravel(),
+        return np.bincount(self._simplices.ravel(), weights=(self._simplex_mass * alive_tri[:, None]).ravel(),
                            minlength=self._n)
 
     def _check_tie(self, tie):
@@ -426,7 +492,7 @@ class FreeFemBackend(Backend):
         no site have no mass and are held)."""
         site_mass = np.bincount(self._tie, weights=node_mass, minlength=self._n)
         return dof_codes(self._tie, site_mass, loaded=self._loads.loaded, fixed=self._symmetry | self._loads.axis,
-                         group=self._loads.node_group)
+                         group=self._loads.node_group, dim=self._dim)
 
     def _masks(self, code: np.ndarray) -> np.ndarray:
         free = free_dofs(code)
@@ -439,7 +505,7 @@ class FreeFemBackend(Backend):
         return np.concatenate([free, work, presc, keep]).astype(float)
 
     def _site_patterns(self) -> np.ndarray:
-        sdof = site_dofs(self._tie)
+        sdof = site_dofs(self._tie, self._dim)
         out = np.zeros((self._loads.schedule.n_terms, self._ns))
         for j in range(self._loads.schedule.n_terms):
             out[j] = np.bincount(sdof, weights=self._loads.patterns[:, j], minlength=self._ns)
@@ -451,7 +517,7 @@ class FreeFemBackend(Backend):
 
     # ================================================================ stability
     def critical_dt(self, released: bool = False) -> float:
-        """Stability limit 2/ω_max of central differences on the triangles, in s.
+        """Stability limit 2/ω_max of central differences on the simplices, in s.
 
         ``released=False``: ω_max² is the largest eigenvalue of M⁻¹K of the tied sites without
         their held dofs; ``released=True``: the element bound max_e ω_e, valid whatever ties are
@@ -465,23 +531,29 @@ class FreeFemBackend(Backend):
     def _element_matrices(self):
         mats = self.problem.materials
         D = np.stack([fem.elasticity_matrix(m.E, m.nu, self._analysis) for m in mats])
-        D_tri = D[self._tri_material]
-        xy = self._mesh.points[self._triangles]
-        return fem.element_stiffness(xy, D_tri, "tri", self._analysis, self.problem.thickness)
+        D_cell = D[self._simplex_material]
+        xy = self._mesh.points[self._simplices]
+        if self._dim == 3:
+            return fem3d.element_stiffness3d(xy, D_cell, "tet")
+        return fem.element_stiffness(xy, D_cell, "tri", self._analysis, self.problem.thickness)
+
+    def _cell_dofs(self, cell_sites: np.ndarray) -> np.ndarray:
+        """Site dofs of each simplex, interleaved as the element matrices."""
+        return fem3d.cell_dofs3d(cell_sites) if self._dim == 3 else fem.cell_dofs(cell_sites)
 
     def _element_dt(self) -> float:
-        """2 / max_e ω_e over the live triangles, each triangle's held dofs left out
+        """2 / max_e ω_e over the live simplices, each one's held dofs left out
         (:func:`icrit.discrete.timestep.element_bound`, as every backend)."""
         alive = self._alive[self._owner]
         code = self._codes(self._node_masses())
-        free = cell_free_dofs(self._tie[self._triangles[alive]], code)
-        return timestep.element_bound(self._element_matrices()[alive], self._tri_mass[alive], cell_free=free)
+        free = cell_free_dofs(self._tie[self._simplices[alive]], code, self._dim)
+        return timestep.element_bound(self._element_matrices()[alive], self._simplex_mass[alive], cell_free=free)
 
     def _global_dt(self) -> float:
-        """2/ω_max of the tied triangles without their held dofs (:func:`icrit.discrete.timestep.tied_limit`)."""
+        """2/ω_max of the tied simplices without their held dofs (:func:`icrit.discrete.timestep.tied_limit`)."""
         node_mass = self._node_masses()
         ke = self._element_matrices() * self._alive[self._owner][:, None, None]
-        K = fem.assemble(ke, fem.cell_dofs(self._tie[self._triangles]), self._ns)
+        K = fem.assemble(ke, self._cell_dofs(self._tie[self._simplices]), self._ns)
         site_mass = np.bincount(self._tie, weights=node_mass, minlength=self._n)
         return timestep.tied_limit(K, site_mass, free_dofs(self._codes(node_mass)))
 
@@ -570,8 +642,11 @@ class FreeFemBackend(Backend):
         return require_started(self._folder, "freefem").file(name)
 
     def _write_mesh(self, files: FreeFemFiles):
+        if self._dim == 3:
+            self._write_mesh3(files)
+            return
         vertices, vertex_of_node = merge_coincident(self._mesh.points)
-        tri_v = vertex_of_node[self._triangles]
+        tri_v = vertex_of_node[self._simplices]
         # Boundary edges of the merged mesh: edges used by exactly one triangle.
         edges = np.concatenate([tri_v[:, [0, 1]], tri_v[:, [1, 2]], tri_v[:, [2, 0]]])
         key = np.sort(edges, axis=1)
@@ -583,6 +658,38 @@ class FreeFemBackend(Backend):
         lines += [f"{a + 1} {b + 1} 1" for a, b in boundary.tolist()]
         self._file(files.mesh).write_text("\n".join(lines) + "\n")
 
+    def _write_mesh3(self, files: FreeFemFiles):
+        """The tetrahedra in medit's ``.mesh`` format, which ``readmesh3`` reads: one vertex per
+        position (split nodes merged), each tetrahedron labelled with its material index + 1, the
+        boundary triangles of the merged mesh labelled with the face group they lie in (its rank
+        in the sorted group names + 1; 0 for faces in no group)."""
+        mesh = self._mesh
+        vertices, vertex_of_node = merge_coincident(mesh.points)
+        tet_v = vertex_of_node[self._simplices]
+        # Boundary faces of the merged mesh: faces used by exactly one tetrahedron (TET_FACES order,
+        # outward), found by their sorted vertex triples.
+        faces = tet_v[:, TET_FACES].reshape(-1, 3)
+        key = np.sort(faces, axis=1)
+        _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        boundary = faces[counts[inverse.ravel()] == 1]
+        label = np.zeros(len(boundary), dtype=np.int64)
+        where = {tuple(k): i for i, k in enumerate(np.sort(boundary, axis=1).tolist())}
+        for rank, name in enumerate(sorted(mesh.face_groups)):
+            group = np.sort(vertex_of_node[np.asarray(mesh.face_groups[name], dtype=np.int64)], axis=1)
+            hits = [where[k] for k in map(tuple, group.tolist()) if k in where]
+            label[hits] = rank + 1
+        region = self._simplex_material + 1
+        lines = ["MeshVersionFormatted 2", "", "Dimension 3", "", "Vertices", str(len(vertices))]
+        lines += [f"{x!r} {y!r} {z!r} 0" for x, y, z in vertices.tolist()]
+        lines += ["", "Tetrahedra", str(len(tet_v))]
+        lines += [f"{a + 1} {b + 1} {c + 1} {d + 1} {r}" for (a, b, c, d), r in zip(tet_v.tolist(), region.tolist(),
+                                                                                  strict=True)]
+        lines += ["", "Triangles", str(len(boundary))]
+        lines += [f"{a + 1} {b + 1} {c + 1} {r}"
+                  for (a, b, c), r in zip(boundary.tolist(), label.tolist(), strict=True)]
+        lines += ["", "End"]
+        self._file(files.mesh).write_text("\n".join(lines) + "\n")
+
     def _cell_constants(self) -> np.ndarray:
         lam, mu, rho = [], [], []
         for m in self.problem.materials:
@@ -592,25 +699,32 @@ class FreeFemBackend(Backend):
                 lam.append(m.lame_lambda)
             mu.append(m.shear_modulus)
             rho.append(m.rho)
-        index = self._tri_material
+        index = self._simplex_material
         alive = self._alive[self._owner].astype(float)
         return np.concatenate([np.array(lam)[index], np.array(mu)[index], np.array(rho)[index], alive])
 
     def _launch(self, dt: float) -> None:
-        files = FreeFemFiles()
+        dim = self._dim
+        files = FreeFemFiles(mesh="mesh.mesh") if dim == 3 else FreeFemFiles()
         folder = self._folder = RunFolder(self.workdir, "freefem")
         self._write_mesh(files)
         write_vector(self._file(files.cells), self._cell_constants())
-        # Vd dof 6t + 3c + i is component c at local vertex i of triangle t (checked below).
-        ntri = len(self._triangles)
-        t, c, i = np.divmod(np.arange(6 * ntri), 6)[0], (np.arange(6 * ntri) % 6) // 3, np.arange(6 * ntri) % 3
-        self._dof_node = self._triangles[t, i]
+        # Vd dof k t + nen c + i (k = dim nen, nen = dim + 1 vertices) is component c at local
+        # vertex i of simplex t: 6t + 3c + i on triangles, 12t + 4c + i on tetrahedra (checked below).
+        ntri = len(self._simplices)
+        nen = dim + 1
+        k = dim * nen
+        index = np.arange(k * ntri)
+        t, c, i = index // k, (index % k) // nen, index % nen
+        self._dof_node = self._simplices[t, i]
         self._dof_comp = c
-        write_vector(self._file(files.node_of_dof), 2 * self._dof_node + c)
-        model = FreeFemModel(analysis=self._analysis, axisymmetric=self._analysis == "axisymmetric",
-                             thickness=float(self.problem.thickness), n_node_dofs=self._ns, n_triangles=ntri,
-                             n_terms=self._loads.schedule.n_terms, n_groups=self._loads.schedule.n_groups,
-                             n_stress=self._n_stress)
+        write_vector(self._file(files.node_of_dof), dim * self._dof_node + c)
+        axisymmetric = self._analysis == "axisymmetric"
+        model = FreeFemModel(analysis=self._analysis, axisymmetric=axisymmetric,
+                             thickness=float(self.problem.thickness), dim=dim, n_node_dofs=self._ns, n_triangles=ntri,
+                             dofs_per_cell=k, n_terms=self._loads.schedule.n_terms,
+                             n_groups=self._loads.schedule.n_groups, n_stress=self._n_stress,
+                             stress_operators=STRESS_OPERATORS["axisymmetric" if axisymmetric else dim])
         argv = [self.executable, "-nw", "-ns", "-v", "0", "stepper.edp"]
         header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="FreeFEM", comment="//",
                               rerun=f"cd {shlex.quote(str(folder.path))} && "
@@ -631,22 +745,26 @@ class FreeFemBackend(Backend):
         self._check_layout(files)
 
     def _check_layout(self, files: FreeFemFiles) -> None:
-        nvd = 6 * len(self._triangles)
+        dim = self._dim
+        nvd = len(self._dof_node)
         deadline = wallclock.monotonic() + self.timeout
         path = self._file(files.layout)
         # The layout file is written before the script opens its pipes: it is complete by now.
         while not path.exists() and wallclock.monotonic() < deadline:
             wallclock.sleep(0.01)
-        layout = read_vector(path, 3 * nvd, logs=self._proc.logs, what="Vd layout")
+        layout = read_vector(path, (dim + 1) * nvd, logs=self._proc.logs, what="Vd layout")
         expected_xy = self._mesh.points[self._dof_node]
         scale = max(float(np.abs(self._mesh.points).max()), 1e-300)
-        ok = (np.allclose(layout[:nvd], expected_xy[:, 0], rtol=0, atol=1e-9 * scale)
-              and np.allclose(layout[nvd:2 * nvd], expected_xy[:, 1], rtol=0, atol=1e-9 * scale)
-              and np.array_equal(layout[2 * nvd:], self._dof_comp.astype(float)))
+        # The dofs must sit at the vertices (Element_P1dc1's P1dc1 / P1dc3d1; the built-in P1dc
+        # places them inside the simplex, where a 0/1 tie map would be wrong).
+        ok = (all(np.allclose(layout[a * nvd:(a + 1) * nvd], expected_xy[:, a], rtol=0, atol=1e-9 * scale)
+                  for a in range(dim))
+              and np.array_equal(layout[dim * nvd:], self._dof_comp.astype(float)))
         if not ok:
             self.close()
+            nen = dim + 1
             raise SolverError("FreeFEM numbers the Element_P1dc1 dofs differently than expected "
-                              "(6 t + 3 c + i); this FreeFEM version is not supported", path)
+                              f"({dim * nen} t + {nen} c + i); this FreeFEM version is not supported", path)
 
     def _send_masks(self):
         node_mass = self._node_masses()
@@ -663,7 +781,7 @@ class FreeFemBackend(Backend):
     def _send_watch(self):
         slots = self._watch_slot_of_cell[self._owner]
         use = slots >= 0
-        triplets = np.column_stack([slots[use], np.flatnonzero(use), self._tri_weight[use]])
+        triplets = np.column_stack([slots[use], np.flatnonzero(use), self._simplex_weight[use]])
         if len(triplets):
             write_vector(self._file(self._files.watch), triplets)
         comps = " ".join(str(c) for c in self._watch_comp)
@@ -804,8 +922,8 @@ class FreeFemBackend(Backend):
         # dofs on v_{-1/2}; then v_{-1/2} = v_0 - dt/2 a_0 on free dofs.
         code = self._code
         node_mass = self._node_masses()
-        sdof = site_dofs(self._tie)
-        weights = np.repeat(node_mass, 2)
+        sdof = site_dofs(self._tie, self._dim)
+        weights = np.repeat(node_mass, self._dim)
         momentum = np.bincount(sdof, weights=weights * self._loads.initial_velocity.ravel(), minlength=self._ns)
         mass = np.bincount(sdof, weights=weights, minlength=self._ns)
         v = np.divide(momentum, mass, out=np.zeros(self._ns), where=mass > 0)
@@ -1027,7 +1145,7 @@ class FreeFemBackend(Backend):
     def watch_nodes(self, nodes) -> None:
         """Restrict what :meth:`nodal_field` transfers to ``nodes`` (``None``: every node).
 
-        The arrays :meth:`nodal_field` returns keep their shape (n_nodes, 2); rows of nodes not
+        The arrays :meth:`nodal_field` returns keep their shape (n_nodes, dim); rows of nodes not
         watched are NaN, so that a reader that strays outside its nodes notices at once.
         """
         if nodes is None:
@@ -1038,8 +1156,8 @@ class FreeFemBackend(Backend):
             raise InputError("watch_nodes.nodes", "index out of range", f"node indices in [0, {self._n})")
         self._watched_nodes = nodes
 
-    def _all_triangle_stress(self) -> np.ndarray:
-        values = self._query("allstress", self._n_stress * len(self._triangles), "cell stresses")
+    def _all_simplex_stress(self) -> np.ndarray:
+        values = self._query("allstress", self._n_stress * len(self._simplices), "cell stresses")
         return values.reshape(self._n_stress, -1).T
 
     def element_stress(self) -> np.ndarray:
@@ -1078,15 +1196,16 @@ class FreeFemBackend(Backend):
         """``"displacement"``, ``"velocity"`` (full step) or ``"acceleration"`` per mesh node."""
         if name not in ("displacement", "velocity", "acceleration"):
             raise UnknownNameError("nodal field", name, ("displacement", "velocity", "acceleration"))
+        dim = self._dim
         if self._process is None:
-            return np.zeros((self._n, 2))
+            return np.zeros((self._n, dim))
         nodes = self._watched_nodes
         if nodes is None:
             d = self._dump(("u", "v", "a"))
-            dofs = site_dofs(self._tie)
+            dofs = site_dofs(self._tie, dim)
         else:
             # u, v and a come together: a reader of one usually reads the others (J-integral).
-            dofs = site_dofs(self._tie).reshape(-1, 2)[nodes].ravel()
+            dofs = site_dofs(self._tie, dim).reshape(-1, dim)[nodes].ravel()
             d = self._pick(_NODE_SLOT, dofs, ("u", "v", "a")) if len(dofs) else \
                 {k: np.zeros(0) for k in ("u", "v", "a")}
             dofs = np.arange(len(dofs))
@@ -1097,29 +1216,29 @@ class FreeFemBackend(Backend):
         else:
             values = d["a"][dofs]
         if nodes is None:
-            return values.reshape(-1, 2)
-        out = np.full((self._n, 2), np.nan)
-        out[nodes] = values.reshape(-1, 2)
+            return values.reshape(-1, dim)
+        out = np.full((self._n, dim), np.nan)
+        out[nodes] = values.reshape(-1, dim)
         return out
 
     def cell_field(self, name: str) -> np.ndarray:
-        """``"stress"``: centroid stress of every cell (area mean of its triangles); killed cells 0."""
+        """``"stress"``: centroid stress of every cell (area mean of its triangles; a tetrahedron's own);
+        killed cells 0."""
         if name != "stress":
             raise UnknownNameError("cell field", name, ("stress",))
         if self._process is None:
             return np.zeros((self._mesh.n_cells, self._n_stress))
-        tri = self._all_triangle_stress()
+        tri = self._all_simplex_stress()
         out = np.zeros((self._mesh.n_cells, self._n_stress))
         for c in range(self._n_stress):
-            out[:, c] = np.bincount(self._owner, weights=tri[:, c] * self._tri_weight, minlength=self._mesh.n_cells)
+            out[:, c] = np.bincount(self._owner, weights=tri[:, c] * self._simplex_weight, minlength=self._mesh.n_cells)
         return out * self._alive[:, None]
 
     def constraint_force(self, nodes, component: int) -> np.ndarray:
         """Force the kinematic constraints exert on the body at ``nodes`` (f_int - f_ext at held dofs)."""
-        if component not in (0, 1):
-            raise InputError("component", component, "0 (x or r) or 1 (y or z)")
+        self._check_component(component)
         nodes = np.asarray(nodes, dtype=np.int64).ravel()
-        dofs = 2 * self._tie[nodes] + component
+        dofs = self._dim * self._tie[nodes] + component
         if self._process is None or not len(nodes):
             return np.zeros(len(nodes))
         d = self._pick(_FORCE_SLOT, dofs, ("f", "fext"))
@@ -1127,6 +1246,12 @@ class FreeFemBackend(Backend):
         return np.where(held, d["f"] - d["fext"], 0.0)
 
     # ================================================================ topology changes
+    def _check_component(self, component) -> None:
+        if self._dim == 3:
+            check_component(component, 3, "component")
+        elif component not in (0, 1):
+            raise InputError("component", component, "0 (x or r) or 1 (y or z)")
+
     def _change(self, apply) -> None:
         """Apply a topology change and book the drop of kinetic + strain energy as released."""
         if self._process is None:
@@ -1139,7 +1264,7 @@ class FreeFemBackend(Backend):
         self._released += before - (self._energy[0] + self._energy[1])
 
     def _send_ties(self, old_tie, new_tie):
-        old_dof, new_dof = site_dofs(old_tie), site_dofs(new_tie)
+        old_dof, new_dof = site_dofs(old_tie, self._dim), site_dofs(new_tie, self._dim)
         changed = np.flatnonzero(old_dof != new_dof)
         write_vector(self._file(self._files.ties), np.column_stack([changed, old_dof[changed], new_dof[changed]]))
         self._send(f"ties {len(changed)}")
@@ -1162,19 +1287,20 @@ class FreeFemBackend(Backend):
             return
 
         def apply():
+            dim = self._dim
             d = self._dump(("u", "v"))
-            u_old, v_old = d["u"].reshape(-1, 2), d["v"].reshape(-1, 2)
+            u_old, v_old = d["u"].reshape(-1, dim), d["v"].reshape(-1, dim)
             # Every new site comes from one old site (splits): copy exactly; else momentum-weighted means.
             origin = np.full(self._n, -1, dtype=np.int64)
             origin[tie] = old
-            u_new, v_new = np.zeros((self._n, 2)), np.zeros((self._n, 2))
+            u_new, v_new = np.zeros((self._n, dim)), np.zeros((self._n, dim))
             if np.array_equal(origin[tie], old):
                 u_new[tie], v_new[tie] = u_old[old], v_old[old]
             else:
                 weight = np.where(self._node_masses() > 0, self._node_masses(), 1e-300)
                 total = np.bincount(tie, weights=weight, minlength=self._n)
                 has = total > 0
-                for c in range(2):
+                for c in range(dim):
                     for new, src in ((u_new, u_old), (v_new, v_old)):
                         s = np.bincount(tie, weights=weight * src[old, c], minlength=self._n)
                         new[has, c] = s[has] / total[has]
@@ -1190,8 +1316,7 @@ class FreeFemBackend(Backend):
 
     def release_constraint(self, nodes, component: int) -> None:
         """Free the symmetry constraint on ``component`` of ``nodes``."""
-        if component not in (0, 1):
-            raise InputError("component", component, "0 (x or r) or 1 (y or z)")
+        self._check_component(component)
         nodes = np.asarray(nodes, dtype=np.int64).ravel()
         if nodes.size and (nodes.min() < 0 or nodes.max() >= self._n):
             raise InputError("nodes", "index out of range", f"node indices in [0, {self._n})")

@@ -15,8 +15,8 @@ Ties and element death are the mesh itself (element connectivity by site; killed
 a region of their own that no equation uses), so a release or a kill rewrites the mesh and
 renumbers the state (``ValueFromIndex`` on a ``ListFromFile`` mask was tried for the live
 cells: GetDP 3.2 evaluated it with entity index 0 inside the formulation and warned
-"Unknown entity index 0", giving a singular system); loads are the consistent edge integrals of the tractions, with
-the time functions tabulated at the substeps of the block.
+"Unknown entity index 0", giving a singular system); loads are the consistent edge (face)
+integrals of the tractions, with the time functions tabulated at the substeps of the block.
 
 When the problem has one load time function and no prescribed motion (every case but
 ``strength-rate``), each launch assembles the mass and stiffness once (``GenerateSeparate``),
@@ -41,10 +41,11 @@ are smoothed; see ``tests/test_cross_backend.py`` for the measured effect.
 Velocity and acceleration at substep n are the central differences of the displacements.
 The energies are those the three-level recurrence conserves, at t_{n-½}: kinetic
 ½ v̇ᵀMv̇ with v̇ = (u_n - u_{n-1})/Δt, strain ½ ūᵀKū with ū = (u_n + u_{n-1})/2 (M, K
-assembled by :mod:`icrit.discrete.fem` with the same quadrature as the .pro); the external work
-sums (f̄_k + r_k)ᵀ(u_{k+1} - u_{k-1})/2 over the equations solved (loads and prescribed
-motions), so the energy balance checks GetDP's solves to round-off. Both energies are
-physical (never negative) and their sum is the one the recurrence conserves, so
+assembled by :mod:`icrit.discrete.fem`, :mod:`~icrit.discrete.fem3d` in 3D, with the same
+quadrature as the .pro); the external work sums (f̄_k + r_k)ᵀ(u_{k+1} - u_{k-1})/2 over the
+equations solved (loads and prescribed motions), so the energy balance checks GetDP's solves
+to round-off. Both energies are physical (never negative) and their sum is the one the
+recurrence conserves, so
 ``energy/conserved`` is ``kinetic + strain`` here (no gap to judge). Constraint forces
 are the residuals, at the held dofs, of the equation GetDP solved centred on the substep
 (so each launch runs one substep beyond its block, a look-ahead that is not kept); every
@@ -65,7 +66,46 @@ Options
     by GetDP (``Format ElementTable``, Depth 0) at every substep: the same values, but the
     print costs ~25 ms per substep at 5k cells and ~350 ms at 50k.
 
-Limitations: one material per problem, plane strain and plane stress only.
+Solid problems (3D)
+-------------------
+``Problem(..., "solid", ...)`` on a :class:`~icrit.model.volume_mesh.VolumeMesh` runs the same
+scheme, restarts, ties, releases, kills and roll-back with three components per node
+(the branches of ``templates/getdp/newmark.pro.j2`` for ``cells.solid``):
+
+- Mesh file: gmsh 2.2 text, nodes with three coordinates; tetrahedra are gmsh element type 4,
+  hexahedra type 5 (our node orders are gmsh's, volumes positive), the cells in the physical
+  volumes ``watched``/``others``/``dead`` of :data:`REGIONS`; each loaded face group (split by
+  normal for a pressure) a physical surface of triangles (type 2) or quadrangles (type 3);
+  held and prescribed nodes physical points, one region per component (``fix_x``, ``fix_y``,
+  ``fix_z``).
+- Formulation: three nodal spaces Hx, Hy, Hz and the nine blocks ∫ ∇v_i · C_ij ∇u_j with
+  (C_ij)_kl = λ δ_ik δ_jl + μ (δ_ij δ_kl + δ_il δ_jk), consistent mass ρ ∫ N_i N_j on each
+  component. Quadrature: tetrahedra 4 Gauss points (exact for the mass; the strain is
+  constant), faces 3; hexahedra 2×2×2 ``GaussLegendre`` (GetDP's ``Gauss`` offers 6, 14, 34
+  or 77 points on a hexahedron, none of them the numpy backend's full integration), faces 2×2.
+  The adapter's M and K (:func:`icrit.discrete.fem3d.element_stiffness3d`, "full"; consistent
+  ρV/20 (1 + δ_ij) on tetrahedra, 2×2×2 Gauss on hexahedra) are GetDP's: the energy balance
+  of the recurrence closes to round-off only then (tests/test_getdp_3d.py).
+- Stresses: the six components in the numpy backend's order xx, yy, zz, yz, xz, xy, as
+  σ_ab = (Σ_j C_aj ∇u_j)_b; D B u at the centroids (``stresses = "python"``) equals GetDP's
+  ``Print[..., Depth 0, Format ElementTable]`` to 1e-12.
+- Stability bound: from the discrete layer as in 2D (:func:`icrit.discrete.timestep.tied_limit`
+  and ``element_bound`` with :func:`icrit.discrete.dofs.dof_codes`, held dofs left out, lumped
+  masses of :func:`icrit.discrete.fem3d.lumped_mass3d`): equal to the numpy backend's to 1e-12
+  before and after releases and kills (tests/test_getdp_3d.py), so the orchestrator picks the
+  same substep on both.
+- Against numpy (explicit leapfrog, lumped mass): wave-free motions (the strength-rate ramp)
+  and quasi-static loads agree closely (the ramp's first fracture at the same substep; a slow
+  traction's stresses within 0.13 % of σ = p and 0.04 % of each other). Under a sharp front the implicit
+  consistent-mass scheme spreads the front ahead of the explicit one by about a cell, so the
+  loaded cells of a pulse-threshold strip reach criterion (5) earlier by a fraction of the
+  cell's transit time: measured -4.4 % at h = d, -0.75 % at d/2, -0.30 % at d/4.
+- Cost (2 cores, shared): 3.3 ms per substep and ~1.1 s per launch besides its substeps at
+  4.5k tetrahedra, 37 ms and ~18 s at 48k; the launch cost is GetDP's assembly and MUMPS's
+  factorisation of the 3D iteration matrix (its fill-in grows much faster than in 2D), so
+  solid runs want long blocks.
+
+Limitations: one material per problem; plane strain, plane stress and solid (no axisymmetry).
 """
 
 from __future__ import annotations
@@ -87,11 +127,19 @@ from icrit.adapters._external import (
     probe_solver,
     require_started,
 )
-from icrit.discrete import fem, timestep
-from icrit.discrete.dofs import cell_free_dofs, dof_codes, free_dofs
+from icrit.discrete import fem, fem3d, timestep
+from icrit.discrete.dofs import cell_free_dofs, dof_codes, free_dofs, site_dofs
 from icrit.discrete.loading import DISPLACEMENT, LoadModel
 from icrit.errors import InputError, SolverError, UnknownNameError
-from icrit.run.backend import STRESS_COMPONENTS, Backend, Energies, SolverStatus, register_backend
+from icrit.model.loads import check_component
+from icrit.run.backend import (
+    SOLID_STRESS_COMPONENTS,
+    STRESS_COMPONENTS,
+    Backend,
+    Energies,
+    SolverStatus,
+    register_backend,
+)
 from icrit.run.blockstep import Frames
 from icrit.templating import ScriptHeader, render
 
@@ -105,7 +153,14 @@ STRESS_SOURCES = ("python", "getdp")
 #: Newmark parameters (average acceleration: second order, unconditionally stable, no damping).
 BETA, GAMMA = 0.25, 0.5
 
-_COMPONENT_NAMES = {"xx": "sxx", "yy": "syy", "xy": "sxy"}
+_COMPONENT_NAMES = {"xx": "sxx", "yy": "syy", "zz": "szz", "yz": "syz", "xz": "sxz", "xy": "sxy"}
+
+#: Cell types of solid meshes this backend runs.
+SOLID_CELL_TYPES = ("tet", "hex")
+
+#: gmsh element types of the cells and of their boundary faces or edges, by cell type.
+GMSH_CELL_TYPES = {"tri": 2, "quad": 3, "tet": 4, "hex": 5}
+GMSH_BOUNDARY_TYPES = {"tri": 1, "quad": 1, "tet": 2, "hex": 3}
 
 
 @dataclass(frozen=True)
@@ -125,6 +180,7 @@ class GetDPRegions:
     dead: int = 5
     fix_x: int = 3
     fix_y: int = 4
+    fix_z: int = 6
     #: Loaded boundary region r is ``first_load + r``.
     first_load: int = 10
     #: The nodes of prescribed-motion group g are region ``first_group + g``.
@@ -143,6 +199,8 @@ class LoadTerm:
     region: int
     fx: float
     fy: float
+    #: z component of the direction (0 in 2D).
+    fz: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -179,6 +237,16 @@ class NewmarkScheme:
 
 
 @dataclass(frozen=True)
+class GetDPCells:
+    """What the .pro needs to know of the cells."""
+
+    #: Three displacement components (a solid mesh) rather than two.
+    solid: bool
+    #: Solid cells are hexahedra (2×2×2 Gauss-Legendre) rather than tetrahedra.
+    hexahedra: bool
+
+
+@dataclass(frozen=True)
 class WatchSpec:
     #: GetDP post-processing quantities printed every substep.
     components: tuple
@@ -201,6 +269,8 @@ class GetDPBackend(Backend):
     records_frames = True
     #: One getdp run per advance of a block.
     coupling = "launch"
+    #: Solid (3D) problems on tetrahedra and hexahedra (see the module notes).
+    features = frozenset({"solid"})
 
     @classmethod
     def solver_status(cls) -> SolverStatus:
@@ -222,18 +292,22 @@ class GetDPBackend(Backend):
         self.stress_source = opts["stresses"]
         self._mesh = problem.mesh
         self._n = problem.mesh.n_nodes
+        #: Components per node: 2 in plane and axisymmetric runs, 3 in solid ones.
+        self._dim = problem.dim
+        if self._dim == 3 and problem.mesh.cell_type not in SOLID_CELL_TYPES:
+            raise InputError("mesh.cell_type (getdp)", problem.mesh.cell_type, "'tet' or 'hex'")
         self._loads = LoadModel(problem)
         # The matrix can be kept for a whole launch when nothing but one load time function
         # changes from step to step (GetDP's Update[] scales one right-hand side).
         schedule = self._loads.schedule
         self.reuse_matrix = bool(opts["reuse_matrix"]) and schedule.n_groups == 0 and schedule.n_terms <= 1
         self._shifted_solver = None
-        self._reaction = np.zeros((problem.mesh.n_nodes, 2))
+        self._reaction = np.zeros((problem.mesh.n_nodes, self._dim))
         self._work = 0.0
         self._released = 0.0
         self._energy: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self._rates = {"velocity": np.zeros(2 * problem.mesh.n_nodes),
-                       "acceleration": np.zeros(2 * problem.mesh.n_nodes)}
+        self._rates = {"velocity": np.zeros(self._dim * problem.mesh.n_nodes),
+                       "acceleration": np.zeros(self._dim * problem.mesh.n_nodes)}
         self._tie = np.asarray(problem.tie, dtype=np.int64).copy()
         self._alive = np.ones(problem.mesh.n_cells, dtype=bool)
         self._symmetry = self._loads.fixed
@@ -264,34 +338,47 @@ class GetDPBackend(Backend):
         return GetDPMaterial(lam=lam, mu=m.shear_modulus, rho=m.rho, thickness=float(self.problem.thickness))
 
     def _split_load_edges(self):
-        """Loaded edges grouped by (term, traction direction): one boundary region each."""
+        """Loaded edges (faces in 3D) grouped by (term, traction direction): one boundary region each.
+
+        Returns (term index, boundary entities (k, nodes per entity), direction of 3 components).
+        The terms are numbered as :class:`icrit.discrete.loading.LoadModel` numbers them: a
+        pressure is one term, each given component of a traction one.
+        """
         from icrit.model.loads import Pressure, Traction
 
         mesh = self._mesh
-        regions = []            # (term index, edges, fx, fy)
+        solid = self._dim == 3
+        regions = []            # (term index, edges or faces, (fx, fy, fz))
         term = 0
         for load in self.problem.loads:
             if isinstance(load, Pressure):
-                edges = mesh.edges_of(load.group)
-                normal = fem.edge_outward_normals(mesh.points[edges[:, 0]], mesh.points[edges[:, 1]])
+                if solid:
+                    entities = mesh.faces_of(load.group)
+                    normal = fem3d.face_load_weights3d(mesh.points[entities])[1]
+                else:
+                    entities = mesh.edges_of(load.group)
+                    normal = fem.edge_outward_normals(mesh.points[entities[:, 0]], mesh.points[entities[:, 1]])
+                    normal = np.column_stack([normal, np.zeros(len(normal))])
+                # One region per normal: the traction of a pressure is -p n.
                 keys = np.round(normal, 12)
                 for key in np.unique(keys, axis=0):
                     same = np.all(keys == key, axis=1)
-                    regions.append((term, edges[same], -float(key[0]), -float(key[1])))
+                    regions.append((term, entities[same], tuple(-float(k) + 0.0 for k in key)))
                 term += 1
             elif isinstance(load, Traction):
-                edges = mesh.edges_of(load.group)
-                if load.tx is not None:
-                    regions.append((term, edges, 1.0, 0.0))
-                    term += 1
-                if load.ty is not None:
-                    regions.append((term, edges, 0.0, 1.0))
-                    term += 1
+                entities = mesh.faces_of(load.group) if solid else mesh.edges_of(load.group)
+                for comp, history in enumerate((load.tx, load.ty, load.tz)):
+                    if history is not None:
+                        regions.append((term, entities, tuple(float(c == comp) for c in range(3))))
+                        term += 1
         return regions
 
     def _build_matrices(self):
         """Consistent mass and stiffness on the mesh nodes (for energies), as the .pro integrates them."""
         mesh, m = self._mesh, self.problem.materials[0]
+        if self._dim == 3:
+            self._build_matrices_3d()
+            return
         xy = mesh.points[mesh.cells]
         D = fem.elasticity_matrix(m.E, m.nu, self.problem.analysis)
         self._ke = fem.element_stiffness(xy, D, mesh.cell_type, self.problem.analysis, self.problem.thickness)
@@ -303,17 +390,40 @@ class GetDPBackend(Backend):
         det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
         self._me = m.rho * self.problem.thickness * np.einsum("eq,q,qi,qj->eij", det, weights, N, N)
 
+    def _build_matrices_3d(self):
+        """Solid cells: the stiffness of :func:`icrit.discrete.fem3d.element_stiffness3d` (the
+        .pro's rule: one point on a tetrahedron, exact; 2×2×2 Gauss on a hexahedron) and the
+        consistent scalar mass ρ ∫ N_i N_j dV (exact: ρV/20 (1 + δ_ij) on a tetrahedron, 2×2×2
+        Gauss on a hexahedron, as the .pro integrates it)."""
+        mesh, m = self._mesh, self.problem.materials[0]
+        xyz = mesh.points[mesh.cells]
+        D = fem3d.elasticity_matrix_3d(m.E, m.nu)
+        self._ke = fem3d.element_stiffness3d(xyz, D, mesh.cell_type, "full")
+        if mesh.cell_type == "tet":
+            volume = np.abs(np.linalg.det(xyz[:, 1:] - xyz[:, :1])) / 6.0
+            self._me = m.rho * volume[:, None, None] / 20.0 * (np.ones((4, 4)) + np.eye(4))
+            return
+        points, weights = fem3d.quadrature3d("hex", "full")
+        N, dN = fem3d.shape_functions3d("hex", points)
+        det = np.linalg.det(np.einsum("qia,eib->eqab", dN, xyz))
+        self._me = m.rho * np.einsum("eq,q,qi,qj->eij", det, weights, N, N)
+
+    def _cell_dofs(self) -> np.ndarray:
+        """Node dofs ``dim n + c`` of every cell, interleaved as the element matrices."""
+        cells = self._mesh.cells
+        return fem3d.cell_dofs3d(cells) if self._dim == 3 else fem.cell_dofs(cells)
+
     def _assemble(self):
         """Stiffness K and consistent mass M of the live cells on the mesh-node dofs."""
-        mesh = self._mesh
+        mesh, d = self._mesh, self._dim
         nen = mesh.nodes_per_cell
         alive = self._alive.astype(float)[:, None, None]
-        dofs = fem.cell_dofs(mesh.cells)
-        me = np.zeros((mesh.n_cells, 2 * nen, 2 * nen))
-        me[:, 0::2, 0::2] = self._me
-        me[:, 1::2, 1::2] = self._me
-        self._K = fem.assemble(self._ke * alive, dofs, 2 * self._n)
-        self._M = fem.assemble(me * alive, dofs, 2 * self._n)
+        dofs = self._cell_dofs()
+        me = np.zeros((mesh.n_cells, d * nen, d * nen))
+        for c in range(d):                       # the same scalar mass on every component
+            me[:, c::d, c::d] = self._me
+        self._K = fem.assemble(self._ke * alive, dofs, d * self._n)
+        self._M = fem.assemble(me * alive, dofs, d * self._n)
 
     # ================================================================ stability
     def critical_dt(self, released: bool = False) -> float:
@@ -330,14 +440,16 @@ class GetDPBackend(Backend):
             node_mass = fem.node_masses(self.problem, self._alive)
             site_mass = np.bincount(self._tie, weights=node_mass, minlength=self._n)
             code = dof_codes(self._tie, site_mass, loaded=self._loads.loaded, fixed=self._symmetry,
-                             group=self._loads.node_group)
+                             group=self._loads.node_group, dim=self._dim)
             if released:
                 mesh, m = self._mesh, self.problem.materials[0]
-                mass = fem.lumped_mass(mesh.points[mesh.cells], m.rho, mesh.cell_type, self.problem.analysis,
-                                       self.problem.thickness)
+                xyz = mesh.points[mesh.cells]
+                mass = fem3d.lumped_mass3d(xyz, m.rho) if self._dim == 3 else \
+                    fem.lumped_mass(xyz, m.rho, mesh.cell_type, self.problem.analysis, self.problem.thickness)
                 live = self._alive
                 limit = timestep.element_bound(self._ke[live], mass[live],
-                                               cell_free=cell_free_dofs(self._tie[mesh.cells[live]], code))
+                                               cell_free=cell_free_dofs(self._tie[mesh.cells[live]], code,
+                                                                        self._dim))
             else:
                 S = self._site_sum()
                 limit = timestep.tied_limit(S @ self._K @ S.T, site_mass, free_dofs(code))
@@ -354,11 +466,14 @@ class GetDPBackend(Backend):
         site = self._tie
         sites = self._site_nodes()
         lines = ["$MeshFormat", "2.2 0 8", "$EndMeshFormat", "$Nodes", str(len(sites))]
-        pts = mesh.points[sites]
-        lines += [f"{s + 1} {x!r} {y!r} 0" for s, (x, y) in zip(sites.tolist(), pts.tolist(), strict=True)]
+        pts = np.zeros((len(sites), 3))
+        pts[:, :self._dim] = mesh.points[sites]
+        lines += [f"{s + 1} {x!r} {y!r} {z!r}" for s, (x, y, z) in zip(sites.tolist(), pts.tolist(), strict=True)]
         lines.append("$EndNodes")
         elements = []
-        gmsh_type = 3 if mesh.cell_type == "quad" else 2
+        # Our node orders are gmsh's (volume_mesh: VTK/gmsh order, positive volumes).
+        gmsh_type = GMSH_CELL_TYPES[mesh.cell_type]
+        boundary_type = GMSH_BOUNDARY_TYPES[mesh.cell_type]
         watched = np.zeros(mesh.n_cells, dtype=bool)
         watched[self._watch_cells_arr] = True
         conn = site[mesh.cells] + 1
@@ -366,11 +481,11 @@ class GetDPBackend(Backend):
             region = (REGIONS.watched if watched[e] else REGIONS.others) if self._alive[e] else REGIONS.dead
             elements.append(f"{e + 1} {gmsh_type} 2 {region} {region} " + " ".join(map(str, conn[e])))
         tag = mesh.n_cells
-        for r, (_, edges, _, _) in enumerate(self._edge_regions):
+        for r, (_, entities, _) in enumerate(self._edge_regions):
             region = REGIONS.first_load + r
-            for a, b in (site[edges] + 1).tolist():
+            for nodes in (site[entities] + 1).tolist():
                 tag += 1
-                elements.append(f"{tag} 1 2 {region} {region} {a} {b}")
+                elements.append(f"{tag} {boundary_type} 2 {region} {region} " + " ".join(map(str, nodes)))
         node_sets = self._constraint_nodes()
         for region, nodes in node_sets:
             for s in nodes.tolist():
@@ -392,7 +507,7 @@ class GetDPBackend(Backend):
         site = self._tie
         orphans = self._orphans()
         out = []
-        for comp, region in ((0, REGIONS.fix_x), (1, REGIONS.fix_y)):
+        for comp, region in enumerate((REGIONS.fix_x, REGIONS.fix_y, REGIONS.fix_z)[:self._dim]):
             fixed = np.unique(np.concatenate([site[np.flatnonzero(self._symmetry[:, comp])], orphans]))
             out.append((region, fixed))
         for g in range(self._loads.schedule.n_groups):
@@ -444,13 +559,14 @@ class GetDPBackend(Backend):
         return out
 
     def _script(self):
-        terms = tuple(LoadTerm(index=r, region=REGIONS.first_load + r, fx=fx, fy=fy)
-                      for r, (_, _, fx, fy) in enumerate(self._edge_regions))
+        terms = tuple(LoadTerm(index=r, region=REGIONS.first_load + r, fx=fx, fy=fy, fz=fz)
+                      for r, (_, _, (fx, fy, fz)) in enumerate(self._edge_regions))
         groups = tuple(PrescribedGroup(index=g, region=REGIONS.first_group + g, component=self._group_component(g))
                        for g in range(self._loads.schedule.n_groups))
         context = {"regions": REGIONS, "loads": GetDPLoads(terms=terms, groups=groups),
                    "material": self._material(), "files": GetDPFiles(),
                    "scheme": NewmarkScheme(BETA, GAMMA, self._dt, self.reuse_matrix),
+                   "cells": GetDPCells(solid=self._dim == 3, hexahedra=self._mesh.cell_type == "hex"),
                    "watch": WatchSpec(tuple(_COMPONENT_NAMES[c] for c in self._watch_components)
                                       if len(self._watch_cells_arr) and self.stress_source == "getdp" else ())}
         header = ScriptHeader(case=self.case_name, case_hash=self.case_hash, solver="GetDP", comment="//",
@@ -499,7 +615,7 @@ class GetDPBackend(Backend):
         if start is None:
             raise SolverError("GetDP's .pre file is not in the expected layout", process.logs)
         n_dofs, n_unknowns = (int(x) for x in block[start].split())
-        index = np.full((self._n, 2), -1, dtype=np.int64)
+        index = np.full((self._n, self._dim), -1, dtype=np.int64)
         spaces = []
         for line in block[start + 1:start + 1 + n_dofs]:
             fields = line.split()
@@ -508,7 +624,7 @@ class GetDPBackend(Backend):
                 spaces.append(basis)
             if kind == 1:
                 index[entity - 1, spaces.index(basis)] = int(fields[4]) - 1
-        if len(spaces) != 2 or index.max() + 1 != n_unknowns:
+        if len(spaces) != self._dim or index.max() + 1 != n_unknowns:
             raise SolverError("GetDP's .pre file is not in the expected layout", process.logs)
         self._unknown = index
         self._n_unknowns = n_unknowns
@@ -519,7 +635,7 @@ class GetDPBackend(Backend):
         known = self._unknown >= 0
         for t, step, u in solutions:
             values = np.zeros(self._n_unknowns)
-            node_u = u.reshape(-1, 2)[self._site_nodes()]
+            node_u = u.reshape(-1, self._dim)[self._site_nodes()]
             idx = self._unknown[self._site_nodes()]
             values[idx[known[self._site_nodes()]]] = node_u[known[self._site_nodes()]]
             lines += ["$Solution  /* DofData #0 */", f"0 {t!r} 0 {step}"]
@@ -557,8 +673,8 @@ class GetDPBackend(Backend):
 
     def _node_vector(self, values, step) -> np.ndarray:
         """Node-dof vector from unknowns, with the constrained values (0 or the prescribed motion)."""
-        u = np.zeros((self._n, 2))
-        site_u = np.zeros((self._n, 2))
+        u = np.zeros((self._n, self._dim))
+        site_u = np.zeros((self._n, self._dim))
         known = self._unknown >= 0
         site_u[known] = values[self._unknown[known]]
         for g in range(self._loads.schedule.n_groups):
@@ -578,10 +694,10 @@ class GetDPBackend(Backend):
         self._assemble()
         # u_{-1} and u_0 of the three-level Newmark recurrence: u_0 = 0 (displacement groups on
         # their histories), u_{-1} = u_0 - dt v_0.
-        v0 = np.zeros((self._n, 2))
+        v0 = np.zeros((self._n, self._dim))
         site = self._tie
-        mass = np.asarray(self._M.sum(axis=1)).ravel().reshape(-1, 2)[:, 0]
-        for c in range(2):
+        mass = np.asarray(self._M.sum(axis=1)).ravel().reshape(-1, self._dim)[:, 0]
+        for c in range(self._dim):
             momentum = np.bincount(site, weights=mass * self._loads.initial_velocity[:, c], minlength=self._n)
             total = np.bincount(site, weights=mass, minlength=self._n)
             v0[:, c] = np.divide(momentum, total, out=np.zeros(self._n), where=total > 0)[site]
@@ -591,7 +707,7 @@ class GetDPBackend(Backend):
         um1 = self._prescribed_only(-1)
         free = self._free_mask()
         um1 = np.where(free, u0 - dt * v0.ravel(), um1)
-        a0 = np.zeros(2 * self._n)
+        a0 = np.zeros(self._dim * self._n)
         if self.reuse_matrix:
             # The three-level recurrence starts as Newmark from (u_0, v_0, a_0) when
             # u_{-1} = u_0 - dt v_0 + dt²/2 a_0 with M a_0 = f_0 - K u_0 (GetDP's Update gives
@@ -601,14 +717,14 @@ class GetDPBackend(Backend):
             um1 = um1 + 0.5 * dt * dt * a0
         self._history: list[np.ndarray] = [um1, um1, u0]      # u_{n-2}, u_{n-1}, u_n (node dofs)
         self._rates = {"velocity": np.where(free, v0.ravel(), 0.0), "acceleration": a0}
-        self._reaction = np.zeros((self._n, 2))
+        self._reaction = np.zeros((self._n, self._dim))
         self._stress = np.zeros((len(self._watch_cells_arr), len(self._watch_components)))
         self._work = 0.0
         self._released = 0.0
         self._update_energy()
 
     def _prescribed_only(self, step) -> np.ndarray:
-        u = np.zeros((self._n, 2))
+        u = np.zeros((self._n, self._dim))
         for g in range(self._loads.schedule.n_groups):
             comp = self._group_component(g)
             nodes = np.flatnonzero(self._loads.node_group[:, comp] == g)
@@ -672,9 +788,9 @@ class GetDPBackend(Backend):
         steps = np.arange(m + 1, m + n + 1)
         self.last_frames = Frames(steps=steps, times=steps * dt, stress=stress, energy=energy,
                                   released=self._released,
-                                  nodal={"displacement": u_all.reshape(n, -1, 2),
-                                         "velocity": velocity.reshape(n, -1, 2),
-                                         "acceleration": acceleration.reshape(n, -1, 2),
+                                  nodal={"displacement": u_all.reshape(n, -1, self._dim),
+                                         "velocity": velocity.reshape(n, -1, self._dim),
+                                         "acceleration": acceleration.reshape(n, -1, self._dim),
                                          "reaction": reaction},
                                   conserved=energy[:, 0] + energy[:, 1])
         self._stress = np.ascontiguousarray(stress[-1])
@@ -717,7 +833,7 @@ class GetDPBackend(Backend):
         """External nodal force at time(s) ``t`` (node dofs; shape (2n,) or (len(t), 2n))."""
         times = np.atleast_1d(np.asarray(t, dtype=float))
         values = self._loads.schedule.term_values(times) @ self._loads.patterns.T if self._loads.schedule.n_terms \
-            else np.zeros((len(times), 2 * self._n))
+            else np.zeros((len(times), self._dim * self._n))
         return values[0] if np.ndim(t) == 0 else values
 
     def _averaged_load(self, steps: np.ndarray) -> np.ndarray:
@@ -734,22 +850,23 @@ class GetDPBackend(Backend):
                        + self._load_vector(np.maximum(steps - 1, 0) * dt))
 
     def _site_sum(self):
-        """Sparse S summing node dofs onto the dofs of their sites (2n x 2n)."""
-        rows = (2 * self._tie[:, None] + np.arange(2)).ravel()
-        return sp.csr_matrix((np.ones(2 * self._n), (rows, np.arange(2 * self._n))), shape=(2 * self._n,) * 2)
+        """Sparse S summing node dofs onto the dofs of their sites (dim n x dim n)."""
+        size = self._dim * self._n
+        rows = site_dofs(self._tie, self._dim)
+        return sp.csr_matrix((np.ones(size), (rows, np.arange(size))), shape=(size, size))
 
     def _free_site_dofs(self) -> np.ndarray:
         """Site dofs GetDP solves for (not held, not prescribed, touched by a live cell), bool (2n,)."""
-        free = np.zeros((self._n, 2), dtype=bool)
+        free = np.zeros((self._n, self._dim), dtype=bool)
         free[self._site_nodes()] = True
         free &= ~self._site_mask(self._symmetry | (self._loads.node_group >= 0))
         free[self._orphans()] = False
         return free.ravel()
 
     def _site_mask(self, node_mask: np.ndarray) -> np.ndarray:
-        """Site dofs (by site index, shape (n, 2)) of which some node's dof is flagged in ``node_mask``."""
-        out = np.zeros((self._n, 2), dtype=bool)
-        for comp in range(2):
+        """Site dofs (by site index, shape (n, dim)) of which some node's dof is flagged in ``node_mask``."""
+        out = np.zeros((self._n, self._dim), dtype=bool)
+        for comp in range(self._dim):
             out[self._tie[np.flatnonzero(node_mask[:, comp])], comp] = True
         return out
 
@@ -764,11 +881,11 @@ class GetDPBackend(Backend):
     def _solve_sites(self, matrix, rhs, solver=None) -> np.ndarray:
         """x (node dofs, equal on the nodes of a site, 0 where held) with (S A Sᵀ)_ff x_f = (S rhs)_f."""
         free, S, lu = solver or self._site_solver(matrix)
-        x = np.zeros(2 * self._n)
+        x = np.zeros(self._dim * self._n)
         b = S @ rhs
         if free.any():
             x[free] = lu.solve(b[free])
-        return x.reshape(-1, 2)[self._tie].ravel()
+        return x.reshape(-1, self._dim)[self._tie].ravel()
 
     def _restart_correction(self, m: int) -> np.ndarray:
         """Change of the free dofs of u_{m-1} that makes the first step of a launch exact.
@@ -786,7 +903,7 @@ class GetDPBackend(Backend):
         three-level equation exactly (one sparse solve, factorised once per topology).
         """
         dt = self._substep
-        rhs = np.zeros(2 * self._n)
+        rhs = np.zeros(self._dim * self._n)
         if self.reuse_matrix and m > 0 and self._loads.schedule.n_terms:
             g = self._loads.schedule.term_values(np.array([(m - 1) * dt, m * dt]))
             rhs += (g[0, 0] - g[1, 0]) / 4.0 * self._loads.patterns[:, 0]
@@ -811,7 +928,7 @@ class GetDPBackend(Backend):
         M (u_{k+1} - 2u_k + u_{k-1})/Δt² + K (u_{k+1} + 2u_k + u_{k-1})/4 - f̄_k summed onto the
         sites, with f̄_k the load the equation GetDP solved carried (Update: ¼, ½, ¼ of three
         levels; Generate: f_{k+1}). It vanishes at the free dofs (to the solver's precision)
-        and is the constraint force at the held ones. Shape (n, n_nodes, 2), by site index.
+        and is the constraint force at the held ones. Shape (n, n_nodes, dim), by site index.
         """
         dt = self._substep
         n = len(seq) - 2
@@ -819,10 +936,10 @@ class GetDPBackend(Backend):
         mean = 0.25 * (seq[2:] + 2 * seq[1:-1] + seq[:-2])
         load = self._averaged_load(np.arange(m + 1, m + n + 1))
         residual = (self._M @ second.T + self._K @ mean.T).T - load
-        return (self._site_sum() @ residual.T).T.reshape(n, self._n, 2)
+        return (self._site_sum() @ residual.T).T.reshape(n, self._n, self._dim)
 
     def _held_only(self, residual: np.ndarray) -> np.ndarray:
-        """Constraint forces (n, n_nodes, 2) from site residuals: a node gets its site's where held."""
+        """Constraint forces (n, n_nodes, dim) from site residuals: a node gets its site's where held."""
         site = np.where(self._site_mask(self._symmetry)[None], residual, 0.0)
         return site[:, self._tie, :]
 
@@ -853,7 +970,7 @@ class GetDPBackend(Backend):
         stride = seq[2:] - seq[:-2]
         load = self._averaged_load(np.arange(m, m + n))
         prescribed = self._site_mask(self._loads.node_group >= 0)
-        site_stride = stride.reshape(n, self._n, 2)     # a site's node is the site index itself
+        site_stride = stride.reshape(n, self._n, self._dim)     # a site's node is the site index itself
         reaction_work = np.einsum("kij,kij->k", np.where(prescribed[None], residual, 0.0), site_stride)
         return 0.5 * (np.einsum("ki,ki->k", load, stride) + reaction_work)
 
@@ -866,18 +983,21 @@ class GetDPBackend(Backend):
         post-processing pass over the watched cells at every substep.
         """
         if self._stress_operator is None:
-            mesh, m = self._mesh, self.problem.materials[0]
+            mesh, m, d = self._mesh, self.problem.materials[0], self._dim
             cells = self._watch_cells_arr
-            D = fem.elasticity_matrix(m.E, m.nu, self.problem.analysis)
-            S = fem.centroid_stress_operator(mesh.points[mesh.cells[cells]], D, mesh.cell_type, self.problem.analysis)
-            rows_of = [STRESS_COMPONENTS.index(c) for c in self._watch_components]
-            S = S[:, rows_of, :]                                    # (nw, nc, 2 nen)
-            nen = mesh.nodes_per_cell
-            dofs = np.stack([2 * mesh.cells[cells], 2 * mesh.cells[cells] + 1], axis=2).reshape(len(cells), 2 * nen)
-            nc = len(rows_of)
-            rows = np.repeat(np.arange(len(cells) * nc), 2 * nen)
+            xy = mesh.points[mesh.cells[cells]]
+            if d == 3:
+                S = fem3d.centroid_stress_operator3d(xy, fem3d.elasticity_matrix_3d(m.E, m.nu))
+            else:
+                D = fem.elasticity_matrix(m.E, m.nu, self.problem.analysis)
+                S = fem.centroid_stress_operator(xy, D, mesh.cell_type, self.problem.analysis)
+            rows_of = [self._stress_names.index(c) for c in self._watch_components]
+            S = S[:, rows_of, :]                                    # (nw, nc, dim nen)
+            dofs = self._cell_dofs()[cells]
+            nc, width = len(rows_of), dofs.shape[1]
+            rows = np.repeat(np.arange(len(cells) * nc), width)
             cols = np.repeat(dofs[:, None, :], nc, axis=1).ravel()
-            self._stress_operator = sp.csr_matrix((S.ravel(), (rows, cols)), shape=(len(cells) * nc, 2 * self._n))
+            self._stress_operator = sp.csr_matrix((S.ravel(), (rows, cols)), shape=(len(cells) * nc, d * self._n))
         n = len(u_all)
         stress = (self._stress_operator @ u_all.T).T.reshape(n, len(self._watch_cells_arr), len(self._watch_components))
         return stress * self._alive[self._watch_cells_arr][None, :, None]
@@ -913,9 +1033,14 @@ class GetDPBackend(Backend):
         return out
 
     # ================================================================ output
+    @property
+    def _stress_names(self) -> tuple:
+        """The stress components of this run, in the order of the centroid stress operator."""
+        return SOLID_STRESS_COMPONENTS if self._dim == 3 else STRESS_COMPONENTS
+
     def watch(self, cells, components=("xx", "yy")) -> None:
         n_cells = self._mesh.n_cells
-        allowed = STRESS_COMPONENTS[:3]
+        allowed = SOLID_STRESS_COMPONENTS if self._dim == 3 else STRESS_COMPONENTS[:3]
         components = tuple(components)
         for comp in components:
             if comp not in allowed:
@@ -945,7 +1070,7 @@ class GetDPBackend(Backend):
         if name not in ("displacement", "velocity", "acceleration"):
             raise UnknownNameError("nodal field", name, ("displacement", "velocity", "acceleration"))
         values = self._history[2] if name == "displacement" else self._rates[name]
-        return np.array(values, copy=True).reshape(-1, 2)
+        return np.array(values, copy=True).reshape(-1, self._dim)
 
     def constraint_force(self, nodes, component):
         """Force the held dofs exert at the sites of ``nodes`` after the last substep, in N.
@@ -953,8 +1078,7 @@ class GetDPBackend(Backend):
         From the equation GetDP solved centred on that substep (see :meth:`_reactions`):
         consistent mass, so the inertia of the free neighbours counts too. Free dofs give 0.
         """
-        if component not in (0, 1):
-            raise InputError("component", component, "0 (x) or 1 (y)")
+        check_component(component, self._dim, "component")
         nodes = np.asarray(nodes, dtype=np.int64).ravel()
         return self._reaction[nodes, component].copy()
 
@@ -972,11 +1096,12 @@ class GetDPBackend(Backend):
         if self._dt is None:                     # not started: no state yet
             return
         before = sum(self._energy[:2])
-        self._history = [h.reshape(-1, 2)[tie].ravel() for h in self._history]
+        self._history = [h.reshape(-1, self._dim)[tie].ravel() for h in self._history]
         self._update_energy()
         self._released += before - sum(self._energy[:2])
 
     def release_constraint(self, nodes, component: int) -> None:
+        check_component(component, self._dim, "component")
         nodes = np.asarray(nodes, dtype=np.int64).ravel()
         self._symmetry[nodes, component] = False
         self._topology_ready = False
@@ -989,6 +1114,9 @@ class GetDPBackend(Backend):
         self._alive = alive.copy()
         self._assemble()
         self._topology_ready = False
+        # Killed cells carry no stress from now on, as on the numpy backend (a new array: the
+        # current one may be a row of the last block's frames).
+        self._stress = self._stress * alive[self._watch_cells_arr][:, None]
         if self._dt is None:
             return
         # The killed cells take their kinetic and strain energy with them: booked as released.

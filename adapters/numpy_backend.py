@@ -362,7 +362,10 @@ class NumpyBackend(Backend):
         """Forces other than ``K u`` that the problem asks for (see :mod:`icrit.adapters._passes`),
         each seeing this backend through ``stepper``."""
         passes = []
-        if self.problem.contacts:
+        if self.problem.contacts and self._dim == 3:
+            from icrit.adapters._contact3d import FaceContactPass
+            passes.append(FaceContactPass(stepper, self.problem.contacts))
+        elif self.problem.contacts:
             from icrit.adapters._contact import ContactPass
             passes.append(ContactPass(stepper, self.problem.contacts))
         if self.problem.viscosity is not None:

@@ -96,7 +96,7 @@ def test_ballistic_command_writes_curves_limits_and_plot(tmp_path):
     pytest.importorskip("pyvista")
     (pattern,) = data["patterns"]
     assert pattern["speed"] == data["limits"][0]["bracket"][1] and pattern["eroded_cells"] > 0
-    assert (out / pattern["file"]).read_bytes()[:4] == b"\x89PNG"
+    assert (out / pattern["files"][0]).read_bytes()[:4] == b"\x89PNG"
     assert "ballistic limit" in result.output
 
 

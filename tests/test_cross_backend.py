@@ -123,6 +123,34 @@ def test_freund_on_triangles_freefem_equals_numpy(tmp_path):
     assert ff["fracture_time_stress"] == pytest.approx(ref["fracture_time_stress"], rel=1e-9)
 
 
+# ------------------------------------------------------------------ solids: one tetrahedral mesh on all three
+TETS = ['mesh.cell="tet"']
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_strength_rate_3d_on_tetrahedra(tmp_path, backend):
+    require_solver(backend)
+    expected, _ = run(tmp_path / "np", "strength-rate-3d", TETS, "numpy")
+    summary, _ = run(tmp_path / backend, "strength-rate-3d", TETS, backend, OPTIONS[backend])
+    # Homogeneous and wave-free on any of the schemes: round-off (measured 2e-16 FreeFEM, 2e-15 GetDP).
+    assert summary["fracture_time"] == pytest.approx(expected["fracture_time"], rel=1e-9)
+    assert summary["relative_error"] < 1e-9
+
+
+@pytest.mark.parametrize("backend", ["freefem", *GETDP_LONG])
+def test_pulse_threshold_3d_on_tetrahedra(tmp_path, backend):
+    require_solver(backend)
+    expected, _ = run(tmp_path / "np", "pulse-threshold-3d", TETS, "numpy")
+    summary, _ = run(tmp_path / backend, "pulse-threshold-3d", TETS, backend, OPTIONS[backend])
+    if backend == "freefem":
+        # The same discrete system as numpy's on tetrahedra: round-off (measured 4e-13).
+        assert summary["threshold_amplitude"] == pytest.approx(expected["threshold_amplitude"], rel=1e-9)
+    else:
+        # 1 %, the agreement asked of the solid strip: implicit consistent-mass Newmark does not
+        # overshoot the front as the explicit lumped scheme does (measured -0.29 %).
+        assert summary["threshold_amplitude"] == pytest.approx(expected["threshold_amplitude"], rel=1e-2)
+
+
 @pytest.mark.parametrize("backend", ["freefem", *GETDP_LONG])
 def test_spall(tmp_path, reference, backend):
     require_solver(backend)

@@ -10,6 +10,7 @@ GetDP runs and check that nothing was executed.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import shutil
 from importlib import resources
 from pathlib import Path
@@ -73,6 +74,19 @@ def _problem():
     return Problem(mesh, (material,), "plane_strain", loads)
 
 
+def _solid_problem():
+    """A tetrahedral solid: the templates' 3D branches."""
+    from icrit.model.loads import Pressure, Step, Symmetry
+    from icrit.model.materials import Material
+    from icrit.model.problem import Problem
+    from icrit.model.volume_mesh import box
+
+    material = Material("test-pmma", rho=1180.0, E=3.3e9, nu=0.35, sigma_c=72e6, K_IC=1.7e6, tau=1e-6)
+    h = 1e-3
+    mesh = box(2 * h, h, h, 2, 1, 1, cell_type="tet")
+    return Problem(mesh, (material,), "solid", (Pressure("xmax", Step(1e6)), Symmetry("zmin", 2)))
+
+
 @pytest.fixture
 def contexts(tmp_path, monkeypatch):
     """The contexts the FreeFEM and GetDP adapters render their templates with."""
@@ -80,9 +94,11 @@ def contexts(tmp_path, monkeypatch):
     import icrit.adapters.getdp as getdp
 
     found = []
-    for name, module, cls in (("freefem", freefem, freefem.FreeFemBackend), ("getdp", getdp, getdp.GetDPBackend)):
+    for (name, module, cls), problem in itertools.product(
+            (("freefem", freefem, freefem.FreeFemBackend), ("getdp", getdp, getdp.GetDPBackend)),
+            (_problem, _solid_problem)):
         require_solver(name)
-        backend = cls(_problem(), tmp_path / name, case_name="demo", case_hash="0" * 64)
+        backend = cls(problem(), tmp_path / f"{name}-{problem.__name__}", case_name="demo", case_hash="0" * 64)
 
         def start(backend=backend):
             backend.start(1e-9)
@@ -137,8 +153,8 @@ def test_hostile_strings_in_the_body_are_refused(contexts):
                     with pytest.raises(InputError, match="plain token"):
                         render(name, hostile, header)
                     checked += 1
-    # Both adapters pass file names (and GetDP component names) to their templates.
-    assert checked >= len(HOSTILE) * 2
+    # Both adapters pass file names (and GetDP component names) to their templates, plane and solid.
+    assert checked >= len(HOSTILE) * 4
 
 
 def test_hostile_header_text_changes_no_line_of_code(contexts):

@@ -24,6 +24,7 @@ from icrit.adapters._external import triangulate_cells
 from icrit.discrete import fem, timestep
 from icrit.errors import InputError
 from icrit.model.case import list_cases, load_case
+from icrit.model.generators import get_generator
 from icrit.model.mesh import Mesh, rectangle
 from icrit.run.backend import get_backend
 from icrit.run.orchestrator import choose_dt
@@ -113,7 +114,16 @@ SMALL = {
                        "mesh.coarse_size=0.3", "mesh.growth=1.5"], ("numpy", "freefem")),   # axisymmetric
     "spall": ([], ("numpy", "getdp", "freefem")),
     "strength-rate": ([], ("numpy", "getdp", "freefem")),
+    # Solids: hexahedra on numpy and GetDP; their tetrahedra (below) on every backend.
+    "strength-rate-3d": ([], ("numpy", "getdp")),
+    "pulse-threshold-3d": (["mesh.nx=40"], ("numpy", "getdp")),
+    # Solid impacts: contact in 3D is the numpy backend's.
+    "pmma-ballistic-3d": (["mesh.width=8e-3", "mesh.thickness=2e-3"], ("numpy",)),
+    "smart1-oblique": (["mesh.fracture_radius=0.6", "mesh.fracture_depth=0.3", "time.end=0.04e-3"], ("numpy",)),
 }
+
+#: The backends of a case's variant on the other cell type, where they differ from the case's.
+OTHER_CELL = {"strength-rate-3d": ("numpy", "getdp", "freefem"), "pulse-threshold-3d": ("numpy", "getdp", "freefem")}
 
 #: Relative agreement of the substeps of two backends on the same discretisation. The element
 #: bound is eigvalsh of the same element matrices (the numpy backend's are shared by cells whose
@@ -127,8 +137,13 @@ def _variants():
     for name in sorted(SMALL):
         overrides, backends = SMALL[name]
         yield pytest.param(name, overrides, backends, id=name)
-        if "cell" in load_case(name).data.get("mesh", {}):
-            yield pytest.param(name, overrides + ['mesh.cell="tri"'], backends, id=f"{name}-tri")
+        mesh = load_case(name).data["mesh"]
+        # The cell type is a key of a meshed file and of the generators that declare it.
+        cell = mesh["cell"] if not mesh["generator"] or "cell" in get_generator(mesh["generator"]).keys else None
+        if cell is not None:
+            other = "tet" if cell == "hex" else "tri"
+            yield pytest.param(name, overrides + [f'mesh.cell="{other}"'], OTHER_CELL.get(name, backends),
+                               id=f"{name}-{other}")
 
 
 def test_every_case_is_covered():
@@ -173,7 +188,7 @@ def test_backends_choose_the_same_substep(case, overrides, backends):
         assert_same(reference, substeps(setup, "getdp"), f"{case}: getdp against numpy")
     if "freefem" in backends:
         freefem = substeps(setup, "freefem")
-        if setup.problem.mesh.cell_type == "tri":
+        if setup.problem.mesh.cell_type in ("tri", "tet"):
             assert_same(reference, freefem, f"{case}: freefem against numpy")
         else:
             # On quads FreeFEM solves the two-triangle split (its limit differs from the Q4 one):

@@ -1,4 +1,4 @@
-"""Contact between an impactor and its target: kinematic, frictionless, node-to-segment.
+"""Contact between an impactor and its target: kinematic, frictionless, node-to-segment (node-to-face in 3D).
 
 A :class:`Contact` names a *master* surface (boundary edges of one body, e.g. the
 impactor) and the *slave* nodes of the other body that may touch it (for an
@@ -105,6 +105,37 @@ A rigid body is an elastic mesh whose nodes all share one site
 keep their reference geometry, the contact forces of all its edges go to its one
 site.
 
+Three dimensions
+----------------
+:class:`FaceContact` is the same contact on a :class:`~icrit.model.volume_mesh.VolumeMesh`
+(node-to-face, :class:`icrit.adapters._contact3d.FaceContactPass`): the master surface is
+a set of triangles (:func:`boundary_faces`, outward by the right-hand rule), the normal
+of a frame is the predicted triangle's, the segment coordinate becomes the barycentric
+coordinates (N_1, N_2, N_3) of the foot of the perpendicular, and the forces are λ n on
+the slave and −N_k λ n on the three master nodes. Every step above carries over: the
+contact face is the triangle crossed last; a node behind the surface that projects onto
+no triangle meets its closest edge or vertex (behind it by the edge's pseudo-normal, the
+sum of the normals of its two faces, or the vertex's, the angle-weighted sum of the
+normals of its faces), pushed towards it; the tunnelling check classifies the current
+position by the same pseudo-normals (which tell inside from outside exactly for a closed
+surface); master triangles on a symmetry plane (all three nodes held normal to it) are
+no surface. Hexahedron faces are split into two triangles along their shorter diagonal
+(the first, 0-2, when both are equally long): a split face is the piecewise-linear
+surface whose barycentric weights are the face's linear shape functions, with a closed
+form projection, a normal constant over each triangle and exact weights; a bilinear face
+would need an iterative projection per pair and a normal that varies over the face, and
+on the flat faces of an impactor's nose both are the same plane. The tolerance is a
+fraction of the triangle's longest edge. One rule is added to step 2: a triangle whose
+plane the node is already behind (by more than 1e-6 of its longest edge) is its contact
+face only if the node is inside the body by the classification of step 4. A node behind
+that plane but outside the body lies beside the body, beyond the triangle's edge: bodies
+that meet rim to rim bulge alike, and the target's rim nodes end up on the impactor's side
+edges, behind the plane of its nose; pushed back through the rim in one substep, they
+would be given energy (the contact's work would turn negative). The box of step 1 is
+widened by the tolerance only (not by an edge length): a node whose sweep stays outside
+it is outside the body now and predicted, and behind no triangle on its span, so it can
+neither pair nor have tunnelled; the nodes inside are matched as in 2D.
+
 Examples
 --------
 >>> import numpy as np
@@ -127,6 +158,7 @@ import numba
 import numpy as np
 
 from icrit.errors import InputError
+from icrit.model.volume_mesh import VolumeMesh
 
 #: Default tunnelling tolerance, as a fraction of the master edge length (see :class:`Contact`).
 TOLERANCE = 0.1
@@ -187,16 +219,7 @@ class Contact:
                 node = int(np.unique(edges[:, end])[np.argmax(counts)])
                 raise InputError(f"contact {self.name!r}.master_edges", f"node {node} {word} {counts.max()} edges",
                                  "chains or closed loops: every node starts at most one edge and ends at most one")
-        slaves = np.asarray(self.slave_nodes)
-        if slaves.size == 0 or not np.issubdtype(slaves.dtype, np.integer):
-            raise InputError(f"contact {self.name!r}.slave_nodes", slaves.shape, "a non-empty integer array of nodes")
-        slaves = np.unique(slaves.astype(np.int64).ravel())
-        if slaves[0] < 0:
-            raise InputError(f"contact {self.name!r}.slave_nodes", "negative node index", "node indices >= 0")
-        shared = np.intersect1d(slaves, edges.ravel())
-        if shared.size:
-            raise InputError(f"contact {self.name!r}.slave_nodes", f"node {int(shared[0])} is also a master node",
-                             "slave nodes off the master surface (no self-contact)")
+        slaves = _checked_slaves(self.name, self.slave_nodes, edges)
         if not isinstance(self.name, str) or not self.name:
             raise InputError("contact.name", self.name, "a non-empty string")
         if not (0.0 < float(self.tolerance) < 1.0):
@@ -236,6 +259,204 @@ class Contact:
             if area <= 0:
                 raise InputError(f"contact {self.name!r}.master_edges", f"loops enclosing area {area:.3g}",
                                  "edges with the master body on their left (counter-clockwise outer loops)")
+
+
+@dataclass(frozen=True, eq=False)
+class FaceContact:
+    """A master surface of triangles and the slave nodes kept out of it, on a 3D mesh.
+
+    The 3D counterpart of :class:`Contact` (same assumptions; see the module notes).
+
+    Parameters
+    ----------
+    master_faces : array_like of int, shape (n, 3)
+        Boundary triangles of the master body, each ordered so that the right-hand rule
+        gives the outward normal, e.g. :func:`boundary_faces`.
+    slave_nodes : array_like of int
+        Nodes of the other body that may touch the master surface.
+    name : str
+        Used in messages and read-outs.
+    tolerance : float
+        A slave node found behind the master surface by more than this fraction of the
+        triangle's longest edge has tunnelled: the run stops.
+
+    Examples
+    --------
+    >>> tetrahedron = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]
+    >>> c = FaceContact(tetrahedron, [5, 4, 4], name="tip")
+    >>> c.slave_nodes.tolist(), c.is_closed()
+    ([4, 5], True)
+    """
+
+    #: Master surface: node triples (n, 3), outward by the right-hand rule.
+    master_faces: np.ndarray
+    #: Slave nodes (sorted, distinct): the nodes that may touch the master surface.
+    slave_nodes: np.ndarray
+    #: Name of the contact in messages and read-outs.
+    name: str = "contact"
+    #: Tunnelling tolerance, a fraction of the longest edge of the triangle (0 < tolerance < 1).
+    tolerance: float = TOLERANCE
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise InputError("contact.name", self.name, "a non-empty string")
+        field = f"contact {self.name!r}.master_faces"
+        faces = np.asarray(self.master_faces)
+        if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0 or not np.issubdtype(faces.dtype, np.integer):
+            raise InputError(field, faces.shape, "a non-empty integer array of node triples, shape (n, 3)")
+        faces = np.ascontiguousarray(faces, dtype=np.int64)
+        if faces.min() < 0:
+            raise InputError(field, "negative node index", "node indices >= 0")
+        flat = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
+        if flat.any():
+            bad = int(np.flatnonzero(flat)[0])
+            raise InputError(field, f"face {bad} {faces[bad].tolist()} repeats a node",
+                             "triangles of three different nodes")
+        # An oriented surface walks each edge at most once in each direction (a second face on
+        # the same directed edge is folded over or oriented against its neighbour).
+        directed = _directed_edges(faces)
+        _, counts = np.unique(directed, axis=0, return_counts=True)
+        if counts.max() > 1:
+            edge = np.unique(directed, axis=0)[np.argmax(counts)]
+            raise InputError(field, f"edge {edge.tolist()} is walked the same way by {counts.max()} faces",
+                             "an oriented surface: neighbouring faces walk their common edge in opposite "
+                             "directions (normals all outward)")
+        slaves = _checked_slaves(self.name, self.slave_nodes, faces)
+        tolerance = float(self.tolerance)
+        if not (0.0 < tolerance < 1.0):
+            raise InputError(f"contact {self.name!r}.tolerance", self.tolerance,
+                             "0 < tolerance < 1 (of the longest edge of a face)")
+        object.__setattr__(self, "master_faces", faces)
+        object.__setattr__(self, "slave_nodes", slaves)
+        object.__setattr__(self, "tolerance", tolerance)
+
+    def open_edges(self) -> np.ndarray:
+        """Directed edges (k, 2) of the surface that no other face walks back: its openings."""
+        directed = _directed_edges(self.master_faces)
+        both = np.concatenate([directed, directed[:, ::-1]])
+        _, inverse, counts = np.unique(both, axis=0, return_inverse=True, return_counts=True)
+        alone = counts[inverse.reshape(-1)][:len(directed)] == 1
+        return directed[alone]
+
+    def is_closed(self) -> bool:
+        """True when every edge is walked back by a neighbouring face (a closed oriented surface)."""
+        return len(self.open_edges()) == 0
+
+    def check_mesh(self, mesh) -> None:
+        """Refuse node indices outside ``mesh`` and a closed surface oriented inwards.
+
+        By the divergence theorem, Σ x_0 · (x_1 × x_2) / 6 over a closed surface with outward
+        normals is the enclosed volume, so it must be positive.
+
+        Examples
+        --------
+        >>> from icrit.model.volume_mesh import box
+        >>> m = box(2.0, 1.0, 1.0, 2, 1, 1)
+        >>> inward = boundary_faces(m, [0])[:, ::-1]
+        >>> FaceContact(inward, np.setdiff1d(m.cells[1], m.cells[0]), name="x").check_mesh(m)
+        Traceback (most recent call last):
+        ...
+        icrit.errors.InputError: contact 'x'.master_faces = 'a surface enclosing volume -1' is not allowed: ...
+        """
+        n = mesh.n_nodes
+        if getattr(mesh, "points", np.zeros((0, 3))).shape[1:] != (3,):
+            raise InputError(f"contact {self.name!r}", "a 2D mesh", "a VolumeMesh for a FaceContact "
+                             "(icrit.model.contact.Contact on 2D meshes)")
+        for field, index in (("master_faces", self.master_faces), ("slave_nodes", self.slave_nodes)):
+            if index.max() >= n:
+                raise InputError(f"contact {self.name!r}.{field}", f"node {int(index.max())}",
+                                 f"node indices in [0, {n})")
+        if self.is_closed():
+            x = mesh.points[self.master_faces]
+            volume = float(np.einsum("ij,ij->", x[:, 0], np.cross(x[:, 1], x[:, 2]))) / 6.0
+            if volume <= 0:
+                raise InputError(f"contact {self.name!r}.master_faces", f"a surface enclosing volume {volume:.3g}",
+                                 "faces with outward normals (right-hand rule)")
+
+
+def boundary_faces(mesh, cells, tie=None) -> np.ndarray:
+    """Outer faces of a set of cells of a 3D mesh as triangles, outward by the right-hand rule.
+
+    Parameters
+    ----------
+    mesh : icrit.model.volume_mesh.VolumeMesh
+    cells : array_like of int or bool mask
+        The cells (e.g. the impactor's).
+    tie : array_like of int, optional
+        Node → representative map: a face is inner when another cell of the set has the
+        same representatives (split-node meshes). Default: node indices.
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (k, 3)
+        Triangles in the orientation of the cell that owns each face, sorted. A hexahedron's
+        face is split along its shorter diagonal (0-2 of the face when both are equally
+        long; see the module notes).
+
+    Examples
+    --------
+    >>> from icrit.model.volume_mesh import box
+    >>> faces = boundary_faces(box(2.0, 1.0, 1.0, 2, 1, 1), [0, 1])
+    >>> faces.shape                      # 10 outer squares, two triangles each
+    (20, 3)
+    """
+    cells = _cell_indices(mesh, cells, "boundary_faces.cells")
+    polygons = _outer_faces(mesh, cells, _representatives(mesh, tie, "boundary_faces.tie"))
+    if polygons.shape[1] == 4:
+        x = mesh.points[polygons]
+        d02 = np.sum((x[:, 2] - x[:, 0]) ** 2, axis=1)
+        d13 = np.sum((x[:, 3] - x[:, 1]) ** 2, axis=1)
+        # The shorter diagonal; 0-2 unless 1-3 is shorter beyond round-off (squares split alike).
+        across = d13 < d02 * (1.0 - 1e-9)
+        first = np.where(across[:, None], polygons[:, [0, 1, 3]], polygons[:, [0, 1, 2]])
+        second = np.where(across[:, None], polygons[:, [1, 2, 3]], polygons[:, [0, 2, 3]])
+        polygons = np.concatenate([first, second])
+    return polygons[np.lexsort(polygons.T[::-1])]
+
+
+def _checked_slaves(name: str, slave_nodes, master: np.ndarray) -> np.ndarray:
+    """The slave nodes sorted and distinct; refuses an empty list, negative indices and nodes of
+    the master surface (node indices ``master``)."""
+    slaves = np.asarray(slave_nodes)
+    if slaves.size == 0 or not np.issubdtype(slaves.dtype, np.integer):
+        raise InputError(f"contact {name!r}.slave_nodes", slaves.shape, "a non-empty integer array of nodes")
+    slaves = np.unique(slaves.astype(np.int64).ravel())
+    if slaves[0] < 0:
+        raise InputError(f"contact {name!r}.slave_nodes", "negative node index", "node indices >= 0")
+    shared = np.intersect1d(slaves, master.ravel())
+    if shared.size:
+        raise InputError(f"contact {name!r}.slave_nodes", f"node {int(shared[0])} is also a master node",
+                         "slave nodes off the master surface (no self-contact)")
+    return slaves
+
+
+def _representatives(mesh, tie, field: str) -> np.ndarray:
+    rep = np.arange(mesh.n_nodes) if tie is None else np.asarray(tie, dtype=np.int64)
+    if rep.shape != (mesh.n_nodes,):
+        raise InputError(field, rep.shape, f"one representative per node, shape ({mesh.n_nodes},)")
+    return rep
+
+
+def _outer_faces(mesh, cells: np.ndarray, rep: np.ndarray) -> np.ndarray:
+    """The faces (k, 4 or 3) of ``cells`` that no other of them shares (by the representatives
+    ``rep`` of their nodes), in their cell's outward order; faces that the representatives
+    collapse (two nodes of one site) are none."""
+    from icrit.model.volume_mesh import HEX_FACES, TET_FACES
+
+    local = HEX_FACES if mesh.cell_type == "hex" else TET_FACES
+    faces = mesh.cells[cells][:, local].reshape(-1, local.shape[1])
+    key = np.sort(rep[faces], axis=1)
+    if len(key) == 0:
+        return faces
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    outer = counts[inverse.reshape(-1)] == 1
+    outer &= np.all(key[:, 1:] != key[:, :-1], axis=1)
+    return faces[outer]
+
+
+def _directed_edges(faces: np.ndarray) -> np.ndarray:
+    """The directed edges (3n, 2) of triangles ``faces`` (n, 3): 0→1, 1→2, 2→0 of each."""
+    return np.column_stack([faces.ravel(), np.roll(faces, -1, axis=1).ravel()])
 
 
 def boundary_edges(mesh, cells, tie=None) -> np.ndarray:
@@ -279,12 +500,21 @@ def boundary_edges(mesh, cells, tie=None) -> np.ndarray:
 
 
 def impact_contact(mesh, impactor_cells, target_cells, name: str = "impactor", *, tie=None,
-                   tolerance: float = TOLERANCE) -> Contact:
+                   tolerance: float = TOLERANCE) -> Contact | FaceContact:
     """The contact of an impactor (master: its boundary) with a target (slaves: all its nodes).
 
     All target nodes are slaves, so that the nodes an erosion of the target exposes are
     kept out of the impactor too. ``tie`` as in :func:`boundary_edges` (for an impactor
-    meshed with split nodes; not the tie of a rigid impactor).
+    meshed with split nodes; not the tie of a rigid impactor). On a 3D mesh
+    (:class:`~icrit.model.volume_mesh.VolumeMesh`) the contact is a :class:`FaceContact` on
+    the impactor's :func:`boundary_faces`.
+
+    >>> from icrit.model.volume_mesh import box, VolumeMesh
+    >>> a, b = box(1.0, 1.0, 1.0, 1, 1, 1, origin=(0.0, 0.0, 1.0)), box(1.0, 1.0, 1.0, 1, 1, 1)
+    >>> mesh3 = VolumeMesh(np.vstack([a.points, b.points]), np.vstack([a.cells, b.cells + 8]))
+    >>> c3 = impact_contact(mesh3, [0], [1])
+    >>> c3.master_faces.shape, c3.slave_nodes.tolist()
+    ((12, 3), [8, 9, 10, 11, 12, 13, 14, 15])
 
     Examples
     --------
@@ -296,8 +526,13 @@ def impact_contact(mesh, impactor_cells, target_cells, name: str = "impactor", *
     """
     impactor = _cell_indices(mesh, impactor_cells, "impactor_cells")
     target = _cell_indices(mesh, target_cells, "target_cells")
-    contact = Contact(boundary_edges(mesh, impactor, tie), np.unique(mesh.cells[target]), name=name,
-                      tolerance=tolerance)
+    contact: Contact | FaceContact
+    if isinstance(mesh, VolumeMesh):
+        contact = FaceContact(boundary_faces(mesh, impactor, tie), np.unique(mesh.cells[target]), name=name,
+                              tolerance=tolerance)
+    else:
+        contact = Contact(boundary_edges(mesh, impactor, tie), np.unique(mesh.cells[target]), name=name,
+                          tolerance=tolerance)
     contact.check_mesh(mesh)
     return contact
 

@@ -144,8 +144,8 @@ HISTORY = Table(
 #: The keys of one pulse of a ``pulses`` history.
 PULSE_KEYS = ("amplitude", "rise", "plateau", "decay", "start")
 
-#: Directions of criterion (5): normal stresses σxx, σyy and (axisymmetric) the hoop stress.
-DIRECTIONS = ("x", "y", "t")
+#: Directions of criterion (5): normal stresses σxx, σyy, σzz (solid) and (axisymmetric) the hoop stress.
+DIRECTIONS = ("x", "y", "z", "t")
 
 #: What a fulfilled criterion does in a direction: release the couple sets (split-node
 #: regions), kill the cell, or only record the first time (``off``).
@@ -174,19 +174,22 @@ SCHEMA: dict[str, Table] = {
         "unit": Key("float", 1.0, "metres per unit of the file's coordinates (1e-3 for a file in mm)",
                     unit="m", low=0.0, low_open=True),
     }, required=True),
-    "groups": Table("Groups made from other groups: the members of group `of` (cells by centroid, edges by "
-                    "midpoint, nodes by position) inside the limits x and y.", {
+    "groups": Table("Groups made from other groups: the members of group `of` (cells by centroid, edges and "
+                    "faces by midpoint, nodes by position) inside the limits x, y (and z, solid).", {
         "of": Key("str", REQUIRED, "the group to select from (all: every cell)", example="bottom"),
         "x": Key("list[float]", [], "[lowest, highest] x (-inf, inf: open on that side); [] = no limit", unit="m",
                  example=[-1.0, 0.0], infinite=True),
         "y": Key("list[float]", [], "[lowest, highest] y (-inf, inf: open on that side); [] = no limit", unit="m",
                  example=[0.0, 0.001], infinite=True),
+        "z": Key("list[float]", [], "[lowest, highest] z of a solid (-inf, inf: open on that side); [] = no limit",
+                 unit="m", example=[0.0, 0.001], infinite=True),
     }, named=True),
-    "body": Table("The idealisation of the 2D body.", {
-        "analysis": Key("str", "plane_strain", "plane strain, plane stress, or axisymmetric about x = 0 "
-                        "(x = r >= 0, y = z)", choices=("plane_strain", "plane_stress", "axisymmetric")),
+    "body": Table("The idealisation of the body.", {
+        "analysis": Key("str", "plane_strain", "plane strain, plane stress, axisymmetric about x = 0 "
+                        "(x = r >= 0, y = z), or solid (a 3D mesh: x, y, z)",
+                        choices=("plane_strain", "plane_stress", "axisymmetric", "solid")),
         "thickness": Key("float", 1.0, "out-of-plane thickness (plane analyses; forces and energies are "
-                         "per this thickness)", unit="m", low=0.0, low_open=True),
+                         "per this thickness; 1 in solid and axisymmetric runs)", unit="m", low=0.0, low_open=True),
     }),
     "materials": Table("Materials, each on cell groups: a library material (``icrit materials``), "
                        "with any of the six constants overridden, or the six constants (those the case's study "
@@ -208,15 +211,18 @@ SCHEMA: dict[str, Table] = {
         "kind": Key("str", REQUIRED, "pressure (pushes into the body), traction (a vector), velocity or "
                     "displacement of one component, initial_velocity of a group",
                     choices=("pressure", "traction", "velocity", "displacement", "initial_velocity")),
-        "group": Key("str", REQUIRED, "the boundary group (pressure, traction), any group (velocity, "
-                     "displacement, initial_velocity: its nodes)", example="right"),
-        "component": Key("str", REQUIRED, "the component prescribed", choices=("x", "y")),
-        "direction": Key("list[float]", REQUIRED, "traction = history(t) * [dx, dy]", example=[1.0, 0.0]),
-        "value": Key("list[float]", REQUIRED, "the initial velocity [vx, vy] (at the point about)", unit="m/s",
-                     example=[0.0, -100.0]),
-        "gradient": Key("list[float]", [], "a linear field v = value + G (x - about), G = [dvx/dx, dvx/dy, dvy/dx, "
-                        "dvy/dy]; [] = uniform", unit="1/s", example=[1.0, 0.0, 0.0, -0.3]),
-        "about": Key("list[float]", [0.0, 0.0], "the point where the velocity is value (with a gradient)", unit="m"),
+        "group": Key("str", REQUIRED, "the boundary group (pressure, traction: edges, or faces of a solid), any "
+                     "group (velocity, displacement, initial_velocity: its nodes)", example="right"),
+        "component": Key("str", REQUIRED, "the component prescribed (z: solid)", choices=("x", "y", "z")),
+        "direction": Key("list[float]", REQUIRED, "traction = history(t) * [dx, dy] ([dx, dy, dz]: solid)",
+                         example=[1.0, 0.0]),
+        "value": Key("list[float]", REQUIRED, "the initial velocity [vx, vy] ([vx, vy, vz]: solid; at the point "
+                     "about)", unit="m/s", example=[0.0, -100.0]),
+        "gradient": Key("list[float]", [], "a linear field v = value + G (x - about), G row by row = [dvx/dx, "
+                        "dvx/dy, dvy/dx, dvy/dy] (nine entries dvx/dx .. dvz/dz: solid); [] = uniform", unit="1/s",
+                        example=[1.0, 0.0, 0.0, -0.3]),
+        "about": Key("list[float]", [0.0, 0.0], "the point where the velocity is value (with a gradient; [x, y, z] "
+                     "in a solid, where the default [0, 0] is the origin)", unit="m"),
         "history": Key("history", REQUIRED, "the time history (Pa, m/s or m; see the history table)",
                        example={"kind": "step", "amplitude": 1e6}),
     }, named=True, kinds={"pressure": ("group", "history"), "traction": ("group", "direction", "history"),
@@ -224,11 +230,11 @@ SCHEMA: dict[str, Table] = {
                           "displacement": ("group", "component", "history"),
                           "initial_velocity": ("group", "value", "gradient", "about")}),
     "supports": Table("Supports on named groups (zero displacement components).", {
-        "kind": Key("str", REQUIRED, "fixed (both components), roller (one component), symmetry (the "
-                    "component normal to a straight group x = const or y = const)",
+        "kind": Key("str", REQUIRED, "fixed (every component), roller (one component), symmetry (the "
+                    "component normal to a straight group x = const or y = const, or a plane z = const: solid)",
                     choices=("fixed", "roller", "symmetry")),
         "group": Key("str", REQUIRED, "the group whose nodes are held", example="bottom"),
-        "component": Key("str", REQUIRED, "the component held by a roller", choices=("x", "y")),
+        "component": Key("str", REQUIRED, "the component held by a roller (z: solid)", choices=("x", "y", "z")),
     }, named=True, kinds={"fixed": ("group",), "roller": ("group", "component"), "symmetry": ("group",)}),
     "initial": Table("The state at t = 0.", {
         "state": Key("str", "rest", "rest (undeformed, at rest but for initial velocities) or static (at rest "
@@ -242,7 +248,8 @@ SCHEMA: dict[str, Table] = {
                     "that touch at t = 0 part without adhesion)",
                     choices=("split-node", "element-death", "crack-line", "interface")),
         "groups": Key("list[str]", REQUIRED, "the cell groups that can fracture", example=["zone"]),
-        "directions": Key("list[str]", ["x", "y"], "the normal stresses checked (t: hoop stress, axisymmetric)",
+        "directions": Key("list[str]", ["x", "y"], "the normal stresses checked (z: solid; t: hoop stress, "
+                          "axisymmetric)",
                           choices=DIRECTIONS),
         "action": Key("str", "", "what a fulfilled criterion does: ties, erode or off (record only); empty = "
                       "ties for split-node, erode for element-death", choices=("",) + ACTIONS),
@@ -324,10 +331,10 @@ SCHEMA: dict[str, Table] = {
                                 low=0.0),
     }),
     "probes": Table("Point probes, recorded as probes/NAME every record.", {
-        "at": Key("list[float]", REQUIRED, "the point [x, y] (the nearest node is read)", unit="m",
+        "at": Key("list[float]", REQUIRED, "the point [x, y] ([x, y, z]: solid; the nearest node is read)", unit="m",
                   example=[0.0, 0.001]),
         "quantity": Key("str", REQUIRED, "what is read: a displacement or velocity component",
-                        choices=("u_x", "u_y", "v_x", "v_y")),
+                        choices=("u_x", "u_y", "u_z", "v_x", "v_y", "v_z")),
     }, named=True),
     "numerics": Table("Numerical controls every case has.", {
         "energy_error_limit": Key("float", 0.1, "stop when the relative energy-balance error exceeds this "

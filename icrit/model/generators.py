@@ -29,7 +29,7 @@ import numpy as np
 
 from icrit.errors import InputError
 from icrit.model.description import Key
-from icrit.model.mesh import Mesh, rectangle
+from icrit.model.mesh import CellMesh, Mesh, rectangle
 from icrit.registry import Registry
 
 
@@ -43,8 +43,8 @@ class Generator:
     doc: str
     #: Its keys in ``[mesh]`` besides the common ones.
     keys: dict
-    #: ``build(params, h) -> Mesh``: the checked keys and the cell size in m.
-    build: Callable[[dict, float], Mesh]
+    #: ``build(params, h) -> Mesh | VolumeMesh``: the checked keys and the cell size in m.
+    build: Callable[[dict, float], CellMesh]
 
 
 #: The registered generators by name.
@@ -80,34 +80,50 @@ def all_generators() -> dict[str, Generator]:
 RECTANGLE_GROUPS = ("all", "left", "right", "bottom", "top")
 
 
-def _rectangle(params: dict, h: float) -> Mesh:
+def column_counts(params: dict, taken: tuple) -> dict:
+    """``params`` with ``nx`` the sum of ``mesh.columns`` when columns are given (``nx`` 0 or that sum),
+    and every count of cells >= 1; column names may not be ``taken`` (the generator's own groups)."""
     columns = params["columns"]
     if columns:
-        taken = sorted(set(columns) & set(RECTANGLE_GROUPS))
-        if taken:
-            raise InputError(f"mesh.columns.{taken[0]}", taken[0], "a column name other than " +
-                             ", ".join(RECTANGLE_GROUPS))
+        clash = sorted(set(columns) & set(taken))
+        if clash:
+            raise InputError(f"mesh.columns.{clash[0]}", clash[0], "a column name other than " + ", ".join(taken))
         total = sum(columns.values())
         if params["nx"] not in (0, total):
             raise InputError("mesh.nx", params["nx"], f"0 (the sum of mesh.columns) or that sum, {total}")
         params = {**params, "nx": total}
-    for key in ("nx", "ny"):
-        if params[key] < 1:
+    for key in ("nx", "ny", "nz"):
+        if key in params and params[key] < 1:
             raise InputError(f"mesh.{key}", params[key], "a number of cells >= 1 (0 only when the case's study "
                              "derives it)")
-    mesh = rectangle(params["nx"] * h, params["ny"] * h, params["nx"], params["ny"], x0=params["x0"],
-                     y0=params["y0"], cell_type=params["cell"])
+    return params
+
+
+def with_columns(mesh, columns: dict, x0: float, h: float):
+    """``mesh`` with one cell group per block of ``columns`` (name: number of cell columns along x,
+    from x0, each of width h)."""
     if not columns:
         return mesh
     # Column k of cells lies between the grid lines x0 + h * (cells before it) and x0 + h * (the same + count).
-    column_of_cell = np.floor((mesh.centroids()[:, 0] - params["x0"]) / h).astype(np.int64)
+    column_of_cell = np.floor((mesh.centroids()[:, 0] - x0) / h).astype(np.int64)
     groups = dict(mesh.cell_groups)
     start = 0
     for name, count in columns.items():
         groups[name] = np.flatnonzero((column_of_cell >= start) & (column_of_cell < start + count))
         start += count
-    return Mesh(mesh.points, mesh.cells, mesh.cell_type, edge_groups=mesh.edge_groups, cell_groups=groups,
-                node_groups=mesh.node_groups)
+    return mesh.regrouped(groups, mesh.boundary_groups, mesh.node_groups)
+
+
+def _rectangle(params: dict, h: float) -> Mesh:
+    params = column_counts(params, RECTANGLE_GROUPS)
+    mesh = rectangle(params["nx"] * h, params["ny"] * h, params["nx"], params["ny"], x0=params["x0"],
+                     y0=params["y0"], cell_type=params["cell"])
+    return with_columns(mesh, params["columns"], params["x0"], h)
+
+
+#: The keys of a block of columns along x (the rectangle's and the box's).
+COLUMNS_KEY = Key("counts", {}, "named blocks of columns from left to right, each a cell group (e.g. two "
+                  "plates: {flyer = 6, target = 16}); nx = 0 or their sum", low=1, example={"flyer": 6, "target": 16})
 
 
 register_generator(Generator(
@@ -120,9 +136,7 @@ register_generator(Generator(
         "ny": Key("int", 1, "cells along y (0: the case's study derives it)", low=0, example=1),
         "x0": Key("float", 0.0, "x of the lower-left corner", unit="m"),
         "y0": Key("float", 0.0, "y of the lower-left corner", unit="m"),
-        "columns": Key("counts", {}, "named blocks of columns from left to right, each a cell group (e.g. two "
-                       "plates: {flyer = 6, target = 16}); nx = 0 or their sum", low=1,
-                       example={"flyer": 6, "target": 16}),
+        "columns": COLUMNS_KEY,
     },
     _rectangle,
 ))

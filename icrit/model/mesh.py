@@ -38,12 +38,21 @@ class CellMesh:
 
     points: np.ndarray
     cells: np.ndarray
+    cell_type: str
     node_groups: dict
     cell_groups: dict
 
     @property
     def boundary_groups(self) -> dict:
         """Named groups of boundary edges (2D) or faces (3D), as node tuples."""
+        raise NotImplementedError
+
+    def regrouped(self, cell_groups: dict, boundary_groups: dict, node_groups: dict):
+        """The same mesh with these groups (boundary groups: edges in 2D, faces in 3D)."""
+        raise NotImplementedError
+
+    def cell_measures(self) -> np.ndarray:
+        """Cell areas (2D) or volumes (3D), shape (n_cells,)."""
         raise NotImplementedError
 
     @property
@@ -122,6 +131,13 @@ class Mesh(CellMesh):
     @property
     def boundary_groups(self) -> dict:
         return self.edge_groups
+
+    def cell_measures(self) -> np.ndarray:
+        return self.cell_areas()
+
+    def regrouped(self, cell_groups: dict, boundary_groups: dict, node_groups: dict) -> Mesh:
+        return Mesh(self.points, self.cells, self.cell_type, edge_groups=boundary_groups, cell_groups=cell_groups,
+                    node_groups=node_groups)
 
     def cell_areas(self) -> np.ndarray:
         """Signed cell areas (shoelace formula), shape (n_cells,)."""
@@ -210,7 +226,7 @@ REGION_CELL_WARN = 0.10
 REGION_CELL_REFUSE = 2.0
 
 
-def region_cell_sizes(mesh: Mesh, cells, d: float, field: str | tuple[str, str], *,
+def region_cell_sizes(mesh: CellMesh, cells, d: float, field: str | tuple[str, str], *,
                       cells_per_d: int = 1, measure: str = "extents") -> dict:
     """Sizes of the cells of a region that can fracture, against the size criterion (5) needs.
 
@@ -245,7 +261,8 @@ def region_cell_sizes(mesh: Mesh, cells, d: float, field: str | tuple[str, str],
         are the cells' sides). ``"area"``: the side of the square of the cell's area, for a
         triangle of twice its area (the square it is half of) — a measure that does not depend
         on how an unstructured cell is turned: the extents of a square of side d turned by 45°
-        are 1.41 d. ``field`` must then be one key.
+        are 1.41 d; in 3D the edge of the cube of the cell's volume, for a tetrahedron of six
+        times its volume. ``field`` must then be one key.
 
     Returns
     -------
@@ -283,8 +300,11 @@ def region_cell_sizes(mesh: Mesh, cells, d: float, field: str | tuple[str, str],
         raise InputError(fields[0], "no cells", "a region that can fracture of at least one cell")
     xy = mesh.points[mesh.cells[cells]]
     if measure == "area":
-        factor = 2.0 if mesh.cell_type == "tri" else 1.0
-        extents = {"sizes": np.sqrt(factor * np.abs(mesh.cell_areas()[cells]))}
+        # A triangle is half the square it is cut from; a tetrahedron one sixth of its cube (the
+        # box generator's six per cube): the side of that square or the edge of that cube.
+        factor = {"tri": 2.0, "tet": 6.0}.get(mesh.cell_type, 1.0)
+        root = np.sqrt if mesh.points.shape[1] == 2 else np.cbrt
+        extents = {"sizes": root(factor * np.abs(mesh.cell_measures()[cells]))}
         fields = fields[:1]
     elif measure == "extents":
         extents = {"widths": np.ptp(xy[..., 0], axis=1), "heights": np.ptp(xy[..., 1], axis=1)}

@@ -51,8 +51,8 @@ class Problem:
     #: ``None`` means every node is its own site (an ordinary mesh).
     tie: np.ndarray | None = None
     #: Contact surfaces between bodies (:class:`icrit.model.contact.Contact`), e.g. an impactor
-    #: and its target; a backend that cannot enforce contact refuses a problem that has any.
-    #: None in 3D yet.
+    #: and its target, or :class:`icrit.model.contact.FaceContact` in 3D; a backend that cannot
+    #: enforce contact refuses a problem that has any.
     contacts: tuple = ()
     #: Artificial bulk viscosity (:class:`icrit.model.viscosity.BulkViscosity`) or ``None``
     #: (always ``None`` in 3D yet).
@@ -102,14 +102,20 @@ class Problem:
                              "'solid' for a VolumeMesh (plane_strain, plane_stress and axisymmetric take a 2D Mesh)")
 
     def _check_3d(self) -> None:
-        """What a 3D problem cannot have: a thickness (the body is whole), and, for now, contacts
-        and bulk viscosity."""
+        """What a 3D problem cannot have: a thickness (the body is whole), contacts other than
+        :class:`~icrit.model.contact.FaceContact` and, for now, bulk viscosity."""
         if self.thickness != 1.0:
             raise InputError("problem.thickness", self.thickness,
                              "1.0 in 3D runs (no out-of-plane thickness: forces and energies are of the whole body)")
-        if self.contacts:
-            raise InputError("problem.contacts", ", ".join(c.name for c in self.contacts),
-                             "no contacts: 3D (solid) runs do not have contact yet")
+        from icrit.model.contact import FaceContact
+
+        flat = [c for c in self.contacts if not isinstance(c, FaceContact)]
+        if flat:
+            raise InputError("problem.contacts", ", ".join(getattr(c, "name", type(c).__name__) for c in flat),
+                             "node-to-face contacts: 3D (solid) runs do not have contact yet of another kind than "
+                             "icrit.model.contact.FaceContact (see impact_contact)")
+        for c in self.contacts:
+            c.check_mesh(self.mesh)
         if self.viscosity is not None:
             raise InputError("problem.viscosity", type(self.viscosity).__name__,
                              "None: 3D (solid) runs do not have bulk viscosity yet")

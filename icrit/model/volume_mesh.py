@@ -71,8 +71,11 @@ HEX_TO_TETS = np.array([[0, 1, 2, 6], [0, 5, 1, 6], [0, 2, 3, 6],
 
 
 def _triple(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """The triple products a · (b × c) over the last axis."""
-    return np.einsum("...i,...i->...", a, np.cross(b, c))
+    """The triple products a · (b × c) over the last axis (written out: einsum and cross are
+    several times slower on millions of short vectors)."""
+    return (a[..., 0] * (b[..., 1] * c[..., 2] - b[..., 2] * c[..., 1])
+            + a[..., 1] * (b[..., 2] * c[..., 0] - b[..., 0] * c[..., 2])
+            + a[..., 2] * (b[..., 0] * c[..., 1] - b[..., 1] * c[..., 0]))
 
 
 def hex_shape_functions(points) -> tuple[np.ndarray, np.ndarray]:
@@ -109,8 +112,34 @@ def hex_jacobian_determinants(xyz: np.ndarray, points) -> np.ndarray:
     [[0.125, 0.125, 0.125, 0.125, 0.125, 0.125, 0.125, 0.125]]
     """
     _, dN = hex_shape_functions(points)
-    J = np.einsum("qia,eib->eqab", dN, np.asarray(xyz, dtype=np.float64))   # J[a, b] = d x_b / d ξ_a
+    # J[e, q, a, b] = d x_b / d ξ_a = Σ_i dN[q, i, a] xyz[e, i, b], as one matrix product.
+    J = np.tensordot(np.asarray(xyz, dtype=np.float64), dN, axes=([1], [1])).transpose(0, 2, 3, 1)
     return _triple(J[..., 0, :], J[..., 1, :], J[..., 2, :])
+
+
+#: For each corner i of a hexahedron, the corners next to it along ξ, η and ζ.
+_HEX_NEIGHBOURS = np.array([[int(np.flatnonzero((HEX_CORNERS == HEX_CORNERS[i] * np.where(np.arange(3) == a, -1, 1))
+                                                .all(axis=1))[0]) for a in range(3)] for i in range(8)])
+
+
+def hex_corner_jacobians(xyz: np.ndarray) -> np.ndarray:
+    """det J of each hexahedron at its 8 corners, shape (n, 8): ``hex_jacobian_determinants(xyz,
+    HEX_CORNERS)`` from the three edges at each corner (at a corner the trilinear map's
+    derivative along ξ_a is the edge to the next corner over its reference length, −s_a (x_j − x_i)/2),
+    without the shape functions: the check of every cell of a large mesh.
+
+    Examples
+    --------
+    >>> box_cell = HEX_CORNERS[None] * np.array([1.0, 2.0, 3.0])
+    >>> bool(np.allclose(hex_corner_jacobians(box_cell), hex_jacobian_determinants(box_cell, HEX_CORNERS)))
+    True
+    """
+    x = np.asarray(xyz, dtype=np.float64)
+    out = np.empty(x.shape[:2])
+    for i in range(8):
+        edges = [x[:, _HEX_NEIGHBOURS[i, a]] - x[:, i] for a in range(3)]
+        out[:, i] = -np.prod(HEX_CORNERS[i]) / 8.0 * _triple(*edges)
+    return out
 
 
 def hex_volumes(xyz: np.ndarray) -> np.ndarray:
@@ -220,7 +249,7 @@ class VolumeMesh(CellMesh):
         if self.cell_type == "hex":
             # det J > 0 at the 8 corners is the usual test that a hexahedron is not inverted
             # (a positive volume alone lets a cell fold over at a corner).
-            measure = hex_jacobian_determinants(xyz, HEX_CORNERS).min(axis=1)
+            measure = hex_corner_jacobians(xyz).min(axis=1)
             what = "a non-positive Jacobian at a corner (inverted or flat)"
         else:
             measure = tet_volumes(xyz)
@@ -270,6 +299,13 @@ class VolumeMesh(CellMesh):
     @property
     def boundary_groups(self) -> dict:
         return self.face_groups
+
+    def cell_measures(self) -> np.ndarray:
+        return self.cell_volumes()
+
+    def regrouped(self, cell_groups: dict, boundary_groups: dict, node_groups: dict) -> VolumeMesh:
+        return VolumeMesh(self.points, self.cells, self.cell_type, face_groups=boundary_groups,
+                          cell_groups=cell_groups, node_groups=node_groups)
 
     def cell_volumes(self) -> np.ndarray:
         """Cell volumes, shape (n_cells,) (exact for trilinear hexahedra, see :func:`hex_volumes`)."""
@@ -349,7 +385,28 @@ def box(lx: float, ly: float, lz: float, nx: int, ny: int, nz: int, *, origin=(0
     nx, ny, nz = counts
     # Before anything is allocated: a mesh that cannot fit in memory is refused with the estimate.
     check_cells(float(nx) * ny * nz * (6 if cell_type == "tet" else 1), MESH_KEYS)
-    axes = [corner[a] + np.linspace(0.0, sizes[a], counts[a] + 1) for a in range(3)]
+    return grid_box([corner[a] + np.linspace(0.0, sizes[a], counts[a] + 1) for a in range(3)], cell_type)
+
+
+def grid_box(axes, cell_type: str = "hex") -> VolumeMesh:
+    """The structured mesh of the grid lines ``axes`` = (xs, ys, zs), each increasing: the box
+    of :func:`box` with any spacing (e.g. graded, :func:`icrit.model.meshing.graded_coords`).
+
+    Examples
+    --------
+    >>> m = grid_box([[0.0, 1.0, 3.0], [0.0, 1.0], [0.0, 0.5]])
+    >>> m.n_cells, m.cell_volumes().round(12).tolist()
+    (2, [0.5, 1.0])
+    """
+    axes = [np.asarray(a, dtype=np.float64).ravel() for a in axes]
+    if len(axes) != 3 or any(len(a) < 2 or not np.all(np.isfinite(a)) or np.any(np.diff(a) <= 0) for a in axes):
+        raise InputError("grid_box.axes", [len(a) for a in axes], "three increasing arrays of finite grid lines, "
+                         "at least two each")
+    if cell_type not in NODES_PER_CELL_3D:
+        raise InputError("mesh.cell_type", cell_type, "'hex' or 'tet'")
+    counts = [len(a) - 1 for a in axes]
+    nx, ny, nz = counts
+    check_cells(float(nx) * ny * nz * (6 if cell_type == "tet" else 1), MESH_KEYS)
     grid = np.meshgrid(*axes, indexing="ij")
     points = np.column_stack([g.ravel() for g in grid])
     index = np.stack(np.meshgrid(*(np.arange(n + 1) for n in counts), indexing="ij"), axis=-1).reshape(-1, 3)

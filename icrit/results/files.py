@@ -26,7 +26,7 @@ attribute          meaning
 ``started``        ISO 8601 local time with offset at which the file was created
 ``finished``       ISO 8601 time at which the file was closed (``""`` while running)
 ``parameters``     JSON of the resolved parameters
-``analysis``       ``"plane_strain"``, ``"plane_stress"`` or ``"axisymmetric"``
+``analysis``       ``"plane_strain"``, ``"plane_stress"``, ``"axisymmetric"`` or ``"solid"`` (3D)
 ``dt``             substep in s (NaN until set)
 ``n_substeps``     substeps done: the last recorded ``step`` unless set explicitly
 (others)           anything set with :meth:`ResultsWriter.set_attr` (dicts and lists as JSON)
@@ -72,13 +72,18 @@ path                       shape, type       meaning
 ``events/index``           (e,) int64        site, cell or tip-node index (-1: none)
 ``events/energy``          (e,) float64      energy released in J (NaN: not measured)
 ``events/form``            (e,) str          criterion form that fired (``"1"``, ``"3"``, ``"5"``; ``""``)
-``fields/mesh/points``     (N, 2) float64    node coordinates
-``fields/mesh/cells``      (M, 4|3) int64    connectivity, attribute ``cell_type`` = ``"quad"``/``"tri"``
+``fields/mesh/points``     (N, d) float64    node coordinates: d = 2 (x, y), or 3 (x, y, z) in solid runs
+``fields/mesh/cells``      (M, p) int64      connectivity, attribute ``cell_type``: ``"quad"`` (p = 4) or
+                                             ``"tri"`` (3) with d = 2; ``"hex"`` (8) or ``"tet"`` (4)
+                                             with d = 3, in VTK's node order (hex: bottom face 0-3,
+                                             then the top face 4-7, node 4 + i above node i)
 ``fields/time``            (k,) float64      time of each snapshot in s
-``fields/<name>``          (k, N, 2)         nodal vectors (``displacement``, ``velocity``, ...)
+``fields/<name>``          (k, N, d)         nodal vectors (``displacement``, ``velocity``, ...), one
+                                             component per coordinate
 ``fields/<name>``          (k, N)            nodal scalars (``tie``: site of each node, int64)
 ``fields/<name>``          (k, M[, c])       cell data (``stress`` with ``c`` = 3 or 4 components
-                                             ``xx, yy, xy[, tt]``; ``alive``; ``criterion``)
+                                             ``xx, yy, xy[, tt]``, or 6 ``xx, yy, zz, yz, xz, xy``
+                                             in solid runs; ``alive``; ``criterion``)
 =========================  ================  ==========================================================
 
 Every dataset on the time axis (also the optional series) has the attribute
@@ -91,11 +96,13 @@ asked for are written, and every snapshot holds the same fields.
 
 ``fields.xdmf`` is an XDMF 3 temporal collection with one grid per snapshot,
 rewritten (atomically) after every snapshot, so that it is valid for the snapshots
-written so far even after a crash. Each grid's Topology (Quadrilateral or Triangle)
-references ``fields/mesh/cells``, its Geometry (XY) ``fields/mesh/points``, and each
-attribute a hyperslab of one snapshot:
+written so far even after a crash. Each grid's Topology (Quadrilateral or Triangle; in
+solid runs Hexahedron or Tetrahedron, whose node order XDMF takes from VTK, as the mesh
+stores it) references ``fields/mesh/cells``, its Geometry (XY; XYZ in solid runs)
+``fields/mesh/points``, and each attribute a hyperslab of one snapshot:
 
-- 2-component nodal fields are written as ``Vector`` attributes. ParaView's
+- 3-component nodal fields (solid runs) are ``Vector`` attributes, read by every XDMF
+  reader as they are. 2-component nodal fields are written as ``Vector`` attributes too. ParaView's
   "XDMF Reader" pads them with z = 0 to 3-component vectors, usable by
   *Warp By Vector* as they are; the "Xdmf3 Reader" shows them as 2-component arrays
   (colour by magnitude or component; warp after a Calculator
@@ -105,7 +112,8 @@ attribute a hyperslab of one snapshot:
   ``TimeSeriesReader``) read it too; files written before the views use hyperslabs.
 - scalar fields are ``Scalar`` attributes;
 - fields with other numbers of components (e.g. stress) become one ``Scalar``
-  attribute per component, named ``<name>_<component>`` (``stress_xx``, ...).
+  attribute per component, named ``<name>_<component>`` (``stress_xx``, ..., ``stress_zz``,
+  ``stress_yz``, ``stress_xz`` in solid runs).
 
 Examples
 --------
@@ -156,7 +164,7 @@ import numpy as np
 from icrit import __version__
 from icrit.discrete.energy import energy_balance_error
 from icrit.errors import IcritError, InputError, ResultsFileError
-from icrit.model.materials import Material, check_analysis
+from icrit.model.materials import Material, check_analysis, dimension
 from icrit.run.backend import SOLID_STRESS_COMPONENTS, STRESS_COMPONENTS
 from icrit.run.outfolder import check_entry
 
@@ -179,6 +187,10 @@ EVENT_COLUMNS = {
 EVENT_REQUIRED = ("time", "step", "x", "y", "direction", "kind")
 #: Defaults of the optional event columns (a file without one of them reads as if it held its default).
 EVENT_DEFAULTS = {"value": math.nan, "threshold": math.nan, "index": -1, "energy": math.nan, "form": "", "z": 0.0}
+#: Mesh cell types of the snapshot mesh: name -> (coordinates per node, nodes per cell).
+MESH_CELL_TYPES = {"quad": (2, 4), "tri": (2, 3), "hex": (3, 8), "tet": (3, 4)}
+#: The XDMF topology of each cell type (XDMF numbers the nodes of these cells as VTK does).
+XDMF_TOPOLOGIES = {"quad": "Quadrilateral", "tri": "Triangle", "hex": "Hexahedron", "tet": "Tetrahedron"}
 #: Snapshot fields known to live on nodes.
 NODE_FIELDS = ("displacement", "velocity", "acceleration", "tie")
 #: Snapshot fields known to live on cells.
@@ -501,18 +513,21 @@ def _check_fields(f: h5py.File, fail: _Fail) -> None:
         return
     points = _dataset(f, "fields/mesh/points", fail)
     cells = _dataset(f, "fields/mesh/cells", fail)
-    if points.ndim != 2 or points.shape[1] != 2:
-        fail(f"dataset fields/mesh/points has shape {points.shape}, expected (N, 2)")
+    if points.ndim != 2 or points.shape[1] not in (2, 3):
+        fail(f"dataset fields/mesh/points has shape {points.shape}, expected (N, 2), or (N, 3) in solid runs")
     _check_dtype(points, "fields/mesh/points", "f", fail)
-    if cells.ndim != 2 or cells.shape[1] not in (3, 4):
-        fail(f"dataset fields/mesh/cells has shape {cells.shape}, expected (M, 4) or (M, 3)")
+    if cells.ndim != 2 or cells.shape[1] not in (3, 4, 8):
+        fail(f"dataset fields/mesh/cells has shape {cells.shape}, expected (M, 4) or (M, 3), or (M, 8) in solid runs")
     _check_dtype(cells, "fields/mesh/cells", "i", fail)
     if "cell_type" not in cells.attrs:
         fail("dataset fields/mesh/cells has no attribute 'cell_type'")
     cell_type = _attr_value(cells.attrs["cell_type"])
-    if cell_type not in ("quad", "tri") or cells.shape[1] != {"quad": 4, "tri": 3}[cell_type]:
+    if cell_type not in MESH_CELL_TYPES or cells.shape[1] != MESH_CELL_TYPES[cell_type][1]:
         fail(f"dataset fields/mesh/cells of shape {cells.shape} has cell_type = {cell_type!r}, "
-             "expected 'quad' with 4 nodes per cell or 'tri' with 3")
+             "expected 'quad' with 4 nodes per cell or 'tri' with 3, or in solid runs 'hex' with 8 or 'tet' with 4")
+    dim = MESH_CELL_TYPES[cell_type][0]
+    if points.shape[1] != dim:
+        fail(f"dataset fields/mesh/points has shape {points.shape}, expected (N, {dim}) for {cell_type} cells")
     n_nodes, n_cells = points.shape[0], cells.shape[0]
     if "time" in fields:
         _check_rows(_dataset(f, "fields/time", fail), "fields/time", (1,), fail)
@@ -531,8 +546,8 @@ def _check_fields(f: h5py.File, fail: _Fail) -> None:
             sizes, on = (n_nodes, n_cells), f"on the {n_nodes} nodes or the {n_cells} cells"
         vector = name in ("displacement", "velocity", "acceleration")
         if vector:
-            good = ds.ndim == 3 and ds.shape[1] in sizes and ds.shape[2] == 2
-            expected = f"(k, {sizes[0]}, 2)"
+            good = ds.ndim == 3 and ds.shape[1] in sizes and ds.shape[2] == dim
+            expected = f"(k, {sizes[0]}, {dim})"
         else:
             good = ds.ndim in (2, 3) and ds.shape[1] in sizes
             expected = "(k, N|M[, c])"
@@ -1083,8 +1098,10 @@ class ResultsWriter:
 
         Parameters
         ----------
-        mesh : icrit.model.mesh.Mesh
-            Or any object with ``points`` (N, 2), ``cells`` (M, 3|4) and ``cell_type``.
+        mesh : icrit.model.mesh.Mesh or icrit.model.volume_mesh.VolumeMesh
+            Or any object with ``points`` (N, 2) and ``cells`` (M, 4|3) of ``cell_type``
+            ``"quad"``/``"tri"``, or ``points`` (N, 3) and ``cells`` (M, 8|4) of ``cell_type``
+            ``"hex"``/``"tet"`` (the node order of :mod:`icrit.model.volume_mesh`, VTK's).
         """
         self._check_open()
         if self._mesh_sizes is not None:
@@ -1092,11 +1109,22 @@ class ResultsWriter:
         points = np.asarray(mesh.points, dtype=np.float64)
         cells = np.asarray(mesh.cells, dtype=np.int64)
         cell_type = str(mesh.cell_type)
-        nodes_per_cell = {"quad": 4, "tri": 3}.get(cell_type)
-        if nodes_per_cell is None or cells.ndim != 2 or cells.shape[1] != nodes_per_cell:
-            raise InputError("mesh.cells", (cell_type, cells.shape), "quad (M, 4) or tri (M, 3) cells")
-        if points.ndim != 2 or points.shape[1] != 2:
-            raise InputError("mesh.points", points.shape, "an array of shape (N, 2)")
+        dim, nodes_per_cell = MESH_CELL_TYPES.get(cell_type, (0, 0))
+        if not nodes_per_cell or cells.ndim != 2 or cells.shape[1] != nodes_per_cell:
+            raise InputError("mesh.cells", (cell_type, cells.shape),
+                             "quad (M, 4) or tri (M, 3) cells, or hex (M, 8) or tet (M, 4) cells")
+        if points.ndim != 2 or points.shape[1] != dim:
+            raise InputError("mesh.points", points.shape, f"an array of shape (N, {dim}) for {cell_type} cells")
+        analysis = str(_attr_value(self._file.attrs.get("analysis", "plane_strain")))
+        if dimension(analysis) != dim:
+            # The file's analysis says which mesh it holds (readers pick the 2D or 3D pictures by it).
+            raise InputError("mesh", f"{cell_type} cells with analysis '{analysis}'",
+                             "hex or tet cells in solid runs, quad or tri cells in 2D runs")
+        if not np.all(np.isfinite(points)):
+            raise InputError("mesh.points", "NaN or inf", "finite coordinates")
+        if cells.size and (int(cells.min()) < 0 or int(cells.max()) >= len(points)):
+            raise InputError("mesh.cells", f"node indices {int(cells.min())} .. {int(cells.max())}",
+                             f"indices of the {len(points)} nodes")
         group = self._file.require_group("fields")
         mesh_group = group.create_group("mesh")
         mesh_group.create_dataset("points", data=points)
@@ -1118,8 +1146,9 @@ class ResultsWriter:
             :data:`NODE_FIELDS` and :data:`CELL_FIELDS` say where they live; other names are
             placed by their length (refused when N == M). Every snapshot holds the same fields.
         components : dict, optional
-            Field name -> component names (default: ``x, y`` for nodal 2-vectors, ``xx, yy, xy[, tt]``
-            for ``stress``, else ``0, 1, ...``).
+            Field name -> component names (default: ``x, y`` for nodal 2-vectors and ``x, y, z`` for
+            3-vectors, ``xx, yy, xy[, tt]`` for ``stress`` and ``xx, yy, zz, yz, xz, xy`` for the six
+            stresses of solid runs, else ``0, 1, ...``).
         """
         self._check_open()
         if self._mesh_sizes is None:
@@ -1516,7 +1545,8 @@ def xdmf_text(h5file: h5py.File, h5name: str = RESULTS_FILE) -> str:
     if k == 0:
         return ""
     points, cells = fields["mesh/points"], fields["mesh/cells"]
-    topology = {"quad": "Quadrilateral", "tri": "Triangle"}[_attr_value(cells.attrs["cell_type"])]
+    topology = XDMF_TOPOLOGIES[_attr_value(cells.attrs["cell_type"])]
+    geometry_type = "XYZ" if points.shape[1] == 3 else "XY"
 
     root = ET.Element("Xdmf", Version="3.0")
     domain = ET.SubElement(root, "Domain")
@@ -1526,7 +1556,7 @@ def xdmf_text(h5file: h5py.File, h5name: str = RESULTS_FILE) -> str:
         ET.SubElement(grid, "Time", Value=repr(float(times[i])))
         topo = ET.SubElement(grid, "Topology", TopologyType=topology, NumberOfElements=str(cells.shape[0]))
         _data_item(topo, h5name, cells)
-        geometry = ET.SubElement(grid, "Geometry", GeometryType="XY")
+        geometry = ET.SubElement(grid, "Geometry", GeometryType=geometry_type)
         _data_item(geometry, h5name, points)
         views = fields.get(VIEWS)
         for name in names:
@@ -1591,11 +1621,11 @@ class RunResults:
     events: dict
     #: Materials by name, rebuilt from ``material/<name>``.
     materials: dict
-    #: Node coordinates (N, 2) of the snapshot mesh, or ``None``.
+    #: Node coordinates (N, 2) of the snapshot mesh, (N, 3) in solid runs, or ``None``.
     mesh_points: np.ndarray | None
-    #: Cell connectivity (M, 4|3), or ``None``.
+    #: Cell connectivity (M, 4|3), (M, 8|4) in solid runs, or ``None``.
     mesh_cells: np.ndarray | None
-    #: ``"quad"``, ``"tri"`` or ``None``.
+    #: ``"quad"``, ``"tri"``, ``"hex"``, ``"tet"`` or ``None``.
     cell_type: str | None
     #: Time of each snapshot in s, shape (k,).
     field_time: np.ndarray
@@ -1636,12 +1666,24 @@ class RunResults:
         """:func:`energy_balance_error` of every record."""
         return energy_balance_error(self.energy)
 
+    @property
+    def dim(self) -> int:
+        """Space dimension of the snapshot mesh: 3 for solid runs, else 2 (also without a mesh)."""
+        if self.mesh_points is not None:
+            return int(self.mesh_points.shape[1])
+        return 3 if self.attrs.get("analysis") == "solid" else 2
+
     def mesh(self):
-        """The snapshot mesh as an :class:`icrit.model.mesh.Mesh` (``None`` without one)."""
+        """The snapshot mesh (``None`` without one): an :class:`icrit.model.mesh.Mesh`, or an
+        :class:`icrit.model.volume_mesh.VolumeMesh` for the hexahedra or tetrahedra of solid runs
+        (the boundary groups are not stored: it has none)."""
         from icrit.model.mesh import Mesh
+        from icrit.model.volume_mesh import VolumeMesh
 
         if self.mesh_points is None:
             return None
+        if self.cell_type in ("hex", "tet"):
+            return VolumeMesh(self.mesh_points, self.mesh_cells, self.cell_type)
         return Mesh(self.mesh_points, self.mesh_cells, self.cell_type)
 
 
@@ -1897,8 +1939,11 @@ def summary(path) -> str:
         lines.append(f"events: {r.n_events} ({by_kind})")
         first = int(np.argmin(r.events["time"]))
         ev = r.events
+        where = f"x = {ev['x'][first]:.6g} m, y = {ev['y'][first]:.6g} m"
+        if r.dim == 3:
+            where += f", z = {ev['z'][first]:.6g} m"
         lines.append(f"first event: {ev['kind'][first]} ({ev['direction'][first]}) at t = {ev['time'][first]:.6g} s, "
-                     f"x = {ev['x'][first]:.6g} m, y = {ev['y'][first]:.6g} m")
+                     + where)
     else:
         lines.append("events: none")
     if len(r.time) and r.energy:

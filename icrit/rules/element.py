@@ -225,16 +225,18 @@ class ElementStressRule(FractureRule):
 
     def _cells_events(self, backend, step, rows, cols, thetas, values, thresholds):
         self.fired[rows, cols] = True
-        centroids = self.problem.mesh.centroids()
+        mesh = self.problem.mesh
+        cells = self.cells[rows]
+        # The centroids of the cells met only (the whole mesh's would cost more than the rest here).
+        centroids = mesh.points[mesh.cells[cells]].mean(axis=1)
         erode = np.array(self.actions)[cols] == "erode"
         times = substep_time(backend.time, self.dt, thetas)
         solid = centroids.shape[1] > 2
-        events = [Event(time=float(t), step=step, x=float(centroids[c, 0]), y=float(centroids[c, 1]),
-                        z=float(centroids[c, 2]) if solid else 0.0, direction=self.directions[col],
-                        kind="kill" if kill else "detected", value=float(v), threshold=float(th), index=int(c),
-                        form="5")
-                  for t, c, col, v, th, kill in zip(times, self.cells[rows], cols, values, thresholds, erode,
-                                                    strict=True)]
+        events = [Event(time=float(t), step=step, x=float(xc[0]), y=float(xc[1]), z=float(xc[2]) if solid else 0.0,
+                        direction=self.directions[col], kind="kill" if kill else "detected", value=float(v),
+                        threshold=float(th), index=int(c), form="5")
+                  for t, c, xc, col, v, th, kill in zip(times, cells, centroids, cols, values, thresholds, erode,
+                                                        strict=True)]
         if erode.any():
             killed = np.unique(self.cells[rows[erode]])
             self.alive[killed] = False

@@ -297,6 +297,8 @@ class Orchestrator:
                 if first_event is not None:
                     summary.update(first_event_time=first_event.time, first_event_x=first_event.x,
                                    first_event_y=first_event.y, first_event_kind=first_event.kind)
+                    if problem.dim == 3:
+                        summary["first_event_z"] = first_event.z
                 for rule in setup.rules:
                     summary.update(rule.summary())
                 writer.set_attr("n_substeps", step)

@@ -49,6 +49,7 @@ import numpy as np
 
 from icrit.errors import InputError
 from icrit.model.description import Key
+from icrit.model.mesh_generators import plate_and_impactor_3d as solid_generator
 from icrit.model.mesh_generators.plate_and_impactor import NAME as GENERATOR
 from icrit.model.mesh_generators.plate_and_impactor import default_fracture_radius, impactor_divisions
 from icrit.setups.studies import Built, Study, Watch, entry_of, register_study
@@ -58,6 +59,13 @@ STUDY = "ballistic"
 #: The material entries the study reads.
 MATERIALS = ("plate", "impactor")
 
+#: The generator of each analysis the study runs: the axisymmetric cylinder on a circular plate,
+#: and the solid quarter model (a cylinder on a square plate, planes x = 0 and y = 0).
+GENERATORS = {"axisymmetric": GENERATOR, "solid": solid_generator.NAME}
+
+#: How many copies of the solid model make the whole body (its symmetry cut).
+COPIES = {"quarter": 4, "half": 2}
+
 
 def dilatational_speed(material) -> float:
     """c_d = sqrt((λ + 2μ)/ρ) of a 3D (axisymmetric) body."""
@@ -66,25 +74,35 @@ def dilatational_speed(material) -> float:
     return math.sqrt((lam + 2 * mu) / material.rho)
 
 
+def is_solid(data: dict) -> bool:
+    """The case is the solid (3D) model."""
+    return data["body"]["analysis"] == "solid"
+
+
 def impact_speed(data: dict) -> float:
-    """V of ``loads.impact`` (an initial velocity [0, -V] of the impactor, V > 0)."""
+    """V of ``loads.impact`` (an initial velocity [0, -V] of the impactor, V > 0; [0, 0, -V] in a solid)."""
     spec = entry_of(data, "loads", "impact", "initial_velocity", STUDY)
     value = spec["value"]
-    if len(value) != 2 or value[0] != 0.0 or not value[1] < 0.0:
-        raise InputError("loads.impact.value", value, "[0.0, -V] with an impact speed V > 0 m/s (along -y, "
-                         "normal to the plate)")
+    dim = 3 if is_solid(data) else 2
+    if len(value) != dim or any(value[:-1]) or not value[-1] < 0.0:
+        raise InputError("loads.impact.value", value, ("[0.0, -V]" if dim == 2 else "[0.0, 0.0, -V]") +
+                         " with an impact speed V > 0 m/s (along the axis, normal to the plate)")
     if spec["gradient"]:
         raise InputError("loads.impact.gradient", spec["gradient"], "[] (the impactor moves as a whole)")
-    return -float(value[1])
+    return -float(value[-1])
 
 
 def _check(data: dict, materials: dict) -> None:
-    if data["body"]["analysis"] != "axisymmetric":
-        raise InputError("body.analysis", data["body"]["analysis"], "'axisymmetric' (the study's impactor is a "
-                         "cylinder on a circular plate)")
-    if data["mesh"]["generator"] != GENERATOR:
+    analysis = data["body"]["analysis"]
+    if analysis not in GENERATORS:
+        raise InputError("body.analysis", analysis, "'axisymmetric' (a cylinder on a circular plate) or 'solid' "
+                         "(the quarter model)")
+    if data["mesh"]["generator"] != GENERATORS[analysis]:
         raise InputError("mesh.generator", data["mesh"]["generator"] or data["mesh"]["file"],
-                         f"{GENERATOR!r} (the study reads its geometry and groups)")
+                         f"{GENERATORS[analysis]!r} with body.analysis = {analysis!r} (the study reads its geometry "
+                         "and groups)")
+    if analysis == "solid" and data["mesh"]["symmetry"] != "quarter":
+        raise InputError("mesh.symmetry", data["mesh"]["symmetry"], "'quarter' (a normal impact)")
     missing = [name for name in MATERIALS if name not in materials]
     if missing:
         raise InputError(f"materials.{missing[0]}", "missing", f"[materials.plate] and [materials.impactor] "
@@ -104,17 +122,21 @@ def _prepare(data: dict, materials: dict) -> dict:
             raise InputError("study.impactor_mass", mass, "0 when materials.impactor.rho is given (the mass sets "
                              "the density)")
         # The impactor's density follows from its mass (its elastic constants stay those of the material).
-        rho = mass / (math.pi * R_i ** 2 * L_i)
-        out["materials"]["impactor"]["rho"] = rho
-        impactor = replace(impactor, rho=rho)
+        impactor = replace(impactor, rho=mass / (math.pi * R_i ** 2 * L_i))
     if mesh["fracture_radius"] == 0.0:
-        mesh["fracture_radius"] = default_fracture_radius(mesh)
+        mesh["fracture_radius"] = (solid_generator.fracture_radius(mesh) if is_solid(out)
+                                   else default_fracture_radius(mesh))
     h = min(m.d for m in materials.values()) / mesh["cells_per_d"]       # the generator's fracture cell size
     if mesh["impactor_cell_size"] == 0.0:
         # No finer than the plate's stable step needs (its waves are faster), at least 4 across its
         # radius and its length.
         ratio = dilatational_speed(impactor) / dilatational_speed(materials["plate"])
         mesh["impactor_cell_size"] = min(h * ratio, R_i / 4, L_i / 4)
+    if mass > 0:
+        # The solid's meshed section is a polygon inside the circle: its density is the mass over
+        # the volume as meshed (the cell size above took the cylinder's, 1 % apart at 4 cells).
+        volume = impactor_volume(mesh, h) if is_solid(out) else math.pi * R_i ** 2 * L_i
+        out["materials"]["impactor"]["rho"] = mass / volume
     if out["time"]["end"] == 0.0:
         # Time for the impactor to pass the plate at its initial speed, twice over, plus the
         # plate's own response time: ample for perforation above the limit; below it the
@@ -124,39 +146,52 @@ def _prepare(data: dict, materials: dict) -> dict:
     return out
 
 
+def impactor_volume(mesh: dict, h: float) -> float:
+    """Volume of the whole solid impactor as meshed: its O-grid section (a polygon inside the
+    circle) times its length, for the quarter model's divisions."""
+    n_square, n_ring, _ = solid_generator.impactor_divisions(mesh, h)
+    points, quads = solid_generator.disc_sector(mesh["impactor_radius"], n_square, n_ring, "quarter")
+    x, y = points[quads, 0], points[quads, 1]
+    area = 0.5 * float(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y))
+    return COPIES["quarter"] * area * mesh["impactor_length"]
+
+
 def _watch(data: dict, materials: dict, built: Built) -> Watch:
     from icrit.discrete.fem import node_masses
-    from icrit.model.mesh import Mesh, region_cell_sizes
+    from icrit.model.mesh import region_cell_sizes
 
     problem = built.problem
     mesh = problem.mesh
-    assert isinstance(mesh, Mesh)          # a plane set-up: its problem has a 2D mesh
+    axis = problem.dim - 1                 # the shot line: z (y = z in the axisymmetric plane)
     L_i = data["mesh"]["impactor_length"]
     # Read-outs: the impactor's mean velocity along z and its nose (lowest node) position.
     node_mass = node_masses(problem)
     impactor_nodes = np.unique(mesh.cells[mesh.cell_groups["impactor"]])
     impactor_mass = float(node_mass[impactor_nodes].sum())
-    nose_nodes = impactor_nodes[np.isclose(mesh.points[impactor_nodes, 1], 0.0, atol=1e-12 * L_i)]
+    nose_nodes = impactor_nodes[np.isclose(mesh.points[impactor_nodes, axis], 0.0, atol=1e-12 * L_i)]
     # Fracture cells of size d: their widths follow from mesh.fracture_radius, their heights from
-    # mesh.thickness (warnings beyond 10 % off; the generator refuses beyond a factor 2).
-    warnings = region_cell_sizes(mesh, mesh.cell_groups["fracture"], materials["plate"].d,
-                                 ("mesh.fracture_radius", "mesh.thickness"),
-                                 cells_per_d=data["mesh"]["cells_per_d"])["warnings"]
+    # mesh.thickness (warnings beyond 10 % off; the generator refuses beyond a factor 2); a solid's
+    # by the edge of the cube of their volume.
+    fields = "mesh.fracture_radius" if problem.dim == 3 else ("mesh.fracture_radius", "mesh.thickness")
+    warnings = region_cell_sizes(mesh, mesh.cell_groups["fracture"], materials["plate"].d, fields,
+                                 cells_per_d=data["mesh"]["cells_per_d"],
+                                 measure="area" if problem.dim == 3 else "extents")["warnings"]
     record: dict = {"velocity": [], "nose": [], "mesh": {"impactor_mass": impactor_mass, "warnings": warnings}}
 
     def impactor_velocity(backend):
-        v = backend.nodal_field("velocity")[impactor_nodes, 1]
+        v = backend.nodal_field("velocity")[impactor_nodes, axis]
         value = float(node_mass[impactor_nodes] @ v) / impactor_mass
         record["velocity"].append(value)
         return value
 
     def nose_position(backend):
-        value = float(np.mean(mesh.points[nose_nodes, 1] + backend.nodal_field("displacement")[nose_nodes, 1]))
+        value = float(np.mean(mesh.points[nose_nodes, axis] + backend.nodal_field("displacement")[nose_nodes, axis]))
         record["nose"].append(value)
         return value
 
     def contact_force(backend):
-        # Total normal force of the contact (N per radian); passes without contact give 0.
+        # Total normal force of the contact (N per radian axisymmetric, N of the modelled quarter in a
+        # solid); passes without contact give 0.
         return float(sum(p.normal_force for p in backend.passes()))
 
     return Watch(probes={"impactor_velocity": impactor_velocity, "nose_position": nose_position,
@@ -167,11 +202,20 @@ def _figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
     mesh = data["mesh"]
     H, R_i, L_i = mesh["thickness"], mesh["impactor_radius"], mesh["impactor_length"]
     h = materials["plate"].d / mesh["cells_per_d"]
-    n_r, n_l = impactor_divisions(mesh, min(m.d for m in materials.values()) / mesh["cells_per_d"])
-    out = {"thickness": H, "plate_radius": mesh["radius"], "fracture_radius": mesh["fracture_radius"],
-           "impactor_radius": R_i, "impactor_length": L_i, "cell_size": h,
-           "impactor_cell_size": max(R_i / n_r, L_i / n_l), "impact_speed": impact_speed(data),
-           "impactor_mass": record["mesh"]["impactor_mass"] * 2 * math.pi, "warnings": record["mesh"]["warnings"]}
+    h_min = min(m.d for m in materials.values()) / mesh["cells_per_d"]
+    if is_solid(data):
+        n_square, n_ring, n_l = solid_generator.impactor_divisions(mesh, h_min)
+        geometry = {"plate_half_width": mesh["width"], "model": "quarter",
+                    "impactor_cell_size": max(R_i / (n_square + n_ring), L_i / n_l)}
+        # The modelled quarter's mass times four: the whole impactor.
+        whole: float = COPIES["quarter"]
+    else:
+        n_r, n_l = impactor_divisions(mesh, h_min)
+        geometry = {"plate_radius": mesh["radius"], "impactor_cell_size": max(R_i / n_r, L_i / n_l)}
+        whole = 2 * math.pi                         # per radian: times the full turn
+    out = {"thickness": H, **geometry, "fracture_radius": mesh["fracture_radius"], "impactor_radius": R_i,
+           "impactor_length": L_i, "cell_size": h, "impact_speed": impact_speed(data),
+           "impactor_mass": record["mesh"]["impactor_mass"] * whole, "warnings": record["mesh"]["warnings"]}
     if record["velocity"]:
         v_end = -record["velocity"][-1]
         nose_end = record["nose"][-1] if record["nose"] else 0.0
@@ -183,8 +227,10 @@ def _figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
 
 register_study(Study(
     STUDY,
-    "a flat-nosed cylinder normally hits a plate (axisymmetric; mesh.generator = \"plate-and-impactor\", "
-    "[materials.plate] and [materials.impactor], loads.impact: an initial velocity [0, -V] of the impactor): "
+    "a flat-nosed cylinder normally hits a plate (axisymmetric: mesh.generator = \"plate-and-impactor\"; or the "
+    "solid quarter model: body.analysis = \"solid\", mesh.generator = \"plate-and-impactor-3d\" with symmetry = "
+    "\"quarter\"; [materials.plate] and [materials.impactor], loads.impact: an initial velocity [0, -V] of the "
+    "impactor, [0, 0, -V] in a solid): "
     "study.impactor_mass > 0 sets materials.impactor.rho = m / (pi R_i^2 L_i); mesh.fracture_radius = 0 takes "
     "min(radius, 3 impactor_radius + thickness), mesh.impactor_cell_size = 0 the plate's h x c_d(impactor) / "
     "c_d(plate) (at most a quarter of its radius and length), time.end = 0 ends the run at 2 (H + L_i/2) / V + "

@@ -195,6 +195,22 @@ def reflection_time(body_radius: float, body_depth: float, fracture_radius: floa
     return min(radial, downward) / wave_speed
 
 
+def balance_error(backend, supply: dict) -> float:
+    """:func:`icrit.results.files.energy_balance_error` of the backend now (on the conserved energy),
+    the supply being that at t = 0: ``supply`` keeps the initial and kinetic energies of the first
+    call; 0 while nothing is in play."""
+    import dataclasses
+
+    from icrit.discrete.energy import energy_balance_error, initial_energy
+
+    e = dataclasses.asdict(backend.energies())
+    if "initial" not in supply:
+        supply["initial"] = initial_energy(e)
+        supply["kinetic"] = e["kinetic"]
+    value = float(energy_balance_error(e, supply["initial"]))
+    return value if math.isfinite(value) else 0.0
+
+
 # ------------------------------------------------------------------ damage bookkeeping
 def fragmented_cells(couples: CoupleSets, cells) -> np.ndarray:
     """Mask over ``cells``: live cells none of whose nodes shares a couple set with another live cell.
@@ -250,6 +266,9 @@ class CraterDamage(RuleObserver):
         R_f and D_f of the region, m.
     """
 
+    #: The zone sizes of the history rows and the series (after the time), in m.
+    MEASURES: tuple = ("damaged_diameter", "damaged_depth", "fragmented_diameter", "fragmented_depth")
+
     def __init__(self, rule: ElementStressRule, couples: CoupleSets, cells, cell_size: float, region: tuple):
         super().__init__(rule)
         self.snapshot_fields = tuple(dict.fromkeys((*self.snapshot_fields, "damage")))
@@ -289,9 +308,8 @@ class CraterDamage(RuleObserver):
         if events:
             self._figures = None
             self._sizes = None
-            f = self.zone_sizes()
-            self.history.append((backend.time, f["damaged_diameter"], f["damaged_depth"], f["fragmented_diameter"],
-                                 f["fragmented_depth"]))
+            sizes = self.zone_sizes()
+            self.history.append((backend.time, *(sizes[key] for key in self.MEASURES)))
 
     # ------------------------------------------------------------------ read-outs
     def damage_map(self) -> np.ndarray:
@@ -309,17 +327,17 @@ class CraterDamage(RuleObserver):
         mesh = self.couples.mesh
         hit_cells = np.flatnonzero(self.cell_hit)
         return np.concatenate([mesh.points[np.flatnonzero(self.site_hit)],
-                               mesh.points[mesh.cells[hit_cells]].reshape(-1, 2)])
+                               mesh.points[mesh.cells[hit_cells]].reshape(-1, mesh.points.shape[1])])
 
     def own_snapshot_field(self, name: str):
         """The cell field ``"damage"`` (:meth:`damage_map`) for snapshots; ``None`` for other names."""
         return self.damage_map() if name == "damage" else None
 
     def zone_history(self) -> dict:
-        """The zone sizes after every substep that changed them: arrays ``time``, ``damaged_diameter``,
-        ``damaged_depth``, ``fragmented_diameter``, ``fragmented_depth`` (s, m)."""
-        rows = np.array(self.history, dtype=float).reshape(-1, 5)
-        keys = ("time", "damaged_diameter", "damaged_depth", "fragmented_diameter", "fragmented_depth")
+        """The zone sizes after every substep that changed them: arrays ``time`` and :attr:`MEASURES`
+        (``damaged_diameter``, ``damaged_depth``, ``fragmented_diameter``, ``fragmented_depth``; s, m)."""
+        keys = ("time",) + self.MEASURES
+        rows = np.array(self.history, dtype=float).reshape(-1, len(keys))
         return {key: rows[:, i] for i, key in enumerate(keys)}
 
     def zone_sizes(self) -> dict:
@@ -372,9 +390,7 @@ class CraterDamage(RuleObserver):
     # ------------------------------------------------------------------ the observer's own outputs
     def own_series(self):
         figures = self.zone_sizes()
-        return {f"crater/{key}": float(figures[key]) for key in (
-            "damaged_diameter", "damaged_depth", "fragmented_diameter", "fragmented_depth", "damaged_sites",
-            "fragmented_cells")}
+        return {f"crater/{key}": float(figures[key]) for key in self.MEASURES + ("damaged_sites", "fragmented_cells")}
 
     def own_summary(self):
         out = self.zone_figures()
@@ -419,18 +435,18 @@ def _paper_comparison(history: dict) -> dict:
 
 
 # ------------------------------------------------------------------ the study
-def _entry_on(data: dict, group: str) -> str:
-    """The name of the ``[materials.NAME]`` entry on the cell group ``group``."""
+def entry_on(data: dict, group: str, study: str = STUDY) -> str:
+    """The name of the ``[materials.NAME]`` entry on the cell group ``group`` (refused naming ``study``)."""
     for name, table in data["materials"].items():
         if group in table["groups"]:
             return name
     raise InputError("materials", sorted(data["materials"]), f"a [materials.NAME] entry with groups = [{group!r}]: "
-                     f"the study {STUDY!r} reads the material of the {group}")
+                     f"the study {study!r} reads the material of the {group}")
 
 
 def _bodies(data: dict, materials: dict) -> tuple[Material, Material]:
     """The target's and the impactor's materials (the entries on the groups ``target`` and ``impactor``)."""
-    return materials[_entry_on(data, "target")], materials[_entry_on(data, "impactor")]
+    return materials[entry_on(data, "target")], materials[entry_on(data, "impactor")]
 
 
 def impact_speed(data: dict) -> float:
@@ -473,7 +489,7 @@ def _prepare(data: dict, materials: dict) -> dict:
                          f"study {STUDY!r} reads its sizes)")
     entry_of(data, "fracture", INTERFACE, "interface", STUDY)
     impact_speed(data)
-    target_entry, impactor_entry = _entry_on(data, "target"), _entry_on(data, "impactor")
+    target_entry, impactor_entry = entry_on(data, "target"), entry_on(data, "impactor")
     if target_entry not in materials:
         raise InputError(f"materials.{target_entry}", "incomplete", "a library material for the target (name = ...; "
                          "the half-space and its region that can fracture need one) or all six constants")
@@ -551,17 +567,7 @@ def _watch(data: dict, materials: dict, built: Built) -> Watch:
         return value
 
     def energy_error(backend):
-        # icrit.results.files.energy_balance_error (on the conserved energy), the supply being that at t = 0.
-        import dataclasses
-
-        from icrit.discrete.energy import energy_balance_error, initial_energy
-
-        e = dataclasses.asdict(backend.energies())
-        if "initial" not in supply:
-            supply["initial"] = initial_energy(e)
-            supply["kinetic"] = e["kinetic"]
-        value = float(energy_balance_error(e, supply["initial"]))
-        value = value if math.isfinite(value) else 0.0          # nothing in play yet
+        value = balance_error(backend, supply)
         record["energy_error"][backend.time] = value
         return value
 

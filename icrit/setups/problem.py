@@ -53,8 +53,11 @@ from icrit.run.orchestrator import Setup
 from icrit.setups import register_model
 from icrit.setups.common import MATERIAL_KEYS
 
-#: Component names of the description and their indices.
-COMPONENTS = {"x": 0, "y": 1}
+#: Component names of the description and their indices (z: solid problems only).
+COMPONENTS = {"x": 0, "y": 1, "z": 2}
+
+#: The analysis of a solid (3D) body; the others are 2D.
+SOLID = "solid"
 
 #: Coarse cell size of a .geo (``mesh.size = 0``) in units of the fracture cell size: coarse
 #: enough to save cells, fine enough that waves of the fracture region's length cross it.
@@ -79,6 +82,7 @@ def problem_setup(case) -> Setup:
         raise InputError("time.end", 0.0, "an end time > 0 s (0 only when the case's study derives it)")
     fracture = data["fracture"]
     mesh = mesh_of(data, materials)
+    _check_dimension(data, mesh)
     material_of_cell = _material_of_cell(data, mesh, materials)
     cracks = [e for e in fracture if fracture[e]["kind"] == "crack-line"]
     if cracks and len(fracture) > 1:
@@ -100,8 +104,11 @@ def problem_setup(case) -> Setup:
                                         data["mesh"]["cells_per_d"])
     analysis = data["body"]["analysis"]
     if "t" in directions and analysis != "axisymmetric":
-        raise InputError(f"fracture.{entries[0]}.directions", "t", "'x' and 'y' (the hoop stress 't' only with "
-                         "body.analysis = \"axisymmetric\")")
+        raise InputError(f"fracture.{entries[0]}.directions", "t", "'x', 'y' (and 'z' in a solid; the hoop stress "
+                         "'t' only with body.analysis = \"axisymmetric\")")
+    if "z" in directions and analysis != SOLID:
+        raise InputError(f"fracture.{entries[0]}.directions", "z", "'x' and 'y' ('z' only with body.analysis = "
+                         "\"solid\")")
     loads = tuple(_loads(data, mesh)) + tuple(_supports(data, mesh))
     contacts = tuple(_contacts(data, mesh, tie))
     crack = None
@@ -113,7 +120,7 @@ def problem_setup(case) -> Setup:
     from icrit.model.viscosity import viscosity_from
 
     problem = Problem(mesh, tuple(materials.values()), analysis, loads, material_of_cell=material_of_cell,
-                      thickness=data["body"]["thickness"] if analysis != "axisymmetric" else 1.0,
+                      thickness=data["body"]["thickness"] if analysis not in ("axisymmetric", SOLID) else 1.0,
                       tie=_rigid_tie(data, mesh, material_of_cell, tie),
                       contacts=contacts, viscosity=viscosity_from(case),
                       description=data["case"]["description"] or f"problem on {Path(data['mesh']['file']).name}")
@@ -173,6 +180,36 @@ def problem_setup(case) -> Setup:
                  record_every=data["output"]["record_every"],
                  probes=probes, probe_state=dict(watch.record) if watch is not None else {}, post=post,
                  feature_keys=feature_keys)
+
+
+def _check_dimension(data: dict, mesh) -> None:
+    """The analysis matches the mesh (solid: a 3D mesh), and a solid has none of the 2D-only parts."""
+    solid = data["body"]["analysis"] == SOLID
+    if solid != (mesh.points.shape[1] == 3):
+        source = f"mesh.generator = {data['mesh']['generator']!r}" if data["mesh"]["generator"] else "mesh.file"
+        raise InputError("body.analysis", data["body"]["analysis"],
+                         "\"solid\" for a 3D mesh (e.g. mesh.generator = \"box\")" if not solid else
+                         f"plane_strain, plane_stress or axisymmetric for the 2D mesh of {source} (\"solid\" needs a "
+                         "3D mesh, e.g. mesh.generator = \"box\")")
+    if not solid:
+        return
+    for entry, table in data["fracture"].items():
+        if table["kind"] in ("crack-line", "interface"):
+            raise InputError(f"fracture.{entry}.kind", table["kind"], "split-node or element-death in a solid "
+                             "(crack lines and interfaces are 2D)")
+    if data["initial"]["state"] == "static":
+        raise InputError("initial.state", "static", "rest in a solid (the static preload is 2D)")
+    if data["numerics"]["bulk_viscosity"]:
+        raise InputError("numerics.bulk_viscosity", data["numerics"]["bulk_viscosity"], "[] in a solid (bulk "
+                         "viscosity is 2D)")
+
+
+def _component(name: str, mesh, key: str) -> int:
+    """The index of component ``name`` (z only in a solid)."""
+    dim = mesh.points.shape[1]
+    if COMPONENTS[name] >= dim:
+        raise InputError(key, name, "'x' or 'y' ('z' only with body.analysis = \"solid\")")
+    return COMPONENTS[name]
 
 
 def _resolution_cap(tau: float, resolution: int) -> float | None:
@@ -266,22 +303,25 @@ def _mesh_from_file(data: dict, materials: dict) -> Mesh:
     return mesh
 
 
-def with_groups(mesh: Mesh, groups: dict) -> Mesh:
+def with_groups(mesh, groups: dict):
     """``mesh`` with the groups of ``[groups.NAME]`` added: members of group ``of`` inside limits.
 
-    Cells are selected by their centroid, edges by their midpoint, nodes by position; limits are
-    inclusive (to 1e-9 of the mesh's extent, so a limit on a grid line takes the line).
+    Cells are selected by their centroid, edges and faces by their midpoint, nodes by position;
+    limits are inclusive (to 1e-9 of the mesh's extent, so a limit on a grid line takes the line).
     """
     if not groups:
         return mesh
-    cell_groups, edge_groups, node_groups = dict(mesh.cell_groups), dict(mesh.edge_groups), dict(mesh.node_groups)
+    cell_groups, edge_groups, node_groups = dict(mesh.cell_groups), dict(mesh.boundary_groups), dict(mesh.node_groups)
     tol = 1e-9 * max(float(np.ptp(mesh.points, axis=0).max()), 1e-300)
+    dim = mesh.points.shape[1]
     for name, spec in groups.items():
         where = f"groups.{name}"
         if name in cell_groups or name in edge_groups or name in node_groups:
             raise InputError(where, name, "a name no group of the mesh has yet")
+        if dim == 2 and spec["z"]:
+            raise InputError(f"{where}.z", spec["z"], "[] (a z limit only in a solid)")
         limits = []
-        for axis, key in enumerate(("x", "y")):
+        for axis, key in enumerate(("x", "y", "z")[:dim]):
             bounds = spec[key]
             if bounds and (len(bounds) != 2 or bounds[0] > bounds[1]):
                 raise InputError(f"{where}.{key}", bounds, "[lowest, highest] or [] (no limit)")
@@ -311,10 +351,9 @@ def with_groups(mesh: Mesh, groups: dict) -> Mesh:
             raise UnknownNameError(f"group ({where}.of)", source, _groups_text(mesh, "any"))
         chosen = {**cell_groups, **edge_groups, **node_groups}[name]
         if not len(chosen):
-            raise InputError(where, f"no member of {source} inside x {spec['x']}, y {spec['y']}",
-                             "limits that hold at least one member")
-        mesh = Mesh(mesh.points, mesh.cells, mesh.cell_type, edge_groups=edge_groups, cell_groups=cell_groups,
-                    node_groups=node_groups)
+            within = ", ".join(f"{key} {spec[key]}" for key in ("x", "y", "z")[:dim])
+            raise InputError(where, f"no member of {source} inside {within}", "limits that hold at least one member")
+        mesh = mesh.regrouped(cell_groups, edge_groups, node_groups)
     return mesh
 
 
@@ -336,9 +375,9 @@ def _region_sizes(data: dict, materials: dict) -> dict[str, float]:
 
 
 def _groups_text(mesh: Mesh, kind: str) -> list[str]:
-    groups = {"cell": mesh.cell_groups, "edge": mesh.edge_groups}.get(kind)
+    groups = {"cell": mesh.cell_groups, "edge": mesh.boundary_groups}.get(kind)
     if groups is None:
-        return sorted(set(mesh.cell_groups) | set(mesh.edge_groups) | set(mesh.node_groups))
+        return sorted(set(mesh.cell_groups) | set(mesh.boundary_groups) | set(mesh.node_groups))
     return sorted(groups)
 
 
@@ -349,13 +388,13 @@ def _cells_of(mesh: Mesh, group: str, key: str) -> np.ndarray:
 
 
 def _edge_group(mesh: Mesh, group: str, key: str) -> str:
-    if group not in mesh.edge_groups:
+    if group not in mesh.boundary_groups:
         raise UnknownNameError(f"boundary group ({key})", group, _groups_text(mesh, "edge"))
     return group
 
 
 def _any_group(mesh: Mesh, group: str, key: str) -> str:
-    if group not in mesh.cell_groups and group not in mesh.edge_groups and group not in mesh.node_groups:
+    if group not in mesh.cell_groups and group not in mesh.boundary_groups and group not in mesh.node_groups:
         raise UnknownNameError(f"group ({key})", group, _groups_text(mesh, "any"))
     return group
 
@@ -594,6 +633,8 @@ def history_of(spec: dict, scale: float = 1.0):
 
 
 def _loads(data: dict, mesh: Mesh):
+    dim = mesh.points.shape[1]
+    axes = "[dx, dy]" if dim == 2 else "[dx, dy, dz]"
     for name, spec in data["loads"].items():
         where = f"loads.{name}"
         kind = spec["kind"]
@@ -601,65 +642,74 @@ def _loads(data: dict, mesh: Mesh):
             yield Pressure(_edge_group(mesh, spec["group"], f"{where}.group"), history_of(spec["history"]))
         elif kind == "traction":
             direction = spec["direction"]
-            if len(direction) != 2 or not any(direction):
-                raise InputError(f"{where}.direction", direction, "a non-zero vector [dx, dy]")
+            if len(direction) != dim or not any(direction):
+                raise InputError(f"{where}.direction", direction, f"a non-zero vector {axes}")
             group = _edge_group(mesh, spec["group"], f"{where}.group")
-            yield Traction(group, tx=history_of(spec["history"], direction[0]) if direction[0] else None,
-                           ty=history_of(spec["history"], direction[1]) if direction[1] else None)
+            parts = [history_of(spec["history"], c) if c else None for c in direction]
+            yield Traction(group, *parts)
         elif kind in ("velocity", "displacement"):
             cls = PrescribedVelocity if kind == "velocity" else PrescribedDisplacement
-            yield cls(_any_group(mesh, spec["group"], f"{where}.group"), COMPONENTS[spec["component"]],
-                      history_of(spec["history"]))
+            yield cls(_any_group(mesh, spec["group"], f"{where}.group"),
+                      _component(spec["component"], mesh, f"{where}.component"), history_of(spec["history"]))
         else:
             value = spec["value"]
-            if len(value) != 2:
-                raise InputError(f"{where}.value", value, "a velocity [vx, vy] in m/s")
+            if len(value) != dim:
+                raise InputError(f"{where}.value", value, "a velocity " + ("[vx, vy]" if dim == 2 else "[vx, vy, vz]")
+                                 + " in m/s")
             group = _any_group(mesh, spec["group"], f"{where}.group")
             if not spec["gradient"]:
-                yield InitialVelocity((float(value[0]), float(value[1])), group=group)
+                yield InitialVelocity(tuple(float(v) for v in value), group=group)
                 continue
-            if len(spec["gradient"]) != 4 or len(spec["about"]) != 2:
-                raise InputError(f"{where}.gradient", spec["gradient"], "[dvx/dx, dvx/dy, dvy/dx, dvy/dy] with "
-                                 "about = [x, y]")
-            yield InitialVelocity(_linear_field(value, spec["gradient"], spec["about"]), group=group)
+            # The key's default [0, 0] is the origin of a solid too.
+            about = spec["about"] if len(spec["about"]) != 2 or dim == 2 or any(spec["about"]) else [0.0, 0.0, 0.0]
+            if len(spec["gradient"]) != dim * dim or len(about) != dim:
+                raise InputError(f"{where}.gradient", spec["gradient"], f"{dim * dim} entries (dv_i/dx_j row by row) "
+                                 f"with about = a point of {dim} coordinates")
+            yield InitialVelocity(_linear_field(value, spec["gradient"], about), group=group)
 
 
 def _linear_field(value, gradient, about):
-    """v(x) = value + G (x - about) for the points x: a field of uniform strain rate G."""
-    (gxx, gxy, gyx, gyy), (x0, y0), (vx, vy) = gradient, about, value
+    """v(x) = value + G (x - about) for the points x: a field of uniform strain rate G (row by row)."""
+    dim = len(value)
+    G = np.asarray(gradient, dtype=float).reshape(dim, dim)
+    v0, x0 = np.asarray(value, dtype=float), np.asarray(about, dtype=float)
 
     def field(points):
-        dx, dy = points[:, 0] - x0, points[:, 1] - y0
-        return np.column_stack([vx + gxx * dx + gxy * dy, vy + gyx * dx + gyy * dy])
+        # Column by column (value + G_x dx + G_y dy ...), the order of the terms fixed.
+        out = np.broadcast_to(v0, (len(points), dim)).copy()
+        for j in range(dim):
+            out += G[:, j] * (points[:, j, None] - x0[j])
+        return out
 
     return field
 
 
 def _supports(data: dict, mesh: Mesh):
+    dim = mesh.points.shape[1]
     for name, spec in data["supports"].items():
         where = f"supports.{name}"
         group = _any_group(mesh, spec["group"], f"{where}.group")
         if spec["kind"] == "fixed":
-            yield Symmetry(group, 0)
-            yield Symmetry(group, 1)
+            yield from (Symmetry(group, c) for c in range(dim))
         elif spec["kind"] == "roller":
-            yield Symmetry(group, COMPONENTS[spec["component"]])
+            yield Symmetry(group, _component(spec["component"], mesh, f"{where}.component"))
         else:
             yield Symmetry(group, _normal_component(mesh, group, f"{where}.group"))
 
 
 def _normal_component(mesh: Mesh, group: str, key: str) -> int:
-    """0 for a group on a line x = const, 1 for y = const (the component a symmetry plane holds)."""
+    """The axis a plane group x = const (0), y = const (1) or, in a solid, z = const (2) is normal to:
+    the component a symmetry plane holds."""
     points = mesh.points[mesh.nodes_of(group)]
     extent = max(float(np.ptp(mesh.points, axis=0).max()), 1e-300)
     spread = np.ptp(points, axis=0)
     straight = spread <= 1e-9 * extent
-    if straight[0] and not straight[1]:
-        return 0
-    if straight[1] and not straight[0]:
-        return 1
-    raise InputError(key, group, "a symmetry plane: a straight group on x = const or y = const "
-                     f"(this one spans {spread[0]:.3g} m in x and {spread[1]:.3g} m in y; use kind = \"roller\")")
+    if straight.sum() == 1:
+        return int(np.flatnonzero(straight)[0])
+    planes = "x = const or y = const" if len(spread) == 2 else "x, y or z = const"
+    spans = " and ".join(f"{s:.3g} m in {a}" for s, a in zip(spread, "xyz", strict=False))
+    raise InputError(key, group, f"a symmetry plane: a straight group on {planes} (this one spans {spans}; use "
+                     "kind = \"roller\")")
 
 
 def _contacts(data: dict, mesh: Mesh, tie):
@@ -669,11 +719,18 @@ def _contacts(data: dict, mesh: Mesh, tie):
         where = f"contacts.{name}"
         impactor = _cells_of(mesh, spec["impactor"], f"{where}.impactor")
         target = _cells_of(mesh, spec["target"], f"{where}.target")
-        shared = np.intersect1d(np.unique(mesh.cells[impactor]), np.unique(mesh.cells[target]))
-        if len(shared):
-            raise InputError(where, f"{len(shared)} nodes shared by {spec['impactor']} and {spec['target']}",
+        # Marks, not sorted sets: the target of a solid has millions of node references.
+        on_impactor = np.zeros(mesh.n_nodes, dtype=bool)
+        on_impactor[mesh.cells[impactor]] = True
+        on_target = np.zeros(mesh.n_nodes, dtype=bool)
+        on_target[mesh.cells[target]] = True
+        shared = int(np.count_nonzero(on_impactor & on_target))
+        if shared:
+            raise InputError(where, f"{shared} nodes shared by {spec['impactor']} and {spec['target']}",
                              "bodies that share no node (mesh them as separate surfaces)")
-        check_no_overlap(mesh, impactor, target)
+        if mesh.points.shape[1] == 2:
+            # (In a solid the contact's first substep finds nodes behind its faces and refuses them.)
+            check_no_overlap(mesh, impactor, target)
         yield impact_contact(mesh, impactor, target, name=name, tie=tie)
 
 
@@ -683,14 +740,15 @@ _PROBE_FIELDS = {"u": "displacement", "v": "velocity"}
 
 def _probes(data: dict, mesh: Mesh) -> dict:
     probes = {}
+    dim = mesh.points.shape[1]
     for name, spec in data["probes"].items():
         at = spec["at"]
-        if len(at) != 2:
-            raise InputError(f"probes.{name}.at", at, "a point [x, y] in m")
-        distance = np.hypot(mesh.points[:, 0] - at[0], mesh.points[:, 1] - at[1])
+        if len(at) != dim:
+            raise InputError(f"probes.{name}.at", at, "a point " + ("[x, y]" if dim == 2 else "[x, y, z]") + " in m")
+        distance = np.linalg.norm(mesh.points - np.asarray(at, dtype=float), axis=1)
         node = int(np.argmin(distance))
         field_name = _PROBE_FIELDS[spec["quantity"][0]]
-        component = COMPONENTS[spec["quantity"][2]]
+        component = _component(spec["quantity"][2], mesh, f"probes.{name}.quantity")
 
         def probe(backend, node=node, field_name=field_name, component=component):
             return float(backend.nodal_field(field_name)[node, component])

@@ -25,8 +25,8 @@ name is refused with the closest valid one.
 Examples
 --------
 >>> study_names()  # doctest: +NORMALIZE_WHITESPACE
-['ballistic', 'crater', 'freund', 'pmma-crack-speed', 'pulse-threshold', 'ravi-chandar-knauss', 'spall',
- 'strength-rate']
+['ballistic', 'crater', 'freund', 'oblique-crater', 'pmma-crack-speed', 'pulse-threshold', 'ravi-chandar-knauss',
+ 'spall', 'strength-rate']
 >>> get_study("pulse-treshold")
 Traceback (most recent call last):
 ...
@@ -255,21 +255,24 @@ def _prepare_strength_rate(data: dict, materials: dict) -> dict:
     entry_of(data, "loads", "initial", "initial_velocity", "strength-rate")     # present, of the right kind
     left = entry_of(data, "loads", "left", "velocity", "strength-rate")
     right = entry_of(data, "loads", "right", "velocity", "strength-rate")
-    nx, ny = data["mesh"]["nx"], data["mesh"]["ny"]
+    # The mesh's axes (a box has z; the set-up checks that the analysis matches the mesh).
+    axes = ("x", "y", "z") if "nz" in data["mesh"] else ("x", "y")
     h = material.d / data["mesh"]["cells_per_d"]
-    length, height = nx * h, ny * h
-    # Effective uniaxial modulus: plane stress E; plane strain with free sides E/(1-nu^2).
-    if data["body"]["analysis"] == "plane_stress":
+    length = data["mesh"]["nx"] * h
+    # Effective uniaxial modulus: plane stress and a solid with free sides E; plane strain with free
+    # sides E/(1-nu^2).
+    if data["body"]["analysis"] in ("plane_stress", "solid"):
         modulus, lateral = material.E, material.nu
     else:
         modulus, lateral = material.E / (1 - material.nu**2), material.nu / (1 - material.nu)
     strain_rate = rate / modulus
-    x_mid, y_mid = data["mesh"]["x0"] + 0.5 * length, data["mesh"]["y0"] + 0.5 * height
+    middle = [data["mesh"][f"{a}0"] + 0.5 * data["mesh"][f"n{a}"] * h for a in axes]
     out = copy.deepcopy(data)
     loads = out["loads"]
-    # u = eps(t) (x - x_mid), v_y = -lateral eps(t) (y - y_mid): zero acceleration everywhere.
-    loads["initial"].update(value=[0.0, 0.0], gradient=[strain_rate, 0.0, 0.0, -lateral * strain_rate],
-                            about=[x_mid, y_mid])
+    # u = eps(t) (x - x_mid), v_y = -lateral eps(t) (y - y_mid) (and z alike): zero acceleration everywhere.
+    gradient = np.diag([strain_rate] + [-lateral * strain_rate] * (len(axes) - 1))
+    loads["initial"].update(value=[0.0] * len(axes), gradient=gradient.ravel().tolist(), about=middle)
+    x_mid = middle[0]
     loads["left"]["history"] = {"kind": "constant", "value": -strain_rate * x_mid}
     loads["right"]["history"] = {"kind": "constant", "value": strain_rate * (length - x_mid)}
     for entry, spec in (("left", left), ("right", right)):
@@ -298,7 +301,8 @@ def _strength_rate_figures(summary: dict, data: dict, materials: dict, record: d
 
 register_study(Study(
     "strength-rate",
-    "a bar of rectangle cells of size d in uniaxial stress sigma_xx = rate t, free of waves: the study writes the "
+    "a bar of cells of size d (rectangle, or box with body.analysis = \"solid\") in uniaxial stress sigma_xx = "
+    "rate t, free of waves: the study writes the "
     "end velocities (loads.left, loads.right: velocity along x) and the matching initial velocity field "
     "(loads.initial) from study.rate; the first fracture time and the dynamic strength rate t* against the "
     "closed form of the linear ramp; time.end = 0 ends the run at 1.5 (sigma_c/rate + tau), time.dt_max = 0 "

@@ -18,7 +18,10 @@ What it writes into ``--out``: ``curves/`` (the sweep, one folder per point),
 ``ballistic.csv`` (every run: thickness, impact speed, perforated, residual velocity;
 the limits), ``ballistic.png`` (residual against impact speed per thickness, the
 limits marked) and ``pattern-H=<thickness>.png`` (the fracture pattern of the slowest
-perforating run of each plate, icrit.tools.render).
+perforating run of each plate, icrit.tools.render; of a solid model ``-front.png`` and
+``-side.png``, the quarter mirrored into the whole plate). With ``--3d`` the solid quarter
+model (case ``pmma-ballistic-3d``) runs, then the axisymmetric one at the same thicknesses and
+speeds in ``axisymmetric/``, and ``comparison.json`` / ``comparison.png`` put them side by side.
 
 Examples
 --------
@@ -26,6 +29,7 @@ Examples
 
     icrit ballistic --out runs/ballistic                      # 4 thicknesses, default speeds
     icrit ballistic --thickness 6e-3 --speeds 100,200,300 --tol 0.05 --out runs/b6
+    icrit ballistic --3d --out runs/b3d     # the solid quarter model, and the axisymmetric one beside it
 """
 
 from __future__ import annotations
@@ -47,9 +51,25 @@ THICKNESSES = (4.0e-3, 5.0e-3, 6.0e-3, 10.0e-3)
 SPEEDS = (100.0, 200.0, 300.0, 400.0, 600.0)
 #: Times a bracket may be extended (speed halved or doubled) before the search gives up.
 MAX_EXTENSIONS = 4
-#: The case keys the study sets: the plate thickness, and the impactor's initial velocity [0, -V].
+#: The case keys the study sets: the plate thickness, and the impactor's initial velocity [0, -V]
+#: ([0, 0, -V] in a solid).
 THICKNESS_KEY = "mesh.thickness"
 VELOCITY_KEY = "loads.impact.value"
+#: The cases of ``--3d``: the solid quarter model and the axisymmetric model it is compared with.
+SOLID_CASE = "pmma-ballistic-3d"
+AXISYMMETRIC_CASE = "pmma-ballistic"
+
+
+def is_solid_case(case_name: str) -> bool:
+    """The case is a solid (3D) model: its impact velocity has three components."""
+    from icrit.model.case import load_case
+
+    return load_case(case_name).data["body"]["analysis"] == "solid"
+
+
+def impact_velocity(speed: float, solid: bool) -> list[float]:
+    """The impactor's initial velocity along -z at ``speed``: [0, -V], or [0, 0, -V] in a solid."""
+    return [0.0, 0.0, -speed] if solid else [0.0, -speed]
 
 
 def _run(case_name: str, sets, thickness: float, speed: float, out: Path, backend: str) -> dict:
@@ -57,8 +77,9 @@ def _run(case_name: str, sets, thickness: float, speed: float, out: Path, backen
     from icrit.model.case import load_case
     from icrit.tools.sweep import _toml_literal, is_complete, read_summary, run_point
 
+    velocity = impact_velocity(speed, is_solid_case(case_name))
     case = load_case(case_name, list(sets) + [f"{THICKNESS_KEY}={_toml_literal(thickness)}",
-                                              f"{VELOCITY_KEY}={_toml_literal([0.0, -speed])}"])
+                                              f"{VELOCITY_KEY}={_toml_literal(velocity)}"])
     if is_complete(out, case.hash):
         return read_summary(out)
     return run_point(case, out, backend)
@@ -133,15 +154,16 @@ def run_study(case_name: str, thicknesses, speeds, out, *, tol: float = 0.02, se
     if not speeds or any(not (v > 0) for v in speeds):
         raise InputError("--speeds", speeds, "impact speeds > 0 m/s")
     out = Path(out)
-    sweep = run_sweep(case_name, {THICKNESS_KEY: thicknesses, VELOCITY_KEY: [[0.0, -v] for v in speeds]},
-                      out / "curves",
+    solid = is_solid_case(case_name)
+    velocities = [impact_velocity(v, solid) for v in speeds]
+    sweep = run_sweep(case_name, {THICKNESS_KEY: thicknesses, VELOCITY_KEY: velocities}, out / "curves",
                       sets=sets, backend=backend, workers=workers, scheduler=scheduler, progress=progress,
                       plot_y="residual_velocity")
     if sweep.failed:
         name, why = next(iter(sweep.failed.items()))
         raise IcritError(f"{len(sweep.failed)} curve point(s) failed, e.g. {name}: {why} (see {out / 'curves'})")
     folders = {point.name: point.out for point in sweep.points}
-    rows = [{"thickness": r[THICKNESS_KEY], "speed": -r[VELOCITY_KEY][1], "perforated": r.get("perforated"),
+    rows = [{"thickness": r[THICKNESS_KEY], "speed": -r[VELOCITY_KEY][-1], "perforated": r.get("perforated"),
              "residual_velocity": r.get("residual_velocity"), "folder": str(folders[r["point"]])}
             for r in sweep.rows]
     limits = []
@@ -159,7 +181,7 @@ def run_study(case_name: str, thicknesses, speeds, out, *, tol: float = 0.02, se
             limits.append(future.result())
     limit_rows = [{k: v for k, v in lim.items() if k != "runs"} for lim in limits]
     bisection_runs = [r for lim in limits for r in lim["runs"]]
-    result = {"case": case_name, "tolerance": tol, "curves": rows, "limits": limit_rows,
+    result = {"case": case_name, "solid": solid, "tolerance": tol, "curves": rows, "limits": limit_rows,
               "bisection_runs": bisection_runs}
     out.mkdir(parents=True, exist_ok=True)
     (out / "ballistic.json").write_text(json.dumps(result, indent=2) + "\n")
@@ -173,27 +195,82 @@ def run_study(case_name: str, thicknesses, speeds, out, *, tol: float = 0.02, se
         for lim in limit_rows:
             writer.writerow([lim["thickness"], lim["limit"], "", "", f"ballistic limit ± {tol / 2:.3g}"])
     plot_study(out / "ballistic.png", result)
-    result["patterns"] = render_patterns(out, limits)
+    result["patterns"] = render_patterns(out, limits, solid=solid)
     (out / "ballistic.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
 
 
-def render_patterns(out: Path, limits: list) -> list:
+def render_patterns(out: Path, limits: list, solid: bool = False) -> list:
     """Fracture pattern (eroded cells, deformed plate) of the slowest perforating run of each
-    thickness, ``pattern-H=<thickness>.png``; none without snapshots."""
-    from icrit.tools.render import render
+    thickness, ``pattern-H=<thickness>.png``; none without snapshots. A solid quarter model is
+    mirrored across its planes x = 0 and y = 0 into the whole plate and drawn from the front
+    (along the shot line) and from the side, as the paper's Fig. 12: ``pattern-H=<thickness>-front.png``
+    and ``-side.png``."""
+    from icrit.tools.render import render, render_pattern_3d
 
     written = []
     for lim in limits:
         hi = lim["bracket"][1]
         folder = next(r["folder"] for r in lim["runs"] if r["speed"] == hi)
+        target = out / f"pattern-H={lim['thickness']:.6g}.png"
         try:
-            info = render(folder, field="alive", out=out / f"pattern-H={lim['thickness']:.6g}.png", size=(1000, 500))
+            if solid:
+                info3 = render_pattern_3d(folder, out=target, views=("front", "side"), mirror=("x", "y"))
+                files, eroded = [p.name for p in info3.paths.values()], info3.n_eroded_cells
+            else:
+                info = render(folder, field="alive", out=target, size=(1000, 500))
+                files, eroded = [info.path.name], info.n_eroded_cells
         except IcritError:                  # a case run without snapshots
             continue
-        written.append({"thickness": lim["thickness"], "speed": hi, "file": info.path.name,
-                        "eroded_cells": info.n_eroded_cells})
+        written.append({"thickness": lim["thickness"], "speed": hi, "files": files, "eroded_cells": eroded})
     return written
+
+
+def compare(solid: dict, axisymmetric: dict) -> dict:
+    """The solid model's ballistic limits and residual speeds against the axisymmetric model's,
+    thickness by thickness and speed by speed (the runs both made)."""
+    limits = []
+    for lim in solid["limits"]:
+        other = next((a for a in axisymmetric["limits"] if math.isclose(a["thickness"], lim["thickness"])), None)
+        if other is not None:
+            limits.append({"thickness": lim["thickness"], "limit_solid": lim["limit"],
+                           "limit_axisymmetric": other["limit"],
+                           "relative_difference": (lim["limit"] - other["limit"]) / other["limit"]})
+    residuals = []
+    for row in solid["curves"]:
+        other = next((a for a in axisymmetric["curves"] if math.isclose(a["thickness"], row["thickness"])
+                      and math.isclose(a["speed"], row["speed"])), None)
+        if other is not None:
+            residuals.append({"thickness": row["thickness"], "speed": row["speed"],
+                              "residual_solid": row["residual_velocity"],
+                              "residual_axisymmetric": other["residual_velocity"]})
+    return {"limits": limits, "residuals": residuals}
+
+
+def plot_comparison(path, solid: dict, axisymmetric: dict) -> Path:
+    """Residual against impact speed, the solid model (solid lines) over the axisymmetric one (dashed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for k, lim in enumerate(solid["limits"]):
+        t = lim["thickness"]
+        for result, style, label in ((solid, "o-", "solid"), (axisymmetric, "s--", "axisymmetric")):
+            everything = result["curves"] + result["bisection_runs"]
+            runs = sorted((r["speed"], r["residual_velocity"] or 0.0) for r in everything
+                          if math.isclose(r["thickness"], t))
+            ax.plot([v for v, _ in runs], [w for _, w in runs], style, color=f"C{k}", ms=4,
+                    label=f"H = {t * 1e3:g} mm, {label}")
+    ax.set_xlabel("impact speed (m/s)")
+    ax.set_ylabel("residual speed (m/s)")
+    ax.set_title("Solid quarter model (solid) against the axisymmetric model (dashed)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
 
 
 def plot_study(path, result: dict) -> Path:
@@ -234,7 +311,10 @@ def _floats(ctx, param, value):
 
 
 @click.command("ballistic")
-@click.option("--case", "case_name", default="pmma-ballistic", show_default=True, help="Case name or file.")
+@click.option("--case", "case_name", default=None, help=f"Case name or file [default: {AXISYMMETRIC_CASE}, with "
+              f"--3d {SOLID_CASE}].")
+@click.option("--3d", "three_d", is_flag=True, help=f"The solid quarter model ({SOLID_CASE}), and the axisymmetric "
+              f"one ({AXISYMMETRIC_CASE}) at the same thicknesses and speeds in OUT/axisymmetric, compared.")
 @click.option("--thickness", callback=_floats, default=",".join(f"{t:g}" for t in THICKNESSES), show_default=True,
               help="Plate thicknesses in m, comma-separated.")
 @click.option("--speeds", callback=_floats, default=",".join(f"{v:g}" for v in SPEEDS), show_default=True,
@@ -246,16 +326,29 @@ def _floats(ctx, param, value):
 @click.option("--backend", default="numpy", show_default=True)
 @click.option("--workers", type=int, default=2, show_default=True)
 @click.option("--scheduler", default=None, help="Dask scheduler address for the curves (default: local pool).")
-def ballistic_command(case_name, thickness, speeds, tol, out, sets, backend, workers, scheduler):
+def ballistic_command(case_name, three_d, thickness, speeds, tol, out, sets, backend, workers, scheduler):
     """Residual-velocity curves and ballistic limits for several plate thicknesses."""
+    case_name = case_name or (SOLID_CASE if three_d else AXISYMMETRIC_CASE)
+    options = {"tol": tol, "sets": sets, "backend": backend, "workers": workers, "scheduler": scheduler}
     try:
-        result = run_study(case_name, thickness, speeds, out, tol=tol, sets=sets, backend=backend,
-                           workers=workers, scheduler=scheduler)
+        if three_d and not is_solid_case(case_name):
+            raise InputError("--case", case_name, "a solid case with --3d (body.analysis = \"solid\")")
+        result = run_study(case_name, thickness, speeds, out, **options)
+        if three_d:
+            flat = run_study(AXISYMMETRIC_CASE, thickness, speeds, out / "axisymmetric", **options)
+            comparison = compare(result, flat)
+            (out / "comparison.json").write_text(json.dumps(comparison, indent=2) + "\n")
+            plot_comparison(out / "comparison.png", result, flat)
     except IcritError as exc:
         raise click.ClickException(str(exc)) from None
     for lim in result["limits"]:
         click.echo(f"H = {lim['thickness'] * 1e3:g} mm: ballistic limit {lim['limit']:.4g} m/s "
                    f"(bracket {lim['bracket'][0]:.4g}..{lim['bracket'][1]:.4g})")
+    if three_d:
+        for row in comparison["limits"]:
+            click.echo(f"H = {row['thickness'] * 1e3:g} mm: solid {row['limit_solid']:.4g} m/s, axisymmetric "
+                       f"{row['limit_axisymmetric']:.4g} m/s ({100 * row['relative_difference']:+.1f} %)")
+        click.echo(f"written {out / 'comparison.json'}, {out / 'comparison.png'}")
     click.echo(f"written {out / 'ballistic.json'}, {out / 'ballistic.csv'}, {out / 'ballistic.png'}")
 
 

@@ -31,6 +31,15 @@ time ``T`` (default: the last one):
 ``--animate`` writes every snapshot into one GIF (or MP4 when ``ffmpeg`` is installed), with
 one colour range for all frames so that colours compare across time.
 
+A solid (3D) run is drawn as its fracture pattern (:func:`render_pattern_3d`, pyvista off-screen,
+``pip install 'icrit[render]'``): ``icrit render DIR [--time T] [--view front,side] [--mirror x,y]
+[--out PNG] [--size WxH]`` writes one PNG per view of the crack surfaces (the released faces of
+split-node fracture, coloured by depth z) and the eroded cells at rest, in the outline of the
+body: ``front`` looks along −z, the impact direction of the 3D impact cases (radial cracks and
+rings), ``side`` along +y with z upwards (the cone's profile). ``--mirror`` reflects a quarter or
+half model across its symmetry planes x = 0 and/or y = 0 first, so that the picture shows the
+whole plate.
+
 Examples
 --------
 >>> parse_field("stress"), parse_field("displacement"), parse_field("velocity_x")
@@ -41,6 +50,7 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import shutil
@@ -209,6 +219,9 @@ def _read_frames(folder, indices, field: str, scale: float) -> tuple[list[_Frame
         if run.mesh_points is None or run.mesh_cells is None or not len(times):
             raise ResultsFileError(reader.label, "holds no field snapshots (set output.fields and "
                                                  "output.snapshots in the case)")
+        if run.dim == 3:
+            raise ResultsFileError(reader.label, "holds a solid run: its pictures are those of its fracture "
+                                                 "pattern (render_pattern_3d; icrit render draws it), not animated")
         name, part = parse_field(field)
         if name not in names:
             raise UnknownNameError("field", field, names)
@@ -300,8 +313,18 @@ def render(folder, *, time: float | None = None, field: str = "displacement", ou
         The colour range in the field's SI unit (default: the ``clip`` percentiles).
     clip : float
         Percentile clipped at each end of the colour range, in % (0 to 49; 0: the extremes).
+
+    A solid (3D) run's picture is its fracture pattern seen from the front
+    (:func:`render_pattern_3d`, whatever ``field``; ``field`` of the result: ``"fracture pattern"``),
+    so that the tools that draw runs (reports, studies) draw solid ones too.
     """
     _check_options(scale, size, value_range, clip)
+    if _is_solid(folder):
+        pattern = render_pattern_3d(folder, time=time, out=out, views=("front",), size=size)
+        return RenderInfo(path=pattern.paths["front"], time=pattern.time, index=pattern.index,
+                          field="fracture pattern", value_range=(math.nan, math.nan), n_released_nodes=0,
+                          n_eroded_cells=pattern.n_eroded_cells, scale=0.0, size=pattern.size,
+                          n_crack_faces=pattern.n_crack_faces, length_unit=pattern.length_unit)
     index = None
     if time is not None:
         from icrit.results.files import ResultsReader
@@ -551,6 +574,293 @@ def _write_animation(out: Path, images: list[bytes], fps: float) -> None:
             raise IcritError(f"ffmpeg could not write {out}: {done.stderr.strip()[:500]}")
 
 
+# ----------------------------------------------------------------- solid runs: the fracture pattern
+#: Views of the fracture pattern of a solid run: name -> (direction the camera looks along, the
+#: picture's up). "front" looks along −z, the impact direction of the 3D impact cases, onto the
+#: plate's face (radial cracks and rings); "side" looks along +y, z upwards (the cone's profile).
+VIEWS_3D = {"front": ((0.0, 0.0, -1.0), (0.0, 1.0, 0.0)), "side": ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0))}
+#: Symmetry planes a quarter or half model can be mirrored across: name -> the coordinate that flips.
+MIRROR_PLANES = {"x": 0, "y": 1}
+#: Colours of the 3D picture: the eroded cells and the outline of the body.
+ERODED_COLOUR_3D = "#9e9e9e"
+OUTLINE_COLOUR = "#4d4d4d"
+#: Node orders that turn a mirrored cell inside out again (a reflection reverses the handedness):
+#: a hexahedron's bottom and top faces swapped, a tetrahedron's nodes 1 and 2.
+_REFLECTED_ORDER = {"hex": [4, 5, 6, 7, 0, 1, 2, 3], "tet": [0, 2, 1, 3]}
+
+
+@dataclass(frozen=True, eq=False)
+class FracturePattern:
+    """The crack surfaces and eroded cells of one snapshot of a solid run, at rest."""
+
+    #: Node coordinates (n, 3) the faces and cells refer to (the mesh's, mirrored as asked).
+    points: np.ndarray
+    #: Released faces (f, 4) of hexahedra or (f, 3) of tetrahedra (:func:`icrit.results.export.released_faces`).
+    faces: np.ndarray
+    #: Eroded cells (e, 8|4).
+    eroded: np.ndarray
+    #: ``"hex"`` or ``"tet"``.
+    cell_type: str
+    #: The body's bounds at rest, (2, 3): smallest and largest x, y, z (mirrored as asked).
+    bounds: np.ndarray
+    #: Time and index of the snapshot.
+    time: float
+    index: int
+    #: The planes mirrored across (names of :data:`MIRROR_PLANES`).
+    mirror: tuple = ()
+
+
+def fracture_pattern(folder, *, time: float | None = None, mirror=()) -> FracturePattern:
+    """The fracture pattern of a solid run's snapshot nearest to ``time`` (default: the last).
+
+    Parameters
+    ----------
+    folder : path
+        A run folder (or its ``results.h5``) of a solid run with ``tie`` or ``alive`` snapshots.
+    time : float, optional
+        Snapshot nearest to this time, in s.
+    mirror : sequence of str
+        Symmetry planes of a quarter or half model to mirror the pattern across, ``"x"``
+        (the plane x = 0) and/or ``"y"`` (y = 0): each doubles the faces and cells.
+
+    Raises
+    ------
+    InputError
+        ``--mirror`` names an unknown plane, or the model does not lie on one side of it.
+    ResultsFileError
+        The run is not a solid one, or holds no snapshots of ``tie`` or ``alive``.
+    """
+    from icrit.results.export import CELL_FACES, released_faces
+    from icrit.results.files import ResultsReader
+
+    planes = _mirror_planes(mirror)
+    with ResultsReader(folder) as reader:
+        run = reader.read(fields=False)
+        times = reader.snapshot_times
+        if run.mesh_points is None or run.mesh_cells is None or not len(times):
+            raise ResultsFileError(reader.label, "holds no field snapshots (set output.fields and "
+                                                 "output.snapshots in the case)")
+        cell_type = run.cell_type
+        if run.dim != 3 or cell_type not in CELL_FACES:
+            raise ResultsFileError(reader.label, "holds a 2D run: its fracture pattern is drawn by render()")
+        index = len(times) - 1 if time is None else int(np.argmin(np.abs(times - float(time))))
+        names = reader.field_names
+        if "tie" not in names and "alive" not in names:
+            raise ResultsFileError(reader.label, "holds no tie or alive snapshots, which show the fracture "
+                                                 "(add them to output.fields in the case)")
+        cells = run.mesh_cells
+        keep = reader.field("alive", index).astype(bool) if "alive" in names else np.ones(len(cells), bool)
+        tie = reader.field("tie", index) if "tie" in names else None
+    points = run.mesh_points
+    faces = (released_faces(points, cells, cell_type, tie, keep) if tie is not None
+             else np.zeros((0, CELL_FACES[cell_type].shape[1]), dtype=np.int64))
+    pattern = FracturePattern(points, faces, cells[~keep], cell_type,
+                              np.array([points.min(axis=0), points.max(axis=0)]), float(times[index]), index)
+    for plane in planes:
+        pattern = mirrored(pattern, plane)
+    return pattern
+
+
+def _mirror_planes(mirror) -> tuple:
+    planes = tuple(mirror)
+    for plane in planes:
+        if plane not in MIRROR_PLANES:
+            raise InputError("--mirror", plane, "the symmetry planes x (x = 0) and y (y = 0), e.g. x,y")
+    if len(set(planes)) != len(planes):
+        raise InputError("--mirror", ",".join(planes), "each plane once")
+    return planes
+
+
+def mirrored(pattern: FracturePattern, plane: str) -> FracturePattern:
+    """``pattern`` and its mirror image across the plane ``plane`` = 0 (``"x"`` or ``"y"``).
+
+    The model must lie on one side of the plane (a quarter or half model cut there); the mirror
+    image's faces and cells are reordered so that they stay outward-oriented.
+
+    Examples
+    --------
+    >>> p = FracturePattern(np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0]]), np.array([[0, 1, 2]]),
+    ...                     np.zeros((0, 4), dtype=int), "tet", np.array([[0.0, 0, 0], [1, 1, 0]]), 0.0, 0)
+    >>> m = mirrored(p, "x")
+    >>> m.faces.tolist(), m.points[m.faces[1]][:, 0].tolist(), m.bounds[:, 0].tolist()
+    ([[0, 1, 2], [5, 4, 3]], [-1.0, -1.0, -0.0], [-1.0, 1.0])
+    """
+    axis = MIRROR_PLANES[plane]
+    low, high = pattern.bounds[:, axis]
+    extent = float(np.ptp(pattern.bounds, axis=0).max())
+    # 1e-9 of the extent: round-off of coordinates on the plane itself.
+    if low < -1e-9 * extent and high > 1e-9 * extent:
+        raise InputError("--mirror", plane, f"a model on one side of {plane} = 0 (this one spans "
+                                            f"{low:.6g} .. {high:.6g} m): the planes it was cut at")
+    image = pattern.points.copy()
+    image[:, axis] *= -1.0
+    n = len(pattern.points)
+    # A reflection reverses the handedness: reversed faces, reordered cells.
+    faces = np.vstack([pattern.faces, pattern.faces[:, ::-1] + n])
+    eroded = np.vstack([pattern.eroded, pattern.eroded[:, _REFLECTED_ORDER[pattern.cell_type]] + n])
+    bounds = pattern.bounds.copy()
+    bounds[:, axis] = [min(low, -high), max(high, -low)]
+    return FracturePattern(np.vstack([pattern.points, image]), faces, eroded, pattern.cell_type, bounds,
+                           pattern.time, pattern.index, (*pattern.mirror, plane))
+
+
+@dataclass(frozen=True)
+class PatternInfo:
+    """What a picture of a solid run's fracture pattern showed."""
+
+    #: The PNGs written, by view (:data:`VIEWS_3D`).
+    paths: dict
+    #: Time and index of the snapshot drawn.
+    time: float
+    index: int
+    #: Released faces and eroded cells drawn (mirror images included).
+    n_crack_faces: int
+    n_eroded_cells: int
+    #: The planes mirrored across.
+    mirror: tuple
+    #: Image size (width, height) in pixels.
+    size: tuple
+    #: The unit of the picture's lengths (``"mm"``, or ``"m"`` for a body larger than 1 m).
+    length_unit: str = "mm"
+
+
+def pattern_datasets(pattern: FracturePattern) -> tuple:
+    """The pyvista datasets of a pattern: the crack faces (``PolyData`` with point data ``z``
+    in the picture's length unit) and the eroded cells (``UnstructuredGrid``), each ``None``
+    when empty."""
+    import pyvista as pv
+
+    from icrit.results.export import VTK_CELL_TYPES
+
+    _, factor = _length_unit(pattern.bounds)
+    points = pattern.points * factor
+    cracks = eroded = None
+    if len(pattern.faces):
+        k = pattern.faces.shape[1]
+        flat = np.column_stack([np.full(len(pattern.faces), k), pattern.faces]).ravel()
+        cracks = pv.PolyData(points, faces=flat)
+        cracks.point_data["z"] = points[:, 2]
+    if len(pattern.eroded):
+        vtk_type = {"hexahedron": pv.CellType.HEXAHEDRON, "tetra": pv.CellType.TETRA}[
+            VTK_CELL_TYPES[pattern.cell_type]]
+        eroded = pv.UnstructuredGrid({vtk_type: pattern.eroded}, points)
+    return cracks, eroded
+
+
+def render_pattern_3d(folder, *, time: float | None = None, out=None, views=("front", "side"), mirror=(),
+                      size: tuple = (1000, 800)) -> PatternInfo:
+    """Pictures of a solid run's fracture pattern (pyvista, off-screen): one PNG per view.
+
+    The released faces (the crack surfaces of split-node fracture) coloured by their depth z,
+    the eroded cells in grey and the outline of the body at rest, from the front (looking along
+    −z) and from the side (:data:`VIEWS_3D`), with parallel projection so that lengths compare.
+
+    Parameters
+    ----------
+    folder : path
+        A solid run's folder (or its ``results.h5``).
+    time : float, optional
+        Snapshot nearest to this time, in s (default: the last).
+    out : path, optional
+        The PNG: with one view that file, with several ``<stem>-<view><suffix>`` beside it
+        (default ``folder/fracture3d-<view>-<index>.png``).
+    views : sequence of str
+        Names of :data:`VIEWS_3D`.
+    mirror : sequence of str
+        Symmetry planes to mirror a quarter or half model across (:func:`fracture_pattern`).
+    size : (int, int)
+        Image width and height in pixels.
+    """
+    _check_options(1.0, size, None, 1.0)
+    views = tuple(views)
+    if not views or any(view not in VIEWS_3D for view in views) or len(set(views)) != len(views):
+        raise InputError("--view", ",".join(views), "views among " + ", ".join(VIEWS_3D) + ", each once")
+    try:
+        import pyvista  # noqa: F401
+    except ImportError:
+        raise IcritError("pictures of solid runs need pyvista: pip install 'icrit[render]'") from None
+    pattern = fracture_pattern(folder, time=time, mirror=mirror)
+    from icrit.results.files import ResultsReader
+
+    with ResultsReader(folder) as reader:
+        case = str(reader.attrs.get("case", "") or "run")
+    paths = {}
+    for view in views:
+        if out is None:
+            target = _folder(folder) / f"fracture3d-{view}-{pattern.index}.png"
+        elif len(views) == 1:
+            target = Path(out)
+        else:
+            target = Path(out).with_name(f"{Path(out).stem}-{view}{Path(out).suffix or '.png'}")
+        _draw_pattern(target, pattern, view, case, size)
+        paths[view] = target
+    return PatternInfo(paths=paths, time=pattern.time, index=pattern.index, n_crack_faces=len(pattern.faces),
+                       n_eroded_cells=len(pattern.eroded), mirror=pattern.mirror,
+                       size=tuple(int(v) for v in size), length_unit=_length_unit(pattern.bounds)[0])
+
+
+@contextlib.contextmanager
+def _vtk_errors_only():
+    """VTK's messages on stderr cut to errors while drawing: off-screen on a machine without a
+    display VTK warns that it found no X server before it falls back to EGL or OSMesa."""
+    from vtkmodules.vtkCommonCore import vtkLogger
+
+    before = vtkLogger.GetCurrentVerbosityCutoff()
+    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_ERROR)
+    try:
+        yield
+    finally:
+        vtkLogger.SetStderrVerbosity(before)
+
+
+def _draw_pattern(out: Path, pattern: FracturePattern, view: str, case: str, size: tuple) -> None:
+    """One view of ``pattern`` into the PNG ``out`` (off-screen)."""
+    with _vtk_errors_only():
+        _draw_pattern_view(out, pattern, view, case, size)
+
+
+def _draw_pattern_view(out: Path, pattern: FracturePattern, view: str, case: str, size: tuple) -> None:
+    import pyvista as pv
+
+    unit, factor = _length_unit(pattern.bounds)
+    cracks, eroded = pattern_datasets(pattern)
+    width, height = (int(v) for v in size)
+    plotter = pv.Plotter(off_screen=True, window_size=[width, height])
+    try:
+        plotter.set_background("white")
+        bounds = pattern.bounds * factor
+        outline = pv.Box(bounds=(bounds[0, 0], bounds[1, 0], bounds[0, 1], bounds[1, 1], bounds[0, 2], bounds[1, 2]))
+        plotter.add_mesh(outline.outline(), color=OUTLINE_COLOUR, line_width=1.5)
+        if eroded is not None:
+            plotter.add_mesh(eroded, color=ERODED_COLOUR_3D, opacity=0.6, show_edges=len(pattern.eroded) <= EDGES_UP_TO,
+                             edge_color=EDGE_COLOUR)
+        if cracks is not None:
+            limits = (float(bounds[0, 2]), float(bounds[1, 2]))
+            plotter.add_mesh(cracks, scalars="z", cmap="viridis", clim=limits, show_scalar_bar=False)
+            # The faces' edges as lines too: a crack seen edge-on (a radial crack from the front, whose
+            # faces contain z) covers no area of the picture, its edges still draw it.
+            plotter.add_mesh(cracks.extract_all_edges(), scalars="z", cmap="viridis", clim=limits, line_width=2.0,
+                             scalar_bar_args={"title": f"depth z [{unit}]", "color": "black", "vertical": True,
+                                              "position_x": 0.86, "position_y": 0.15, "width": 0.05,
+                                              "height": 0.7, "title_font_size": 12, "label_font_size": 11,
+                                              "fmt": "%.3g"})
+        planes = " and ".join(f"{plane} = 0" for plane in pattern.mirror)
+        mirrored_text = f", mirrored across {planes}" if planes else ""
+        plotter.add_text(f"{case}   t = {pattern.time:.4g} s   {view}: {len(pattern.faces)} crack faces, "
+                         f"{len(pattern.eroded)} eroded cells{mirrored_text}", font_size=9, color="black")
+        plotter.add_axes(color="black")
+        looking, up = (np.asarray(v) for v in VIEWS_3D[view])
+        centre = bounds.mean(axis=0)
+        span = float(np.ptp(bounds, axis=0).max()) or 1.0
+        plotter.camera_position = [tuple(centre - 3.0 * span * looking), tuple(centre), tuple(up)]
+        plotter.enable_parallel_projection()
+        plotter.reset_camera()
+        out.parent.mkdir(parents=True, exist_ok=True)
+        plotter.screenshot(str(out))
+    finally:
+        plotter.close()
+
+
 # ----------------------------------------------------------------- command line
 def _parse_size(ctx, param, value):
     try:
@@ -558,6 +868,10 @@ def _parse_size(ctx, param, value):
     except ValueError:
         raise click.BadParameter(f"{value!r}: expected WIDTHxHEIGHT, e.g. 1200x600") from None
     return width, height
+
+
+def _parse_names(ctx, param, value):
+    return tuple(name.strip() for name in value.split(",") if name.strip()) if value else ()
 
 
 def _parse_range(ctx, param, value):
@@ -591,9 +905,27 @@ def _parse_range(ctx, param, value):
 @click.option("--animate", "animated", is_flag=True,
               help="Every snapshot into one GIF (or MP4 with ffmpeg), one colour range.")
 @click.option("--fps", type=float, default=4.0, show_default=True, help="Frames per second of --animate.")
-def render_command(folder, time, field, out, scale, size, value_range, clip, edges, animated, fps):
-    """Render a field snapshot of the run in FOLDER to a PNG, or all of them to a GIF/MP4 (off-screen)."""
+@click.option("--view", "views", default="front,side", show_default=True, callback=_parse_names,
+              help="Solid runs: the views of the fracture pattern, front (along -z) and/or side.")
+@click.option("--mirror", "mirror", default="", callback=_parse_names, metavar="PLANES",
+              help="Solid runs: mirror a quarter or half model across x = 0 and/or y = 0 (e.g. x,y).")
+def render_command(folder, time, field, out, scale, size, value_range, clip, edges, animated, fps, views, mirror):
+    """Render a field snapshot of the run in FOLDER to a PNG, or all of them to a GIF/MP4 (off-screen).
+
+    A solid (3D) run is drawn as its fracture pattern: crack surfaces and eroded cells, one PNG per view.
+    """
     try:
+        if _is_solid(folder):
+            if animated:
+                raise InputError("--animate", "a solid run", "a 2D run (solid runs: pictures of the fracture pattern)")
+            pattern = render_pattern_3d(folder, time=time, out=out, views=views, mirror=mirror, size=size)
+            for view, path in pattern.paths.items():
+                click.echo(f"written {path} (fracture pattern, {view}, t = {pattern.time:.6g} s, snapshot "
+                           f"{pattern.index}; {pattern.n_crack_faces} crack faces, {pattern.n_eroded_cells} "
+                           "eroded cells)")
+            return
+        if mirror:
+            raise InputError("--mirror", ",".join(mirror), "a solid run (2D pictures are not mirrored)")
         if animated:
             info = animate(folder, field=field, out=out, scale=scale, size=size, show_edges=edges,
                                      value_range=value_range, clip=clip, fps=fps)
@@ -609,6 +941,15 @@ def render_command(folder, time, field, out, scale, size, value_range, clip, edg
     click.echo(f"written {info.path} ({info.field} at {what}; range {info.value_range[0]:.4g} .. "
                f"{info.value_range[1]:.4g}{colours}; {info.n_released_nodes} released nodes, "
                f"{info.n_crack_faces} crack faces, {info.n_eroded_cells} eroded cells)")
+
+
+def _is_solid(folder) -> bool:
+    """Whether the run in ``folder`` is a solid (3D) one (its ``analysis`` attribute; the writer
+    stores 3D meshes in solid runs only)."""
+    from icrit.results.files import ResultsReader
+
+    with ResultsReader(folder) as reader:
+        return reader.attrs.get("analysis") == "solid"
 
 
 #: Commands added to ``icrit`` (see :data:`icrit.cli.COMMAND_MODULES`).

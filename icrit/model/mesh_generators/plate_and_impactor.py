@@ -52,6 +52,12 @@ NAME = "plate-and-impactor"
 MIN_IMPACTOR_CELLS = 4
 
 
+#: The impactor's keys the solid generator (``plate-and-impactor-3d``) shares.
+IMPACTOR_RADIUS_KEY = Key("float", REQUIRED, "impactor radius", unit="m", low=0.0, low_open=True, example=2.5e-3)
+IMPACTOR_CELL_SIZE_KEY = Key("float", 0.0, "cell size asked of the impactor (at least 4 cells across its radius and "
+                             "length); 0 = h (a study may derive a coarser one)", unit="m", low=0.0)
+
+
 def default_fracture_radius(params: dict) -> float:
     """``mesh.fracture_radius``, or when 0: min(radius, 3 impactor_radius + thickness)."""
     if params["fracture_radius"] > 0:
@@ -122,12 +128,10 @@ register_generator(Generator(
                       example=40.0e-3),
         "fracture_radius": Key("float", 0.0, "the plate's cells of size h (the fracture group) lie within this "
                                "radius; 0 = min(radius, 3 impactor_radius + thickness)", unit="m", low=0.0),
-        "impactor_radius": Key("float", REQUIRED, "impactor radius", unit="m", low=0.0, low_open=True,
-                               example=2.5e-3),
+        "impactor_radius": IMPACTOR_RADIUS_KEY,
         "impactor_length": Key("float", REQUIRED, "impactor length (along y)", unit="m", low=0.0, low_open=True,
                                example=10.0e-3),
-        "impactor_cell_size": Key("float", 0.0, "cell size asked of the impactor (at least 4 cells across its radius "
-                                  "and length); 0 = h (a study may derive a coarser one)", unit="m", low=0.0),
+        "impactor_cell_size": IMPACTOR_CELL_SIZE_KEY,
         "growth": Key("float", 1.2, "size ratio of neighbouring cells in the graded outer plate", low=1.0,
                       low_open=True, high=2.0),
     },
