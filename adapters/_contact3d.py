@@ -249,8 +249,16 @@ def _cell_range(lo, hi, origin, h, n):
 
 # ======================================================================== search
 @numba.njit(cache=True)
-def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, f_loc, f_edge, n_edges, radius, tolerance, near_slaves):
+def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, f_loc, f_edge, n_edges, radius, tolerance, near_slaves,
+            planes, escaped):
     """Pairs (slave, triangle, weights) whose predicted gap is negative, and the tunnelling check.
+
+    ``planes`` (k, 3): the symmetry planes the master surface is open along, each (component,
+    coordinate, side): the modelled body lies where side (x_c − coordinate) >= 0. A slave found
+    beyond one (a loose fragment of an eroded target drifting across it, where its mirror image
+    would be) has left what the model holds: it would meet the master's mirror image, which the
+    model does not have, and may come back through the opening inside the master. It is marked
+    in ``escaped`` (one entry a slave, kept by the caller) and left out from then on.
 
     Returns ``(status, info, pair_slave, pair_face, pair_w, pair_normal, pair_gap, pair_feature)``:
     status 0 (fine) or 1 (slave ``info[0]`` at info[1:4] lies ``info[4]`` behind a triangle whose
@@ -343,7 +351,7 @@ def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, f_loc, f_edge, n_edges,
     n_near = 0
     for s in range(ns):
         site = s_site[s]
-        if mass[site] <= 0.0:
+        if mass[site] <= 0.0 or escaped[s]:
             continue
         outside = False
         for c in range(3):
@@ -353,6 +361,14 @@ def _search(dt, u, v, a, mass, s_site, s_X, m_site, m_X, f_loc, f_edge, n_edges,
             if max(now, later) + margin < lo[c] or min(now, later) - margin > hi[c]:
                 outside = True
                 break
+        for k in range(planes.shape[0]):
+            c = int(planes[k, 0])
+            d = 3 * site + c
+            now = s_X[s, c] + u[d]
+            # Beyond by more than round-off (a node on the plane is held on it).
+            if planes[k, 2] * (now - planes[k, 1]) < -_BEHIND_SLACK * radius:
+                escaped[s] = True
+                outside = True
         if not outside:
             near_slaves[n_near] = s
             n_near += 1
@@ -663,11 +679,11 @@ class FaceContactSurface(ContactSurface):
         self._sites_of = None
         self.reset()
 
-    @staticmethod
-    def _off_mirror_planes(contact, stepper) -> np.ndarray:
+    def _off_mirror_planes(self, contact, stepper) -> np.ndarray:
         """The master triangles without those on a symmetry plane (all three nodes held normal to
         a coordinate plane the triangle lies in): there the body continues across by symmetry.
-        The surface must be closed, or open only along such planes."""
+        The surface must be closed, or open only along such planes. Keeps the planes
+        (component, coordinate, side of the body) in ``_planes`` for the search."""
         faces = contact.master_faces
         points = stepper.problem.mesh.points
         held = stepper.held_by_symmetry
@@ -675,8 +691,14 @@ class FaceContactSurface(ContactSurface):
         normal = np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
         normal /= np.linalg.norm(normal, axis=1)[:, None]
         mirror = np.zeros(len(faces), dtype=bool)
+        planes = []
         for c in range(3):
-            mirror |= (np.abs(normal[:, c]) >= 1.0 - _PLANE_SLACK) & held[faces, c].all(axis=1)
+            on = (np.abs(normal[:, c]) >= 1.0 - _PLANE_SLACK) & held[faces, c].all(axis=1)
+            if on.any():
+                # The body lies against its outward normal: side -sign(n_c).
+                planes.append((float(c), float(x[on][..., c].mean()), -float(np.sign(normal[on, c].mean()))))
+            mirror |= on
+        self._planes = np.array(planes, dtype=np.float64).reshape(-1, 3)
         if mirror.all():
             raise InputError(f"contact {contact.name!r}.master_faces", "only faces on symmetry planes",
                              "a master surface off its symmetry planes")
@@ -692,6 +714,13 @@ class FaceContactSurface(ContactSurface):
         super().reset()
         #: Contact force on the slave body (x, y, z), in N.
         self.force = np.zeros(3)
+        #: Slaves found beyond a symmetry plane, left out since (see :func:`_search`).
+        self.escaped = np.zeros(len(self.contact.slave_nodes), dtype=np.bool_)
+
+    @property
+    def escaped_nodes(self) -> int:
+        """Slave nodes that crossed a symmetry plane of the model and left the contact."""
+        return int(np.count_nonzero(self.escaped))
 
     def rebuild(self, site_of_node: np.ndarray) -> None:
         super().rebuild(site_of_node)
@@ -729,7 +758,7 @@ class FaceContactSurface(ContactSurface):
         st = self._stepper
         status, info, *pairs = _search(st.dt, st.u, st.v, st.a, st.site_mass, self._s_site, self._s_X, self._m_site,
                                        self._m_X, self._f_loc, self._f_edge, self._n_edges, self.radius,
-                                       self.contact.tolerance, self._near)
+                                       self.contact.tolerance, self._near, self._planes, self.escaped)
         return status, info, tuple(pairs)
 
     def close_gaps(self, local_of_site, pairs):
@@ -759,6 +788,20 @@ class FaceContactPass(ContactPass):
             raise InputError("problem.contacts", type(contact).__name__,
                              "a tuple of icrit.model.contact.FaceContact in 3D runs")
         return FaceContactSurface
+
+    @property
+    def escaped_nodes(self) -> int:
+        """Slave nodes of every contact that crossed a symmetry plane and left the contact."""
+        return int(sum(s.escaped_nodes for s in self.surfaces))
+
+    def state(self):
+        return super().state(), [s.escaped.copy() for s in self.surfaces]
+
+    def set_state(self, state) -> None:
+        base, escaped = state
+        super().set_state(base)
+        for s, marks in zip(self.surfaces, escaped, strict=True):
+            s.escaped = marks.copy()
 
     def _apply_one(self, surface, advanced: bool):
         status, info, pairs = surface.find_pairs()

@@ -254,6 +254,11 @@ class SubstepPass(abc.ABC):
         """Mean contact pressure of this pass after the last substep, in Pa (NaN: no contact)."""
         return math.nan
 
+    @property
+    def escaped_nodes(self) -> int:
+        """Nodes a contact left out after they crossed a symmetry plane of the model (0: none)."""
+        return 0
+
     def reset(self) -> None:
         """Forget all history (called by ``start()`` before the initial evaluation)."""
         self.dissipated = 0.0

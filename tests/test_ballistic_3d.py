@@ -112,10 +112,25 @@ def test_fast_impactor_perforates_a_thin_plate_and_a_slow_one_does_not(tmp_path,
     case = load_case("pmma-ballistic-3d", THIN + [f"loads.impact.value=[0.0, 0.0, {-speed}]"])
     summary = run_case(case, tmp_path / "run", progress=False)
     assert summary["perforated"] is perforates
+    assert summary["contact_escaped_nodes"] >= 0
     if perforates:
         assert 0 < summary["residual_velocity"] < speed and summary["eroded_cells"] > 0
     results = read_results(tmp_path / "run", fields=False)
     # Contact and erosion keep the energy books closed (round-off; the monitor's limit is 10 %).
+    assert np.nanmax(results.energy_balance_error()) < 1e-9
+
+
+@pytest.mark.long          # ~20 s: a 4 mm plate at 300 m/s
+def test_fragments_across_a_symmetry_plane_leave_the_contact(tmp_path):
+    """Loose fragments of the eroded plate drift across x = 0 or y = 0, where their mirror images
+    would be; the contact leaves them out (else they come back through the opening inside the
+    impactor and stop the run as tunnelled) and says how many."""
+    case = load_case("pmma-ballistic-3d", ["mesh.thickness=4e-3", "loads.impact.value=[0.0, 0.0, -300.0]",
+                                           "output.snapshots=0"])
+    summary = run_case(case, tmp_path / "run", progress=False)
+    assert summary["perforated"] is True
+    assert summary["contact_escaped_nodes"] > 0
+    results = read_results(tmp_path / "run", fields=False)
     assert np.nanmax(results.energy_balance_error()) < 1e-9
 
 

@@ -87,6 +87,23 @@ def test_eroded_cells_are_drawn_and_mirrored_the_right_way_out(eroded_run, tmp_p
     assert image(tmp_path / "eroded.png").std() > 1.0
 
 
+def test_eroded_cells_carry_the_time_of_their_kill_event(eroded_run):
+    from icrit.results.files import read_results
+
+    pattern = fracture_pattern(eroded_run, mirror=("y",))
+    events = read_results(eroded_run, fields=False).events
+    kills = events["kind"] == "kill"
+    at = dict(zip(events["index"][kills].tolist(), events["time"][kills].tolist(), strict=True))
+    quarter = fracture_pattern(eroded_run)
+    run = read_results(eroded_run, fields=False)
+    cell_of = {tuple(run.mesh_cells[c]): c for c in at}
+    # Each eroded cell's time is its kill event's, and its mirror image's the same.
+    assert [at[cell_of[tuple(cell)]] for cell in quarter.eroded] == quarter.eroded_time.tolist()
+    assert pattern.eroded_time.tolist() == quarter.eroded_time.tolist() * 2
+    _, eroded = pattern_datasets(pattern)
+    np.testing.assert_allclose(eroded.cell_data["eroded at"], pattern.eroded_time * 1e6, rtol=1e-15)
+
+
 def test_mirroring_a_model_that_spans_the_plane_is_refused(split_run):
     pattern = fracture_pattern(split_run, mirror=("x",))
     with pytest.raises(InputError, match="one side of x = 0"):

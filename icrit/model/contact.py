@@ -136,6 +136,15 @@ widened by the tolerance only (not by an edge length): a node whose sweep stays 
 it is outside the body now and predicted, and behind no triangle on its span, so it can
 neither pair nor have tunnelled; the nodes inside are matched as in 2D.
 
+Symmetry planes in 3D: the master surface of a quarter or half model is open along its
+planes, and the body continues across them in its mirror image. A slave node found beyond
+such a plane (a loose fragment of an eroded target drifting across it, where in the whole
+body its mirror image would have met it) is out of what the model holds: it would meet the
+master's mirror image, and coming back it would enter the master through the opening and
+stop the run as tunnelled. It leaves the contact for good (``escaped_nodes`` of the pass,
+reported by the studies that use it): measured on ``pmma-ballistic-3d``, a few nodes of
+fragments; the energy books stay closed (the contact does no work on them).
+
 Examples
 --------
 >>> import numpy as np

@@ -192,6 +192,7 @@ def _watch(data: dict, materials: dict, built: Built) -> Watch:
     def contact_force(backend):
         # Total normal force of the contact (N per radian axisymmetric, N of the modelled quarter in a
         # solid); passes without contact give 0.
+        record["escaped"] = int(sum(p.escaped_nodes for p in backend.passes()))
         return float(sum(p.normal_force for p in backend.passes()))
 
     return Watch(probes={"impactor_velocity": impactor_velocity, "nose_position": nose_position,
@@ -222,6 +223,10 @@ def _figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
         perforated = bool(nose_end < -H and v_end > 0)
         out.update(perforated=perforated, residual_velocity=v_end if perforated else 0.0,
                    final_velocity=v_end, final_nose_position=nose_end)
+    if is_solid(data):
+        # Loose fragments of the eroded plate that drifted across a symmetry plane, where their
+        # mirror images would have met them: the contact left them out (icrit.adapters._contact3d).
+        out["contact_escaped_nodes"] = record.get("escaped", 0)
     return out
 
 

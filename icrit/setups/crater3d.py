@@ -289,6 +289,7 @@ def _watch(data: dict, materials: dict, built: Built) -> Watch:
         return probe
 
     def contact_force(backend):
+        record["escaped"] = int(sum(p.escaped_nodes for p in backend.passes()))
         return 2.0 * float(sum(p.normal_force for p in backend.passes()))
 
     def contact_pressure(backend):
@@ -327,7 +328,10 @@ def _figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
            "body_half_width": spec["width"], "body_depth": spec["thickness"],
            "reflection_time": reflection_time(spec["width"], spec["thickness"], spec["fracture_radius"],
                                               spec["fracture_depth"], r_i, c_t),
-           "end_time": data["time"]["end"], "closed_form_contact_pressure": p_closed, "one_d_phase_end": t_edge}
+           "end_time": data["time"]["end"], "closed_form_contact_pressure": p_closed, "one_d_phase_end": t_edge,
+           "paper_damaged_diameter": PAPER["damaged_diameter"], "paper_damaged_depth": PAPER["damaged_depth"],
+           "paper_fragmented_diameter": list(PAPER["fragmented_diameter"]),
+           "paper_fragmented_depth": PAPER["fragmented_depth"]}
     pressure = record["pressure"]
     early = [p for t, p in pressure.items() if 0.25 * t_edge <= t <= t_edge]
     if early:
@@ -335,6 +339,8 @@ def _figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
         out.update(contact_pressure_1d=mean, relative_error_contact_pressure=abs(mean - p_closed) / p_closed)
     initial = {0: total_mass * speed * math.cos(math.radians(incidence)) if incidence != 90.0 else 0.0,
                2: -total_mass * normal_speed}
+    # Target nodes that crossed the symmetry plane y = 0 and left the contact (icrit.adapters._contact3d).
+    out["contact_escaped_nodes"] = record.get("escaped", 0)
     rows = list(record["momentum"].values())
     if rows:
         drift = max(abs(row.get(c, initial[c]) - initial[c]) for row in rows for c in (0, 2))

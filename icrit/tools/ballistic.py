@@ -204,8 +204,9 @@ def render_patterns(out: Path, limits: list, solid: bool = False) -> list:
     """Fracture pattern (eroded cells, deformed plate) of the slowest perforating run of each
     thickness, ``pattern-H=<thickness>.png``; none without snapshots. A solid quarter model is
     mirrored across its planes x = 0 and y = 0 into the whole plate and drawn from the front
-    (along the shot line) and from the side, as the paper's Fig. 12: ``pattern-H=<thickness>-front.png``
-    and ``-side.png``."""
+    (along the shot line), and its half y >= 0 from the side (the plane y = 0 a section through the
+    axis), as the paper's Fig. 12: ``pattern-H=<thickness>-front.png`` and ``-side.png``; eroded cells
+    coloured by when they were killed."""
     from icrit.tools.render import render, render_pattern_3d
 
     written = []
@@ -215,8 +216,15 @@ def render_patterns(out: Path, limits: list, solid: bool = False) -> list:
         target = out / f"pattern-H={lim['thickness']:.6g}.png"
         try:
             if solid:
-                info3 = render_pattern_3d(folder, out=target, views=("front", "side"), mirror=("x", "y"))
-                files, eroded = [p.name for p in info3.paths.values()], info3.n_eroded_cells
+                # From the front the whole plate (the quarter mirrored across both planes); from the
+                # side the half y >= 0 (mirrored across x = 0 only), so that the plane y = 0 is a
+                # section through the axis: the plug and the cone.
+                front = render_pattern_3d(folder, out=target.with_name(f"{target.stem}-front.png"), views=("front",),
+                                          mirror=("x", "y"))
+                side = render_pattern_3d(folder, out=target.with_name(f"{target.stem}-side.png"), views=("side",),
+                                         mirror=("x",))
+                files = [p.name for info in (front, side) for p in info.paths.values()]
+                eroded = front.n_eroded_cells
             else:
                 info = render(folder, field="alive", out=target, size=(1000, 500))
                 files, eroded = [info.path.name], info.n_eroded_cells

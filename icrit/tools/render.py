@@ -608,6 +608,8 @@ class FracturePattern:
     index: int
     #: The planes mirrored across (names of :data:`MIRROR_PLANES`).
     mirror: tuple = ()
+    #: When each eroded cell was killed (e,), in s (from the run's kill events; NaN: not found).
+    eroded_time: np.ndarray | None = None
 
 
 def fracture_pattern(folder, *, time: float | None = None, mirror=()) -> FracturePattern:
@@ -654,8 +656,14 @@ def fracture_pattern(folder, *, time: float | None = None, mirror=()) -> Fractur
     points = run.mesh_points
     faces = (released_faces(points, cells, cell_type, tie, keep) if tie is not None
              else np.zeros((0, CELL_FACES[cell_type].shape[1]), dtype=np.int64))
+    # The time each eroded cell was killed: its earliest kill event.
+    killed_at = np.full(len(cells), np.nan)
+    kills = (run.events["kind"] == "kill") & (run.events["index"] >= 0)
+    order = np.argsort(run.events["time"][kills])[::-1]          # the earliest written last
+    killed_at[run.events["index"][kills][order].astype(np.int64)] = run.events["time"][kills][order]
     pattern = FracturePattern(points, faces, cells[~keep], cell_type,
-                              np.array([points.min(axis=0), points.max(axis=0)]), float(times[index]), index)
+                              np.array([points.min(axis=0), points.max(axis=0)]), float(times[index]), index,
+                              eroded_time=killed_at[~keep])
     for plane in planes:
         pattern = mirrored(pattern, plane)
     return pattern
@@ -700,8 +708,9 @@ def mirrored(pattern: FracturePattern, plane: str) -> FracturePattern:
     eroded = np.vstack([pattern.eroded, pattern.eroded[:, _REFLECTED_ORDER[pattern.cell_type]] + n])
     bounds = pattern.bounds.copy()
     bounds[:, axis] = [min(low, -high), max(high, -low)]
+    times = None if pattern.eroded_time is None else np.concatenate([pattern.eroded_time, pattern.eroded_time])
     return FracturePattern(np.vstack([pattern.points, image]), faces, eroded, pattern.cell_type, bounds,
-                           pattern.time, pattern.index, (*pattern.mirror, plane))
+                           pattern.time, pattern.index, (*pattern.mirror, plane), eroded_time=times)
 
 
 @dataclass(frozen=True)
@@ -744,6 +753,8 @@ def pattern_datasets(pattern: FracturePattern) -> tuple:
         vtk_type = {"hexahedron": pv.CellType.HEXAHEDRON, "tetra": pv.CellType.TETRA}[
             VTK_CELL_TYPES[pattern.cell_type]]
         eroded = pv.UnstructuredGrid({vtk_type: pattern.eroded}, points)
+        if pattern.eroded_time is not None:
+            eroded.cell_data["eroded at"] = pattern.eroded_time * 1e6       # µs
     return cracks, eroded
 
 
@@ -831,7 +842,18 @@ def _draw_pattern_view(out: Path, pattern: FracturePattern, view: str, case: str
         bounds = pattern.bounds * factor
         outline = pv.Box(bounds=(bounds[0, 0], bounds[1, 0], bounds[0, 1], bounds[1, 1], bounds[0, 2], bounds[1, 2]))
         plotter.add_mesh(outline.outline(), color=OUTLINE_COLOUR, line_width=1.5)
-        if eroded is not None:
+        timed = eroded is not None and "eroded at" in eroded.cell_data and bool(
+            np.isfinite(eroded.cell_data["eroded at"]).any())
+        if timed:
+            # Coloured by when they were killed: the order in which the pattern formed (the plug
+            # under the nose first, then the cone and the rings around it).
+            plotter.add_mesh(eroded, scalars="eroded at", cmap="plasma", nan_color=ERODED_COLOUR_3D,
+                             show_edges=len(pattern.eroded) <= EDGES_UP_TO, edge_color=EDGE_COLOUR,
+                             scalar_bar_args={"title": "eroded at [us]", "color": "black", "vertical": True,
+                                              "position_x": 0.04, "position_y": 0.15, "width": 0.05,
+                                              "height": 0.7, "title_font_size": 12, "label_font_size": 11,
+                                              "fmt": "%.3g"})
+        elif eroded is not None:
             plotter.add_mesh(eroded, color=ERODED_COLOUR_3D, opacity=0.6, show_edges=len(pattern.eroded) <= EDGES_UP_TO,
                              edge_color=EDGE_COLOUR)
         if cracks is not None:

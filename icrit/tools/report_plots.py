@@ -159,7 +159,10 @@ def probe_plots(runs, out: Path) -> list:
 
 #: A series and the summary figure that holds the paper's value of it.
 PAPER_MARKS = {"damaged_diameter": "paper_damaged_diameter", "damaged_depth": "paper_damaged_depth",
-               "fragmented_diameter": "paper_fragmented_diameter", "fragmented_depth": "paper_fragmented_depth"}
+               "fragmented_diameter": "paper_fragmented_diameter", "fragmented_depth": "paper_fragmented_depth",
+               # A solid crater's length and width against the paper's diameter.
+               "damaged_length": "paper_damaged_diameter", "damaged_width": "paper_damaged_diameter",
+               "fragmented_length": "paper_fragmented_diameter", "fragmented_width": "paper_fragmented_diameter"}
 
 
 def series_plots(runs, out: Path) -> list:
