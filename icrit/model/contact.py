@@ -142,8 +142,10 @@ such a plane (a loose fragment of an eroded target drifting across it, where in 
 body its mirror image would have met it) is out of what the model holds: it would meet the
 master's mirror image, and coming back it would enter the master through the opening and
 stop the run as tunnelled. It leaves the contact for good (``escaped_nodes`` of the pass,
-reported by the studies that use it): measured on ``pmma-ballistic-3d``, a few nodes of
-fragments; the energy books stay closed (the contact does no work on them).
+reported by the studies that use it); the energy books stay closed (the contact does no work
+on it). Measured on ``pmma-ballistic-3d`` (4-10 mm plates, 100-600 m/s): 0 to 6623 nodes of
+the debris of the eroded region, against 3e4-1.2e5 nodes of the plate; the impactor itself
+never crosses a plane (its nodes on them are held).
 
 Examples
 --------
