@@ -141,3 +141,14 @@ def test_pulse_threshold_3d_slab_is_the_plane_strain_strip(tmp_path):
     # And both are the closed form to the discretisation's error (the 2D case's tolerance: the
     # window's block error and the front's spread over a cell, ~0.5 % at 32 blocks).
     assert solid["relative_error"] < 0.01
+
+
+def test_a_solid_run_without_snapshots_exports_its_events(tmp_path):
+    import meshio
+
+    summary = run(tmp_path, "strength-rate-3d", ["output.snapshots=0"])
+    vtu = meshio.read(tmp_path / "run" / "fracture.vtu")
+    # Only the events (no snapshot: no faces or cells), at their (x, y, z).
+    assert len(vtu.points) == summary["n_events"] > 0
+    first = [summary["first_event_x"], summary["first_event_y"], summary["first_event_z"]]
+    assert first in vtu.points.tolist()

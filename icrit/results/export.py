@@ -176,7 +176,8 @@ def _write_fracture(path: Path, folder: Path, results) -> Path:
     offset = n_events
     faces, eroded, cell_type = _last_snapshot(folder, results)
     t_last = float(results.field_time[-1]) if len(results.field_time) else 0.0
-    face_type = FACE_TYPES[cell_type] if solid else "line"
+    # (No snapshot: no faces and cells to draw, and no cell type read with them.)
+    face_type = FACE_TYPES.get(cell_type, "quad") if solid else "line"
     for shape, found, name in ((face_type, faces, "crack face"), (cell_type, eroded, "eroded cell")):
         if found is None or not len(found[1]):
             continue
