@@ -63,9 +63,6 @@ MATERIALS = ("plate", "impactor")
 #: and the solid quarter model (a cylinder on a square plate, planes x = 0 and y = 0).
 GENERATORS = {"axisymmetric": GENERATOR, "solid": solid_generator.NAME}
 
-#: How many copies of the solid model make the whole body (its symmetry cut).
-COPIES = {"quarter": 4, "half": 2}
-
 
 def dilatational_speed(material) -> float:
     """c_d = sqrt((λ + 2μ)/ρ) of a 3D (axisymmetric) body."""
@@ -135,7 +132,7 @@ def _prepare(data: dict, materials: dict) -> dict:
     if mass > 0:
         # The solid's meshed section is a polygon inside the circle: its density is the mass over
         # the volume as meshed (the cell size above took the cylinder's, 1 % apart at 4 cells).
-        volume = impactor_volume(mesh, h) if is_solid(out) else math.pi * R_i ** 2 * L_i
+        volume = solid_generator.impactor_volume(mesh, h) if is_solid(out) else math.pi * R_i ** 2 * L_i
         out["materials"]["impactor"]["rho"] = mass / volume
     if out["time"]["end"] == 0.0:
         # Time for the impactor to pass the plate at its initial speed, twice over, plus the
@@ -144,16 +141,6 @@ def _prepare(data: dict, materials: dict) -> dict:
         H = mesh["thickness"]
         out["time"]["end"] = 2.0 * (H + 0.5 * L_i) / speed + 4.0 * H / dilatational_speed(materials["plate"])
     return out
-
-
-def impactor_volume(mesh: dict, h: float) -> float:
-    """Volume of the whole solid impactor as meshed: its O-grid section (a polygon inside the
-    circle) times its length, for the quarter model's divisions."""
-    n_square, n_ring, _ = solid_generator.impactor_divisions(mesh, h)
-    points, quads = solid_generator.disc_sector(mesh["impactor_radius"], n_square, n_ring, "quarter")
-    x, y = points[quads, 0], points[quads, 1]
-    area = 0.5 * float(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y))
-    return COPIES["quarter"] * area * mesh["impactor_length"]
 
 
 def _watch(data: dict, materials: dict, built: Built) -> Watch:
@@ -209,7 +196,7 @@ def _figures(summary: dict, data: dict, materials: dict, record: dict) -> dict:
         geometry = {"plate_half_width": mesh["width"], "model": "quarter",
                     "impactor_cell_size": max(R_i / (n_square + n_ring), L_i / n_l)}
         # The modelled quarter's mass times four: the whole impactor.
-        whole: float = COPIES["quarter"]
+        whole: float = solid_generator.COPIES["quarter"]
     else:
         n_r, n_l = impactor_divisions(mesh, h_min)
         geometry = {"plate_radius": mesh["radius"], "impactor_cell_size": max(R_i / n_r, L_i / n_l)}

@@ -180,15 +180,6 @@ def _entry_on(data: dict, group: str) -> str:
     return entry_on(data, group, STUDY)
 
 
-def impactor_volume(mesh: dict, h: float) -> float:
-    """Volume of the whole impactor as meshed: the half model's O-grid section twice, times H."""
-    n_square, n_ring, _ = generator.impactor_divisions(mesh, h)
-    points, quads = generator.disc_sector(mesh["impactor_radius"], n_square, n_ring, "half")
-    x, y = points[quads, 0], points[quads, 1]
-    area = 0.5 * float(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y))
-    return 2.0 * area * mesh["impactor_length"]
-
-
 def _prepare(data: dict, materials: dict) -> dict:
     if data["body"]["analysis"] != "solid":
         raise InputError("body.analysis", data["body"]["analysis"], f"'solid' (the study {STUDY!r} is of a solid half "
@@ -221,7 +212,7 @@ def _prepare(data: dict, materials: dict) -> dict:
         if out["materials"][impactor_entry]["rho"] != 0.0:
             raise InputError("study.impactor_mass", study["impactor_mass"], f"0 when materials.{impactor_entry}.rho "
                              "is given (the mass sets the density)")
-        out["materials"][impactor_entry]["rho"] = study["impactor_mass"] / impactor_volume(mesh, h)
+        out["materials"][impactor_entry]["rho"] = study["impactor_mass"] / generator.impactor_volume(mesh, h)
     if time["end"] == 0.0:
         raise InputError("time.end", 0.0, f"an end time > 0 s (the study {STUDY!r} does not derive it)")
     c_t = target.c_d("solid")

@@ -48,6 +48,9 @@ NAME = "plate-and-impactor-3d"
 #: The symmetry cuts: the quarter (x >= 0, y >= 0) and the half (y >= 0).
 SYMMETRIES = ("quarter", "half")
 
+#: How many copies of the model make the whole body, by symmetry cut.
+COPIES = {"quarter": 4, "half": 2}
+
 #: Fewest cells of the impactor across its radius and along its length.
 MIN_IMPACTOR_CELLS = 4
 
@@ -107,11 +110,23 @@ def _merged(points: np.ndarray, quads: np.ndarray, scale: float) -> tuple[np.nda
     quads = inverse.ravel()[quads]
     # Orientation check: every quad counter-clockwise (positive area), as the mesh layer requires.
     p = points[first]
-    x, y = p[quads, 0], p[quads, 1]
-    area = 0.5 * np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1)
-    flip = area < 0
+    flip = quad_areas(p, quads) < 0
     quads[flip] = quads[flip][:, ::-1]
     return p, quads
+
+
+def quad_areas(points: np.ndarray, quads: np.ndarray) -> np.ndarray:
+    """Signed areas of plane quadrilaterals (shoelace formula; > 0 counter-clockwise)."""
+    x, y = points[quads, 0], points[quads, 1]
+    return 0.5 * np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1)
+
+
+def impactor_volume(params: dict, h: float) -> float:
+    """Volume of the whole impactor as meshed: its O-grid section (a polygon inside the circle)
+    times its length, the modelled quarter or half taken 4 or 2 times."""
+    n_square, n_ring, _ = impactor_divisions(params, h)
+    points, quads = disc_sector(params["impactor_radius"], n_square, n_ring, params["symmetry"])
+    return COPIES[params["symmetry"]] * float(quad_areas(points, quads).sum()) * params["impactor_length"]
 
 
 def extruded(points: np.ndarray, quads: np.ndarray, z_lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
